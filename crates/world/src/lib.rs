@@ -1,1 +1,384 @@
+//! # parallax-world — the plant: rapier3d physics of the robot and its obstacles
+//!
+//! Owns the rigid-body world built from a [`Scene`]: the ground, static and moving obstacles,
+//! and the robot, a dynamic box driven by forces and stopped by tyre friction. It steps at
+//! the scene's fixed physics rate, reports collisions from rapier contact events, and
+//! measures ground-truth clearance robot ↔ nearest obstacle with parry3d distance queries.
+//!
+//! Input port: [`BrakeCommand`] (once per physics step). Output ports: [`RobotState`],
+//! [`ObstaclePose`]s, [`Collision`]s, [`Clearance`].
+//!
+//! Must not: render, detect or decide anything, read wall-clock time, or use randomness.
+//! The robot is never teleported after construction: only forces and friction move it.
+//!
+//! Drive model: while cruising the wheels roll, so the body slides on a frictionless contact
+//! and a speed controller pushes it (bounded by the same tyre friction). Braking locks the
+//! wheels: the contact gets the robot's `brake_friction`, and rapier's Coulomb friction
+//! decelerates it by at most `μ·g`, so the stopping distance is the physical `v²/(2μg)`.
 
+use glam::{Quat, Vec3};
+use parallax_scene::{Scene, Shape};
+use rapier3d::prelude::*;
+use std::sync::mpsc::{Receiver, channel};
+
+/// What the controller asks of the plant each physics step.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct BrakeCommand {
+    /// Lock the wheels.
+    pub brake: bool,
+}
+
+/// Kinematic state of the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotState {
+    /// Simulation time (s).
+    pub time: f64,
+    /// Centre of the body in the world frame (m).
+    pub position: Vec3,
+    /// Body orientation (world ← robot); robot frame is X forward, Y left, Z up.
+    pub rotation: Quat,
+    /// World-frame velocity (m/s).
+    pub velocity: Vec3,
+    /// Forward speed (m/s).
+    pub speed: f32,
+    /// Wheels locked this step.
+    pub braking: bool,
+}
+
+/// Pose of one obstacle (index into `Scene::obstacles`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ObstaclePose {
+    pub index: usize,
+    /// Centre of the obstacle's bounding box (m).
+    pub position: Vec3,
+    /// Rotation about Z (world ← obstacle).
+    pub rotation: Quat,
+}
+
+/// The robot touched an obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Collision {
+    /// Simulation time of the physics step where contact began (s).
+    pub time: f64,
+    /// Obstacle index into `Scene::obstacles`.
+    pub obstacle: usize,
+    /// Robot speed relative to the obstacle just before contact (m/s).
+    pub impact_speed: f32,
+}
+
+/// Ground-truth distance between the robot's body and the nearest obstacle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Clearance {
+    /// Metres; 0 when touching or overlapping; infinite with no obstacles.
+    pub distance: f32,
+    pub obstacle: Option<usize>,
+}
+
+struct ObstacleBody {
+    body: RigidBodyHandle,
+    collider: ColliderHandle,
+    moving: bool,
+}
+
+/// The physics world of one run.
+pub struct World {
+    physics: PhysicsWorld,
+    robot: RigidBodyHandle,
+    robot_collider: ColliderHandle,
+    obstacles: Vec<ObstacleBody>,
+    events: Receiver<CollisionEvent>,
+    collector: ChannelEventCollector,
+    scene: Scene,
+    step: u64,
+    dt: f64,
+    braking: bool,
+}
+
+/// Speed-controller gain while cruising (1/s).
+const CRUISE_GAIN: f32 = 5.0;
+
+fn vec(v: [f64; 3]) -> Vec3 {
+    Vec3::new(v[0] as f32, v[1] as f32, v[2] as f32)
+}
+
+impl World {
+    /// Builds the world at time 0: robot at `robot.start`, cruising at `robot.speed`.
+    pub fn new(scene: &Scene) -> World {
+        let mut physics = PhysicsWorld::new();
+        let g = scene.physics.gravity as f32;
+        physics.gravity = Vector::new(0.0, 0.0, -g);
+        physics.integration_parameters.dt = 1.0 / scene.physics.rate_hz as f32;
+
+        // Ground: a thick slab whose top face is z = 0.
+        physics.insert(
+            RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -1.0)),
+            ColliderBuilder::cuboid(5000.0, 5000.0, 1.0).friction(scene.ground.friction as f32),
+        );
+
+        let r = &scene.robot;
+        let half = vec(r.size) / 2.0;
+        let (robot, robot_collider) = physics.insert(
+            RigidBodyBuilder::dynamic()
+                .translation(Vector::new(r.start[0] as f32, r.start[1] as f32, half.z))
+                .linvel(Vector::new(r.speed as f32, 0.0, 0.0))
+                .lock_rotations()
+                .ccd_enabled(true)
+                .can_sleep(false),
+            ColliderBuilder::cuboid(half.x, half.y, half.z)
+                .mass(r.mass as f32)
+                .friction(0.0)
+                .friction_combine_rule(CoefficientCombineRule::Min)
+                .restitution(0.0)
+                .active_events(ActiveEvents::COLLISION_EVENTS),
+        );
+
+        let obstacles = scene
+            .obstacles
+            .iter()
+            .map(|o| {
+                let geom = o.geometry();
+                let p = o.position_at(0.0);
+                let centre = Vector::new(p[0] as f32, p[1] as f32, (o.elevation + geom.height() / 2.0) as f32);
+                let body = if o.is_moving() {
+                    RigidBodyBuilder::kinematic_position_based()
+                } else {
+                    RigidBodyBuilder::fixed()
+                };
+                let body = body.translation(centre).rotation(Vector::new(0.0, 0.0, o.yaw_deg.to_radians() as f32));
+                let collider = match geom {
+                    Shape::Box { size } | Shape::Wall { size } => {
+                        let h = vec(size) / 2.0;
+                        ColliderBuilder::cuboid(h.x, h.y, h.z)
+                    }
+                    // parry's cylinder axis is Y; ours is Z.
+                    Shape::Cylinder { radius, height } => {
+                        ColliderBuilder::cylinder(height as f32 / 2.0, radius as f32)
+                            .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
+                    }
+                    Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
+                };
+                let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
+                ObstacleBody { body, collider, moving: o.is_moving() }
+            })
+            .collect();
+
+        let (tx, events) = channel();
+        let (force_tx, _) = channel();
+        let (tear_tx, _) = channel();
+        World {
+            physics,
+            robot,
+            robot_collider,
+            obstacles,
+            events,
+            collector: ChannelEventCollector::new(tx, force_tx, tear_tx),
+            scene: scene.clone(),
+            step: 0,
+            dt: 1.0 / scene.physics.rate_hz as f64,
+            braking: false,
+        }
+    }
+
+    /// Simulation time (s): physics steps taken × step length.
+    pub fn time(&self) -> f64 {
+        self.step as f64 * self.dt
+    }
+
+    /// Number of physics steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+
+    /// Advances one fixed physics step under `cmd`. Returns the collisions that began in it.
+    pub fn step(&mut self, cmd: BrakeCommand) -> Vec<Collision> {
+        let t_next = (self.step + 1) as f64 * self.dt;
+        for (o, ob) in self.scene.obstacles.iter().zip(&self.obstacles) {
+            if ob.moving {
+                let p = o.position_at(t_next);
+                let z = o.elevation + o.geometry().height() / 2.0;
+                self.physics.bodies[ob.body].set_next_kinematic_translation(Vector::new(p[0] as f32, p[1] as f32, z as f32));
+            }
+        }
+
+        self.braking = cmd.brake;
+        let mu = self.scene.robot.brake_friction as f32;
+        let g = self.scene.physics.gravity as f32;
+        let target = self.scene.robot.speed as f32;
+        let robot = &mut self.physics.bodies[self.robot];
+        let mass = robot.mass();
+        let v_before = robot.linvel();
+        robot.reset_forces(true);
+        if !cmd.brake {
+            let force = (mass * CRUISE_GAIN * (target - v_before.x)).clamp(-mass * mu * g, mass * mu * g);
+            robot.add_force(Vector::new(force, 0.0, 0.0), true);
+        }
+        self.physics.colliders[self.robot_collider].set_friction(if cmd.brake { mu } else { 0.0 });
+
+        self.physics.step_with_events(&(), &self.collector);
+        self.step += 1;
+
+        let time = self.time();
+        let mut hits = Vec::new();
+        while let Ok(ev) = self.events.try_recv() {
+            if let CollisionEvent::Started(a, b, _) = ev {
+                let other = if a == self.robot_collider { b } else { a };
+                if let Some(index) = self.obstacles.iter().position(|o| o.collider == other) {
+                    let ob = &self.physics.bodies[self.obstacles[index].body];
+                    let v_obstacle = if self.obstacles[index].moving { ob.linvel() } else { Vector::ZERO };
+                    hits.push(Collision { time, obstacle: index, impact_speed: (v_before - v_obstacle).length() });
+                }
+            }
+        }
+        hits
+    }
+
+    /// The robot's state now.
+    pub fn robot(&self) -> RobotState {
+        let b = &self.physics.bodies[self.robot];
+        let rotation = b.rotation().to_owned();
+        let velocity = b.linvel();
+        RobotState {
+            time: self.time(),
+            position: b.translation(),
+            rotation,
+            velocity,
+            speed: velocity.dot(rotation * Vec3::X),
+            braking: self.braking,
+        }
+    }
+
+    /// Every obstacle's pose now, in scene order.
+    pub fn obstacles(&self) -> Vec<ObstaclePose> {
+        self.obstacles
+            .iter()
+            .enumerate()
+            .map(|(index, o)| {
+                let b = &self.physics.bodies[o.body];
+                ObstaclePose { index, position: b.translation(), rotation: *b.rotation() }
+            })
+            .collect()
+    }
+
+    /// Ground-truth clearance between the robot's body and the nearest obstacle.
+    pub fn clearance(&self) -> Clearance {
+        let rc = &self.physics.colliders[self.robot_collider];
+        let mut best = Clearance { distance: f32::INFINITY, obstacle: None };
+        for (index, o) in self.obstacles.iter().enumerate() {
+            let c = &self.physics.colliders[o.collider];
+            if let Ok(d) = rapier3d::parry::query::distance(rc.position(), rc.shape(), c.position(), c.shape())
+                && d.distance < best.distance
+            {
+                best = Clearance { distance: d.distance, obstacle: Some(index) };
+            }
+        }
+        best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::Path;
+
+    fn scene(text: &str) -> Scene {
+        Scene::from_str_named(text, Path::new("t.toml")).unwrap()
+    }
+
+    /// Drives at cruise for `cruise_s`, then brakes until stopped. Returns (speed at brake
+    /// onset, distance travelled while braking).
+    fn brake_test(speed: f64, mu: f64) -> (f32, f32) {
+        let s = scene(&format!("[robot]\nspeed = {speed}\nbrake_friction = {mu}\n"));
+        let mut w = World::new(&s);
+        for _ in 0..100 {
+            w.step(BrakeCommand { brake: false });
+        }
+        let start = w.robot();
+        let mut steps = 0;
+        while w.robot().speed > 1e-3 && steps < 10_000 {
+            w.step(BrakeCommand { brake: true });
+            steps += 1;
+        }
+        (start.speed, w.robot().position.x - start.position.x)
+    }
+
+    #[test]
+    fn cruise_holds_speed() {
+        let s = scene("[robot]\nspeed = 10.0\n");
+        let mut w = World::new(&s);
+        for _ in 0..400 {
+            w.step(BrakeCommand::default());
+        }
+        let r = w.robot();
+        assert!((r.speed - 10.0).abs() < 0.01, "{}", r.speed);
+        assert!((r.position.x - 20.0).abs() < 0.05, "{}", r.position.x);
+        assert!((r.position.z - 0.15).abs() < 0.01, "robot rests on the ground: z = {}", r.position.z);
+    }
+
+    #[test]
+    fn braking_distance_matches_v2_over_2a() {
+        for (v, mu) in [(10.0, 0.8), (5.0, 0.5), (2.0, 0.8)] {
+            let (v0, d) = brake_test(v, mu);
+            let expect = v0 * v0 / (2.0 * mu as f32 * 9.81);
+            let err = (d - expect).abs() / expect;
+            println!("v={v0:.3} m/s mu={mu}: braked {d:.3} m, v²/2a = {expect:.3} m, error {:.2} %", err * 100.0);
+            assert!(err < 0.05, "v={v} mu={mu}: braked {d:.3} m, v²/2a = {expect:.3} m ({:.1} %)", err * 100.0);
+        }
+    }
+
+    #[test]
+    fn collision_with_wall_is_reported_with_speed() {
+        let s = scene("[robot]\nspeed = 4.0\n[[obstacle]]\nname = \"wall\"\nshape = \"wall\"\nsize = [0.2, 4, 1]\nat = [3, 0]\n");
+        let mut w = World::new(&s);
+        let mut hit = None;
+        for _ in 0..400 {
+            let c = w.clearance();
+            if let Some(h) = w.step(BrakeCommand::default()).first() {
+                hit = Some((*h, c));
+                break;
+            }
+        }
+        let (h, before) = hit.expect("robot hits the wall");
+        assert_eq!(h.obstacle, 0);
+        assert!((h.impact_speed - 4.0).abs() < 0.05, "{}", h.impact_speed);
+        // Front face of the robot reaches the wall face at x = 3 - 0.1 - 0.3 = 2.6 m: t = 0.65 s.
+        assert!((h.time - 0.65).abs() < 0.011, "{}", h.time);
+        assert!(before.distance < 0.03, "clearance just before contact {}", before.distance);
+    }
+
+    #[test]
+    fn clearance_is_the_analytic_gap() {
+        let s = scene("[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\n[[obstacle]]\nshape = \"sphere\"\nradius = 0.5\nat = [0, 3]\n");
+        let mut w = World::new(&s);
+        w.step(BrakeCommand::default());
+        let c = w.clearance();
+        // Box: 5 - 0.5 - 0.3 = 4.2 m. Sphere beside (centre z = 0.5): nearest robot point is
+        // its top edge (0, 0.2, 0.3), so √(2.8² + 0.2²) − 0.5 = 2.3071 m.
+        assert_eq!(c.obstacle, Some(1));
+        let expect = (2.8f32 * 2.8 + 0.2 * 0.2).sqrt() - 0.5;
+        assert!((c.distance - expect).abs() < 1e-3, "{} vs {expect}", c.distance);
+    }
+
+    #[test]
+    fn moving_obstacle_follows_waypoints() {
+        let s = scene("[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\nat = [6, 3]\nmotion = { waypoints = [[0, 6, 3], [2, 6, -3]] }\n");
+        let mut w = World::new(&s);
+        for _ in 0..200 {
+            w.step(BrakeCommand::default());
+        }
+        let p = w.obstacles()[0].position;
+        assert!((p - Vec3::new(6.0, 0.0, 0.85)).length() < 1e-3, "{p}");
+    }
+
+    #[test]
+    fn same_scene_same_trajectory() {
+        let s = scene("[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [8, 0.2]\n");
+        let run = || {
+            let mut w = World::new(&s);
+            for i in 0..300 {
+                w.step(BrakeCommand { brake: i > 50 });
+            }
+            w.robot()
+        };
+        assert_eq!(run(), run());
+    }
+}
