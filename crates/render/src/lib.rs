@@ -1,1 +1,645 @@
+//! # parallax-render — the sensor: offscreen wgpu rendering of the stereo rig
+//!
+//! Owns the stereo rig model ([`Rig`]: intrinsics, baseline, mount on the robot) and a
+//! headless wgpu renderer that draws both eyes and reads back, per eye, an RGB8 image and
+//! exact ground truth: linear depth along the optical axis, instance id and semantic class
+//! per pixel. Output: [`StereoFrame`].
+//!
+//! Must not: know about physics, detection or control; it draws what it is given
+//! ([`DrawItem`]s and a robot pose) and nothing else. No randomness: procedural textures
+//! are hashed from the object's own seed.
+//!
+//! Conventions: camera (optical) frame is OpenCV's — x right, y down, z forward; pixel
+//! `(u, v)` has its centre at integer coordinates, so a point projects to
+//! `u = fx·X/Z + cx`. The cameras are parallel and identical, so the pair is rectified by
+//! construction: a point at depth Z has disparity `u_left − u_right = fx·B/Z`.
+//!
+//! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
+//! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.
 
+mod mesh;
+
+use bytemuck::{Pod, Zeroable};
+use glam::{Affine3A, Mat3A, Mat4, Quat, Vec3};
+use parallax_scene::{Obstacle, Scene, Shape, Texture, class};
+use std::fmt;
+use wgpu::util::DeviceExt;
+
+/// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    pub width: u32,
+    pub height: u32,
+    pub fx: f32,
+    pub fy: f32,
+    pub cx: f32,
+    pub cy: f32,
+}
+
+/// The stereo rig: intrinsics, baseline and where it sits on the robot.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rig {
+    pub intrinsics: Intrinsics,
+    /// Distance between the optical centres (m). The left camera is at `+B/2` along robot Y.
+    pub baseline: f32,
+    /// robot ← rig centre, with optical axes (x right, y down, z forward).
+    pub mount: Affine3A,
+}
+
+impl Rig {
+    /// The rig of `scene`, mounted on its robot.
+    pub fn from_scene(scene: &Scene) -> Rig {
+        let r = &scene.rig;
+        let intrinsics = Intrinsics {
+            width: r.width,
+            height: r.height,
+            fx: r.focal_px as f32,
+            fy: r.focal_px as f32,
+            cx: (r.width as f32 - 1.0) / 2.0,
+            cy: (r.height as f32 - 1.0) / 2.0,
+        };
+        // Optical axes in robot coordinates: x = −Y, y = −Z, z = +X; then pitch down about x.
+        let optical = Mat3A::from_cols(Vec3::NEG_Y.into(), Vec3::NEG_Z.into(), Vec3::X.into());
+        let pitch = Mat3A::from_rotation_x(-(r.pitch_deg as f32).to_radians());
+        let mount = Affine3A::from_mat3_translation(
+            (optical * pitch).into(),
+            Vec3::new(r.mount_forward as f32, 0.0, (r.mount_height - scene.robot.size[2] / 2.0) as f32),
+        );
+        Rig { intrinsics, baseline: r.baseline as f32, mount }
+    }
+
+    /// world ← (left, right) optical frames for a robot at `position` with `rotation`.
+    pub fn eye_poses(&self, position: Vec3, rotation: Quat) -> [Affine3A; 2] {
+        let robot = Affine3A::from_rotation_translation(rotation, position);
+        let half = self.baseline / 2.0;
+        // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
+        [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)))
+    }
+}
+
+/// One camera's image and ground truth, row-major, `width × height` pixels.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CameraImage {
+    /// RGB8, 3 bytes per pixel.
+    pub rgb: Vec<u8>,
+    /// Depth along the optical axis (m); `+∞` where nothing was hit (sky).
+    pub depth: Vec<f32>,
+    /// Instance id per pixel: `k + 1` for obstacle `k`, 0 for ground and sky.
+    pub instance: Vec<u16>,
+    /// Semantic class per pixel (see `parallax_scene::class`).
+    pub class: Vec<u8>,
+}
+
+/// A rectified stereo pair with ground truth, the renderer's output.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StereoFrame {
+    /// Simulation time of capture (s).
+    pub time: f64,
+    pub intrinsics: Intrinsics,
+    pub baseline: f32,
+    /// world ← left optical frame at capture.
+    pub left_pose: Affine3A,
+    pub left: CameraImage,
+    pub right: CameraImage,
+}
+
+impl StereoFrame {
+    /// An empty frame of the rig's size, to be filled by [`Renderer::render`].
+    pub fn new(rig: &Rig) -> StereoFrame {
+        let n = (rig.intrinsics.width * rig.intrinsics.height) as usize;
+        let image =
+            || CameraImage { rgb: vec![0; n * 3], depth: vec![0.0; n], instance: vec![0; n], class: vec![0; n] };
+        StereoFrame {
+            time: 0.0,
+            intrinsics: rig.intrinsics,
+            baseline: rig.baseline,
+            left_pose: Affine3A::IDENTITY,
+            left: image(),
+            right: image(),
+        }
+    }
+}
+
+/// Which unit mesh a [`DrawItem`] instances.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Mesh {
+    Plane,
+    Cube,
+    Cylinder,
+    Sphere,
+}
+const MESHES: [Mesh; 4] = [Mesh::Plane, Mesh::Cube, Mesh::Cylinder, Mesh::Sphere];
+
+/// One object to draw: a scaled unit mesh with a material and ids.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct DrawItem {
+    pub mesh: Mesh,
+    pub position: Vec3,
+    pub rotation: Quat,
+    /// Size of the object (m) along its own axes.
+    pub scale: Vec3,
+    pub material: parallax_scene::Material,
+    /// Texture hash seed.
+    pub seed: u32,
+    pub instance: u16,
+    pub class: u8,
+}
+
+impl DrawItem {
+    /// The ground plane of `scene` (a 2 km square around the origin).
+    pub fn ground(scene: &Scene) -> DrawItem {
+        DrawItem {
+            mesh: Mesh::Plane,
+            position: Vec3::ZERO,
+            rotation: Quat::IDENTITY,
+            scale: Vec3::new(2000.0, 2000.0, 1.0),
+            material: scene.ground.material,
+            seed: (scene.seed as u32).wrapping_mul(2654435761),
+            instance: 0,
+            class: class::GROUND,
+        }
+    }
+
+    /// Obstacle `index` of `scene`, centred at `position` with `rotation`.
+    pub fn obstacle(scene: &Scene, index: usize, position: Vec3, rotation: Quat) -> DrawItem {
+        let o: &Obstacle = &scene.obstacles[index];
+        let geom = o.geometry();
+        let (mesh, scale) = match geom {
+            Shape::Box { size } | Shape::Wall { size } => (Mesh::Cube, size),
+            Shape::Cylinder { radius, height } => (Mesh::Cylinder, [2.0 * radius, 2.0 * radius, height]),
+            Shape::Sphere { radius } => (Mesh::Sphere, [2.0 * radius; 3]),
+        };
+        DrawItem {
+            mesh,
+            position,
+            rotation,
+            scale: Vec3::new(scale[0] as f32, scale[1] as f32, scale[2] as f32),
+            material: o.material,
+            seed: (scene.seed as u32).wrapping_mul(2654435761) ^ (index as u32 + 1).wrapping_mul(40503),
+            instance: index as u16 + 1,
+            class: geom.class(),
+        }
+    }
+}
+
+/// Graphics backend choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Backend {
+    /// `PARALLAX_BACKEND` if set, else Vulkan if a driver is present, else GL.
+    #[default]
+    Auto,
+    Gl,
+    Vulkan,
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Backend::Auto),
+            "gl" | "gles" | "opengl" => Ok(Backend::Gl),
+            "vulkan" | "vk" => Ok(Backend::Vulkan),
+            _ => Err(format!("unknown backend `{s}`: use auto, gl or vulkan")),
+        }
+    }
+}
+
+/// The renderer could not start.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RenderError(pub String);
+impl fmt::Display for RenderError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+impl std::error::Error for RenderError {}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct EyeUniform {
+    view_proj: [[f32; 4]; 4],
+    position: [f32; 4],
+    forward: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct InstanceRaw {
+    model: [[f32; 4]; 4],
+    scale: [f32; 4],
+    color: [f32; 4],
+    info: [u32; 4],
+}
+
+struct GpuMesh {
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    count: u32,
+}
+
+const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
+const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
+const NEAR: f32 = 0.05;
+const FAR: f32 = 1000.0;
+
+struct EyeTargets {
+    color: wgpu::Texture,
+    depth: wgpu::Texture,
+    id: wgpu::Texture,
+    zbuffer: wgpu::TextureView,
+    uniform: wgpu::Buffer,
+    bind_group: wgpu::BindGroup,
+}
+
+/// A headless stereo renderer for one rig size. Reuse it across frames: it keeps its
+/// targets and readback buffer.
+pub struct Renderer {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pipeline: wgpu::RenderPipeline,
+    meshes: Vec<GpuMesh>,
+    eyes: [EyeTargets; 2],
+    instances: wgpu::Buffer,
+    instance_capacity: usize,
+    readback: wgpu::Buffer,
+    padded_row: u32,
+    width: u32,
+    height: u32,
+    adapter_info: String,
+}
+
+const HELP: &str = "no usable graphics adapter: install Mesa's EGL/GL drivers \
+(`apt-get install libegl1 libgl1-mesa-dri`) or a Vulkan driver (`apt-get install mesa-vulkan-drivers libvulkan1`), \
+or pick another with PARALLAX_BACKEND=gl|vulkan";
+
+impl Renderer {
+    /// Starts a renderer for `width × height` images on the chosen backend.
+    pub fn new(width: u32, height: u32, backend: Backend) -> Result<Renderer, RenderError> {
+        let backend = match (backend, std::env::var("PARALLAX_BACKEND")) {
+            (Backend::Auto, Ok(v)) => v.parse().map_err(|e| RenderError(format!("PARALLAX_BACKEND: {e}")))?,
+            (b, _) => b,
+        };
+        let tries: &[wgpu::Backends] = match backend {
+            Backend::Auto => &[wgpu::Backends::VULKAN, wgpu::Backends::GL],
+            Backend::Gl => &[wgpu::Backends::GL],
+            Backend::Vulkan => &[wgpu::Backends::VULKAN],
+        };
+        let mut failures = Vec::new();
+        for &backends in tries {
+            let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+            desc.backends = backends;
+            let instance = wgpu::Instance::new(desc);
+            let options = wgpu::RequestAdapterOptions {
+                power_preference: wgpu::PowerPreference::HighPerformance,
+                force_fallback_adapter: false,
+                compatible_surface: None,
+                apply_limit_buckets: false,
+            };
+            match pollster::block_on(instance.request_adapter(&options)) {
+                Ok(adapter) => return Renderer::with_adapter(adapter, width, height),
+                Err(e) => failures.push(format!("{backends:?}: {e}")),
+            }
+        }
+        Err(RenderError(format!("{HELP} (tried {})", failures.join("; "))))
+    }
+
+    fn with_adapter(adapter: wgpu::Adapter, width: u32, height: u32) -> Result<Renderer, RenderError> {
+        let info = adapter.get_info();
+        let adapter_info = format!("{} ({:?})", info.name, info.backend);
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("parallax"),
+            required_features: wgpu::Features::empty(),
+            required_limits: wgpu::Limits::downlevel_defaults().using_resolution(adapter.limits()),
+            ..Default::default()
+        }))
+        .map_err(|e| RenderError(format!("{HELP}: cannot open device on {adapter_info}: {e}")))?;
+
+        let shader = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some("parallax shader"),
+            source: wgpu::ShaderSource::Wgsl(include_str!("shader.wgsl").into()),
+        });
+        let bind_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("eye"),
+            entries: &[wgpu::BindGroupLayoutEntry {
+                binding: 0,
+                visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            }],
+        });
+        let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("parallax"),
+            bind_group_layouts: &[Some(&bind_layout)],
+            immediate_size: 0,
+        });
+        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
+        let instance_attrs = wgpu::vertex_attr_array![
+            2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
+            6 => Float32x4, 7 => Float32x4, 8 => Uint32x4
+        ];
+        let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
+        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("parallax"),
+            layout: Some(&layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_main"),
+                compilation_options: Default::default(),
+                buffers: &[
+                    Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<mesh::Vertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &vertex_attrs,
+                    }),
+                    Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<InstanceRaw>() as u64,
+                        step_mode: wgpu::VertexStepMode::Instance,
+                        attributes: &instance_attrs,
+                    }),
+                ],
+            },
+            primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &shader,
+                entry_point: Some("fs_main"),
+                compilation_options: Default::default(),
+                targets: &[target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
+
+        let meshes = MESHES
+            .iter()
+            .map(|m| {
+                let data = match m {
+                    Mesh::Plane => mesh::plane(),
+                    Mesh::Cube => mesh::cube(),
+                    Mesh::Cylinder => mesh::cylinder(48),
+                    Mesh::Sphere => mesh::sphere(24, 48),
+                };
+                GpuMesh {
+                    vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: None,
+                        contents: bytemuck::cast_slice(&data.vertices),
+                        usage: wgpu::BufferUsages::VERTEX,
+                    }),
+                    indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+                        label: None,
+                        contents: bytemuck::cast_slice(&data.indices),
+                        usage: wgpu::BufferUsages::INDEX,
+                    }),
+                    count: data.indices.len() as u32,
+                }
+            })
+            .collect();
+
+        let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
+        let texture = |format, usage| {
+            device.create_texture(&wgpu::TextureDescriptor {
+                label: None,
+                size,
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format,
+                usage,
+                view_formats: &[],
+            })
+        };
+        let out_usage = wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::COPY_SRC;
+        let eyes = [0, 1].map(|_| {
+            let uniform = device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("eye"),
+                size: std::mem::size_of::<EyeUniform>() as u64,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+                label: Some("eye"),
+                layout: &bind_layout,
+                entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }],
+            });
+            EyeTargets {
+                color: texture(COLOR_FORMAT, out_usage),
+                depth: texture(DEPTH_FORMAT, out_usage),
+                id: texture(ID_FORMAT, out_usage),
+                zbuffer: texture(wgpu::TextureFormat::Depth32Float, wgpu::TextureUsages::RENDER_ATTACHMENT)
+                    .create_view(&Default::default()),
+                uniform,
+                bind_group,
+            }
+        });
+        let padded_row = (width * 4).div_ceil(256) * 256;
+        let readback = device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: padded_row as u64 * height as u64 * 6,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let instance_capacity = 64;
+        let instances = Self::instance_buffer(&device, instance_capacity);
+        Ok(Renderer {
+            device,
+            queue,
+            pipeline,
+            meshes,
+            eyes,
+            instances,
+            instance_capacity,
+            readback,
+            padded_row,
+            width,
+            height,
+            adapter_info,
+        })
+    }
+
+    fn instance_buffer(device: &wgpu::Device, capacity: usize) -> wgpu::Buffer {
+        device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("instances"),
+            size: (capacity * std::mem::size_of::<InstanceRaw>()) as u64,
+            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        })
+    }
+
+    /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Gl)`.
+    pub fn adapter(&self) -> &str {
+        &self.adapter_info
+    }
+
+    /// Draws `items` from both eyes of `rig` on a robot at `position`/`rotation` and
+    /// reads everything back into `frame` (whose buffers are reused).
+    pub fn render(&mut self, rig: &Rig, position: Vec3, rotation: Quat, items: &[DrawItem], frame: &mut StereoFrame) {
+        assert_eq!(
+            (rig.intrinsics.width, rig.intrinsics.height),
+            (self.width, self.height),
+            "rig size != renderer size"
+        );
+        let poses = rig.eye_poses(position, rotation);
+        for (eye, pose) in self.eyes.iter().zip(poses) {
+            let u = EyeUniform {
+                view_proj: (projection(&rig.intrinsics) * Mat4::from(pose.inverse())).to_cols_array_2d(),
+                position: Vec3::from(pose.translation).extend(1.0).to_array(),
+                forward: Vec3::from(pose.matrix3.z_axis).normalize().extend(0.0).to_array(),
+            };
+            self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
+        }
+
+        // Instances grouped by mesh, so each mesh is one instanced draw.
+        let mut sorted: Vec<&DrawItem> = items.iter().collect();
+        sorted.sort_by_key(|i| i.mesh);
+        let raw: Vec<InstanceRaw> = sorted.iter().map(|i| instance_raw(i)).collect();
+        if raw.len() > self.instance_capacity {
+            self.instance_capacity = raw.len().next_power_of_two();
+            self.instances = Self::instance_buffer(&self.device, self.instance_capacity);
+        }
+        if !raw.is_empty() {
+            self.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&raw));
+        }
+
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        for eye in &self.eyes {
+            let views = [&eye.color, &eye.depth, &eye.id].map(|t| t.create_view(&Default::default()));
+            let clears = [
+                wgpu::Color { r: 0.55, g: 0.7, b: 0.9, a: 1.0 },
+                wgpu::Color { r: f32::INFINITY.to_bits() as f64, g: 0.0, b: 0.0, a: 0.0 },
+                wgpu::Color::TRANSPARENT,
+            ];
+            let attachments: Vec<_> = views
+                .iter()
+                .zip(clears)
+                .map(|(view, clear)| {
+                    Some(wgpu::RenderPassColorAttachment {
+                        view,
+                        depth_slice: None,
+                        resolve_target: None,
+                        ops: wgpu::Operations { load: wgpu::LoadOp::Clear(clear), store: wgpu::StoreOp::Store },
+                    })
+                })
+                .collect();
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("eye"),
+                color_attachments: &attachments,
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &eye.zbuffer,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Discard }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.pipeline);
+            pass.set_bind_group(0, &eye.bind_group, &[]);
+            pass.set_vertex_buffer(1, self.instances.slice(..));
+            let mut start = 0u32;
+            for (kind, gpu) in MESHES.iter().zip(&self.meshes) {
+                let n = sorted.iter().filter(|i| i.mesh == *kind).count() as u32;
+                if n > 0 {
+                    pass.set_vertex_buffer(0, gpu.vertices.slice(..));
+                    pass.set_index_buffer(gpu.indices.slice(..), wgpu::IndexFormat::Uint32);
+                    pass.draw_indexed(0..gpu.count, 0, start..start + n);
+                }
+                start += n;
+            }
+        }
+        let plane = self.padded_row as u64 * self.height as u64;
+        for (e, eye) in self.eyes.iter().enumerate() {
+            for (k, tex) in [&eye.color, &eye.depth, &eye.id].into_iter().enumerate() {
+                encoder.copy_texture_to_buffer(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: tex,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d::ZERO,
+                        aspect: wgpu::TextureAspect::All,
+                    },
+                    wgpu::TexelCopyBufferInfo {
+                        buffer: &self.readback,
+                        layout: wgpu::TexelCopyBufferLayout {
+                            offset: plane * (e * 3 + k) as u64,
+                            bytes_per_row: Some(self.padded_row),
+                            rows_per_image: Some(self.height),
+                        },
+                    },
+                    wgpu::Extent3d { width: self.width, height: self.height, depth_or_array_layers: 1 },
+                );
+            }
+        }
+        self.queue.submit([encoder.finish()]);
+        let slice = self.readback.slice(..);
+        slice.map_async(wgpu::MapMode::Read, |r| r.expect("map readback buffer"));
+        self.device.poll(wgpu::PollType::wait_indefinitely()).expect("GPU device lost while rendering");
+        {
+            let data = slice.get_mapped_range().expect("mapped readback buffer");
+            let (w, h, row) = (self.width as usize, self.height as usize, self.padded_row as usize);
+            for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
+                let plane_at = |k: usize| &data[(e * 3 + k) * row * h..(e * 3 + k + 1) * row * h];
+                let (color, depth, id) = (plane_at(0), plane_at(1), plane_at(2));
+                for y in 0..h {
+                    let c = &color[y * row..y * row + w * 4];
+                    let rgb = &mut image.rgb[y * w * 3..(y + 1) * w * 3];
+                    for (dst, src) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
+                        dst.copy_from_slice(&src[..3]);
+                    }
+                    let d: &[u32] = bytemuck::cast_slice(&depth[y * row..y * row + w * 4]);
+                    for (dst, src) in image.depth[y * w..(y + 1) * w].iter_mut().zip(d) {
+                        *dst = f32::from_bits(*src);
+                    }
+                    let ids: &[u32] = bytemuck::cast_slice(&id[y * row..y * row + w * 4]);
+                    for x in 0..w {
+                        image.instance[y * w + x] = (ids[x] & 0xffff) as u16;
+                        image.class[y * w + x] = (ids[x] >> 16) as u8;
+                    }
+                }
+            }
+        }
+        self.readback.unmap();
+        frame.intrinsics = rig.intrinsics;
+        frame.baseline = rig.baseline;
+        frame.left_pose = poses[0];
+    }
+}
+
+/// clip ← optical frame for OpenCV intrinsics (pixel centres at integers, y down).
+fn projection(k: &Intrinsics) -> Mat4 {
+    let (w, h) = (k.width as f32, k.height as f32);
+    // Continuous image coordinate of pixel centre u is u + 0.5.
+    let (cx, cy) = (k.cx + 0.5, k.cy + 0.5);
+    let a = FAR / (FAR - NEAR);
+    Mat4::from_cols_array_2d(&[
+        [2.0 * k.fx / w, 0.0, 0.0, 0.0],
+        [0.0, -2.0 * k.fy / h, 0.0, 0.0],
+        [2.0 * cx / w - 1.0, 1.0 - 2.0 * cy / h, a, 1.0],
+        [0.0, 0.0, -a * NEAR, 0.0],
+    ])
+}
+
+fn instance_raw(i: &DrawItem) -> InstanceRaw {
+    let m = &i.material;
+    let kind = match m.texture {
+        Texture::None => 0,
+        Texture::Noise => 1,
+        Texture::Checker => 2,
+    };
+    InstanceRaw {
+        model: Mat4::from_rotation_translation(i.rotation, i.position).to_cols_array_2d(),
+        scale: [i.scale.x, i.scale.y, i.scale.z, m.scale as f32],
+        color: [m.color[0] as f32, m.color[1] as f32, m.color[2] as f32, m.contrast as f32],
+        info: [kind, i.seed, ((i.class as u32) << 16) | i.instance as u32, 0],
+    }
+}

@@ -151,10 +151,8 @@ impl World {
                         ColliderBuilder::cuboid(h.x, h.y, h.z)
                     }
                     // parry's cylinder axis is Y; ours is Z.
-                    Shape::Cylinder { radius, height } => {
-                        ColliderBuilder::cylinder(height as f32 / 2.0, radius as f32)
-                            .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
-                    }
+                    Shape::Cylinder { radius, height } => ColliderBuilder::cylinder(height as f32 / 2.0, radius as f32)
+                        .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
                     Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
                 };
                 let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
@@ -196,7 +194,11 @@ impl World {
             if ob.moving {
                 let p = o.position_at(t_next);
                 let z = o.elevation + o.geometry().height() / 2.0;
-                self.physics.bodies[ob.body].set_next_kinematic_translation(Vector::new(p[0] as f32, p[1] as f32, z as f32));
+                self.physics.bodies[ob.body].set_next_kinematic_translation(Vector::new(
+                    p[0] as f32,
+                    p[1] as f32,
+                    z as f32,
+                ));
             }
         }
 
@@ -327,7 +329,9 @@ mod tests {
 
     #[test]
     fn collision_with_wall_is_reported_with_speed() {
-        let s = scene("[robot]\nspeed = 4.0\n[[obstacle]]\nname = \"wall\"\nshape = \"wall\"\nsize = [0.2, 4, 1]\nat = [3, 0]\n");
+        let s = scene(
+            "[robot]\nspeed = 4.0\n[[obstacle]]\nname = \"wall\"\nshape = \"wall\"\nsize = [0.2, 4, 1]\nat = [3, 0]\n",
+        );
         let mut w = World::new(&s);
         let mut hit = None;
         for _ in 0..400 {
@@ -347,7 +351,9 @@ mod tests {
 
     #[test]
     fn clearance_is_the_analytic_gap() {
-        let s = scene("[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\n[[obstacle]]\nshape = \"sphere\"\nradius = 0.5\nat = [0, 3]\n");
+        let s = scene(
+            "[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\n[[obstacle]]\nshape = \"sphere\"\nradius = 0.5\nat = [0, 3]\n",
+        );
         let mut w = World::new(&s);
         w.step(BrakeCommand::default());
         let c = w.clearance();
@@ -360,7 +366,9 @@ mod tests {
 
     #[test]
     fn moving_obstacle_follows_waypoints() {
-        let s = scene("[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\nat = [6, 3]\nmotion = { waypoints = [[0, 6, 3], [2, 6, -3]] }\n");
+        let s = scene(
+            "[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\nat = [6, 3]\nmotion = { waypoints = [[0, 6, 3], [2, 6, -3]] }\n",
+        );
         let mut w = World::new(&s);
         for _ in 0..200 {
             w.step(BrakeCommand::default());

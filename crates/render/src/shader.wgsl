@@ -1,0 +1,126 @@
+// Parallax stereo renderer: colour, linear depth and ids in one pass per eye.
+//
+// Outputs (per pixel):
+//   0: Rgba8Unorm  lit, procedurally textured colour
+//   1: R32Uint     bitcast<u32>(depth along the optical axis, metres)
+//   2: R32Uint     (class << 16) | instance
+
+struct Eye {
+    // clip <- world
+    view_proj: mat4x4<f32>,
+    // optical centre (xyz), unused w
+    position: vec4<f32>,
+    // optical axis (unit, xyz)
+    forward: vec4<f32>,
+};
+@group(0) @binding(0) var<uniform> eye: Eye;
+
+struct VertexIn {
+    @location(0) position: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    // world <- object (rotation and translation only)
+    @location(2) m0: vec4<f32>,
+    @location(3) m1: vec4<f32>,
+    @location(4) m2: vec4<f32>,
+    @location(5) m3: vec4<f32>,
+    // object scale (xyz), texture feature size (w, metres)
+    @location(6) scale: vec4<f32>,
+    // albedo (rgb), contrast (a)
+    @location(7) color: vec4<f32>,
+    // texture kind, seed, packed id, unused
+    @location(8) info: vec4<u32>,
+};
+
+struct VertexOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) world: vec3<f32>,
+    @location(1) normal: vec3<f32>,
+    // object-fixed metric texture coordinate
+    @location(2) tex: vec3<f32>,
+    @location(3) @interpolate(flat) feature: f32,
+    @location(4) color: vec4<f32>,
+    @location(5) @interpolate(flat) info: vec4<u32>,
+};
+
+@vertex
+fn vs_main(v: VertexIn) -> VertexOut {
+    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
+    let local = v.position * v.scale.xyz;
+    let world = model * vec4<f32>(local, 1.0);
+    var out: VertexOut;
+    out.clip = eye.view_proj * world;
+    out.world = world.xyz;
+    out.normal = (model * vec4<f32>(v.normal / v.scale.xyz, 0.0)).xyz;
+    out.tex = local;
+    out.feature = v.scale.w;
+    out.color = v.color;
+    out.info = v.info;
+    return out;
+}
+
+fn hash(p: vec3<i32>, seed: u32) -> f32 {
+    var h = bitcast<u32>(p.x) * 0x8da6b343u ^ bitcast<u32>(p.y) * 0xd8163841u ^ bitcast<u32>(p.z) * 0xcb1ab31fu ^ seed * 0x9e3779b9u;
+    h = h ^ (h >> 16u);
+    h = h * 0x7feb352du;
+    h = h ^ (h >> 15u);
+    h = h * 0x846ca68bu;
+    h = h ^ (h >> 16u);
+    return f32(h & 0xffffffu) / 16777215.0;
+}
+
+fn value_noise(q: vec3<f32>, seed: u32) -> f32 {
+    let i = vec3<i32>(floor(q));
+    let f = fract(q);
+    let u = f * f * (3.0 - 2.0 * f);
+    let a = mix(hash(i, seed), hash(i + vec3<i32>(1, 0, 0), seed), u.x);
+    let b = mix(hash(i + vec3<i32>(0, 1, 0), seed), hash(i + vec3<i32>(1, 1, 0), seed), u.x);
+    let c = mix(hash(i + vec3<i32>(0, 0, 1), seed), hash(i + vec3<i32>(1, 0, 1), seed), u.x);
+    let d = mix(hash(i + vec3<i32>(0, 1, 1), seed), hash(i + vec3<i32>(1, 1, 1), seed), u.x);
+    return mix(mix(a, b, u.y), mix(c, d, u.y), u.z);
+}
+
+// Three octaves of value noise, each faded out once its cells shrink below ~2 pixels
+// (band-limited, so both eyes see the same pattern instead of aliasing).
+fn texture_noise(q: vec3<f32>, footprint: f32, seed: u32) -> f32 {
+    var sum = 0.0;
+    var weight = 0.0;
+    var freq = 1.0;
+    var amp = 0.55;
+    for (var o = 0u; o < 3u; o = o + 1u) {
+        let cells_per_px = footprint * freq;
+        let fade = clamp(2.0 - 3.0 * cells_per_px, 0.0, 1.0);
+        sum = sum + amp * mix(0.5, value_noise(q * freq, seed + o * 7919u), fade);
+        weight = weight + amp;
+        freq = freq * 2.7;
+        amp = amp * 0.6;
+    }
+    return sum / weight;
+}
+
+struct FragOut {
+    @location(0) color: vec4<f32>,
+    @location(1) depth: u32,
+    @location(2) id: u32,
+};
+
+@fragment
+fn fs_main(in: VertexOut) -> FragOut {
+    let q = in.tex / in.feature;
+    let footprint = length(fwidth(q));
+    var pattern = 0.5;
+    if (in.info.x == 1u) {
+        pattern = texture_noise(q, footprint, in.info.y);
+    } else if (in.info.x == 2u) {
+        let c = vec3<i32>(floor(q));
+        pattern = f32((c.x + c.y + c.z) & 1);
+    }
+    let albedo = clamp(in.color.rgb * (1.0 + in.color.a * 1.6 * (pattern - 0.5)), vec3<f32>(0.0), vec3<f32>(1.0));
+    let n = normalize(in.normal);
+    let sun = normalize(vec3<f32>(0.35, 0.25, 0.9));
+    let light = 0.35 + 0.65 * max(dot(n, sun), 0.0);
+    var out: FragOut;
+    out.color = vec4<f32>(albedo * light, 1.0);
+    out.depth = bitcast<u32>(dot(in.world - eye.position.xyz, eye.forward.xyz));
+    out.id = in.info.z;
+    return out;
+}
