@@ -1,1 +1,319 @@
+//! # parallax-detect — the paper's object-level stereo obstacle detector
+//!
+//! Owns the method of Badrloo (see `../shared/seeds/`): a panoptic [`Segmentation`] of the
+//! left image → per object its convex hull, centroid and four extreme points → block
+//! matching at those five points against the rectified right image → `Z = f·B/d` → object
+//! depth (mean of the valid points; median as an option) → obstacle iff depth ≤ threshold
+//! → binary [`ObstacleMask`].
+//!
+//! Input: a [`StereoFrame`] (only its images and calibration; a segmenter may read its
+//! ground truth) and a [`Segmentation`]. Output: [`Detections`].
+//!
+//! Must not: read the clock (callers time it), decide braking, or look at ground truth
+//! except through [`GtSegmenter`]. Drivable classes (ground) are never obstacles.
 
+pub mod keypoints;
+pub mod segment;
+pub mod stereo;
+
+pub use keypoints::{KINDS, KeypointKind};
+pub use segment::{GtSegmenter, Segment, Segmentation, Segmenter};
+pub use stereo::{BlockMatch, MatchFailure};
+
+use keypoints::RowSpans;
+use parallax_render::StereoFrame;
+use parallax_scene::{DepthAggregate, class};
+use serde::Serialize;
+
+/// One of an object's five keypoints and what block matching made of it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Keypoint {
+    pub kind: KeypointKind,
+    /// Pixel position in the left image (matched at the nearest pixel).
+    pub x: f32,
+    pub y: f32,
+    /// Disparity (px) or why there is none.
+    pub disparity: Result<f32, MatchFailure>,
+    /// `f·B/d` (m) for a valid disparity.
+    pub depth: Option<f32>,
+    /// The point in the left optical frame (x right, y down, z forward; m), when valid.
+    pub camera: Option<[f32; 3]>,
+}
+
+/// The detector's verdict on one segment.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct ObjectDetection {
+    /// Segment label in the segmentation.
+    pub label: u16,
+    pub class: u8,
+    pub area: u32,
+    pub keypoints: [Keypoint; 5],
+    /// Aggregate of the valid keypoint depths (m); `None` when no keypoint matched.
+    pub depth: Option<f32>,
+    /// Depth within the threshold.
+    pub obstacle: bool,
+}
+
+/// Binary obstacle image: 255 where a pixel belongs to an obstacle, else 0.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ObstacleMask {
+    pub width: u32,
+    pub height: u32,
+    pub data: Vec<u8>,
+}
+
+/// Everything the detector says about one frame.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Detections {
+    pub objects: Vec<ObjectDetection>,
+    pub mask: ObstacleMask,
+}
+
+/// Detector settings (the scene's `[detector]` table).
+pub type DetectorConfig = parallax_scene::Detector;
+
+/// The object-level detector. Keeps scratch buffers between frames.
+pub struct Detector {
+    config: DetectorConfig,
+    matcher: BlockMatch,
+    scratch: stereo::Scratch,
+}
+
+/// Per-segment geometry gathered in one pass over the label image.
+struct Gathered {
+    segment: Segment,
+    spans: RowSpans,
+}
+
+impl Detector {
+    pub fn new(config: DetectorConfig) -> Detector {
+        let matcher = BlockMatch {
+            window: config.window,
+            max_disparity: config.max_disparity,
+            uniqueness: config.uniqueness as f32,
+            min_texture: config.min_texture as f32,
+        };
+        Detector { config, matcher, scratch: stereo::Scratch::default() }
+    }
+
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// Runs the whole method on `frame` given the left image's `segmentation`.
+    pub fn detect(&mut self, frame: &StereoFrame, segmentation: &Segmentation) -> Detections {
+        let gathered = gather(segmentation, self.config.min_area_px);
+        let objects = self.measure(frame, segmentation, &gathered);
+        let mask = obstacle_mask(segmentation, &objects);
+        Detections { objects, mask }
+    }
+
+    /// The stereo stage alone: keypoints, block matching and depth for every gathered object.
+    fn measure(&mut self, frame: &StereoFrame, seg: &Segmentation, gathered: &[Gathered]) -> Vec<ObjectDetection> {
+        let k = frame.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let left = stereo::Rgb { data: &frame.left.rgb, width: w, height: h };
+        let right = stereo::Rgb { data: &frame.right.rgb, width: w, height: h };
+        let fb = k.fx * frame.baseline;
+        gathered
+            .iter()
+            .map(|g| {
+                let label = g.segment.label;
+                let inside = |x: i32, y: i32| {
+                    x >= 0
+                        && y >= 0
+                        && (x as usize) < w
+                        && (y as usize) < h
+                        && seg.labels[y as usize * w + x as usize] == label
+                };
+                let pts = keypoints::keypoints(&g.spans, self.config.keypoints, self.config.window, inside);
+                let kps: [Keypoint; 5] = std::array::from_fn(|i| {
+                    let (x, y) = pts[i];
+                    let disparity =
+                        self.matcher.disparity(left, right, x.round() as i32, y.round() as i32, &mut self.scratch);
+                    let depth = disparity.ok().map(|d| fb / d);
+                    let camera = depth.map(|z| [(x - k.cx) * z / k.fx, (y - k.cy) * z / k.fy, z]);
+                    Keypoint { kind: KINDS[i], x, y, disparity, depth, camera }
+                });
+                let depth = aggregate(&kps, self.config.aggregate);
+                let obstacle = depth.is_some_and(|d| d as f64 <= self.config.threshold_m);
+                ObjectDetection { label, class: g.segment.class, area: g.segment.area, keypoints: kps, depth, obstacle }
+            })
+            .collect()
+    }
+}
+
+fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
+    let mut d: Vec<f32> = kps.iter().filter_map(|k| k.depth).collect();
+    if d.is_empty() {
+        return None;
+    }
+    Some(match how {
+        DepthAggregate::Mean => d.iter().sum::<f32>() / d.len() as f32,
+        DepthAggregate::Median => {
+            d.sort_by(f32::total_cmp);
+            let n = d.len();
+            if n % 2 == 1 { d[n / 2] } else { (d[n / 2 - 1] + d[n / 2]) / 2.0 }
+        }
+    })
+}
+
+/// Row spans of every non-drivable segment of at least `min_area` pixels.
+fn gather(seg: &Segmentation, min_area: u32) -> Vec<Gathered> {
+    let (w, h) = (seg.width as usize, seg.height as usize);
+    let mut slot = vec![usize::MAX; u16::MAX as usize + 1];
+    let mut out: Vec<Gathered> = Vec::new();
+    for s in &seg.segments {
+        if s.class != class::NONE && !class::is_drivable(s.class) && s.area >= min_area {
+            slot[s.label as usize] = out.len();
+            out.push(Gathered { segment: *s, spans: RowSpans { y0: 0, spans: vec![(i32::MAX, i32::MIN); h] } });
+        }
+    }
+    if out.is_empty() {
+        return out;
+    }
+    for y in 0..h {
+        let row = &seg.labels[y * w..(y + 1) * w];
+        let mut x = 0;
+        while x < w {
+            let l = row[x];
+            let start = x;
+            while x < w && row[x] == l {
+                x += 1;
+            }
+            let k = slot[l as usize];
+            if k != usize::MAX {
+                let s = &mut out[k].spans.spans[y];
+                s.0 = s.0.min(start as i32);
+                s.1 = s.1.max(x as i32 - 1);
+            }
+        }
+    }
+    for g in &mut out {
+        let first = g.spans.spans.iter().position(|s| s.0 <= s.1).unwrap_or(0);
+        let last = g.spans.spans.iter().rposition(|s| s.0 <= s.1).unwrap_or(0);
+        g.spans.spans = g.spans.spans[first..=last].to_vec();
+        g.spans.y0 = first as i32;
+    }
+    out
+}
+
+fn obstacle_mask(seg: &Segmentation, objects: &[ObjectDetection]) -> ObstacleMask {
+    let mut is_obstacle = vec![false; u16::MAX as usize + 1];
+    for o in objects.iter().filter(|o| o.obstacle) {
+        is_obstacle[o.label as usize] = true;
+    }
+    let data = seg.labels.iter().map(|&l| if is_obstacle[l as usize] { 255 } else { 0 }).collect();
+    ObstacleMask { width: seg.width, height: seg.height, data }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parallax_render::{CameraImage, Intrinsics};
+    use parallax_scene::KeypointMode;
+
+    /// A synthetic rectified pair: textured background at disparity 4 px and a textured
+    /// rectangle (segment 7) at disparity `d` px.
+    fn synthetic(d: f32, rect: (usize, usize, usize, usize)) -> (StereoFrame, Segmentation) {
+        let (w, h) = (320usize, 240usize);
+        let k = Intrinsics { width: w as u32, height: h as u32, fx: 500.0, fy: 500.0, cx: 159.5, cy: 119.5 };
+        let tex = |x: f32, y: f32, seed: f32| {
+            let v = (0.31 * x + 0.17 * y + seed).sin()
+                + (0.13 * x - 0.29 * y + 2.0 * seed).sin()
+                + (0.07 * x + 0.05 * y).sin();
+            (128.0 + 35.0 * v).clamp(0.0, 255.0) as u8
+        };
+        let in_rect = |x: usize, y: usize| x >= rect.0 && x <= rect.1 && y >= rect.2 && y <= rect.3;
+        let mut left = CameraImage::default();
+        let mut right = CameraImage::default();
+        let mut labels = vec![0u16; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let g = if in_rect(x, y) { tex(x as f32, y as f32, 1.0) } else { tex(x as f32, y as f32, 0.0) };
+                left.rgb.extend([g; 3]);
+                labels[y * w + x] = if in_rect(x, y) { 7 } else { GtSegmenter::GROUND_LABEL };
+                // Right pixel u shows the left's content at u + disparity.
+                let (xr, yr) = (x as f32, y as f32);
+                let fg_x = xr + d;
+                let g = if in_rect(fg_x.round() as usize, y) { tex(fg_x, yr, 1.0) } else { tex(xr + 4.0, yr, 0.0) };
+                right.rgb.extend([g; 3]);
+            }
+        }
+        let area = ((rect.1 - rect.0 + 1) * (rect.3 - rect.2 + 1)) as u32;
+        let seg = Segmentation {
+            width: w as u32,
+            height: h as u32,
+            labels,
+            segments: vec![
+                Segment { label: 7, class: class::BOX, area },
+                Segment { label: GtSegmenter::GROUND_LABEL, class: class::GROUND, area: (w * h) as u32 - area },
+            ],
+        };
+        let frame = StereoFrame { time: 0.0, intrinsics: k, baseline: 0.1, left_pose: Default::default(), left, right };
+        (frame, seg)
+    }
+
+    #[test]
+    fn object_depth_from_known_disparity() {
+        // d = 25 px with f·B = 50 → Z = 2.0 m: within 2.5 m, an obstacle.
+        let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
+        let mut det = Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() });
+        let out = det.detect(&frame, &seg);
+        assert_eq!(out.objects.len(), 1, "ground is never an object");
+        let o = &out.objects[0];
+        assert_eq!((o.keypoints[0].x, o.keypoints[0].y), (180.0, 120.0));
+        assert_eq!((o.keypoints[1].x, o.keypoints[2].x), (145.0, 215.0), "inset by half a window");
+        for kp in &o.keypoints {
+            let d = kp.disparity.unwrap_or_else(|e| panic!("{:?}: {e:?}", kp.kind));
+            assert!((d - 25.0).abs() < 0.3, "{:?}: {d}", kp.kind);
+        }
+        assert!((o.depth.unwrap() - 2.0).abs() < 0.03, "{:?}", o.depth);
+        assert!(o.obstacle);
+        let on = out.mask.data.iter().filter(|&&v| v == 255).count() as u32;
+        assert_eq!(on, o.area);
+        assert_eq!(out.mask.data[120 * 320 + 180], 255);
+        assert_eq!(out.mask.data[10 * 320 + 10], 0);
+    }
+
+    #[test]
+    fn far_object_is_not_an_obstacle() {
+        // d = 10 px → Z = 5 m.
+        let (frame, seg) = synthetic(10.0, (140, 220, 80, 160));
+        let out =
+            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let o = &out.objects[0];
+        assert!((o.depth.unwrap() - 5.0).abs() < 0.2, "{:?}", o.depth);
+        assert!(!o.obstacle);
+        assert!(out.mask.data.iter().all(|&v| v == 0));
+    }
+
+    #[test]
+    fn paper_extremes_straddle_the_background() {
+        // On the border, half the window sees the background (d = 4): the paper's extreme
+        // points can be corrupted; the centroid is not.
+        let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
+        let out = Detector::new(DetectorConfig::default()).detect(&frame, &seg);
+        let o = &out.objects[0];
+        assert_eq!((o.keypoints[1].x, o.keypoints[2].x), (140.0, 220.0));
+        assert!((o.keypoints[0].disparity.unwrap() - 25.0).abs() < 0.3);
+        let bad = o.keypoints[1..].iter().filter(|k| !matches!(k.disparity, Ok(d) if (d - 25.0).abs() < 0.5)).count();
+        assert!(bad >= 1, "at least one border point is corrupted or rejected: {:?}", o.keypoints);
+    }
+
+    #[test]
+    fn median_resists_one_bad_point() {
+        let kp = |depth: Option<f32>| Keypoint {
+            kind: KeypointKind::Centroid,
+            x: 0.0,
+            y: 0.0,
+            disparity: Err(MatchFailure::LowTexture),
+            depth,
+            camera: None,
+        };
+        let kps = [kp(Some(2.0)), kp(Some(2.1)), kp(Some(1.9)), kp(Some(9.0)), kp(None)];
+        assert_eq!(aggregate(&kps, DepthAggregate::Median), Some(2.05));
+        assert_eq!(aggregate(&kps, DepthAggregate::Mean), Some(3.75));
+        assert_eq!(aggregate(&[kp(None); 5], DepthAggregate::Mean), None);
+    }
+}

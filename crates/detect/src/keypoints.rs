@@ -1,0 +1,246 @@
+//! The paper's five keypoints of an object: centroid of its convex hull and the hull's
+//! four extreme points (min x, max x, min y, max y).
+
+use parallax_scene::KeypointMode;
+use serde::Serialize;
+
+/// Which of the five keypoints.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum KeypointKind {
+    Centroid,
+    MinX,
+    MaxX,
+    MinY,
+    MaxY,
+}
+pub const KINDS: [KeypointKind; 5] =
+    [KeypointKind::Centroid, KeypointKind::MinX, KeypointKind::MaxX, KeypointKind::MinY, KeypointKind::MaxY];
+
+/// Per-row horizontal extent of one segment's pixels.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RowSpans {
+    /// First row with pixels.
+    pub y0: i32,
+    /// `(min x, max x)` per row from `y0`; rows without pixels hold `(i32::MAX, i32::MIN)`.
+    pub spans: Vec<(i32, i32)>,
+}
+
+impl RowSpans {
+    /// Extreme pixels of each row (the convex hull's candidate vertices).
+    fn points(&self) -> Vec<(i32, i32)> {
+        let mut pts = Vec::with_capacity(self.spans.len() * 2);
+        for (k, &(a, b)) in self.spans.iter().enumerate() {
+            if a <= b {
+                let y = self.y0 + k as i32;
+                pts.push((a, y));
+                if b != a {
+                    pts.push((b, y));
+                }
+            }
+        }
+        pts
+    }
+}
+
+/// Convex hull (counter-clockwise in image coordinates, no collinear points) of the pixels
+/// described by `spans`: Andrew's monotone chain over the row extremes.
+pub fn convex_hull(spans: &RowSpans) -> Vec<(i32, i32)> {
+    let mut pts = spans.points();
+    pts.sort_unstable();
+    if pts.len() < 3 {
+        return pts;
+    }
+    let cross = |o: (i32, i32), a: (i32, i32), b: (i32, i32)| {
+        (a.0 - o.0) as i64 * (b.1 - o.1) as i64 - (a.1 - o.1) as i64 * (b.0 - o.0) as i64
+    };
+    let mut hull: Vec<(i32, i32)> = Vec::with_capacity(pts.len() + 1);
+    for pass in 0..2 {
+        let start = hull.len();
+        let iter: Box<dyn Iterator<Item = &(i32, i32)>> =
+            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        for &p in iter {
+            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 0 {
+                hull.pop();
+            }
+            hull.push(p);
+        }
+        hull.pop();
+    }
+    hull
+}
+
+/// Mean (x, y) of the integer pixel positions inside the convex polygon `hull`.
+pub fn hull_centroid(hull: &[(i32, i32)]) -> (f32, f32) {
+    let (ymin, ymax) = hull.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let (mut sx, mut sy, mut n) = (0f64, 0f64, 0f64);
+    for y in ymin..=ymax {
+        // Intersect the row with every edge; the hull's extent on this row is the range.
+        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+        for i in 0..hull.len() {
+            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+            let (ya, yb) = (a.1 as f64, b.1 as f64);
+            let yf = y as f64;
+            if (ya - yf) * (yb - yf) > 0.0 {
+                continue;
+            }
+            if ya == yb {
+                lo = lo.min(a.0.min(b.0) as f64);
+                hi = hi.max(a.0.max(b.0) as f64);
+            } else {
+                let x = a.0 as f64 + (yf - ya) / (yb - ya) * (b.0 - a.0) as f64;
+                lo = lo.min(x);
+                hi = hi.max(x);
+            }
+        }
+        if hull.len() == 1 {
+            (lo, hi) = (hull[0].0 as f64, hull[0].0 as f64);
+        }
+        let (x0, x1) = ((lo - 1e-9).ceil(), (hi + 1e-9).floor());
+        if x1 >= x0 {
+            let count = x1 - x0 + 1.0;
+            sx += (x0 + x1) / 2.0 * count;
+            sy += y as f64 * count;
+            n += count;
+        }
+    }
+    ((sx / n) as f32, (sy / n) as f32)
+}
+
+/// The hull's extreme points in [`KINDS`] order after the centroid: min x, max x, min y,
+/// max y. Where several hull points tie, the middle one of the tied run is taken.
+pub fn extremes(hull: &[(i32, i32)]) -> [(f32, f32); 4] {
+    let pick = |key: &dyn Fn(&(i32, i32)) -> i32, best: i32, other: &dyn Fn(&(i32, i32)) -> i32| {
+        let tied: Vec<i32> = hull.iter().filter(|p| key(p) == best).map(other).collect();
+        let (lo, hi) = tied.iter().fold((i32::MAX, i32::MIN), |(a, b), &v| (a.min(v), b.max(v)));
+        (best, (lo + hi) as f32 / 2.0)
+    };
+    let xs = |p: &(i32, i32)| p.0;
+    let ys = |p: &(i32, i32)| p.1;
+    let min_x = hull.iter().map(xs).min().unwrap_or(0);
+    let max_x = hull.iter().map(xs).max().unwrap_or(0);
+    let min_y = hull.iter().map(ys).min().unwrap_or(0);
+    let max_y = hull.iter().map(ys).max().unwrap_or(0);
+    let (a, ay) = pick(&xs, min_x, &ys);
+    let (b, by) = pick(&xs, max_x, &ys);
+    let (c, cx) = pick(&ys, min_y, &xs);
+    let (d, dx) = pick(&ys, max_y, &xs);
+    [(a as f32, ay), (b as f32, by), (cx, c as f32), (dx, d as f32)]
+}
+
+/// The five keypoints of a segment: `[centroid, min x, max x, min y, max y]`, as pixel
+/// positions. In [`KeypointMode::Inset`] the four extremes are moved toward the centroid
+/// until a `window × window` block around them lies inside the segment (`inside(x, y)`).
+pub fn keypoints(
+    spans: &RowSpans,
+    mode: KeypointMode,
+    window: u32,
+    inside: impl Fn(i32, i32) -> bool,
+) -> [(f32, f32); 5] {
+    let hull = convex_hull(spans);
+    let c = hull_centroid(&hull);
+    let e = extremes(&hull);
+    let mut out = [c, e[0], e[1], e[2], e[3]];
+    if mode == KeypointMode::Inset {
+        let h = (window / 2) as i32;
+        for p in out.iter_mut().skip(1) {
+            *p = inset(*p, c, h, &inside);
+        }
+    }
+    out
+}
+
+/// Walks from `p` toward `c` one pixel at a time and returns the first position whose
+/// `(2h+1)²` window is entirely inside the segment; failing that, the position whose window
+/// had the most inside pixels.
+fn inset(p: (f32, f32), c: (f32, f32), h: i32, inside: &impl Fn(i32, i32) -> bool) -> (f32, f32) {
+    let (dx, dy) = (c.0 - p.0, c.1 - p.1);
+    let steps = dx.abs().max(dy.abs()).ceil() as i32;
+    let full = (2 * h + 1) * (2 * h + 1);
+    let mut best = (p, -1);
+    for s in 0..=steps.max(0) {
+        let t = if steps == 0 { 0.0 } else { s as f32 / steps as f32 };
+        let q = (p.0 + t * dx, p.1 + t * dy);
+        let (qx, qy) = (q.0.round() as i32, q.1.round() as i32);
+        let mut count = 0;
+        for y in qy - h..=qy + h {
+            for x in qx - h..=qx + h {
+                count += inside(x, y) as i32;
+            }
+        }
+        if count == full {
+            return q;
+        }
+        if count > best.1 {
+            best = (q, count);
+        }
+    }
+    best.0
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spans_of(pixels: &[(i32, i32)]) -> RowSpans {
+        let y0 = pixels.iter().map(|p| p.1).min().unwrap();
+        let y1 = pixels.iter().map(|p| p.1).max().unwrap();
+        let mut spans = vec![(i32::MAX, i32::MIN); (y1 - y0 + 1) as usize];
+        for &(x, y) in pixels {
+            let s = &mut spans[(y - y0) as usize];
+            *s = (s.0.min(x), s.1.max(x));
+        }
+        RowSpans { y0, spans }
+    }
+
+    fn rect(x0: i32, x1: i32, y0: i32, y1: i32) -> Vec<(i32, i32)> {
+        (y0..=y1).flat_map(|y| (x0..=x1).map(move |x| (x, y))).collect()
+    }
+
+    #[test]
+    fn rectangle_hull_centroid_and_extremes() {
+        let s = spans_of(&rect(10, 29, 5, 14));
+        let hull = convex_hull(&s);
+        assert_eq!(hull.len(), 4);
+        assert_eq!(hull_centroid(&hull), (19.5, 9.5));
+        assert_eq!(extremes(&hull), [(10.0, 9.5), (29.0, 9.5), (19.5, 5.0), (19.5, 14.0)]);
+    }
+
+    #[test]
+    fn triangle_centroid_counts_hull_pixels() {
+        // Right triangle with legs on x = 0 and y = 0: pixels (x, y) with x + y <= 10.
+        let px: Vec<_> = (0..=10).flat_map(|y| (0..=10 - y).map(move |x| (x, y))).collect();
+        let s = spans_of(&px);
+        let (cx, cy) = hull_centroid(&convex_hull(&s));
+        let n = px.len() as f32;
+        let mx = px.iter().map(|p| p.0 as f32).sum::<f32>() / n;
+        let my = px.iter().map(|p| p.1 as f32).sum::<f32>() / n;
+        assert!((cx - mx).abs() < 1e-5 && (cy - my).abs() < 1e-5, "({cx}, {cy}) vs ({mx}, {my})");
+    }
+
+    #[test]
+    fn concave_shape_uses_hull_not_pixels() {
+        // An L: the hull fills the notch, so the centroid moves into it.
+        let mut px = rect(0, 9, 0, 2);
+        px.extend(rect(0, 2, 3, 9));
+        let s = spans_of(&px);
+        let hull = convex_hull(&s);
+        let (cx, cy) = hull_centroid(&hull);
+        let pix_mean_x = px.iter().map(|p| p.0 as f32).sum::<f32>() / px.len() as f32;
+        assert!(cx > pix_mean_x, "hull centroid {cx} should lie right of the pixel mean {pix_mean_x}");
+        assert!((cx - cy).abs() < 1e-5, "symmetric about the diagonal");
+    }
+
+    #[test]
+    fn inset_moves_extremes_until_window_fits() {
+        let px = rect(10, 49, 10, 49);
+        let s = spans_of(&px);
+        let inside = |x: i32, y: i32| (10..=49).contains(&x) && (10..=49).contains(&y);
+        let paper = keypoints(&s, KeypointMode::Paper, 7, inside);
+        let inset = keypoints(&s, KeypointMode::Inset, 7, inside);
+        assert_eq!(paper[1], (10.0, 29.5));
+        assert_eq!(inset[1].0.round(), 13.0, "window half 3 fits from x = 13: {:?}", inset[1]);
+        assert_eq!(inset[2].0.round(), 46.0);
+        assert_eq!(inset[0], paper[0]);
+    }
+}
