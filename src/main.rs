@@ -1,1 +1,199 @@
-fn main() {}
+//! `parallax`: the command-line front end. See `parallax --help`.
+
+mod bench;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+use indicatif::{ProgressBar, ProgressStyle};
+use parallax_render::Backend;
+use parallax_scene::Scene;
+use parallax_sim::{Outcome, RunOptions, RunSummary};
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+#[derive(Parser)]
+#[command(name = "parallax", version, about = "Simulation-in-the-loop testbed for stereo-vision obstacle detection")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Run a scene in closed loop and record it to MCAP.
+    Run {
+        /// Scene file (TOML), e.g. scenes/box_ahead_10ms.toml.
+        scene: PathBuf,
+        /// Recording path [default: recordings/<scene file name>.mcap].
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Do not record.
+        #[arg(long, conflicts_with = "out")]
+        no_record: bool,
+        /// Graphics backend: auto, gl or vulkan.
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
+    Snapshot {
+        scene: PathBuf,
+        /// Output folder.
+        #[arg(long, default_value = "recordings/snapshot")]
+        out: PathBuf,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Measure renderer, detector and closed-loop speed; prints medians.
+    Bench {
+        /// Frames per measurement.
+        #[arg(long, default_value_t = 200)]
+        frames: usize,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Run { scene, out, no_record, backend } => {
+            let scene_doc = match Scene::from_file(&scene) {
+                Ok(s) => s,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&scene)));
+            report(run(&scene_doc, RunOptions { record: out, backend }))
+        }
+        Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
+            Ok(s) => report(snapshot(&s, &out, backend)),
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Bench { frames, backend } => report(bench::run(frames, backend)),
+    }
+}
+
+fn report(r: anyhow::Result<()>) -> ExitCode {
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn default_recording(scene: &Path) -> PathBuf {
+    let stem = scene.file_stem().map_or_else(|| "run".into(), |s| s.to_string_lossy().into_owned());
+    PathBuf::from("recordings").join(format!("{stem}.mcap"))
+}
+
+fn run(scene: &Scene, opts: RunOptions) -> anyhow::Result<()> {
+    let bar = ProgressBar::new((scene.duration_s * 1000.0) as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} ms simulated ({elapsed})")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(scene.name.clone());
+    let summary = parallax_sim::run(scene, &opts, |t| bar.set_position((t * 1000.0) as u64))
+        .with_context(|| format!("running scene `{}`", scene.name))?;
+    bar.finish_and_clear();
+    print_summary(scene, &summary);
+    Ok(())
+}
+
+fn print_summary(scene: &Scene, s: &RunSummary) {
+    println!("scene      {} (segmenter {}, renderer {})", s.scene, s.segmenter, s.adapter);
+    match s.outcome {
+        Outcome::Collided { time, impact_speed, obstacle } => println!(
+            "outcome    COLLIDED at t = {time:.3} s with {} at {impact_speed:.2} m/s",
+            scene.obstacle_name(obstacle)
+        ),
+        Outcome::Stopped { time, clearance } => {
+            println!("outcome    STOPPED at t = {time:.3} s, {clearance:.3} m short of the nearest obstacle")
+        }
+        Outcome::TimedOut { time, clearance } => {
+            println!("outcome    no collision, still moving at t = {time:.3} s (clearance {clearance:.3} m)")
+        }
+    }
+    match (s.first_detection_s, s.brake_onset_s, s.brake_onset_speed) {
+        (Some(d), Some(b), Some(v)) => {
+            println!("braking    obstacle decided at t = {d:.3} s, brakes on at t = {b:.3} s at {v:.2} m/s")
+        }
+        (Some(d), None, _) => println!("braking    obstacle decided at t = {d:.3} s, brakes never engaged (latency)"),
+        _ => println!("braking    never"),
+    }
+    // The physics the paper's threshold ignores: what stopping from cruise actually needs.
+    let v = scene.robot.speed;
+    let reaction = v * scene.controller.latency_s;
+    let braking = v * v / (2.0 * scene.robot.brake_friction * scene.physics.gravity);
+    println!(
+        "physics    stopping from {v:.1} m/s needs {:.2} m ({reaction:.2} m latency + {braking:.2} m braking at {:.2} g); threshold is {:.2} m",
+        reaction + braking,
+        scene.robot.brake_friction,
+        scene.detector.threshold_m
+    );
+    println!(
+        "frames     {} in {:.2} s simulated, {:.2} s wall: {:.1}x real time",
+        s.frames, s.sim_time_s, s.wall_time_s, s.realtime_factor
+    );
+    println!(
+        "detector   {:.3} ms per frame median (segmentation {:.3} ms + stereo {:.3} ms); render {:.2} ms",
+        s.median.detector_s * 1e3,
+        s.median.segment_s * 1e3,
+        s.median.stereo_s * 1e3,
+        s.median.render_s * 1e3
+    );
+    println!("clearance  min {:.3} m", s.min_clearance_m);
+    if let Some(p) = &s.recording {
+        println!("recording  {}", p.display());
+    }
+}
+
+/// Writes what the rig sees at t = 0: both images, the GT depth (grey, near = white), the
+/// GT classes and the detector's obstacle mask, as PNGs.
+fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
+    use parallax_detect::{Detector, GtSegmenter, Segmenter};
+    use parallax_render::{DrawItem, Renderer, Rig, StereoFrame};
+    let rig = Rig::from_scene(scene);
+    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
+    let mut renderer = Renderer::new(w, h, backend)?;
+    let world = parallax_world::World::new(scene);
+    let robot = world.robot();
+    let mut items = vec![DrawItem::ground(scene)];
+    items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+    let mut frame = StereoFrame::new(&rig);
+    renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+    let seg = GtSegmenter.segment(&frame);
+    let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let save = |name: &str, color: image::ColorType, data: &[u8]| -> anyhow::Result<()> {
+        let p = dir.join(name);
+        image::save_buffer(&p, data, w, h, color).with_context(|| format!("writing {}", p.display()))?;
+        println!("{}", p.display());
+        Ok(())
+    };
+    save("left.png", image::ColorType::Rgb8, &frame.left.rgb)?;
+    save("right.png", image::ColorType::Rgb8, &frame.right.rgb)?;
+    let depth: Vec<u8> = frame.left.depth.iter().map(|d| (255.0 * (1.0 - (d / 20.0).min(1.0))) as u8).collect();
+    save("depth_gt.png", image::ColorType::L8, &depth)?;
+    let class: Vec<u8> = frame.left.class.iter().map(|c| c.saturating_mul(40)).collect();
+    save("class_gt.png", image::ColorType::L8, &class)?;
+    save("obstacle_mask.png", image::ColorType::L8, &dets.mask.data)?;
+    for o in &dets.objects {
+        println!(
+            "object {:5} class {:8} depth {:?} obstacle {}",
+            o.label,
+            parallax_scene::class::NAMES[o.class as usize],
+            o.depth,
+            o.obstacle
+        );
+    }
+    Ok(())
+}

@@ -1,1 +1,176 @@
+//! # parallax-control — the controller: detections in, brake commands out
+//!
+//! Owns the braking policy and the response latency. The paper's policy (the only one
+//! today): brake while an obstacle the detector reported lies in the robot's path, i.e.
+//! its keypoints overlap a corridor of the robot's width plus a margin on each side. A
+//! decision on a frame captured at `t` reaches the brakes at `t + latency` (paper: 250 ms).
+//!
+//! Input: [`Detections`] with their capture time. Output: [`BrakeCommand`] per physics step
+//! and the [`Decision`] log.
+//!
+//! Must not: look at ground truth, render or simulate. It sees only what the detector says.
+//!
+//! Known and kept honest: at 10 m/s a 2.5 m threshold with 250 ms latency cannot stop the
+//! robot — the latency alone eats the whole 2.5 m and braking needs `v²/(2μg)` more.
 
+use glam::{Affine3A, Vec3};
+use parallax_detect::Detections;
+use parallax_world::BrakeCommand;
+use serde::Serialize;
+use std::collections::VecDeque;
+
+/// Controller settings.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControllerConfig {
+    /// Capture-to-brake latency (s).
+    pub latency_s: f64,
+    /// Half-width of the path corridor (m): robot half-width + margin.
+    pub corridor_half_width: f32,
+    /// robot ← left optical frame (where the detector's camera points live).
+    pub left_camera: Affine3A,
+}
+
+/// What the controller decided on one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Decision {
+    /// Capture time of the frame (s).
+    pub time: f64,
+    /// When the decision reaches the brakes (s).
+    pub effective: f64,
+    pub brake: bool,
+    /// Label of the nearest in-path obstacle that caused braking.
+    pub cause: Option<u16>,
+    /// Its depth (m).
+    pub cause_depth: Option<f32>,
+}
+
+/// The paper's threshold policy with a response latency.
+pub struct Controller {
+    config: ControllerConfig,
+    pending: VecDeque<Decision>,
+    active: BrakeCommand,
+}
+
+impl Controller {
+    pub fn new(config: ControllerConfig) -> Controller {
+        Controller { config, pending: VecDeque::new(), active: BrakeCommand::default() }
+    }
+
+    /// Decides on the detections of a frame captured at `time`.
+    pub fn observe(&mut self, time: f64, detections: &Detections) -> Decision {
+        let hw = self.config.corridor_half_width;
+        let nearest = detections
+            .objects
+            .iter()
+            .filter(|o| o.obstacle)
+            .filter(|o| {
+                let lateral: Vec<f32> = o
+                    .keypoints
+                    .iter()
+                    .filter_map(|k| k.camera)
+                    .map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y)
+                    .collect();
+                let lo = lateral.iter().copied().fold(f32::INFINITY, f32::min);
+                let hi = lateral.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                lo <= hw && hi >= -hw
+            })
+            .min_by(|a, b| a.depth.unwrap_or(f32::INFINITY).total_cmp(&b.depth.unwrap_or(f32::INFINITY)));
+        let d = Decision {
+            time,
+            effective: time + self.config.latency_s,
+            brake: nearest.is_some(),
+            cause: nearest.map(|o| o.label),
+            cause_depth: nearest.and_then(|o| o.depth),
+        };
+        self.pending.push_back(d);
+        d
+    }
+
+    /// The brake command in force at simulation time `time`.
+    pub fn command(&mut self, time: f64) -> BrakeCommand {
+        while let Some(d) = self.pending.front() {
+            if d.effective > time + 1e-9 {
+                break;
+            }
+            self.active = BrakeCommand { brake: d.brake };
+            self.pending.pop_front();
+        }
+        self.active
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use parallax_detect::{KINDS, Keypoint, MatchFailure, ObjectDetection};
+
+    /// Left optical frame of a rig at the robot's front centre, looking forward.
+    fn forward_camera() -> Affine3A {
+        Affine3A::from_mat3(glam::Mat3::from_cols(Vec3::NEG_Y, Vec3::NEG_Z, Vec3::X))
+    }
+
+    fn object(lateral_x: [f32; 2], depth: f32, threshold: f32) -> ObjectDetection {
+        let kp = |i: usize, x: f32| Keypoint {
+            kind: KINDS[i],
+            x: 0.0,
+            y: 0.0,
+            disparity: Ok(1.0),
+            depth: Some(depth),
+            camera: Some([x, 0.0, depth]),
+        };
+        let none =
+            |i: usize| Keypoint { depth: None, camera: None, disparity: Err(MatchFailure::LowTexture), ..kp(i, 0.0) };
+        ObjectDetection {
+            label: 3,
+            class: 3,
+            area: 100,
+            keypoints: [
+                kp(0, (lateral_x[0] + lateral_x[1]) / 2.0),
+                kp(1, lateral_x[0]),
+                kp(2, lateral_x[1]),
+                none(3),
+                none(4),
+            ],
+            depth: Some(depth),
+            obstacle: depth <= threshold,
+        }
+    }
+
+    fn controller() -> Controller {
+        Controller::new(ControllerConfig { latency_s: 0.25, corridor_half_width: 0.35, left_camera: forward_camera() })
+    }
+
+    fn dets(objects: Vec<ObjectDetection>) -> Detections {
+        Detections { objects, mask: Default::default() }
+    }
+
+    #[test]
+    fn brakes_for_obstacle_ahead_only_after_latency() {
+        let mut c = controller();
+        let d = c.observe(1.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
+        assert!(d.brake && d.cause == Some(3));
+        assert!(!c.command(1.0).brake);
+        assert!(!c.command(1.245).brake);
+        assert!(c.command(1.25).brake);
+    }
+
+    #[test]
+    fn ignores_objects_beside_the_path_and_far_ones() {
+        let mut c = controller();
+        // Camera x = +0.5..+0.9 m is robot y = −0.5..−0.9: outside the 0.35 m corridor.
+        assert!(!c.observe(0.0, &dets(vec![object([0.5, 0.9], 1.0, 2.5)])).brake);
+        // Straddling the corridor edge counts.
+        assert!(c.observe(0.0, &dets(vec![object([0.3, 0.9], 1.0, 2.5)])).brake);
+        // In the path but beyond the threshold.
+        assert!(!c.observe(0.0, &dets(vec![object([-0.1, 0.1], 3.0, 2.5)])).brake);
+    }
+
+    #[test]
+    fn releases_when_path_clears() {
+        let mut c = controller();
+        c.observe(0.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
+        c.observe(0.05, &dets(vec![]));
+        assert!(c.command(0.25).brake);
+        assert!(!c.command(0.30).brake);
+    }
+}

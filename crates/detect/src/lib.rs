@@ -79,10 +79,11 @@ pub struct Detector {
     scratch: stereo::Scratch,
 }
 
-/// Per-segment geometry gathered in one pass over the label image.
-struct Gathered {
-    segment: Segment,
-    spans: RowSpans,
+/// Per-segment geometry gathered in one pass over the label image: the candidate objects.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Gathered {
+    pub segment: Segment,
+    pub spans: RowSpans,
 }
 
 impl Detector {
@@ -100,16 +101,23 @@ impl Detector {
         &self.config
     }
 
-    /// Runs the whole method on `frame` given the left image's `segmentation`.
+    /// Runs the whole method on `frame` given the left image's `segmentation`:
+    /// [`Detector::gather`], [`Detector::measure`], [`obstacle_mask`].
     pub fn detect(&mut self, frame: &StereoFrame, segmentation: &Segmentation) -> Detections {
-        let gathered = gather(segmentation, self.config.min_area_px);
+        let gathered = self.gather(segmentation);
         let objects = self.measure(frame, segmentation, &gathered);
         let mask = obstacle_mask(segmentation, &objects);
         Detections { objects, mask }
     }
 
-    /// The stereo stage alone: keypoints, block matching and depth for every gathered object.
-    fn measure(&mut self, frame: &StereoFrame, seg: &Segmentation, gathered: &[Gathered]) -> Vec<ObjectDetection> {
+    /// Candidate objects: every non-drivable segment of at least `min_area_px` pixels, with
+    /// its per-row extent (one pass over the label image).
+    pub fn gather(&self, segmentation: &Segmentation) -> Vec<Gathered> {
+        gather(segmentation, self.config.min_area_px)
+    }
+
+    /// The stereo stage: keypoints, block matching and depth for every candidate object.
+    pub fn measure(&mut self, frame: &StereoFrame, seg: &Segmentation, gathered: &[Gathered]) -> Vec<ObjectDetection> {
         let k = frame.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
         let left = stereo::Rgb { data: &frame.left.rgb, width: w, height: h };
@@ -198,7 +206,8 @@ fn gather(seg: &Segmentation, min_area: u32) -> Vec<Gathered> {
     out
 }
 
-fn obstacle_mask(seg: &Segmentation, objects: &[ObjectDetection]) -> ObstacleMask {
+/// The binary obstacle image: pixels of segments whose object is an obstacle.
+pub fn obstacle_mask(seg: &Segmentation, objects: &[ObjectDetection]) -> ObstacleMask {
     let mut is_obstacle = vec![false; u16::MAX as usize + 1];
     for o in objects.iter().filter(|o| o.obstacle) {
         is_obstacle[o.label as usize] = true;

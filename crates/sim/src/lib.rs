@@ -1,1 +1,229 @@
+//! # parallax-sim — the closed loop
+//!
+//! Wires the stages into one run: scene → world (physics) → render (stereo frame) →
+//! detect (segmentation, object depths, obstacle mask) → control (brake command) → back
+//! into the world, with every frame handed to the recorder. Physics steps at the scene's
+//! fixed rate; the camera fires every `physics.rate_hz / rig.rate_hz` steps.
+//!
+//! Owns the run's outcome ([`RunSummary`]): collided, stopped or timed out, clearances and
+//! timings. Wall-clock time is read only to *report* stage timings; it never feeds back
+//! into the loop, so the same scene gives the same run.
+//!
+//! Must not: implement any stage itself.
 
+use parallax_control::{Controller, ControllerConfig};
+use parallax_detect::{Detector, GtSegmenter, Segmenter};
+use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
+use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
+use parallax_scene::Scene;
+use parallax_world::{Collision, World};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// How to run a scene.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Write the MCAP recording here.
+    pub record: Option<PathBuf>,
+    pub backend: Backend,
+}
+
+/// How the run ended.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Outcome {
+    /// The robot hit an obstacle.
+    Collided { time: f64, impact_speed: f32, obstacle: usize },
+    /// The robot braked to a standstill.
+    Stopped { time: f64, clearance: f32 },
+    /// `duration_s` elapsed first.
+    TimedOut { time: f64, clearance: f32 },
+}
+
+/// Median wall-clock seconds per frame of each stage.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct StageTimes {
+    pub render_s: f64,
+    pub segment_s: f64,
+    pub stereo_s: f64,
+    /// Segmentation + stereo stage: the detector's time per frame.
+    pub detector_s: f64,
+}
+
+/// The result of one run.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct RunSummary {
+    pub scene: String,
+    pub segmenter: String,
+    pub adapter: String,
+    pub outcome: Outcome,
+    pub frames: u64,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    /// Simulated seconds per wall-clock second.
+    pub realtime_factor: f64,
+    /// Smallest ground-truth clearance over every physics step (m).
+    pub min_clearance_m: f32,
+    /// Time the brakes first engaged (s).
+    pub brake_onset_s: Option<f64>,
+    /// Robot speed at brake onset (m/s).
+    pub brake_onset_speed: Option<f32>,
+    /// Time the controller first decided to brake (capture time of that frame, s).
+    pub first_detection_s: Option<f64>,
+    pub median: StageTimes,
+    pub recording: Option<PathBuf>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error(transparent)]
+    Record(#[from] RecordError),
+}
+
+/// Speed below which a braking robot counts as stopped (m/s).
+const STOPPED_SPEED: f32 = 0.01;
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Runs `scene` in closed loop until collision, standstill or `duration_s`.
+/// `progress` gets the simulation time after every frame.
+pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
+    let wall = Instant::now();
+    let rig = Rig::from_scene(scene);
+    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, opts.backend)?;
+    let mut world = World::new(scene);
+    let mut segmenter = GtSegmenter;
+    let mut detector = Detector::new(scene.detector.clone());
+    let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
+    let mut controller = Controller::new(ControllerConfig {
+        latency_s: scene.controller.latency_s,
+        corridor_half_width: (scene.robot.size[1] / 2.0 + scene.controller.corridor_margin) as f32,
+        left_camera,
+    });
+    let mut recorder = opts.record.as_deref().map(|p| Recorder::create(p, scene, &rig)).transpose()?;
+    let mut frame = StereoFrame::new(&rig);
+
+    let steps_per_frame = scene.steps_per_frame() as u64;
+    let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
+    let (mut t_render, mut t_segment, mut t_stereo) = (vec![], vec![], vec![]);
+    let mut min_clearance = world.clearance().distance;
+    let mut brake_onset: Option<(f64, f32)> = None;
+    let mut first_detection = None;
+    let mut frames = 0u64;
+    let mut outcome = None;
+
+    while world.steps() < total_steps {
+        let t = world.time();
+        if world.steps().is_multiple_of(steps_per_frame) {
+            let robot = world.robot();
+            let poses = world.obstacles();
+            let mut items = vec![DrawItem::ground(scene)];
+            items.extend(poses.iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+            let t0 = Instant::now();
+            renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+            frame.time = t;
+            let t1 = Instant::now();
+            let segmentation = segmenter.segment(&frame);
+            let t2 = Instant::now();
+            let detections = detector.detect(&frame, &segmentation);
+            let t3 = Instant::now();
+            t_render.push((t1 - t0).as_secs_f64());
+            t_segment.push((t2 - t1).as_secs_f64());
+            t_stereo.push((t3 - t2).as_secs_f64());
+            let decision = controller.observe(t, &detections);
+            if decision.brake && first_detection.is_none() {
+                first_detection = Some(t);
+            }
+            if let Some(rec) = recorder.as_mut() {
+                rec.frame(&FrameRecord {
+                    frame: &frame,
+                    robot: &robot,
+                    clearance: world.clearance(),
+                    obstacles: &poses,
+                    detections: &detections,
+                    report: DetectorReport {
+                        segmenter: segmenter.name(),
+                        segment_s: (t2 - t1).as_secs_f64(),
+                        stereo_s: (t3 - t2).as_secs_f64(),
+                    },
+                    decision: &decision,
+                })?;
+            }
+            frames += 1;
+            progress(t);
+        }
+
+        let cmd = controller.command(t);
+        let speed_before = world.robot().speed;
+        if cmd.brake && brake_onset.is_none() {
+            brake_onset = Some((t, speed_before));
+        }
+        let hits: Vec<Collision> = world.step(cmd);
+        min_clearance = min_clearance.min(world.clearance().distance);
+        if let Some(rec) = recorder.as_mut() {
+            for c in &hits {
+                rec.collision(c)?;
+            }
+        }
+        if let Some(c) = hits.first() {
+            outcome = Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
+            break;
+        }
+        let r = world.robot();
+        if r.braking && r.speed.abs() < STOPPED_SPEED {
+            outcome = Some(Outcome::Stopped { time: world.time(), clearance: world.clearance().distance });
+            break;
+        }
+    }
+    let outcome = outcome.unwrap_or(Outcome::TimedOut { time: world.time(), clearance: world.clearance().distance });
+
+    let mut detector_s: Vec<f64> = t_segment.iter().zip(&t_stereo).map(|(a, b)| a + b).collect();
+    let median = StageTimes {
+        render_s: median(&mut t_render),
+        segment_s: median(&mut t_segment),
+        stereo_s: median(&mut t_stereo),
+        detector_s: median(&mut detector_s),
+    };
+    let wall_time_s = wall.elapsed().as_secs_f64();
+    let mut summary = RunSummary {
+        scene: scene.name.clone(),
+        segmenter: segmenter.name().to_owned(),
+        adapter: renderer.adapter().to_owned(),
+        outcome,
+        frames,
+        sim_time_s: world.time(),
+        wall_time_s,
+        realtime_factor: world.time() / wall_time_s,
+        min_clearance_m: min_clearance,
+        brake_onset_s: brake_onset.map(|b| b.0),
+        brake_onset_speed: brake_onset.map(|b| b.1),
+        first_detection_s: first_detection,
+        median,
+        recording: None,
+    };
+    if let Some(rec) = recorder {
+        summary.recording = Some(rec.finish(summary_metadata(&summary))?);
+    }
+    Ok(summary)
+}
+
+/// The summary as MCAP metadata (string → string; nested values as JSON).
+fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
+    let v = serde_json::to_value(s).expect("summaries serialise");
+    v.as_object()
+        .expect("summary is an object")
+        .iter()
+        .filter(|(k, _)| k.as_str() != "recording")
+        .map(|(k, v)| (k.clone(), v.as_str().map_or_else(|| v.to_string(), str::to_owned)))
+        .collect()
+}

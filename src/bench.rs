@@ -1,0 +1,115 @@
+//! `parallax bench`: medians of the renderer, the detector's stages and the closed loop.
+
+use anyhow::Context;
+use glam::{Quat, Vec3};
+use parallax_detect::{Detector, GtSegmenter, Segmenter};
+use parallax_render::{Backend, DrawItem, Renderer, Rig, StereoFrame};
+use parallax_scene::Scene;
+use parallax_sim::RunOptions;
+use std::path::Path;
+use std::time::Instant;
+
+/// Twenty obstacles of mixed shapes from 2 to 12 m, spread across the view.
+fn twenty_objects() -> String {
+    let mut s = String::from("name = \"bench-20\"\nduration_s = 4.0\n[robot]\nspeed = 0.0\n");
+    for i in 0..20 {
+        let x = 2.0 + (i as f64) * 0.5;
+        let y = ((i % 5) as f64 - 2.0) * 0.2 * x;
+        let shape = match i % 3 {
+            0 => "shape = \"box\"\nsize = [0.4, 0.4, 0.6]".to_owned(),
+            1 => "shape = \"cylinder\"\nradius = 0.15\nheight = 0.9".to_owned(),
+            _ => "shape = \"sphere\"\nradius = 0.2".to_owned(),
+        };
+        s += &format!("[[obstacle]]\n{shape}\nat = [{x}, {y}]\n");
+    }
+    s
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn time(n: usize, mut f: impl FnMut()) -> f64 {
+    f(); // warm-up: shader compilation, first allocations
+    median(
+        (0..n)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect(),
+    )
+}
+
+pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
+    let scene = Scene::from_str_named(&twenty_objects(), Path::new("<bench>")).map_err(anyhow::Error::msg)?;
+    let rig = Rig::from_scene(&scene);
+    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
+    let mut items = vec![DrawItem::ground(&scene)];
+    for (i, o) in scene.obstacles.iter().enumerate() {
+        let p = o.position_at(0.0);
+        let c = Vec3::new(p[0] as f32, p[1] as f32, (o.geometry().height() / 2.0) as f32);
+        items.push(DrawItem::obstacle(&scene, i, c, Quat::IDENTITY));
+    }
+    let robot = Vec3::new(0.0, 0.0, 0.15);
+    let mut frame = StereoFrame::new(&rig);
+    println!(
+        "renderer: {}; {} x {} stereo pair, {} frames per figure (medians)",
+        renderer.adapter(),
+        rig.intrinsics.width,
+        rig.intrinsics.height,
+        frames
+    );
+    let render = time(frames, || renderer.render(&rig, robot, Quat::IDENTITY, &items, &mut frame));
+    println!("render + readback per stereo pair   {:8.3} ms   (target <= 8 ms)", render * 1e3);
+
+    let seg = GtSegmenter.segment(&frame);
+    let mut detector = Detector::new(scene.detector.clone());
+    let gathered = detector.gather(&seg);
+    let segment = time(frames, || {
+        std::hint::black_box(GtSegmenter.segment(&frame));
+    });
+    let gather = time(frames, || {
+        std::hint::black_box(detector.gather(&seg));
+    });
+    let stereo = time(frames * 5, || {
+        std::hint::black_box(detector.measure(&frame, &seg, &gathered));
+    });
+    let whole = time(frames, || {
+        std::hint::black_box(detector.detect(&frame, &seg));
+    });
+    let objects = detector.measure(&frame, &seg, &gathered);
+    let valid = objects.iter().flat_map(|o| o.keypoints).filter(|k| k.disparity.is_ok()).count();
+    println!(
+        "stereo stage ({} objects, {} of {} keypoints valid) {:8.1} us   (target <= 100 us)",
+        objects.len(),
+        valid,
+        objects.len() * 5,
+        stereo * 1e6
+    );
+    println!("  object gathering (label pass)     {:8.1} us", gather * 1e6);
+    println!("  GT segmentation                   {:8.1} us", segment * 1e6);
+    println!("  whole detector after segmentation {:8.1} us", whole * 1e6);
+
+    let loop_scene =
+        Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
+    let mut long = loop_scene.clone();
+    long.obstacles.clear();
+    long.duration_s = frames as f64 / long.rig.rate_hz as f64;
+    for (label, record) in
+        [("no recording", None), ("with MCAP recording", Some(std::env::temp_dir().join("parallax-bench.mcap")))]
+    {
+        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend }, |_| {})?;
+        println!(
+            "closed loop, GT segmenter, {label:20} {:6.1} frames/s = {:5.2}x real time (target >= 5x)",
+            s.frames as f64 / s.wall_time_s,
+            s.realtime_factor
+        );
+        if let Some(p) = record {
+            let _ = std::fs::remove_file(p);
+        }
+    }
+    Ok(())
+}
