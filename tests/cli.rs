@@ -1,0 +1,93 @@
+//! The `parallax` program as a user runs it.
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn parallax() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_parallax"))
+}
+
+#[test]
+fn bad_scenes_give_one_line_file_line_col_errors() {
+    let mut n = 0;
+    for entry in std::fs::read_dir("tests/bad_scenes").unwrap() {
+        let path = entry.unwrap().path();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let expect = text.lines().next().unwrap().strip_prefix("# expect: ").expect("first line: # expect: MESSAGE");
+        let out = parallax()
+            .current_dir("tests")
+            .arg("run")
+            .arg(path.strip_prefix("tests").unwrap())
+            .arg("--no-record")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{}: {stderr}", path.display());
+        assert_eq!(stderr.trim_end(), format!("error: {expect}"), "{}", path.display());
+        assert!(!stderr.contains("panicked"));
+        n += 1;
+    }
+    assert!(n >= 12, "corpus has {n} scenes");
+}
+
+#[test]
+fn missing_scene_file_is_a_clear_error() {
+    let out = parallax().args(["run", "no/such/scene.toml"]).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.starts_with("error: no/such/scene.toml: cannot read scene file"), "{stderr}");
+}
+
+#[test]
+fn run_prints_the_outcome_and_writes_the_recording() {
+    let dir = std::env::temp_dir().join(format!("parallax-cli-{}", std::process::id()));
+    let out_path = dir.join("box.mcap");
+    let out = parallax().args(["run", "scenes/box_ahead_10ms.toml", "--out"]).arg(&out_path).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("outcome    COLLIDED at t = 1.14"), "{stdout}");
+    assert!(stdout.contains("needs 8.87 m (2.50 m latency + 6.37 m braking"), "{stdout}");
+    assert!(stdout.contains("detector   "), "{stdout}");
+    assert!(out_path.exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_killed_run_leaves_a_readable_partial_recording() {
+    let dir = std::env::temp_dir().join(format!("parallax-kill-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("long.toml");
+    std::fs::write(&scene, "duration_s = 60\n[robot]\nspeed = 0.5\n").unwrap();
+    let rec = dir.join("long.mcap");
+    let partial = dir.join("long.mcap.partial");
+    let mut child = parallax()
+        .arg("run")
+        .arg(&scene)
+        .arg("--out")
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for a few flushes (every 10 frames), then kill without warning.
+    let start = Instant::now();
+    while std::fs::metadata(&partial).map_or(0, |m| m.len()) < 8 << 20 {
+        assert!(start.elapsed() < Duration::from_secs(60), "no recording appeared");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!rec.exists(), "an unfinished run is never given the final name");
+    let bytes = std::fs::read(&partial).unwrap();
+    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
+    let mut images = 0;
+    for m in mcap::MessageStream::new_with_options(&bytes, opts).unwrap() {
+        match m {
+            Ok(m) if m.channel.topic == "/camera/left/image_rect" => images += 1,
+            Ok(_) => {}
+            Err(_) => break, // the torn tail
+        }
+    }
+    assert!(images >= 10, "at least one flushed batch of frames is readable: {images}");
+    let _ = std::fs::remove_dir_all(dir);
+}
