@@ -9,18 +9,21 @@ use parallax_sim::RunOptions;
 use std::path::Path;
 use std::time::Instant;
 
-/// Twenty obstacles of mixed shapes from 2 to 12 m, spread across the view.
+/// Twenty obstacles, all in view and none hidden: four rows from 3 to 7.5 m, each row raised
+/// above the sight lines over the one in front, five across.
 fn twenty_objects() -> String {
     let mut s = String::from("name = \"bench-20\"\nduration_s = 4.0\n[robot]\nspeed = 0.0\n");
-    for i in 0..20 {
-        let x = 2.0 + (i as f64) * 0.5;
-        let y = ((i % 5) as f64 - 2.0) * 0.2 * x;
-        let shape = match i % 3 {
-            0 => "shape = \"box\"\nsize = [0.4, 0.4, 0.6]".to_owned(),
-            1 => "shape = \"cylinder\"\nradius = 0.15\nheight = 0.9".to_owned(),
-            _ => "shape = \"sphere\"\nradius = 0.2".to_owned(),
-        };
-        s += &format!("[[obstacle]]\n{shape}\nat = [{x}, {y}]\n");
+    let rows = [(3.0, 0.0), (4.5, 0.45), (6.0, 1.05), (7.5, 1.75)];
+    for (r, (x, elevation)) in rows.iter().enumerate() {
+        for c in 0..5 {
+            let y = (c as f64 - 2.0) * 0.22 * x;
+            let shape = match (r + c) % 3 {
+                0 => "shape = \"box\"\nsize = [0.35, 0.35, 0.4]",
+                1 => "shape = \"cylinder\"\nradius = 0.17\nheight = 0.4",
+                _ => "shape = \"sphere\"\nradius = 0.2",
+            };
+            s += &format!("[[obstacle]]\n{shape}\nat = [{x}, {y}]\nelevation = {elevation}\n");
+        }
     }
     s
 }
@@ -50,7 +53,7 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     let mut items = vec![DrawItem::ground(&scene)];
     for (i, o) in scene.obstacles.iter().enumerate() {
         let p = o.position_at(0.0);
-        let c = Vec3::new(p[0] as f32, p[1] as f32, (o.geometry().height() / 2.0) as f32);
+        let c = Vec3::new(p[0] as f32, p[1] as f32, (o.elevation + o.geometry().height() / 2.0) as f32);
         items.push(DrawItem::obstacle(&scene, i, c, Quat::IDENTITY));
     }
     let robot = Vec3::new(0.0, 0.0, 0.15);

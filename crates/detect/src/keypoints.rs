@@ -71,36 +71,34 @@ pub fn convex_hull(spans: &RowSpans) -> Vec<(i32, i32)> {
 }
 
 /// Mean (x, y) of the integer pixel positions inside the convex polygon `hull`.
+///
+/// Each edge is walked once, widening its rows' extent, so the cost is O(rows + vertices).
 pub fn hull_centroid(hull: &[(i32, i32)]) -> (f32, f32) {
     let (ymin, ymax) = hull.iter().fold((i32::MAX, i32::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
+    let rows = (ymax - ymin + 1) as usize;
+    let mut extent = vec![(f64::INFINITY, f64::NEG_INFINITY); rows];
+    for i in 0..hull.len() {
+        let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+        let (lo, hi) = if a.1 <= b.1 { (a, b) } else { (b, a) };
+        if lo.1 == hi.1 {
+            // A horizontal edge covers its whole span on its row.
+            let e = &mut extent[(lo.1 - ymin) as usize];
+            *e = (e.0.min(a.0.min(b.0) as f64), e.1.max(a.0.max(b.0) as f64));
+            continue;
+        }
+        for y in lo.1..=hi.1 {
+            let x = lo.0 as f64 + (y - lo.1) as f64 / (hi.1 - lo.1) as f64 * (hi.0 - lo.0) as f64;
+            let e = &mut extent[(y - ymin) as usize];
+            *e = (e.0.min(x), e.1.max(x));
+        }
+    }
     let (mut sx, mut sy, mut n) = (0f64, 0f64, 0f64);
-    for y in ymin..=ymax {
-        // Intersect the row with every edge; the hull's extent on this row is the range.
-        let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
-        for i in 0..hull.len() {
-            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
-            let (ya, yb) = (a.1 as f64, b.1 as f64);
-            let yf = y as f64;
-            if (ya - yf) * (yb - yf) > 0.0 {
-                continue;
-            }
-            if ya == yb {
-                lo = lo.min(a.0.min(b.0) as f64);
-                hi = hi.max(a.0.max(b.0) as f64);
-            } else {
-                let x = a.0 as f64 + (yf - ya) / (yb - ya) * (b.0 - a.0) as f64;
-                lo = lo.min(x);
-                hi = hi.max(x);
-            }
-        }
-        if hull.len() == 1 {
-            (lo, hi) = (hull[0].0 as f64, hull[0].0 as f64);
-        }
+    for (k, &(lo, hi)) in extent.iter().enumerate() {
         let (x0, x1) = ((lo - 1e-9).ceil(), (hi + 1e-9).floor());
         if x1 >= x0 {
             let count = x1 - x0 + 1.0;
             sx += (x0 + x1) / 2.0 * count;
-            sy += y as f64 * count;
+            sy += (ymin + k as i32) as f64 * count;
             n += count;
         }
     }

@@ -120,8 +120,8 @@ impl Detector {
     pub fn measure(&mut self, frame: &StereoFrame, seg: &Segmentation, gathered: &[Gathered]) -> Vec<ObjectDetection> {
         let k = frame.intrinsics;
         let (w, h) = (k.width as usize, k.height as usize);
-        let left = stereo::Rgb { data: &frame.left.rgb, width: w, height: h };
-        let right = stereo::Rgb { data: &frame.right.rgb, width: w, height: h };
+        let left = stereo::Grey { data: &frame.left.grey, width: w, height: h };
+        let right = stereo::Grey { data: &frame.right.grey, width: w, height: h };
         let fb = k.fx * frame.baseline;
         gathered
             .iter()
@@ -240,13 +240,13 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let g = if in_rect(x, y) { tex(x as f32, y as f32, 1.0) } else { tex(x as f32, y as f32, 0.0) };
-                left.rgb.extend([g; 3]);
+                left.grey.push(g);
                 labels[y * w + x] = if in_rect(x, y) { 7 } else { GtSegmenter::GROUND_LABEL };
                 // Right pixel u shows the left's content at u + disparity.
                 let (xr, yr) = (x as f32, y as f32);
                 let fg_x = xr + d;
                 let g = if in_rect(fg_x.round() as usize, y) { tex(fg_x, yr, 1.0) } else { tex(xr + 4.0, yr, 0.0) };
-                right.rgb.extend([g; 3]);
+                right.grey.push(g);
             }
         }
         let area = ((rect.1 - rect.0 + 1) * (rect.3 - rect.2 + 1)) as u32;

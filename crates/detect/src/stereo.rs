@@ -31,31 +31,61 @@ pub struct BlockMatch {
     pub min_texture: f32,
 }
 
-/// Grey image view over RGB8 rows, converted on demand.
+/// A grey-level image, row-major, one byte per pixel.
 #[derive(Clone, Copy)]
-pub struct Rgb<'a> {
+pub struct Grey<'a> {
     pub data: &'a [u8],
     pub width: usize,
     pub height: usize,
 }
 
-#[inline]
-fn grey(p: &[u8]) -> u8 {
-    ((77 * p[0] as u32 + 150 * p[1] as u32 + 29 * p[2] as u32) >> 8) as u8
-}
-
 /// Reusable buffers of the matcher.
 #[derive(Default)]
 pub struct Scratch {
-    left: Vec<u8>,
-    right: Vec<u8>,
-    cost: Vec<u32>,
+    /// The right image's search strip, one zero-padded row per window row.
+    strip: Vec<u8>,
+    /// The left window, row-major.
+    window: Vec<u8>,
+    cost: Vec<u16>,
+}
+
+/// The cost vector is padded to a multiple of this many disparities (one 128-bit vector).
+const LANES: usize = 16;
+
+/// SAD of every disparity: for each window pixel `l` of row `r`, `cost[k] += |l − strip_r[c + k]|`.
+/// Written so LLVM vectorises the inner loop over k.
+#[inline(always)]
+fn sad_all(cost: &mut [u16], strip: &[u8], stride: usize, window: &[u8], win: usize) {
+    for r in 0..win {
+        let row = &strip[r * stride..(r + 1) * stride];
+        for (c, &l) in window[r * win..(r + 1) * win].iter().enumerate() {
+            for (acc, &p) in cost.iter_mut().zip(&row[c..]) {
+                *acc += (l.max(p) - l.min(p)) as u16;
+            }
+        }
+    }
+}
+
+/// [`sad_all`] compiled for AVX2 (twice the vector width of the x86_64 baseline).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sad_all_avx2(cost: &mut [u16], strip: &[u8], stride: usize, window: &[u8], win: usize) {
+    sad_all(cost, strip, stride, window, win)
+}
+
+fn sad_dispatch(cost: &mut [u16], strip: &[u8], stride: usize, window: &[u8], win: usize) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU was just found to support AVX2.
+        return unsafe { sad_all_avx2(cost, strip, stride, window, win) };
+    }
+    sad_all(cost, strip, stride, window, win)
 }
 
 impl BlockMatch {
     /// Disparity (px, sub-pixel) of left pixel `(x, y)`, by SAD over the window against the
     /// right image along the same row, with equiangular sub-pixel refinement.
-    pub fn disparity(&self, left: Rgb, right: Rgb, x: i32, y: i32, s: &mut Scratch) -> Result<f32, MatchFailure> {
+    pub fn disparity(&self, left: Grey, right: Grey, x: i32, y: i32, s: &mut Scratch) -> Result<f32, MatchFailure> {
         let h = (self.window / 2) as i32;
         let (w, hgt) = (left.width as i32, left.height as i32);
         if x - h < 0 || x + h >= w || y - h < 0 || y + h >= hgt {
@@ -68,38 +98,36 @@ impl BlockMatch {
         }
         let win = self.window as usize;
         let nd = dmax as usize + 1;
-        // Left window and right strip (columns x-h-dmax ..= x+h) in grey.
-        let strip = win + dmax as usize;
-        s.left.clear();
-        s.right.clear();
+        let (x0, y0) = ((x - h) as usize, (y - h) as usize);
+        s.window.clear();
         for r in 0..win {
-            let row = (y - h) as usize + r;
-            let lrow = &left.data[(row * left.width + (x - h) as usize) * 3..][..win * 3];
-            s.left.extend(lrow.chunks_exact(3).map(grey));
-            let rrow = &right.data[(row * right.width + (x - h - dmax) as usize) * 3..][..strip * 3];
-            s.right.extend(rrow.chunks_exact(3).map(grey));
+            s.window.extend_from_slice(&left.data[(y0 + r) * left.width + x0..][..win]);
         }
-        let mean = s.left.iter().map(|&v| v as u32).sum::<u32>() as f32 / (win * win) as f32;
-        let mad = s.left.iter().map(|&v| (v as f32 - mean).abs()).sum::<f32>() / (win * win) as f32;
+        let n = (win * win) as u32;
+        let sum: u32 = s.window.iter().map(|&v| v as u32).sum();
+        // Mean absolute deviation, scaled by n² to stay in integers.
+        let mad = s.window.iter().map(|&v| (v as u32 * n).abs_diff(sum)).sum::<u32>() as f32 / (n * n) as f32;
         if mad < self.min_texture {
             return Err(MatchFailure::LowTexture);
         }
-        // cost[k] is for disparity d = dmax − k (the strip starts dmax columns left).
-        s.cost.clear();
-        s.cost.resize(nd, 0);
+        // cost[k] is the SAD at disparity d = dmax − k: the right strip starts dmax columns
+        // left of the window. For each window pixel, all disparities are updated at once
+        // (vectorised); u16 holds 63² · 255 at most.
+        let padded = nd.div_ceil(LANES) * LANES;
+        let stride = padded + win;
+        s.strip.clear();
+        s.strip.resize(win * stride, 0);
         for r in 0..win {
-            let l = &s.left[r * win..(r + 1) * win];
-            let rr = &s.right[r * strip..(r + 1) * strip];
-            for (c, &lv) in l.iter().enumerate() {
-                let seg = &rr[c..c + nd];
-                for (acc, &rv) in s.cost.iter_mut().zip(seg) {
-                    *acc += (lv as i32 - rv as i32).unsigned_abs();
-                }
-            }
+            let src = &right.data[(y0 + r) * right.width + x0 - dmax as usize..][..nd - 1 + win];
+            s.strip[r * stride..][..src.len()].copy_from_slice(src);
         }
+        s.cost.clear();
+        s.cost.resize(padded, 0);
+        sad_dispatch(&mut s.cost, &s.strip, stride, &s.window, win);
+        s.cost.truncate(nd);
         let (kbest, &cbest) = s.cost.iter().enumerate().min_by_key(|&(k, &c)| (c, k)).expect("non-empty range");
         let second =
-            s.cost.iter().enumerate().filter(|(k, _)| k.abs_diff(kbest) > 1).map(|(_, &c)| c).min().unwrap_or(u32::MAX);
+            s.cost.iter().enumerate().filter(|(k, _)| k.abs_diff(kbest) > 1).map(|(_, &c)| c).min().unwrap_or(u16::MAX);
         if second <= cbest || cbest as f32 > self.uniqueness * second as f32 {
             return Err(MatchFailure::Ambiguous);
         }
@@ -131,13 +159,12 @@ mod tests {
     /// A band-limited texture: sum of sinusoids, sampled at `x + shift`.
     fn texture(width: usize, height: usize, shift: impl Fn(usize, usize) -> f32) -> Vec<u8> {
         let waves = [(0.21f32, 0.13f32, 0.0f32), (0.07, 0.19, 1.3), (0.17, 0.05, 2.1), (0.11, 0.23, 0.4)];
-        let mut out = Vec::with_capacity(width * height * 3);
+        let mut out = Vec::with_capacity(width * height);
         for y in 0..height {
             for x in 0..width {
                 let xs = x as f32 + shift(x, y);
                 let v: f32 = waves.iter().map(|(fx, fy, p)| (fx * xs + fy * y as f32 + p).sin()).sum();
-                let g = (128.0 + 28.0 * v).clamp(0.0, 255.0).round() as u8;
-                out.extend([g, g, g]);
+                out.push((128.0 + 28.0 * v).clamp(0.0, 255.0).round() as u8);
             }
         }
         out
@@ -154,7 +181,7 @@ mod tests {
             let left = texture(w, h, |_, _| 0.0);
             // Right pixel u sees what the left sees at u + d.
             let right = texture(w, h, |_, _| d);
-            let (l, r) = (Rgb { data: &left, width: w, height: h }, Rgb { data: &right, width: w, height: h });
+            let (l, r) = (Grey { data: &left, width: w, height: h }, Grey { data: &right, width: w, height: h });
             let got = bm().disparity(l, r, 120, 30, &mut Scratch::default()).unwrap();
             assert!((got - d).abs() < 0.25, "d = {d}: got {got}");
         }
@@ -162,18 +189,17 @@ mod tests {
 
     #[test]
     fn flat_window_is_low_texture() {
-        let img = vec![90u8; 100 * 40 * 3];
-        let v = Rgb { data: &img, width: 100, height: 40 };
+        let img = vec![90u8; 100 * 40];
+        let v = Grey { data: &img, width: 100, height: 40 };
         assert_eq!(bm().disparity(v, v, 80, 20, &mut Scratch::default()), Err(MatchFailure::LowTexture));
     }
 
     #[test]
     fn repeated_pattern_is_ambiguous() {
         // Vertical stripes of period 8 px: every 8 px of disparity matches equally well.
-        let img: Vec<u8> = (0..40)
-            .flat_map(|_| (0..100).flat_map(|x| if (x / 4) % 2 == 0 { [40u8; 3] } else { [200u8; 3] }))
-            .collect();
-        let v = Rgb { data: &img, width: 100, height: 40 };
+        let img: Vec<u8> =
+            (0..40).flat_map(|_| (0..100).map(|x| if (x / 4) % 2 == 0 { 40u8 } else { 200u8 })).collect();
+        let v = Grey { data: &img, width: 100, height: 40 };
         assert_eq!(bm().disparity(v, v, 80, 20, &mut Scratch::default()), Err(MatchFailure::Ambiguous));
     }
 
@@ -181,12 +207,12 @@ mod tests {
     fn border_and_range_failures() {
         let (w, h) = (200, 60);
         let left = texture(w, h, |_, _| 0.0);
-        let l = Rgb { data: &left, width: w, height: h };
+        let l = Grey { data: &left, width: w, height: h };
         assert_eq!(bm().disparity(l, l, 3, 30, &mut Scratch::default()), Err(MatchFailure::OutOfImage));
         assert_eq!(bm().disparity(l, l, 100, 58, &mut Scratch::default()), Err(MatchFailure::OutOfImage));
         assert_eq!(bm().disparity(l, l, 100, 30, &mut Scratch::default()), Err(MatchFailure::NoDisparity));
         let right = texture(w, h, |_, _| 90.0);
-        let r = Rgb { data: &right, width: w, height: h };
+        let r = Grey { data: &right, width: w, height: h };
         let e = bm().disparity(l, r, 150, 30, &mut Scratch::default());
         assert!(matches!(e, Err(MatchFailure::OutOfRange | MatchFailure::Ambiguous)), "{e:?}");
     }

@@ -23,7 +23,6 @@ use bytemuck::{Pod, Zeroable};
 use glam::{Affine3A, Mat3A, Mat4, Quat, Vec3};
 use parallax_scene::{Obstacle, Scene, Shape, Texture, class};
 use std::fmt;
-use wgpu::util::DeviceExt;
 
 /// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -82,6 +81,8 @@ impl Rig {
 pub struct CameraImage {
     /// RGB8, 3 bytes per pixel.
     pub rgb: Vec<u8>,
+    /// Grey levels (BT.601 luma of `rgb`), 1 byte per pixel: what block matching reads.
+    pub grey: Vec<u8>,
     /// Depth along the optical axis (m); `+∞` where nothing was hit (sky).
     pub depth: Vec<f32>,
     /// Instance id per pixel: `k + 1` for obstacle `k`, 0 for ground and sky.
@@ -107,8 +108,13 @@ impl StereoFrame {
     /// An empty frame of the rig's size, to be filled by [`Renderer::render`].
     pub fn new(rig: &Rig) -> StereoFrame {
         let n = (rig.intrinsics.width * rig.intrinsics.height) as usize;
-        let image =
-            || CameraImage { rgb: vec![0; n * 3], depth: vec![0.0; n], instance: vec![0; n], class: vec![0; n] };
+        let image = || CameraImage {
+            rgb: vec![0; n * 3],
+            grey: vec![0; n],
+            depth: vec![0.0; n],
+            instance: vec![0; n],
+            class: vec![0; n],
+        };
         StereoFrame {
             time: 0.0,
             intrinsics: rig.intrinsics,
@@ -222,19 +228,17 @@ struct EyeUniform {
     forward: [f32; 4],
 }
 
+/// A vertex in the world frame with its object's material: every object goes into one
+/// vertex buffer and one draw per eye (on llvmpipe each extra draw costs ~0.4 ms).
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
-struct InstanceRaw {
-    model: [[f32; 4]; 4],
-    scale: [f32; 4],
+struct WorldVertex {
+    position: [f32; 3],
+    normal: [f32; 3],
+    tex: [f32; 3],
+    feature: f32,
     color: [f32; 4],
     info: [u32; 4],
-}
-
-struct GpuMesh {
-    vertices: wgpu::Buffer,
-    indices: wgpu::Buffer,
-    count: u32,
 }
 
 const COLOR_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::Rgba8Unorm;
@@ -258,10 +262,12 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     pipeline: wgpu::RenderPipeline,
-    meshes: Vec<GpuMesh>,
+    meshes: Vec<mesh::MeshData>,
     eyes: [EyeTargets; 2],
-    instances: wgpu::Buffer,
-    instance_capacity: usize,
+    vertices: wgpu::Buffer,
+    indices: wgpu::Buffer,
+    vertex_data: Vec<WorldVertex>,
+    index_data: Vec<u32>,
     readback: wgpu::Buffer,
     padded_row: u32,
     width: u32,
@@ -337,10 +343,8 @@ impl Renderer {
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
-        let vertex_attrs = wgpu::vertex_attr_array![0 => Float32x3, 1 => Float32x3];
-        let instance_attrs = wgpu::vertex_attr_array![
-            2 => Float32x4, 3 => Float32x4, 4 => Float32x4, 5 => Float32x4,
-            6 => Float32x4, 7 => Float32x4, 8 => Uint32x4
+        let vertex_attrs = wgpu::vertex_attr_array![
+            0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32, 4 => Float32x4, 5 => Uint32x4
         ];
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
         let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -350,18 +354,11 @@ impl Renderer {
                 module: &shader,
                 entry_point: Some("vs_main"),
                 compilation_options: Default::default(),
-                buffers: &[
-                    Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<mesh::Vertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &vertex_attrs,
-                    }),
-                    Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<InstanceRaw>() as u64,
-                        step_mode: wgpu::VertexStepMode::Instance,
-                        attributes: &instance_attrs,
-                    }),
-                ],
+                buffers: &[Some(wgpu::VertexBufferLayout {
+                    array_stride: std::mem::size_of::<WorldVertex>() as u64,
+                    step_mode: wgpu::VertexStepMode::Vertex,
+                    attributes: &vertex_attrs,
+                })],
             },
             primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
             depth_stencil: Some(wgpu::DepthStencilState {
@@ -384,26 +381,11 @@ impl Renderer {
 
         let meshes = MESHES
             .iter()
-            .map(|m| {
-                let data = match m {
-                    Mesh::Plane => mesh::plane(),
-                    Mesh::Cube => mesh::cube(),
-                    Mesh::Cylinder => mesh::cylinder(48),
-                    Mesh::Sphere => mesh::sphere(24, 48),
-                };
-                GpuMesh {
-                    vertices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: None,
-                        contents: bytemuck::cast_slice(&data.vertices),
-                        usage: wgpu::BufferUsages::VERTEX,
-                    }),
-                    indices: device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                        label: None,
-                        contents: bytemuck::cast_slice(&data.indices),
-                        usage: wgpu::BufferUsages::INDEX,
-                    }),
-                    count: data.indices.len() as u32,
-                }
+            .map(|m| match m {
+                Mesh::Plane => mesh::plane(),
+                Mesh::Cube => mesh::cube(),
+                Mesh::Cylinder => mesh::cylinder(32),
+                Mesh::Sphere => mesh::sphere(16, 32),
             })
             .collect();
 
@@ -450,16 +432,18 @@ impl Renderer {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let instance_capacity = 64;
-        let instances = Self::instance_buffer(&device, instance_capacity);
+        let vertices = Self::buffer(&device, wgpu::BufferUsages::VERTEX, 1 << 20);
+        let indices = Self::buffer(&device, wgpu::BufferUsages::INDEX, 1 << 18);
         Ok(Renderer {
             device,
             queue,
             pipeline,
             meshes,
             eyes,
-            instances,
-            instance_capacity,
+            vertices,
+            indices,
+            vertex_data: Vec::new(),
+            index_data: Vec::new(),
             readback,
             padded_row,
             width,
@@ -468,13 +452,55 @@ impl Renderer {
         })
     }
 
-    fn instance_buffer(device: &wgpu::Device, capacity: usize) -> wgpu::Buffer {
+    fn buffer(device: &wgpu::Device, usage: wgpu::BufferUsages, size: u64) -> wgpu::Buffer {
         device.create_buffer(&wgpu::BufferDescriptor {
-            label: Some("instances"),
-            size: (capacity * std::mem::size_of::<InstanceRaw>()) as u64,
-            usage: wgpu::BufferUsages::VERTEX | wgpu::BufferUsages::COPY_DST,
+            label: None,
+            size,
+            usage: usage | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         })
+    }
+
+    /// Merges every item into the world-frame vertex and index buffers.
+    fn upload(&mut self, items: &[&DrawItem]) {
+        self.vertex_data.clear();
+        self.index_data.clear();
+        for item in items {
+            let m = &self.meshes[MESHES.iter().position(|k| *k == item.mesh).expect("every mesh is built")];
+            let base = self.vertex_data.len() as u32;
+            let mat = &item.material;
+            let kind = match mat.texture {
+                Texture::None => 0,
+                Texture::Noise => 1,
+                Texture::Checker => 2,
+            };
+            let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
+            let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, 0];
+            self.vertex_data.extend(m.vertices.iter().map(|v| {
+                let local = Vec3::from(v.position) * item.scale;
+                WorldVertex {
+                    position: (item.rotation * local + item.position).to_array(),
+                    normal: (item.rotation * (Vec3::from(v.normal) / item.scale)).to_array(),
+                    tex: local.to_array(),
+                    feature: mat.scale as f32,
+                    color,
+                    info,
+                }
+            }));
+            self.index_data.extend(m.indices.iter().map(|i| i + base));
+        }
+        let (vbytes, ibytes): (&[u8], &[u8]) =
+            (bytemuck::cast_slice(&self.vertex_data), bytemuck::cast_slice(&self.index_data));
+        if vbytes.len() as u64 > self.vertices.size() {
+            self.vertices =
+                Self::buffer(&self.device, wgpu::BufferUsages::VERTEX, (vbytes.len() as u64).next_power_of_two());
+        }
+        if ibytes.len() as u64 > self.indices.size() {
+            self.indices =
+                Self::buffer(&self.device, wgpu::BufferUsages::INDEX, (ibytes.len() as u64).next_power_of_two());
+        }
+        self.queue.write_buffer(&self.vertices, 0, vbytes);
+        self.queue.write_buffer(&self.indices, 0, ibytes);
     }
 
     /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Gl)`.
@@ -500,17 +526,15 @@ impl Renderer {
             self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
         }
 
-        // Instances grouped by mesh, so each mesh is one instanced draw.
-        let mut sorted: Vec<&DrawItem> = items.iter().collect();
-        sorted.sort_by_key(|i| i.mesh);
-        let raw: Vec<InstanceRaw> = sorted.iter().map(|i| instance_raw(i)).collect();
-        if raw.len() > self.instance_capacity {
-            self.instance_capacity = raw.len().next_power_of_two();
-            self.instances = Self::instance_buffer(&self.device, self.instance_capacity);
-        }
-        if !raw.is_empty() {
-            self.queue.write_buffer(&self.instances, 0, bytemuck::cast_slice(&raw));
-        }
+        // Front to back, ground last: llvmpipe's early depth test then skips hidden fragments.
+        let eye = Vec3::from(poses[0].translation);
+        let mut order: Vec<&DrawItem> = items.iter().collect();
+        order.sort_by(|a, b| {
+            let key = |i: &DrawItem| (i.mesh == Mesh::Plane, (i.position - eye).length_squared());
+            key(a).partial_cmp(&key(b)).expect("finite positions")
+        });
+        self.upload(&order);
+        let index_count = self.index_data.len() as u32;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
         for eye in &self.eyes {
@@ -546,16 +570,10 @@ impl Renderer {
             });
             pass.set_pipeline(&self.pipeline);
             pass.set_bind_group(0, &eye.bind_group, &[]);
-            pass.set_vertex_buffer(1, self.instances.slice(..));
-            let mut start = 0u32;
-            for (kind, gpu) in MESHES.iter().zip(&self.meshes) {
-                let n = sorted.iter().filter(|i| i.mesh == *kind).count() as u32;
-                if n > 0 {
-                    pass.set_vertex_buffer(0, gpu.vertices.slice(..));
-                    pass.set_index_buffer(gpu.indices.slice(..), wgpu::IndexFormat::Uint32);
-                    pass.draw_indexed(0..gpu.count, 0, start..start + n);
-                }
-                start += n;
+            if index_count > 0 {
+                pass.set_vertex_buffer(0, self.vertices.slice(..));
+                pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
+                pass.draw_indexed(0..index_count, 0, 0..1);
             }
         }
         let plane = self.padded_row as u64 * self.height as u64;
@@ -593,8 +611,10 @@ impl Renderer {
                 for y in 0..h {
                     let c = &color[y * row..y * row + w * 4];
                     let rgb = &mut image.rgb[y * w * 3..(y + 1) * w * 3];
-                    for (dst, src) in rgb.chunks_exact_mut(3).zip(c.chunks_exact(4)) {
+                    let grey = &mut image.grey[y * w..(y + 1) * w];
+                    for ((dst, g), src) in rgb.chunks_exact_mut(3).zip(grey).zip(c.chunks_exact(4)) {
                         dst.copy_from_slice(&src[..3]);
+                        *g = src[3];
                     }
                     let d: &[u32] = bytemuck::cast_slice(&depth[y * row..y * row + w * 4]);
                     for (dst, src) in image.depth[y * w..(y + 1) * w].iter_mut().zip(d) {
@@ -627,19 +647,4 @@ fn projection(k: &Intrinsics) -> Mat4 {
         [2.0 * cx / w - 1.0, 1.0 - 2.0 * cy / h, a, 1.0],
         [0.0, 0.0, -a * NEAR, 0.0],
     ])
-}
-
-fn instance_raw(i: &DrawItem) -> InstanceRaw {
-    let m = &i.material;
-    let kind = match m.texture {
-        Texture::None => 0,
-        Texture::Noise => 1,
-        Texture::Checker => 2,
-    };
-    InstanceRaw {
-        model: Mat4::from_rotation_translation(i.rotation, i.position).to_cols_array_2d(),
-        scale: [i.scale.x, i.scale.y, i.scale.z, m.scale as f32],
-        color: [m.color[0] as f32, m.color[1] as f32, m.color[2] as f32, m.contrast as f32],
-        info: [kind, i.seed, ((i.class as u32) << 16) | i.instance as u32, 0],
-    }
 }

@@ -1,7 +1,7 @@
 // Parallax stereo renderer: colour, linear depth and ids in one pass per eye.
 //
 // Outputs (per pixel):
-//   0: Rgba8Unorm  lit, procedurally textured colour
+//   0: Rgba8Unorm  lit, procedurally textured colour (rgb) and its luma (a)
 //   1: R32Uint     bitcast<u32>(depth along the optical axis, metres)
 //   2: R32Uint     (class << 16) | instance
 
@@ -15,44 +15,42 @@ struct Eye {
 };
 @group(0) @binding(0) var<uniform> eye: Eye;
 
+// Vertices arrive already in the world frame (the CPU merges every object into one draw).
 struct VertexIn {
     @location(0) position: vec3<f32>,
     @location(1) normal: vec3<f32>,
-    // world <- object (rotation and translation only)
-    @location(2) m0: vec4<f32>,
-    @location(3) m1: vec4<f32>,
-    @location(4) m2: vec4<f32>,
-    @location(5) m3: vec4<f32>,
-    // object scale (xyz), texture feature size (w, metres)
-    @location(6) scale: vec4<f32>,
+    // object-fixed metric texture coordinate
+    @location(2) tex: vec3<f32>,
+    // texture feature size (metres)
+    @location(3) feature: f32,
     // albedo (rgb), contrast (a)
-    @location(7) color: vec4<f32>,
+    @location(4) color: vec4<f32>,
     // texture kind, seed, packed id, unused
-    @location(8) info: vec4<u32>,
+    @location(5) info: vec4<u32>,
 };
 
 struct VertexOut {
     @builtin(position) clip: vec4<f32>,
-    @location(0) world: vec3<f32>,
-    @location(1) normal: vec3<f32>,
-    // object-fixed metric texture coordinate
+    // depth along the optical axis: affine in the world position, so interpolation is exact
+    @location(0) depth: f32,
+    // Lambert lighting of the (flat or smooth) surface
+    @location(1) light: f32,
     @location(2) tex: vec3<f32>,
     @location(3) @interpolate(flat) feature: f32,
-    @location(4) color: vec4<f32>,
+    @location(4) @interpolate(flat) color: vec4<f32>,
     @location(5) @interpolate(flat) info: vec4<u32>,
 };
 
+const SUN: vec3<f32> = vec3<f32>(0.3543, 0.2531, 0.9003);
+
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
-    let model = mat4x4<f32>(v.m0, v.m1, v.m2, v.m3);
-    let local = v.position * v.scale.xyz;
-    let world = model * vec4<f32>(local, 1.0);
     var out: VertexOut;
-    out.clip = eye.view_proj * world;
-    out.world = world.xyz;
-    out.normal = (model * vec4<f32>(v.normal / v.scale.xyz, 0.0)).xyz;
-    out.tex = local;
-    out.feature = v.scale.w;
+    out.clip = eye.view_proj * vec4<f32>(v.position, 1.0);
+    out.depth = dot(v.position - eye.position.xyz, eye.forward.xyz);
+    out.light = 0.35 + 0.65 * max(dot(normalize(v.normal), SUN), 0.0);
+    out.tex = v.tex;
+    out.feature = v.feature;
     out.color = v.color;
     out.info = v.info;
     return out;
@@ -115,12 +113,11 @@ fn fs_main(in: VertexOut) -> FragOut {
         pattern = f32((c.x + c.y + c.z) & 1);
     }
     let albedo = clamp(in.color.rgb * (1.0 + in.color.a * 1.6 * (pattern - 0.5)), vec3<f32>(0.0), vec3<f32>(1.0));
-    let n = normalize(in.normal);
-    let sun = normalize(vec3<f32>(0.35, 0.25, 0.9));
-    let light = 0.35 + 0.65 * max(dot(n, sun), 0.0);
+    let rgb = albedo * in.light;
     var out: FragOut;
-    out.color = vec4<f32>(albedo * light, 1.0);
-    out.depth = bitcast<u32>(dot(in.world - eye.position.xyz, eye.forward.xyz));
+    // Alpha carries the BT.601 luma, so the matcher gets grey levels without a CPU pass.
+    out.color = vec4<f32>(rgb, dot(rgb, vec3<f32>(0.299, 0.587, 0.114)));
+    out.depth = bitcast<u32>(in.depth);
     out.id = in.info.z;
     return out;
 }
