@@ -77,22 +77,24 @@ fn value_noise(q: vec3<f32>, seed: u32) -> f32 {
     return mix(mix(a, b, u.y), mix(c, d, u.y), u.z);
 }
 
-// Three octaves of value noise, each faded out once its cells shrink below ~2 pixels
-// (band-limited, so both eyes see the same pattern instead of aliasing).
+// Five octaves of value noise from the material's feature size down to 1/23 of it, each
+// faded out once its cells shrink below ~2 pixels (band-limited, so both eyes see the same
+// pattern instead of aliasing). Contrast is kept at every distance: close up the fine
+// octaves carry the texture that block matching needs.
 fn texture_noise(q: vec3<f32>, footprint: f32, seed: u32) -> f32 {
     var sum = 0.0;
     var weight = 0.0;
     var freq = 1.0;
-    var amp = 0.55;
-    for (var o = 0u; o < 3u; o = o + 1u) {
+    var amp = 1.0;
+    for (var o = 0u; o < 5u; o = o + 1u) {
         let cells_per_px = footprint * freq;
         let fade = clamp(2.0 - 3.0 * cells_per_px, 0.0, 1.0);
-        sum = sum + amp * mix(0.5, value_noise(q * freq, seed + o * 7919u), fade);
+        sum = sum + amp * fade * (value_noise(q * freq, seed + o * 7919u) - 0.5);
         weight = weight + amp;
-        freq = freq * 2.7;
-        amp = amp * 0.6;
+        freq = freq * 2.2;
+        amp = amp * 0.75;
     }
-    return sum / weight;
+    return clamp(0.5 + 2.5 * sum / weight, 0.0, 1.0);
 }
 
 struct FragOut {
