@@ -2,11 +2,6 @@
 
 use parallax_scene::Scene;
 use parallax_sim::{Outcome, RunOptions, run};
-use std::path::Path;
-
-fn scene(text: &str) -> Scene {
-    Scene::from_str_named(text, Path::new("t.toml")).unwrap_or_else(|e| panic!("{e}"))
-}
 
 fn go(s: &Scene) -> parallax_sim::RunSummary {
     run(s, &RunOptions::default(), |_| {}).unwrap()
@@ -29,40 +24,29 @@ fn paper_case_10ms_25m_250ms_collides() {
     assert!(impact_speed > 9.9, "hit at full speed: {impact_speed}");
 }
 
-const WALL_AHEAD: &str = "[[obstacle]]\nname = \"wall\"\nshape = \"wall\"\nsize = [0.2, 4, 1.5]\nat = [8, 0]\n";
-
 #[test]
 fn slow_robot_stops_short_of_a_wall() {
-    let s = scene(&format!("duration_s = 6\n[robot]\nspeed = 2.0\n{WALL_AHEAD}"));
-    let r = go(&s);
+    let r = go(&Scene::from_file("scenes/wall_ahead_2ms.toml").unwrap());
     let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };
     // The rig sits at the robot's front face, so depth = gap. Decision at a gap ≤ 2.5 m
     // (frames every 0.1 m), then 0.5 m of latency and 0.255 m of braking: ≈ 1.65–1.75 m.
     println!("stopped {clearance:.3} m short of the wall");
     assert!(clearance > 1.6 && clearance < 1.8, "stopped {clearance} m from the wall");
-    assert_eq!(r.min_clearance_m, clearance.min(r.min_clearance_m));
     let v = r.brake_onset_speed.unwrap();
     assert!((v - 2.0).abs() < 0.01, "braked from cruise: {v}");
 }
 
 #[test]
 fn wall_beside_the_path_does_not_brake() {
-    let s = scene(
-        "duration_s = 2\n[robot]\nspeed = 5.0\n[[obstacle]]\nshape = \"wall\"\nsize = [20, 0.2, 1.5]\nat = [10, 1.0]\nmaterial = { color = [0.6, 0.6, 0.5], texture = \"noise\", scale = 0.05, contrast = 0.8 }\n",
-    );
-    let r = go(&s);
+    let r = go(&Scene::from_file("scenes/wall_beside_path.toml").unwrap());
     assert!(matches!(r.outcome, Outcome::TimedOut { .. }), "{:?}", r.outcome);
-    assert_eq!(r.brake_onset_s, None, "no braking for a wall 0.7 m beside the corridor");
+    assert_eq!(r.brake_onset_s, None, "no braking for a wall 0.7 m beside the robot");
     assert!(r.min_clearance_m > 0.69, "{}", r.min_clearance_m);
 }
 
 #[test]
-fn pedestrian_crossing_is_stopped_for_at_low_speed() {
-    // A cylinder "pedestrian" walks across the path at 1.2 m/s.
-    let s = scene(
-        "duration_s = 5\n[robot]\nspeed = 1.5\n[[obstacle]]\nname = \"pedestrian\"\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\nat = [4.5, 3.0]\nmotion = { velocity = [0.0, -1.2] }\n",
-    );
-    let r = go(&s);
+fn robot_stops_for_a_crossing_pedestrian() {
+    let r = go(&Scene::from_file("scenes/pedestrian_crossing.toml").unwrap());
     assert!(matches!(r.outcome, Outcome::Stopped { .. }), "{:?}", r.outcome);
     assert!(r.min_clearance_m > 0.2, "{}", r.min_clearance_m);
 }

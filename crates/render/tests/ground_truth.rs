@@ -93,3 +93,23 @@ fn frames_are_deterministic() {
     let (_, _, b) = render(WALL);
     assert!(a == b);
 }
+
+#[test]
+fn pitched_rig_sees_the_ground_where_geometry_says() {
+    // Pitched down by p, the ray through row v meets the ground at depth
+    // Z = h / ((v − cy)/fy · cos p + sin p).
+    let (scene, rig, f) = render("[rig]\npitch_deg = 10.0\n");
+    let k = rig.intrinsics;
+    let (h, p) = (scene.rig.mount_height as f32, 10f32.to_radians());
+    let w = k.width as usize;
+    for v in [160usize, 240, 400, 479] {
+        let b = (v as f32 - k.cy) / k.fy;
+        let expect = h / (b * p.cos() + p.sin());
+        let i = v * w + w / 2;
+        assert_eq!(f.left.class[i], class::GROUND, "row {v}");
+        assert!((f.left.depth[i] - expect).abs() <= 1e-3 * expect.max(1.0), "row {v}: {} vs {expect}", f.left.depth[i]);
+    }
+    // Horizon: rows where b·cos p + sin p < 0 see the sky.
+    let horizon = k.cy - k.fy * p.tan();
+    assert_eq!(f.left.class[(horizon as usize - 2) * w + w / 2], class::NONE);
+}
