@@ -98,8 +98,9 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
 
     let loop_scene =
         Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
+    // The headline scene held still (the box stays in view at 11.7 m, nothing ends the run).
     let mut long = loop_scene.clone();
-    long.obstacles.clear();
+    long.robot.speed = 0.0;
     long.duration_s = frames as f64 / long.rig.rate_hz as f64;
     for (label, record) in
         [("no recording", None), ("with MCAP recording", Some(std::env::temp_dir().join("parallax-bench.mcap")))]

@@ -285,7 +285,7 @@ impl Recorder {
             p: vec![fx, 0.0, cx, tx, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
         };
         self.put_proto(topics::LEFT_CALIBRATION, t, &calib(LEFT_FRAME, 0.0))?;
-        self.put_proto(topics::RIGHT_CALIBRATION, t, &calib(RIGHT_FRAME, -fx * f.baseline as f64))?;
+        self.put_proto(topics::RIGHT_CALIBRATION, t, &calib(RIGHT_FRAME, -fx * self.scene.rig.baseline))?;
 
         let robot = Affine3A::from_rotation_translation(r.robot.rotation, r.robot.position);
         let half = self.rig.baseline / 2.0;
