@@ -56,14 +56,12 @@ fn vs_main(v: VertexIn) -> VertexOut {
     return out;
 }
 
+// A cheap integer hash of a lattice cell: good enough for texture, 6 integer operations.
 fn hash(p: vec3<i32>, seed: u32) -> f32 {
-    var h = bitcast<u32>(p.x) * 0x8da6b343u ^ bitcast<u32>(p.y) * 0xd8163841u ^ bitcast<u32>(p.z) * 0xcb1ab31fu ^ seed * 0x9e3779b9u;
-    h = h ^ (h >> 16u);
-    h = h * 0x7feb352du;
+    var h = (bitcast<u32>(p.x) * 73856093u) ^ (bitcast<u32>(p.y) * 19349663u) ^ (bitcast<u32>(p.z) * 83492791u) ^ seed;
+    h = h * 0x27d4eb2du;
     h = h ^ (h >> 15u);
-    h = h * 0x846ca68bu;
-    h = h ^ (h >> 16u);
-    return f32(h & 0xffffffu) / 16777215.0;
+    return f32(h & 0xffffu) / 65535.0;
 }
 
 fn value_noise(q: vec3<f32>, seed: u32) -> f32 {
@@ -77,7 +75,7 @@ fn value_noise(q: vec3<f32>, seed: u32) -> f32 {
     return mix(mix(a, b, u.y), mix(c, d, u.y), u.z);
 }
 
-// Five octaves of value noise from the material's feature size down to 1/23 of it, each
+// Four octaves of value noise from the material's feature size down to 1/11 of it, each
 // faded out once its cells shrink below ~2 pixels (band-limited, so both eyes see the same
 // pattern instead of aliasing). Contrast is kept at every distance: close up the fine
 // octaves carry the texture that block matching needs.
@@ -86,10 +84,12 @@ fn texture_noise(q: vec3<f32>, footprint: f32, seed: u32) -> f32 {
     var weight = 0.0;
     var freq = 1.0;
     var amp = 1.0;
-    for (var o = 0u; o < 5u; o = o + 1u) {
+    for (var o = 0u; o < 4u; o = o + 1u) {
         let cells_per_px = footprint * freq;
         let fade = clamp(2.0 - 3.0 * cells_per_px, 0.0, 1.0);
-        sum = sum + amp * fade * (value_noise(q * freq, seed + o * 7919u) - 0.5);
+        if (fade > 0.0) {
+            sum = sum + amp * fade * (value_noise(q * freq, seed + o * 7919u) - 0.5);
+        }
         weight = weight + amp;
         freq = freq * 2.2;
         amp = amp * 0.75;
