@@ -1,9 +1,8 @@
 //! `parallax bench`: medians of the renderer, the detector's stages and the closed loop.
 
 use anyhow::Context;
-use glam::{Quat, Vec3};
 use parallax_detect::{Detector, GtSegmenter, Segmenter};
-use parallax_render::{Backend, DrawItem, Renderer, Rig, StereoFrame};
+use parallax_render::{Backend, Renderer, Rig, StereoFrame};
 use parallax_scene::Scene;
 use parallax_sim::RunOptions;
 use std::path::Path;
@@ -50,13 +49,9 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     let scene = Scene::from_str_named(&twenty_objects(), Path::new("<bench>")).map_err(anyhow::Error::msg)?;
     let rig = Rig::from_scene(&scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
-    let mut items = vec![DrawItem::ground(&scene)];
-    for (i, o) in scene.obstacles.iter().enumerate() {
-        let p = o.position_at(0.0);
-        let c = Vec3::new(p[0] as f32, p[1] as f32, (o.elevation + o.geometry().height() / 2.0) as f32);
-        items.push(DrawItem::obstacle(&scene, i, c, Quat::IDENTITY));
-    }
-    let robot = Vec3::new(0.0, 0.0, 0.15);
+    let world = parallax_world::World::new(&scene);
+    let items = parallax_sim::draw_items(&scene, &world);
+    let robot = world.robot();
     let mut frame = StereoFrame::new(&rig);
     println!(
         "renderer: {}; {} x {} stereo pair, {} frames per figure (medians)",
@@ -65,7 +60,8 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         rig.intrinsics.height,
         frames
     );
-    let render = time(frames, || renderer.render(&rig, robot, Quat::IDENTITY, &items, &mut frame));
+    let render =
+        time(frames, || renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame));
     println!("render + readback per stereo pair   {:8.3} ms   (target <= 8 ms)", render * 1e3);
 
     let seg = GtSegmenter.segment(&frame);

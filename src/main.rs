@@ -160,16 +160,12 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 /// GT classes and the detector's obstacle mask, as PNGs.
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
     use parallax_detect::{Detector, GtSegmenter, Segmenter};
-    use parallax_render::{DrawItem, Renderer, Rig, StereoFrame};
+    use parallax_render::{Renderer, Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend)?;
-    let world = parallax_world::World::new(scene);
-    let robot = world.robot();
-    let mut items = vec![DrawItem::ground(scene)];
-    items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
     let mut frame = StereoFrame::new(&rig);
-    renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+    parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
     let seg = GtSegmenter.segment(&frame);
     let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -2,9 +2,8 @@
 //! paper's extreme points (on the object's border, where the matching window straddles the
 //! background) corrupt depth, and how the inset variant compares.
 
-use glam::{Quat, Vec3};
 use parallax_detect::{Detector, GtSegmenter, KeypointKind, Segmenter};
-use parallax_render::{Backend, DrawItem, Renderer, Rig, StereoFrame};
+use parallax_render::{Backend, Renderer, Rig, StereoFrame};
 use parallax_scene::{KeypointMode, Scene};
 use std::path::Path;
 
@@ -56,11 +55,7 @@ fn inset_keypoints_corrupt_depth_less_than_the_papers() {
     let (mut paper_ext, mut inset_ext, mut centroid) = (Tally::default(), Tally::default(), Tally::default());
     let (mut paper_obj_bad, mut inset_obj_bad, mut objects) = (0, 0, 0);
     for scene in &scenes {
-        let world = parallax_world::World::new(scene);
-        let robot = world.robot();
-        let mut items = vec![DrawItem::ground(scene)];
-        items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
-        renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+        parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
         let seg = GtSegmenter.segment(&frame);
         let w = rig.intrinsics.width as usize;
         for (mode, ext, obj_bad) in [
@@ -136,11 +131,7 @@ fn textureless_object_is_seen_only_by_its_border_points() {
     let rig = Rig::from_scene(&scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
     let mut frame = StereoFrame::new(&rig);
-    let world = parallax_world::World::new(&scene);
-    let robot = world.robot();
-    let mut items = vec![DrawItem::ground(&scene)];
-    items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(&scene, p.index, p.position, p.rotation)));
-    renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+    parallax_sim::render_initial(&scene, &mut renderer, &rig, &mut frame);
     let seg = GtSegmenter.segment(&frame);
     for mode in [KeypointMode::Paper, KeypointMode::Inset] {
         let dets =

@@ -21,7 +21,7 @@ mod mesh;
 
 use bytemuck::{Pod, Zeroable};
 use glam::{Affine3A, Mat3A, Mat4, Quat, Vec3};
-use parallax_scene::{Obstacle, Scene, Shape, Texture, class};
+use parallax_scene::{Light, Obstacle, Scene, Shape, Texture, class};
 use std::fmt;
 
 /// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
@@ -226,6 +226,8 @@ struct EyeUniform {
     view_proj: [[f32; 4]; 4],
     position: [f32; 4],
     forward: [f32; 4],
+    sun: [f32; 4],
+    light: [f32; 4],
 }
 
 /// A vertex in the world frame with its object's material: every object goes into one
@@ -508,20 +510,32 @@ impl Renderer {
         &self.adapter_info
     }
 
-    /// Draws `items` from both eyes of `rig` on a robot at `position`/`rotation` and
-    /// reads everything back into `frame` (whose buffers are reused).
-    pub fn render(&mut self, rig: &Rig, position: Vec3, rotation: Quat, items: &[DrawItem], frame: &mut StereoFrame) {
+    /// Draws `items` under `light` from both eyes of `rig` on a robot at
+    /// `position`/`rotation` and reads everything back into `frame` (whose buffers are reused).
+    pub fn render(
+        &mut self,
+        rig: &Rig,
+        light: &Light,
+        position: Vec3,
+        rotation: Quat,
+        items: &[DrawItem],
+        frame: &mut StereoFrame,
+    ) {
         assert_eq!(
             (rig.intrinsics.width, rig.intrinsics.height),
             (self.width, self.height),
             "rig size != renderer size"
         );
         let poses = rig.eye_poses(position, rotation);
+        let [sx, sy, sz] = light.sun_direction();
+        let sun = Vec3::new(sx as f32, sy as f32, sz as f32);
         for (eye, pose) in self.eyes.iter().zip(poses) {
             let u = EyeUniform {
                 view_proj: (projection(&rig.intrinsics) * Mat4::from(pose.inverse())).to_cols_array_2d(),
                 position: Vec3::from(pose.translation).extend(1.0).to_array(),
                 forward: Vec3::from(pose.matrix3.z_axis).normalize().extend(0.0).to_array(),
+                sun: sun.extend(0.0).to_array(),
+                light: [light.ambient as f32, light.sun as f32, 0.0, 0.0],
             };
             self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
         }

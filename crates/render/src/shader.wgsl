@@ -12,6 +12,10 @@ struct Eye {
     position: vec4<f32>,
     // optical axis (unit, xyz)
     forward: vec4<f32>,
+    // unit vector toward the sun (xyz)
+    sun: vec4<f32>,
+    // ambient (x) and sun (y) light
+    light: vec4<f32>,
 };
 @group(0) @binding(0) var<uniform> eye: Eye;
 
@@ -41,14 +45,12 @@ struct VertexOut {
     @location(5) @interpolate(flat) info: vec4<u32>,
 };
 
-const SUN: vec3<f32> = vec3<f32>(0.3543, 0.2531, 0.9003);
-
 @vertex
 fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
     out.clip = eye.view_proj * vec4<f32>(v.position, 1.0);
     out.depth = dot(v.position - eye.position.xyz, eye.forward.xyz);
-    out.light = 0.35 + 0.65 * max(dot(normalize(v.normal), SUN), 0.0);
+    out.light = eye.light.x + eye.light.y * max(dot(normalize(v.normal), eye.sun.xyz), 0.0);
     out.tex = v.tex;
     out.feature = v.feature;
     out.color = v.color;

@@ -17,7 +17,7 @@ fn render(scene_text: &str) -> (Scene, Rig, StereoFrame) {
     }
     let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
     let mut frame = StereoFrame::new(&rig);
-    r.render(&rig, robot, Quat::IDENTITY, &items, &mut frame);
+    r.render(&rig, &scene.light, robot, Quat::IDENTITY, &items, &mut frame);
     (scene, rig, frame)
 }
 

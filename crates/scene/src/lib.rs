@@ -34,6 +34,8 @@ pub struct Scene {
     #[serde(default)]
     pub ground: Ground,
     #[serde(default)]
+    pub light: Light,
+    #[serde(default)]
     pub robot: Robot,
     #[serde(default)]
     pub rig: Rig,
@@ -82,6 +84,33 @@ impl Default for Ground {
             material: Material { color: [0.45, 0.42, 0.38], texture: Texture::Noise, scale: 0.08, contrast: 0.6 },
             friction: 1.0,
         }
+    }
+}
+
+/// Scene lighting: one directional sun plus ambient light (Lambert shading).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Light {
+    /// Direction the sunlight comes from, in the ground plane, from +X toward +Y (degrees).
+    pub sun_azimuth_deg: f64,
+    /// Sun height above the horizon (degrees).
+    pub sun_elevation_deg: f64,
+    /// Light reaching surfaces that face away from the sun, in `[0, 1]`.
+    pub ambient: f64,
+    /// Extra light on a surface facing the sun.
+    pub sun: f64,
+}
+impl Default for Light {
+    fn default() -> Self {
+        Self { sun_azimuth_deg: 35.6, sun_elevation_deg: 64.2, ambient: 0.35, sun: 0.65 }
+    }
+}
+
+impl Light {
+    /// Unit vector toward the sun, world frame.
+    pub fn sun_direction(&self) -> [f64; 3] {
+        let (az, el) = (self.sun_azimuth_deg.to_radians(), self.sun_elevation_deg.to_radians());
+        [el.cos() * az.cos(), el.cos() * az.sin(), el.sin()]
     }
 }
 
@@ -535,6 +564,17 @@ impl Scene {
             return bad(vec![Key("controller"), Key("corridor_margin")], "must be a finite number >= 0");
         }
         check_material(&self.ground.material, vec![Key("ground"), Key("material")])?;
+        let l = &self.light;
+        finite(vec![Key("light"), Key("sun_azimuth_deg")], l.sun_azimuth_deg)?;
+        if !(-90.0..=90.0).contains(&l.sun_elevation_deg) {
+            return bad(vec![Key("light"), Key("sun_elevation_deg")], "must be between -90 and 90 degrees");
+        }
+        if !(0.0..=1.0).contains(&l.ambient) {
+            return bad(vec![Key("light"), Key("ambient")], "must be in [0, 1]");
+        }
+        if !(0.0..=2.0).contains(&l.sun) {
+            return bad(vec![Key("light"), Key("sun")], "must be in [0, 2]");
+        }
 
         for (i, o) in self.obstacles.iter().enumerate() {
             let at = |k: &'static str| vec![Key("obstacle"), Index(i), Key(k)];

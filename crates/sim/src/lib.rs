@@ -84,6 +84,21 @@ pub enum SimError {
     Record(#[from] RecordError),
 }
 
+/// Everything to draw for the world as it stands: the ground and every obstacle.
+pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
+    let mut items = vec![DrawItem::ground(scene)];
+    items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+    items
+}
+
+/// Renders `scene` as it stands at t = 0 (the robot at its start) into `frame`.
+pub fn render_initial(scene: &Scene, renderer: &mut Renderer, rig: &Rig, frame: &mut StereoFrame) {
+    let world = World::new(scene);
+    let robot = world.robot();
+    renderer.render(rig, &scene.light, robot.position, robot.rotation, &draw_items(scene, &world), frame);
+    frame.time = 0.0;
+}
+
 /// Speed below which a braking robot counts as stopped (m/s).
 const STOPPED_SPEED: f32 = 0.01;
 
@@ -127,10 +142,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         if world.steps().is_multiple_of(steps_per_frame) {
             let robot = world.robot();
             let poses = world.obstacles();
-            let mut items = vec![DrawItem::ground(scene)];
-            items.extend(poses.iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+            let items = draw_items(scene, &world);
             let t0 = Instant::now();
-            renderer.render(&rig, robot.position, robot.rotation, &items, &mut frame);
+            renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame);
             frame.time = t;
             let t1 = Instant::now();
             let segmentation = segmenter.segment(&frame);
