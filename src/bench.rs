@@ -4,7 +4,7 @@ use anyhow::Context;
 use parallax_detect::{Detector, GtSegmenter, Segmenter};
 use parallax_render::{Backend, Renderer, Rig, StereoFrame};
 use parallax_scene::Scene;
-use parallax_sim::RunOptions;
+use parallax_sim::{RunOptions, SegmenterChoice};
 use std::path::Path;
 use std::time::Instant;
 
@@ -64,11 +64,11 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         time(frames, || renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame));
     println!("render + readback per stereo pair   {:8.3} ms   (target <= 8 ms)", render * 1e3);
 
-    let seg = GtSegmenter.segment(&frame);
+    let seg = GtSegmenter.segment(&frame)?;
     let mut detector = Detector::new(scene.detector.clone());
     let gathered = detector.gather(&seg);
     let segment = time(frames, || {
-        std::hint::black_box(GtSegmenter.segment(&frame));
+        std::hint::black_box(GtSegmenter.segment(&frame).expect("the oracle does not fail"));
     });
     let gather = time(frames, || {
         std::hint::black_box(detector.gather(&seg));
@@ -98,18 +98,40 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     let mut long = loop_scene.clone();
     long.robot.speed = 0.0;
     long.duration_s = frames as f64 / long.rig.rate_hz as f64;
-    for (label, record) in
-        [("no recording", None), ("with MCAP recording", Some(std::env::temp_dir().join("parallax-bench.mcap")))]
-    {
-        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend }, |_| {})?;
+    let learned: SegmenterChoice = "learned".parse().expect("a known segmenter");
+    let tmp = std::env::temp_dir().join(format!("parallax-bench-{}.mcap", std::process::id()));
+    for (label, record, segmenter) in [
+        ("GT segmenter, no recording", None, SegmenterChoice::Gt),
+        ("GT segmenter, MCAP recording", Some(tmp.clone()), SegmenterChoice::Gt),
+        ("learned segmenter, no recording", None, learned.clone()),
+    ] {
+        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend, segmenter }, |_| {})?;
         println!(
-            "closed loop, GT segmenter, {label:20} {:6.1} frames/s = {:5.2}x real time (target >= 5x)",
+            "closed loop, {label:32} {:6.1} frames/s = {:5.2}x real time (target >= 5x); detector {:.2} ms/frame",
             s.frames as f64 / s.wall_time_s,
-            s.realtime_factor
+            s.realtime_factor,
+            s.median.detector_s * 1e3
         );
         if let Some(p) = record {
             let _ = std::fs::remove_file(p);
         }
     }
+
+    // The learned segmenter alone, and the whole detector with it, on the 20-object frame.
+    let mut net = learned.build()?;
+    let inference = time(frames, || {
+        std::hint::black_box(net.segment(&frame).expect("inference runs"));
+    });
+    let seg = net.segment(&frame)?;
+    let whole = time(frames, || {
+        let seg = net.segment(&frame).expect("inference runs");
+        std::hint::black_box(detector.detect(&frame, &seg));
+    });
+    println!("learned segmentation (incl. pre/post-processing) {:8.2} ms   (target <= 20 ms)", inference * 1e3);
+    println!(
+        "whole detector, learned segmenter   {:8.2} ms   (target <= 25 ms); {} objects found",
+        whole * 1e3,
+        detector.gather(&seg).len()
+    );
     Ok(())
 }

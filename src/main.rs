@@ -7,7 +7,7 @@ use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use parallax_render::Backend;
 use parallax_scene::Scene;
-use parallax_sim::{Outcome, RunOptions, RunSummary};
+use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -33,6 +33,12 @@ enum Command {
         /// Graphics backend: auto, gl or vulkan.
         #[arg(long, default_value = "auto")]
         backend: Backend,
+        /// Segmenter: learned (models/panoptic.onnx), gt (ground-truth oracle) or PATH.onnx.
+        #[arg(long, default_value = "learned")]
+        segmenter: SegmenterChoice,
+        /// ONNX Runtime intra-op threads for a learned segmenter.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
     },
     /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
     Snapshot {
@@ -40,6 +46,44 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "recordings/snapshot")]
         out: PathBuf,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Render randomised scenes as a COCO panoptic dataset (left images, PNG segment maps, JSON).
+    Dataset {
+        /// Output folder (images/, panoptic/, panoptic.json).
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of images.
+        #[arg(long)]
+        count: u64,
+        /// Seed of the scene family; use different seeds for training and held-out sets.
+        #[arg(long)]
+        seed: u64,
+        #[arg(long, default_value_t = 1)]
+        min_objects: u32,
+        #[arg(long, default_value_t = 8)]
+        max_objects: u32,
+        /// Farthest obstacle placement (m).
+        #[arg(long, default_value_t = 12.0)]
+        max_distance: f64,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Panoptic quality of a segmenter on held-out rendered scenes, and the detector's
+    /// obstacle-mask precision/recall with it and with the GT segmenter.
+    PanopticEval {
+        /// Family seed of the held-out scenes (training used another).
+        #[arg(long, default_value_t = 2)]
+        seed: u64,
+        #[arg(long, default_value_t = 300)]
+        count: u64,
+        /// learned (models/panoptic.onnx), gt or PATH.onnx.
+        #[arg(long, default_value = "learned")]
+        segmenter: SegmenterChoice,
+        /// Also write the predictions here as COCO panoptic data.
+        #[arg(long)]
+        export: Option<PathBuf>,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -56,7 +100,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.command {
-        Command::Run { scene, out, no_record, backend } => {
+        Command::Run { scene, out, no_record, backend, segmenter, threads } => {
             let scene_doc = match Scene::from_file(&scene) {
                 Ok(s) => s,
                 Err(e) => {
@@ -65,7 +109,11 @@ fn main() -> ExitCode {
                 }
             };
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&scene)));
-            report(run(&scene_doc, RunOptions { record: out, backend }))
+            let segmenter = match segmenter {
+                SegmenterChoice::Learned { model, .. } => SegmenterChoice::Learned { model, threads },
+                gt => gt,
+            };
+            report(run(&scene_doc, RunOptions { record: out, backend, segmenter }))
         }
         Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
             Ok(s) => report(snapshot(&s, &out, backend)),
@@ -74,6 +122,20 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
+            let family = parallax_dataset::Family { min_objects, max_objects, max_distance, ..Default::default() };
+            if min_objects > max_objects || !(max_distance > 1.2) {
+                eprintln!("error: need --min-objects <= --max-objects and --max-distance > 1.2");
+                return ExitCode::from(2);
+            }
+            let bar = ProgressBar::new(count);
+            let r = parallax_dataset::export(&out, &family, count, seed, backend, |n| bar.set_position(n));
+            bar.finish_and_clear();
+            report(r.map(|p| println!("wrote {count} images and {}", p.display())).map_err(anyhow::Error::from))
+        }
+        Command::PanopticEval { seed, count, segmenter, export, backend } => {
+            report(panoptic_eval(seed, count, &segmenter, export.as_deref(), backend))
+        }
         Command::Bench { frames, backend } => report(bench::run(frames, backend)),
     }
 }
@@ -166,7 +228,7 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
     let mut renderer = Renderer::new(w, h, backend)?;
     let mut frame = StereoFrame::new(&rig);
     parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
-    let seg = GtSegmenter.segment(&frame);
+    let seg = GtSegmenter.segment(&frame)?;
     let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let save = |name: &str, color: image::ColorType, data: &[u8]| -> anyhow::Result<()> {
@@ -191,5 +253,45 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
             o.obstacle
         );
     }
+    Ok(())
+}
+
+fn panoptic_eval(
+    seed: u64,
+    count: u64,
+    segmenter: &SegmenterChoice,
+    export: Option<&Path>,
+    backend: Backend,
+) -> anyhow::Result<()> {
+    let mut seg = segmenter.build()?;
+    let bar = ProgressBar::new(count);
+    let family = parallax_dataset::Family::default();
+    let detector = parallax_scene::Detector::default();
+    let e = parallax_dataset::evaluate(&family, seed, count, seg.as_mut(), &detector, backend, export, |n| {
+        bar.set_position(n)
+    })
+    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    bar.finish_and_clear();
+    println!("segmenter {} on {count} held-out scenes (family seed {seed})", seg.name());
+    println!("{:10} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5}", "class", "PQ", "SQ", "RQ", "TP", "FP", "FN");
+    let mut cats: Vec<_> = e.pq.per_category.iter().collect();
+    cats.sort_by_key(|(c, _)| **c);
+    for (c, n) in cats {
+        let q = n.quality();
+        let name = parallax_scene::class::NAMES[*c as usize];
+        println!("{name:10} {:6.3} {:6.3} {:6.3} {:5} {:5} {:5}", q.pq, q.sq, q.rq, n.tp, n.fp, n.fn_);
+    }
+    let q = e.pq.overall();
+    println!("{:10} {:6.3} {:6.3} {:6.3}", "overall", q.pq, q.sq, q.rq);
+    let pr = |label: &str, m: &parallax_dataset::PrecisionRecall| {
+        println!(
+            "obstacle mask, {label:22} precision {:5.1} %  recall {:5.1} %",
+            100.0 * m.precision(),
+            100.0 * m.recall()
+        )
+    };
+    pr(&format!("{} segmenter", seg.name()), &e.mask_segmenter);
+    pr("gt segmenter", &e.mask_gt);
+    println!("segmentation per frame (median): {:.2} ms", e.segment_s * 1e3);
     Ok(())
 }

@@ -17,7 +17,7 @@ pub mod segment;
 pub mod stereo;
 
 pub use keypoints::{KINDS, KeypointKind};
-pub use segment::{GtSegmenter, Segment, Segmentation, Segmenter};
+pub use segment::{GtSegmenter, Segment, SegmentError, Segmentation, Segmenter};
 pub use stereo::{BlockMatch, MatchFailure};
 
 use keypoints::RowSpans;

@@ -23,12 +23,22 @@ pub struct Segmentation {
     pub segments: Vec<Segment>,
 }
 
-/// Turns a left image into a [`Segmentation`]. Implementations: [`GtSegmenter`] (oracle);
-/// learned ones come later behind the same trait.
+/// A segmenter failed on a frame (e.g. its inference runtime reported an error).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SegmentError(pub String);
+impl std::fmt::Display for SegmentError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "segmentation failed: {}", self.0)
+    }
+}
+impl std::error::Error for SegmentError {}
+
+/// Turns a left image into a [`Segmentation`]. Implementations: [`GtSegmenter`] (oracle)
+/// here, the learned one in `parallax-panoptic`.
 pub trait Segmenter {
-    /// Short name recorded with each run (`gt`, …).
+    /// Short name recorded with each run (`gt`, `learned:panoptic.onnx`, …).
     fn name(&self) -> &str;
-    fn segment(&mut self, frame: &StereoFrame) -> Segmentation;
+    fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError>;
 }
 
 /// The oracle: segments straight from the renderer's instance and class ids.
@@ -46,7 +56,7 @@ impl Segmenter for GtSegmenter {
         "gt"
     }
 
-    fn segment(&mut self, frame: &StereoFrame) -> Segmentation {
+    fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError> {
         let img = &frame.left;
         let mut area: Vec<u32> = Vec::new();
         let mut class_of: Vec<u8> = Vec::new();
@@ -82,6 +92,6 @@ impl Segmenter for GtSegmenter {
         if ground > 0 {
             segments.push(Segment { label: Self::GROUND_LABEL, class: class::GROUND, area: ground });
         }
-        Segmentation { width: frame.intrinsics.width, height: frame.intrinsics.height, labels, segments }
+        Ok(Segmentation { width: frame.intrinsics.width, height: frame.intrinsics.height, labels, segments })
     }
 }

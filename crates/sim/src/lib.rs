@@ -13,6 +13,7 @@
 
 use parallax_control::{Controller, ControllerConfig};
 use parallax_detect::{Detector, GtSegmenter, Segmenter};
+use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
 use parallax_scene::Scene;
@@ -22,12 +23,46 @@ use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// Which segmenter feeds the detector.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum SegmenterChoice {
+    /// The oracle: segments from the renderer's ground-truth ids.
+    #[default]
+    Gt,
+    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime.
+    Learned { model: PathBuf, threads: usize },
+}
+
+impl std::str::FromStr for SegmenterChoice {
+    type Err = String;
+    /// `gt`, `learned` (the shipped model, 2 threads) or a path to an `.onnx` file.
+    fn from_str(s: &str) -> Result<Self, String> {
+        Ok(match s {
+            "gt" => SegmenterChoice::Gt,
+            "learned" => SegmenterChoice::Learned { model: parallax_panoptic::DEFAULT_MODEL.into(), threads: 2 },
+            path if path.ends_with(".onnx") => SegmenterChoice::Learned { model: path.into(), threads: 2 },
+            other => return Err(format!("unknown segmenter `{other}`: use gt, learned or a path to a .onnx model")),
+        })
+    }
+}
+
+impl SegmenterChoice {
+    /// Builds the segmenter.
+    pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
+        Ok(match self {
+            SegmenterChoice::Gt => Box::new(GtSegmenter),
+            SegmenterChoice::Learned { model, threads } => Box::new(LearnedSegmenter::from_file(model, *threads)?),
+        })
+    }
+}
+
 /// How to run a scene.
 #[derive(Debug, Clone, Default)]
 pub struct RunOptions {
     /// Write the MCAP recording here.
     pub record: Option<PathBuf>,
     pub backend: Backend,
+    pub segmenter: SegmenterChoice,
 }
 
 /// How the run ended.
@@ -82,6 +117,10 @@ pub enum SimError {
     Render(#[from] RenderError),
     #[error(transparent)]
     Record(#[from] RecordError),
+    #[error(transparent)]
+    Panoptic(#[from] parallax_panoptic::PanopticError),
+    #[error(transparent)]
+    Segment(#[from] parallax_detect::SegmentError),
 }
 
 /// Everything to draw for the world as it stands: the ground and every obstacle.
@@ -117,7 +156,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let rig = Rig::from_scene(scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, opts.backend)?;
     let mut world = World::new(scene);
-    let mut segmenter = GtSegmenter;
+    let mut segmenter = opts.segmenter.build()?;
     let mut detector = Detector::new(scene.detector.clone());
     let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
     let mut controller = Controller::new(ControllerConfig {
@@ -147,7 +186,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame);
             frame.time = t;
             let t1 = Instant::now();
-            let segmentation = segmenter.segment(&frame);
+            let segmentation = segmenter.segment(&frame)?;
             let t2 = Instant::now();
             let detections = detector.detect(&frame, &segmentation);
             let t3 = Instant::now();

@@ -1,0 +1,435 @@
+//! # parallax-dataset — rendered training and evaluation data in the COCO panoptic format
+//!
+//! Owns a family of randomised scenes (objects of several shapes, sizes, textures, distances
+//! and bearings — some cut by the image border, some hiding others — on a textured ground,
+//! under a random sun) and their export as COCO panoptic data: left images, PNG segment maps
+//! (`id = R + 256·G + 256²·B`) and one JSON file with categories, images and segments (`id`,
+//! `category_id`, `iscrowd`, `area`, `bbox`), so any standard panoptic tool reads it.
+//!
+//! Categories are the renderer's semantic classes: stuff `ground`, `wall`; things `box`,
+//! `cylinder`, `sphere`. Sky is void (segment id 0).
+//!
+//! Must not: train or run a model. Deterministic: sample `i` of seed `s` is always the same.
+
+use parallax_render::{Backend, RenderError, Renderer, Rig, StereoFrame};
+use parallax_scene::{Light, Material, Obstacle, Scene, ShapeKind, Texture, class};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// Knobs of the scene family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Family {
+    pub min_objects: u32,
+    pub max_objects: u32,
+    /// Obstacles are placed from 1.2 m to this far ahead (m).
+    pub max_distance: f64,
+    /// Largest number of walls per scene.
+    pub max_walls: u32,
+}
+
+impl Default for Family {
+    fn default() -> Self {
+        Family { min_objects: 1, max_objects: 8, max_distance: 12.0, max_walls: 2 }
+    }
+}
+
+fn material(rng: &mut ChaCha8Rng) -> Material {
+    let texture = match rng.random_range(0..10) {
+        0 => Texture::None,
+        1 => Texture::Checker,
+        _ => Texture::Noise,
+    };
+    Material {
+        color: [rng.random_range(0.15..0.95), rng.random_range(0.15..0.95), rng.random_range(0.15..0.95)],
+        texture,
+        scale: rng.random_range(0.03..0.12),
+        contrast: if texture == Texture::None { 0.0 } else { rng.random_range(0.5..0.9) },
+    }
+}
+
+/// Scene `index` of the family for `seed`.
+pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ index);
+    let mut scene = Scene::from_str_named("", Path::new("<family>")).expect("the empty scene is valid");
+    scene.name = format!("family-{seed}-{index}");
+    scene.seed = rng.random();
+    scene.robot.speed = 0.0;
+    scene.light = Light {
+        sun_azimuth_deg: rng.random_range(0.0..360.0),
+        sun_elevation_deg: rng.random_range(20.0..80.0),
+        ambient: rng.random_range(0.25..0.5),
+        sun: rng.random_range(0.4..0.8),
+    };
+    let g = rng.random_range(0.3..0.6);
+    scene.ground.material = Material {
+        color: [g + rng.random_range(0.0..0.1), g, g - rng.random_range(0.0..0.1)],
+        texture: Texture::Noise,
+        scale: rng.random_range(0.05..0.15),
+        contrast: rng.random_range(0.4..0.9),
+    };
+    let objects = rng.random_range(family.min_objects..=family.max_objects);
+    for _ in 0..objects {
+        let x = rng.random_range(1.2..family.max_distance);
+        // Up to 0.7·x sideways: the half field of view is ~0.58·x, so some are cut.
+        let y = rng.random_range(-0.7..0.7) * x;
+        let (shape, size, radius, height) = match rng.random_range(0..3) {
+            0 => (
+                ShapeKind::Box,
+                Some([rng.random_range(0.2..1.2), rng.random_range(0.2..1.2), rng.random_range(0.2..1.4)]),
+                None,
+                None,
+            ),
+            1 => (ShapeKind::Cylinder, None, Some(rng.random_range(0.08..0.4)), Some(rng.random_range(0.3..1.8))),
+            _ => (ShapeKind::Sphere, None, Some(rng.random_range(0.12..0.6)), None),
+        };
+        scene.obstacles.push(Obstacle {
+            name: None,
+            shape,
+            size,
+            radius,
+            height,
+            at: [x, y],
+            elevation: 0.0,
+            yaw_deg: rng.random_range(0.0..90.0),
+            material: material(&mut rng),
+            motion: None,
+        });
+    }
+    for _ in 0..rng.random_range(0..=family.max_walls) {
+        scene.obstacles.push(Obstacle {
+            name: None,
+            shape: ShapeKind::Wall,
+            size: Some([0.2, rng.random_range(2.0..8.0), rng.random_range(1.0..3.0)]),
+            radius: None,
+            height: None,
+            at: [rng.random_range(4.0..16.0), rng.random_range(-5.0..5.0)],
+            elevation: 0.0,
+            yaw_deg: rng.random_range(-60.0..60.0),
+            material: material(&mut rng),
+            motion: None,
+        });
+    }
+    scene
+}
+
+/// A COCO panoptic category.
+#[derive(Debug, Clone, Serialize)]
+pub struct Category {
+    pub id: u8,
+    pub name: &'static str,
+    pub supercategory: &'static str,
+    pub isthing: u8,
+    pub color: [u8; 3],
+}
+
+/// The dataset's categories (ids are the renderer's class ids).
+pub fn categories() -> Vec<Category> {
+    let c = |id: u8, isthing: u8, color: [u8; 3]| Category {
+        id,
+        name: class::NAMES[id as usize],
+        supercategory: if isthing == 1 { "obstacle" } else { "stuff" },
+        isthing,
+        color,
+    };
+    vec![
+        c(class::GROUND, 0, [128, 110, 90]),
+        c(class::WALL, 0, [200, 200, 180]),
+        c(class::BOX, 1, [220, 80, 40]),
+        c(class::CYLINDER, 1, [40, 90, 220]),
+        c(class::SPHERE, 1, [40, 200, 60]),
+    ]
+}
+
+/// One segment of a panoptic annotation.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct SegmentInfo {
+    pub id: u32,
+    pub category_id: u8,
+    pub area: u32,
+    /// `[x, y, width, height]` in pixels.
+    pub bbox: [u32; 4],
+    pub iscrowd: u8,
+}
+
+/// Panoptic segment id of a pixel: the obstacle instance for things, `1000·class` for
+/// stuff, 0 (void) for the sky.
+pub fn segment_id(instance: u16, class_id: u8) -> u32 {
+    match class_id {
+        class::NONE => 0,
+        class::GROUND | class::WALL => 1000 * class_id as u32,
+        _ => instance as u32,
+    }
+}
+
+/// Segment map (ids per pixel) and segments of the left image's ground truth.
+pub fn panoptic_truth(frame: &StereoFrame) -> (Vec<u32>, Vec<SegmentInfo>) {
+    let ids: Vec<u32> = frame.left.instance.iter().zip(&frame.left.class).map(|(&i, &c)| segment_id(i, c)).collect();
+    let mut category = std::collections::HashMap::new();
+    for (&id, &c) in ids.iter().zip(&frame.left.class) {
+        category.insert(id, c);
+    }
+    let segments = segments_of(&ids, frame.intrinsics.width, |id| category[&id]);
+    (ids, segments)
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum DatasetError {
+    #[error(transparent)]
+    Render(#[from] RenderError),
+    #[error("writing {path}: {source}")]
+    Io { path: PathBuf, source: std::io::Error },
+    #[error("writing {path}: {source}")]
+    Image { path: PathBuf, source: image::ImageError },
+}
+
+#[derive(Serialize)]
+struct ImageEntry {
+    id: u64,
+    file_name: String,
+    width: u32,
+    height: u32,
+}
+
+#[derive(Serialize)]
+struct Annotation {
+    image_id: u64,
+    file_name: String,
+    segments_info: Vec<SegmentInfo>,
+}
+
+/// A COCO panoptic folder being written: `images/` (optional), `panoptic/`, `panoptic.json`.
+struct CocoWriter {
+    dir: PathBuf,
+    images: Vec<ImageEntry>,
+    annotations: Vec<Annotation>,
+}
+
+impl CocoWriter {
+    fn create(dir: &Path, with_images: bool) -> Result<CocoWriter, DatasetError> {
+        let subs: &[&str] = if with_images { &["images", "panoptic"] } else { &["panoptic"] };
+        for sub in subs {
+            let d = dir.join(sub);
+            std::fs::create_dir_all(&d).map_err(|source| DatasetError::Io { path: d.clone(), source })?;
+        }
+        Ok(CocoWriter { dir: dir.to_owned(), images: vec![], annotations: vec![] })
+    }
+
+    /// Adds image `id`: its segment map (`ids`, `w × h`), segments and, optionally, the RGB image.
+    fn add(
+        &mut self,
+        id: u64,
+        w: u32,
+        h: u32,
+        ids: &[u32],
+        segments_info: Vec<SegmentInfo>,
+        rgb: Option<&[u8]>,
+    ) -> Result<(), DatasetError> {
+        let name = format!("{id:06}.png");
+        let save = |path: PathBuf, data: &[u8]| {
+            image::save_buffer(&path, data, w, h, image::ColorType::Rgb8)
+                .map_err(|source| DatasetError::Image { path, source })
+        };
+        if let Some(rgb) = rgb {
+            save(self.dir.join("images").join(&name), rgb)?;
+        }
+        let png: Vec<u8> = ids.iter().flat_map(|&id| [id as u8, (id >> 8) as u8, (id >> 16) as u8]).collect();
+        save(self.dir.join("panoptic").join(&name), &png)?;
+        self.images.push(ImageEntry { id, file_name: name.clone(), width: w, height: h });
+        self.annotations.push(Annotation { image_id: id, file_name: name, segments_info });
+        Ok(())
+    }
+
+    fn finish(self, description: String) -> Result<PathBuf, DatasetError> {
+        let json = serde_json::json!({
+            "info": { "description": description, "version": "1" },
+            "licenses": [],
+            "categories": categories(),
+            "images": self.images,
+            "annotations": self.annotations,
+        });
+        let path = self.dir.join("panoptic.json");
+        std::fs::write(&path, serde_json::to_vec(&json).expect("JSON serialises"))
+            .map_err(|source| DatasetError::Io { path: path.clone(), source })?;
+        Ok(path)
+    }
+}
+
+/// Segments (COCO form) of a segment-id map whose ids map to categories through `category`.
+fn segments_of(ids: &[u32], w: u32, category: impl Fn(u32) -> u8) -> Vec<SegmentInfo> {
+    let mut by_id: std::collections::BTreeMap<u32, (u32, [u32; 4])> = std::collections::BTreeMap::new();
+    for (p, &id) in ids.iter().enumerate() {
+        if id == 0 {
+            continue;
+        }
+        let (x, y) = (p as u32 % w, p as u32 / w);
+        let e = by_id.entry(id).or_insert((0, [x, y, x, y]));
+        e.0 += 1;
+        e.1 = [e.1[0].min(x), e.1[1].min(y), e.1[2].max(x), e.1[3].max(y)];
+    }
+    by_id
+        .into_iter()
+        .map(|(id, (area, b))| SegmentInfo {
+            id,
+            category_id: category(id),
+            area,
+            bbox: [b[0], b[1], b[2] - b[0] + 1, b[3] - b[1] + 1],
+            iscrowd: 0,
+        })
+        .collect()
+}
+
+/// Renders `count` scenes of `family` for `seed` into `dir` (`images/`, `panoptic/`,
+/// `panoptic.json`). `progress` gets the number done.
+pub fn export(
+    dir: &Path,
+    family: &Family,
+    count: u64,
+    seed: u64,
+    backend: Backend,
+    mut progress: impl FnMut(u64),
+) -> Result<PathBuf, DatasetError> {
+    let mut out = CocoWriter::create(dir, true)?;
+    let rig = Rig::from_scene(&random_scene(family, seed, 0));
+    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
+    let mut renderer = Renderer::new(w, h, backend)?;
+    let mut frame = StereoFrame::new(&rig);
+    for i in 0..count {
+        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &rig, &mut frame);
+        let (ids, segments) = panoptic_truth(&frame);
+        out.add(i, w, h, &ids, segments, Some(&frame.left.rgb))?;
+        progress(i + 1);
+    }
+    out.finish(format!("Parallax rendered panoptic data, seed {seed}"))
+}
+
+/// What [`evaluate`] measured.
+#[derive(Debug, Clone)]
+pub struct Evaluation {
+    pub pq: parallax_panoptic::pq::PanopticQuality,
+    /// Pixel precision / recall of the detector's obstacle mask against the ground-truth
+    /// obstacle mask (non-drivable pixels whose true depth is within the threshold), with
+    /// the evaluated segmenter and with the GT segmenter, on the same frames.
+    pub mask_segmenter: PrecisionRecall,
+    pub mask_gt: PrecisionRecall,
+    /// Wall-clock seconds per frame spent in the evaluated segmenter (median).
+    pub segment_s: f64,
+}
+
+/// Pixel counts of a binary mask against the truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PrecisionRecall {
+    pub tp: u64,
+    pub fp: u64,
+    pub fn_: u64,
+}
+
+impl PrecisionRecall {
+    fn add(&mut self, mask: &[u8], truth: &[bool]) {
+        for (&m, &t) in mask.iter().zip(truth) {
+            match (m != 0, t) {
+                (true, true) => self.tp += 1,
+                (true, false) => self.fp += 1,
+                (false, true) => self.fn_ += 1,
+                _ => {}
+            }
+        }
+    }
+    pub fn precision(&self) -> f64 {
+        self.tp as f64 / (self.tp + self.fp).max(1) as f64
+    }
+    pub fn recall(&self) -> f64 {
+        self.tp as f64 / (self.tp + self.fn_).max(1) as f64
+    }
+}
+
+/// Renders `count` held-out scenes of `family` for `seed`, segments each left image with
+/// `segmenter`, and measures panoptic quality against the renderer's truth and the whole
+/// detector's obstacle mask (with this segmenter and with the oracle). With `export`, the
+/// predictions are also written there in the COCO panoptic format (for an independent PQ).
+pub fn evaluate(
+    family: &Family,
+    seed: u64,
+    count: u64,
+    segmenter: &mut dyn parallax_detect::Segmenter,
+    detector: &parallax_scene::Detector,
+    backend: Backend,
+    export: Option<&Path>,
+    mut progress: impl FnMut(u64),
+) -> Result<Evaluation, Box<dyn std::error::Error>> {
+    use parallax_detect::{Detector, GtSegmenter, Segmenter};
+    use std::collections::HashMap;
+    let rig = Rig::from_scene(&random_scene(family, seed, 0));
+    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
+    let mut renderer = Renderer::new(w, h, backend)?;
+    let mut frame = StereoFrame::new(&rig);
+    let mut det = Detector::new(detector.clone());
+    let mut out = export.map(|d| CocoWriter::create(d, false)).transpose()?;
+    let mut eval = Evaluation {
+        pq: Default::default(),
+        mask_segmenter: Default::default(),
+        mask_gt: Default::default(),
+        segment_s: 0.0,
+    };
+    let mut times = Vec::new();
+    for i in 0..count {
+        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &rig, &mut frame);
+        let (truth_ids, truth_segments) = panoptic_truth(&frame);
+        let truth_cats: HashMap<u32, u8> = truth_segments.iter().map(|s| (s.id, s.category_id)).collect();
+        let t = std::time::Instant::now();
+        let seg = segmenter.segment(&frame)?;
+        times.push(t.elapsed().as_secs_f64());
+        let pred_ids: Vec<u32> = seg.labels.iter().map(|&l| l as u32).collect();
+        let pred_cats: HashMap<u32, u8> = seg.segments.iter().map(|s| (s.label as u32, s.class)).collect();
+        eval.pq.add(
+            &parallax_panoptic::pq::Labelling { ids: &truth_ids, categories: &truth_cats },
+            &parallax_panoptic::pq::Labelling { ids: &pred_ids, categories: &pred_cats },
+        );
+        let obstacle_truth: Vec<bool> = frame
+            .left
+            .class
+            .iter()
+            .zip(&frame.left.depth)
+            .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d as f64 <= detector.threshold_m)
+            .collect();
+        eval.mask_segmenter.add(&det.detect(&frame, &seg).mask.data, &obstacle_truth);
+        eval.mask_gt.add(&det.detect(&frame, &GtSegmenter.segment(&frame)?).mask.data, &obstacle_truth);
+        if let Some(out) = out.as_mut() {
+            out.add(i, w, h, &pred_ids, segments_of(&pred_ids, w, |id| pred_cats[&id]), None)?;
+        }
+        progress(i + 1);
+    }
+    if let Some(out) = out {
+        out.finish(format!("Parallax predictions by {}, seed {seed}", segmenter.name()))?;
+    }
+    times.sort_by(f64::total_cmp);
+    eval.segment_s = times.get(times.len() / 2).copied().unwrap_or(0.0);
+    Ok(eval)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn family_is_deterministic_and_valid() {
+        let f = Family::default();
+        assert_eq!(random_scene(&f, 3, 7), random_scene(&f, 3, 7));
+        assert_ne!(random_scene(&f, 3, 7), random_scene(&f, 4, 7));
+        for i in 0..50 {
+            let s = random_scene(&f, 1, i);
+            let text = serde_json::to_string(&s).unwrap();
+            assert!(!text.is_empty());
+            assert!((1..=10).contains(&s.obstacles.len()));
+        }
+    }
+
+    #[test]
+    fn segment_ids_split_things_and_stuff() {
+        assert_eq!(segment_id(0, class::NONE), 0);
+        assert_eq!(segment_id(0, class::GROUND), 1000);
+        assert_eq!(segment_id(4, class::WALL), 2000);
+        assert_eq!(segment_id(4, class::BOX), 4);
+    }
+}

@@ -1,0 +1,162 @@
+//! # parallax-panoptic — the paper's deep-learning stage: a learned panoptic segmenter
+//!
+//! Owns the [`LearnedSegmenter`]: a Panoptic-DeepLab-shaped ONNX network (semantic,
+//! instance-centre and centre-offset heads) run by ONNX Runtime through `ort`, with the
+//! preprocessing and Panoptic-DeepLab's post-processing ([`post`]) written here; panoptic
+//! quality ([`pq`]); and obtaining ONNX Runtime itself ([`runtime`]).
+//!
+//! Model contract (any Panoptic-DeepLab ONNX that keeps it drops in by path): input `image`
+//! `[1, 3, H, W]` float RGB in `[0, 1]`; outputs `semantic [1, C, H, W]` logits over the
+//! renderer's classes (0 none, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere), `center
+//! [1, 1, H, W]` heatmap, `offset [1, 2, H, W]` (dy, dx) in input pixels. The left image is
+//! area-averaged to `W × H`; labels are mapped back to full resolution by nearest neighbour.
+//!
+//! Must not: see ground truth; it only reads the left image.
+
+pub mod post;
+pub mod pq;
+pub mod runtime;
+
+use ndarray::Array4;
+use ort::session::Session;
+use ort::session::builder::GraphOptimizationLevel;
+use ort::value::TensorRef;
+use parallax_detect::{SegmentError, Segmentation, Segmenter};
+use parallax_render::StereoFrame;
+use post::{Heads, PostConfig};
+use std::path::{Path, PathBuf};
+
+/// The shipped model, relative to the repository root.
+pub const DEFAULT_MODEL: &str = "models/panoptic.onnx";
+
+#[derive(Debug, thiserror::Error)]
+pub enum PanopticError {
+    #[error(transparent)]
+    Runtime(#[from] runtime::RuntimeError),
+    #[error("model {path} not found: pass an existing ONNX file, or use --segmenter gt")]
+    MissingModel { path: PathBuf },
+    #[error("model {path}: {message}")]
+    Model { path: PathBuf, message: String },
+}
+
+/// The learned segmenter: one ONNX Runtime session, reused across frames.
+pub struct LearnedSegmenter {
+    session: Session,
+    name: String,
+    width: usize,
+    height: usize,
+    input: Array4<f32>,
+    post: PostConfig,
+}
+
+impl LearnedSegmenter {
+    /// Loads `path` with `threads` intra-op threads (spinning off, so a busy machine does not
+    /// make them fight).
+    pub fn from_file(path: &Path, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+        if !path.is_file() {
+            return Err(PanopticError::MissingModel { path: path.to_owned() });
+        }
+        let env = runtime::environment()?;
+        let model_err = |message: String| PanopticError::Model { path: path.to_owned(), message };
+        let session = Session::builder(env)
+            .and_then(|b| Ok(b.with_optimization_level(GraphOptimizationLevel::All)?))
+            .and_then(|b| Ok(b.with_intra_threads(threads.max(1))?))
+            .and_then(|b| Ok(b.with_intra_op_spinning(false)?))
+            .and_then(|mut b| b.commit_from_file(path))
+            .map_err(|e| model_err(e.to_string()))?;
+        let input = session.inputs().first().ok_or_else(|| model_err("has no input".into()))?;
+        let dims: Vec<i64> = input.dtype().tensor_shape().map(|s| s.iter().copied().collect()).unwrap_or_default();
+        let [1, 3, h, w] = dims[..] else {
+            return Err(model_err(format!("input `{}` has shape {dims:?}, expected [1, 3, H, W]", input.name())));
+        };
+        for name in ["semantic", "center", "offset"] {
+            if !session.outputs().iter().any(|o| o.name() == name) {
+                return Err(model_err(format!("has no output `{name}` (the contract: semantic, center, offset)")));
+            }
+        }
+        let (width, height) = (w as usize, h as usize);
+        let name = format!(
+            "learned:{}",
+            path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
+        );
+        Ok(LearnedSegmenter {
+            session,
+            name,
+            width,
+            height,
+            input: Array4::zeros((1, 3, height, width)),
+            post: PostConfig::default(),
+        })
+    }
+
+    /// The network's input size `(width, height)`.
+    pub fn input_size(&self) -> (usize, usize) {
+        (self.width, self.height)
+    }
+
+    /// Area-averages the left image into the input tensor.
+    fn preprocess(&mut self, frame: &StereoFrame) {
+        let (fw, fh) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
+        let (w, h) = (self.width, self.height);
+        for y in 0..h {
+            let (y0, y1) = (y * fh / h, ((y + 1) * fh / h).max(y * fh / h + 1));
+            for x in 0..w {
+                let (x0, x1) = (x * fw / w, ((x + 1) * fw / w).max(x * fw / w + 1));
+                let mut sum = [0u32; 3];
+                for yy in y0..y1 {
+                    for xx in x0..x1 {
+                        let p = &frame.left.rgb[(yy * fw + xx) * 3..][..3];
+                        for c in 0..3 {
+                            sum[c] += p[c] as u32;
+                        }
+                    }
+                }
+                let n = ((y1 - y0) * (x1 - x0)) as f32;
+                for c in 0..3 {
+                    // Rounded to 8 bits, as the training data was.
+                    self.input[[0, c, y, x]] = (sum[c] as f32 / n).round() / 255.0;
+                }
+            }
+        }
+    }
+
+    /// Runs the network on the left image and returns the raw heads (planar copies).
+    pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
+        self.preprocess(frame);
+        let tensor = TensorRef::from_array_view(&self.input).map_err(|e| SegmentError(e.to_string()))?;
+        let outputs = self.session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
+        let take = |name: &str| -> Result<Vec<f32>, SegmentError> {
+            let (_, data) =
+                outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
+            Ok(data.to_vec())
+        };
+        Ok((take("semantic")?, take("center")?, take("offset")?))
+    }
+}
+
+impl Segmenter for LearnedSegmenter {
+    fn name(&self) -> &str {
+        &self.name
+    }
+
+    fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError> {
+        let (semantic, center, offset) = self.infer(frame)?;
+        let heads =
+            Heads { width: self.width, height: self.height, semantic: &semantic, center: &center, offset: &offset };
+        let small = post::panoptic(&heads, &self.post);
+        Ok(upsample(&small, frame.intrinsics.width as usize, frame.intrinsics.height as usize))
+    }
+}
+
+/// Nearest-neighbour resize of a segmentation to `width × height` (areas recounted).
+pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
+    let (sw, sh) = (s.width as usize, s.height as usize);
+    let labels: Vec<u16> =
+        (0..width * height).map(|p| s.labels[(p / width) * sh / height * sw + (p % width) * sw / width]).collect();
+    let mut area = vec![0u32; u16::MAX as usize + 1];
+    for &l in &labels {
+        area[l as usize] += 1;
+    }
+    let segments = s.segments.iter().map(|g| parallax_detect::Segment { area: area[g.label as usize], ..*g }).collect();
+    Segmentation { width: width as u32, height: height as u32, labels, segments }
+}

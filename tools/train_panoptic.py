@@ -1,0 +1,190 @@
+#!/usr/bin/env python3
+"""Train Parallax's small Panoptic-DeepLab-shaped segmenter on rendered COCO panoptic data.
+
+    parallax dataset --out data/train --count 2400 --seed 1
+    parallax dataset --out data/val --count 300 --seed 2
+    python tools/train_panoptic.py --train data/train --val data/val --out models/panoptic.onnx
+
+CPU only (PyTorch from PyPI), seeded and reproducible for a given thread count. The network
+sees the left image at half resolution (320x240, 2x2 box-averaged, RGB in [0, 1]) and
+predicts, at the input resolution (bilinear upsampling from 1/4 inside the graph):
+  semantic  [1, 6, 240, 320]  class logits (0 none/sky, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere)
+  center    [1, 1, 240, 320]  instance-centre heatmap in [0, 1]
+  offset    [1, 2, 240, 320]  (dy, dx) from each pixel to its instance centre, in input pixels
+The grouping (centre NMS, top-k, offset voting, stuff/thing merge) runs in Rust
+(crates/panoptic). See models/README.md for the contract and the measured figures.
+"""
+
+import argparse
+import json
+import math
+import os
+import random
+import time
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from PIL import Image
+
+NUM_CLASSES = 6
+THINGS = (3, 4, 5)
+NET_W, NET_H = 320, 240
+SIGMA = 4.0  # centre heatmap Gaussian, input pixels
+
+
+def load(dir_, limit=None):
+    meta = json.load(open(os.path.join(dir_, "panoptic.json")))
+    anns = {a["image_id"]: a for a in meta["annotations"]}
+    images, sem, inst = [], [], []
+    for entry in meta["images"][:limit]:
+        rgb = np.asarray(Image.open(os.path.join(dir_, "images", entry["file_name"])).convert("RGB"), dtype=np.float32)
+        # 2x2 box average, exactly as the Rust preprocessing does.
+        rgb = rgb.reshape(NET_H, 2, NET_W, 2, 3).mean(axis=(1, 3))
+        images.append(np.round(rgb).astype(np.uint8))
+        pan = np.asarray(Image.open(os.path.join(dir_, "panoptic", entry["file_name"])).convert("RGB"), dtype=np.uint32)
+        ids = pan[..., 0] + 256 * pan[..., 1] + 65536 * pan[..., 2]
+        ids = ids[1::2, 1::2]  # nearest: the bottom-right pixel of each 2x2 block
+        cat = {s["id"]: s["category_id"] for s in anns[entry["id"]]["segments_info"]}
+        s = np.zeros(ids.shape, np.int64)
+        for k, c in cat.items():
+            s[ids == k] = c
+        i = np.where(np.isin(s, THINGS), ids, 0).astype(np.int64)
+        sem.append(s)
+        inst.append(i)
+    return np.stack(images), np.stack(sem), np.stack(inst)
+
+
+def targets(inst):
+    """Centre heatmap and offsets (dy, dx) for one instance map."""
+    h, w = inst.shape
+    heat = np.zeros((h, w), np.float32)
+    off = np.zeros((2, h, w), np.float32)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
+    for k in np.unique(inst):
+        if k == 0:
+            continue
+        m = inst == k
+        cy, cx = ys[m].mean(), xs[m].mean()
+        heat = np.maximum(heat, np.exp(-((ys - cy) ** 2 + (xs - cx) ** 2) / (2 * SIGMA**2)))
+        off[0][m] = cy - ys[m]
+        off[1][m] = cx - xs[m]
+    return heat, off
+
+
+def conv(cin, cout, stride=1, dilation=1):
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride, padding=dilation, dilation=dilation, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class PanopticNet(nn.Module):
+    """Encoder (strides 2, 4, 8 with a dilated context block) + decoder at 1/4 + three heads."""
+
+    def __init__(self):
+        super().__init__()
+        self.s2 = nn.Sequential(conv(3, 16, 2), conv(16, 16))
+        self.s4 = nn.Sequential(conv(16, 32, 2), conv(32, 32))
+        self.s8 = nn.Sequential(conv(32, 64, 2), conv(64, 64, dilation=2), conv(64, 64, dilation=4))
+        self.fuse = nn.Sequential(
+            nn.Conv2d(64 + 32, 48, 1, bias=False), nn.BatchNorm2d(48), nn.ReLU(inplace=True), conv(48, 48)
+        )
+        self.semantic = nn.Sequential(conv(48, 32), nn.Conv2d(32, NUM_CLASSES, 1))
+        self.center = nn.Sequential(conv(48, 32), nn.Conv2d(32, 1, 1))
+        self.offset = nn.Sequential(conv(48, 32), nn.Conv2d(32, 2, 1))
+
+    def forward(self, x):
+        f4 = self.s4(self.s2(x))
+        f8 = self.s8(f4)
+        up = F.interpolate(f8, size=f4.shape[2:], mode="bilinear", align_corners=False)
+        d = self.fuse(torch.cat([up, f4], 1))
+        size = x.shape[2:]
+        sem = F.interpolate(self.semantic(d), size=size, mode="bilinear", align_corners=False)
+        ctr = torch.sigmoid(F.interpolate(self.center(d), size=size, mode="bilinear", align_corners=False))
+        # Offsets are predicted in 1/4-resolution pixels and scaled to input pixels.
+        off = 4.0 * F.interpolate(self.offset(d), size=size, mode="bilinear", align_corners=False)
+        return sem, ctr, off
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--train", required=True)
+    ap.add_argument("--val", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--lr", type=float, default=3e-3)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--limit", type=int, default=None)
+    args = ap.parse_args()
+
+    torch.manual_seed(args.seed)
+    random.seed(args.seed)
+    np.random.seed(args.seed)
+    torch.set_num_threads(args.threads)
+
+    t0 = time.time()
+    img, sem, inst = load(args.train, args.limit)
+    heat, off = zip(*(targets(i) for i in inst))
+    heat, off = np.stack(heat), np.stack(off)
+    print(f"loaded {len(img)} training images in {time.time() - t0:.0f} s", flush=True)
+
+    model = PanopticNet()
+    print("parameters:", sum(p.numel() for p in model.parameters()), flush=True)
+    opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
+    steps = args.epochs * math.ceil(len(img) / args.batch)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=args.lr, total_steps=steps, pct_start=0.1)
+
+    x_all = torch.from_numpy(img).permute(0, 3, 1, 2)  # uint8 N,3,H,W
+    sem_all, heat_all, off_all = torch.from_numpy(sem), torch.from_numpy(heat), torch.from_numpy(off)
+    inst_all = torch.from_numpy(inst)
+    t_train = time.time()
+    for epoch in range(args.epochs):
+        model.train()
+        order = torch.randperm(len(img))
+        total = 0.0
+        for b in range(0, len(img), args.batch):
+            idx = order[b : b + args.batch]
+            x = x_all[idx].float() / 255.0
+            s, h, o, thing = sem_all[idx], heat_all[idx].unsqueeze(1), off_all[idx].clone(), inst_all[idx] > 0
+            if random.random() < 0.5:  # horizontal flip: dx changes sign
+                x, s, h, o, thing = x.flip(-1), s.flip(-1), h.flip(-1), o.flip(-1), thing.flip(-1)
+                o[:, 1] = -o[:, 1]
+            x = (x * (0.8 + 0.4 * torch.rand(len(idx), 1, 1, 1))).clamp(0, 1)  # exposure jitter
+            ps, ph, po = model(x)
+            l_sem = F.cross_entropy(ps, s)
+            l_ctr = F.mse_loss(ph, h) * 200.0
+            w = thing.unsqueeze(1).float()
+            l_off = (F.l1_loss(po, o, reduction="none") * w).sum() / w.sum().clamp(min=1.0) * 0.05
+            loss = l_sem + l_ctr + l_off
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+            total += loss.item() * len(idx)
+        print(
+            f"epoch {epoch + 1}/{args.epochs}: loss {total / len(img):.4f} "
+            f"(sem {l_sem.item():.3f} ctr {l_ctr.item():.3f} off {l_off.item():.3f}), {time.time() - t_train:.0f} s",
+            flush=True,
+        )
+
+    model.eval()
+    dummy = torch.zeros(1, 3, NET_H, NET_W)
+    torch.onnx.export(
+        model,
+        (dummy,),
+        args.out,
+        input_names=["image"],
+        output_names=["semantic", "center", "offset"],
+        opset_version=17,
+        dynamo=False,
+    )
+    print(f"exported {args.out} ({os.path.getsize(args.out)} bytes); training took {time.time() - t_train:.0f} s", flush=True)
+
+
+if __name__ == "__main__":
+    main()
