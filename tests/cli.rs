@@ -91,3 +91,18 @@ fn a_killed_run_leaves_a_readable_partial_recording() {
     assert!(images >= 10, "at least one flushed batch of frames is readable: {images}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn missing_onnx_runtime_is_a_clear_error() {
+    let out = parallax()
+        .args(["run", "scenes/box_ahead_10ms.toml", "--no-record", "--segmenter", "learned"])
+        .env("ORT_DYLIB_PATH", "/no/such/libonnxruntime.so")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(
+        stderr.trim_end(),
+        "error: running scene `box-ahead-10ms`: ONNX Runtime 1.32.0: ORT_DYLIB_PATH=/no/such/libonnxruntime.so is not a file: point it at libonnxruntime.so.1.32.0, or unset it to fetch the pinned wheel"
+    );
+}

@@ -82,25 +82,27 @@ def conv(cin, cout, stride=1, dilation=1):
 
 
 class PanopticNet(nn.Module):
-    """Encoder (strides 2, 4, 8 with a dilated context block) + decoder at 1/4 + three heads."""
+    """Encoder (strides 2 to 16, dilated context at 1/16) + decoder back to 1/4 + three heads."""
 
     def __init__(self):
         super().__init__()
         self.s2 = nn.Sequential(conv(3, 16, 2), conv(16, 16))
         self.s4 = nn.Sequential(conv(16, 32, 2), conv(32, 32))
-        self.s8 = nn.Sequential(conv(32, 64, 2), conv(64, 64, dilation=2), conv(64, 64, dilation=4))
-        self.fuse = nn.Sequential(
-            nn.Conv2d(64 + 32, 48, 1, bias=False), nn.BatchNorm2d(48), nn.ReLU(inplace=True), conv(48, 48)
-        )
+        self.s8 = nn.Sequential(conv(32, 64, 2), conv(64, 64))
+        self.s16 = nn.Sequential(conv(64, 96, 2), conv(96, 96, dilation=2), conv(96, 96, dilation=4))
+        self.up8 = nn.Sequential(nn.Conv2d(96 + 64, 64, 1, bias=False), nn.BatchNorm2d(64), nn.ReLU(inplace=True), conv(64, 64))
+        self.up4 = nn.Sequential(nn.Conv2d(64 + 32, 48, 1, bias=False), nn.BatchNorm2d(48), nn.ReLU(inplace=True), conv(48, 48))
         self.semantic = nn.Sequential(conv(48, 32), nn.Conv2d(32, NUM_CLASSES, 1))
-        self.center = nn.Sequential(conv(48, 32), nn.Conv2d(32, 1, 1))
-        self.offset = nn.Sequential(conv(48, 32), nn.Conv2d(32, 2, 1))
+        self.center = nn.Sequential(conv(48, 24), nn.Conv2d(24, 1, 1))
+        self.offset = nn.Sequential(conv(48, 24), nn.Conv2d(24, 2, 1))
 
     def forward(self, x):
         f4 = self.s4(self.s2(x))
         f8 = self.s8(f4)
-        up = F.interpolate(f8, size=f4.shape[2:], mode="bilinear", align_corners=False)
-        d = self.fuse(torch.cat([up, f4], 1))
+        f16 = self.s16(f8)
+        up = lambda f, to: F.interpolate(f, size=to.shape[2:], mode="bilinear", align_corners=False)
+        d8 = self.up8(torch.cat([up(f16, f8), f8], 1))
+        d = self.up4(torch.cat([up(d8, f4), f4], 1))
         size = x.shape[2:]
         sem = F.interpolate(self.semantic(d), size=size, mode="bilinear", align_corners=False)
         ctr = torch.sigmoid(F.interpolate(self.center(d), size=size, mode="bilinear", align_corners=False))
@@ -114,7 +116,7 @@ def main():
     ap.add_argument("--train", required=True)
     ap.add_argument("--val", required=True)
     ap.add_argument("--out", required=True)
-    ap.add_argument("--epochs", type=int, default=14)
+    ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--lr", type=float, default=3e-3)
     ap.add_argument("--seed", type=int, default=0)
@@ -156,7 +158,9 @@ def main():
                 o[:, 1] = -o[:, 1]
             x = (x * (0.8 + 0.4 * torch.rand(len(idx), 1, 1, 1))).clamp(0, 1)  # exposure jitter
             ps, ph, po = model(x)
-            l_sem = F.cross_entropy(ps, s)
+            # Hard pixel mining (Panoptic-DeepLab): the loss of the worst 20 % of pixels.
+            ce = F.cross_entropy(ps, s, reduction="none").flatten()
+            l_sem = ce.topk(max(1, ce.numel() // 5)).values.mean()
             l_ctr = F.mse_loss(ph, h) * 200.0
             w = thing.unsqueeze(1).float()
             l_off = (F.l1_loss(po, o, reduction="none") * w).sum() / w.sum().clamp(min=1.0) * 0.05
@@ -173,6 +177,7 @@ def main():
         )
 
     model.eval()
+    torch.save(model.state_dict(), args.out + ".pt")
     dummy = torch.zeros(1, 3, NET_H, NET_W)
     torch.onnx.export(
         model,

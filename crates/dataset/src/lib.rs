@@ -380,8 +380,27 @@ pub fn evaluate(
         let t = std::time::Instant::now();
         let seg = segmenter.segment(&frame)?;
         times.push(t.elapsed().as_secs_f64());
-        let pred_ids: Vec<u32> = seg.labels.iter().map(|&l| l as u32).collect();
-        let pred_cats: HashMap<u32, u8> = seg.segments.iter().map(|s| (s.label as u32, s.class)).collect();
+        // Stuff is one segment per class (COCO panoptic): merge a segmenter's stuff segments.
+        let class_of: HashMap<u16, u8> = seg.segments.iter().map(|s| (s.label, s.class)).collect();
+        let pred_ids: Vec<u32> = seg
+            .labels
+            .iter()
+            .map(|&l| match class_of.get(&l) {
+                Some(&c) if c != class::NONE && !parallax_panoptic::post::is_thing(c) => segment_id(0, c),
+                Some(_) => l as u32,
+                None => 0,
+            })
+            .collect();
+        let pred_cats: HashMap<u32, u8> = seg
+            .segments
+            .iter()
+            .map(|s| {
+                (
+                    if parallax_panoptic::post::is_thing(s.class) { s.label as u32 } else { segment_id(0, s.class) },
+                    s.class,
+                )
+            })
+            .collect();
         eval.pq.add(
             &parallax_panoptic::pq::Labelling { ids: &truth_ids, categories: &truth_cats },
             &parallax_panoptic::pq::Labelling { ids: &pred_ids, categories: &pred_cats },

@@ -64,7 +64,7 @@ fn fetch(dir: &Path, lib: &Path) -> Result<(), RuntimeError> {
     let fail =
         |what: String| RuntimeError(format!("{what}; or set ORT_DYLIB_PATH to an ONNX Runtime {VERSION} library"));
     std::fs::create_dir_all(dir).map_err(|e| fail(format!("cannot create cache {}: {e}", dir.display())))?;
-    let download = dir.join("download");
+    let download = dir.join(format!("download-{}", std::process::id()));
     let status = Command::new("python3")
         .args(["-m", "pip", "download", "--quiet", "--no-deps", "--only-binary=:all:"])
         .args(["--python-version", "3.11", "--implementation", "cp", "--abi", "cp311"])

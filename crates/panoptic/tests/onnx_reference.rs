@@ -1,0 +1,73 @@
+//! The shipped ONNX model through `ort` gives what Python's onnxruntime gave on the same
+//! input (fixture written by tools/make_panoptic_fixture.py).
+
+use parallax_panoptic::{LearnedSegmenter, PanopticError};
+use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+use std::path::Path;
+
+fn model() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(parallax_panoptic::DEFAULT_MODEL)
+}
+
+fn fixture_frame() -> StereoFrame {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
+    let img = image::open(dir.join("panoptic_input.png")).unwrap().to_rgb8();
+    let (w, h) = img.dimensions();
+    let intrinsics = Intrinsics { width: w, height: h, fx: 277.0, fy: 277.0, cx: 159.5, cy: 119.5 };
+    let left = CameraImage { rgb: img.into_raw(), ..Default::default() };
+    StereoFrame {
+        time: 0.0,
+        intrinsics,
+        baseline: 0.12,
+        left_pose: Default::default(),
+        left,
+        right: CameraImage::default(),
+    }
+}
+
+#[test]
+fn ort_matches_the_python_reference() {
+    let reference: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/panoptic_reference.json")).unwrap(),
+    )
+    .unwrap();
+    let mut seg = LearnedSegmenter::from_file(&model(), 1).unwrap();
+    let frame = fixture_frame();
+    assert_eq!(seg.input_size(), (frame.intrinsics.width as usize, frame.intrinsics.height as usize));
+    let (sem, ctr, off) = seg.infer(&frame).unwrap();
+    let (w, _) = seg.input_size();
+    let n = w * frame.intrinsics.height as usize;
+    let close =
+        |a: f32, b: f64, what: &str| assert!((a as f64 - b).abs() < 1e-3 * (1.0 + b.abs()), "{what}: {a} vs {b}");
+    for (k, p) in reference["pixels"].as_array().unwrap().iter().enumerate() {
+        let (y, x) = (p[0].as_u64().unwrap() as usize, p[1].as_u64().unwrap() as usize);
+        for (c, v) in reference["semantic"][k].as_array().unwrap().iter().enumerate() {
+            close(sem[c * n + y * w + x], v.as_f64().unwrap(), "semantic");
+        }
+        close(ctr[y * w + x], reference["center"][k].as_f64().unwrap(), "center");
+        close(off[y * w + x], reference["offset"][k][0].as_f64().unwrap(), "offset dy");
+        close(off[n + y * w + x], reference["offset"][k][1].as_f64().unwrap(), "offset dx");
+    }
+    let sums = &reference["sums"];
+    let rel =
+        |a: f32, b: &serde_json::Value| ((a as f64 - b.as_f64().unwrap()) / (1.0 + b.as_f64().unwrap().abs())).abs();
+    assert!(rel(sem.iter().sum(), &sums["semantic"]) < 1e-3);
+    assert!(rel(ctr.iter().sum(), &sums["center"]) < 1e-3);
+    assert!(rel(off.iter().sum(), &sums["offset"]) < 1e-3);
+}
+
+#[test]
+fn missing_model_is_a_clear_error() {
+    let e = LearnedSegmenter::from_file(Path::new("no/such/model.onnx"), 1).err().expect("fails");
+    assert!(matches!(e, PanopticError::MissingModel { .. }));
+    assert_eq!(e.to_string(), "model no/such/model.onnx not found: pass an existing ONNX file, or use --segmenter gt");
+}
+
+#[test]
+fn a_file_that_is_not_a_model_is_a_clear_error() {
+    let bad = std::env::temp_dir().join(format!("parallax-not-a-model-{}.onnx", std::process::id()));
+    std::fs::write(&bad, b"not an onnx file").unwrap();
+    let e = LearnedSegmenter::from_file(&bad, 1).err().expect("fails").to_string();
+    assert!(e.starts_with(&format!("model {}: ", bad.display())), "{e}");
+    let _ = std::fs::remove_file(bad);
+}

@@ -1,0 +1,47 @@
+//! The learned segmenter in the loop: panoptic quality on held-out rendered scenes, and the
+//! recording saying which segmenter ran.
+
+use parallax_dataset::{Family, evaluate};
+use parallax_render::Backend;
+use parallax_sim::{RunOptions, SegmenterChoice, run};
+
+fn learned() -> SegmenterChoice {
+    "learned".parse().unwrap()
+}
+
+#[test]
+fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
+    let mut seg = learned().build().unwrap();
+    // Family seed 2 is held out: the shipped model was trained on seed 1.
+    let e =
+        evaluate(&Family::default(), 2, 40, seg.as_mut(), &Default::default(), Backend::Auto, None, |_| {}).unwrap();
+    let q = e.pq.overall();
+    println!("PQ {:.3} SQ {:.3} RQ {:.3} on 40 held-out scenes", q.pq, q.sq, q.rq);
+    assert!(q.pq > PQ_FLOOR, "PQ {:.3}", q.pq);
+    assert!(e.mask_segmenter.recall() > 0.5 && e.mask_segmenter.precision() > 0.5);
+}
+
+/// Set a little under what the shipped model measures on these 40 scenes (see models/README.md).
+const PQ_FLOOR: f64 = 0.6;
+
+#[test]
+fn recording_names_the_segmenter_and_its_time() {
+    let scene = parallax_scene::Scene::from_file("scenes/box_ahead_10ms.toml").unwrap();
+    let path = std::env::temp_dir().join(format!("parallax-learned-{}.mcap", std::process::id()));
+    let s = run(&scene, &RunOptions { record: Some(path.clone()), segmenter: learned(), ..Default::default() }, |_| {})
+        .unwrap();
+    assert_eq!(s.segmenter, "learned:panoptic.onnx");
+    let bytes = std::fs::read(&path).unwrap();
+    let mut n = 0;
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic == parallax_record::topics::DETECTIONS {
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            assert_eq!(v["segmenter"], "learned:panoptic.onnx");
+            assert!(v["segment_s"].as_f64().unwrap() > 0.0);
+            n += 1;
+        }
+    }
+    assert_eq!(n, s.frames);
+    let _ = std::fs::remove_file(path);
+}
