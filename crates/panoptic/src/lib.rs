@@ -94,35 +94,10 @@ impl LearnedSegmenter {
         (self.width, self.height)
     }
 
-    /// Area-averages the left image into the input tensor.
-    fn preprocess(&mut self, frame: &StereoFrame) {
-        let (fw, fh) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
-        let (w, h) = (self.width, self.height);
-        for y in 0..h {
-            let (y0, y1) = (y * fh / h, ((y + 1) * fh / h).max(y * fh / h + 1));
-            for x in 0..w {
-                let (x0, x1) = (x * fw / w, ((x + 1) * fw / w).max(x * fw / w + 1));
-                let mut sum = [0u32; 3];
-                for yy in y0..y1 {
-                    for xx in x0..x1 {
-                        let p = &frame.left.rgb[(yy * fw + xx) * 3..][..3];
-                        for c in 0..3 {
-                            sum[c] += p[c] as u32;
-                        }
-                    }
-                }
-                let n = ((y1 - y0) * (x1 - x0)) as f32;
-                for c in 0..3 {
-                    // Rounded to 8 bits, as the training data was.
-                    self.input[[0, c, y, x]] = (sum[c] as f32 / n).round() / 255.0;
-                }
-            }
-        }
-    }
-
     /// Runs the network on the left image and returns the raw heads (planar copies).
     pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
-        self.preprocess(frame);
+        let (fw, fh) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
+        area_average(&frame.left.rgb, fw, fh, &mut self.input);
         let tensor = TensorRef::from_array_view(&self.input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = self.session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
         let take = |name: &str| -> Result<Vec<f32>, SegmentError> {
@@ -148,6 +123,31 @@ impl Segmenter for LearnedSegmenter {
     }
 }
 
+/// Area-averages an RGB8 image of `fw × fh` into the `[1, 3, H, W]` input tensor, each value
+/// rounded to 8 bits as the training data was (half to even, like numpy) and scaled to [0, 1].
+pub fn area_average(rgb: &[u8], fw: usize, fh: usize, input: &mut Array4<f32>) {
+    let (h, w) = (input.shape()[2], input.shape()[3]);
+    for y in 0..h {
+        let (y0, y1) = (y * fh / h, ((y + 1) * fh / h).max(y * fh / h + 1));
+        for x in 0..w {
+            let (x0, x1) = (x * fw / w, ((x + 1) * fw / w).max(x * fw / w + 1));
+            let mut sum = [0u32; 3];
+            for yy in y0..y1 {
+                for xx in x0..x1 {
+                    let p = &rgb[(yy * fw + xx) * 3..][..3];
+                    for c in 0..3 {
+                        sum[c] += p[c] as u32;
+                    }
+                }
+            }
+            let n = ((y1 - y0) * (x1 - x0)) as f32;
+            for c in 0..3 {
+                input[[0, c, y, x]] = (sum[c] as f32 / n).round_ties_even() / 255.0;
+            }
+        }
+    }
+}
+
 /// Nearest-neighbour resize of a segmentation to `width × height` (areas recounted).
 pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     let (sw, sh) = (s.width as usize, s.height as usize);
@@ -159,4 +159,20 @@ pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     }
     let segments = s.segments.iter().map(|g| parallax_detect::Segment { area: area[g.label as usize], ..*g }).collect();
     Segmentation { width: width as u32, height: height as u32, labels, segments }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn area_average_matches_the_training_preprocessing() {
+        // A 4×2 image into 2×1: blocks (1, 2, 1, 2) → 1.5 → 2 and (0, 1, 0, 1) → 0.5 → 0.
+        let px = |v: u8| [v, v, v];
+        let rgb: Vec<u8> = [1, 2, 0, 1, 1, 2, 0, 1].into_iter().flat_map(px).collect();
+        let mut input = Array4::zeros((1, 3, 1, 2));
+        area_average(&rgb, 4, 2, &mut input);
+        assert_eq!(input[[0, 0, 0, 0]], 2.0 / 255.0);
+        assert_eq!(input[[0, 2, 0, 1]], 0.0);
+    }
 }
