@@ -122,6 +122,7 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run)")
     args = ap.parse_args()
 
     torch.manual_seed(args.seed)
@@ -136,6 +137,8 @@ def main():
     print(f"loaded {len(img)} training images in {time.time() - t0:.0f} s", flush=True)
 
     model = PanopticNet()
+    if args.init:
+        model.load_state_dict(torch.load(args.init))
     print("parameters:", sum(p.numel() for p in model.parameters()), flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     steps = args.epochs * math.ceil(len(img) / args.batch)
