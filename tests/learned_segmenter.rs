@@ -21,8 +21,8 @@ fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
     assert!(e.mask_segmenter.recall() > 0.5 && e.mask_segmenter.precision() > 0.5);
 }
 
-/// A little under what the shipped model measures on these 40 scenes (0.746; see models/README.md).
-const PQ_FLOOR: f64 = 0.68;
+/// A little under what the shipped model measures on these 40 scenes (0.771; see models/README.md).
+const PQ_FLOOR: f64 = 0.7;
 
 #[test]
 fn recording_names_the_segmenter_and_its_time() {
