@@ -97,10 +97,6 @@ impl Detector {
         Detector { config, matcher, scratch: stereo::Scratch::default() }
     }
 
-    pub fn config(&self) -> &DetectorConfig {
-        &self.config
-    }
-
     /// Runs the whole method on `frame` given the left image's `segmentation`:
     /// [`Detector::gather`], [`Detector::measure`], [`obstacle_mask`].
     pub fn detect(&mut self, frame: &StereoFrame, segmentation: &Segmentation) -> Detections {

@@ -127,7 +127,7 @@ impl StereoFrame {
 }
 
 /// Which unit mesh a [`DrawItem`] instances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mesh {
     Plane,
     Cube,
