@@ -34,7 +34,13 @@ NET_W, NET_H = 320, 240
 SIGMA = 4.0  # centre heatmap Gaussian, input pixels
 
 
-def load(dir_, limit=None):
+def load(dirs, limit=None):
+    """Images, semantic and thing-instance maps of one or more (comma-separated) dataset folders."""
+    parts = [load_one(d, limit) for d in dirs.split(",")]
+    return tuple(np.concatenate(p) for p in zip(*parts))
+
+
+def load_one(dir_, limit=None):
     meta = json.load(open(os.path.join(dir_, "panoptic.json")))
     anns = {a["image_id"]: a for a in meta["annotations"]}
     images, sem, inst = [], [], []
@@ -47,10 +53,10 @@ def load(dir_, limit=None):
         ids = pan[..., 0] + 256 * pan[..., 1] + 65536 * pan[..., 2]
         ids = ids[1::2, 1::2]  # nearest: the bottom-right pixel of each 2x2 block
         cat = {s["id"]: s["category_id"] for s in anns[entry["id"]]["segments_info"]}
-        s = np.zeros(ids.shape, np.int64)
+        s = np.zeros(ids.shape, np.uint8)
         for k, c in cat.items():
             s[ids == k] = c
-        i = np.where(np.isin(s, THINGS), ids, 0).astype(np.int64)
+        i = np.where(np.isin(s, THINGS), ids, 0).astype(np.int32)
         sem.append(s)
         inst.append(i)
     return np.stack(images), np.stack(sem), np.stack(inst)
@@ -111,6 +117,48 @@ class PanopticNet(nn.Module):
         return sem, ctr, off
 
 
+def load_onnx(model, path, sample):
+    """Start from an exported model: its Conv weights have each BatchNorm folded in.
+
+    Every (conv, bn) pair gets the folded weights, and BN statistics measured on `sample`, chosen so
+    that eval mode computes exactly the exported function while training-mode batch statistics
+    start close to the running ones."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(path).graph
+    weights = {i.name: torch.from_numpy(numpy_helper.to_array(i).copy()) for i in graph.initializer}
+    convs = [(weights[n.input[1]], weights[n.input[2]]) for n in graph.node if n.op_type == "Conv"]
+    mods = list(model.modules())
+    pairs = [(m, (mods + [None])[k + 1]) for k, m in enumerate(mods) if isinstance(m, nn.Conv2d)]
+    assert len(pairs) == len(convs), f"{path}: {len(convs)} convolutions, this network has {len(pairs)}"
+    stats = []
+    for (conv_, bn), (w, b) in zip(pairs, convs):
+        conv_.weight.data.copy_(w)
+        if isinstance(bn, nn.BatchNorm2d):
+            bn.weight.data.fill_(1.0)
+            bn.bias.data.copy_(b)
+            bn.running_mean.zero_()
+            bn.running_var.fill_(1.0 - bn.eps)
+            stats.append((conv_, bn))
+        else:
+            conv_.bias.data.copy_(b)
+    seen = {}
+    hooks = [c.register_forward_hook(lambda m, i, o: seen.__setitem__(m, (o.mean((0, 2, 3)), o.std((0, 2, 3))))) for c, _ in stats]
+    model.eval()
+    with torch.no_grad():
+        model(sample)
+    for h in hooks:
+        h.remove()
+    for conv_, bn in stats:
+        mu, sd = seen[conv_]
+        sd = sd.clamp(min=1e-3)
+        bn.running_mean.copy_(mu)
+        bn.running_var.copy_(sd * sd - bn.eps)
+        bn.weight.data.copy_(sd)
+        bn.bias.data.add_(mu)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--train", required=True)
@@ -122,7 +170,9 @@ def main():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--limit", type=int, default=None)
+    ap.add_argument("--thing-weight", type=float, default=0.0, help="extra mean cross-entropy over thing pixels")
     ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run)")
+    ap.add_argument("--init-onnx", default=None, help="start from an exported model of this architecture (models/panoptic.onnx)")
     args = ap.parse_args()
 
     torch.manual_seed(args.seed)
@@ -139,6 +189,8 @@ def main():
     model = PanopticNet()
     if args.init:
         model.load_state_dict(torch.load(args.init))
+    if args.init_onnx:
+        load_onnx(model, args.init_onnx, torch.from_numpy(img[:64]).permute(0, 3, 1, 2).float() / 255.0)
     print("parameters:", sum(p.numel() for p in model.parameters()), flush=True)
     opt = torch.optim.AdamW(model.parameters(), lr=args.lr, weight_decay=1e-4)
     steps = args.epochs * math.ceil(len(img) / args.batch)
@@ -155,7 +207,7 @@ def main():
         for b in range(0, len(img), args.batch):
             idx = order[b : b + args.batch]
             x = x_all[idx].float() / 255.0
-            s, h, o, thing = sem_all[idx], heat_all[idx].unsqueeze(1), off_all[idx].clone(), inst_all[idx] > 0
+            s, h, o, thing = sem_all[idx].long(), heat_all[idx].unsqueeze(1), off_all[idx].clone(), inst_all[idx] > 0
             if random.random() < 0.5:  # horizontal flip: dx changes sign
                 x, s, h, o, thing = x.flip(-1), s.flip(-1), h.flip(-1), o.flip(-1), thing.flip(-1)
                 o[:, 1] = -o[:, 1]
@@ -164,6 +216,9 @@ def main():
             # Hard pixel mining (Panoptic-DeepLab): the loss of the worst 20 % of pixels.
             ce = F.cross_entropy(ps, s, reduction="none").flatten()
             l_sem = ce.topk(max(1, ce.numel() // 5)).values.mean()
+            # Thing pixels' class on its own: boxes and cylinders are the classes confused most.
+            tf = thing.flatten()
+            l_sem = l_sem + args.thing_weight * (ce[tf].mean() if tf.any() else ce.sum() * 0.0)
             l_ctr = F.mse_loss(ph, h) * 200.0
             w = thing.unsqueeze(1).float()
             l_off = (F.l1_loss(po, o, reduction="none") * w).sum() / w.sum().clamp(min=1.0) * 0.05
