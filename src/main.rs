@@ -33,9 +33,10 @@ enum Command {
         /// Graphics backend: auto, gl or vulkan.
         #[arg(long, default_value = "auto")]
         backend: Backend,
-        /// Segmenter: learned (models/panoptic.onnx), gt (ground-truth oracle) or PATH.onnx.
-        #[arg(long, default_value = "learned")]
-        segmenter: SegmenterChoice,
+        /// Segmenter: learned (models/panoptic.onnx), gt (ground-truth oracle) or PATH.onnx
+        /// [default: the scene's detector.segmenter, itself "learned" by default].
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
         /// ONNX Runtime intra-op threads for a learned segmenter.
         #[arg(long, default_value_t = 2)]
         threads: usize,
@@ -109,10 +110,7 @@ fn main() -> ExitCode {
                 }
             };
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&scene)));
-            let segmenter = match segmenter {
-                SegmenterChoice::Learned { model, .. } => SegmenterChoice::Learned { model, threads },
-                gt => gt,
-            };
+            let segmenter = segmenter.map(|s| s.with_threads(threads));
             report(run(&scene_doc, RunOptions { record: out, backend, segmenter }))
         }
         Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
@@ -283,7 +281,7 @@ fn panoptic_eval(
     }
     let q = e.pq.overall();
     println!("{:10} {:6.3} {:6.3} {:6.3}", "overall", q.pq, q.sq, q.rq);
-    let pr = |label: &str, m: &parallax_dataset::PrecisionRecall| {
+    let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
         println!(
             "obstacle mask, {label:22} precision {:5.1} %  recall {:5.1} %",
             100.0 * m.precision(),

@@ -311,37 +311,10 @@ pub struct Evaluation {
     /// Pixel precision / recall of the detector's obstacle mask against the ground-truth
     /// obstacle mask (non-drivable pixels whose true depth is within the threshold), with
     /// the evaluated segmenter and with the GT segmenter, on the same frames.
-    pub mask_segmenter: PrecisionRecall,
-    pub mask_gt: PrecisionRecall,
+    pub mask_segmenter: parallax_detect::PrecisionRecall,
+    pub mask_gt: parallax_detect::PrecisionRecall,
     /// Wall-clock seconds per frame spent in the evaluated segmenter (median).
     pub segment_s: f64,
-}
-
-/// Pixel counts of a binary mask against the truth.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-pub struct PrecisionRecall {
-    pub tp: u64,
-    pub fp: u64,
-    pub fn_: u64,
-}
-
-impl PrecisionRecall {
-    fn add(&mut self, mask: &[u8], truth: &[bool]) {
-        for (&m, &t) in mask.iter().zip(truth) {
-            match (m != 0, t) {
-                (true, true) => self.tp += 1,
-                (true, false) => self.fp += 1,
-                (false, true) => self.fn_ += 1,
-                _ => {}
-            }
-        }
-    }
-    pub fn precision(&self) -> f64 {
-        self.tp as f64 / (self.tp + self.fp).max(1) as f64
-    }
-    pub fn recall(&self) -> f64 {
-        self.tp as f64 / (self.tp + self.fn_).max(1) as f64
-    }
 }
 
 /// Renders `count` held-out scenes of `family` for `seed`, segments each left image with
@@ -405,13 +378,7 @@ pub fn evaluate(
             &parallax_panoptic::pq::Labelling { ids: &truth_ids, categories: &truth_cats },
             &parallax_panoptic::pq::Labelling { ids: &pred_ids, categories: &pred_cats },
         );
-        let obstacle_truth: Vec<bool> = frame
-            .left
-            .class
-            .iter()
-            .zip(&frame.left.depth)
-            .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d as f64 <= detector.threshold_m)
-            .collect();
+        let obstacle_truth = frame.left.obstacle_truth(detector.threshold_m as f32);
         eval.mask_segmenter.add(&det.detect(&frame, &seg).mask.data, &obstacle_truth);
         eval.mask_gt.add(&det.detect(&frame, &GtSegmenter.segment(&frame)?).mask.data, &obstacle_truth);
         if let Some(out) = out.as_mut() {

@@ -212,6 +212,41 @@ pub fn obstacle_mask(seg: &Segmentation, objects: &[ObjectDetection]) -> Obstacl
     ObstacleMask { width: seg.width, height: seg.height, data }
 }
 
+/// Pixel counts of an obstacle mask against a true one. For evaluation only: the detector
+/// itself never sees ground truth.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct PrecisionRecall {
+    pub tp: u64,
+    pub fp: u64,
+    pub fn_: u64,
+}
+
+impl PrecisionRecall {
+    pub fn add(&mut self, mask: &[u8], truth: &[bool]) {
+        for (&m, &t) in mask.iter().zip(truth) {
+            match (m != 0, t) {
+                (true, true) => self.tp += 1,
+                (true, false) => self.fp += 1,
+                (false, true) => self.fn_ += 1,
+                _ => {}
+            }
+        }
+    }
+    pub fn merge(&mut self, other: &PrecisionRecall) {
+        self.tp += other.tp;
+        self.fp += other.fp;
+        self.fn_ += other.fn_;
+    }
+    /// `tp / (tp + fp)`; 1 when nothing was flagged.
+    pub fn precision(&self) -> f64 {
+        if self.tp + self.fp == 0 { 1.0 } else { self.tp as f64 / (self.tp + self.fp) as f64 }
+    }
+    /// `tp / (tp + fn)`; 1 when there was nothing to find.
+    pub fn recall(&self) -> f64 {
+        if self.tp + self.fn_ == 0 { 1.0 } else { self.tp as f64 / (self.tp + self.fn_) as f64 }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

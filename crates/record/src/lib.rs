@@ -350,7 +350,8 @@ impl Recorder {
                         size: Some(fg::Vector3 { x: size[0], y: size[1], z: size[2] }),
                         color,
                     }),
-                    Shape::Cylinder { radius, height } => e.cylinders.push(fg::CylinderPrimitive {
+                    // Foxglove has no capsule primitive: its bounding cylinder stands in.
+                    Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => e.cylinders.push(fg::CylinderPrimitive {
                         pose: pz,
                         size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: height }),
                         bottom_scale: 1.0,

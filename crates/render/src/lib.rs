@@ -21,7 +21,7 @@ mod mesh;
 
 use bytemuck::{Pod, Zeroable};
 use glam::{Affine3A, Mat3A, Mat4, Quat, Vec3};
-use parallax_scene::{Light, Obstacle, Scene, Shape, Texture, class};
+use parallax_scene::{Light, Obstacle, Scene, Sensor, Shape, Texture, class};
 use std::fmt;
 
 /// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
@@ -43,17 +43,20 @@ pub struct Rig {
     pub baseline: f32,
     /// robot ← rig centre, with optical axes (x right, y down, z forward).
     pub mount: Affine3A,
+    /// Pitch of the right camera against the left about its optical x axis (rad): a
+    /// vertical misalignment rectification did not remove. 0 for a calibrated rig.
+    pub right_pitch: f32,
 }
 
 impl Rig {
-    /// The rig of `scene`, mounted on its robot.
+    /// The rig of `scene` as calibrated (what the detector believes), mounted on its robot.
     pub fn from_scene(scene: &Scene) -> Rig {
         let r = &scene.rig;
         let intrinsics = Intrinsics {
             width: r.width,
             height: r.height,
-            fx: r.focal_px as f32,
-            fy: r.focal_px as f32,
+            fx: r.focal() as f32,
+            fy: r.focal() as f32,
             cx: (r.width as f32 - 1.0) / 2.0,
             cy: (r.height as f32 - 1.0) / 2.0,
         };
@@ -64,7 +67,21 @@ impl Rig {
             (optical * pitch).into(),
             Vec3::new(r.mount_forward as f32, 0.0, (r.mount_height - scene.robot.size[2] / 2.0) as f32),
         );
-        Rig { intrinsics, baseline: r.baseline as f32, mount }
+        Rig { intrinsics, baseline: r.baseline as f32, mount, right_pitch: 0.0 }
+    }
+
+    /// The rig as it physically is, with the `[sensor]` calibration errors of `scene`: what
+    /// the renderer images through.
+    pub fn physical(scene: &Scene) -> Rig {
+        let s = &scene.sensor;
+        let mut rig = Rig::from_scene(scene);
+        let f = rig.intrinsics.fx;
+        rig.intrinsics.fx *= 1.0 + s.focal_error as f32;
+        rig.intrinsics.fy *= 1.0 + s.focal_error as f32;
+        rig.baseline += s.baseline_error_m as f32;
+        // A point on the optical axis lands `px` rows lower in the right image.
+        rig.right_pitch = (s.vertical_misalignment_px as f32 / f).atan();
+        rig
     }
 
     /// world ← (left, right) optical frames for a robot at `position` with `rotation`.
@@ -72,7 +89,9 @@ impl Rig {
         let robot = Affine3A::from_rotation_translation(rotation, position);
         let half = self.baseline / 2.0;
         // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
-        [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)))
+        let [left, right] = [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
+        // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
+        [left, right * Affine3A::from_rotation_x(self.right_pitch)]
     }
 }
 
@@ -89,6 +108,18 @@ pub struct CameraImage {
     pub instance: Vec<u16>,
     /// Semantic class per pixel (see `parallax_scene::class`).
     pub class: Vec<u8>,
+}
+
+impl CameraImage {
+    /// The true obstacle mask: pixels of anything but sky and drivable ground whose true
+    /// depth is within `threshold` (m). What a perfect detector would flag.
+    pub fn obstacle_truth(&self, threshold: f32) -> Vec<bool> {
+        self.class
+            .iter()
+            .zip(&self.depth)
+            .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d <= threshold)
+            .collect()
+    }
 }
 
 /// A rectified stereo pair with ground truth, the renderer's output.
@@ -126,6 +157,26 @@ impl StereoFrame {
     }
 }
 
+/// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
+/// pixel noise drawn from `rng` (the run's sensor stream), grey levels recomputed from the
+/// noisy colour. Ground truth (depth, ids) stays exact. A no-op for a perfect sensor.
+pub fn expose(frame: &mut StereoFrame, sensor: &Sensor, rng: &mut impl rand::Rng) {
+    if sensor.noise_sd == 0.0 && sensor.exposure == 1.0 {
+        return;
+    }
+    let gain = sensor.exposure as f32;
+    let noise = rand_distr::Normal::new(0.0f32, sensor.noise_sd as f32).expect("validated: sd >= 0");
+    for image in [&mut frame.left, &mut frame.right] {
+        for (px, grey) in image.rgb.chunks_exact_mut(3).zip(image.grey.iter_mut()) {
+            for c in px.iter_mut() {
+                *c = (*c as f32 * gain + rng.sample(noise)).round().clamp(0.0, 255.0) as u8;
+            }
+            let luma = 0.299 * px[0] as f32 + 0.587 * px[1] as f32 + 0.114 * px[2] as f32;
+            *grey = luma.round() as u8;
+        }
+    }
+}
+
 /// Which unit mesh a [`DrawItem`] instances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mesh {
@@ -133,8 +184,10 @@ pub enum Mesh {
     Cube,
     Cylinder,
     Sphere,
+    /// Stretched so that `scale.z` is the total height and `scale.x` the diameter.
+    Capsule,
 }
-const MESHES: [Mesh; 4] = [Mesh::Plane, Mesh::Cube, Mesh::Cylinder, Mesh::Sphere];
+const MESHES: [Mesh; 5] = [Mesh::Plane, Mesh::Cube, Mesh::Cylinder, Mesh::Sphere, Mesh::Capsule];
 
 /// One object to draw: a scaled unit mesh with a material and ids.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -174,6 +227,7 @@ impl DrawItem {
             Shape::Box { size } | Shape::Wall { size } => (Mesh::Cube, size),
             Shape::Cylinder { radius, height } => (Mesh::Cylinder, [2.0 * radius, 2.0 * radius, height]),
             Shape::Sphere { radius } => (Mesh::Sphere, [2.0 * radius; 3]),
+            Shape::Capsule { radius, height } => (Mesh::Capsule, [2.0 * radius, 2.0 * radius, height]),
         };
         DrawItem {
             mesh,
@@ -184,6 +238,24 @@ impl DrawItem {
             seed: (scene.seed as u32).wrapping_mul(2654435761) ^ (index as u32 + 1).wrapping_mul(40503),
             instance: index as u16 + 1,
             class: geom.class(),
+        }
+    }
+}
+
+impl DrawItem {
+    /// A unit-mesh vertex in the item's own frame (m), and its (unnormalised) normal.
+    fn local(&self, v: &mesh::Vertex) -> (Vec3, Vec3) {
+        let (p, n) = (Vec3::from(v.position), Vec3::from(v.normal));
+        match self.mesh {
+            Mesh::Capsule => {
+                // Caps scale uniformly by the diameter; the band takes up the rest of the height.
+                let d = self.scale.x;
+                let half_band = (self.scale.z - d).max(0.0) / 2.0;
+                let side = p.z.signum();
+                let z = side * half_band + (p.z - side * 0.5) * d;
+                (Vec3::new(p.x * d, p.y * d, z), n)
+            }
+            _ => (p * self.scale, n / self.scale),
         }
     }
 }
@@ -388,6 +460,7 @@ impl Renderer {
                 Mesh::Cube => mesh::cube(),
                 Mesh::Cylinder => mesh::cylinder(32),
                 Mesh::Sphere => mesh::sphere(16, 32),
+                Mesh::Capsule => mesh::capsule(16, 32),
             })
             .collect();
 
@@ -479,10 +552,10 @@ impl Renderer {
             let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
             let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, 0];
             self.vertex_data.extend(m.vertices.iter().map(|v| {
-                let local = Vec3::from(v.position) * item.scale;
+                let (local, normal) = item.local(v);
                 WorldVertex {
                     position: (item.rotation * local + item.position).to_array(),
-                    normal: (item.rotation * (Vec3::from(v.normal) / item.scale)).to_array(),
+                    normal: (item.rotation * normal).to_array(),
                     tex: local.to_array(),
                     feature: mat.scale as f32,
                     color,

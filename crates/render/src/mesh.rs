@@ -1,5 +1,6 @@
 //! Unit meshes the renderer instances: cube and cylinder of side/height 1 and sphere of
-//! diameter 1, all centred on the origin (Z up), and a unit ground square at z = 0.
+//! diameter 1, all centred on the origin (Z up), a unit ground square at z = 0, and a
+//! capsule of diameter 1 whose caps are centred at z = ±0.5 (see [`capsule`]).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -100,6 +101,33 @@ pub fn sphere(rings: u32, segments: u32) -> MeshData {
     }
     let row = segments + 1;
     for r in 0..rings {
+        for s in 0..segments {
+            let a = r * row + s;
+            let b = a + row;
+            m.indices.extend([a, b, a + 1, a + 1, b, b + 1]);
+        }
+    }
+    m
+}
+
+/// Capsule of diameter 1: two hemispheres centred at z = ±0.5 joined by a straight band.
+/// Every vertex has |z| ≥ 0.5, so the renderer can stretch the band to any length while
+/// the caps keep their shape.
+pub fn capsule(rings: u32, segments: u32) -> MeshData {
+    assert!(rings.is_multiple_of(2), "the equator must be a ring");
+    let mut m = MeshData { vertices: vec![], indices: vec![] };
+    // Rings 0..=rings/2 are the top cap, then the same equator again and the bottom cap.
+    let rows: Vec<(u32, f32)> = (0..=rings / 2).map(|r| (r, 0.5)).chain((rings / 2..=rings).map(|r| (r, -0.5))).collect();
+    for &(r, lift) in &rows {
+        let theta = r as f32 / rings as f32 * std::f32::consts::PI;
+        for s in 0..=segments {
+            let phi = s as f32 / segments as f32 * std::f32::consts::TAU;
+            let n = [theta.sin() * phi.cos(), theta.sin() * phi.sin(), theta.cos()];
+            m.vertices.push(Vertex { position: [n[0] * 0.5, n[1] * 0.5, n[2] * 0.5 + lift], normal: n });
+        }
+    }
+    let row = segments + 1;
+    for r in 0..rows.len() as u32 - 1 {
         for s in 0..segments {
             let a = r * row + s;
             let b = a + row;

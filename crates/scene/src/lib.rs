@@ -1,8 +1,10 @@
 //! # parallax-scene — the scenario description
 //!
 //! Owns the scene file format (TOML): what a scenario contains (ground, obstacles and their
-//! motion, robot, stereo rig, detector / controller parameters, duration, seed), its
-//! defaults, and its validation with `file:line:col` errors.
+//! motion, robot, stereo rig, sensor effects, detector / controller parameters, duration,
+//! seed, expectations), its defaults, `include` and random distributions (sampled from the
+//! scene's seed at load time, see [`load`]), and its validation with `file:line:col` errors
+//! ([`check`]). The JSON Schema of the format is derived from these types ([`schema`]).
 //!
 //! Must not: simulate, render or detect anything, or depend on any other stage. Every later
 //! stage reads a [`Scene`]; none of them reads TOML.
@@ -11,19 +13,25 @@
 //! `robot.start` facing +X. Units are SI (metres, seconds, kilograms) unless a name says
 //! otherwise (`_deg`, `_px`, `_hz`).
 
+mod check;
+pub mod load;
+
+pub use load::SceneError;
+use schemars::JsonSchema;
 use serde::{Deserialize, Serialize};
-use std::fmt;
-use std::ops::Range;
-use std::path::{Path, PathBuf};
 
 /// A whole scenario, as read from a scene file, with every default filled in.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
+    /// Scene files this one builds on, relative to this file. Their tables are merged under
+    /// this file's (this file wins key by key) and their obstacles come before this file's.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub include: Vec<String>,
     /// Short name used in recordings and reports.
     #[serde(default = "default_name")]
     pub name: String,
-    /// Seed of every random choice of the run (procedural textures today).
+    /// Seed of every random choice: distributions in the file, textures, sensor noise, frame drops.
     #[serde(default)]
     pub seed: u64,
     /// Simulated time after which the run ends if nothing else ended it (s).
@@ -40,12 +48,17 @@ pub struct Scene {
     #[serde(default)]
     pub rig: Rig,
     #[serde(default)]
+    pub sensor: Sensor,
+    #[serde(default)]
     pub detector: Detector,
     #[serde(default)]
     pub controller: Controller,
     /// Static and moving obstacles; `[[obstacle]]` tables in the file.
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<Obstacle>,
+    /// What a run of this scene must show; scenes with `[expect]` form the regression suite.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub expect: Option<Expect>,
 }
 
 fn default_name() -> String {
@@ -56,7 +69,7 @@ fn default_duration() -> f64 {
 }
 
 /// Fixed-step physics settings.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Physics {
     /// Physics steps per simulated second. The camera rate must divide it.
@@ -71,7 +84,7 @@ impl Default for Physics {
 }
 
 /// The drivable ground plane.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ground {
     pub material: Material,
@@ -88,7 +101,7 @@ impl Default for Ground {
 }
 
 /// Scene lighting: one directional sun plus ambient light (Lambert shading).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Light {
     /// Direction the sunlight comes from, in the ground plane, from +X toward +Y (degrees).
@@ -115,7 +128,7 @@ impl Light {
 }
 
 /// The robot: a box-shaped rigid body driven by physics.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Robot {
     /// Start position `[x, y]` of the robot's centre on the ground (m). It faces +X.
@@ -137,13 +150,18 @@ impl Default for Robot {
 }
 
 /// The stereo rig: two parallel, identical pinhole cameras, rigidly mounted on the robot.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Rig {
     /// Distance between the two optical centres (m). Left camera at `+baseline/2` (robot +Y).
     pub baseline: f64,
-    /// Focal length in pixels (both axes).
-    pub focal_px: f64,
+    /// Focal length in pixels (both axes) [default: 554, a 60° horizontal field at 640 px].
+    /// Give this or `fov_deg`, not both.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub focal_px: Option<f64>,
+    /// Horizontal field of view (degrees), instead of `focal_px`.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fov_deg: Option<f64>,
     pub width: u32,
     pub height: u32,
     /// Frames per simulated second; must divide `physics.rate_hz`.
@@ -159,7 +177,8 @@ impl Default for Rig {
     fn default() -> Self {
         Self {
             baseline: 0.12,
-            focal_px: 554.0,
+            focal_px: None,
+            fov_deg: None,
             width: 640,
             height: 480,
             rate_hz: 20,
@@ -170,8 +189,82 @@ impl Default for Rig {
     }
 }
 
+impl Rig {
+    /// The focal length in pixels: `focal_px`, else from `fov_deg`, else 554.
+    pub fn focal(&self) -> f64 {
+        match (self.focal_px, self.fov_deg) {
+            (Some(f), _) => f,
+            (None, Some(fov)) => self.width as f64 / 2.0 / (fov.to_radians() / 2.0).tan(),
+            (None, None) => 554.0,
+        }
+    }
+}
+
+/// What the cameras get wrong: image noise, exposure, calibration error, dropped frames.
+/// The renderer images the world through the *true* (erroneous) rig; the detector keeps
+/// using the nominal calibration of `[rig]`, as a real robot would.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct Sensor {
+    /// Standard deviation of Gaussian noise added to every pixel (grey levels, 0–255 scale).
+    pub noise_sd: f64,
+    /// Exposure gain applied to the images (1 = nominal; 0.3 = dark, 2 = overexposed).
+    pub exposure: f64,
+    /// True baseline minus the calibrated one (m).
+    pub baseline_error_m: f64,
+    /// Relative error of the calibrated focal length: true = nominal × (1 + error).
+    pub focal_error: f64,
+    /// Vertical offset of the right image against the left (pixels; positive = down), from
+    /// a small pitch of the right camera that rectification did not remove.
+    pub vertical_misalignment_px: f64,
+    /// Probability that a frame never reaches the detector (0 ≤ p < 1).
+    pub frame_drop_rate: f64,
+}
+impl Default for Sensor {
+    fn default() -> Self {
+        Self {
+            noise_sd: 0.0,
+            exposure: 1.0,
+            baseline_error_m: 0.0,
+            focal_error: 0.0,
+            vertical_misalignment_px: 0.0,
+            frame_drop_rate: 0.0,
+        }
+    }
+}
+
+/// What a run must show. Every field is optional; a scene with any of them is a test.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields)]
+pub struct Expect {
+    /// Whether the robot hits an obstacle.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub collided: Option<bool>,
+    /// Whether the brakes engage at all (`false`: nothing in the path, e.g. objects beside it).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub braked: Option<bool>,
+    /// The robot is stopped no later than this time (s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stopped_within_s: Option<f64>,
+    /// The smallest ground-truth clearance over the run is at least this (m).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_clearance_m: Option<f64>,
+    /// The robot's largest deceleration is at most this (m/s²).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_deceleration: Option<f64>,
+    /// If it collides, it does so at no more than this speed (m/s).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_impact_speed: Option<f64>,
+    /// Pixel recall of the obstacle mask against the ground-truth mask, over the run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_recall: Option<f64>,
+    /// Pixel precision of the obstacle mask against the ground-truth mask, over the run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub min_precision: Option<f64>,
+}
+
 /// Which pixels the 4 extreme keypoints sit on.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum KeypointMode {
     /// The paper's: the hull's extreme points, on the object's border.
@@ -181,7 +274,7 @@ pub enum KeypointMode {
 }
 
 /// How the 5 keypoint depths become one object depth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum DepthAggregate {
     /// The paper's: mean of the valid keypoint depths.
@@ -191,7 +284,7 @@ pub enum DepthAggregate {
 }
 
 /// The paper's object-level detector.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Detector {
     /// An object is an obstacle iff its depth is within this distance (m). Paper: 2.5.
@@ -208,6 +301,9 @@ pub struct Detector {
     pub aggregate: DepthAggregate,
     /// Segments smaller than this (pixels) are ignored.
     pub min_area_px: u32,
+    /// Segmenter of runs of this scene unless the command line picks one: `learned` (the
+    /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
+    pub segmenter: String,
 }
 impl Default for Detector {
     fn default() -> Self {
@@ -220,12 +316,13 @@ impl Default for Detector {
             keypoints: KeypointMode::Paper,
             aggregate: DepthAggregate::Mean,
             min_area_px: 30,
+            segmenter: "learned".into(),
         }
     }
 }
 
 /// The braking controller.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Controller {
     /// Time from a frame's capture until a decision on it reaches the brakes (s). Paper: 0.25.
@@ -240,7 +337,7 @@ impl Default for Controller {
 }
 
 /// Procedural surface texture of a material.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum Texture {
     /// Flat colour: block matching has nothing to lock on (on purpose).
@@ -252,7 +349,7 @@ pub enum Texture {
 }
 
 /// Surface appearance.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Material {
     /// Base colour, linear RGB in `[0, 1]`.
@@ -270,7 +367,7 @@ impl Default for Material {
 }
 
 /// Kind of an obstacle's geometry (`shape = "box"` in the file).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum ShapeKind {
     /// Box of `size = [x, y, z]`.
@@ -281,15 +378,19 @@ pub enum ShapeKind {
     Cylinder,
     /// Sphere of `radius`.
     Sphere,
+    /// Upright capsule of `radius` and total `height` (≥ 2 radius), e.g. a pedestrian. Its
+    /// semantic class is "cylinder".
+    Capsule,
 }
 
 /// Geometry of an obstacle, resolved from its `shape` and size fields.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
 pub enum Shape {
     Box { size: [f64; 3] },
     Wall { size: [f64; 3] },
     Cylinder { radius: f64, height: f64 },
     Sphere { radius: f64 },
+    Capsule { radius: f64, height: f64 },
 }
 
 impl Shape {
@@ -297,7 +398,7 @@ impl Shape {
     pub fn height(&self) -> f64 {
         match *self {
             Shape::Box { size } | Shape::Wall { size } => size[2],
-            Shape::Cylinder { height, .. } => height,
+            Shape::Cylinder { height, .. } | Shape::Capsule { height, .. } => height,
             Shape::Sphere { radius } => 2.0 * radius,
         }
     }
@@ -305,14 +406,14 @@ impl Shape {
     pub fn half_extents(&self) -> [f64; 3] {
         match *self {
             Shape::Box { size } | Shape::Wall { size } => [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0],
-            Shape::Cylinder { radius, height } => [radius, radius, height / 2.0],
+            Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => [radius, radius, height / 2.0],
             Shape::Sphere { radius } => [radius; 3],
         }
     }
 }
 
 /// How an obstacle moves.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(untagged, deny_unknown_fields)]
 pub enum Motion {
     /// Constant velocity `[vx, vy]` (m/s) from the start of the run.
@@ -323,7 +424,7 @@ pub enum Motion {
 }
 
 /// One obstacle.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct Obstacle {
     /// Name shown in recordings and collision reports.
@@ -333,10 +434,10 @@ pub struct Obstacle {
     /// Box and wall size `[x, y, z]` (m), before `yaw_deg`.
     #[serde(default)]
     pub size: Option<[f64; 3]>,
-    /// Cylinder and sphere radius (m).
+    /// Cylinder, capsule and sphere radius (m).
     #[serde(default)]
     pub radius: Option<f64>,
-    /// Cylinder height (m).
+    /// Cylinder and capsule height (m).
     #[serde(default)]
     pub height: Option<f64>,
     /// Ground point `[x, y]` under the obstacle's centre (m).
@@ -363,6 +464,7 @@ impl Obstacle {
             ShapeKind::Wall => Shape::Wall { size },
             ShapeKind::Cylinder => Shape::Cylinder { radius, height: self.height.unwrap_or(1.0) },
             ShapeKind::Sphere => Shape::Sphere { radius },
+            ShapeKind::Capsule => Shape::Capsule { radius, height: self.height.unwrap_or(1.0) },
         }
     }
 
@@ -418,71 +520,13 @@ impl Shape {
         match self {
             Shape::Box { .. } => class::BOX,
             Shape::Wall { .. } => class::WALL,
-            Shape::Cylinder { .. } => class::CYLINDER,
+            Shape::Cylinder { .. } | Shape::Capsule { .. } => class::CYLINDER,
             Shape::Sphere { .. } => class::SPHERE,
         }
     }
 }
 
-/// A scene file that could not be used. `Display` gives `file:line:col: message`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct SceneError {
-    pub file: PathBuf,
-    /// 1-based line and column, when the problem has a place in the file.
-    pub line_col: Option<(usize, usize)>,
-    pub message: String,
-}
-
-impl fmt::Display for SceneError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.line_col {
-            Some((l, c)) => write!(f, "{}:{}:{}: {}", self.file.display(), l, c, self.message),
-            None => write!(f, "{}: {}", self.file.display(), self.message),
-        }
-    }
-}
-impl std::error::Error for SceneError {}
-
-/// One step of a path to a value in the scene file (`obstacle[2].size`).
-#[derive(Debug, Clone, PartialEq)]
-enum Seg {
-    Key(&'static str),
-    Index(usize),
-}
-
-struct Invalid {
-    path: Vec<Seg>,
-    message: String,
-}
-
 impl Scene {
-    /// Reads and validates a scene file.
-    pub fn from_file(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
-        let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| SceneError {
-            file: path.to_owned(),
-            line_col: None,
-            message: format!("cannot read scene file: {e}"),
-        })?;
-        Scene::from_str_named(&text, path)
-    }
-
-    /// Parses and validates scene text; `file` is only used in error messages.
-    pub fn from_str_named(text: &str, file: &Path) -> Result<Scene, SceneError> {
-        let err_at = |span: Option<Range<usize>>, message: String| SceneError {
-            file: file.to_owned(),
-            line_col: span.map(|s| line_col(text, s.start)),
-            message,
-        };
-        let scene: Scene = toml::from_str(text).map_err(|e| err_at(e.span(), e.message().trim().to_owned()))?;
-        if let Err(inv) = scene.validate() {
-            let span = span_of(text, &inv.path);
-            let name = path_name(&inv.path);
-            return Err(err_at(span, format!("{name}: {}", inv.message)));
-        }
-        Ok(scene)
-    }
-
     /// Number of physics steps per camera frame.
     pub fn steps_per_frame(&self) -> u32 {
         self.physics.rate_hz / self.rig.rate_hz
@@ -493,245 +537,20 @@ impl Scene {
         let o = &self.obstacles[index];
         o.name.clone().unwrap_or_else(|| format!("{}#{index}", class::NAMES[o.geometry().class() as usize]))
     }
-
-    fn validate(&self) -> Result<(), Invalid> {
-        use Seg::{Index, Key};
-        let bad = |path: Vec<Seg>, message: &str| Err(Invalid { path, message: message.to_owned() });
-        let positive = |path: Vec<Seg>, v: f64| {
-            if v.is_finite() && v > 0.0 { Ok(()) } else { bad(path, "must be a finite number > 0") }
-        };
-        let finite = |path: Vec<Seg>, v: f64| {
-            if v.is_finite() { Ok(()) } else { bad(path, "must be a finite number") }
-        };
-
-        positive(vec![Key("duration_s")], self.duration_s)?;
-        positive(vec![Key("physics"), Key("gravity")], self.physics.gravity)?;
-        if self.physics.rate_hz == 0 {
-            return bad(vec![Key("physics"), Key("rate_hz")], "must be > 0");
-        }
-        let r = &self.robot;
-        finite(vec![Key("robot"), Key("speed")], r.speed)?;
-        if r.speed < 0.0 {
-            return bad(vec![Key("robot"), Key("speed")], "must be >= 0 (the robot drives forward, +X)");
-        }
-        for (i, v) in r.size.iter().enumerate() {
-            positive(vec![Key("robot"), Key("size"), Index(i)], *v)?;
-        }
-        for (i, v) in r.start.iter().enumerate() {
-            finite(vec![Key("robot"), Key("start"), Index(i)], *v)?;
-        }
-        positive(vec![Key("robot"), Key("mass")], r.mass)?;
-        positive(vec![Key("robot"), Key("brake_friction")], r.brake_friction)?;
-
-        let g = &self.rig;
-        positive(vec![Key("rig"), Key("baseline")], g.baseline)?;
-        positive(vec![Key("rig"), Key("focal_px")], g.focal_px)?;
-        finite(vec![Key("rig"), Key("pitch_deg")], g.pitch_deg)?;
-        finite(vec![Key("rig"), Key("mount_forward")], g.mount_forward)?;
-        positive(vec![Key("rig"), Key("mount_height")], g.mount_height)?;
-        if !(16..=4096).contains(&g.width) {
-            return bad(vec![Key("rig"), Key("width")], "must be between 16 and 4096 pixels");
-        }
-        if !(16..=4096).contains(&g.height) {
-            return bad(vec![Key("rig"), Key("height")], "must be between 16 and 4096 pixels");
-        }
-        if g.rate_hz == 0 || self.physics.rate_hz % g.rate_hz != 0 {
-            return bad(
-                vec![Key("rig"), Key("rate_hz")],
-                &format!("must divide physics.rate_hz ({}) so frames fall on physics steps", self.physics.rate_hz),
-            );
-        }
-
-        let d = &self.detector;
-        positive(vec![Key("detector"), Key("threshold_m")], d.threshold_m)?;
-        if d.window < 3 || d.window % 2 == 0 || d.window > 63 {
-            return bad(vec![Key("detector"), Key("window")], "must be an odd number between 3 and 63");
-        }
-        if d.max_disparity < 2 || d.max_disparity > 1024 {
-            return bad(vec![Key("detector"), Key("max_disparity")], "must be between 2 and 1024");
-        }
-        if !(d.uniqueness > 0.0 && d.uniqueness <= 1.0) {
-            return bad(vec![Key("detector"), Key("uniqueness")], "must be in (0, 1]");
-        }
-        if !(d.min_texture.is_finite() && d.min_texture >= 0.0) {
-            return bad(vec![Key("detector"), Key("min_texture")], "must be a finite number >= 0");
-        }
-        let c = &self.controller;
-        if !(c.latency_s.is_finite() && c.latency_s >= 0.0) {
-            return bad(vec![Key("controller"), Key("latency_s")], "must be a finite number >= 0");
-        }
-        if !(c.corridor_margin.is_finite() && c.corridor_margin >= 0.0) {
-            return bad(vec![Key("controller"), Key("corridor_margin")], "must be a finite number >= 0");
-        }
-        check_material(&self.ground.material, vec![Key("ground"), Key("material")])?;
-        let l = &self.light;
-        finite(vec![Key("light"), Key("sun_azimuth_deg")], l.sun_azimuth_deg)?;
-        if !(-90.0..=90.0).contains(&l.sun_elevation_deg) {
-            return bad(vec![Key("light"), Key("sun_elevation_deg")], "must be between -90 and 90 degrees");
-        }
-        if !(0.0..=1.0).contains(&l.ambient) {
-            return bad(vec![Key("light"), Key("ambient")], "must be in [0, 1]");
-        }
-        if !(0.0..=2.0).contains(&l.sun) {
-            return bad(vec![Key("light"), Key("sun")], "must be in [0, 2]");
-        }
-
-        for (i, o) in self.obstacles.iter().enumerate() {
-            let at = |k: &'static str| vec![Key("obstacle"), Index(i), Key(k)];
-            let needs = |field: &'static str, present: bool, wanted: bool| -> Result<(), Invalid> {
-                let kind = format!("{:?}", o.shape).to_lowercase();
-                match (present, wanted) {
-                    (false, true) => Err(Invalid {
-                        path: vec![Key("obstacle"), Index(i)],
-                        message: format!("shape \"{kind}\" needs `{field}`"),
-                    }),
-                    (true, false) => {
-                        Err(Invalid { path: at(field), message: format!("shape \"{kind}\" has no `{field}`") })
-                    }
-                    _ => Ok(()),
-                }
-            };
-            let boxy = matches!(o.shape, ShapeKind::Box | ShapeKind::Wall);
-            needs("size", o.size.is_some(), boxy)?;
-            needs("radius", o.radius.is_some(), !boxy)?;
-            needs("height", o.height.is_some(), o.shape == ShapeKind::Cylinder)?;
-            if let Some(size) = o.size {
-                for (j, v) in size.iter().enumerate() {
-                    let mut p = at("size");
-                    p.push(Index(j));
-                    positive(p, *v)?;
-                }
-            }
-            if let Some(r) = o.radius {
-                positive(at("radius"), r)?;
-            }
-            if let Some(h) = o.height {
-                positive(at("height"), h)?;
-            }
-            for (j, v) in o.at.iter().enumerate() {
-                let mut p = at("at");
-                p.push(Index(j));
-                finite(p, *v)?;
-            }
-            finite(at("yaw_deg"), o.yaw_deg)?;
-            if !(o.elevation.is_finite() && o.elevation >= 0.0) {
-                return bad(at("elevation"), "must be a finite number >= 0 (obstacles sit on or above the ground)");
-            }
-            check_material(&o.material, at("material"))?;
-            match &o.motion {
-                Some(Motion::Waypoints { waypoints }) => {
-                    let mut p = at("motion");
-                    p.push(Key("waypoints"));
-                    if waypoints.is_empty() {
-                        return bad(p, "needs at least one [t, x, y] point");
-                    }
-                    if waypoints.iter().flatten().any(|v| !v.is_finite()) {
-                        return bad(p, "must hold finite numbers");
-                    }
-                    if waypoints.windows(2).any(|w| w[1][0] < w[0][0]) {
-                        return bad(p, "times must not decrease");
-                    }
-                }
-                Some(Motion::Velocity { velocity }) => {
-                    if velocity.iter().any(|v| !v.is_finite()) {
-                        let mut p = at("motion");
-                        p.push(Key("velocity"));
-                        return bad(p, "must hold finite numbers");
-                    }
-                }
-                None => {}
-            }
-            if self.robot_overlaps(o) {
-                return bad(at("at"), "the robot starts inside this obstacle; move the obstacle or robot.start");
-            }
-        }
-        Ok(())
-    }
-
-    /// Conservative overlap test (bounding circles in the ground plane, heights) between the
-    /// robot's start pose and an obstacle's start pose.
-    fn robot_overlaps(&self, o: &Obstacle) -> bool {
-        let r = &self.robot;
-        let he = o.geometry().half_extents();
-        if o.elevation >= r.size[2] {
-            return false;
-        }
-        // Obstacle footprint as its yawed box; robot as its axis-aligned box.
-        let p = o.position_at(0.0);
-        let (s, c) = o.yaw_deg.to_radians().sin_cos();
-        let ex = (he[0] * c).abs() + (he[1] * s).abs();
-        let ey = (he[0] * s).abs() + (he[1] * c).abs();
-        (p[0] - r.start[0]).abs() < ex + r.size[0] / 2.0 && (p[1] - r.start[1]).abs() < ey + r.size[1] / 2.0
-    }
 }
 
-fn check_material(m: &Material, path: Vec<Seg>) -> Result<(), Invalid> {
-    let with = |k: &'static str| {
-        let mut p = path.clone();
-        p.push(Seg::Key(k));
-        p
-    };
-    if m.color.iter().any(|c| !(0.0..=1.0).contains(c)) {
-        return Err(Invalid { path: with("color"), message: "components must be in [0, 1]".into() });
-    }
-    if !(m.scale.is_finite() && m.scale > 0.0) {
-        return Err(Invalid { path: with("scale"), message: "must be a finite number > 0".into() });
-    }
-    if !(0.0..=1.0).contains(&m.contrast) {
-        return Err(Invalid { path: with("contrast"), message: "must be in [0, 1]".into() });
-    }
-    Ok(())
-}
-
-fn path_name(path: &[Seg]) -> String {
-    let mut s = String::new();
-    for seg in path {
-        match seg {
-            Seg::Key(k) => {
-                if !s.is_empty() {
-                    s.push('.');
-                }
-                s.push_str(k);
-            }
-            Seg::Index(i) => s.push_str(&format!("[{i}]")),
-        }
-    }
-    s
-}
-
-/// Byte span of the value at `path`, or of the deepest ancestor present in the file.
-fn span_of(text: &str, path: &[Seg]) -> Option<Range<usize>> {
-    let root = toml::de::DeTable::parse(text).ok()?;
-    let mut best = None;
-    let mut cur: Option<&toml::Spanned<toml::de::DeValue>> = None;
-    for seg in path {
-        let next = match (seg, cur) {
-            (Seg::Key(k), None) => root.get_ref().get(*k),
-            (Seg::Index(_), None) => None,
-            (Seg::Key(k), Some(v)) => v.get_ref().get(*k),
-            (Seg::Index(i), Some(v)) => v.get_ref().get(*i),
-        };
-        match next {
-            Some(v) => {
-                best = Some(v.span());
-                cur = Some(v);
-            }
-            None => break,
-        }
-    }
-    best
-}
-
-fn line_col(text: &str, offset: usize) -> (usize, usize) {
-    let before = &text[..offset.min(text.len())];
-    let line = before.matches('\n').count() + 1;
-    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
-    (line, col)
+/// The JSON Schema of scene files, for editor completion (`parallax schema`). Any number may
+/// also be written as a distribution (see [`load`]); the schema says so.
+pub fn schema() -> serde_json::Value {
+    let mut v = serde_json::to_value(schemars::schema_for!(Scene)).expect("schemas serialise");
+    load::allow_distributions(&mut v);
+    v
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     fn parse(text: &str) -> Result<Scene, String> {
         Scene::from_str_named(text, Path::new("s.toml")).map_err(|e| e.to_string())
@@ -809,5 +628,79 @@ mod tests {
         let e = Scene::from_file("/nonexistent/x.toml").unwrap_err().to_string();
         assert!(e.starts_with("/nonexistent/x.toml: cannot read scene file"), "{e}");
         assert!(!e.contains('\n'));
+    }
+
+    #[test]
+    fn distributions_are_sampled_from_the_seed() {
+        let text = "seed = 7\n[robot]\nspeed = { uniform = [2.0, 4.0] }\nmass = { choice = [10, 20, 30] }\n\
+                    [rig]\nwidth = { uniform = [320, 330] }\n\
+                    [[obstacle]]\nshape = \"sphere\"\nradius = 0.5\nat = [{ normal = [5.0, 0.1] }, 0]\n\
+                    material = { texture = { choice = [\"noise\", \"checker\", \"none\"] } }\n";
+        let a = parse(&text).unwrap();
+        let b = parse(&text).unwrap();
+        assert_eq!(a, b, "same seed, same scene");
+        assert!((2.0..=4.0).contains(&a.robot.speed));
+        assert!([10.0, 20.0, 30.0].contains(&a.robot.mass));
+        assert!((320..=330).contains(&a.rig.width));
+        assert!((a.obstacles[0].at[0] - 5.0).abs() < 1.0);
+        let other = parse(&text.replace("seed = 7", "seed = 8")).unwrap();
+        assert_ne!(a.robot.speed, other.robot.speed, "another seed, another draw");
+    }
+
+    #[test]
+    fn a_bad_draw_is_reported_at_the_distribution() {
+        let e = parse("[robot]\nmass = { uniform = [-2.0, -1.0] }\n").unwrap_err();
+        assert_eq!(e, "s.toml:2:8: robot.mass: must be a finite number > 0");
+        let e = parse("[robot]\nspeed = { uniform = [3.0] }\n").unwrap_err();
+        assert_eq!(e, "s.toml:2:21: uniform: needs [low, high], two numbers");
+        // Positions after a rewritten value still map to the original text.
+        let e = parse("[robot]\nspeed = { normal = [3.0, 0.5] }\nmass = -1\n").unwrap_err();
+        assert_eq!(e, "s.toml:3:8: robot.mass: must be a finite number > 0");
+    }
+
+    #[test]
+    fn includes_merge_tables_and_append_obstacles() {
+        let dir = std::env::temp_dir().join(format!("parallax-include-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("base.toml"), "duration_s = 3\n[robot]\nspeed = 4\nmass = 30\n[[obstacle]]\nshape = \"sphere\"\nradius = 0.3\nat = [6, 0]\n").unwrap();
+        std::fs::write(dir.join("bad_base.toml"), "[robot]\nmass = -3\n").unwrap();
+        let s = Scene::from_str_named("include = [\"base.toml\"]\n[robot]\nspeed = 2\n[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [9, 0]\n", &dir.join("d.toml")).unwrap();
+        assert_eq!((s.duration_s, s.robot.speed, s.robot.mass), (3.0, 2.0, 30.0));
+        assert_eq!(s.obstacles.len(), 2);
+        assert_eq!(s.obstacles[0].shape, ShapeKind::Sphere);
+        // A bad value set in the included file is reported there.
+        let e = Scene::from_str_named("include = [\"bad_base.toml\"]\n", &dir.join("d.toml")).unwrap_err();
+        assert!(e.to_string().ends_with("bad_base.toml:2:8: robot.mass: must be a finite number > 0"), "{e}");
+        let e = Scene::from_str_named("include = [\"d.toml\"]\n", &dir.join("d.toml")).unwrap_err();
+        assert!(e.to_string().ends_with("d.toml:1:12: include: `d.toml` includes itself (a cycle)"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unknown_names_get_a_suggestion_and_a_caret() {
+        let e = Scene::from_str_named("[robot]\nsped = 3\n", Path::new("s.toml")).unwrap_err();
+        assert_eq!(e.to_string(), "s.toml:2:1: unknown field `sped`; did you mean `speed`?");
+        assert_eq!(e.snippet().unwrap(), "2 | sped = 3\n  | ^^^^");
+        let e = parse("[[obstacle]]\nshape = \"sphre\"\nradius = 1\nat = [5, 0]\n").unwrap_err();
+        assert_eq!(e, "s.toml:2:9: unknown variant `sphre`; did you mean `sphere`?");
+    }
+
+    #[test]
+    fn fov_gives_the_focal_length() {
+        let s = parse("[rig]\nfov_deg = 90\nwidth = 640\n").unwrap();
+        assert!((s.rig.focal() - 320.0).abs() < 1e-9);
+        assert_eq!(parse("").unwrap().rig.focal(), 554.0);
+        let e = parse("[rig]\nfov_deg = 90\nfocal_px = 500\n").unwrap_err();
+        assert_eq!(e, "s.toml:2:11: rig.fov_deg: give focal_px or fov_deg, not both");
+    }
+
+    #[test]
+    fn the_schema_knows_every_table() {
+        let v = schema();
+        let props = v["properties"].as_object().unwrap();
+        for key in ["robot", "rig", "sensor", "detector", "controller", "obstacle", "expect", "include"] {
+            assert!(props.contains_key(key), "{key}");
+        }
+        assert!(v["$defs"]["Distribution"].is_object());
     }
 }

@@ -12,7 +12,9 @@
 //! Must not: implement any stage itself.
 
 use parallax_control::{Controller, ControllerConfig};
-use parallax_detect::{Detector, GtSegmenter, Segmenter};
+use parallax_detect::{Detector, GtSegmenter, PrecisionRecall, Segmenter};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
@@ -47,6 +49,14 @@ impl std::str::FromStr for SegmenterChoice {
 }
 
 impl SegmenterChoice {
+    /// The same choice with `threads` ONNX Runtime threads (if learned).
+    pub fn with_threads(self, threads: usize) -> SegmenterChoice {
+        match self {
+            SegmenterChoice::Learned { model, .. } => SegmenterChoice::Learned { model, threads },
+            gt => gt,
+        }
+    }
+
     /// Builds the segmenter.
     pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
         Ok(match self {
@@ -62,7 +72,18 @@ pub struct RunOptions {
     /// Write the MCAP recording here.
     pub record: Option<PathBuf>,
     pub backend: Backend,
-    pub segmenter: SegmenterChoice,
+    /// Overrides the scene's `detector.segmenter`.
+    pub segmenter: Option<SegmenterChoice>,
+}
+
+impl RunOptions {
+    /// The segmenter a run of `scene` uses: the override, else the scene's choice.
+    pub fn segmenter_for(&self, scene: &Scene) -> Result<SegmenterChoice, SimError> {
+        match &self.segmenter {
+            Some(s) => Ok(s.clone()),
+            None => scene.detector.segmenter.parse().map_err(SimError::Config),
+        }
+    }
 }
 
 /// How the run ended.
@@ -107,6 +128,12 @@ pub struct RunSummary {
     pub brake_onset_speed: Option<f32>,
     /// Time the controller first decided to brake (capture time of that frame, s).
     pub first_detection_s: Option<f64>,
+    /// Largest deceleration of the robot over the run, impact excluded (m/s²).
+    pub max_deceleration: f32,
+    /// Frames the sensor dropped (`sensor.frame_drop_rate`): never seen by the detector.
+    pub dropped_frames: u64,
+    /// The obstacle masks of every processed frame against the true obstacle masks.
+    pub mask: PrecisionRecall,
     pub median: StageTimes,
     pub recording: Option<PathBuf>,
 }
@@ -121,6 +148,8 @@ pub enum SimError {
     Panoptic(#[from] parallax_panoptic::PanopticError),
     #[error(transparent)]
     Segment(#[from] parallax_detect::SegmentError),
+    #[error("{0}")]
+    Config(String),
 }
 
 /// Everything to draw for the world as it stands: the ground and every obstacle.
@@ -153,10 +182,17 @@ fn median(v: &mut [f64]) -> f64 {
 /// `progress` gets the simulation time after every frame.
 pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
     let wall = Instant::now();
+    // The detector believes the calibrated rig; the renderer images through the true one.
     let rig = Rig::from_scene(scene);
+    let physical = Rig::physical(scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, opts.backend)?;
     let mut world = World::new(scene);
-    let mut segmenter = opts.segmenter.build()?;
+    let mut segmenter = opts.segmenter_for(scene)?.build()?;
+    // Independent streams, so that adding noise does not change which frames drop.
+    let mut noise_rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    noise_rng.set_stream(1);
+    let mut drop_rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    drop_rng.set_stream(2);
     let mut detector = Detector::new(scene.detector.clone());
     let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
     let mut controller = Controller::new(ControllerConfig {
@@ -174,17 +210,27 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut brake_onset: Option<(f64, f32)> = None;
     let mut first_detection = None;
     let mut frames = 0u64;
+    let mut dropped_frames = 0u64;
+    let mut mask = PrecisionRecall::default();
+    let mut max_deceleration = 0.0f32;
+    let dt = 1.0 / scene.physics.rate_hz as f32;
     let mut outcome = None;
 
     while world.steps() < total_steps {
         let t = world.time();
-        if world.steps().is_multiple_of(steps_per_frame) {
+        let dropped = world.steps().is_multiple_of(steps_per_frame)
+            && drop_rng.random::<f64>() < scene.sensor.frame_drop_rate;
+        dropped_frames += dropped as u64;
+        if world.steps().is_multiple_of(steps_per_frame) && !dropped {
             let robot = world.robot();
             let poses = world.obstacles();
             let items = draw_items(scene, &world);
             let t0 = Instant::now();
-            renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame);
+            renderer.render(&physical, &scene.light, robot.position, robot.rotation, &items, &mut frame);
+            parallax_render::expose(&mut frame, &scene.sensor, &mut noise_rng);
             frame.time = t;
+            frame.intrinsics = rig.intrinsics;
+            frame.baseline = rig.baseline;
             let t1 = Instant::now();
             let segmentation = segmenter.segment(&frame)?;
             let t2 = Instant::now();
@@ -193,6 +239,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             t_render.push((t1 - t0).as_secs_f64());
             t_segment.push((t2 - t1).as_secs_f64());
             t_stereo.push((t3 - t2).as_secs_f64());
+            mask.add(&detections.mask.data, &frame.left.obstacle_truth(scene.detector.threshold_m as f32));
             let decision = controller.observe(t, &detections);
             if decision.brake && first_detection.is_none() {
                 first_detection = Some(t);
@@ -233,6 +280,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             break;
         }
         let r = world.robot();
+        max_deceleration = max_deceleration.max((speed_before - r.speed) / dt);
         if r.braking && r.speed.abs() < STOPPED_SPEED {
             outcome = Some(Outcome::Stopped { time: world.time(), clearance: world.clearance().distance });
             break;
@@ -261,6 +309,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         brake_onset_s: brake_onset.map(|b| b.0),
         brake_onset_speed: brake_onset.map(|b| b.1),
         first_detection_s: first_detection,
+        max_deceleration,
+        dropped_frames,
+        mask,
         median,
         recording: None,
     };

@@ -154,6 +154,9 @@ impl World {
                     Shape::Cylinder { radius, height } => ColliderBuilder::cylinder(height as f32 / 2.0, radius as f32)
                         .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
                     Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
+                    Shape::Capsule { radius, height } => {
+                        ColliderBuilder::capsule_z((height / 2.0 - radius).max(0.0) as f32, radius as f32)
+                    }
                 };
                 let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
                 ObstacleBody { body, collider, moving: o.is_moving() }

@@ -1,0 +1,304 @@
+//! Semantic checks of a parsed scene: each failure names the path of the offending value
+//! (`obstacle[2].size[1]`), which [`crate::load`] turns into `file:line:col`.
+
+use crate::{Expect, Material, Motion, Obstacle, Scene, ShapeKind};
+
+/// Fastest a scripted actor may move between waypoints (m/s); faster legs are typos.
+const MAX_ACTOR_SPEED: f64 = 30.0;
+
+/// One step of a path to a value in the scene file (`obstacle[2].size`).
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) enum Seg {
+    Key(&'static str),
+    Index(usize),
+}
+
+pub(crate) struct Invalid {
+    pub path: Vec<Seg>,
+    pub message: String,
+}
+
+impl Scene {
+    pub(crate) fn validate(&self) -> Result<(), Invalid> {
+        use Seg::{Index, Key};
+        let bad = |path: Vec<Seg>, message: &str| Err(Invalid { path, message: message.to_owned() });
+        let positive = |path: Vec<Seg>, v: f64| {
+            if v.is_finite() && v > 0.0 { Ok(()) } else { bad(path, "must be a finite number > 0") }
+        };
+        let finite = |path: Vec<Seg>, v: f64| {
+            if v.is_finite() { Ok(()) } else { bad(path, "must be a finite number") }
+        };
+
+        positive(vec![Key("duration_s")], self.duration_s)?;
+        positive(vec![Key("physics"), Key("gravity")], self.physics.gravity)?;
+        if self.physics.rate_hz == 0 {
+            return bad(vec![Key("physics"), Key("rate_hz")], "must be > 0");
+        }
+        let r = &self.robot;
+        finite(vec![Key("robot"), Key("speed")], r.speed)?;
+        if r.speed < 0.0 {
+            return bad(vec![Key("robot"), Key("speed")], "must be >= 0 (the robot drives forward, +X)");
+        }
+        for (i, v) in r.size.iter().enumerate() {
+            positive(vec![Key("robot"), Key("size"), Index(i)], *v)?;
+        }
+        for (i, v) in r.start.iter().enumerate() {
+            finite(vec![Key("robot"), Key("start"), Index(i)], *v)?;
+        }
+        positive(vec![Key("robot"), Key("mass")], r.mass)?;
+        positive(vec![Key("robot"), Key("brake_friction")], r.brake_friction)?;
+
+        let g = &self.rig;
+        positive(vec![Key("rig"), Key("baseline")], g.baseline)?;
+        match (g.focal_px, g.fov_deg) {
+            (Some(_), Some(_)) => return bad(vec![Key("rig"), Key("fov_deg")], "give focal_px or fov_deg, not both"),
+            (Some(f), None) => positive(vec![Key("rig"), Key("focal_px")], f)?,
+            (None, Some(fov)) if !(fov > 1.0 && fov < 179.0) => {
+                return bad(vec![Key("rig"), Key("fov_deg")], "must be between 1 and 179 degrees");
+            }
+            _ => {}
+        }
+        finite(vec![Key("rig"), Key("pitch_deg")], g.pitch_deg)?;
+        finite(vec![Key("rig"), Key("mount_forward")], g.mount_forward)?;
+        positive(vec![Key("rig"), Key("mount_height")], g.mount_height)?;
+        if !(16..=4096).contains(&g.width) {
+            return bad(vec![Key("rig"), Key("width")], "must be between 16 and 4096 pixels");
+        }
+        if !(16..=4096).contains(&g.height) {
+            return bad(vec![Key("rig"), Key("height")], "must be between 16 and 4096 pixels");
+        }
+        if g.rate_hz == 0 || self.physics.rate_hz % g.rate_hz != 0 {
+            return bad(
+                vec![Key("rig"), Key("rate_hz")],
+                &format!("must divide physics.rate_hz ({}) so frames fall on physics steps", self.physics.rate_hz),
+            );
+        }
+
+        let d = &self.detector;
+        positive(vec![Key("detector"), Key("threshold_m")], d.threshold_m)?;
+        if d.window < 3 || d.window % 2 == 0 || d.window > 63 {
+            return bad(vec![Key("detector"), Key("window")], "must be an odd number between 3 and 63");
+        }
+        if d.max_disparity < 2 || d.max_disparity > 1024 {
+            return bad(vec![Key("detector"), Key("max_disparity")], "must be between 2 and 1024");
+        }
+        if !(d.uniqueness > 0.0 && d.uniqueness <= 1.0) {
+            return bad(vec![Key("detector"), Key("uniqueness")], "must be in (0, 1]");
+        }
+        if !(d.min_texture.is_finite() && d.min_texture >= 0.0) {
+            return bad(vec![Key("detector"), Key("min_texture")], "must be a finite number >= 0");
+        }
+        let s = &self.sensor;
+        if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0) {
+            return bad(vec![Key("sensor"), Key("noise_sd")], "must be a finite number >= 0");
+        }
+        positive(vec![Key("sensor"), Key("exposure")], s.exposure)?;
+        finite(vec![Key("sensor"), Key("baseline_error_m")], s.baseline_error_m)?;
+        if g.baseline + s.baseline_error_m <= 0.0 {
+            return bad(vec![Key("sensor"), Key("baseline_error_m")], "leaves a true baseline <= 0");
+        }
+        if !(s.focal_error > -0.5 && s.focal_error < 0.5) {
+            return bad(vec![Key("sensor"), Key("focal_error")], "must be between -0.5 and 0.5 (relative error)");
+        }
+        finite(vec![Key("sensor"), Key("vertical_misalignment_px")], s.vertical_misalignment_px)?;
+        if !(0.0..1.0).contains(&s.frame_drop_rate) {
+            return bad(vec![Key("sensor"), Key("frame_drop_rate")], "must be in [0, 1)");
+        }
+        let seg = d.segmenter.as_str();
+        if !(seg == "gt" || seg == "learned" || seg.ends_with(".onnx")) {
+            return bad(vec![Key("detector"), Key("segmenter")], "must be \"learned\", \"gt\" or a path to a .onnx model");
+        }
+        let c = &self.controller;
+        if !(c.latency_s.is_finite() && c.latency_s >= 0.0) {
+            return bad(vec![Key("controller"), Key("latency_s")], "must be a finite number >= 0");
+        }
+        if !(c.corridor_margin.is_finite() && c.corridor_margin >= 0.0) {
+            return bad(vec![Key("controller"), Key("corridor_margin")], "must be a finite number >= 0");
+        }
+        check_material(&self.ground.material, vec![Key("ground"), Key("material")])?;
+        let l = &self.light;
+        finite(vec![Key("light"), Key("sun_azimuth_deg")], l.sun_azimuth_deg)?;
+        if !(-90.0..=90.0).contains(&l.sun_elevation_deg) {
+            return bad(vec![Key("light"), Key("sun_elevation_deg")], "must be between -90 and 90 degrees");
+        }
+        if !(0.0..=1.0).contains(&l.ambient) {
+            return bad(vec![Key("light"), Key("ambient")], "must be in [0, 1]");
+        }
+        if !(0.0..=2.0).contains(&l.sun) {
+            return bad(vec![Key("light"), Key("sun")], "must be in [0, 2]");
+        }
+
+        for (i, o) in self.obstacles.iter().enumerate() {
+            let at = |k: &'static str| vec![Key("obstacle"), Index(i), Key(k)];
+            let needs = |field: &'static str, present: bool, wanted: bool| -> Result<(), Invalid> {
+                let kind = format!("{:?}", o.shape).to_lowercase();
+                match (present, wanted) {
+                    (false, true) => Err(Invalid {
+                        path: vec![Key("obstacle"), Index(i)],
+                        message: format!("shape \"{kind}\" needs `{field}`"),
+                    }),
+                    (true, false) => {
+                        Err(Invalid { path: at(field), message: format!("shape \"{kind}\" has no `{field}`") })
+                    }
+                    _ => Ok(()),
+                }
+            };
+            let boxy = matches!(o.shape, ShapeKind::Box | ShapeKind::Wall);
+            needs("size", o.size.is_some(), boxy)?;
+            needs("radius", o.radius.is_some(), !boxy)?;
+            needs("height", o.height.is_some(), matches!(o.shape, ShapeKind::Cylinder | ShapeKind::Capsule))?;
+            if let Some(size) = o.size {
+                for (j, v) in size.iter().enumerate() {
+                    let mut p = at("size");
+                    p.push(Index(j));
+                    positive(p, *v)?;
+                }
+            }
+            if let Some(r) = o.radius {
+                positive(at("radius"), r)?;
+            }
+            if let Some(h) = o.height {
+                positive(at("height"), h)?;
+                if o.shape == ShapeKind::Capsule && h < 2.0 * o.radius.unwrap_or(0.0) {
+                    return bad(at("height"), "a capsule's height includes both caps: must be >= 2 × radius");
+                }
+            }
+            for (j, v) in o.at.iter().enumerate() {
+                let mut p = at("at");
+                p.push(Index(j));
+                finite(p, *v)?;
+            }
+            finite(at("yaw_deg"), o.yaw_deg)?;
+            if !(o.elevation.is_finite() && o.elevation >= 0.0) {
+                return bad(at("elevation"), "must be a finite number >= 0 (obstacles sit on or above the ground)");
+            }
+            check_material(&o.material, at("material"))?;
+            if self.robot_overlaps(o) {
+                return bad(at("at"), "the robot starts inside this obstacle; move the obstacle or robot.start");
+            }
+            match &o.motion {
+                Some(Motion::Waypoints { waypoints }) => {
+                    let mut p = at("motion");
+                    p.push(Key("waypoints"));
+                    if waypoints.is_empty() {
+                        return bad(p, "needs at least one [t, x, y] point");
+                    }
+                    if waypoints.iter().flatten().any(|v| !v.is_finite()) {
+                        return bad(p, "must hold finite numbers");
+                    }
+                    if waypoints.windows(2).any(|w| w[1][0] < w[0][0]) {
+                        return bad(p, "times must not decrease");
+                    }
+                    if let Some(k) = waypoints.iter().position(|w| w[0] > self.duration_s) {
+                        let msg = format!(
+                            "point {k} (t = {} s) is never reached: the run ends at duration_s = {} s",
+                            waypoints[k][0], self.duration_s
+                        );
+                        return bad(p, &msg);
+                    }
+                    for (k, w) in waypoints.windows(2).enumerate() {
+                        let dist = (w[1][1] - w[0][1]).hypot(w[1][2] - w[0][2]);
+                        let dt = w[1][0] - w[0][0];
+                        if dist > 0.0 && dist > MAX_ACTOR_SPEED * dt {
+                            let msg = format!(
+                                "point {} cannot be reached from point {k}: {dist:.2} m in {dt} s is faster than {MAX_ACTOR_SPEED} m/s",
+                                k + 1
+                            );
+                            return bad(p, &msg);
+                        }
+                    }
+                }
+                Some(Motion::Velocity { velocity }) => {
+                    if velocity.iter().any(|v| !v.is_finite()) {
+                        let mut p = at("motion");
+                        p.push(Key("velocity"));
+                        return bad(p, "must hold finite numbers");
+                    }
+                }
+                None => {}
+            }
+        }
+        if let Some(e) = &self.expect {
+            check_expect(e)?;
+        }
+        Ok(())
+    }
+
+    /// Conservative overlap test (bounding circles in the ground plane, heights) between the
+    /// robot's start pose and an obstacle's start pose.
+    fn robot_overlaps(&self, o: &Obstacle) -> bool {
+        let r = &self.robot;
+        let he = o.geometry().half_extents();
+        if o.elevation >= r.size[2] {
+            return false;
+        }
+        // Obstacle footprint as its yawed box; robot as its axis-aligned box.
+        let p = o.position_at(0.0);
+        let (s, c) = o.yaw_deg.to_radians().sin_cos();
+        let ex = (he[0] * c).abs() + (he[1] * s).abs();
+        let ey = (he[0] * s).abs() + (he[1] * c).abs();
+        (p[0] - r.start[0]).abs() < ex + r.size[0] / 2.0 && (p[1] - r.start[1]).abs() < ey + r.size[1] / 2.0
+    }
+}
+
+fn check_expect(e: &Expect) -> Result<(), Invalid> {
+    let at = |k: &'static str| vec![Seg::Key("expect"), Seg::Key(k)];
+    let fraction = [("min_recall", e.min_recall), ("min_precision", e.min_precision)];
+    for (k, v) in fraction {
+        if v.is_some_and(|v| !(0.0..=1.0).contains(&v)) {
+            return Err(Invalid { path: at(k), message: "must be in [0, 1]".into() });
+        }
+    }
+    let nonneg = [
+        ("stopped_within_s", e.stopped_within_s),
+        ("min_clearance_m", e.min_clearance_m),
+        ("max_deceleration", e.max_deceleration),
+        ("max_impact_speed", e.max_impact_speed),
+    ];
+    for (k, v) in nonneg {
+        if v.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
+            return Err(Invalid { path: at(k), message: "must be a finite number >= 0".into() });
+        }
+    }
+    if e.collided == Some(true) && e.min_clearance_m.is_some_and(|c| c > 0.0) {
+        return Err(Invalid {
+            path: at("min_clearance_m"),
+            message: "contradicts `collided = true` (a collision has clearance 0)".into(),
+        });
+    }
+    Ok(())
+}
+
+fn check_material(m: &Material, path: Vec<Seg>) -> Result<(), Invalid> {
+    let with = |k: &'static str| {
+        let mut p = path.clone();
+        p.push(Seg::Key(k));
+        p
+    };
+    if m.color.iter().any(|c| !(0.0..=1.0).contains(c)) {
+        return Err(Invalid { path: with("color"), message: "components must be in [0, 1]".into() });
+    }
+    if !(m.scale.is_finite() && m.scale > 0.0) {
+        return Err(Invalid { path: with("scale"), message: "must be a finite number > 0".into() });
+    }
+    if !(0.0..=1.0).contains(&m.contrast) {
+        return Err(Invalid { path: with("contrast"), message: "must be in [0, 1]".into() });
+    }
+    Ok(())
+}
+
+pub(crate) fn path_name(path: &[Seg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) => {
+                if !s.is_empty() {
+                    s.push('.');
+                }
+                s.push_str(k);
+            }
+            Seg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}

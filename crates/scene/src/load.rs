@@ -1,0 +1,438 @@
+//! Reading scene files: `include`, random distributions, and errors that point into the file.
+//!
+//! A scene file is TOML. Two things happen before serde sees it:
+//!
+//! * **`include = ["base.toml"]`** (paths relative to the including file): every included file
+//!   is loaded the same way (recursively; cycles are an error), then merged under this one —
+//!   tables merge key by key with this file winning, the `[[obstacle]]` lists are
+//!   concatenated (included first).
+//! * **Distributions**: any value may be written as `{ uniform = [lo, hi] }` (integers if both
+//!   bounds are integers, inclusive), `{ normal = [mean, sd] }` or `{ choice = [a, b, …] }`
+//!   (any values). They are sampled at load time from a ChaCha8 generator seeded by the
+//!   scene's top-level `seed` (the first file in the include chain that sets one, else 0), in
+//!   file order (included files first, then by position). The same file and seed always
+//!   give the same scene.
+//!
+//! Sampling rewrites the text; every error's position is mapped back to the original file,
+//! so a bad value drawn from a distribution is reported at the distribution.
+
+use crate::check::{Invalid, Seg, path_name};
+use crate::Scene;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Deserialize;
+use std::fmt;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::Spanned;
+use toml::de::{DeTable, DeValue};
+
+/// A scene file that could not be used. `Display` gives the one line
+/// `file:line:col: message`; [`SceneError::snippet`] the offending line with a caret.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SceneError {
+    pub file: PathBuf,
+    /// 1-based line and column, when the problem has a place in the file.
+    pub line_col: Option<(usize, usize)>,
+    pub message: String,
+    /// The source line and a caret line under the offending text.
+    snippet: Option<String>,
+}
+
+impl fmt::Display for SceneError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.line_col {
+            Some((l, c)) => write!(f, "{}:{}:{}: {}", self.file.display(), l, c, self.message),
+            None => write!(f, "{}: {}", self.file.display(), self.message),
+        }
+    }
+}
+impl std::error::Error for SceneError {}
+
+impl SceneError {
+    fn at(file: &Path, text: &str, span: Option<Range<usize>>, message: String) -> SceneError {
+        let (line_col, snippet) = match span {
+            Some(s) => (Some(line_col(text, s.start)), Some(caret(text, s))),
+            None => (None, None),
+        };
+        SceneError { file: file.to_owned(), line_col, message, snippet }
+    }
+
+    fn plain(file: &Path, message: String) -> SceneError {
+        SceneError { file: file.to_owned(), line_col: None, message, snippet: None }
+    }
+
+    /// ```text
+    ///    4 | size = [1, -2, 3]
+    ///      |            ^^
+    /// ```
+    pub fn snippet(&self) -> Option<&str> {
+        self.snippet.as_deref()
+    }
+}
+
+/// Largest include depth; deeper chains are almost surely a mistake.
+const MAX_INCLUDE_DEPTH: usize = 16;
+
+/// One file of an include chain, after sampling.
+struct Source {
+    file: PathBuf,
+    text: String,
+    /// `text` with every distribution replaced by its sample.
+    sampled: String,
+    /// Replaced byte ranges: (in `sampled`, in `text`), in order.
+    edits: Vec<(Range<usize>, Range<usize>)>,
+    /// Number of `[[obstacle]]` entries in this file.
+    obstacles: usize,
+}
+
+impl Source {
+    /// Maps a byte range of `sampled` back to `text`.
+    fn original(&self, span: Range<usize>) -> Range<usize> {
+        let map = |off: usize| {
+            let mut delta: isize = 0;
+            for (new, old) in &self.edits {
+                if off < new.start {
+                    break;
+                }
+                if off < new.end {
+                    return (old.start, Some(old.end));
+                }
+                delta += old.len() as isize - new.len() as isize;
+            }
+            ((off as isize + delta) as usize, None)
+        };
+        let (start, whole) = map(span.start);
+        let end = whole.unwrap_or_else(|| map(span.end).0.max(start));
+        start..end
+    }
+
+    fn error(&self, span: Option<Range<usize>>, message: String) -> SceneError {
+        SceneError::at(&self.file, &self.text, span.map(|s| self.original(s)), message)
+    }
+}
+
+impl Scene {
+    /// Reads, samples, merges and validates a scene file.
+    pub fn from_file(path: impl AsRef<Path>) -> Result<Scene, SceneError> {
+        let path = path.as_ref();
+        let text = read(path, None)?;
+        Scene::from_str_named(&text, path)
+    }
+
+    /// Like [`Scene::from_file`] for text already read; `file` names it in errors and is the
+    /// base of relative `include` paths.
+    pub fn from_str_named(text: &str, file: &Path) -> Result<Scene, SceneError> {
+        let mut chain = vec![];
+        collect(file, text.to_owned(), &mut vec![], &mut chain)?;
+        let seed = chain.iter().rev().find_map(|(_, seed)| *seed).unwrap_or(0);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut sources = vec![];
+        for (src, _) in chain {
+            sources.push(sample(src, &mut rng)?);
+        }
+
+        // Each file alone must be well-formed: unknown keys and wrong types are reported in
+        // the file that has them.
+        let mut merged = toml::Table::new();
+        for s in &mut sources {
+            let one: Scene = toml::from_str(&s.sampled).map_err(|e| s.error(e.span(), suggest(e.message())))?;
+            s.obstacles = one.obstacles.len();
+            let table: toml::Table = toml::from_str(&s.sampled).expect("parsed just above");
+            merge(&mut merged, table);
+        }
+        merged.remove("include");
+        let scene = Scene::deserialize(toml::Value::Table(merged))
+            .map_err(|e| SceneError::plain(file, format!("after merging includes: {}", e.message().trim())))?;
+        scene.validate().map_err(|inv| locate(&sources, &inv))?;
+        Ok(scene)
+    }
+}
+
+fn read(path: &Path, from: Option<(&Source, Range<usize>)>) -> Result<String, SceneError> {
+    std::fs::read_to_string(path).map_err(|e| match from {
+        Some((src, span)) => src.error(Some(span), format!("cannot read included file {}: {e}", path.display())),
+        None => SceneError::plain(path, format!("cannot read scene file: {e}")),
+    })
+}
+
+/// Loads `file` and its includes depth-first into `out` (included files first), each with
+/// the top-level `seed` it sets.
+fn collect(
+    file: &Path,
+    text: String,
+    stack: &mut Vec<PathBuf>,
+    out: &mut Vec<(Source, Option<u64>)>,
+) -> Result<(), SceneError> {
+    let src = Source { file: file.to_owned(), text, sampled: String::new(), edits: vec![], obstacles: 0 };
+    let root = DeTable::parse(&src.text).map_err(|e| src.error(e.span(), e.message().trim().to_owned()))?;
+    let root = root.get_ref();
+    let seed = match root.get("seed") {
+        None => None,
+        Some(v) => match v.get_ref().as_integer().and_then(|i| u64::from_str_radix(i.as_str(), i.radix()).ok()) {
+            Some(s) => Some(s),
+            None => return Err(src.error(Some(v.span()), "seed: must be an integer >= 0 (not a distribution)".into())),
+        },
+    };
+    let mut includes = vec![];
+    if let Some(v) = root.get("include") {
+        let bad = || src.error(Some(v.span()), "include: must be a list of file paths, e.g. [\"base.toml\"]".into());
+        let list = v.get_ref().as_array().ok_or_else(bad)?;
+        for item in list.iter() {
+            let name = item.get_ref().as_str().ok_or_else(bad)?;
+            includes.push((name.to_owned(), item.span()));
+        }
+    }
+    let here = std::fs::canonicalize(file).unwrap_or_else(|_| file.to_owned());
+    stack.push(here);
+    for (name, span) in includes {
+        let path = file.parent().unwrap_or(Path::new("")).join(&name);
+        let canonical = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
+        if stack.contains(&canonical) {
+            return Err(src.error(Some(span), format!("include: `{name}` includes itself (a cycle)")));
+        }
+        if stack.len() >= MAX_INCLUDE_DEPTH {
+            return Err(src.error(Some(span), format!("include: more than {MAX_INCLUDE_DEPTH} levels deep")));
+        }
+        let text = read(&path, Some((&src, span)))?;
+        collect(&path, text, stack, out)?;
+    }
+    stack.pop();
+    out.push((src, seed));
+    Ok(())
+}
+
+/// A distribution written in the file, at `span`.
+enum Dist<'a> {
+    Uniform(&'a Spanned<DeValue<'a>>),
+    Normal(&'a Spanned<DeValue<'a>>),
+    Choice(&'a Spanned<DeValue<'a>>),
+}
+
+fn find_distributions<'a>(v: &'a Spanned<DeValue<'a>>, text: &str, out: &mut Vec<(Range<usize>, Dist<'a>)>) {
+    match v.get_ref() {
+        DeValue::Table(t) => {
+            let inline = text[v.span()].starts_with('{');
+            if inline && t.len() == 1 {
+                let (k, arg) = t.iter().next().expect("one entry");
+                let d = match k.get_ref().as_ref() {
+                    "uniform" => Some(Dist::Uniform(arg)),
+                    "normal" => Some(Dist::Normal(arg)),
+                    "choice" => Some(Dist::Choice(arg)),
+                    _ => None,
+                };
+                if let Some(d) = d {
+                    out.push((v.span(), d));
+                    return;
+                }
+            }
+            for (_, child) in t.iter() {
+                find_distributions(child, text, out);
+            }
+        }
+        DeValue::Array(a) => a.iter().for_each(|child| find_distributions(child, text, out)),
+        _ => {}
+    }
+}
+
+/// Replaces every distribution in `src` by a sample drawn from `rng`.
+fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
+    let text = src.text.clone();
+    let root = DeTable::parse(&text).map_err(|e| src.error(e.span(), e.message().trim().to_owned()))?;
+    let root = Spanned::new(0..text.len(), DeValue::Table(root.into_inner()));
+    let mut found = vec![];
+    find_distributions(&root, &text, &mut found);
+    found.sort_by_key(|(span, _)| span.start);
+
+    let number = |v: &Spanned<DeValue>| -> Option<(f64, bool)> {
+        match v.get_ref() {
+            DeValue::Integer(i) => i64::from_str_radix(i.as_str(), i.radix()).ok().map(|n| (n as f64, true)),
+            DeValue::Float(f) => f.as_str().parse().ok().map(|f| (f, false)),
+            _ => None,
+        }
+    };
+    let mut sampled = String::with_capacity(text.len());
+    let mut edits = vec![];
+    let mut last = 0;
+    for (span, dist) in found {
+        let err = |arg: &Spanned<DeValue>, what: &str| src.error(Some(arg.span()), what.to_owned());
+        let value = match dist {
+            Dist::Uniform(arg) | Dist::Normal(arg) => {
+                let pair: Vec<_> = arg.get_ref().as_array().map(|a| a.iter().filter_map(number).collect()).unwrap_or_default();
+                let is_uniform = matches!(dist, Dist::Uniform(_));
+                let (name, form) = if is_uniform { ("uniform", "[low, high]") } else { ("normal", "[mean, sd]") };
+                let n = arg.get_ref().as_array().map_or(0, |a| a.len());
+                if pair.len() != 2 || n != 2 {
+                    return Err(err(arg, &format!("{name}: needs {form}, two numbers")));
+                }
+                let ((a, a_int), (b, b_int)) = (pair[0], pair[1]);
+                if is_uniform {
+                    if !(a.is_finite() && b.is_finite() && a <= b) {
+                        return Err(err(arg, "uniform: needs finite [low, high] with low <= high"));
+                    }
+                    if a_int && b_int {
+                        rng.random_range(a as i64..=b as i64).to_string()
+                    } else {
+                        format!("{:?}", a + (b - a) * rng.random::<f64>())
+                    }
+                } else {
+                    if !(a.is_finite() && b.is_finite() && b >= 0.0) {
+                        return Err(err(arg, "normal: needs finite [mean, sd] with sd >= 0"));
+                    }
+                    let z: f64 = rng.sample(rand_distr::StandardNormal);
+                    format!("{:?}", a + b * z)
+                }
+            }
+            Dist::Choice(arg) => match arg.get_ref().as_array() {
+                Some(items) if !items.is_empty() => text[items[rng.random_range(0..items.len())].span()].to_owned(),
+                _ => return Err(err(arg, "choice: needs a non-empty list of values")),
+            },
+        };
+        sampled.push_str(&text[last..span.start]);
+        let start = sampled.len();
+        sampled.push_str(&value);
+        edits.push((start..sampled.len(), span.clone()));
+        last = span.end;
+    }
+    sampled.push_str(&text[last..]);
+    src.sampled = sampled;
+    src.edits = edits;
+    Ok(src)
+}
+
+/// Merges `over` into `base`: tables key by key (`over` wins), `obstacle` lists concatenated.
+fn merge(base: &mut toml::Table, over: toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            (Some(toml::Value::Array(b)), toml::Value::Array(o)) if k == "obstacle" => b.extend(o),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
+/// Turns a failed check into an error at the file and place that set the offending value.
+fn locate(sources: &[Source], inv: &Invalid) -> SceneError {
+    let name = path_name(&inv.path);
+    let message = format!("{name}: {}", inv.message);
+    // An obstacle lives in exactly one file; translate the merged index to that file's.
+    if let [Seg::Key("obstacle"), Seg::Index(i), rest @ ..] = inv.path.as_slice() {
+        let mut first = 0;
+        for s in sources {
+            if *i < first + s.obstacles {
+                let mut local = vec![Seg::Key("obstacle"), Seg::Index(i - first)];
+                local.extend_from_slice(rest);
+                return s.error(span_of(&s.sampled, &local).map(|(span, _)| span), message);
+            }
+            first += s.obstacles;
+        }
+    }
+    // Otherwise: the most-derived file that sets the value itself, else the deepest
+    // ancestor in the file being loaded.
+    for s in sources.iter().rev() {
+        if let Some((span, true)) = span_of(&s.sampled, &inv.path) {
+            return s.error(Some(span), message);
+        }
+    }
+    let s = sources.last().expect("the loaded file");
+    s.error(span_of(&s.sampled, &inv.path).map(|(span, _)| span), message)
+}
+
+/// Byte span of the value at `path`, or of the deepest ancestor present in the file; the
+/// flag says whether the whole path was found.
+fn span_of(text: &str, path: &[Seg]) -> Option<(Range<usize>, bool)> {
+    let root = DeTable::parse(text).ok()?;
+    let mut best = None;
+    let mut cur: Option<&Spanned<DeValue>> = None;
+    for (depth, seg) in path.iter().enumerate() {
+        let next = match (seg, cur) {
+            (Seg::Key(k), None) => root.get_ref().get(*k),
+            (Seg::Index(_), None) => None,
+            (Seg::Key(k), Some(v)) => v.get_ref().get(*k),
+            (Seg::Index(i), Some(v)) => v.get_ref().get(*i),
+        };
+        match next {
+            Some(v) => {
+                best = Some((v.span(), depth + 1 == path.len()));
+                cur = Some(v);
+            }
+            None => break,
+        }
+    }
+    best
+}
+
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = &text[..offset.min(text.len())];
+    let line = before.matches('\n').count() + 1;
+    let col = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+    (line, col)
+}
+
+/// The line holding `span.start` and a caret line under the span (clipped to that line).
+fn caret(text: &str, span: Range<usize>) -> String {
+    let start = span.start.min(text.len());
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+    let line = text[line_start..line_end].trim_end_matches('\r');
+    let (n, _) = line_col(text, start);
+    let pad = text[line_start..start].chars().count();
+    let width = text[start..span.end.clamp(start, line_end)].chars().count().max(1);
+    let gutter = " ".repeat(n.to_string().len());
+    format!("{n} | {line}\n{gutter} | {}{}", " ".repeat(pad), "^".repeat(width))
+}
+
+/// serde's "unknown field `x`, expected one of `a`, `b`" with the nearest known name
+/// offered first: "unknown field `sped`; did you mean `speed`?".
+fn suggest(message: &str) -> String {
+    let message = message.trim();
+    let Some(kind) = ["unknown field", "unknown variant"].into_iter().find(|k| message.starts_with(k)) else {
+        return message.to_owned();
+    };
+    let names: Vec<&str> = message.split('`').skip(1).step_by(2).collect();
+    let Some((given, known)) = names.split_first() else {
+        return message.to_owned();
+    };
+    let best = known
+        .iter()
+        .map(|k| (strsim::damerau_levenshtein(given, k), *k))
+        .min()
+        .filter(|(d, k)| *d <= 2.max(k.len() / 3));
+    match best {
+        Some((_, k)) => format!("{kind} `{given}`; did you mean `{k}`?"),
+        None => message.to_owned(),
+    }
+}
+
+/// Lets every `"type": "number"` / `"integer"` of a generated schema also be a distribution.
+pub(crate) fn allow_distributions(schema: &mut serde_json::Value) {
+    use serde_json::{Value, json};
+    fn walk(v: &mut Value) {
+        match v {
+            Value::Object(map) => {
+                let numeric = matches!(map.get("type"), Some(Value::String(t)) if t == "number" || t == "integer");
+                if numeric {
+                    let plain = Value::Object(std::mem::take(map));
+                    map.insert("anyOf".into(), json!([plain, { "$ref": "#/$defs/Distribution" }]));
+                } else {
+                    map.values_mut().for_each(walk);
+                }
+            }
+            Value::Array(items) => items.iter_mut().for_each(walk),
+            _ => {}
+        }
+    }
+    walk(schema);
+    let pair = json!({ "type": "array", "items": { "type": "number" }, "minItems": 2, "maxItems": 2 });
+    let dist = json!({
+        "description": "A random value, sampled from the scene's seed when the file is loaded.",
+        "oneOf": [
+            { "type": "object", "properties": { "uniform": pair }, "required": ["uniform"], "additionalProperties": false },
+            { "type": "object", "properties": { "normal": pair }, "required": ["normal"], "additionalProperties": false },
+            { "type": "object", "properties": { "choice": { "type": "array", "minItems": 1 } }, "required": ["choice"], "additionalProperties": false }
+        ]
+    });
+    schema["$defs"]["Distribution"] = dist;
+}
