@@ -88,6 +88,40 @@ enum Command {
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
+    /// Check scene files without running them: syntax, unknown keys, semantic errors.
+    Check {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+    /// Run every scene with `[expect]` under PATHS (files or folders) and check it.
+    Test {
+        /// Scene files or folders [default: scenes].
+        paths: Vec<PathBuf>,
+        /// Also write the results as JUnit XML here.
+        #[arg(long)]
+        junit: Option<PathBuf>,
+        /// Scenes run at once [default: the number of cores].
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Segmenter for every scene, overriding each scene's detector.segmenter.
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Re-run the detector on a recording's frames and compare its obstacle masks with the
+    /// recorded ground truth and the recorded detections.
+    Replay {
+        recording: PathBuf,
+        /// Segmenter [default: the recorded scene's detector.segmenter].
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
+        /// Exit with 1 unless at least this share of frames reproduces the recorded mask exactly.
+        #[arg(long, default_value_t = 1.0)]
+        min_identical: f64,
+    },
+    /// Print the JSON Schema of scene files (for editor completion).
+    Schema,
     /// Measure renderer, detector and closed-loop speed; prints medians.
     Bench {
         /// Frames per measurement.
@@ -110,7 +144,13 @@ fn main() -> ExitCode {
                 }
             };
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&scene)));
-            let segmenter = segmenter.map(|s| s.with_threads(threads));
+            let segmenter = match segmenter.map_or_else(|| scene_doc.detector.segmenter.parse(), Ok) {
+                Ok(s) => Some(s.with_threads(threads)),
+                Err(e) => {
+                    eprintln!("error: {}: detector.segmenter: {e}", scene.display());
+                    return ExitCode::from(2);
+                }
+            };
             report(run(&scene_doc, RunOptions { record: out, backend, segmenter }))
         }
         Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
@@ -134,6 +174,37 @@ fn main() -> ExitCode {
         Command::PanopticEval { seed, count, segmenter, export, backend } => {
             report(panoptic_eval(seed, count, &segmenter, export.as_deref(), backend))
         }
+        Command::Check { files } => check(&files),
+        Command::Test { paths, junit, jobs, segmenter, backend } => {
+            let paths = if paths.is_empty() { vec![PathBuf::from("scenes")] } else { paths };
+            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            // Share the cores between parallel runs rather than oversubscribing them.
+            let threads = (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1);
+            let segmenter = segmenter.map(|s| s.with_threads(threads));
+            match suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter }) {
+                Ok(true) => ExitCode::SUCCESS,
+                Ok(false) => ExitCode::FAILURE,
+                Err(e) => {
+                    eprintln!("error: {e:#}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Command::Replay { recording, segmenter, min_identical } => match replay(&recording, segmenter) {
+            Ok(r) if (r.identical_frames as f64) >= min_identical * r.frames as f64 => ExitCode::SUCCESS,
+            Ok(_) => {
+                eprintln!("replay differs from the recording (fewer than {:.0} % identical frames)", min_identical * 100.0);
+                ExitCode::FAILURE
+            }
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                ExitCode::from(2)
+            }
+        },
+        Command::Schema => {
+            println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
+            ExitCode::SUCCESS
+        }
         Command::Bench { frames, backend } => report(bench::run(frames, backend)),
     }
 }
@@ -146,6 +217,69 @@ fn report(r: anyhow::Result<()>) -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// `parallax check`: every file, every error with its caret; exit 2 if any is bad.
+fn check(files: &[PathBuf]) -> ExitCode {
+    let mut bad = 0;
+    for f in files {
+        match Scene::from_file(f) {
+            Ok(s) => println!("{}: ok ({} obstacles{})", f.display(), s.obstacles.len(), if s.expect.is_some() { ", has [expect]" } else { "" }),
+            Err(e) => {
+                bad += 1;
+                eprintln!("error: {e}");
+                if let Some(snippet) = e.snippet() {
+                    eprintln!("{snippet}");
+                }
+            }
+        }
+    }
+    if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) }
+}
+
+/// `parallax test`: runs the suite with a progress bar, prints the table; Ok(all passed).
+fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions) -> anyhow::Result<bool> {
+    let files = parallax_eval::discover(paths).map_err(anyhow::Error::msg)?;
+    anyhow::ensure!(!files.is_empty(), "no scene with [expect] under {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    let bar = ProgressBar::new(files.len() as u64);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} scenes ({elapsed}, ETA {eta}) {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    let results = parallax_eval::run_suite(&files, jobs, &opts, |r| {
+        bar.set_message(format!("{} {}", if r.passed() { "pass" } else { "FAIL" }, r.path.display()));
+        bar.inc(1);
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    print!("{}", parallax_eval::table(&results));
+    if let Some(p) = junit {
+        std::fs::write(p, parallax_eval::junit(&results)).with_context(|| format!("writing {}", p.display()))?;
+        println!("junit      {}", p.display());
+    }
+    Ok(results.iter().all(|r| r.passed()))
+}
+
+/// `parallax replay`: prints the comparison.
+fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> anyhow::Result<parallax_eval::Replay> {
+    let rec = parallax_record::read::Recording::open(path)?;
+    let segmenter = match segmenter {
+        Some(s) => s,
+        None => rec.scene.detector.segmenter.parse().map_err(anyhow::Error::msg)?,
+    };
+    let r = parallax_eval::replay(&rec, &segmenter).map_err(anyhow::Error::msg)?;
+    let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
+        println!("{label:28} precision {:5.1} %  recall {:5.1} %", 100.0 * m.precision(), 100.0 * m.recall())
+    };
+    println!("recording  {} (scene `{}`, {} frames)", path.display(), rec.scene.name, r.frames);
+    pr("replayed vs ground truth", &r.replayed);
+    pr("recorded vs ground truth", &r.recorded);
+    println!(
+        "replayed vs recorded       {} of {} frames identical, {} pixels differ",
+        r.identical_frames, r.frames, r.differing_pixels
+    );
+    Ok(r)
 }
 
 fn default_recording(scene: &Path) -> PathBuf {

@@ -27,7 +27,25 @@ fn bad_scenes_give_one_line_file_line_col_errors() {
         assert!(!stderr.contains("panicked"));
         n += 1;
     }
-    assert!(n >= 12, "corpus has {n} scenes");
+    assert!(n >= 30, "corpus has {n} scenes");
+}
+
+#[test]
+fn check_reports_every_bad_file_with_a_caret() {
+    let mut files: Vec<_> = std::fs::read_dir("tests/bad_scenes").unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    let out = parallax().current_dir("tests").arg("check").args(files.iter().map(|p| p.strip_prefix("tests").unwrap())).output().unwrap();
+    assert_eq!(out.status.code(), Some(2));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"));
+    let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
+    assert_eq!(errors.len(), files.len(), "{stderr}");
+    // Each positioned error is followed by its source line and a caret line.
+    let negative = stderr.split("error: ").find(|e| e.starts_with("bad_scenes/negative_size.toml")).unwrap();
+    assert_eq!(negative.lines().skip(1).collect::<Vec<_>>(), ["4 | size = [1, -2, 3]", "  |            ^^"]);
+    let good = parallax().args(["check", "scenes/box_ahead_10ms.toml"]).output().unwrap();
+    assert!(good.status.success());
+    assert_eq!(String::from_utf8_lossy(&good.stdout).trim(), "scenes/box_ahead_10ms.toml: ok (1 obstacles, has [expect])");
 }
 
 #[test]

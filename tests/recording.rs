@@ -48,7 +48,7 @@ fn recording_has_every_topic_per_frame() {
                 let c = CameraCalibration::decode(&m.data[..]).unwrap();
                 let tx = if t == topics::RIGHT_CALIBRATION { -c.p[0] * scene.rig.baseline } else { 0.0 };
                 assert!((c.p[3] - tx).abs() < 1e-3, "{t}: P[3] = {} vs {tx}", c.p[3]);
-                assert_eq!(c.k[0], scene.rig.focal_px);
+                assert_eq!(c.k[0], scene.rig.focal());
             }
             topics::TF => assert_eq!(FrameTransforms::decode(&m.data[..]).unwrap().transforms.len(), 3),
             topics::SCENE => assert_eq!(SceneUpdate::decode(&m.data[..]).unwrap().entities.len(), 1),

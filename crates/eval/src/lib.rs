@@ -2,16 +2,72 @@
 //!
 //! Owns what a run *means*: checking a [`RunSummary`] against its scene's `[expect]`
 //! ([`check`]), running a suite of scenes in parallel ([`run_suite`]) and reporting it as a
-//! table or JUnit XML ([`junit`]).
+//! table or JUnit XML ([`junit`]), and replaying a recording's frames through the detector
+//! ([`replay`]).
 //!
 //! Must not: simulate, render or detect itself (it calls `parallax-sim`), or change a scene
 //! to make it pass.
 
+use parallax_detect::{Detector, PrecisionRecall};
+use parallax_record::read::Recording;
 use parallax_scene::{Expect, Scene};
-use parallax_sim::{Outcome, RunOptions, RunSummary};
+use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
 use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
+
+/// What [`replay`] found.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Replay {
+    pub frames: u64,
+    /// The re-run detector's masks against the recorded ground truth.
+    pub replayed: PrecisionRecall,
+    /// The recorded masks against the same truth.
+    pub recorded: PrecisionRecall,
+    /// Frames whose re-run mask equals the recorded mask bit for bit.
+    pub identical_frames: u64,
+    /// Pixels (all frames) where the re-run mask differs from the recorded one.
+    pub differing_pixels: u64,
+}
+
+/// Re-runs the detector open-loop on every frame of `recording` with `segmenter` and the
+/// recorded detector settings: a detector regression check without re-simulating.
+pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Replay, String> {
+    let scene = &recording.scene;
+    let mut seg = segmenter.build().map_err(|e| e.to_string())?;
+    let mut detector = Detector::new(scene.detector.clone());
+    let mut out = Replay {
+        frames: 0,
+        replayed: PrecisionRecall::default(),
+        recorded: PrecisionRecall::default(),
+        identical_frames: 0,
+        differing_pixels: 0,
+    };
+    let mut failure = None;
+    recording
+        .for_each_frame(|r| {
+            if failure.is_some() {
+                return;
+            }
+            let segmentation = match seg.segment(&r.frame) {
+                Ok(s) => s,
+                Err(e) => return failure = Some(e.to_string()),
+            };
+            let mask = detector.detect(&r.frame, &segmentation).mask.data;
+            let truth = r.frame.left.obstacle_truth(scene.detector.threshold_m as f32);
+            out.replayed.add(&mask, &truth);
+            out.recorded.add(&r.mask, &truth);
+            let differ = mask.iter().zip(&r.mask).filter(|(a, b)| a != b).count() as u64;
+            out.differing_pixels += differ;
+            out.identical_frames += (differ == 0) as u64;
+            out.frames += 1;
+        })
+        .map_err(|e| e.to_string())?;
+    match failure {
+        Some(e) => Err(e),
+        None => Ok(out),
+    }
+}
 
 /// One expectation, checked.
 #[derive(Debug, Clone, PartialEq, serde::Serialize)]
@@ -214,7 +270,6 @@ pub fn junit(results: &[SceneResult]) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parallax_detect::PrecisionRecall;
     use parallax_sim::StageTimes;
 
     fn summary(outcome: Outcome) -> RunSummary {

@@ -11,6 +11,8 @@
 //!
 //! Must not: change or decide anything in the loop; it only writes what it is handed.
 
+pub mod read;
+
 use foxglove::Encode;
 use foxglove::messages as fg;
 use glam::{Affine3A, Quat, Vec3};
@@ -75,6 +77,8 @@ pub enum RecordError {
     Write { path: PathBuf, source: mcap::McapError },
     #[error("finishing recording {path}: {source}")]
     Rename { path: PathBuf, source: std::io::Error },
+    #[error("{}: {message}", path.display())]
+    Read { path: PathBuf, message: String },
 }
 
 /// What the detector stage reports about its own run on a frame.

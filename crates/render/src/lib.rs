@@ -100,7 +100,7 @@ impl Rig {
 pub struct CameraImage {
     /// RGB8, 3 bytes per pixel.
     pub rgb: Vec<u8>,
-    /// Grey levels (BT.601 luma of `rgb`), 1 byte per pixel: what block matching reads.
+    /// Grey levels ([`luma`] of `rgb`), 1 byte per pixel: what block matching reads.
     pub grey: Vec<u8>,
     /// Depth along the optical axis (m); `+∞` where nothing was hit (sky).
     pub depth: Vec<f32>,
@@ -157,6 +157,12 @@ impl StereoFrame {
     }
 }
 
+/// BT.601 luma of an 8-bit RGB pixel, rounded: the grey level block matching reads. Integer
+/// arithmetic, so grey images are exactly reproducible from recorded RGB.
+pub fn luma(rgb: &[u8]) -> u8 {
+    ((299 * rgb[0] as u32 + 587 * rgb[1] as u32 + 114 * rgb[2] as u32 + 500) / 1000) as u8
+}
+
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
 /// pixel noise drawn from `rng` (the run's sensor stream), grey levels recomputed from the
 /// noisy colour. Ground truth (depth, ids) stays exact. A no-op for a perfect sensor.
@@ -171,8 +177,7 @@ pub fn expose(frame: &mut StereoFrame, sensor: &Sensor, rng: &mut impl rand::Rng
             for c in px.iter_mut() {
                 *c = (*c as f32 * gain + rng.sample(noise)).round().clamp(0.0, 255.0) as u8;
             }
-            let luma = 0.299 * px[0] as f32 + 0.587 * px[1] as f32 + 0.114 * px[2] as f32;
-            *grey = luma.round() as u8;
+            *grey = luma(px);
         }
     }
 }
@@ -701,7 +706,7 @@ impl Renderer {
                     let grey = &mut image.grey[y * w..(y + 1) * w];
                     for ((dst, g), src) in rgb.chunks_exact_mut(3).zip(grey).zip(c.chunks_exact(4)) {
                         dst.copy_from_slice(&src[..3]);
-                        *g = src[3];
+                        *g = luma(dst);
                     }
                     let d: &[u32] = bytemuck::cast_slice(&depth[y * row..y * row + w * 4]);
                     for (dst, src) in image.depth[y * w..(y + 1) * w].iter_mut().zip(d) {

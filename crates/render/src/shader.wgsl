@@ -1,7 +1,7 @@
 // Parallax stereo renderer: colour, linear depth and ids in one pass per eye.
 //
 // Outputs (per pixel):
-//   0: Rgba8Unorm  lit, procedurally textured colour (rgb) and its luma (a)
+//   0: Rgba8Unorm  lit, procedurally textured colour (rgb; the CPU derives grey from the 8-bit rgb)
 //   1: R32Uint     bitcast<u32>(depth along the optical axis, metres)
 //   2: R32Uint     (class << 16) | instance
 
@@ -119,8 +119,7 @@ fn fs_main(in: VertexOut) -> FragOut {
     let albedo = clamp(in.color.rgb * (1.0 + in.color.a * 1.6 * (pattern - 0.5)), vec3<f32>(0.0), vec3<f32>(1.0));
     let rgb = albedo * in.light;
     var out: FragOut;
-    // Alpha carries the BT.601 luma, so the matcher gets grey levels without a CPU pass.
-    out.color = vec4<f32>(rgb, dot(rgb, vec3<f32>(0.299, 0.587, 0.114)));
+    out.color = vec4<f32>(rgb, 1.0);
     out.depth = bitcast<u32>(in.depth);
     out.id = in.info.z;
     return out;

@@ -1,0 +1,143 @@
+//! Reading a run's recording back: the scene it ran, its stereo frames with ground truth and
+//! the detector's obstacle masks (for `parallax replay`), and a digest of its content (for
+//! determinism checks).
+
+use crate::{RecordError, topics};
+use foxglove::Decode;
+use foxglove::messages::{CameraCalibration, RawImage};
+use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+use parallax_scene::Scene;
+use sha2::{Digest, Sha256};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// A recording loaded into memory (the file is compressed; frames are decoded one at a time).
+pub struct Recording {
+    path: PathBuf,
+    bytes: Vec<u8>,
+    /// The resolved scene the run used.
+    pub scene: Scene,
+}
+
+/// One recorded camera frame: what the detector saw, and what it said.
+pub struct RecordedFrame {
+    /// Both images (grey levels derived from the recorded RGB), left-camera ground truth
+    /// (depth, instance, class; the right camera's is not recorded) and the calibration.
+    pub frame: StereoFrame,
+    /// The obstacle mask the detector published for this frame.
+    pub mask: Vec<u8>,
+}
+
+/// Topics that make up one frame for replay.
+const REPLAY_TOPICS: [&str; 7] = [
+    topics::LEFT_IMAGE,
+    topics::RIGHT_IMAGE,
+    topics::RIGHT_CALIBRATION,
+    topics::LEFT_DEPTH,
+    topics::LEFT_INSTANCE,
+    topics::LEFT_CLASS,
+    topics::OBSTACLE_MASK,
+];
+
+impl Recording {
+    pub fn open(path: &Path) -> Result<Recording, RecordError> {
+        let err = |what: String| RecordError::Read { path: path.to_owned(), message: what };
+        let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read recording: {e}")))?;
+        let summary = mcap::Summary::read(&bytes)
+            .map_err(|e| err(format!("not a readable MCAP file ({e})")))?
+            .ok_or_else(|| err("has no summary section: an unfinished (.partial) recording?".into()))?;
+        let index = summary
+            .metadata_indexes
+            .iter()
+            .find(|m| m.name == "scene")
+            .ok_or_else(|| err("has no `scene` metadata: not a Parallax recording".into()))?;
+        let meta = mcap::read::metadata(&bytes, index).map_err(|e| err(format!("bad scene metadata: {e}")))?;
+        let json = meta.metadata.get("scene_json").ok_or_else(|| err("scene metadata lacks scene_json".into()))?;
+        let scene: Scene = serde_json::from_str(json).map_err(|e| err(format!("recorded scene does not parse: {e}")))?;
+        Ok(Recording { path: path.to_owned(), bytes, scene })
+    }
+
+    /// Calls `each` with every complete recorded frame, in time order.
+    pub fn for_each_frame(&self, mut each: impl FnMut(RecordedFrame)) -> Result<(), RecordError> {
+        let err = |what: String| RecordError::Read { path: self.path.clone(), message: what };
+        let mut pending: BTreeMap<u64, BTreeMap<String, Vec<u8>>> = BTreeMap::new();
+        for m in mcap::MessageStream::new(&self.bytes).map_err(|e| err(e.to_string()))? {
+            let m = m.map_err(|e| err(e.to_string()))?;
+            if !REPLAY_TOPICS.contains(&m.channel.topic.as_str()) {
+                continue;
+            }
+            let parts = pending.entry(m.log_time).or_default();
+            parts.insert(m.channel.topic.clone(), m.data.into_owned());
+            if parts.len() == REPLAY_TOPICS.len() {
+                let parts = pending.remove(&m.log_time).expect("just inserted");
+                each(self.decode(m.log_time, parts).map_err(err)?);
+            }
+        }
+        Ok(())
+    }
+
+    fn decode(&self, log_time: u64, parts: BTreeMap<String, Vec<u8>>) -> Result<RecordedFrame, String> {
+        let image = |topic: &str| -> Result<RawImage, String> {
+            RawImage::decode(&parts[topic][..]).map_err(|e| format!("{topic}: {e}"))
+        };
+        let calib = CameraCalibration::decode(&parts[topics::RIGHT_CALIBRATION][..])
+            .map_err(|e| format!("{}: {e}", topics::RIGHT_CALIBRATION))?;
+        let (w, h) = (calib.width, calib.height);
+        let intrinsics = Intrinsics {
+            width: w,
+            height: h,
+            fx: calib.p[0] as f32,
+            fy: calib.p[5] as f32,
+            cx: calib.p[2] as f32,
+            cy: calib.p[6] as f32,
+        };
+        let camera = |rgb: Vec<u8>| CameraImage {
+            grey: rgb.chunks_exact(3).map(parallax_render::luma).collect(),
+            rgb,
+            ..Default::default()
+        };
+        let mut left = camera(image(topics::LEFT_IMAGE)?.data.to_vec());
+        let right = camera(image(topics::RIGHT_IMAGE)?.data.to_vec());
+        let depth = image(topics::LEFT_DEPTH)?.data;
+        left.depth = depth.chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+        let inst = image(topics::LEFT_INSTANCE)?.data;
+        left.instance = inst.chunks_exact(2).map(|b| u16::from_le_bytes([b[0], b[1]])).collect();
+        left.class = image(topics::LEFT_CLASS)?.data.to_vec();
+        let n = (w * h) as usize;
+        if [left.rgb.len(), right.rgb.len()] != [3 * n; 2] || left.depth.len() != n || left.class.len() != n {
+            return Err(format!("frame at {log_time} ns: image sizes do not match the {w}×{h} calibration"));
+        }
+        let frame = StereoFrame {
+            time: log_time as f64 * 1e-9,
+            intrinsics,
+            baseline: (-calib.p[3] / calib.p[0]) as f32,
+            left_pose: glam::Affine3A::IDENTITY,
+            left,
+            right,
+        };
+        Ok(RecordedFrame { frame, mask: image(topics::OBSTACLE_MASK)?.data.to_vec() })
+    }
+
+    /// SHA-256 over every message's topic, log time and data, in file order — except the
+    /// wall-clock fields (`segment_s`, `stereo_s` of the detector records), which measure the
+    /// machine, not the run. Two runs of the same scene and seed must give the same digest.
+    pub fn content_digest(&self) -> Result<String, RecordError> {
+        let err = |what: String| RecordError::Read { path: self.path.clone(), message: what };
+        let mut hash = Sha256::new();
+        for m in mcap::MessageStream::new(&self.bytes).map_err(|e| err(e.to_string()))? {
+            let m = m.map_err(|e| err(e.to_string()))?;
+            hash.update(m.channel.topic.as_bytes());
+            hash.update(m.log_time.to_le_bytes());
+            if m.channel.topic == topics::DETECTIONS {
+                let mut v: serde_json::Value = serde_json::from_slice(&m.data).map_err(|e| err(e.to_string()))?;
+                let obj = v.as_object_mut().ok_or_else(|| err("detector record is not an object".into()))?;
+                obj.remove("segment_s");
+                obj.remove("stereo_s");
+                hash.update(serde_json::to_vec(&v).expect("JSON values serialise"));
+            } else {
+                hash.update(&m.data);
+            }
+        }
+        Ok(hash.finalize().iter().map(|b| format!("{b:02x}")).collect())
+    }
+}
