@@ -95,6 +95,10 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
             yaw_deg: rng.random_range(0.0..90.0),
             material: material(&mut rng),
             motion: None,
+            mesh: None,
+            scale: None,
+            class: None,
+            trimesh: None,
         });
     }
     for _ in 0..rng.random_range(0..=family.max_walls) {
@@ -109,6 +113,10 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
             yaw_deg: rng.random_range(-60.0..60.0),
             material: material(&mut rng),
             motion: None,
+            mesh: None,
+            scale: None,
+            class: None,
+            trimesh: None,
         });
     }
     scene

@@ -354,6 +354,22 @@ impl Recorder {
                         size: Some(fg::Vector3 { x: size[0], y: size[1], z: size[2] }),
                         color,
                     }),
+                    Shape::Mesh { .. } => e.triangles.push(fg::TriangleListPrimitive {
+                        pose: pz,
+                        points: o.trimesh.as_ref().map_or_else(Vec::new, |m| {
+                            m.triangles
+                                .iter()
+                                .flatten()
+                                .map(|&k| {
+                                    let v = m.vertices[k as usize];
+                                    fg::Point3 { x: v[0] as f64, y: v[1] as f64, z: v[2] as f64 }
+                                })
+                                .collect()
+                        }),
+                        color,
+                        colors: vec![],
+                        indices: vec![],
+                    }),
                     // Foxglove has no capsule primitive: its bounding cylinder stands in.
                     Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => e.cylinders.push(fg::CylinderPrimitive {
                         pose: pz,

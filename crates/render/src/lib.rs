@@ -182,8 +182,9 @@ pub fn expose(frame: &mut StereoFrame, sensor: &Sensor, rng: &mut impl rand::Rng
     }
 }
 
-/// Which unit mesh a [`DrawItem`] instances.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which mesh a [`DrawItem`] draws: a unit mesh the renderer instances, or a scene's own
+/// triangles.
+#[derive(Debug, Clone, PartialEq)]
 pub enum Mesh {
     Plane,
     Cube,
@@ -191,11 +192,14 @@ pub enum Mesh {
     Sphere,
     /// Stretched so that `scale.z` is the total height and `scale.x` the diameter.
     Capsule,
+    /// A mesh obstacle's triangles (already in metres; `scale` is 1), flat-shaded.
+    Triangles(std::sync::Arc<parallax_scene::TriMesh>),
 }
+/// The unit meshes, in the order the renderer builds them.
 const MESHES: [Mesh; 5] = [Mesh::Plane, Mesh::Cube, Mesh::Cylinder, Mesh::Sphere, Mesh::Capsule];
 
-/// One object to draw: a scaled unit mesh with a material and ids.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One object to draw: a scaled mesh with a material and ids.
+#[derive(Debug, Clone, PartialEq)]
 pub struct DrawItem {
     pub mesh: Mesh,
     pub position: Vec3,
@@ -233,6 +237,10 @@ impl DrawItem {
             Shape::Cylinder { radius, height } => (Mesh::Cylinder, [2.0 * radius, 2.0 * radius, height]),
             Shape::Sphere { radius } => (Mesh::Sphere, [2.0 * radius; 3]),
             Shape::Capsule { radius, height } => (Mesh::Capsule, [2.0 * radius, 2.0 * radius, height]),
+            Shape::Mesh { .. } => match &o.trimesh {
+                Some(m) => (Mesh::Triangles(m.clone()), [1.0; 3]),
+                None => (Mesh::Cube, geom.half_extents().map(|h| 2.0 * h)),
+            },
         };
         DrawItem {
             mesh,
@@ -458,16 +466,7 @@ impl Renderer {
             cache: None,
         });
 
-        let meshes = MESHES
-            .iter()
-            .map(|m| match m {
-                Mesh::Plane => mesh::plane(),
-                Mesh::Cube => mesh::cube(),
-                Mesh::Cylinder => mesh::cylinder(32),
-                Mesh::Sphere => mesh::sphere(16, 32),
-                Mesh::Capsule => mesh::capsule(16, 32),
-            })
-            .collect();
+        let meshes = vec![mesh::plane(), mesh::cube(), mesh::cylinder(32), mesh::sphere(16, 32), mesh::capsule(16, 32)];
 
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let texture = |format, usage| {
@@ -546,7 +545,14 @@ impl Renderer {
         self.vertex_data.clear();
         self.index_data.clear();
         for item in items {
-            let m = &self.meshes[MESHES.iter().position(|k| *k == item.mesh).expect("every mesh is built")];
+            let flat;
+            let m = match &item.mesh {
+                Mesh::Triangles(t) => {
+                    flat = mesh::flat_shaded(t);
+                    &flat
+                }
+                unit => &self.meshes[MESHES.iter().position(|k| k == unit).expect("every unit mesh is built")],
+            };
             let base = self.vertex_data.len() as u32;
             let mat = &item.material;
             let kind = match mat.texture {

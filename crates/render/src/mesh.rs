@@ -136,3 +136,16 @@ pub fn capsule(rings: u32, segments: u32) -> MeshData {
     }
     m
 }
+
+/// A scene mesh with one normal per triangle (each triangle gets its own three vertices).
+pub fn flat_shaded(t: &parallax_scene::TriMesh) -> MeshData {
+    let mut m = MeshData { vertices: Vec::with_capacity(t.triangles.len() * 3), indices: vec![] };
+    for tri in &t.triangles {
+        let [a, b, c] = tri.map(|k| glam::Vec3::from(t.vertices[k as usize]));
+        let normal = (b - a).cross(c - a).normalize_or_zero().to_array();
+        let base = m.vertices.len() as u32;
+        m.vertices.extend([a, b, c].map(|p| Vertex { position: p.to_array(), normal }));
+        m.indices.extend([base, base + 1, base + 2]);
+    }
+    m
+}

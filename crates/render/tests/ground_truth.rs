@@ -113,3 +113,72 @@ fn pitched_rig_sees_the_ground_where_geometry_says() {
     let horizon = k.cy - k.fy * p.tan();
     assert_eq!(f.left.class[(horizon as usize - 2) * w + w / 2], class::NONE);
 }
+
+/// First row from the top where column `x` of `class` equals `c`.
+fn top_row(class: &[u8], w: usize, x: usize, c: u8) -> Option<usize> {
+    (0..class.len() / w).find(|&y| class[y * w + x] == c)
+}
+
+#[test]
+fn capsule_keeps_round_caps_and_its_height() {
+    let (scene, rig, f) = render("[[obstacle]]\nshape = \"capsule\"\nradius = 0.3\nheight = 1.8\nat = [5, 0]\n");
+    let k = rig.intrinsics;
+    let (w, cx, cy) = (k.width as usize, k.cx as usize, k.cy as usize);
+    // The left optical axis (0.35 m up, B/2 = 0.06 m beside the capsule's axis) hits the
+    // straight band: depth to its front surface along that line.
+    let centre = cy * w + cx;
+    let off = rig.baseline / 2.0;
+    let expect = 5.0 - (0.3f32 * 0.3 - off * off).sqrt() - scene.rig.mount_forward as f32;
+    assert_eq!(f.left.class[centre], class::CYLINDER, "capsules are of class cylinder");
+    assert!((f.left.depth[centre] - expect).abs() < 2e-3, "{} vs {expect}", f.left.depth[centre]);
+    // Its apex, 1.8 m up at the capsule's axis, sets the top row.
+    let apex = k.cy - k.fy * (1.8 - scene.rig.mount_height as f32) / (5.0 - scene.rig.mount_forward as f32);
+    let top = top_row(&f.left.class, w, cx, class::CYLINDER).unwrap() as f32;
+    assert!((top - apex).abs() <= 1.5, "top row {top} vs {apex}");
+}
+
+#[test]
+fn mesh_obstacle_renders_with_its_class_and_depth() {
+    let dir = std::env::temp_dir().join(format!("parallax-mesh-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A unit cube in the file, scaled to 0.5 m.
+    let cube = "v -1 -1 0\nv 1 -1 0\nv 1 1 0\nv -1 1 0\nv -1 -1 2\nv 1 -1 2\nv 1 1 2\nv -1 1 2\n\
+                f 1 2 3 4\nf 5 8 7 6\nf 1 5 6 2\nf 2 6 7 3\nf 3 7 8 4\nf 4 8 5 1\n";
+    std::fs::write(dir.join("cube.obj"), cube).unwrap();
+    let text = "[[obstacle]]\nshape = \"mesh\"\nmesh = \"cube.obj\"\nscale = 0.25\nclass = \"wall\"\nat = [4, 0]\n";
+    let scene = Scene::from_str_named(text, &dir.join("s.toml")).unwrap();
+    assert_eq!(scene.obstacles[0].geometry().half_extents(), [0.25; 3]);
+    let rig = Rig::from_scene(&scene);
+    let mut r = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
+    let items = vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(4.0, 0.0, 0.25), Quat::IDENTITY)];
+    let mut f = StereoFrame::new(&rig);
+    r.render(&rig, &scene.light, Vec3::new(0.0, 0.0, 0.15), Quat::IDENTITY, &items, &mut f);
+    let k = rig.intrinsics;
+    let centre = k.cy as usize * k.width as usize + k.cx as usize;
+    let expect = 4.0 - 0.25 - scene.rig.mount_forward as f32;
+    assert_eq!(f.left.class[centre], class::WALL);
+    assert!((f.left.depth[centre] - expect).abs() < 1e-3, "{} vs {expect}", f.left.depth[centre]);
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn vertical_misalignment_moves_the_right_image_down() {
+    let scene = Scene::from_str_named(&format!("{WALL}[sensor]\nvertical_misalignment_px = 3\n"), Path::new("t.toml")).unwrap();
+    let nominal = Rig::from_scene(&scene);
+    let physical = Rig::physical(&scene);
+    let mut r = Renderer::new(nominal.intrinsics.width, nominal.intrinsics.height, Backend::Auto).unwrap();
+    let items = vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(5.0, 0.0, 1.5), Quat::IDENTITY)];
+    let robot = Vec3::new(0.0, 0.0, 0.15);
+    let w = nominal.intrinsics.width as usize;
+    let mut foot = vec![];
+    for rig in [&nominal, &physical] {
+        let mut f = StereoFrame::new(rig);
+        r.render(rig, &scene.light, robot, Quat::IDENTITY, &items, &mut f);
+        // The wall's foot (its lowest row) in the middle column, left and right.
+        foot.push([&f.left.class, &f.right.class].map(|c| top_row(c, w, w / 2, class::GROUND).unwrap()));
+    }
+    assert_eq!(foot[0][0], foot[0][1], "a calibrated rig is rectified: same rows");
+    assert_eq!(foot[1][0], foot[0][0], "the left camera is unchanged");
+    let moved = foot[1][1] as i64 - foot[0][1] as i64;
+    assert!((moved - 3).abs() <= 1, "right image moved {moved} rows");
+}

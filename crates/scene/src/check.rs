@@ -144,9 +144,18 @@ impl Scene {
                 }
             };
             let boxy = matches!(o.shape, ShapeKind::Box | ShapeKind::Wall);
+            let mesh = o.shape == ShapeKind::Mesh;
             needs("size", o.size.is_some(), boxy)?;
-            needs("radius", o.radius.is_some(), !boxy)?;
+            needs("radius", o.radius.is_some(), !boxy && !mesh)?;
             needs("height", o.height.is_some(), matches!(o.shape, ShapeKind::Cylinder | ShapeKind::Capsule))?;
+            needs("mesh", o.mesh.is_some(), mesh)?;
+            if !mesh {
+                needs("scale", o.scale.is_some(), false)?;
+                needs("class", o.class.is_some(), false)?;
+            }
+            if let Some(s) = o.scale {
+                positive(at("scale"), s)?;
+            }
             if let Some(size) = o.size {
                 for (j, v) in size.iter().enumerate() {
                     let mut p = at("size");

@@ -381,6 +381,30 @@ pub enum ShapeKind {
     /// Upright capsule of `radius` and total `height` (≥ 2 radius), e.g. a pedestrian. Its
     /// semantic class is "cylinder".
     Capsule,
+    /// Triangle mesh from the Wavefront OBJ file `mesh` (Z up, metres × `scale`), of the
+    /// semantic class `class`.
+    Mesh,
+}
+
+/// The semantic class a mesh obstacle is rendered and segmented as.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum MeshClass {
+    #[default]
+    Box,
+    Wall,
+    Cylinder,
+    Sphere,
+}
+
+/// A mesh obstacle's triangles, loaded from its OBJ file when the scene is loaded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TriMesh {
+    /// Vertices in the obstacle's own frame (m, scaled): Z up, centred on the bounding box.
+    pub vertices: Vec<[f32; 3]>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Half extents of the bounding box (m).
+    pub half_extents: [f64; 3],
 }
 
 /// Geometry of an obstacle, resolved from its `shape` and size fields.
@@ -391,6 +415,7 @@ pub enum Shape {
     Cylinder { radius: f64, height: f64 },
     Sphere { radius: f64 },
     Capsule { radius: f64, height: f64 },
+    Mesh { half_extents: [f64; 3], class: u8 },
 }
 
 impl Shape {
@@ -400,6 +425,7 @@ impl Shape {
             Shape::Box { size } | Shape::Wall { size } => size[2],
             Shape::Cylinder { height, .. } | Shape::Capsule { height, .. } => height,
             Shape::Sphere { radius } => 2.0 * radius,
+            Shape::Mesh { half_extents, .. } => 2.0 * half_extents[2],
         }
     }
     /// Half extents of the shape's axis-aligned bounding box before yaw (m).
@@ -408,6 +434,7 @@ impl Shape {
             Shape::Box { size } | Shape::Wall { size } => [size[0] / 2.0, size[1] / 2.0, size[2] / 2.0],
             Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => [radius, radius, height / 2.0],
             Shape::Sphere { radius } => [radius; 3],
+            Shape::Mesh { half_extents, .. } => half_extents,
         }
     }
 }
@@ -434,6 +461,19 @@ pub struct Obstacle {
     /// Box and wall size `[x, y, z]` (m), before `yaw_deg`.
     #[serde(default)]
     pub size: Option<[f64; 3]>,
+    /// Mesh file (Wavefront OBJ), relative to the scene file that names it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub mesh: Option<String>,
+    /// Uniform scale of the mesh file's coordinates to metres [default: 1].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub scale: Option<f64>,
+    /// Semantic class of a mesh [default: box].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub class: Option<MeshClass>,
+    /// The mesh's triangles (loaded with the scene; not part of the file format).
+    #[serde(skip)]
+    #[schemars(skip)]
+    pub trimesh: Option<std::sync::Arc<TriMesh>>,
     /// Cylinder, capsule and sphere radius (m).
     #[serde(default)]
     pub radius: Option<f64>,
@@ -465,6 +505,15 @@ impl Obstacle {
             ShapeKind::Cylinder => Shape::Cylinder { radius, height: self.height.unwrap_or(1.0) },
             ShapeKind::Sphere => Shape::Sphere { radius },
             ShapeKind::Capsule => Shape::Capsule { radius, height: self.height.unwrap_or(1.0) },
+            ShapeKind::Mesh => Shape::Mesh {
+                half_extents: self.trimesh.as_ref().map_or([0.5; 3], |m| m.half_extents),
+                class: match self.class.unwrap_or_default() {
+                    MeshClass::Box => class::BOX,
+                    MeshClass::Wall => class::WALL,
+                    MeshClass::Cylinder => class::CYLINDER,
+                    MeshClass::Sphere => class::SPHERE,
+                },
+            },
         }
     }
 
@@ -521,6 +570,7 @@ impl Shape {
             Shape::Box { .. } => class::BOX,
             Shape::Wall { .. } => class::WALL,
             Shape::Cylinder { .. } | Shape::Capsule { .. } => class::CYLINDER,
+            Shape::Mesh { class, .. } => *class,
             Shape::Sphere { .. } => class::SPHERE,
         }
     }

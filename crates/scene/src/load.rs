@@ -142,8 +142,9 @@ impl Scene {
             merge(&mut merged, table);
         }
         merged.remove("include");
-        let scene = Scene::deserialize(toml::Value::Table(merged))
+        let mut scene = Scene::deserialize(toml::Value::Table(merged))
             .map_err(|e| SceneError::plain(file, format!("after merging includes: {}", e.message().trim())))?;
+        load_meshes(&mut scene, &sources)?;
         scene.validate().map_err(|inv| locate(&sources, &inv))?;
         Ok(scene)
     }
@@ -313,20 +314,70 @@ fn merge(base: &mut toml::Table, over: toml::Table) {
     }
 }
 
+/// The file that declares merged obstacle `i`, and the obstacle's index in that file.
+fn source_of(sources: &[Source], i: usize) -> Option<(&Source, usize)> {
+    let mut first = 0;
+    for s in sources {
+        if i < first + s.obstacles {
+            return Some((s, i - first));
+        }
+        first += s.obstacles;
+    }
+    None
+}
+
+/// Loads the OBJ file of every mesh obstacle (relative to the file that names it), scaled
+/// and centred on its bounding box, and stores the resolved path.
+fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> {
+    for (i, o) in scene.obstacles.iter_mut().enumerate() {
+        let (Some(name), crate::ShapeKind::Mesh) = (&o.mesh, o.shape) else { continue };
+        let (src, local) = source_of(sources, i).expect("every obstacle comes from a file");
+        let at = span_of(&src.sampled, &[Seg::Key("obstacle"), Seg::Index(local), Seg::Key("mesh")]).map(|(s, _)| s);
+        let path = src.file.parent().unwrap_or(Path::new("")).join(name);
+        let fail = |why: String| src.error(at.clone(), format!("obstacle[{i}].mesh: {why}"));
+        let options = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
+        let (models, _) = tobj::load_obj(&path, &options).map_err(|e| fail(format!("cannot load {}: {e}", path.display())))?;
+        let scale = o.scale.filter(|s| *s > 0.0).unwrap_or(1.0) as f32;
+        let mut vertices: Vec<[f32; 3]> = vec![];
+        let mut triangles = vec![];
+        for m in &models {
+            let base = vertices.len() as u32;
+            vertices.extend(m.mesh.positions.chunks_exact(3).map(|p| [p[0] * scale, p[1] * scale, p[2] * scale]));
+            triangles.extend(m.mesh.indices.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
+        }
+        if triangles.is_empty() || vertices.iter().flatten().any(|v| !v.is_finite()) {
+            return Err(fail(format!("{} has no triangles (or non-finite coordinates)", path.display())));
+        }
+        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+        for v in &vertices {
+            for k in 0..3 {
+                lo[k] = lo[k].min(v[k]);
+                hi[k] = hi[k].max(v[k]);
+            }
+        }
+        let centre = [0, 1, 2].map(|k| (lo[k] + hi[k]) / 2.0);
+        for v in &mut vertices {
+            for k in 0..3 {
+                v[k] -= centre[k];
+            }
+        }
+        let half_extents = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / 2.0) as f64);
+        o.trimesh = Some(std::sync::Arc::new(crate::TriMesh { vertices, triangles, half_extents }));
+        o.mesh = Some(path.display().to_string());
+    }
+    Ok(())
+}
+
 /// Turns a failed check into an error at the file and place that set the offending value.
 fn locate(sources: &[Source], inv: &Invalid) -> SceneError {
     let name = path_name(&inv.path);
     let message = format!("{name}: {}", inv.message);
     // An obstacle lives in exactly one file; translate the merged index to that file's.
     if let [Seg::Key("obstacle"), Seg::Index(i), rest @ ..] = inv.path.as_slice() {
-        let mut first = 0;
-        for s in sources {
-            if *i < first + s.obstacles {
-                let mut local = vec![Seg::Key("obstacle"), Seg::Index(i - first)];
-                local.extend_from_slice(rest);
-                return s.error(span_of(&s.sampled, &local).map(|(span, _)| span), message);
-            }
-            first += s.obstacles;
+        if let Some((s, local)) = source_of(sources, *i) {
+            let mut path = vec![Seg::Key("obstacle"), Seg::Index(local)];
+            path.extend_from_slice(rest);
+            return s.error(span_of(&s.sampled, &path).map(|(span, _)| span), message);
         }
     }
     // Otherwise: the most-derived file that sets the value itself, else the deepest
@@ -414,7 +465,13 @@ pub(crate) fn allow_distributions(schema: &mut serde_json::Value) {
             Value::Object(map) => {
                 let numeric = matches!(map.get("type"), Some(Value::String(t)) if t == "number" || t == "integer");
                 if numeric {
-                    let plain = Value::Object(std::mem::take(map));
+                    let mut plain = std::mem::take(map);
+                    // What the value means stays on the value, for editors' hover text.
+                    for k in ["description", "default", "title"] {
+                        if let Some(v) = plain.remove(k) {
+                            map.insert(k.into(), v);
+                        }
+                    }
                     map.insert("anyOf".into(), json!([plain, { "$ref": "#/$defs/Distribution" }]));
                 } else {
                     map.values_mut().for_each(walk);
