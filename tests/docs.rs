@@ -1,0 +1,67 @@
+//! The scene reference page and the JSON Schema against the Rust types.
+
+use serde_json::Value;
+use std::collections::BTreeSet;
+
+/// Every key path of the schema (`robot.speed`, `obstacle.motion.waypoints`); material keys
+/// are documented once, as `material.*`.
+fn schema_keys(schema: &Value) -> BTreeSet<String> {
+    fn resolve<'a>(defs: &'a Value, v: &'a Value) -> Vec<&'a Value> {
+        if let Some(r) = v.get("$ref").and_then(Value::as_str) {
+            let name = r.rsplit('/').next().unwrap();
+            return if name == "Distribution" { vec![] } else { resolve(defs, &defs[name]) };
+        }
+        let mut out = vec![v];
+        for k in ["anyOf", "oneOf", "allOf"] {
+            for alt in v.get(k).and_then(Value::as_array).into_iter().flatten() {
+                out.extend(resolve(defs, alt));
+            }
+        }
+        if let Some(items) = v.get("items").filter(|i| i.is_object()) {
+            out.extend(resolve(defs, items));
+        }
+        out
+    }
+    fn walk(defs: &Value, v: &Value, prefix: &str, out: &mut BTreeSet<String>) {
+        for node in resolve(defs, v) {
+            for (k, p) in node.get("properties").and_then(Value::as_object).into_iter().flatten() {
+                let path = format!("{prefix}{k}");
+                let key = match path.split_once(".material.") {
+                    Some((_, rest)) => format!("material.{rest}"),
+                    None => path.clone(),
+                };
+                out.insert(key);
+                walk(defs, p, &format!("{path}."), out);
+            }
+        }
+    }
+    let mut out = BTreeSet::new();
+    walk(&schema["$defs"], schema, "", &mut out);
+    out
+}
+
+#[test]
+fn committed_schema_is_current() {
+    let generated = serde_json::to_string_pretty(&parallax_scene::schema()).unwrap();
+    let committed = std::fs::read_to_string("docs/scene.schema.json").unwrap();
+    assert_eq!(committed.trim(), generated.trim(), "regenerate: parallax schema > docs/scene.schema.json");
+}
+
+#[test]
+fn reference_page_documents_exactly_the_schema() {
+    let keys = schema_keys(&parallax_scene::schema());
+    assert!(keys.contains("sensor.noise_sd") && keys.contains("obstacle.motion.waypoints"), "{keys:?}");
+    let page = std::fs::read_to_string("docs/scene-reference.md").unwrap();
+    // Keys are the first column of the tables; tables are section headings (## `[robot]`).
+    let rows = page.lines().filter_map(|l| l.strip_prefix("| `")).filter_map(|l| l.split('`').next());
+    let tables = page.lines().filter_map(|l| l.strip_prefix("## `")).filter_map(|l| l.split('`').next());
+    let documented: BTreeSet<String> = rows
+        .filter(|k| !k.starts_with('{'))
+        .map(str::to_owned)
+        .chain(tables.map(|t| t.trim_matches(|c| c == '[' || c == ']').to_owned()))
+        .collect();
+    let missing: Vec<_> = keys.iter().filter(|k| !documented.contains(*k) && !k.ends_with(".material")).collect();
+    assert!(missing.is_empty(), "keys not in docs/scene-reference.md: {missing:?}");
+    let unknown: Vec<_> = documented.iter().filter(|k| !keys.contains(*k) && !k.ends_with("material")).collect();
+    assert!(unknown.is_empty(), "documented keys the schema does not have: {unknown:?}");
+}
