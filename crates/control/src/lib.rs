@@ -1,9 +1,15 @@
 //! # parallax-control — the controller: detections in, brake commands out
 //!
-//! Owns the braking policy and the response latency. The paper's policy (the only one
-//! today): brake while an obstacle the detector reported lies in the robot's path, i.e.
-//! its keypoints overlap a corridor of the robot's width plus a margin on each side. A
-//! decision on a frame captured at `t` reaches the brakes at `t + latency` (paper: 250 ms).
+//! Owns the braking policy and the response latency. Both policies brake while an object the
+//! detector reported lies in the robot's path — its keypoints overlap a corridor of the
+//! robot's width plus a margin on each side — and is near enough:
+//!
+//! * [`Policy::Threshold`] (the paper's): the detector flagged it, i.e. its depth is within
+//!   the fixed threshold (2.5 m);
+//! * [`Policy::StoppingDistance`]: its depth is within what stopping from the current speed
+//!   needs, `v·(latency + frame period) + v²/(2·a_max) + margin`.
+//!
+//! A decision on a frame captured at `t` reaches the brakes at `t + latency` (paper: 250 ms).
 //!
 //! Input: [`Detections`] with their capture time. Output: [`BrakeCommand`] per physics step
 //! and the [`Decision`] log.
@@ -19,9 +25,40 @@ use parallax_world::BrakeCommand;
 use serde::Serialize;
 use std::collections::VecDeque;
 
+/// When an in-path object is near enough to brake for.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Policy {
+    /// The detector's verdict (depth within its fixed threshold).
+    Threshold,
+    /// Depth within `v·(latency + frame_period) + v²/(2·decel) + margin` at the current speed v.
+    StoppingDistance {
+        /// Braking deceleration the robot can count on (m/s²).
+        decel: f32,
+        /// Time between frames (s): an obstacle may appear just after a frame.
+        frame_period: f32,
+        /// Extra distance kept (m).
+        margin: f32,
+    },
+}
+
+impl Policy {
+    /// The distance within which an in-path object triggers braking at `speed` (m), or None
+    /// for the detector's own verdict.
+    pub fn reach(&self, speed: f32, latency_s: f64) -> Option<f32> {
+        match *self {
+            Policy::Threshold => None,
+            Policy::StoppingDistance { decel, frame_period, margin } => {
+                let v = speed.max(0.0);
+                Some(v * (latency_s as f32 + frame_period) + v * v / (2.0 * decel) + margin)
+            }
+        }
+    }
+}
+
 /// Controller settings.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControllerConfig {
+    pub policy: Policy,
     /// Capture-to-brake latency (s).
     pub latency_s: f64,
     /// Half-width of the path corridor (m): robot half-width + margin.
@@ -44,25 +81,34 @@ pub struct Decision {
     pub cause_depth: Option<f32>,
 }
 
-/// The paper's threshold policy with a response latency.
+/// A braking policy with a response latency.
 pub struct Controller {
     config: ControllerConfig,
+    /// While braking under the stopping-distance policy: the reach when braking began. The
+    /// reach shrinks as the robot slows; holding it keeps the brakes on for the object that
+    /// triggered them instead of releasing (and cruising on) half-way.
+    latched: Option<f32>,
     pending: VecDeque<Decision>,
     active: BrakeCommand,
 }
 
 impl Controller {
     pub fn new(config: ControllerConfig) -> Controller {
-        Controller { config, pending: VecDeque::new(), active: BrakeCommand::default() }
+        Controller { config, latched: None, pending: VecDeque::new(), active: BrakeCommand::default() }
     }
 
-    /// Decides on the detections of a frame captured at `time`.
-    pub fn observe(&mut self, time: f64, detections: &Detections) -> Decision {
+    /// Decides on the detections of a frame captured at `time` while the robot drives at
+    /// `speed` (its own odometry, m/s).
+    pub fn observe(&mut self, time: f64, speed: f32, detections: &Detections) -> Decision {
         let hw = self.config.corridor_half_width;
+        let reach = self.config.policy.reach(speed, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)));
         let nearest = detections
             .objects
             .iter()
-            .filter(|o| o.obstacle)
+            .filter(|o| match reach {
+                None => o.obstacle,
+                Some(r) => o.depth.is_some_and(|d| d <= r),
+            })
             .filter(|o| {
                 let lateral: Vec<f32> = o
                     .keypoints
@@ -75,6 +121,7 @@ impl Controller {
                 lo <= hw && hi >= -hw
             })
             .min_by(|a, b| a.depth.unwrap_or(f32::INFINITY).total_cmp(&b.depth.unwrap_or(f32::INFINITY)));
+        self.latched = if nearest.is_some() { reach } else { None };
         let d = Decision {
             time,
             effective: time + self.config.latency_s,
@@ -137,7 +184,12 @@ mod tests {
     }
 
     fn controller() -> Controller {
-        Controller::new(ControllerConfig { latency_s: 0.25, corridor_half_width: 0.35, left_camera: forward_camera() })
+        Controller::new(ControllerConfig {
+            policy: Policy::Threshold,
+            latency_s: 0.25,
+            corridor_half_width: 0.35,
+            left_camera: forward_camera(),
+        })
     }
 
     fn dets(objects: Vec<ObjectDetection>) -> Detections {
@@ -147,7 +199,7 @@ mod tests {
     #[test]
     fn brakes_for_obstacle_ahead_only_after_latency() {
         let mut c = controller();
-        let d = c.observe(1.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
+        let d = c.observe(1.0, 2.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
         assert!(d.brake && d.cause == Some(3));
         assert!(!c.command(1.0).brake);
         assert!(!c.command(1.245).brake);
@@ -158,19 +210,35 @@ mod tests {
     fn ignores_objects_beside_the_path_and_far_ones() {
         let mut c = controller();
         // Camera x = +0.5..+0.9 m is robot y = −0.5..−0.9: outside the 0.35 m corridor.
-        assert!(!c.observe(0.0, &dets(vec![object([0.5, 0.9], 1.0, 2.5)])).brake);
+        assert!(!c.observe(0.0, 2.0, &dets(vec![object([0.5, 0.9], 1.0, 2.5)])).brake);
         // Straddling the corridor edge counts.
-        assert!(c.observe(0.0, &dets(vec![object([0.3, 0.9], 1.0, 2.5)])).brake);
+        assert!(c.observe(0.0, 2.0, &dets(vec![object([0.3, 0.9], 1.0, 2.5)])).brake);
         // In the path but beyond the threshold.
-        assert!(!c.observe(0.0, &dets(vec![object([-0.1, 0.1], 3.0, 2.5)])).brake);
+        assert!(!c.observe(0.0, 2.0, &dets(vec![object([-0.1, 0.1], 3.0, 2.5)])).brake);
     }
 
     #[test]
     fn releases_when_path_clears() {
         let mut c = controller();
-        c.observe(0.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
-        c.observe(0.05, &dets(vec![]));
+        c.observe(0.0, 2.0, &dets(vec![object([-0.2, 0.2], 2.0, 2.5)]));
+        c.observe(0.05, 2.0, &dets(vec![]));
         assert!(c.command(0.25).brake);
         assert!(!c.command(0.30).brake);
+    }
+
+    #[test]
+    fn stopping_distance_policy_reaches_as_far_as_stopping_needs() {
+        let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+        // 10 m/s, 250 ms: 3.0 m of latency and frame period + 6.37 m braking + 0.5 m.
+        let reach = policy.reach(10.0, 0.25).unwrap();
+        assert!((reach - 9.871).abs() < 1e-3, "{reach}");
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        // A box 8 m ahead, beyond the paper's 2.5 m: the threshold policy ignores it, this one brakes.
+        assert!(c.observe(0.0, 10.0, &dets(vec![object([-0.2, 0.2], 8.0, 2.5)])).brake);
+        // Slowing down does not release the brakes while the box stays in the path...
+        assert!(c.observe(0.5, 4.0, &dets(vec![object([-0.2, 0.2], 6.0, 2.5)])).brake);
+        // ...but a clear path does, and at walking pace the box 8 m away is far enough.
+        assert!(!c.observe(1.0, 1.0, &dets(vec![])).brake);
+        assert!(!c.observe(1.05, 1.0, &dets(vec![object([-0.2, 0.2], 8.0, 2.5)])).brake);
     }
 }

@@ -112,6 +112,12 @@ impl Scene {
         if !(c.latency_s.is_finite() && c.latency_s >= 0.0) {
             return bad(vec![Key("controller"), Key("latency_s")], "must be a finite number >= 0");
         }
+        if let Some(a) = c.decel {
+            positive(vec![Key("controller"), Key("decel")], a)?;
+        }
+        if !(c.margin_m.is_finite() && c.margin_m >= 0.0) {
+            return bad(vec![Key("controller"), Key("margin_m")], "must be a finite number >= 0");
+        }
         if !(c.corridor_margin.is_finite() && c.corridor_margin >= 0.0) {
             return bad(vec![Key("controller"), Key("corridor_margin")], "must be a finite number >= 0");
         }

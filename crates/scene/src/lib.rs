@@ -321,10 +321,29 @@ impl Default for Detector {
     }
 }
 
+/// When the controller brakes for an object in the path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum BrakePolicy {
+    /// The paper's: the object's depth is within `detector.threshold_m`.
+    Threshold,
+    /// The object's depth is within `v·(latency + frame period) + v²/(2·decel) + margin_m`
+    /// at the robot's current speed v.
+    StoppingDistance,
+}
+
 /// The braking controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Controller {
+    /// `threshold` (the paper's fixed distance) or `stopping-distance`.
+    pub policy: BrakePolicy,
+    /// Braking deceleration the stopping-distance policy counts on (m/s²)
+    /// [default: robot.brake_friction × physics.gravity].
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub decel: Option<f64>,
+    /// Extra distance the stopping-distance policy keeps (m).
+    pub margin_m: f64,
     /// Time from a frame's capture until a decision on it reaches the brakes (s). Paper: 0.25.
     pub latency_s: f64,
     /// Extra half-width added to each side of the robot's width to form the path corridor (m).
@@ -332,7 +351,7 @@ pub struct Controller {
 }
 impl Default for Controller {
     fn default() -> Self {
-        Self { latency_s: 0.25, corridor_margin: 0.15 }
+        Self { policy: BrakePolicy::Threshold, decel: None, margin_m: 0.5, latency_s: 0.25, corridor_margin: 0.15 }
     }
 }
 

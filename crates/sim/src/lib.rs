@@ -11,14 +11,14 @@
 //!
 //! Must not: implement any stage itself.
 
-use parallax_control::{Controller, ControllerConfig};
+use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, GtSegmenter, PrecisionRecall, Segmenter};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
-use parallax_scene::Scene;
+use parallax_scene::{BrakePolicy, Scene};
 use parallax_world::{Collision, World};
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -195,7 +195,17 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     drop_rng.set_stream(2);
     let mut detector = Detector::new(scene.detector.clone());
     let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
+    let c = &scene.controller;
+    let policy = match c.policy {
+        BrakePolicy::Threshold => Policy::Threshold,
+        BrakePolicy::StoppingDistance => Policy::StoppingDistance {
+            decel: c.decel.unwrap_or(scene.robot.brake_friction * scene.physics.gravity) as f32,
+            frame_period: 1.0 / scene.rig.rate_hz as f32,
+            margin: c.margin_m as f32,
+        },
+    };
     let mut controller = Controller::new(ControllerConfig {
+        policy,
         latency_s: scene.controller.latency_s,
         corridor_half_width: (scene.robot.size[1] / 2.0 + scene.controller.corridor_margin) as f32,
         left_camera,
@@ -240,7 +250,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             t_segment.push((t2 - t1).as_secs_f64());
             t_stereo.push((t3 - t2).as_secs_f64());
             mask.add(&detections.mask.data, &frame.left.obstacle_truth(scene.detector.threshold_m as f32));
-            let decision = controller.observe(t, &detections);
+            let decision = controller.observe(t, robot.speed, &detections);
             if decision.brake && first_detection.is_none() {
                 first_detection = Some(t);
             }
