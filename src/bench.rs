@@ -92,6 +92,30 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     println!("  GT segmentation                   {:8.1} us", segment * 1e6);
     println!("  whole detector after segmentation {:8.1} us", whole * 1e6);
 
+    // The paper's "existing method" on the same frame: dense matching over the whole image.
+    use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
+    use parallax_detect::stereo::Grey;
+    let (w, h) = (rig.intrinsics.width as usize, rig.intrinsics.height as usize);
+    let cfg = DenseConfig::default();
+    let dense = time(frames.div_ceil(10).max(3), || {
+        let disp = disparity_map(
+            Grey { data: &frame.left.grey, width: w, height: h },
+            Grey { data: &frame.right.grey, width: w, height: h },
+            &cfg,
+        );
+        std::hint::black_box(obstacle_mask(&disp, rig.intrinsics.fx, rig.baseline, 0.0, scene.detector.threshold_m as f32));
+    });
+    println!(
+        "dense baseline ({}x{}, window {}, {} disparities, {} threads) {:8.2} ms = {:.0}x the object-level stereo stage",
+        w,
+        h,
+        cfg.window,
+        cfg.max_disparity,
+        rayon::current_num_threads(),
+        dense * 1e3,
+        dense / stereo
+    );
+
     let loop_scene =
         Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
     // The headline scene held still (the box stays in view at 11.7 m, nothing ends the run).

@@ -120,6 +120,32 @@ enum Command {
         #[arg(long, default_value_t = 1.0)]
         min_identical: f64,
     },
+    /// Dense block-matching disparity (the pixel-level baseline) of any rectified pair, e.g.
+    /// Middlebury's: writes a PFM (inf = no disparity) and optionally the obstacle mask.
+    Stereo {
+        #[arg(long)]
+        left: PathBuf,
+        #[arg(long)]
+        right: PathBuf,
+        /// Middlebury calib.txt (cam0, baseline in mm, doffs, ndisp).
+        #[arg(long)]
+        calib: PathBuf,
+        /// Disparity map to write (PFM).
+        #[arg(long)]
+        out: PathBuf,
+        /// Block-matching window side (odd).
+        #[arg(long, default_value_t = 15)]
+        window: usize,
+        /// Disparities searched [default: the calib's ndisp, else 64].
+        #[arg(long)]
+        max_disparity: Option<usize>,
+        /// Also write the pixel-level obstacle mask (PNG): depth within --threshold.
+        #[arg(long)]
+        mask: Option<PathBuf>,
+        /// Obstacle threshold for --mask (m).
+        #[arg(long, default_value_t = 2.5)]
+        threshold: f64,
+    },
     /// Print the JSON Schema of scene files (for editor completion).
     Schema,
     /// Measure renderer, detector and closed-loop speed; prints medians.
@@ -201,6 +227,9 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
+        Command::Stereo { left, right, calib, out, window, max_disparity, mask, threshold } => {
+            report(stereo(&left, &right, &calib, &out, window, max_disparity, mask.as_deref(), threshold))
+        }
         Command::Schema => {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
             ExitCode::SUCCESS
@@ -280,6 +309,54 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> anyhow::Result<par
         r.identical_frames, r.frames, r.differing_pixels
     );
     Ok(r)
+}
+
+/// `parallax stereo`: the dense baseline on a pair of image files.
+#[allow(clippy::too_many_arguments)]
+fn stereo(
+    left: &Path,
+    right: &Path,
+    calib: &Path,
+    out: &Path,
+    window: usize,
+    max_disparity: Option<usize>,
+    mask: Option<&Path>,
+    threshold: f64,
+) -> anyhow::Result<()> {
+    use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
+    use parallax_detect::stereo::Grey;
+    use parallax_eval::middlebury;
+    anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
+    let text = std::fs::read_to_string(calib).with_context(|| format!("reading {}", calib.display()))?;
+    let c = middlebury::parse_calib(&text, calib).map_err(anyhow::Error::msg)?;
+    let grey = |p: &Path| -> anyhow::Result<(Vec<u8>, u32, u32)> {
+        let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
+        let (w, h) = img.dimensions();
+        Ok((img.as_raw().chunks_exact(3).map(parallax_render::luma).collect(), w, h))
+    };
+    let ((l, w, h), (r, w2, h2)) = (grey(left)?, grey(right)?);
+    anyhow::ensure!((w, h) == (w2, h2), "{} is {w}×{h} but {} is {w2}×{h2}", left.display(), right.display());
+    let cfg = DenseConfig { window, max_disparity: max_disparity.or(c.ndisp).unwrap_or(64), ..Default::default() };
+    let t = std::time::Instant::now();
+    let (w, h) = (w as usize, h as usize);
+    let disp = disparity_map(Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h }, &cfg);
+    let took = t.elapsed().as_secs_f64();
+    middlebury::write_pfm(out, w, h, &disp).with_context(|| format!("writing {}", out.display()))?;
+    let valid = disp.iter().filter(|d| !d.is_nan()).count();
+    println!(
+        "disparity  {}×{h}, window {window}, {} disparities: {:.1} % valid, {:.1} ms",
+        w,
+        cfg.max_disparity,
+        100.0 * valid as f64 / disp.len() as f64,
+        took * 1e3
+    );
+    println!("wrote      {}", out.display());
+    if let Some(p) = mask {
+        let m = obstacle_mask(&disp, c.focal_px as f32, c.baseline_m as f32, c.doffs as f32, threshold as f32);
+        image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8).with_context(|| format!("writing {}", p.display()))?;
+        println!("mask       {} ({} obstacle pixels within {threshold} m)", p.display(), m.iter().filter(|&&v| v > 0).count());
+    }
+    Ok(())
 }
 
 fn default_recording(scene: &Path) -> PathBuf {

@@ -11,7 +11,11 @@
 //!
 //! Must not: read the clock (callers time it), decide braking, or look at ground truth
 //! except through [`GtSegmenter`]. Drivable classes (ground) are never obstacles.
+//!
+//! Also here, for comparison: the paper's "existing method", the pixel-level baseline
+//! ([`dense`]: dense block matching → depth → threshold), which knows no objects or classes.
 
+pub mod dense;
 pub mod keypoints;
 pub mod segment;
 pub mod stereo;

@@ -8,6 +8,8 @@
 //! Must not: simulate, render or detect itself (it calls `parallax-sim`), or change a scene
 //! to make it pass.
 
+pub mod middlebury;
+
 use parallax_detect::{Detector, PrecisionRecall};
 use parallax_record::read::Recording;
 use parallax_scene::{Expect, Scene};
