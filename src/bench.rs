@@ -129,7 +129,7 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         ("GT segmenter, MCAP recording", Some(tmp.clone()), SegmenterChoice::Gt),
         ("learned segmenter, no recording", None, learned.clone()),
     ] {
-        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend, segmenter: Some(segmenter) }, |_| {})?;
+        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend, segmenter: Some(segmenter), ..Default::default() }, |_| {})?;
         println!(
             "closed loop, {label:32} {:6.1} frames/s = {:5.2}x real time (target >= 5x); detector {:.2} ms/frame",
             s.frames as f64 / s.wall_time_s,

@@ -19,6 +19,23 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+enum EvalAction {
+    /// Merge shard outputs into one folder and write its report.
+    Merge {
+        /// Folders holding results*.jsonl of one plan.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+        /// The plan, for the report's sample frames and name.
+        #[arg(long)]
+        plan: Option<PathBuf>,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+}
+
+#[derive(Subcommand)]
 enum Command {
     /// Run a scene in closed loop and record it to MCAP.
     Run {
@@ -146,6 +163,27 @@ enum Command {
         #[arg(long, default_value_t = 2.5)]
         threshold: f64,
     },
+    /// Collision-rate evaluation: scenario families × a parameter sweep × seeds, in parallel,
+    /// resumable and shardable; writes results.jsonl, report.md and report.html.
+    #[command(args_conflicts_with_subcommands = true)]
+    Eval {
+        #[command(subcommand)]
+        action: Option<EvalAction>,
+        /// The plan (TOML), e.g. plans/example.toml.
+        plan: Option<PathBuf>,
+        /// Output folder (results are appended; finished runs are not redone).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Run only runs with index % N == K [default: from JOB_COMPLETION_INDEX/JOB_COMPLETIONS
+        /// or SLURM_ARRAY_TASK_ID/SLURM_ARRAY_TASK_COUNT, else all].
+        #[arg(long)]
+        shard: Option<String>,
+        /// Runs at once [default: the number of cores].
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
     /// Print the JSON Schema of scene files (for editor completion).
     Schema,
     /// Measure renderer, detector and closed-loop speed; prints medians.
@@ -177,7 +215,7 @@ fn main() -> ExitCode {
                     return ExitCode::from(2);
                 }
             };
-            report(run(&scene_doc, RunOptions { record: out, backend, segmenter }))
+            report(run(&scene_doc, RunOptions { record: out, backend, segmenter, ..Default::default() }))
         }
         Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
             Ok(s) => report(snapshot(&s, &out, backend)),
@@ -207,7 +245,7 @@ fn main() -> ExitCode {
             // Share the cores between parallel runs rather than oversubscribing them.
             let threads = (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1);
             let segmenter = segmenter.map(|s| s.with_threads(threads));
-            match suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter }) {
+            match suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter, ..Default::default() }) {
                 Ok(true) => ExitCode::SUCCESS,
                 Ok(false) => ExitCode::FAILURE,
                 Err(e) => {
@@ -230,6 +268,16 @@ fn main() -> ExitCode {
         Command::Stereo { left, right, calib, out, window, max_disparity, mask, threshold } => {
             report(stereo(&left, &right, &calib, &out, window, max_disparity, mask.as_deref(), threshold))
         }
+        Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, backend }), .. } => {
+            report(eval_merge(&dirs, &out, plan.as_deref(), backend))
+        }
+        Command::Eval { action: None, plan, out, shard, jobs, backend } => match (plan, out) {
+            (Some(plan), Some(out)) => report(eval(&plan, &out, shard.as_deref(), jobs, backend)),
+            _ => {
+                eprintln!("error: usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR");
+                ExitCode::from(2)
+            }
+        },
         Command::Schema => {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
             ExitCode::SUCCESS
@@ -356,6 +404,87 @@ fn stereo(
         image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8).with_context(|| format!("writing {}", p.display()))?;
         println!("mask       {} ({} obstacle pixels within {threshold} m)", p.display(), m.iter().filter(|&&v| v > 0).count());
     }
+    Ok(())
+}
+
+/// `parallax eval PLAN --out DIR`.
+fn eval(plan_path: &Path, out: &Path, shard: Option<&str>, jobs: Option<usize>, backend: Backend) -> anyhow::Result<()> {
+    use parallax_eval::sweep::{Plan, Shard, run_plan};
+    let plan = Plan::from_file(plan_path).map_err(anyhow::Error::msg)?;
+    let shard = match shard {
+        Some(s) => Shard::parse(s).map_err(anyhow::Error::msg)?,
+        None => Shard::from_env(|k| std::env::var(k).ok()).map_err(anyhow::Error::msg)?.unwrap_or(Shard::ALL),
+    };
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = jobs.unwrap_or(cores);
+    let threads = (cores / jobs).max(1);
+    let total = plan.runs().len();
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} runs ({elapsed}, ETA {eta}) {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(format!("plan `{}`, shard {}/{}", plan.name, shard.k, shard.n));
+    let stats = run_plan(&plan, out, shard, jobs, threads, backend, |done, of| {
+        bar.set_length(of);
+        bar.set_position(done);
+    })
+    .map_err(anyhow::Error::msg)?;
+    bar.finish_and_clear();
+    let ran = stats.runs - stats.skipped;
+    println!(
+        "eval       plan `{}`: {} runs in the plan, {} in shard {}/{} ({} already done), {ran} run in {:.1} s = {:.0} runs/hour on {jobs} jobs",
+        plan.name, total, stats.runs, shard.k, shard.n, stats.skipped, stats.wall_s, ran as f64 / stats.wall_s.max(1e-9) * 3600.0
+    );
+    if let (Some(a), Some(b)) = (stats.rss_start_kb, stats.rss_end_kb) {
+        println!("memory     resident {:.1} MB at the start, {:.1} MB at the end", a as f64 / 1024.0, b as f64 / 1024.0);
+    }
+    println!("results    {}", shard.results_file(out).display());
+    if shard == Shard::ALL {
+        write_report(&plan, out, backend, &format!("{ran} runs in {:.0} s on {jobs} jobs ({} were already done).", stats.wall_s, stats.skipped))?;
+    } else {
+        println!("report     after all shards: parallax eval merge DIR... --out DIR --plan {}", plan_path.display());
+    }
+    Ok(())
+}
+
+/// `parallax eval merge`.
+fn eval_merge(dirs: &[PathBuf], out: &Path, plan: Option<&Path>, backend: Backend) -> anyhow::Result<()> {
+    let merged = parallax_eval::sweep::merge(dirs, out).map_err(anyhow::Error::msg)?;
+    println!("merged     {} runs from {} folders into {}", merged.len(), dirs.len(), out.join("results.jsonl").display());
+    match plan {
+        Some(p) => {
+            let plan = parallax_eval::sweep::Plan::from_file(p).map_err(anyhow::Error::msg)?;
+            write_report(&plan, out, backend, &format!("Merged from {} shard folders.", dirs.len()))
+        }
+        None => Ok(()),
+    }
+}
+
+/// report.md and report.html of the results in `out`.
+fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend, notes: &str) -> anyhow::Result<()> {
+    use parallax_eval::{report, sweep};
+    let mut records = sweep::finished(out).map_err(anyhow::Error::msg)?;
+    records.sort_by_key(|r| r.index);
+    records.dedup_by(|a, b| a.id == b.id);
+    let md = report::markdown(&plan.name, &records, notes);
+    std::fs::write(out.join("report.md"), &md).with_context(|| format!("writing {}", out.display()))?;
+    // One sample frame per family: its seed-0 scene as the first run drew it.
+    let mut samples = vec![];
+    for run in plan.runs().iter().filter(|r| r.seed == 0) {
+        if samples.iter().any(|(f, _): &(usize, _)| *f == run.family) {
+            continue;
+        }
+        let scene = sweep::scene_of(plan, run).map_err(anyhow::Error::msg)?;
+        let seg: SegmenterChoice = run.cell.segmenter.clone().unwrap_or(scene.detector.segmenter.clone()).parse().map_err(anyhow::Error::msg)?;
+        let png = sweep::sample_frame(&scene, &seg, backend).map_err(anyhow::Error::msg)?;
+        samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
+    }
+    let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
+    std::fs::write(out.join("report.html"), report::html(&plan.name, &records, notes, &samples))
+        .with_context(|| format!("writing {}", out.display()))?;
+    println!("report     {} and {}", out.join("report.md").display(), out.join("report.html").display());
     Ok(())
 }
 

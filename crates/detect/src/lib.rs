@@ -251,6 +251,41 @@ impl PrecisionRecall {
     }
 }
 
+/// Object-level recall of an obstacle mask: of the true obstacle objects in view (instances
+/// with at least `min_px` pixels whose true depth is within the threshold), how many the mask
+/// touches on those pixels. For evaluation only, like [`PrecisionRecall`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct ObjectRecall {
+    pub found: u64,
+    pub total: u64,
+}
+
+impl ObjectRecall {
+    /// Scores one frame: `truth` is the true obstacle mask, `instance` the true instance ids.
+    pub fn add(&mut self, mask: &[u8], truth: &[bool], instance: &[u16], min_px: u32) {
+        let mut near = std::collections::BTreeMap::<u16, (u32, bool)>::new();
+        for ((&m, &t), &id) in mask.iter().zip(truth).zip(instance) {
+            if t && id > 0 {
+                let e = near.entry(id).or_default();
+                e.0 += 1;
+                e.1 |= m != 0;
+            }
+        }
+        for (_, hit) in near.into_values().filter(|(px, _)| *px >= min_px) {
+            self.total += 1;
+            self.found += hit as u64;
+        }
+    }
+    pub fn merge(&mut self, o: &ObjectRecall) {
+        self.found += o.found;
+        self.total += o.total;
+    }
+    /// `found / total`; 1 when there was nothing to find.
+    pub fn recall(&self) -> f64 {
+        if self.total == 0 { 1.0 } else { self.found as f64 / self.total as f64 }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -9,6 +9,8 @@
 //! to make it pass.
 
 pub mod middlebury;
+pub mod report;
+pub mod sweep;
 
 use parallax_detect::{Detector, PrecisionRecall};
 use parallax_record::read::Recording;

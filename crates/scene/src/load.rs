@@ -120,12 +120,26 @@ impl Scene {
         Scene::from_str_named(&text, path)
     }
 
+    /// Like [`Scene::from_file`], with `seed` in place of the file's: another member of the
+    /// family the file's distributions describe (the scene's `seed` becomes `seed`).
+    pub fn from_file_seeded(path: impl AsRef<Path>, seed: u64) -> Result<Scene, SceneError> {
+        let path = path.as_ref();
+        let text = read(path, None)?;
+        load(&text, path, Some(seed))
+    }
+
     /// Like [`Scene::from_file`] for text already read; `file` names it in errors and is the
     /// base of relative `include` paths.
     pub fn from_str_named(text: &str, file: &Path) -> Result<Scene, SceneError> {
+        load(text, file, None)
+    }
+}
+
+fn load(text: &str, file: &Path, seed_override: Option<u64>) -> Result<Scene, SceneError> {
+    {
         let mut chain = vec![];
         collect(file, text.to_owned(), &mut vec![], &mut chain)?;
-        let seed = chain.iter().rev().find_map(|(_, seed)| *seed).unwrap_or(0);
+        let seed = seed_override.or_else(|| chain.iter().rev().find_map(|(_, seed)| *seed)).unwrap_or(0);
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut sources = vec![];
         for (src, _) in chain {
@@ -142,6 +156,9 @@ impl Scene {
             merge(&mut merged, table);
         }
         merged.remove("include");
+        if seed_override.is_some() {
+            merged.insert("seed".into(), toml::Value::Integer(seed as i64));
+        }
         let mut scene = Scene::deserialize(toml::Value::Table(merged))
             .map_err(|e| SceneError::plain(file, format!("after merging includes: {}", e.message().trim())))?;
         load_meshes(&mut scene, &sources)?;

@@ -12,7 +12,7 @@
 //! Must not: implement any stage itself.
 
 use parallax_control::{Controller, ControllerConfig, Policy};
-use parallax_detect::{Detector, GtSegmenter, PrecisionRecall, Segmenter};
+use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall, Segmenter};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use parallax_panoptic::LearnedSegmenter;
@@ -74,6 +74,9 @@ pub struct RunOptions {
     pub backend: Backend,
     /// Overrides the scene's `detector.segmenter`.
     pub segmenter: Option<SegmenterChoice>,
+    /// Also run the pixel-level baseline (dense block matching) on every n-th processed
+    /// frame, scored like the detector: the paper's Table 1 comparison on the same frames.
+    pub baseline_every: Option<u32>,
 }
 
 impl RunOptions {
@@ -108,6 +111,20 @@ pub struct StageTimes {
     pub detector_s: f64,
 }
 
+/// The pixel-level baseline's scores over a run (every n-th frame).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct BaselineScore {
+    pub frames: u64,
+    /// Its masks, and the object-level detector's on the same frames, against the truth.
+    pub mask: PrecisionRecall,
+    pub detector_mask: PrecisionRecall,
+    pub objects: ObjectRecall,
+    pub detector_objects: ObjectRecall,
+    /// Median seconds per frame of dense matching + mask, and of the detector.
+    pub time_s: f64,
+    pub detector_time_s: f64,
+}
+
 /// The result of one run.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct RunSummary {
@@ -134,6 +151,16 @@ pub struct RunSummary {
     pub dropped_frames: u64,
     /// The obstacle masks of every processed frame against the true obstacle masks.
     pub mask: PrecisionRecall,
+    /// Object-level recall of those masks (true obstacle objects touched by the mask).
+    pub objects: ObjectRecall,
+    /// Distance driven from brake onset to standstill (m), when the robot stopped.
+    pub stopping_distance_m: Option<f32>,
+    /// Ground-truth clearance / speed at brake onset (s).
+    pub ttc_at_brake_s: Option<f32>,
+    /// The brakes engaged while no obstacle lay in the robot's path (ground truth).
+    pub nuisance_brake: bool,
+    /// The pixel-level baseline on the same frames, when asked for.
+    pub baseline: Option<BaselineScore>,
     pub median: StageTimes,
     pub recording: Option<PathBuf>,
 }
@@ -165,6 +192,34 @@ pub fn render_initial(scene: &Scene, renderer: &mut Renderer, rig: &Rig, frame: 
     let robot = world.robot();
     renderer.render(rig, &scene.light, robot.position, robot.rotation, &draw_items(scene, &world), frame);
     frame.time = 0.0;
+}
+
+/// The pixel-level baseline's obstacle mask of `frame` (dense block matching, 15 × 15
+/// windows, 64 disparities, the detector's threshold).
+pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
+    use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
+    use parallax_detect::stereo::Grey;
+    let (w, h) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
+    let disp = disparity_map(
+        Grey { data: &frame.left.grey, width: w, height: h },
+        Grey { data: &frame.right.grey, width: w, height: h },
+        &DenseConfig::default(),
+    );
+    obstacle_mask(&disp, frame.intrinsics.fx, frame.baseline, 0.0, scene.detector.threshold_m as f32)
+}
+
+/// Ground truth: does any obstacle lie in the robot's path ahead (its bounding circle
+/// overlapping the corridor, in front of the robot)?
+fn path_blocked(scene: &Scene, world: &World, robot: &parallax_world::RobotState) -> bool {
+    let hw = scene.robot.size[1] / 2.0 + scene.controller.corridor_margin;
+    let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
+    world.obstacles().iter().any(|p| {
+        let o = &scene.obstacles[p.index];
+        let he = o.geometry().half_extents();
+        let radius = he[0].hypot(he[1]);
+        let (x, y) = (p.position.x as f64, p.position.y as f64 - robot.position.y as f64);
+        x + radius > front && y.abs() < hw + radius && o.elevation < scene.robot.size[2] + scene.rig.mount_height
+    })
 }
 
 /// Speed below which a braking robot counts as stopped (m/s).
@@ -222,6 +277,12 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut frames = 0u64;
     let mut dropped_frames = 0u64;
     let mut mask = PrecisionRecall::default();
+    let mut objects = ObjectRecall::default();
+    let mut baseline = opts.baseline_every.map(|_| BaselineScore::default());
+    let (mut t_baseline, mut t_detector_on_baseline) = (vec![], vec![]);
+    let threshold = scene.detector.threshold_m as f32;
+    let mut onset: Option<(glam::Vec3, bool)> = None;
+    let mut ttc_at_brake = None;
     let mut max_deceleration = 0.0f32;
     let dt = 1.0 / scene.physics.rate_hz as f32;
     let mut outcome = None;
@@ -249,7 +310,22 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             t_render.push((t1 - t0).as_secs_f64());
             t_segment.push((t2 - t1).as_secs_f64());
             t_stereo.push((t3 - t2).as_secs_f64());
-            mask.add(&detections.mask.data, &frame.left.obstacle_truth(scene.detector.threshold_m as f32));
+            let truth = frame.left.obstacle_truth(threshold);
+            mask.add(&detections.mask.data, &truth);
+            objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
+            if let (Some(b), Some(n)) = (baseline.as_mut(), opts.baseline_every)
+                && frames.is_multiple_of(n.max(1) as u64)
+            {
+                let t4 = Instant::now();
+                let dense = pixel_baseline(&frame, scene);
+                t_baseline.push(t4.elapsed().as_secs_f64());
+                t_detector_on_baseline.push((t3 - t1).as_secs_f64());
+                b.frames += 1;
+                b.mask.add(&dense, &truth);
+                b.detector_mask.add(&detections.mask.data, &truth);
+                b.objects.add(&dense, &truth, &frame.left.instance, scene.detector.min_area_px);
+                b.detector_objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
+            }
             let decision = controller.observe(t, robot.speed, &detections);
             if decision.brake && first_detection.is_none() {
                 first_detection = Some(t);
@@ -277,6 +353,9 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         let speed_before = world.robot().speed;
         if cmd.brake && brake_onset.is_none() {
             brake_onset = Some((t, speed_before));
+            let r = world.robot();
+            onset = Some((r.position, path_blocked(scene, &world, &r)));
+            ttc_at_brake = Some(world.clearance().distance / speed_before.max(1e-3));
         }
         let hits: Vec<Collision> = world.step(cmd);
         min_clearance = min_clearance.min(world.clearance().distance);
@@ -298,6 +377,10 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     }
     let outcome = outcome.unwrap_or(Outcome::TimedOut { time: world.time(), clearance: world.clearance().distance });
 
+    if let Some(b) = baseline.as_mut() {
+        b.time_s = median(&mut t_baseline);
+        b.detector_time_s = median(&mut t_detector_on_baseline);
+    }
     let mut detector_s: Vec<f64> = t_segment.iter().zip(&t_stereo).map(|(a, b)| a + b).collect();
     let median = StageTimes {
         render_s: median(&mut t_render),
@@ -305,6 +388,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         stereo_s: median(&mut t_stereo),
         detector_s: median(&mut detector_s),
     };
+    let end = world.robot().position;
     let wall_time_s = wall.elapsed().as_secs_f64();
     let mut summary = RunSummary {
         scene: scene.name.clone(),
@@ -322,6 +406,13 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         max_deceleration,
         dropped_frames,
         mask,
+        objects,
+        stopping_distance_m: onset
+            .filter(|_| matches!(outcome, Outcome::Stopped { .. }))
+            .map(|(p, _)| (end - p).truncate().length()),
+        ttc_at_brake_s: ttc_at_brake,
+        nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
+        baseline,
         median,
         recording: None,
     };

@@ -1,0 +1,513 @@
+//! Evaluation at scale: a plan (scenario families × a parameter sweep × N seeds) expanded
+//! into independent runs, run in parallel, sharded across machines by index, resumable,
+//! with one JSON line per finished run.
+//!
+//! ```toml
+//! name = "example"
+//! seeds = 8                 # runs per family and sweep cell (seeds 0..8 of each family)
+//! duration_s = 6.0          # overrides the scenes' duration
+//! baseline_every = 5        # also run the pixel-level baseline on every 5th frame (0: off)
+//!
+//! [[family]]
+//! name = "box-in-path"
+//! scene = "../scenes/random_obstacle.toml"   # relative to the plan; its distributions are
+//!                                            # drawn anew for every seed
+//! [sweep]                   # every axis optional; absent = the scene's own value
+//! speed = [2.0, 5.0, 10.0]
+//! policy = ["threshold", "stopping-distance"]
+//! threshold_m = [2.5]
+//! latency_s = [0.25]
+//! segmenter = ["learned", "gt"]
+//! noise_sd = [0.0]
+//! baseline_error_m = [0.0]
+//! ```
+//!
+//! A run's place in the plan (its index) decides its shard (`index % N == K`), so any
+//! number of machines split the same plan without talking to each other, and merging the
+//! shards' JSON lines gives exactly the unsharded result.
+
+use parallax_scene::{BrakePolicy, Scene};
+use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
+use image::ImageEncoder;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// A parsed plan file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Plan {
+    pub name: String,
+    pub seeds: u64,
+    #[serde(default)]
+    pub duration_s: Option<f64>,
+    #[serde(default)]
+    pub baseline_every: u32,
+    /// Write an MCAP per run (off by default in sweeps).
+    #[serde(default)]
+    pub record: bool,
+    #[serde(rename = "family")]
+    pub families: Vec<Family>,
+    #[serde(default)]
+    pub sweep: Sweep,
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Family {
+    pub name: String,
+    pub scene: PathBuf,
+}
+
+/// The swept parameters; each axis absent keeps the scene's value.
+#[derive(Debug, Clone, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sweep {
+    pub speed: Option<Vec<f64>>,
+    pub policy: Option<Vec<BrakePolicy>>,
+    pub threshold_m: Option<Vec<f64>>,
+    pub latency_s: Option<Vec<f64>>,
+    pub segmenter: Option<Vec<String>>,
+    pub noise_sd: Option<Vec<f64>>,
+    pub baseline_error_m: Option<Vec<f64>>,
+}
+
+/// One cell of the sweep: the parameters a run uses (None: the scene's).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    pub speed: Option<f64>,
+    pub policy: Option<BrakePolicy>,
+    pub threshold_m: Option<f64>,
+    pub latency_s: Option<f64>,
+    pub segmenter: Option<String>,
+    pub noise_sd: Option<f64>,
+    pub baseline_error_m: Option<f64>,
+}
+
+/// One run of the plan.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunSpec {
+    /// Position in the plan's enumeration (families, then cells, then seeds).
+    pub index: u64,
+    /// Stable name: family, cell and seed.
+    pub id: String,
+    pub family: usize,
+    pub cell: Cell,
+    pub seed: u64,
+}
+
+/// One finished run, as stored (one JSON line).
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct RunRecord {
+    pub index: u64,
+    pub id: String,
+    pub family: String,
+    pub seed: u64,
+    pub cell: Cell,
+    /// The parameters the run actually had (the cell applied to the scene).
+    pub speed: f64,
+    pub policy: BrakePolicy,
+    pub threshold_m: f64,
+    pub latency_s: f64,
+    pub brake_friction: f64,
+    pub frame_period_s: f64,
+    pub summary: serde_json::Value,
+}
+
+/// Which share of the runs this process does: runs with `index % n == k`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Shard {
+    pub k: u64,
+    pub n: u64,
+}
+
+impl Shard {
+    pub const ALL: Shard = Shard { k: 0, n: 1 };
+
+    /// `K/N` as given on the command line.
+    pub fn parse(s: &str) -> Result<Shard, String> {
+        let bad = || format!("--shard `{s}`: expected K/N with 0 <= K < N, e.g. 0/4");
+        let (k, n) = s.split_once('/').ok_or_else(bad)?;
+        let (k, n) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
+        if n == 0 || k >= n {
+            return Err(bad());
+        }
+        Ok(Shard { k, n })
+    }
+
+    /// From a job array's environment: a Kubernetes Indexed Job (`JOB_COMPLETION_INDEX`, with
+    /// the completion count in `JOB_COMPLETIONS`, which the manifest sets) or a Slurm array
+    /// (`SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN` of `SLURM_ARRAY_TASK_COUNT`).
+    pub fn from_env(get: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, String> {
+        let num = |k: &str| -> Result<Option<u64>, String> {
+            get(k).map(|v| v.trim().parse().map_err(|_| format!("{k}={v} is not a number"))).transpose()
+        };
+        if let Some(k) = num("JOB_COMPLETION_INDEX")? {
+            let n = num("JOB_COMPLETIONS")?
+                .ok_or("JOB_COMPLETION_INDEX is set but JOB_COMPLETIONS is not: set it to the Job's completions")?;
+            return Shard::parse(&format!("{k}/{n}")).map(Some);
+        }
+        if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
+            let n = num("SLURM_ARRAY_TASK_COUNT")?.ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
+            let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
+            return Shard::parse(&format!("{}/{n}", id.saturating_sub(min))).map(Some);
+        }
+        Ok(None)
+    }
+
+    /// The results file of this shard in `dir`.
+    pub fn results_file(&self, dir: &Path) -> PathBuf {
+        if *self == Shard::ALL {
+            dir.join("results.jsonl")
+        } else {
+            dir.join(format!("results-{}-of-{}.jsonl", self.k, self.n))
+        }
+    }
+}
+
+impl Plan {
+    pub fn from_file(path: &Path) -> Result<Plan, String> {
+        let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read plan: {e}", path.display()))?;
+        let mut plan: Plan = toml::from_str(&text).map_err(|e| {
+            let at = e.span().map(|s| {
+                let before = &text[..s.start];
+                format!(":{}:{}", before.matches('\n').count() + 1, before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1)
+            });
+            format!("{}{}: {}", path.display(), at.unwrap_or_default(), e.message().trim())
+        })?;
+        let base = path.parent().unwrap_or(Path::new(""));
+        for f in &mut plan.families {
+            f.scene = base.join(&f.scene);
+            Scene::from_file(&f.scene).map_err(|e| format!("{}: family `{}`: {e}", path.display(), f.name))?;
+        }
+        if plan.families.is_empty() || plan.seeds == 0 {
+            return Err(format!("{}: a plan needs at least one [[family]] and seeds >= 1", path.display()));
+        }
+        let sw = &plan.sweep;
+        let positive = |name: &str, v: &Option<Vec<f64>>, zero_ok: bool| -> Result<(), String> {
+            match v {
+                Some(v) if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x < 0.0 || (!zero_ok && *x == 0.0)) => {
+                    Err(format!("{}: sweep.{name}: needs a non-empty list of finite numbers {}", path.display(), if zero_ok { ">= 0" } else { "> 0" }))
+                }
+                _ => Ok(()),
+            }
+        };
+        positive("speed", &sw.speed, true)?;
+        positive("threshold_m", &sw.threshold_m, false)?;
+        positive("latency_s", &sw.latency_s, true)?;
+        positive("noise_sd", &sw.noise_sd, true)?;
+        for s in sw.segmenter.iter().flatten() {
+            s.parse::<SegmenterChoice>().map_err(|e| format!("{}: sweep.segmenter: {e}", path.display()))?;
+        }
+        Ok(plan)
+    }
+
+    /// Every run of the plan, in index order.
+    pub fn runs(&self) -> Vec<RunSpec> {
+        fn axis<T: Clone>(v: &Option<Vec<T>>) -> Vec<Option<T>> {
+            v.as_ref().map_or(vec![None], |v| v.iter().cloned().map(Some).collect())
+        }
+        let s = &self.sweep;
+        let mut cells = vec![];
+        for speed in axis(&s.speed) {
+            for policy in axis(&s.policy) {
+                for threshold_m in axis(&s.threshold_m) {
+                    for latency_s in axis(&s.latency_s) {
+                        for segmenter in axis(&s.segmenter) {
+                            for noise_sd in axis(&s.noise_sd) {
+                                for baseline_error_m in axis(&s.baseline_error_m) {
+                                    cells.push(Cell {
+                                        speed,
+                                        policy,
+                                        threshold_m,
+                                        latency_s,
+                                        segmenter: segmenter.clone(),
+                                        noise_sd,
+                                        baseline_error_m,
+                                    });
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        let mut runs = vec![];
+        for (f, fam) in self.families.iter().enumerate() {
+            for cell in &cells {
+                for seed in 0..self.seeds {
+                    let id = format!("{}/{}/seed={seed}", fam.name, cell_name(cell));
+                    runs.push(RunSpec { index: runs.len() as u64, id, family: f, cell: cell.clone(), seed });
+                }
+            }
+        }
+        runs
+    }
+}
+
+fn cell_name(c: &Cell) -> String {
+    let mut parts = vec![];
+    let mut put = |k: &str, v: Option<String>| {
+        if let Some(v) = v {
+            parts.push(format!("{k}={v}"));
+        }
+    };
+    put("speed", c.speed.map(|v| v.to_string()));
+    put("policy", c.policy.map(|p| policy_name(p).to_owned()));
+    put("threshold", c.threshold_m.map(|v| v.to_string()));
+    put("latency", c.latency_s.map(|v| v.to_string()));
+    put("segmenter", c.segmenter.clone());
+    put("noise", c.noise_sd.map(|v| v.to_string()));
+    put("baseline_error", c.baseline_error_m.map(|v| v.to_string()));
+    if parts.is_empty() { "default".into() } else { parts.join(",") }
+}
+
+pub fn policy_name(p: BrakePolicy) -> &'static str {
+    match p {
+        BrakePolicy::Threshold => "threshold",
+        BrakePolicy::StoppingDistance => "stopping-distance",
+    }
+}
+
+/// The scene of one run: the family's file drawn with the run's seed, the cell applied.
+pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
+    let fam = &plan.families[run.family];
+    let mut s = Scene::from_file_seeded(&fam.scene, run.seed).map_err(|e| e.to_string())?;
+    let c = &run.cell;
+    if let Some(v) = c.speed {
+        s.robot.speed = v;
+    }
+    if let Some(p) = c.policy {
+        s.controller.policy = p;
+    }
+    if let Some(t) = c.threshold_m {
+        s.detector.threshold_m = t;
+    }
+    if let Some(l) = c.latency_s {
+        s.controller.latency_s = l;
+    }
+    if let Some(n) = c.noise_sd {
+        s.sensor.noise_sd = n;
+    }
+    if let Some(b) = c.baseline_error_m {
+        s.sensor.baseline_error_m = b;
+    }
+    if let Some(d) = plan.duration_s {
+        s.duration_s = d;
+    }
+    s.name = format!("{}-{}", fam.name, run.index);
+    Ok(s)
+}
+
+/// Runs of `dir`'s result files already finished (any shard), by id.
+pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, String> {
+    let mut out = vec![];
+    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(out) };
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl")))
+        .collect();
+    files.sort();
+    for f in files {
+        out.extend(read_records(&f)?);
+    }
+    Ok(out)
+}
+
+/// The complete lines of a results file (a torn last line, from a killed run, is skipped).
+pub fn read_records(path: &Path) -> Result<Vec<RunRecord>, String> {
+    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+    let mut out = vec![];
+    for line in std::io::BufReader::new(file).lines() {
+        let line = line.map_err(|e| format!("{}: {e}", path.display()))?;
+        if let Ok(r) = serde_json::from_str::<RunRecord>(&line) {
+            out.push(r);
+        }
+    }
+    Ok(out)
+}
+
+/// Keeps the complete lines of a results file, so appending after a crash stays valid.
+fn repair(path: &Path) -> std::io::Result<()> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
+    if !text.is_empty() && !text.ends_with('\n') {
+        let keep = text.rfind('\n').map_or(0, |i| i + 1);
+        std::fs::write(path, &text[..keep])?;
+    }
+    Ok(())
+}
+
+/// How a sweep went.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SweepStats {
+    /// Runs of this shard, and of those the ones already done before this call.
+    pub runs: u64,
+    pub skipped: u64,
+    pub failed: u64,
+    pub wall_s: f64,
+    /// Resident memory (kB) before the first and after the last run.
+    pub rss_start_kb: Option<u64>,
+    pub rss_end_kb: Option<u64>,
+}
+
+/// Resident memory of this process (Linux `/proc/self/status`), kB.
+pub fn rss_kb() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    s.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+}
+
+/// Runs this shard's share of `plan` on `jobs` threads (each learned segmenter with
+/// `threads` ONNX Runtime threads), appending one JSON line per finished run to the shard's
+/// results file in `out`; runs already there are not redone. `done` is called after each run
+/// with (finished so far, total for this shard).
+pub fn run_plan(
+    plan: &Plan,
+    out: &Path,
+    shard: Shard,
+    jobs: usize,
+    threads: usize,
+    backend: parallax_render::Backend,
+    done: impl Fn(u64, u64) + Sync,
+) -> Result<SweepStats, String> {
+    let t0 = std::time::Instant::now();
+    let rss_start_kb = rss_kb();
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let file = shard.results_file(out);
+    repair(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let have: std::collections::HashSet<String> = finished(out)?.into_iter().map(|r| r.id).collect();
+    let mine: Vec<RunSpec> = plan.runs().into_iter().filter(|r| r.index % shard.n == shard.k).collect();
+    let todo: Vec<&RunSpec> = mine.iter().filter(|r| !have.contains(&r.id)).collect();
+    let skipped = (mine.len() - todo.len()) as u64;
+    let writer = Mutex::new(
+        std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&file)
+            .map_err(|e| format!("{}: {e}", file.display()))?,
+    );
+    let count = std::sync::atomic::AtomicU64::new(skipped);
+    let failed = std::sync::atomic::AtomicU64::new(0);
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs.max(1)).build().map_err(|e| e.to_string())?;
+    let result: Result<(), String> = pool.install(|| {
+        todo.par_iter().try_for_each(|run| {
+            let record = one_run(plan, run, out, threads, backend);
+            let line = match record {
+                Ok(r) => serde_json::to_string(&r).expect("records serialise"),
+                Err(e) => {
+                    failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    return Err(format!("run {} ({}): {e}", run.index, run.id));
+                }
+            };
+            let mut w = writer.lock().expect("writer lock");
+            writeln!(w, "{line}").and_then(|_| w.flush()).map_err(|e| format!("{}: {e}", file.display()))?;
+            drop(w);
+            done(count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, mine.len() as u64);
+            Ok(())
+        })
+    });
+    result?;
+    Ok(SweepStats {
+        runs: mine.len() as u64,
+        skipped,
+        failed: failed.into_inner(),
+        wall_s: t0.elapsed().as_secs_f64(),
+        rss_start_kb,
+        rss_end_kb: rss_kb(),
+    })
+}
+
+fn one_run(plan: &Plan, run: &RunSpec, out: &Path, threads: usize, backend: parallax_render::Backend) -> Result<RunRecord, String> {
+    let scene = scene_of(plan, run)?;
+    let segmenter = run.cell.segmenter.as_ref().unwrap_or(&scene.detector.segmenter).parse::<SegmenterChoice>()?;
+    let o = RunOptions {
+        record: plan.record.then(|| out.join("recordings").join(format!("run-{:06}.mcap", run.index))),
+        backend,
+        segmenter: Some(segmenter.with_threads(threads)),
+        baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
+    };
+    let summary: RunSummary = parallax_sim::run(&scene, &o, |_| {}).map_err(|e| e.to_string())?;
+    Ok(RunRecord {
+        index: run.index,
+        id: run.id.clone(),
+        family: plan.families[run.family].name.clone(),
+        seed: run.seed,
+        cell: run.cell.clone(),
+        speed: scene.robot.speed,
+        policy: scene.controller.policy,
+        threshold_m: scene.detector.threshold_m,
+        latency_s: scene.controller.latency_s,
+        brake_friction: scene.robot.brake_friction,
+        frame_period_s: 1.0 / scene.rig.rate_hz as f64,
+        summary: serde_json::to_value(&summary).expect("summaries serialise"),
+    })
+}
+
+/// Merges the results files of `dirs` (shards) into `out/results.jsonl`: one record per run
+/// id, in plan order. Returns the merged records.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, String> {
+    let mut all = vec![];
+    for d in dirs {
+        if !d.is_dir() {
+            return Err(format!("{}: not a folder of eval results", d.display()));
+        }
+        all.extend(finished(d)?);
+    }
+    all.sort_by_key(|r| r.index);
+    all.dedup_by(|a, b| a.id == b.id);
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    let mut text = String::new();
+    for r in &all {
+        text += &serde_json::to_string(r).expect("records serialise");
+        text.push('\n');
+    }
+    let path = out.join("results.jsonl");
+    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    Ok(all)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_come_from_the_flag_or_a_job_array() {
+        assert_eq!(Shard::parse("2/4"), Ok(Shard { k: 2, n: 4 }));
+        assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err());
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+        };
+        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]));
+        assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
+        let slurm = Shard::from_env(env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "6")]));
+        assert_eq!(slurm, Ok(Some(Shard { k: 4, n: 6 })));
+        assert_eq!(Shard::from_env(env(&[])), Ok(None));
+        assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).is_err());
+    }
+}
+
+/// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
+pub fn sample_frame(scene: &Scene, segmenter: &SegmenterChoice, backend: parallax_render::Backend) -> Result<Vec<u8>, String> {
+    use parallax_render::{Renderer, Rig, StereoFrame};
+    let rig = Rig::from_scene(scene);
+    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
+    let mut renderer = Renderer::new(w, h, backend).map_err(|e| e.to_string())?;
+    let mut frame = StereoFrame::new(&rig);
+    parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
+    let seg = segmenter.build().map_err(|e| e.to_string())?.segment(&frame).map_err(|e| e.to_string())?;
+    let mask = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg).mask.data;
+    let mut rgb = frame.left.rgb.clone();
+    for (px, &m) in rgb.chunks_exact_mut(3).zip(&mask) {
+        if m > 0 {
+            px[0] = px[0] / 2 + 127;
+            px[1] /= 2;
+            px[2] /= 2;
+        }
+    }
+    let mut png = vec![];
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| e.to_string())?;
+    Ok(png)
+}

@@ -1,0 +1,36 @@
+# A Parallax evaluation sharded over a Kubernetes Indexed Job: each pod runs
+# `parallax eval` on its share (index % completions) and writes its own
+# results-K-of-N.jsonl to the shared volume; afterwards, merge once:
+#   parallax eval merge /results --out /results/merged --plan plans/example.toml
+# Build the image from this repository (any image with the release binary, models/ and
+# the plan; ONNX Runtime is fetched on first use, or bake ~/.cache/parallax in).
+apiVersion: batch/v1
+kind: Job
+metadata:
+  name: parallax-eval
+spec:
+  completionMode: Indexed
+  completions: 8
+  parallelism: 8
+  backoffLimit: 16            # a killed pod resumes: finished runs are not redone
+  template:
+    spec:
+      restartPolicy: OnFailure
+      containers:
+        - name: eval
+          image: registry.example.com/parallax:latest
+          workingDir: /parallax
+          command: ["parallax", "eval", "plans/example.toml", "--out", "/results"]
+          env:
+            # JOB_COMPLETION_INDEX is set by Kubernetes; the shard count is not, so pass it.
+            - name: JOB_COMPLETIONS
+              value: "8"
+          resources:
+            requests: { cpu: "2", memory: 2Gi }
+            limits: { cpu: "2", memory: 4Gi }
+          volumeMounts:
+            - { name: results, mountPath: /results }
+      volumes:
+        - name: results
+          persistentVolumeClaim:
+            claimName: parallax-results   # ReadWriteMany

@@ -1,0 +1,94 @@
+//! `parallax eval`: sharded runs merge into exactly the unsharded result; resuming redoes
+//! nothing; the report carries the verdict, Table 1 and plots.
+
+use std::path::Path;
+use std::process::Command;
+
+const PLAN: &str = "tests/plans/tiny.toml";
+
+fn parallax() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_parallax"))
+}
+
+fn eval(out: &Path, extra: &[&str]) -> String {
+    let o = parallax().args(["eval", PLAN, "--out"]).arg(out).args(extra).output().unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    stdout
+}
+
+/// The records of a results file without what measures the machine (wall-clock times).
+fn content(path: &Path) -> Vec<serde_json::Value> {
+    let mut records: Vec<serde_json::Value> =
+        std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    for r in &mut records {
+        let s = r["summary"].as_object_mut().unwrap();
+        for k in ["wall_time_s", "realtime_factor", "median"] {
+            s.remove(k);
+        }
+        if let Some(b) = s.get_mut("baseline").and_then(|b| b.as_object_mut()) {
+            b.remove("time_s");
+            b.remove("detector_time_s");
+        }
+    }
+    records.sort_by_key(|r| r["index"].as_u64());
+    records
+}
+
+#[test]
+fn four_shards_merged_equal_one_unsharded_run() {
+    let dir = std::env::temp_dir().join(format!("parallax-eval-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (whole, shards, merged) = (dir.join("whole"), dir.join("shards"), dir.join("merged"));
+
+    let out = eval(&whole, &[]);
+    assert!(out.contains("8 runs in the plan, 8 in shard 0/1 (0 already done)"), "{out}");
+    for k in 0..4 {
+        if k == 1 {
+            // Shard 1 comes from a Kubernetes Indexed Job's environment instead of the flag.
+            let o = parallax()
+                .args(["eval", PLAN, "--out"])
+                .arg(&shards)
+                .env("JOB_COMPLETION_INDEX", "1")
+                .env("JOB_COMPLETIONS", "4")
+                .output()
+                .unwrap();
+            assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        } else {
+            eval(&shards, &["--shard", &format!("{k}/4")]);
+        }
+    }
+    for k in 0..4 {
+        assert_eq!(content(&shards.join(format!("results-{k}-of-4.jsonl"))).len(), 2, "shard {k}");
+    }
+    let m = parallax().args(["eval", "merge"]).arg(&shards).arg("--out").arg(&merged).args(["--plan", PLAN]).output().unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    let (a, b) = (content(&whole.join("results.jsonl")), content(&merged.join("results.jsonl")));
+    assert_eq!(a.len(), 8);
+    assert_eq!(a, b, "merged shards differ from the unsharded run");
+
+    // Resuming: everything is done, nothing is appended.
+    let out = eval(&whole, &[]);
+    assert!(out.contains("(8 already done), 0 run"), "{out}");
+    assert_eq!(content(&whole.join("results.jsonl")).len(), 8);
+
+    let md = std::fs::read_to_string(merged.join("report.md")).unwrap();
+    assert!(md.contains("## Safety verdict") && md.contains("## Table 1") && md.contains("95 % CI"), "{md}");
+    let html = std::fs::read_to_string(merged.join("report.html")).unwrap();
+    assert!(html.matches("<svg").count() >= 3 && html.contains("data:image/png;base64,"), "plots and a sample frame");
+    assert!(!html.contains("src=\"http") && !html.contains("<script") && !html.contains("<link"), "self-contained");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_bad_plan_is_one_clear_error() {
+    let dir = std::env::temp_dir().join(format!("parallax-badplan-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("p.toml"), "name = \"x\"\nseeds = 2\n[[family]]\nname = \"f\"\nscene = \"missing.toml\"\n").unwrap();
+    let o = parallax().args(["eval"]).arg(dir.join("p.toml")).arg("--out").arg(dir.join("out")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr.contains("family `f`") && stderr.contains("cannot read scene file"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}
