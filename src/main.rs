@@ -163,6 +163,35 @@ enum Command {
         #[arg(long, default_value_t = 2.5)]
         threshold: f64,
     },
+    /// The object-level detector (the paper's method) on any rectified pair, e.g.
+    /// Middlebury's, with a given segmentation or a segmentation model; writes the obstacle mask.
+    Detect {
+        #[arg(long)]
+        left: PathBuf,
+        #[arg(long)]
+        right: PathBuf,
+        /// Middlebury calib.txt (cam0, baseline in mm, doffs, ndisp).
+        #[arg(long)]
+        calib: PathBuf,
+        /// Label image (PNG): each distinct non-zero value is one object.
+        #[arg(long, conflicts_with = "segmenter")]
+        segmentation: Option<PathBuf>,
+        /// Segmentation model instead: learned or PATH.onnx.
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
+        /// Obstacle mask to write (PNG, 255 = obstacle).
+        #[arg(long)]
+        out: PathBuf,
+        /// Obstacle threshold (m).
+        #[arg(long, default_value_t = 2.5)]
+        threshold: f64,
+        /// Block-matching window side (odd).
+        #[arg(long, default_value_t = 11)]
+        window: u32,
+        /// Disparities searched [default: the calib's ndisp, else 128].
+        #[arg(long)]
+        max_disparity: Option<u32>,
+    },
     /// Collision-rate evaluation: scenario families × a parameter sweep × seeds, in parallel,
     /// resumable and shardable; writes results.jsonl, report.md and report.html.
     #[command(args_conflicts_with_subcommands = true)]
@@ -267,6 +296,9 @@ fn main() -> ExitCode {
         },
         Command::Stereo { left, right, calib, out, window, max_disparity, mask, threshold } => {
             report(stereo(&left, &right, &calib, &out, window, max_disparity, mask.as_deref(), threshold))
+        }
+        Command::Detect { left, right, calib, segmentation, segmenter, out, threshold, window, max_disparity } => {
+            report(detect(&left, &right, &calib, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
         }
         Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, backend }), .. } => {
             report(eval_merge(&dirs, &out, plan.as_deref(), backend))
@@ -404,6 +436,71 @@ fn stereo(
         image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8).with_context(|| format!("writing {}", p.display()))?;
         println!("mask       {} ({} obstacle pixels within {threshold} m)", p.display(), m.iter().filter(|&&v| v > 0).count());
     }
+    Ok(())
+}
+
+/// `parallax detect`: the object-level detector on a pair of image files.
+#[allow(clippy::too_many_arguments)]
+fn detect(
+    left: &Path,
+    right: &Path,
+    calib: &Path,
+    segmentation: Option<&Path>,
+    segmenter: Option<SegmenterChoice>,
+    out: &Path,
+    threshold: f64,
+    window: u32,
+    max_disparity: Option<u32>,
+) -> anyhow::Result<()> {
+    use parallax_detect::{Detector, Segmentation};
+    use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+    anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
+    let text = std::fs::read_to_string(calib).with_context(|| format!("reading {}", calib.display()))?;
+    let c = parallax_eval::middlebury::parse_calib(&text, calib).map_err(anyhow::Error::msg)?;
+    let camera = |p: &Path| -> anyhow::Result<(CameraImage, u32, u32)> {
+        let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
+        let (w, h) = img.dimensions();
+        let rgb = img.into_raw();
+        let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
+        Ok((CameraImage { rgb, grey, ..Default::default() }, w, h))
+    };
+    let ((l, w, h), (r, w2, h2)) = (camera(left)?, camera(right)?);
+    anyhow::ensure!((w, h) == (w2, h2), "{} is {w}×{h} but {} is {w2}×{h2}", left.display(), right.display());
+    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+    let intrinsics =
+        Intrinsics { width: w, height: h, fx: c.focal_px as f32, fy: c.focal_px as f32, cx, cy, doffs: c.doffs as f32 };
+    let frame = StereoFrame { time: 0.0, intrinsics, baseline: c.baseline_m as f32, left_pose: glam::Affine3A::IDENTITY, left: l, right: r };
+    let seg = match (segmentation, segmenter) {
+        (Some(p), _) => {
+            let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
+            anyhow::ensure!(img.dimensions() == (w, h), "{} is not {w}×{h}", p.display());
+            let values: Vec<u32> =
+                img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
+            Segmentation::from_label_image(&values, w, h, parallax_scene::class::BOX)
+        }
+        (None, Some(s)) => s.build()?.segment(&frame)?,
+        (None, None) => anyhow::bail!("give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"),
+    };
+    let config = parallax_scene::Detector {
+        threshold_m: threshold,
+        window,
+        max_disparity: max_disparity.or(c.ndisp.map(|n| n as u32)).unwrap_or(128),
+        ..Default::default()
+    };
+    let t = std::time::Instant::now();
+    let dets = Detector::new(config).detect(&frame, &seg);
+    let took = t.elapsed().as_secs_f64();
+    image::save_buffer(out, &dets.mask.data, w, h, image::ColorType::L8).with_context(|| format!("writing {}", out.display()))?;
+    for o in &dets.objects {
+        println!(
+            "object {:5} area {:7} px  depth {:>8}  {}",
+            o.label,
+            o.area,
+            o.depth.map_or("-".into(), |d| format!("{d:.3} m")),
+            if o.obstacle { "OBSTACLE" } else { "" }
+        );
+    }
+    println!("detector   {} objects in {:.2} ms (stereo stage); mask {}", dets.objects.len(), took * 1e3, out.display());
     Ok(())
 }
 

@@ -50,3 +50,43 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     assert!(good as f64 > 0.95 * wall.len() as f64, "{good} of {} within 0.5 px of {expect}", wall.len());
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn object_level_detector_on_image_files() {
+    let dir = std::env::temp_dir().join(format!("parallax-detect-{}", std::process::id()));
+    let snap = parallax().args(["snapshot", "scenes/box_ahead_2ms.toml", "--out"]).arg(&dir).output().unwrap();
+    assert!(snap.status.success(), "{}", String::from_utf8_lossy(&snap.stderr));
+    std::fs::write(dir.join("calib.txt"), "cam0=[554 0 319.5; 0 554 239.5; 0 0 1]\ndoffs=0\nbaseline=120\nndisp=128\n").unwrap();
+    // A label image holding just the box (class 3 is written as 3 × 40 in class_gt.png).
+    let class = image::open(dir.join("class_gt.png")).unwrap().to_luma8();
+    let labels: Vec<u8> = class.as_raw().iter().map(|&c| if c == 120 { 7 } else { 0 }).collect();
+    image::save_buffer(dir.join("labels.png"), &labels, 640, 480, image::ColorType::L8).unwrap();
+    let run = |threshold: &str| {
+        let out = parallax()
+            .args(["detect", "--threshold", threshold])
+            .arg("--left")
+            .arg(dir.join("left.png"))
+            .arg("--right")
+            .arg(dir.join("right.png"))
+            .arg("--calib")
+            .arg(dir.join("calib.txt"))
+            .arg("--segmentation")
+            .arg(dir.join("labels.png"))
+            .arg("--out")
+            .arg(dir.join("mask.png"))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    // The box's front face is 7 − 0.3 − 0.3 = 6.4 m from the optical centres.
+    let out = run("10");
+    let line = out.lines().find(|l| l.starts_with("object")).unwrap();
+    let depth: f64 = line.split("depth").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
+    assert!((depth - 6.4).abs() < 0.32, "{line}");
+    assert!(line.contains("OBSTACLE"), "{line}");
+    let mask = image::open(dir.join("mask.png")).unwrap().to_luma8();
+    assert!(mask.as_raw().iter().filter(|&&v| v == 255).count() > 1000);
+    assert!(!run("2.5").contains("OBSTACLE"), "6.4 m is beyond 2.5 m");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -38,7 +38,7 @@ pub struct Keypoint {
     pub y: f32,
     /// Disparity (px) or why there is none.
     pub disparity: Result<f32, MatchFailure>,
-    /// `f·B/d` (m) for a valid disparity.
+    /// `f·B/(d + doffs)` (m) for a valid disparity.
     pub depth: Option<f32>,
     /// The point in the left optical frame (x right, y down, z forward; m), when valid.
     pub camera: Option<[f32; 3]>,
@@ -139,7 +139,7 @@ impl Detector {
                     let (x, y) = pts[i];
                     let disparity =
                         self.matcher.disparity(left, right, x.round() as i32, y.round() as i32, &mut self.scratch);
-                    let depth = disparity.ok().map(|d| fb / d);
+                    let depth = disparity.ok().map(|d| fb / (d + k.doffs));
                     let camera = depth.map(|z| [(x - k.cx) * z / k.fx, (y - k.cy) * z / k.fy, z]);
                     Keypoint { kind: KINDS[i], x, y, disparity, depth, camera }
                 });
@@ -296,7 +296,7 @@ mod tests {
     /// rectangle (segment 7) at disparity `d` px.
     fn synthetic(d: f32, rect: (usize, usize, usize, usize)) -> (StereoFrame, Segmentation) {
         let (w, h) = (320usize, 240usize);
-        let k = Intrinsics { width: w as u32, height: h as u32, fx: 500.0, fy: 500.0, cx: 159.5, cy: 119.5 };
+        let k = Intrinsics { width: w as u32, height: h as u32, fx: 500.0, fy: 500.0, cx: 159.5, cy: 119.5, doffs: 0.0 };
         let tex = |x: f32, y: f32, seed: f32| {
             let v = (0.31 * x + 0.17 * y + seed).sin()
                 + (0.13 * x - 0.29 * y + 2.0 * seed).sin()

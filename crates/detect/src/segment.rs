@@ -23,6 +23,30 @@ pub struct Segmentation {
     pub segments: Vec<Segment>,
 }
 
+impl Segmentation {
+    /// A segmentation given as a label image (e.g. a PNG from another tool): every distinct
+    /// non-zero value is one object, of class `class`; 0 is unlabelled.
+    pub fn from_label_image(values: &[u32], width: u32, height: u32, class: u8) -> Segmentation {
+        let mut ids = std::collections::BTreeMap::new();
+        let labels: Vec<u16> = values
+            .iter()
+            .map(|&v| {
+                if v == 0 {
+                    return 0;
+                }
+                let next = ids.len() as u16 + 1;
+                *ids.entry(v).or_insert(next)
+            })
+            .collect();
+        let mut area = vec![0u32; ids.len() + 1];
+        for &l in &labels {
+            area[l as usize] += 1;
+        }
+        let segments = (1..=ids.len() as u16).map(|label| Segment { label, class, area: area[label as usize] }).collect();
+        Segmentation { width, height, labels, segments }
+    }
+}
+
 /// A segmenter failed on a frame (e.g. its inference runtime reported an error).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SegmentError(pub String);

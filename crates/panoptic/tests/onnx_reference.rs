@@ -13,7 +13,7 @@ fn fixture_frame() -> StereoFrame {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures");
     let img = image::open(dir.join("panoptic_input.png")).unwrap().to_rgb8();
     let (w, h) = img.dimensions();
-    let intrinsics = Intrinsics { width: w, height: h, fx: 277.0, fy: 277.0, cx: 159.5, cy: 119.5 };
+    let intrinsics = Intrinsics { width: w, height: h, fx: 277.0, fy: 277.0, cx: 159.5, cy: 119.5, doffs: 0.0 };
     let left = CameraImage { rgb: img.into_raw(), ..Default::default() };
     StereoFrame {
         time: 0.0,

@@ -90,6 +90,7 @@ impl Recording {
             fy: calib.p[5] as f32,
             cx: calib.p[2] as f32,
             cy: calib.p[6] as f32,
+            doffs: 0.0,
         };
         let camera = |rgb: Vec<u8>| CameraImage {
             grey: rgb.chunks_exact(3).map(parallax_render::luma).collect(),

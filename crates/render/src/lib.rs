@@ -33,6 +33,9 @@ pub struct Intrinsics {
     pub fy: f32,
     pub cx: f32,
     pub cy: f32,
+    /// Principal points' x-difference, right − left (pixels): depth is `fx·B / (d + doffs)`.
+    /// 0 for Parallax's rig; Middlebury's `doffs` for its pairs.
+    pub doffs: f32,
 }
 
 /// The stereo rig: intrinsics, baseline and where it sits on the robot.
@@ -59,6 +62,7 @@ impl Rig {
             fy: r.focal() as f32,
             cx: (r.width as f32 - 1.0) / 2.0,
             cy: (r.height as f32 - 1.0) / 2.0,
+            doffs: 0.0,
         };
         // Optical axes in robot coordinates: x = −Y, y = −Z, z = +X; then pitch down about x.
         let optical = Mat3A::from_cols(Vec3::NEG_Y.into(), Vec3::NEG_Z.into(), Vec3::X.into());
