@@ -292,7 +292,8 @@ fn plot_collisions(records: &[RunRecord]) -> String {
     let cs = cells(records);
     let mut series: BTreeMap<String, BTreeMap<u64, (u64, u64)>> = BTreeMap::new();
     for c in &cs {
-        let label = if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
+        let policy = if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
+        let label = format!("{}: {policy}", c.family);
         let e = series.entry(label).or_default().entry((c.speed * 1000.0) as u64).or_default();
         e.0 += c.collisions;
         e.1 += c.runs;
