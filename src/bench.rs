@@ -103,7 +103,13 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
             Grey { data: &frame.right.grey, width: w, height: h },
             &cfg,
         );
-        std::hint::black_box(obstacle_mask(&disp, rig.intrinsics.fx, rig.baseline, 0.0, scene.detector.threshold_m as f32));
+        std::hint::black_box(obstacle_mask(
+            &disp,
+            rig.intrinsics.fx,
+            rig.baseline,
+            0.0,
+            scene.detector.threshold_m as f32,
+        ));
     });
     println!(
         "dense baseline ({}x{}, window {}, {} disparities, {} threads) {:8.2} ms = {:.0}x the object-level stereo stage",
@@ -129,7 +135,11 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         ("GT segmenter, MCAP recording", Some(tmp.clone()), SegmenterChoice::Gt),
         ("learned segmenter, no recording", None, learned.clone()),
     ] {
-        let s = parallax_sim::run(&long, &RunOptions { record: record.clone(), backend, segmenter: Some(segmenter), ..Default::default() }, |_| {})?;
+        let s = parallax_sim::run(
+            &long,
+            &RunOptions { record: record.clone(), backend, segmenter: Some(segmenter), ..Default::default() },
+            |_| {},
+        )?;
         println!(
             "closed loop, {label:32} {:6.1} frames/s = {:5.2}x real time (target >= 5x); detector {:.2} ms/frame",
             s.frames as f64 / s.wall_time_s,

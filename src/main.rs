@@ -18,6 +18,49 @@ struct Cli {
     command: Command,
 }
 
+/// A rectified stereo pair on disk.
+#[derive(clap::Args)]
+struct PairArgs {
+    #[arg(long)]
+    left: PathBuf,
+    #[arg(long)]
+    right: PathBuf,
+    /// Middlebury calib.txt (cam0, baseline in mm, doffs, ndisp).
+    #[arg(long)]
+    calib: PathBuf,
+}
+
+impl PairArgs {
+    /// Both images (RGB and grey levels), their size and the calibration.
+    fn read(
+        &self,
+    ) -> anyhow::Result<(
+        parallax_render::CameraImage,
+        parallax_render::CameraImage,
+        u32,
+        u32,
+        parallax_eval::middlebury::Calib,
+    )> {
+        let text = std::fs::read_to_string(&self.calib).with_context(|| format!("reading {}", self.calib.display()))?;
+        let c = parallax_eval::middlebury::parse_calib(&text, &self.calib).map_err(anyhow::Error::msg)?;
+        let camera = |p: &Path| -> anyhow::Result<(parallax_render::CameraImage, u32, u32)> {
+            let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
+            let (w, h) = img.dimensions();
+            let rgb = img.into_raw();
+            let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
+            Ok((parallax_render::CameraImage { rgb, grey, ..Default::default() }, w, h))
+        };
+        let ((l, w, h), (r, w2, h2)) = (camera(&self.left)?, camera(&self.right)?);
+        anyhow::ensure!(
+            (w, h) == (w2, h2),
+            "{} is {w}×{h} but {} is {w2}×{h2}",
+            self.left.display(),
+            self.right.display()
+        );
+        Ok((l, r, w, h, c))
+    }
+}
+
 #[derive(Subcommand)]
 enum EvalAction {
     /// Merge shard outputs into one folder and write its report.
@@ -140,13 +183,8 @@ enum Command {
     /// Dense block-matching disparity (the pixel-level baseline) of any rectified pair, e.g.
     /// Middlebury's: writes a PFM (inf = no disparity) and optionally the obstacle mask.
     Stereo {
-        #[arg(long)]
-        left: PathBuf,
-        #[arg(long)]
-        right: PathBuf,
-        /// Middlebury calib.txt (cam0, baseline in mm, doffs, ndisp).
-        #[arg(long)]
-        calib: PathBuf,
+        #[command(flatten)]
+        pair: PairArgs,
         /// Disparity map to write (PFM).
         #[arg(long)]
         out: PathBuf,
@@ -166,13 +204,8 @@ enum Command {
     /// The object-level detector (the paper's method) on any rectified pair, e.g.
     /// Middlebury's, with a given segmentation or a segmentation model; writes the obstacle mask.
     Detect {
-        #[arg(long)]
-        left: PathBuf,
-        #[arg(long)]
-        right: PathBuf,
-        /// Middlebury calib.txt (cam0, baseline in mm, doffs, ndisp).
-        #[arg(long)]
-        calib: PathBuf,
+        #[command(flatten)]
+        pair: PairArgs,
         /// Label image (PNG): each distinct non-zero value is one object.
         #[arg(long, conflicts_with = "segmenter")]
         segmentation: Option<PathBuf>,
@@ -274,7 +307,12 @@ fn main() -> ExitCode {
             // Share the cores between parallel runs rather than oversubscribing them.
             let threads = (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1);
             let segmenter = segmenter.map(|s| s.with_threads(threads));
-            match suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter, ..Default::default() }) {
+            match suite(
+                &paths,
+                junit.as_deref(),
+                jobs,
+                RunOptions { record: None, backend, segmenter, ..Default::default() },
+            ) {
                 Ok(true) => ExitCode::SUCCESS,
                 Ok(false) => ExitCode::FAILURE,
                 Err(e) => {
@@ -286,7 +324,10 @@ fn main() -> ExitCode {
         Command::Replay { recording, segmenter, min_identical } => match replay(&recording, segmenter) {
             Ok(r) if (r.identical_frames as f64) >= min_identical * r.frames as f64 => ExitCode::SUCCESS,
             Ok(_) => {
-                eprintln!("replay differs from the recording (fewer than {:.0} % identical frames)", min_identical * 100.0);
+                eprintln!(
+                    "replay differs from the recording (fewer than {:.0} % identical frames)",
+                    min_identical * 100.0
+                );
                 ExitCode::FAILURE
             }
             Err(e) => {
@@ -294,11 +335,11 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Stereo { left, right, calib, out, window, max_disparity, mask, threshold } => {
-            report(stereo(&left, &right, &calib, &out, window, max_disparity, mask.as_deref(), threshold))
+        Command::Stereo { pair, out, window, max_disparity, mask, threshold } => {
+            report(stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold))
         }
-        Command::Detect { left, right, calib, segmentation, segmenter, out, threshold, window, max_disparity } => {
-            report(detect(&left, &right, &calib, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
+        Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
+            report(detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
         }
         Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, backend }), .. } => {
             report(eval_merge(&dirs, &out, plan.as_deref(), backend))
@@ -333,7 +374,12 @@ fn check(files: &[PathBuf]) -> ExitCode {
     let mut bad = 0;
     for f in files {
         match Scene::from_file(f) {
-            Ok(s) => println!("{}: ok ({} obstacles{})", f.display(), s.obstacles.len(), if s.expect.is_some() { ", has [expect]" } else { "" }),
+            Ok(s) => println!(
+                "{}: ok ({} obstacles{})",
+                f.display(),
+                s.obstacles.len(),
+                if s.expect.is_some() { ", has [expect]" } else { "" }
+            ),
             Err(e) => {
                 bad += 1;
                 eprintln!("error: {e}");
@@ -349,7 +395,11 @@ fn check(files: &[PathBuf]) -> ExitCode {
 /// `parallax test`: runs the suite with a progress bar, prints the table; Ok(all passed).
 fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions) -> anyhow::Result<bool> {
     let files = parallax_eval::discover(paths).map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(!files.is_empty(), "no scene with [expect] under {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "));
+    anyhow::ensure!(
+        !files.is_empty(),
+        "no scene with [expect] under {}",
+        paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+    );
     let bar = ProgressBar::new(files.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} scenes ({elapsed}, ETA {eta}) {msg}")
@@ -392,11 +442,8 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> anyhow::Result<par
 }
 
 /// `parallax stereo`: the dense baseline on a pair of image files.
-#[allow(clippy::too_many_arguments)]
 fn stereo(
-    left: &Path,
-    right: &Path,
-    calib: &Path,
+    pair: &PairArgs,
     out: &Path,
     window: usize,
     max_disparity: Option<usize>,
@@ -407,15 +454,8 @@ fn stereo(
     use parallax_detect::stereo::Grey;
     use parallax_eval::middlebury;
     anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
-    let text = std::fs::read_to_string(calib).with_context(|| format!("reading {}", calib.display()))?;
-    let c = middlebury::parse_calib(&text, calib).map_err(anyhow::Error::msg)?;
-    let grey = |p: &Path| -> anyhow::Result<(Vec<u8>, u32, u32)> {
-        let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
-        let (w, h) = img.dimensions();
-        Ok((img.as_raw().chunks_exact(3).map(parallax_render::luma).collect(), w, h))
-    };
-    let ((l, w, h), (r, w2, h2)) = (grey(left)?, grey(right)?);
-    anyhow::ensure!((w, h) == (w2, h2), "{} is {w}×{h} but {} is {w2}×{h2}", left.display(), right.display());
+    let (l, r, w, h, c) = pair.read()?;
+    let (l, r) = (l.grey, r.grey);
     let cfg = DenseConfig { window, max_disparity: max_disparity.or(c.ndisp).unwrap_or(64), ..Default::default() };
     let t = std::time::Instant::now();
     let (w, h) = (w as usize, h as usize);
@@ -433,18 +473,20 @@ fn stereo(
     println!("wrote      {}", out.display());
     if let Some(p) = mask {
         let m = obstacle_mask(&disp, c.focal_px as f32, c.baseline_m as f32, c.doffs as f32, threshold as f32);
-        image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8).with_context(|| format!("writing {}", p.display()))?;
-        println!("mask       {} ({} obstacle pixels within {threshold} m)", p.display(), m.iter().filter(|&&v| v > 0).count());
+        image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8)
+            .with_context(|| format!("writing {}", p.display()))?;
+        println!(
+            "mask       {} ({} obstacle pixels within {threshold} m)",
+            p.display(),
+            m.iter().filter(|&&v| v > 0).count()
+        );
     }
     Ok(())
 }
 
 /// `parallax detect`: the object-level detector on a pair of image files.
-#[allow(clippy::too_many_arguments)]
 fn detect(
-    left: &Path,
-    right: &Path,
-    calib: &Path,
+    pair: &PairArgs,
     segmentation: Option<&Path>,
     segmenter: Option<SegmenterChoice>,
     out: &Path,
@@ -453,23 +495,20 @@ fn detect(
     max_disparity: Option<u32>,
 ) -> anyhow::Result<()> {
     use parallax_detect::{Detector, Segmentation};
-    use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+    use parallax_render::{Intrinsics, StereoFrame};
     anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
-    let text = std::fs::read_to_string(calib).with_context(|| format!("reading {}", calib.display()))?;
-    let c = parallax_eval::middlebury::parse_calib(&text, calib).map_err(anyhow::Error::msg)?;
-    let camera = |p: &Path| -> anyhow::Result<(CameraImage, u32, u32)> {
-        let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
-        let (w, h) = img.dimensions();
-        let rgb = img.into_raw();
-        let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
-        Ok((CameraImage { rgb, grey, ..Default::default() }, w, h))
-    };
-    let ((l, w, h), (r, w2, h2)) = (camera(left)?, camera(right)?);
-    anyhow::ensure!((w, h) == (w2, h2), "{} is {w}×{h} but {} is {w2}×{h2}", left.display(), right.display());
+    let (l, r, w, h, c) = pair.read()?;
     let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
     let intrinsics =
         Intrinsics { width: w, height: h, fx: c.focal_px as f32, fy: c.focal_px as f32, cx, cy, doffs: c.doffs as f32 };
-    let frame = StereoFrame { time: 0.0, intrinsics, baseline: c.baseline_m as f32, left_pose: glam::Affine3A::IDENTITY, left: l, right: r };
+    let frame = StereoFrame {
+        time: 0.0,
+        intrinsics,
+        baseline: c.baseline_m as f32,
+        left_pose: glam::Affine3A::IDENTITY,
+        left: l,
+        right: r,
+    };
     let seg = match (segmentation, segmenter) {
         (Some(p), _) => {
             let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
@@ -490,7 +529,8 @@ fn detect(
     let t = std::time::Instant::now();
     let dets = Detector::new(config).detect(&frame, &seg);
     let took = t.elapsed().as_secs_f64();
-    image::save_buffer(out, &dets.mask.data, w, h, image::ColorType::L8).with_context(|| format!("writing {}", out.display()))?;
+    image::save_buffer(out, &dets.mask.data, w, h, image::ColorType::L8)
+        .with_context(|| format!("writing {}", out.display()))?;
     for o in &dets.objects {
         println!(
             "object {:5} area {:7} px  depth {:>8}  {}",
@@ -500,12 +540,23 @@ fn detect(
             if o.obstacle { "OBSTACLE" } else { "" }
         );
     }
-    println!("detector   {} objects in {:.2} ms (stereo stage); mask {}", dets.objects.len(), took * 1e3, out.display());
+    println!(
+        "detector   {} objects in {:.2} ms (stereo stage); mask {}",
+        dets.objects.len(),
+        took * 1e3,
+        out.display()
+    );
     Ok(())
 }
 
 /// `parallax eval PLAN --out DIR`.
-fn eval(plan_path: &Path, out: &Path, shard: Option<&str>, jobs: Option<usize>, backend: Backend) -> anyhow::Result<()> {
+fn eval(
+    plan_path: &Path,
+    out: &Path,
+    shard: Option<&str>,
+    jobs: Option<usize>,
+    backend: Backend,
+) -> anyhow::Result<()> {
     use parallax_eval::sweep::{Plan, Shard, run_plan};
     let plan = Plan::from_file(plan_path).map_err(anyhow::Error::msg)?;
     let shard = match shard {
@@ -532,14 +583,30 @@ fn eval(plan_path: &Path, out: &Path, shard: Option<&str>, jobs: Option<usize>, 
     let ran = stats.runs - stats.skipped;
     println!(
         "eval       plan `{}`: {} runs in the plan, {} in shard {}/{} ({} already done), {ran} run in {:.1} s = {:.0} runs/hour on {jobs} jobs",
-        plan.name, total, stats.runs, shard.k, shard.n, stats.skipped, stats.wall_s, ran as f64 / stats.wall_s.max(1e-9) * 3600.0
+        plan.name,
+        total,
+        stats.runs,
+        shard.k,
+        shard.n,
+        stats.skipped,
+        stats.wall_s,
+        ran as f64 / stats.wall_s.max(1e-9) * 3600.0
     );
     if let (Some(a), Some(b)) = (stats.rss_start_kb, stats.rss_end_kb) {
-        println!("memory     resident {:.1} MB at the start, {:.1} MB at the end", a as f64 / 1024.0, b as f64 / 1024.0);
+        println!(
+            "memory     resident {:.1} MB at the start, {:.1} MB at the end",
+            a as f64 / 1024.0,
+            b as f64 / 1024.0
+        );
     }
     println!("results    {}", shard.results_file(out).display());
     if shard == Shard::ALL {
-        write_report(&plan, out, backend, &format!("{ran} runs in {:.0} s on {jobs} jobs ({} were already done).", stats.wall_s, stats.skipped))?;
+        write_report(
+            &plan,
+            out,
+            backend,
+            &format!("{ran} runs in {:.0} s on {jobs} jobs ({} were already done).", stats.wall_s, stats.skipped),
+        )?;
     } else {
         println!("report     after all shards: parallax eval merge DIR... --out DIR --plan {}", plan_path.display());
     }
@@ -549,7 +616,12 @@ fn eval(plan_path: &Path, out: &Path, shard: Option<&str>, jobs: Option<usize>, 
 /// `parallax eval merge`.
 fn eval_merge(dirs: &[PathBuf], out: &Path, plan: Option<&Path>, backend: Backend) -> anyhow::Result<()> {
     let merged = parallax_eval::sweep::merge(dirs, out).map_err(anyhow::Error::msg)?;
-    println!("merged     {} runs from {} folders into {}", merged.len(), dirs.len(), out.join("results.jsonl").display());
+    println!(
+        "merged     {} runs from {} folders into {}",
+        merged.len(),
+        dirs.len(),
+        out.join("results.jsonl").display()
+    );
     match plan {
         Some(p) => {
             let plan = parallax_eval::sweep::Plan::from_file(p).map_err(anyhow::Error::msg)?;
@@ -574,7 +646,13 @@ fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend,
             continue;
         }
         let scene = sweep::scene_of(plan, run).map_err(anyhow::Error::msg)?;
-        let seg: SegmenterChoice = run.cell.segmenter.clone().unwrap_or(scene.detector.segmenter.clone()).parse().map_err(anyhow::Error::msg)?;
+        let seg: SegmenterChoice = run
+            .cell
+            .segmenter
+            .clone()
+            .unwrap_or(scene.detector.segmenter.clone())
+            .parse()
+            .map_err(anyhow::Error::msg)?;
         let png = sweep::sample_frame(&scene, &seg, backend).map_err(anyhow::Error::msg)?;
         samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
     }

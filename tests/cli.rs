@@ -34,7 +34,12 @@ fn bad_scenes_give_one_line_file_line_col_errors() {
 fn check_reports_every_bad_file_with_a_caret() {
     let mut files: Vec<_> = std::fs::read_dir("tests/bad_scenes").unwrap().map(|e| e.unwrap().path()).collect();
     files.sort();
-    let out = parallax().current_dir("tests").arg("check").args(files.iter().map(|p| p.strip_prefix("tests").unwrap())).output().unwrap();
+    let out = parallax()
+        .current_dir("tests")
+        .arg("check")
+        .args(files.iter().map(|p| p.strip_prefix("tests").unwrap()))
+        .output()
+        .unwrap();
     assert_eq!(out.status.code(), Some(2));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"));
@@ -45,7 +50,10 @@ fn check_reports_every_bad_file_with_a_caret() {
     assert_eq!(negative.lines().skip(1).collect::<Vec<_>>(), ["4 | size = [1, -2, 3]", "  |            ^^"]);
     let good = parallax().args(["check", "scenes/box_ahead_10ms.toml"]).output().unwrap();
     assert!(good.status.success());
-    assert_eq!(String::from_utf8_lossy(&good.stdout).trim(), "scenes/box_ahead_10ms.toml: ok (1 obstacles, has [expect])");
+    assert_eq!(
+        String::from_utf8_lossy(&good.stdout).trim(),
+        "scenes/box_ahead_10ms.toml: ok (1 obstacles, has [expect])"
+    );
 }
 
 #[test]

@@ -61,7 +61,14 @@ fn four_shards_merged_equal_one_unsharded_run() {
     for k in 0..4 {
         assert_eq!(content(&shards.join(format!("results-{k}-of-4.jsonl"))).len(), 2, "shard {k}");
     }
-    let m = parallax().args(["eval", "merge"]).arg(&shards).arg("--out").arg(&merged).args(["--plan", PLAN]).output().unwrap();
+    let m = parallax()
+        .args(["eval", "merge"])
+        .arg(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .args(["--plan", PLAN])
+        .output()
+        .unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
     let (a, b) = (content(&whole.join("results.jsonl")), content(&merged.join("results.jsonl")));
     assert_eq!(a.len(), 8);
@@ -84,7 +91,8 @@ fn four_shards_merged_equal_one_unsharded_run() {
 fn a_bad_plan_is_one_clear_error() {
     let dir = std::env::temp_dir().join(format!("parallax-badplan-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    std::fs::write(dir.join("p.toml"), "name = \"x\"\nseeds = 2\n[[family]]\nname = \"f\"\nscene = \"missing.toml\"\n").unwrap();
+    std::fs::write(dir.join("p.toml"), "name = \"x\"\nseeds = 2\n[[family]]\nname = \"f\"\nscene = \"missing.toml\"\n")
+        .unwrap();
     let o = parallax().args(["eval"]).arg(dir.join("p.toml")).arg("--out").arg(dir.join("out")).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1));

@@ -28,8 +28,12 @@ const PQ_FLOOR: f64 = 0.7;
 fn recording_names_the_segmenter_and_its_time() {
     let scene = parallax_scene::Scene::from_file("scenes/box_ahead_10ms.toml").unwrap();
     let path = std::env::temp_dir().join(format!("parallax-learned-{}.mcap", std::process::id()));
-    let s = run(&scene, &RunOptions { record: Some(path.clone()), segmenter: Some(learned()), ..Default::default() }, |_| {})
-        .unwrap();
+    let s = run(
+        &scene,
+        &RunOptions { record: Some(path.clone()), segmenter: Some(learned()), ..Default::default() },
+        |_| {},
+    )
+    .unwrap();
     assert_eq!(s.segmenter, "learned:panoptic.onnx");
     let bytes = std::fs::read(&path).unwrap();
     let mut n = 0;

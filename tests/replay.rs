@@ -14,7 +14,11 @@ fn golden_recording_replays_bit_identically() {
     assert_eq!(rec.scene.name, "golden-box");
     let r = parallax_eval::replay(&rec, &SegmenterChoice::Gt).unwrap();
     assert!(r.frames >= 15, "{r:?}");
-    assert_eq!((r.identical_frames, r.differing_pixels), (r.frames, 0), "the detector no longer reproduces the recording");
+    assert_eq!(
+        (r.identical_frames, r.differing_pixels),
+        (r.frames, 0),
+        "the detector no longer reproduces the recording"
+    );
     assert_eq!(r.replayed, r.recorded);
     assert!(r.recorded.precision() > 0.95 && r.recorded.recall() > 0.8, "{r:?}");
 }

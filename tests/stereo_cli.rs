@@ -38,13 +38,8 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     // The wall's face is 8 − 0.1 − 0.3 = 7.6 m from the optical centres: d = f·B/Z.
     let expect = 554.0 * 0.12 / 7.6;
     let class = image::open(dir.join("class_gt.png")).unwrap().to_luma8();
-    let wall: Vec<f32> = class
-        .as_raw()
-        .iter()
-        .zip(&disp)
-        .filter(|(c, d)| **c == 2 * 40 && d.is_finite())
-        .map(|(_, d)| *d)
-        .collect();
+    let wall: Vec<f32> =
+        class.as_raw().iter().zip(&disp).filter(|(c, d)| **c == 2 * 40 && d.is_finite()).map(|(_, d)| *d).collect();
     assert!(wall.len() > 20_000, "{} valid wall pixels", wall.len());
     let good = wall.iter().filter(|d| (*d - expect).abs() <= 0.5).count();
     assert!(good as f64 > 0.95 * wall.len() as f64, "{good} of {} within 0.5 px of {expect}", wall.len());
@@ -56,7 +51,8 @@ fn object_level_detector_on_image_files() {
     let dir = std::env::temp_dir().join(format!("parallax-detect-{}", std::process::id()));
     let snap = parallax().args(["snapshot", "scenes/box_ahead_2ms.toml", "--out"]).arg(&dir).output().unwrap();
     assert!(snap.status.success(), "{}", String::from_utf8_lossy(&snap.stderr));
-    std::fs::write(dir.join("calib.txt"), "cam0=[554 0 319.5; 0 554 239.5; 0 0 1]\ndoffs=0\nbaseline=120\nndisp=128\n").unwrap();
+    std::fs::write(dir.join("calib.txt"), "cam0=[554 0 319.5; 0 554 239.5; 0 0 1]\ndoffs=0\nbaseline=120\nndisp=128\n")
+        .unwrap();
     // A label image holding just the box (class 3 is written as 3 × 40 in class_gt.png).
     let class = image::open(dir.join("class_gt.png")).unwrap().to_luma8();
     let labels: Vec<u8> = class.as_raw().iter().map(|&c| if c == 120 { 7 } else { 0 }).collect();

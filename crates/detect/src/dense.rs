@@ -212,7 +212,11 @@ mod tests {
     fn flat_images_have_no_disparity() {
         let flat = vec![128u8; 64 * 32];
         let g = Grey { data: &flat, width: 64, height: 32 };
-        assert!(disparity_map(g, g, &DenseConfig { window: 5, max_disparity: 16, ..Default::default() }).iter().all(|d| d.is_nan()));
+        assert!(
+            disparity_map(g, g, &DenseConfig { window: 5, max_disparity: 16, ..Default::default() })
+                .iter()
+                .all(|d| d.is_nan())
+        );
     }
 
     #[test]

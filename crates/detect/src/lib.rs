@@ -296,7 +296,8 @@ mod tests {
     /// rectangle (segment 7) at disparity `d` px.
     fn synthetic(d: f32, rect: (usize, usize, usize, usize)) -> (StereoFrame, Segmentation) {
         let (w, h) = (320usize, 240usize);
-        let k = Intrinsics { width: w as u32, height: h as u32, fx: 500.0, fy: 500.0, cx: 159.5, cy: 119.5, doffs: 0.0 };
+        let k =
+            Intrinsics { width: w as u32, height: h as u32, fx: 500.0, fy: 500.0, cx: 159.5, cy: 119.5, doffs: 0.0 };
         let tex = |x: f32, y: f32, seed: f32| {
             let v = (0.31 * x + 0.17 * y + seed).sin()
                 + (0.13 * x - 0.29 * y + 2.0 * seed).sin()

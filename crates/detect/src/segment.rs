@@ -42,7 +42,8 @@ impl Segmentation {
         for &l in &labels {
             area[l as usize] += 1;
         }
-        let segments = (1..=ids.len() as u16).map(|label| Segment { label, class, area: area[label as usize] }).collect();
+        let segments =
+            (1..=ids.len() as u16).map(|label| Segment { label, class, area: area[label as usize] }).collect();
         Segmentation { width, height, labels, segments }
     }
 }

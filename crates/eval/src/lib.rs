@@ -337,7 +337,8 @@ mod tests {
             result: Ok((summary(Outcome::Stopped { time: 1.0, clearance: 0.4 }), vec![])),
             wall: Duration::from_millis(1500),
         };
-        let bad = SceneResult { path: "scenes/b.toml".into(), result: Err("b.toml:1:1: oops".into()), wall: Duration::ZERO };
+        let bad =
+            SceneResult { path: "scenes/b.toml".into(), result: Err("b.toml:1:1: oops".into()), wall: Duration::ZERO };
         let xml = junit(&[ok, bad]);
         assert!(xml.contains(r#"tests="2""#) && xml.contains(r#"errors="1""#), "{xml}");
         assert!(xml.contains("scenes/a.toml") && xml.contains("b.toml:1:1: oops"), "{xml}");

@@ -26,10 +26,12 @@ pub fn parse_calib(text: &str, file: &Path) -> Result<Calib, String> {
         }
     }
     let num = |k: &str| -> Result<f64, String> {
-        let (line, v) = get.get(k).ok_or_else(|| format!("{}: no `{k}=` line (a Middlebury calib.txt?)", file.display()))?;
+        let (line, v) =
+            get.get(k).ok_or_else(|| format!("{}: no `{k}=` line (a Middlebury calib.txt?)", file.display()))?;
         v.parse().map_err(|_| format!("{}:{line}: `{k}` is not a number: {v}", file.display()))
     };
-    let (line, cam0) = get.get("cam0").ok_or_else(|| format!("{}: no `cam0=[f 0 cx; 0 f cy; 0 0 1]` line", file.display()))?;
+    let (line, cam0) =
+        get.get("cam0").ok_or_else(|| format!("{}: no `cam0=[f 0 cx; 0 f cy; 0 0 1]` line", file.display()))?;
     let focal_px = cam0
         .trim_start_matches('[')
         .split_whitespace()

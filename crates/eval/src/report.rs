@@ -35,15 +35,23 @@ struct Run<'a> {
     baseline: Option<serde_json::Value>,
 }
 
-fn parse(r: &RunRecord) -> Run<'_> {
-    let s = &r.summary;
-    let f = |v: &serde_json::Value| v.as_f64();
-    let pr = |v: &serde_json::Value| PrecisionRecall {
+/// A stored `PrecisionRecall`.
+fn pr(v: &serde_json::Value) -> PrecisionRecall {
+    PrecisionRecall {
         tp: v["tp"].as_u64().unwrap_or(0),
         fp: v["fp"].as_u64().unwrap_or(0),
         fn_: v["fn_"].as_u64().unwrap_or(0),
-    };
-    let or = |v: &serde_json::Value| ObjectRecall { found: v["found"].as_u64().unwrap_or(0), total: v["total"].as_u64().unwrap_or(0) };
+    }
+}
+
+/// A stored `ObjectRecall`.
+fn or(v: &serde_json::Value) -> ObjectRecall {
+    ObjectRecall { found: v["found"].as_u64().unwrap_or(0), total: v["total"].as_u64().unwrap_or(0) }
+}
+
+fn parse(r: &RunRecord) -> Run<'_> {
+    let s = &r.summary;
+    let f = |v: &serde_json::Value| v.as_f64();
     let collided = s["outcome"]["kind"] == "collided";
     Run {
         r,
@@ -116,7 +124,9 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
                 interval: wilson(collisions, runs.len() as u64),
                 mean_impact_speed: mean(&runs.iter().filter_map(|r| r.impact_speed).collect::<Vec<_>>()),
                 min_clearance: runs.iter().map(|r| r.min_clearance).fold(f64::INFINITY, f64::min),
-                mean_stopping: mean(&runs.iter().filter(|r| !r.collided).filter_map(|r| r.stopping).collect::<Vec<_>>()),
+                mean_stopping: mean(
+                    &runs.iter().filter(|r| !r.collided).filter_map(|r| r.stopping).collect::<Vec<_>>(),
+                ),
                 mean_ttc: mean(&runs.iter().filter_map(|r| r.ttc).collect::<Vec<_>>()),
                 nuisance: runs.iter().filter(|r| r.nuisance).count() as u64,
                 detector_ms: runs.iter().map(|r| r.detector_s * 1e3).collect(),
@@ -145,13 +155,9 @@ pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
     let mut rows: BTreeMap<String, Table1Row> = BTreeMap::new();
     for r in records.iter().map(parse) {
         let Some(b) = &r.baseline else { continue };
-        let row = rows.entry(r.segmenter.clone()).or_insert_with(|| Table1Row { segmenter: r.segmenter.clone(), ..Default::default() });
-        let pr = |v: &serde_json::Value| PrecisionRecall {
-            tp: v["tp"].as_u64().unwrap_or(0),
-            fp: v["fp"].as_u64().unwrap_or(0),
-            fn_: v["fn_"].as_u64().unwrap_or(0),
-        };
-        let or = |v: &serde_json::Value| ObjectRecall { found: v["found"].as_u64().unwrap_or(0), total: v["total"].as_u64().unwrap_or(0) };
+        let row = rows
+            .entry(r.segmenter.clone())
+            .or_insert_with(|| Table1Row { segmenter: r.segmenter.clone(), ..Default::default() });
         let frames = b["frames"].as_u64().unwrap_or(0);
         if frames == 0 {
             continue;
@@ -182,8 +188,11 @@ pub fn verdict(records: &[RunRecord]) -> String {
     let mut families: Vec<&str> = cs.iter().map(|c| c.family.as_str()).collect();
     families.dedup();
     for fam in families {
-        let _ = writeln!(out, "### Family `{fam}`
-");
+        let _ = writeln!(
+            out,
+            "### Family `{fam}`
+"
+        );
         let mine: Vec<&CellStats> = cs.iter().filter(|c| c.family == fam).collect();
         let mut speeds: Vec<f64> = mine.iter().map(|c| c.speed).collect();
         speeds.sort_by(f64::total_cmp);
@@ -199,7 +208,8 @@ pub fn verdict(records: &[RunRecord]) -> String {
             );
             let mut by_policy: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
             for c in &here {
-                let label = if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
+                let label =
+                    if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
                 let e = by_policy.entry((label, c.segmenter.clone())).or_default();
                 e.0 += c.collisions;
                 e.1 += c.runs;
@@ -221,7 +231,9 @@ pub fn verdict(records: &[RunRecord]) -> String {
                 let mut thresholds: Vec<f64> = swept.iter().map(|c| c.threshold_m).collect();
                 thresholds.sort_by(f64::total_cmp);
                 thresholds.dedup();
-                let safe = thresholds.iter().find(|t| swept.iter().filter(|c| c.threshold_m == **t).all(|c| c.collisions == 0));
+                let safe = thresholds
+                    .iter()
+                    .find(|t| swept.iter().filter(|c| c.threshold_m == **t).all(|c| c.collisions == 0));
                 let _ = writeln!(
                     out,
                     "  - threshold policy: {} (analytic need ≥ {need:.2} m)",
@@ -239,7 +251,11 @@ pub fn verdict(records: &[RunRecord]) -> String {
 
 /// The Markdown summary.
 pub fn markdown(name: &str, records: &[RunRecord], notes: &str) -> String {
-    let mut md = format!("# Evaluation `{name}`: {} runs\n\n{notes}\n\n## Safety verdict\n\n{}\n", records.len(), verdict(records));
+    let mut md = format!(
+        "# Evaluation `{name}`: {} runs\n\n{notes}\n\n## Safety verdict\n\n{}\n",
+        records.len(),
+        verdict(records)
+    );
     md += "## Table 1: object-level (the paper's method) vs pixel-level baseline, same frames\n\n";
     md += "| segmenter | method | frames | pixel recall | pixel precision | object recall | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- |\n";
     for t in table1(records) {
@@ -323,7 +339,8 @@ fn plot_collisions(records: &[RunRecord]) -> String {
             let _ = chart
                 .draw_series(LineSeries::new(data.iter().map(|d| (d.0, d.1)), colour.stroke_width(2)))
                 .map(|s| s.label(label.clone()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour)));
-            let _ = chart.draw_series(data.iter().map(|d| ErrorBar::new_vertical(d.0, d.2, d.1, d.3, colour.filled(), 6)));
+            let _ =
+                chart.draw_series(data.iter().map(|d| ErrorBar::new_vertical(d.0, d.2, d.1, d.3, colour.filled(), 6)));
         }
         let _ = chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw();
         let _ = root.present();
@@ -394,7 +411,10 @@ fn plot_latency(records: &[RunRecord]) -> String {
         let _ = chart.configure_mesh().x_desc("ms").y_desc("runs").draw();
         let w = max / bins as f64;
         let _ = chart.draw_series(
-            counts.iter().enumerate().map(|(i, &c)| Rectangle::new([(i as f64 * w, 0), ((i + 1) as f64 * w, c)], GREEN.mix(0.6).filled())),
+            counts
+                .iter()
+                .enumerate()
+                .map(|(i, &c)| Rectangle::new([(i as f64 * w, 0), ((i + 1) as f64 * w, c)], GREEN.mix(0.6).filled())),
         );
         let _ = root.present();
     }
@@ -450,12 +470,15 @@ pub fn html(name: &str, records: &[RunRecord], notes: &str, samples: &[(String, 
         out
     };
     let body = bold(body);
-    let mut figures = format!("<h2>Plots</h2>\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_latency(records));
+    let mut figures =
+        format!("<h2>Plots</h2>\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_latency(records));
     if !samples.is_empty() {
         figures += "<h2>Sample frames (left image, obstacle mask in red)</h2>\n";
         for (caption, png) in samples {
             let b64 = base64::engine::general_purpose::STANDARD.encode(png);
-            figures += &format!("<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n");
+            figures += &format!(
+                "<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n"
+            );
         }
     }
     format!(

@@ -26,9 +26,9 @@
 //! number of machines split the same plan without talking to each other, and merging the
 //! shards' JSON lines gives exactly the unsharded result.
 
+use image::ImageEncoder;
 use parallax_scene::{BrakePolicy, Scene};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
-use image::ImageEncoder;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use std::io::{BufRead, Write};
@@ -150,7 +150,8 @@ impl Shard {
             return Shard::parse(&format!("{k}/{n}")).map(Some);
         }
         if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-            let n = num("SLURM_ARRAY_TASK_COUNT")?.ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
+            let n =
+                num("SLURM_ARRAY_TASK_COUNT")?.ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
             let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
             return Shard::parse(&format!("{}/{n}", id.saturating_sub(min))).map(Some);
         }
@@ -173,7 +174,11 @@ impl Plan {
         let mut plan: Plan = toml::from_str(&text).map_err(|e| {
             let at = e.span().map(|s| {
                 let before = &text[..s.start];
-                format!(":{}:{}", before.matches('\n').count() + 1, before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1)
+                format!(
+                    ":{}:{}",
+                    before.matches('\n').count() + 1,
+                    before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1
+                )
             });
             format!("{}{}: {}", path.display(), at.unwrap_or_default(), e.message().trim())
         })?;
@@ -189,7 +194,11 @@ impl Plan {
         let positive = |name: &str, v: &Option<Vec<f64>>, zero_ok: bool| -> Result<(), String> {
             match v {
                 Some(v) if v.is_empty() || v.iter().any(|x| !x.is_finite() || *x < 0.0 || (!zero_ok && *x == 0.0)) => {
-                    Err(format!("{}: sweep.{name}: needs a non-empty list of finite numbers {}", path.display(), if zero_ok { ">= 0" } else { "> 0" }))
+                    Err(format!(
+                        "{}: sweep.{name}: needs a non-empty list of finite numbers {}",
+                        path.display(),
+                        if zero_ok { ">= 0" } else { "> 0" }
+                    ))
                 }
                 _ => Ok(()),
             }
@@ -307,7 +316,9 @@ pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, String> {
     let Ok(entries) = std::fs::read_dir(dir) else { return Ok(out) };
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl")))
+        .filter(|p| {
+            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl"))
+        })
         .collect();
     files.sort();
     for f in files {
@@ -418,7 +429,13 @@ pub fn run_plan(
     })
 }
 
-fn one_run(plan: &Plan, run: &RunSpec, out: &Path, threads: usize, backend: parallax_render::Backend) -> Result<RunRecord, String> {
+fn one_run(
+    plan: &Plan,
+    run: &RunSpec,
+    out: &Path,
+    threads: usize,
+    backend: parallax_render::Backend,
+) -> Result<RunRecord, String> {
     let scene = scene_of(plan, run)?;
     let segmenter = run.cell.segmenter.as_ref().unwrap_or(&scene.detector.segmenter).parse::<SegmenterChoice>()?;
     let o = RunOptions {
@@ -480,7 +497,11 @@ mod tests {
         };
         let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]));
         assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
-        let slurm = Shard::from_env(env(&[("SLURM_ARRAY_TASK_ID", "5"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "6")]));
+        let slurm = Shard::from_env(env(&[
+            ("SLURM_ARRAY_TASK_ID", "5"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "6"),
+        ]));
         assert_eq!(slurm, Ok(Some(Shard { k: 4, n: 6 })));
         assert_eq!(Shard::from_env(env(&[])), Ok(None));
         assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).is_err());
@@ -488,7 +509,11 @@ mod tests {
 }
 
 /// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
-pub fn sample_frame(scene: &Scene, segmenter: &SegmenterChoice, backend: parallax_render::Backend) -> Result<Vec<u8>, String> {
+pub fn sample_frame(
+    scene: &Scene,
+    segmenter: &SegmenterChoice,
+    backend: parallax_render::Backend,
+) -> Result<Vec<u8>, String> {
     use parallax_render::{Renderer, Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);

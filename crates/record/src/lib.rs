@@ -371,13 +371,15 @@ impl Recorder {
                         indices: vec![],
                     }),
                     // Foxglove has no capsule primitive: its bounding cylinder stands in.
-                    Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => e.cylinders.push(fg::CylinderPrimitive {
-                        pose: pz,
-                        size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: height }),
-                        bottom_scale: 1.0,
-                        top_scale: 1.0,
-                        color,
-                    }),
+                    Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => {
+                        e.cylinders.push(fg::CylinderPrimitive {
+                            pose: pz,
+                            size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: height }),
+                            bottom_scale: 1.0,
+                            top_scale: 1.0,
+                            color,
+                        })
+                    }
                     Shape::Sphere { radius } => e.spheres.push(fg::SpherePrimitive {
                         pose: pz,
                         size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: 2.0 * radius }),

@@ -53,7 +53,8 @@ impl Recording {
             .ok_or_else(|| err("has no `scene` metadata: not a Parallax recording".into()))?;
         let meta = mcap::read::metadata(&bytes, index).map_err(|e| err(format!("bad scene metadata: {e}")))?;
         let json = meta.metadata.get("scene_json").ok_or_else(|| err("scene metadata lacks scene_json".into()))?;
-        let scene: Scene = serde_json::from_str(json).map_err(|e| err(format!("recorded scene does not parse: {e}")))?;
+        let scene: Scene =
+            serde_json::from_str(json).map_err(|e| err(format!("recorded scene does not parse: {e}")))?;
         Ok(Recording { path: path.to_owned(), bytes, scene })
     }
 

@@ -93,7 +93,8 @@ impl Rig {
         let robot = Affine3A::from_rotation_translation(rotation, position);
         let half = self.baseline / 2.0;
         // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
-        let [left, right] = [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
+        let [left, right] =
+            [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
         // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
         [left, right * Affine3A::from_rotation_x(self.right_pitch)]
     }

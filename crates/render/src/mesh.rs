@@ -117,7 +117,8 @@ pub fn capsule(rings: u32, segments: u32) -> MeshData {
     assert!(rings.is_multiple_of(2), "the equator must be a ring");
     let mut m = MeshData { vertices: vec![], indices: vec![] };
     // Rings 0..=rings/2 are the top cap, then the same equator again and the bottom cap.
-    let rows: Vec<(u32, f32)> = (0..=rings / 2).map(|r| (r, 0.5)).chain((rings / 2..=rings).map(|r| (r, -0.5))).collect();
+    let rows: Vec<(u32, f32)> =
+        (0..=rings / 2).map(|r| (r, 0.5)).chain((rings / 2..=rings).map(|r| (r, -0.5))).collect();
     for &(r, lift) in &rows {
         let theta = r as f32 / rings as f32 * std::f32::consts::PI;
         for s in 0..=segments {

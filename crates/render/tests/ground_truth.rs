@@ -150,7 +150,8 @@ fn mesh_obstacle_renders_with_its_class_and_depth() {
     assert_eq!(scene.obstacles[0].geometry().half_extents(), [0.25; 3]);
     let rig = Rig::from_scene(&scene);
     let mut r = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
-    let items = vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(4.0, 0.0, 0.25), Quat::IDENTITY)];
+    let items =
+        vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(4.0, 0.0, 0.25), Quat::IDENTITY)];
     let mut f = StereoFrame::new(&rig);
     r.render(&rig, &scene.light, Vec3::new(0.0, 0.0, 0.15), Quat::IDENTITY, &items, &mut f);
     let k = rig.intrinsics;
@@ -163,7 +164,8 @@ fn mesh_obstacle_renders_with_its_class_and_depth() {
 
 #[test]
 fn vertical_misalignment_moves_the_right_image_down() {
-    let scene = Scene::from_str_named(&format!("{WALL}[sensor]\nvertical_misalignment_px = 3\n"), Path::new("t.toml")).unwrap();
+    let scene =
+        Scene::from_str_named(&format!("{WALL}[sensor]\nvertical_misalignment_px = 3\n"), Path::new("t.toml")).unwrap();
     let nominal = Rig::from_scene(&scene);
     let physical = Rig::physical(&scene);
     let mut r = Renderer::new(nominal.intrinsics.width, nominal.intrinsics.height, Backend::Auto).unwrap();

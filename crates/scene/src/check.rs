@@ -106,7 +106,10 @@ impl Scene {
         }
         let seg = d.segmenter.as_str();
         if !(seg == "gt" || seg == "learned" || seg.ends_with(".onnx")) {
-            return bad(vec![Key("detector"), Key("segmenter")], "must be \"learned\", \"gt\" or a path to a .onnx model");
+            return bad(
+                vec![Key("detector"), Key("segmenter")],
+                "must be \"learned\", \"gt\" or a path to a .onnx model",
+            );
         }
         let c = &self.controller;
         if !(c.latency_s.is_finite() && c.latency_s >= 0.0) {

@@ -16,8 +16,8 @@
 //! Sampling rewrites the text; every error's position is mapped back to the original file,
 //! so a bad value drawn from a distribution is reported at the distribution.
 
-use crate::check::{Invalid, Seg, path_name};
 use crate::Scene;
+use crate::check::{Invalid, Seg, path_name};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Deserialize;
@@ -276,7 +276,8 @@ fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
         let err = |arg: &Spanned<DeValue>, what: &str| src.error(Some(arg.span()), what.to_owned());
         let value = match dist {
             Dist::Uniform(arg) | Dist::Normal(arg) => {
-                let pair: Vec<_> = arg.get_ref().as_array().map(|a| a.iter().filter_map(number).collect()).unwrap_or_default();
+                let pair: Vec<_> =
+                    arg.get_ref().as_array().map(|a| a.iter().filter_map(number).collect()).unwrap_or_default();
                 let is_uniform = matches!(dist, Dist::Uniform(_));
                 let (name, form) = if is_uniform { ("uniform", "[low, high]") } else { ("normal", "[mean, sd]") };
                 let n = arg.get_ref().as_array().map_or(0, |a| a.len());
@@ -353,7 +354,8 @@ fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> 
         let path = src.file.parent().unwrap_or(Path::new("")).join(name);
         let fail = |why: String| src.error(at.clone(), format!("obstacle[{i}].mesh: {why}"));
         let options = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
-        let (models, _) = tobj::load_obj(&path, &options).map_err(|e| fail(format!("cannot load {}: {e}", path.display())))?;
+        let (models, _) =
+            tobj::load_obj(&path, &options).map_err(|e| fail(format!("cannot load {}: {e}", path.display())))?;
         let scale = o.scale.filter(|s| *s > 0.0).unwrap_or(1.0) as f32;
         let mut vertices: Vec<[f32; 3]> = vec![];
         let mut triangles = vec![];

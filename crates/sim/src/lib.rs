@@ -13,13 +13,13 @@
 
 use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall, Segmenter};
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
 use parallax_scene::{BrakePolicy, Scene};
 use parallax_world::{Collision, World};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -289,8 +289,8 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
 
     while world.steps() < total_steps {
         let t = world.time();
-        let dropped = world.steps().is_multiple_of(steps_per_frame)
-            && drop_rng.random::<f64>() < scene.sensor.frame_drop_rate;
+        let dropped =
+            world.steps().is_multiple_of(steps_per_frame) && drop_rng.random::<f64>() < scene.sensor.frame_drop_rate;
         dropped_frames += dropped as u64;
         if world.steps().is_multiple_of(steps_per_frame) && !dropped {
             let robot = world.robot();
