@@ -293,6 +293,11 @@ mod tests {
             max_deceleration: 7.8,
             dropped_frames: 0,
             mask: PrecisionRecall { tp: 90, fp: 10, fn_: 30 },
+            objects: Default::default(),
+            stopping_distance_m: Some(0.3),
+            ttc_at_brake_s: Some(1.0),
+            nuisance_brake: false,
+            baseline: None,
             median: StageTimes::default(),
             recording: None,
         }

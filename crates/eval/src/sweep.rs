@@ -484,30 +484,6 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, String> {
     Ok(all)
 }
 
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn shards_come_from_the_flag_or_a_job_array() {
-        assert_eq!(Shard::parse("2/4"), Ok(Shard { k: 2, n: 4 }));
-        assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err());
-        let env = |pairs: &'static [(&'static str, &'static str)]| {
-            move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
-        };
-        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]));
-        assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
-        let slurm = Shard::from_env(env(&[
-            ("SLURM_ARRAY_TASK_ID", "5"),
-            ("SLURM_ARRAY_TASK_MIN", "1"),
-            ("SLURM_ARRAY_TASK_COUNT", "6"),
-        ]));
-        assert_eq!(slurm, Ok(Some(Shard { k: 4, n: 6 })));
-        assert_eq!(Shard::from_env(env(&[])), Ok(None));
-        assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).is_err());
-    }
-}
-
 /// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
 pub fn sample_frame(
     scene: &Scene,
@@ -535,4 +511,28 @@ pub fn sample_frame(
         .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
         .map_err(|e| e.to_string())?;
     Ok(png)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_come_from_the_flag_or_a_job_array() {
+        assert_eq!(Shard::parse("2/4"), Ok(Shard { k: 2, n: 4 }));
+        assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err());
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
+        };
+        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]));
+        assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
+        let slurm = Shard::from_env(env(&[
+            ("SLURM_ARRAY_TASK_ID", "5"),
+            ("SLURM_ARRAY_TASK_MIN", "1"),
+            ("SLURM_ARRAY_TASK_COUNT", "6"),
+        ]));
+        assert_eq!(slurm, Ok(Some(Shard { k: 4, n: 6 })));
+        assert_eq!(Shard::from_env(env(&[])), Ok(None));
+        assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).is_err());
+    }
 }

@@ -281,6 +281,20 @@ impl World {
     }
 }
 
+/// A mesh obstacle's collider: its triangles when it stands still, their convex hull when it
+/// moves (kinematic triangle meshes do not collide robustly), its box if either fails.
+fn mesh_collider(o: &parallax_scene::Obstacle, half_extents: [f64; 3]) -> ColliderBuilder {
+    let bounding = || ColliderBuilder::cuboid(half_extents[0] as f32, half_extents[1] as f32, half_extents[2] as f32);
+    let Some(m) = o.trimesh.as_ref() else { return bounding() };
+    let points: Vec<Vector> = m.vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
+    let built = if o.is_moving() {
+        ColliderBuilder::convex_hull(&points)
+    } else {
+        ColliderBuilder::trimesh(points, m.triangles.clone()).ok()
+    };
+    built.unwrap_or_else(bounding)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -393,18 +407,4 @@ mod tests {
         };
         assert_eq!(run(), run());
     }
-}
-
-/// A mesh obstacle's collider: its triangles when it stands still, their convex hull when it
-/// moves (kinematic triangle meshes do not collide robustly), its box if either fails.
-fn mesh_collider(o: &parallax_scene::Obstacle, half_extents: [f64; 3]) -> ColliderBuilder {
-    let bounding = || ColliderBuilder::cuboid(half_extents[0] as f32, half_extents[1] as f32, half_extents[2] as f32);
-    let Some(m) = o.trimesh.as_ref() else { return bounding() };
-    let points: Vec<Vector> = m.vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-    let built = if o.is_moving() {
-        ColliderBuilder::convex_hull(&points)
-    } else {
-        ColliderBuilder::trimesh(points, m.triangles.clone()).ok()
-    };
-    built.unwrap_or_else(bounding)
 }
