@@ -39,7 +39,7 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     let (w, h) = (left.width, left.height);
     let mut out = vec![f32::NAN; w * h];
     let r = cfg.window / 2;
-    if w < cfg.window || h < cfg.window || cfg.max_disparity < 2 {
+    if w < cfg.window || h < cfg.window || cfg.max_disparity < 2 || cfg.window > 257 {
         return out;
     }
     let threads = rayon::current_num_threads().max(1);
@@ -57,16 +57,23 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
 /// the horizontal sums give that row's costs, and each pixel picks its best disparity.
 fn match_band(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
     let (w, h, nd) = (left.width, left.height, cfg.max_disparity);
-    let mut col = vec![0u32; nd * w];
+    // Column sums fit 16 bits for windows up to 257 rows (257 × 255 < 65536): twice the lanes.
+    let mut col = vec![0u16; nd * w];
     let mut cost = vec![u16::MAX; nd * w];
+    let (mut best, mut best_d, mut rival) = (vec![0u16; w], vec![0u16; w], vec![0u16; w]);
     let texture = Texture::new(left, r);
-    let update = |col: &mut [u32], y: usize, add: bool| {
+    let update = |col: &mut [u16], y: usize, add: bool| {
         let (l, rr) = (&left.data[y * w..(y + 1) * w], &right.data[y * w..(y + 1) * w]);
         for d in 0..nd.min(w) {
             let c = &mut col[d * w + d..(d + 1) * w];
-            for ((c, &a), &b) in c.iter_mut().zip(&l[d..]).zip(&rr[..w - d]) {
-                let v = (a as i16 - b as i16).unsigned_abs() as u32;
-                if add { *c += v } else { *c -= v }
+            if add {
+                for ((c, &a), &b) in c.iter_mut().zip(&l[d..]).zip(&rr[..w - d]) {
+                    *c += a.abs_diff(b) as u16;
+                }
+            } else {
+                for ((c, &a), &b) in c.iter_mut().zip(&l[d..]).zip(&rr[..w - d]) {
+                    *c -= a.abs_diff(b) as u16;
+                }
             }
         }
     };
@@ -85,47 +92,53 @@ fn match_band(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize
                     out_d.fill(u16::MAX);
                     continue;
                 }
-                let mut sum: u32 = c[lo - r..=lo + r].iter().sum();
+                let mut sum: u32 = c[lo - r..=lo + r].iter().map(|&v| v as u32).sum();
                 out_d[lo] = sum.min(u16::MAX as u32 - 1) as u16;
                 for x in lo + 1..w - r {
-                    sum = sum + c[x + r] - c[x - r - 1];
+                    sum = sum + c[x + r] as u32 - c[x - r - 1] as u32;
                     out_d[x] = sum.min(u16::MAX as u32 - 1) as u16;
+                }
+            }
+            // Best and runner-up disparity per pixel, a whole row at a time (contiguous, so
+            // these loops vectorise): pass 1 the best, pass 2 the best more than 1 px away.
+            best.fill(u16::MAX);
+            best_d.fill(0);
+            for d in 0..nd {
+                for ((b, bd), &c) in best.iter_mut().zip(best_d.iter_mut()).zip(&cost[d * w..(d + 1) * w]) {
+                    if c < *b {
+                        *b = c;
+                        *bd = d as u16;
+                    }
+                }
+            }
+            rival.fill(u16::MAX);
+            for d in 0..nd {
+                for ((rv, &bd), &c) in rival.iter_mut().zip(&best_d).zip(&cost[d * w..(d + 1) * w]) {
+                    if (d as i32 - bd as i32).abs() > 1 && c < *rv {
+                        *rv = c;
+                    }
                 }
             }
             let row = &mut out[(y - y0) * w..(y - y0 + 1) * w];
             // Like StereoBM, only pixels whose whole disparity range lies in the right image:
             // with a truncated range the true match may be missing and a wrong one look unique.
             for x in (r + nd - 1)..w.saturating_sub(r) {
+                let (b, bd) = (best[x], best_d[x] as usize);
+                if b == u16::MAX || bd == 0 || bd + 1 >= nd || b as f32 > cfg.uniqueness * rival[x] as f32 {
+                    continue; // no window fits, at infinity, nearer than the range, or ambiguous
+                }
                 if texture.sd(x, y) < cfg.min_texture {
                     continue;
                 }
-                row[x] = pick(|d| cost[d * w + x], nd, cfg.uniqueness);
+                let (a, e) = (cost[(bd - 1) * w + x] as f32, cost[(bd + 1) * w + x] as f32);
+                let denom = a - 2.0 * b as f32 + e;
+                row[x] = bd as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 };
             }
         }
         if y >= r {
             update(&mut col, y - r, false);
         }
     }
-}
-
-/// The sub-pixel disparity of one pixel from its costs, or NaN if it fails a test.
-fn pick(cost: impl Fn(usize) -> u16, nd: usize, uniqueness: f32) -> f32 {
-    let (mut best_d, mut best) = (0, u16::MAX);
-    for d in 0..nd {
-        if cost(d) < best {
-            (best_d, best) = (d, cost(d));
-        }
-    }
-    if best == u16::MAX || best_d == 0 || best_d + 1 >= nd {
-        return f32::NAN; // no window fits, at infinity, or nearer than the range covers
-    }
-    let rival = (0..nd).filter(|k| k.abs_diff(best_d) > 1).map(&cost).min().unwrap_or(u16::MAX);
-    if best as f32 > uniqueness * rival as f32 {
-        return f32::NAN;
-    }
-    let (a, b, e) = (cost(best_d - 1) as f32, best as f32, cost(best_d + 1) as f32);
-    let denom = a - 2.0 * b + e;
-    best_d as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 }
 }
 
 /// Standard deviation of every window of the left image, from integral images of v and v².
