@@ -358,8 +358,10 @@ pub struct SweepStats {
     pub skipped: u64,
     pub failed: u64,
     pub wall_s: f64,
-    /// Resident memory (kB) before the first and after the last run.
+    /// Resident memory (kB) before the first run, once the first runs (2 per job) have
+    /// finished (renderers and ONNX Runtime loaded), and after the last run.
     pub rss_start_kb: Option<u64>,
+    pub rss_warm_kb: Option<u64>,
     pub rss_end_kb: Option<u64>,
 }
 
@@ -399,6 +401,8 @@ pub fn run_plan(
             .map_err(|e| format!("{}: {e}", file.display()))?,
     );
     let count = std::sync::atomic::AtomicU64::new(skipped);
+    let warm_at = skipped + (2 * jobs as u64).min(todo.len() as u64);
+    let rss_warm = Mutex::new(None);
     let failed = std::sync::atomic::AtomicU64::new(0);
     let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs.max(1)).build().map_err(|e| e.to_string())?;
     let result: Result<(), String> = pool.install(|| {
@@ -414,7 +418,11 @@ pub fn run_plan(
             let mut w = writer.lock().expect("writer lock");
             writeln!(w, "{line}").and_then(|_| w.flush()).map_err(|e| format!("{}: {e}", file.display()))?;
             drop(w);
-            done(count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1, mine.len() as u64);
+            let n = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            if n == warm_at {
+                *rss_warm.lock().expect("rss lock") = rss_kb();
+            }
+            done(n, mine.len() as u64);
             Ok(())
         })
     });
@@ -425,6 +433,7 @@ pub fn run_plan(
         failed: failed.into_inner(),
         wall_s: t0.elapsed().as_secs_f64(),
         rss_start_kb,
+        rss_warm_kb: rss_warm.into_inner().expect("rss lock"),
         rss_end_kb: rss_kb(),
     })
 }

@@ -4,7 +4,9 @@
 use parallax_detect::{Segment, Segmentation};
 use parallax_scene::class;
 
-/// Post-processing parameters (Panoptic-DeepLab's defaults, scaled to a 320×240 input).
+/// Post-processing parameters. Centre threshold and NMS window were chosen on a validation
+/// family (seed 4, 300 scenes; neither the training seeds 1 and 3 nor the held-out seed 2):
+/// 0.3 and 11 px gave PQ 0.788 there against 0.778 for Panoptic-DeepLab's 0.1 and 7.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PostConfig {
     /// Minimum centre heatmap score.
@@ -21,7 +23,7 @@ pub struct PostConfig {
 
 impl Default for PostConfig {
     fn default() -> Self {
-        PostConfig { center_threshold: 0.1, nms_kernel: 7, top_k: 32, min_thing_area: 16, min_stuff_area: 64 }
+        PostConfig { center_threshold: 0.3, nms_kernel: 11, top_k: 32, min_thing_area: 16, min_stuff_area: 64 }
     }
 }
 
