@@ -52,93 +52,120 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     out
 }
 
-/// Dense matching of rows `y0..y0 + rows` into `out` (those rows). Row by row: the vertical
-/// window sums of every disparity (`nd × w`, cache-resident) slide down one row at a time,
-/// the horizontal sums give that row's costs, and each pixel picks its best disparity.
+/// Dense matching of rows `y0..y0 + rows` into `out` (those rows), in StereoBM's layout:
+/// every per-pixel quantity is a vector over the disparities (`[x][d]`, d contiguous), so
+/// the vertical window sums, the sliding horizontal sum and the best-cost search all run
+/// on whole vectors of disparities. Only pixels whose whole search range lies in the image
+/// (`x ≥ max_disparity − 1 + window/2`) are matched, as StereoBM does.
 fn match_band(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU was just found to support AVX2.
+        return unsafe { match_band_avx2(left, right, cfg, y0, rows, r, out) };
+    }
+    match_band_any(left, right, cfg, y0, rows, r, out)
+}
+
+/// [`match_band_any`] compiled for AVX2 (twice the vector width of the x86_64 baseline).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn match_band_avx2(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
+    match_band_any(left, right, cfg, y0, rows, r, out)
+}
+
+#[inline(always)]
+fn match_band_any(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
     let (w, h, nd) = (left.width, left.height, cfg.max_disparity);
-    // Column sums fit 16 bits for windows up to 257 rows (257 × 255 < 65536): twice the lanes.
-    let mut col = vec![0u16; nd * w];
-    let mut cost = vec![u16::MAX; nd * w];
-    let (mut best, mut best_d, mut rival) = (vec![0u16; w], vec![0u16; w], vec![0u16; w]);
+    let x_first = r + nd - 1;
+    if x_first + r >= w {
+        return;
+    }
+    // Column sums of |L(x) − R(x − d)| over the window's rows; 16 bits suffice (≤ 257 × 255).
+    let mut col = vec![0u16; w * nd];
+    let mut reversed = vec![0u8; w];
     let texture = Texture::new(left, r);
-    let update = |col: &mut [u16], y: usize, add: bool| {
-        let (l, rr) = (&left.data[y * w..(y + 1) * w], &right.data[y * w..(y + 1) * w]);
-        for d in 0..nd.min(w) {
-            let c = &mut col[d * w + d..(d + 1) * w];
-            if add {
-                for ((c, &a), &b) in c.iter_mut().zip(&l[d..]).zip(&rr[..w - d]) {
-                    *c += a.abs_diff(b) as u16;
-                }
-            } else {
-                for ((c, &a), &b) in c.iter_mut().zip(&l[d..]).zip(&rr[..w - d]) {
-                    *c -= a.abs_diff(b) as u16;
-                }
-            }
-        }
+    let mut update = |col: &mut [u16], y: usize, add: bool| {
+        update_columns(col, &left.data[y * w..(y + 1) * w], &right.data[y * w..(y + 1) * w], &mut reversed, nd, add)
     };
     for y in y0.saturating_sub(r)..(y0 + r).min(h) {
         update(&mut col, y, true);
     }
+    let mut sum = vec![0u16; nd];
     for y in y0..y0 + rows {
         if y + r < h {
             update(&mut col, y + r, true);
         }
         if y >= r && y + r < h {
-            for d in 0..nd {
-                let (c, out_d) = (&col[d * w..(d + 1) * w], &mut cost[d * w..(d + 1) * w]);
-                let lo = r + d;
-                if lo + r >= w {
-                    out_d.fill(u16::MAX);
-                    continue;
-                }
-                let mut sum: u32 = c[lo - r..=lo + r].iter().map(|&v| v as u32).sum();
-                out_d[lo] = sum.min(u16::MAX as u32 - 1) as u16;
-                for x in lo + 1..w - r {
-                    sum = sum + c[x + r] as u32 - c[x - r - 1] as u32;
-                    out_d[x] = sum.min(u16::MAX as u32 - 1) as u16;
-                }
-            }
-            // Best and runner-up disparity per pixel, a whole row at a time (contiguous, so
-            // these loops vectorise): pass 1 the best, pass 2 the best more than 1 px away.
-            best.fill(u16::MAX);
-            best_d.fill(0);
-            for d in 0..nd {
-                for ((b, bd), &c) in best.iter_mut().zip(best_d.iter_mut()).zip(&cost[d * w..(d + 1) * w]) {
-                    if c < *b {
-                        *b = c;
-                        *bd = d as u16;
-                    }
-                }
-            }
-            rival.fill(u16::MAX);
-            for d in 0..nd {
-                for ((rv, &bd), &c) in rival.iter_mut().zip(&best_d).zip(&cost[d * w..(d + 1) * w]) {
-                    if (d as i32 - bd as i32).abs() > 1 && c < *rv {
-                        *rv = c;
-                    }
-                }
-            }
             let row = &mut out[(y - y0) * w..(y - y0 + 1) * w];
-            // Like StereoBM, only pixels whose whole disparity range lies in the right image:
-            // with a truncated range the true match may be missing and a wrong one look unique.
-            for x in (r + nd - 1)..w.saturating_sub(r) {
-                let (b, bd) = (best[x], best_d[x] as usize);
-                if b == u16::MAX || bd == 0 || bd + 1 >= nd || b as f32 > cfg.uniqueness * rival[x] as f32 {
-                    continue; // no window fits, at infinity, nearer than the range, or ambiguous
+            // Window sum at the first matched pixel, then slide right one column at a time.
+            sum.fill(0);
+            for x in x_first - r..=x_first + r {
+                for (s, &c) in sum.iter_mut().zip(&col[x * nd..(x + 1) * nd]) {
+                    *s = s.wrapping_add(c);
+                }
+            }
+            for x in x_first..w - r {
+                if x > x_first {
+                    let (add, sub) = (&col[(x + r) * nd..(x + r + 1) * nd], &col[(x - r - 1) * nd..(x - r) * nd]);
+                    for ((s, &a), &b) in sum.iter_mut().zip(add).zip(sub) {
+                        *s = s.wrapping_add(a).wrapping_sub(b);
+                    }
                 }
                 if texture.sd(x, y) < cfg.min_texture {
                     continue;
                 }
-                let (a, e) = (cost[(bd - 1) * w + x] as f32, cost[(bd + 1) * w + x] as f32);
-                let denom = a - 2.0 * b as f32 + e;
-                row[x] = bd as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 };
+                row[x] = pick(&sum, cfg.uniqueness);
             }
         }
         if y >= r {
             update(&mut col, y - r, false);
         }
     }
+}
+
+/// Adds (or removes) one image row to the column sums: `col[x][d] ± |L(x) − R(x − d)|`.
+#[inline(always)]
+fn update_columns(col: &mut [u16], l: &[u8], right: &[u8], reversed: &mut [u8], nd: usize, add: bool) {
+    let w = l.len();
+    // R(x − d) for d = 0, 1, … is reversed(w − 1 − x + d): contiguous in d.
+    for (dst, &v) in reversed.iter_mut().zip(right.iter().rev()) {
+        *dst = v;
+    }
+    for x in nd - 1..w {
+        let c = &mut col[x * nd..(x + 1) * nd];
+        let rr = &reversed[w - 1 - x..w - 1 - x + nd];
+        if add {
+            for (c, &b) in c.iter_mut().zip(rr) {
+                *c = c.wrapping_add(l[x].abs_diff(b) as u16);
+            }
+        } else {
+            for (c, &b) in c.iter_mut().zip(rr) {
+                *c = c.wrapping_sub(l[x].abs_diff(b) as u16);
+            }
+        }
+    }
+}
+
+/// The sub-pixel disparity from one pixel's costs over all disparities, or NaN if the best
+/// is at the range's ends (infinity, or nearer than the range covers) or ambiguous.
+#[inline(always)]
+fn pick(cost: &[u16], uniqueness: f32) -> f32 {
+    let nd = cost.len();
+    let best = *cost.iter().min().expect("nd >= 2");
+    let bd = cost.iter().position(|&c| c == best).expect("the minimum is there");
+    if bd == 0 || bd + 1 >= nd {
+        return f32::NAN;
+    }
+    // Two plain slice minima (a chained iterator would not vectorise).
+    let lo = cost[..bd - 1].iter().copied().min().unwrap_or(u16::MAX);
+    let hi = cost[(bd + 2).min(nd)..].iter().copied().min().unwrap_or(u16::MAX);
+    let rival = lo.min(hi);
+    if best as f32 > uniqueness * rival as f32 {
+        return f32::NAN;
+    }
+    let (a, b, e) = (cost[bd - 1] as f32, best as f32, cost[bd + 1] as f32);
+    let denom = a - 2.0 * b + e;
+    bd as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 }
 }
 
 /// Standard deviation of every window of the left image, from integral images of v and v².
