@@ -22,7 +22,7 @@ fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
 }
 
 /// A little under what the shipped model measures on these 40 scenes (0.771; see models/README.md).
-const PQ_FLOOR: f64 = 0.7;
+const PQ_FLOOR: f64 = 0.75;
 
 #[test]
 fn recording_names_the_segmenter_and_its_time() {
