@@ -593,11 +593,10 @@ fn eval(
         ran as f64 / stats.wall_s.max(1e-9) * 3600.0
     );
     if let (Some(a), Some(b)) = (stats.rss_start_kb, stats.rss_end_kb) {
-        println!(
-            "memory     resident {:.1} MB at the start, {:.1} MB at the end",
-            a as f64 / 1024.0,
-            b as f64 / 1024.0
-        );
+        let mb = |kb: u64| kb as f64 / 1024.0;
+        let warm =
+            stats.rss_warm_kb.map_or(String::new(), |w| format!(", {:.1} MB after the first {} runs", mb(w), 2 * jobs));
+        println!("memory     resident {:.1} MB at the start{warm}, {:.1} MB at the end", mb(a), mb(b));
     }
     println!("results    {}", shard.results_file(out).display());
     if shard == Shard::ALL {
