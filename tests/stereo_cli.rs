@@ -7,6 +7,16 @@ fn parallax() -> Command {
     Command::new(env!("CARGO_BIN_EXE_parallax"))
 }
 
+/// `--left … --right … --calib …` of a snapshot folder with a calib.txt.
+fn pair(dir: &std::path::Path) -> Vec<std::ffi::OsString> {
+    let mut a = vec![];
+    for (flag, file) in [("--left", "left.png"), ("--right", "right.png"), ("--calib", "calib.txt")] {
+        a.push(flag.into());
+        a.push(dir.join(file).into_os_string());
+    }
+    a
+}
+
 #[test]
 fn dense_disparity_of_a_rendered_wall_is_analytic() {
     let dir = std::env::temp_dir().join(format!("parallax-stereo-{}", std::process::id()));
@@ -20,12 +30,7 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     .unwrap();
     let out = parallax()
         .args(["stereo", "--window", "15"])
-        .arg("--left")
-        .arg(dir.join("left.png"))
-        .arg("--right")
-        .arg(dir.join("right.png"))
-        .arg("--calib")
-        .arg(dir.join("calib.txt"))
+        .args(pair(&dir))
         .arg("--out")
         .arg(dir.join("disp.pfm"))
         .arg("--mask")
@@ -60,12 +65,7 @@ fn object_level_detector_on_image_files() {
     let run = |threshold: &str| {
         let out = parallax()
             .args(["detect", "--threshold", threshold])
-            .arg("--left")
-            .arg(dir.join("left.png"))
-            .arg("--right")
-            .arg(dir.join("right.png"))
-            .arg("--calib")
-            .arg(dir.join("calib.txt"))
+            .args(pair(&dir))
             .arg("--segmentation")
             .arg(dir.join("labels.png"))
             .arg("--out")
