@@ -119,11 +119,20 @@ impl CameraImage {
     /// The true obstacle mask: pixels of anything but sky and drivable ground whose true
     /// depth is within `threshold` (m). What a perfect detector would flag.
     pub fn obstacle_truth(&self, threshold: f32) -> Vec<bool> {
-        self.class
-            .iter()
-            .zip(&self.depth)
-            .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d <= threshold)
-            .collect()
+        let mut out = Vec::new();
+        self.obstacle_truth_into(threshold, &mut out);
+        out
+    }
+
+    /// [`CameraImage::obstacle_truth`] into a reused buffer (per-frame use).
+    pub fn obstacle_truth_into(&self, threshold: f32, out: &mut Vec<bool>) {
+        out.clear();
+        out.extend(
+            self.class
+                .iter()
+                .zip(&self.depth)
+                .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d <= threshold),
+        );
     }
 }
 
@@ -355,6 +364,8 @@ pub struct Renderer {
     queue: wgpu::Queue,
     pipeline: wgpu::RenderPipeline,
     meshes: Vec<mesh::MeshData>,
+    /// Flat-shaded scene meshes, built once per mesh (the Arc keeps the key alive).
+    scene_meshes: Vec<(std::sync::Arc<parallax_scene::TriMesh>, mesh::MeshData)>,
     eyes: [EyeTargets; 2],
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
@@ -523,6 +534,7 @@ impl Renderer {
             queue,
             pipeline,
             meshes,
+            scene_meshes: Vec::new(),
             eyes,
             vertices,
             indices,
@@ -550,11 +562,14 @@ impl Renderer {
         self.vertex_data.clear();
         self.index_data.clear();
         for item in items {
-            let flat;
+            if let Mesh::Triangles(t) = &item.mesh
+                && !self.scene_meshes.iter().any(|(k, _)| std::sync::Arc::ptr_eq(k, t))
+            {
+                self.scene_meshes.push((t.clone(), mesh::flat_shaded(t)));
+            }
             let m = match &item.mesh {
                 Mesh::Triangles(t) => {
-                    flat = mesh::flat_shaded(t);
-                    &flat
+                    &self.scene_meshes.iter().find(|(k, _)| std::sync::Arc::ptr_eq(k, t)).expect("just built").1
                 }
                 unit => &self.meshes[MESHES.iter().position(|k| k == unit).expect("every unit mesh is built")],
             };

@@ -281,6 +281,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut baseline = opts.baseline_every.map(|_| BaselineScore::default());
     let (mut t_baseline, mut t_detector_on_baseline) = (vec![], vec![]);
     let threshold = scene.detector.threshold_m as f32;
+    let mut truth = Vec::new();
     let mut onset: Option<(glam::Vec3, bool)> = None;
     let mut ttc_at_brake = None;
     let mut max_deceleration = 0.0f32;
@@ -310,7 +311,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             t_render.push((t1 - t0).as_secs_f64());
             t_segment.push((t2 - t1).as_secs_f64());
             t_stereo.push((t3 - t2).as_secs_f64());
-            let truth = frame.left.obstacle_truth(threshold);
+            frame.left.obstacle_truth_into(threshold, &mut truth);
             mask.add(&detections.mask.data, &truth);
             objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
             if let (Some(b), Some(n)) = (baseline.as_mut(), opts.baseline_every)
