@@ -188,7 +188,7 @@ enum Command {
         /// Disparity map to write (PFM).
         #[arg(long)]
         out: PathBuf,
-        /// Block-matching window side (odd).
+        /// Block-matching window side (odd, 3 to 15).
         #[arg(long, default_value_t = 15)]
         window: usize,
         /// Disparities searched [default: the calib's ndisp, else 64].
@@ -200,6 +200,9 @@ enum Command {
         /// Obstacle threshold for --mask (m).
         #[arg(long, default_value_t = 2.5)]
         threshold: f64,
+        /// Match this many times and print the median time (a benchmark on your own pair).
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        repeat: u32,
     },
     /// The object-level detector (the paper's method) on any rectified pair, e.g.
     /// Middlebury's, with a given segmentation or a segmentation model; writes the obstacle mask.
@@ -259,6 +262,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `parallax … | head` ends quietly, as command-line tools do, instead of panicking in println.
+    #[cfg(unix)]
+    // SAFETY: restoring the default disposition of one signal before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match cli.command {
         Command::Run { scene, out, no_record, backend, segmenter, threads } => {
@@ -335,8 +344,8 @@ fn main() -> ExitCode {
                 ExitCode::from(2)
             }
         },
-        Command::Stereo { pair, out, window, max_disparity, mask, threshold } => {
-            report(stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold))
+        Command::Stereo { pair, out, window, max_disparity, mask, threshold, repeat } => {
+            report(stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold, repeat))
         }
         Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
             report(detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
@@ -449,26 +458,38 @@ fn stereo(
     max_disparity: Option<usize>,
     mask: Option<&Path>,
     threshold: f64,
+    repeat: u32,
 ) -> anyhow::Result<()> {
-    use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
+    use parallax_detect::dense::{DenseConfig, MAX_WINDOW, disparity_map, obstacle_mask};
     use parallax_detect::stereo::Grey;
     use parallax_eval::middlebury;
-    anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
+    anyhow::ensure!(
+        window % 2 == 1 && (3..=MAX_WINDOW).contains(&window),
+        "--window must be odd, 3 to {MAX_WINDOW} (the costs are 16-bit; got {window})"
+    );
     let (l, r, w, h, c) = pair.read()?;
     let (l, r) = (l.grey, r.grey);
     let cfg = DenseConfig { window, max_disparity: max_disparity.or(c.ndisp).unwrap_or(64), ..Default::default() };
-    let t = std::time::Instant::now();
     let (w, h) = (w as usize, h as usize);
-    let disp = disparity_map(Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h }, &cfg);
-    let took = t.elapsed().as_secs_f64();
+    let mut times = Vec::new();
+    let mut disp = Vec::new();
+    for _ in 0..repeat {
+        let t = std::time::Instant::now();
+        disp = disparity_map(Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h }, &cfg);
+        times.push(t.elapsed().as_secs_f64());
+    }
+    times.sort_by(f64::total_cmp);
+    let took = times[times.len() / 2];
     middlebury::write_pfm(out, w, h, &disp).with_context(|| format!("writing {}", out.display()))?;
     let valid = disp.iter().filter(|d| !d.is_nan()).count();
     println!(
-        "disparity  {}×{h}, window {window}, {} disparities: {:.1} % valid, {:.1} ms",
+        "disparity  {}×{h}, window {window}, {} disparities: {:.1} % valid, {:.2} ms{}, {} thread(s)",
         w,
         cfg.max_disparity,
         100.0 * valid as f64 / disp.len() as f64,
-        took * 1e3
+        took * 1e3,
+        if repeat > 1 { format!(" (median of {repeat})") } else { String::new() },
+        rayon::current_num_threads()
     );
     println!("wrote      {}", out.display());
     if let Some(p) = mask {

@@ -87,15 +87,30 @@ def conv(cin, cout, stride=1, dilation=1):
     )
 
 
+class Context(nn.Module):
+    """A wide residual block at 1/16: x + bn(conv(relu(bn(conv_dilated(x))))). The last BatchNorm
+    starts at zero, so a network grown by such blocks computes exactly what it computed before."""
+
+    def __init__(self, c, width, dilation):
+        super().__init__()
+        self.a = conv(c, width, dilation=dilation)
+        self.b = nn.Sequential(nn.Conv2d(width, c, 3, padding=1, bias=False), nn.BatchNorm2d(c))
+        nn.init.zeros_(self.b[1].weight)
+
+    def forward(self, x):
+        return F.relu(x + self.b(self.a(x)))
+
+
 class PanopticNet(nn.Module):
     """Encoder (strides 2 to 16, dilated context at 1/16) + decoder back to 1/4 + three heads."""
 
-    def __init__(self):
+    def __init__(self, context_blocks=0):
         super().__init__()
         self.s2 = nn.Sequential(conv(3, 16, 2), conv(16, 16))
         self.s4 = nn.Sequential(conv(16, 32, 2), conv(32, 32))
         self.s8 = nn.Sequential(conv(32, 64, 2), conv(64, 64))
-        self.s16 = nn.Sequential(conv(64, 96, 2), conv(96, 96, dilation=2), conv(96, 96, dilation=4))
+        blocks = [Context(96, 192, dilation=2 + 2 * (k % 2)) for k in range(context_blocks)]
+        self.s16 = nn.Sequential(conv(64, 96, 2), conv(96, 96, dilation=2), conv(96, 96, dilation=4), *blocks)
         self.up8 = nn.Sequential(nn.Conv2d(96 + 64, 64, 1, bias=False), nn.BatchNorm2d(64), nn.ReLU(inplace=True), conv(64, 64))
         self.up4 = nn.Sequential(nn.Conv2d(64 + 32, 48, 1, bias=False), nn.BatchNorm2d(48), nn.ReLU(inplace=True), conv(48, 48))
         self.semantic = nn.Sequential(conv(48, 32), nn.Conv2d(32, NUM_CLASSES, 1))
@@ -171,7 +186,8 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--thing-weight", type=float, default=0.0, help="extra mean cross-entropy over thing pixels")
-    ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run)")
+    ap.add_argument("--context-blocks", type=int, default=0, help="wide residual blocks at 1/16 (the shipped model: 2)")
+    ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run; new context blocks start as identity)")
     ap.add_argument("--init-onnx", default=None, help="start from an exported model of this architecture (models/panoptic.onnx)")
     args = ap.parse_args()
 
@@ -186,9 +202,13 @@ def main():
     heat, off = np.stack(heat), np.stack(off)
     print(f"loaded {len(img)} training images in {time.time() - t0:.0f} s", flush=True)
 
-    model = PanopticNet()
+    model = PanopticNet(args.context_blocks)
     if args.init:
-        model.load_state_dict(torch.load(args.init))
+        missing, unexpected = model.load_state_dict(torch.load(args.init), strict=False)
+        new = [k for k in missing if k.startswith("s16.") and int(k.split(".")[1]) >= 3]
+        assert not unexpected and len(new) == len(missing), f"{args.init} does not fit: {missing} {unexpected}"
+        if missing:
+            print(f"{len(missing)} tensors of the new context blocks start as identity", flush=True)
     if args.init_onnx:
         load_onnx(model, args.init_onnx, torch.from_numpy(img[:64]).permute(0, 3, 1, 2).float() / 255.0)
     print("parameters:", sum(p.numel() for p in model.parameters()), flush=True)

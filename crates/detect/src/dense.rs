@@ -9,6 +9,9 @@
 //! the disparity is refined to sub-pixel by a parabola through the three costs around the
 //! best. The leftmost `max_disparity + window/2` columns get no disparity (their search range
 //! leaves the right image).
+//!
+//! The per-pixel work runs on vectors of 16 disparities: AVX2 intrinsics where the CPU has
+//! them (chosen at run time), plain Rust elsewhere; a test holds the two bit-identical.
 
 use crate::stereo::Grey;
 use rayon::prelude::*;
@@ -16,7 +19,7 @@ use rayon::prelude::*;
 /// Parameters of the dense matcher.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DenseConfig {
-    /// Window side (odd).
+    /// Window side (odd, at most [`MAX_WINDOW`]).
     pub window: usize,
     /// Disparities searched: `0..max_disparity`.
     pub max_disparity: usize,
@@ -26,6 +29,9 @@ pub struct DenseConfig {
     pub min_texture: f32,
 }
 
+/// The largest window whose SAD (≤ window² × 255) fits the 16-bit costs, as in StereoBM.
+pub const MAX_WINDOW: usize = 15;
+
 impl Default for DenseConfig {
     /// The benchmark setting: 15 × 15 windows, 64 disparities.
     fn default() -> Self {
@@ -34,12 +40,16 @@ impl Default for DenseConfig {
 }
 
 /// Disparity per pixel of the left image (pixels, sub-pixel); `NaN` where no valid match.
+///
+/// # Panics
+/// If the images' sizes differ or the window is even or larger than [`MAX_WINDOW`].
 pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     assert_eq!((left.width, left.height), (right.width, right.height), "stereo pair sizes differ");
+    assert!(cfg.window % 2 == 1 && cfg.window <= MAX_WINDOW, "window {} is not odd and <= {MAX_WINDOW}", cfg.window);
     let (w, h) = (left.width, left.height);
     let mut out = vec![f32::NAN; w * h];
     let r = cfg.window / 2;
-    if w < cfg.window || h < cfg.window || cfg.max_disparity < 2 || cfg.window > 257 {
+    if w < cfg.window || h < cfg.window || cfg.max_disparity < 2 {
         return out;
     }
     let threads = rayon::current_num_threads().max(1);
@@ -52,114 +62,155 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     out
 }
 
-/// Dense matching of rows `y0..y0 + rows` into `out` (those rows), in StereoBM's layout:
-/// every per-pixel quantity is a vector over the disparities (`[x][d]`, d contiguous), so
-/// the vertical window sums, the sliding horizontal sum and the best-cost search all run
-/// on whole vectors of disparities. Only pixels whose whole search range lies in the image
-/// (`x ≥ max_disparity − 1 + window/2`) are matched, as StereoBM does.
+/// Disparities are processed in vectors of this many 16-bit lanes (one AVX2 register); the
+/// range is padded to a multiple of it and the padding lanes never win.
+const LANES: usize = 16;
+
 fn match_band(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU was just found to support AVX2.
-        return unsafe { match_band_avx2(left, right, cfg, y0, rows, r, out) };
+        return unsafe { avx2::match_band(left, right, cfg, y0, rows, r, out) };
     }
-    match_band_any(left, right, cfg, y0, rows, r, out)
+    band::<Portable>(left, right, cfg, y0, rows, r, out)
 }
 
-/// [`match_band_any`] compiled for AVX2 (twice the vector width of the x86_64 baseline).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn match_band_avx2(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
-    match_band_any(left, right, cfg, y0, rows, r, out)
+/// The three per-pixel operations of the matcher, on vectors over the (padded) disparities.
+/// [`Portable`] is plain Rust; `avx2::Avx2` the same with AVX2 intrinsics (tested equal).
+trait Kernel {
+    /// `col[d] += |l − rev[d]|` (`rev[d]` = R(x − d)), and `col[d] −= |l' − rev'[d]|` for `sub`.
+    fn update(col: &mut [u16], l: u8, rev: &[u8], sub: Option<(u8, &[u8])>);
+    /// `sum[d] += add[d] − sub[d]`: the window slides one column right.
+    fn slide(sum: &mut [u16], add: &[u16], sub: &[u16]);
+    /// The sub-pixel disparity from one pixel's costs `sum[..nd]`, or NaN if the best is at the
+    /// range's ends (infinity, or nearer than the range covers) or ambiguous.
+    fn pick(sum: &[u16], nd: usize, uniqueness: f32) -> f32;
 }
 
+/// Dense matching of rows `y0..y0 + rows` into `out` (those rows), in StereoBM's layout:
+/// every per-pixel quantity is a vector over the disparities (`[x][d]`, d contiguous), so
+/// the vertical window sums (updated as the window moves down a row: the new row added and
+/// the old one removed in one pass), the sliding horizontal sum and the best-cost search all
+/// run on whole vectors of disparities. Only pixels whose whole search range lies in the
+/// image (`x ≥ max_disparity − 1 + window/2`) are matched, as StereoBM does.
 #[inline(always)]
-fn match_band_any(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
+fn band<K: Kernel>(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
     let (w, h, nd) = (left.width, left.height, cfg.max_disparity);
+    let ndp = nd.next_multiple_of(LANES);
     let x_first = r + nd - 1;
     if x_first + r >= w {
         return;
     }
-    // Column sums of |L(x) − R(x − d)| over the window's rows; 16 bits suffice (≤ 257 × 255).
-    let mut col = vec![0u16; w * nd];
-    let mut reversed = vec![0u8; w];
-    let texture = Texture::new(left, r);
-    let mut update = |col: &mut [u16], y: usize, add: bool| {
-        update_columns(col, &left.data[y * w..(y + 1) * w], &right.data[y * w..(y + 1) * w], &mut reversed, nd, add)
-    };
+    // Column sums of |L(x) − R(x − d)| over the window's rows; 16 bits suffice (≤ 15 × 255).
+    let mut col = vec![0u16; w * ndp];
+    let (mut rev_add, mut rev_sub) = (vec![0u8; w + ndp], vec![0u8; w + ndp]);
+    let mut texture = Texture::new(w, cfg.window, cfg.min_texture);
+    let image_row = |y: usize| &left.data[y * w..(y + 1) * w];
     for y in y0.saturating_sub(r)..(y0 + r).min(h) {
-        update(&mut col, y, true);
+        update_columns::<K>(&mut col, left, right, nd, (y, &mut rev_add), None);
+        texture.update(image_row(y), None);
     }
-    let mut sum = vec![0u16; nd];
+    let (mut sum, zero) = (vec![0u16; ndp], vec![0u16; ndp]);
     for y in y0..y0 + rows {
+        // The window's rows become y − r ..= y + r: one row in, the one above out, in one pass.
         if y + r < h {
-            update(&mut col, y + r, true);
+            let out = (y > y0 && y > r).then_some(y - r - 1);
+            update_columns::<K>(&mut col, left, right, nd, (y + r, &mut rev_add), out.map(|y| (y, &mut rev_sub[..])));
+            texture.update(image_row(y + r), out.map(image_row));
         }
-        if y >= r && y + r < h {
-            let row = &mut out[(y - y0) * w..(y - y0 + 1) * w];
-            // Window sum at the first matched pixel, then slide right one column at a time.
-            sum.fill(0);
-            for x in x_first - r..=x_first + r {
-                for (s, &c) in sum.iter_mut().zip(&col[x * nd..(x + 1) * nd]) {
-                    *s = s.wrapping_add(c);
-                }
-            }
-            for x in x_first..w - r {
-                if x > x_first {
-                    let (add, sub) = (&col[(x + r) * nd..(x + r + 1) * nd], &col[(x - r - 1) * nd..(x - r) * nd]);
-                    for ((s, &a), &b) in sum.iter_mut().zip(add).zip(sub) {
-                        *s = s.wrapping_add(a).wrapping_sub(b);
-                    }
-                }
-                if texture.sd(x, y) < cfg.min_texture {
-                    continue;
-                }
-                row[x] = pick(&sum, cfg.uniqueness);
-            }
+        if y < r || y + r >= h {
+            continue;
         }
-        if y >= r {
-            update(&mut col, y - r, false);
+        let row = &mut out[(y - y0) * w..(y - y0 + 1) * w];
+        texture.slide();
+        // Window sum at the first matched pixel, then slide right one column at a time.
+        sum.fill(0);
+        for x in x_first - r..=x_first + r {
+            K::slide(&mut sum, &col[x * ndp..(x + 1) * ndp], &zero);
+        }
+        for x in x_first..w - r {
+            if x > x_first {
+                K::slide(&mut sum, &col[(x + r) * ndp..(x + r + 1) * ndp], &col[(x - r - 1) * ndp..(x - r) * ndp]);
+            }
+            if texture.textured[x] {
+                row[x] = K::pick(&sum, nd, cfg.uniqueness);
+            }
         }
     }
 }
 
-/// Adds (or removes) one image row to the column sums: `col[x][d] ± |L(x) − R(x − d)|`.
+/// Adds image row `add` to the column sums of every matchable column and removes row `sub`.
+/// Each row's right image is first reversed into its buffer: R(x − d) for d = 0, 1, … is
+/// `rev[w − 1 − x + d]`, contiguous in d (zero past the image's left edge).
 #[inline(always)]
-fn update_columns(col: &mut [u16], l: &[u8], right: &[u8], reversed: &mut [u8], nd: usize, add: bool) {
-    let w = l.len();
-    // R(x − d) for d = 0, 1, … is reversed(w − 1 − x + d): contiguous in d.
-    for (dst, &v) in reversed.iter_mut().zip(right.iter().rev()) {
-        *dst = v;
+fn update_columns<K: Kernel>(
+    col: &mut [u16],
+    left: Grey,
+    right: Grey,
+    nd: usize,
+    add: (usize, &mut [u8]),
+    sub: Option<(usize, &mut [u8])>,
+) {
+    let w = left.width;
+    let ndp = col.len() / w;
+    let fill = |y: usize, rev: &mut [u8]| {
+        rev[..w].iter_mut().zip(right.data[y * w..(y + 1) * w].iter().rev()).for_each(|(d, &s)| *d = s);
+    };
+    fill(add.0, add.1);
+    let mut sub = sub;
+    if let Some((y, rev)) = sub.as_mut() {
+        fill(*y, rev);
     }
+    let (ya, ra) = (add.0, &*add.1);
     for x in nd - 1..w {
-        let c = &mut col[x * nd..(x + 1) * nd];
-        let rr = &reversed[w - 1 - x..w - 1 - x + nd];
-        if add {
-            for (c, &b) in c.iter_mut().zip(rr) {
-                *c = c.wrapping_add(l[x].abs_diff(b) as u16);
-            }
-        } else {
-            for (c, &b) in c.iter_mut().zip(rr) {
-                *c = c.wrapping_sub(l[x].abs_diff(b) as u16);
-            }
-        }
+        let at = w - 1 - x..w - 1 - x + ndp;
+        let out = sub.as_ref().map(|(y, rev)| (left.data[y * w + x], &rev[at.clone()]));
+        K::update(&mut col[x * ndp..(x + 1) * ndp], left.data[ya * w + x], &ra[at.clone()], out);
     }
 }
 
-/// The sub-pixel disparity from one pixel's costs over all disparities, or NaN if the best
-/// is at the range's ends (infinity, or nearer than the range covers) or ambiguous.
-#[inline(always)]
-fn pick(cost: &[u16], uniqueness: f32) -> f32 {
-    let nd = cost.len();
-    let best = *cost.iter().min().expect("nd >= 2");
-    let bd = cost.iter().position(|&c| c == best).expect("the minimum is there");
-    if bd == 0 || bd + 1 >= nd {
-        return f32::NAN;
+/// The kernel in plain Rust, for CPUs without AVX2.
+struct Portable;
+
+impl Kernel for Portable {
+    #[inline(always)]
+    fn update(col: &mut [u16], l: u8, rev: &[u8], sub: Option<(u8, &[u8])>) {
+        for (c, &b) in col.iter_mut().zip(rev) {
+            *c = c.wrapping_add(l.abs_diff(b) as u16);
+        }
+        if let Some((l, rev)) = sub {
+            for (c, &b) in col.iter_mut().zip(rev) {
+                *c = c.wrapping_sub(l.abs_diff(b) as u16);
+            }
+        }
     }
-    // Two plain slice minima (a chained iterator would not vectorise).
-    let lo = cost[..bd - 1].iter().copied().min().unwrap_or(u16::MAX);
-    let hi = cost[(bd + 2).min(nd)..].iter().copied().min().unwrap_or(u16::MAX);
-    let rival = lo.min(hi);
+
+    #[inline(always)]
+    fn slide(sum: &mut [u16], add: &[u16], sub: &[u16]) {
+        for ((s, &a), &b) in sum.iter_mut().zip(add).zip(sub) {
+            *s = s.wrapping_add(a).wrapping_sub(b);
+        }
+    }
+
+    #[inline(always)]
+    fn pick(sum: &[u16], nd: usize, uniqueness: f32) -> f32 {
+        let cost = &sum[..nd];
+        let best = *cost.iter().min().expect("nd >= 2");
+        let bd = cost.iter().position(|&c| c == best).expect("the minimum is there");
+        if bd == 0 || bd + 1 >= nd {
+            return f32::NAN;
+        }
+        let lo = cost[..bd - 1].iter().copied().min().unwrap_or(u16::MAX);
+        let hi = cost[(bd + 2).min(nd)..].iter().copied().min().unwrap_or(u16::MAX);
+        refine(cost, bd, lo.min(hi), uniqueness)
+    }
+}
+
+/// The uniqueness test against the best cost `rival` more than 1 px from the best `bd`, then
+/// the sub-pixel disparity: a parabola through the three costs around the best.
+#[inline(always)]
+fn refine(cost: &[u16], bd: usize, rival: u16, uniqueness: f32) -> f32 {
+    let best = cost[bd];
     if best as f32 > uniqueness * rival as f32 {
         return f32::NAN;
     }
@@ -168,38 +219,182 @@ fn pick(cost: &[u16], uniqueness: f32) -> f32 {
     bd as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 }
 }
 
-/// Standard deviation of every window of the left image, from integral images of v and v².
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    //! The kernel with AVX2 intrinsics: 16 disparities per instruction, the best cost and its
+    //! index found with `minpos` and a byte mask instead of a scan.
+    use super::{Grey, Kernel, LANES, band, refine};
+    use crate::dense::DenseConfig;
+    use std::arch::x86_64::*;
+
+    pub struct Avx2;
+
+    #[target_feature(enable = "avx2")]
+    pub fn match_band(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: usize, r: usize, out: &mut [f32]) {
+        band::<Avx2>(left, right, cfg, y0, rows, r, out)
+    }
+
+    #[inline(always)]
+    fn load(s: &[u16], k: usize) -> __m256i {
+        let v = &s[k * LANES..(k + 1) * LANES];
+        // SAFETY: `v` holds 16 u16 = 32 bytes; unaligned loads are allowed.
+        unsafe { _mm256_loadu_si256(v.as_ptr().cast()) }
+    }
+
+    #[inline(always)]
+    fn store(s: &mut [u16], k: usize, x: __m256i) {
+        let v = &mut s[k * LANES..(k + 1) * LANES];
+        // SAFETY: as in `load`.
+        unsafe { _mm256_storeu_si256(v.as_mut_ptr().cast(), x) }
+    }
+
+    #[inline(always)]
+    fn absdiff16(l: __m128i, rev: &[u8], k: usize) -> __m256i {
+        let v = &rev[k * LANES..(k + 1) * LANES];
+        // SAFETY: `v` holds 16 bytes. The callers run with AVX2 enabled (see `match_band`).
+        unsafe {
+            let r = _mm_loadu_si128(v.as_ptr().cast());
+            _mm256_cvtepu8_epi16(_mm_or_si128(_mm_subs_epu8(r, l), _mm_subs_epu8(l, r)))
+        }
+    }
+
+    /// The minimum of 16 u16 lanes.
+    #[inline(always)]
+    fn hmin(v: __m256i) -> u16 {
+        // SAFETY: AVX2 (and SSE4.1) are enabled in every caller.
+        unsafe {
+            let m = _mm_min_epu16(_mm256_castsi256_si128(v), _mm256_extracti128_si256::<1>(v));
+            _mm_cvtsi128_si32(_mm_minpos_epu16(m)) as u16
+        }
+    }
+
+    impl Kernel for Avx2 {
+        #[inline(always)]
+        fn update(col: &mut [u16], l: u8, rev: &[u8], sub: Option<(u8, &[u8])>) {
+            // SAFETY (all intrinsics below): AVX2 is enabled in `match_band`, the only caller.
+            let lv = unsafe { _mm_set1_epi8(l as i8) };
+            let sv = sub.map(|(l, rev)| (unsafe { _mm_set1_epi8(l as i8) }, rev));
+            for k in 0..col.len() / LANES {
+                let mut c = unsafe { _mm256_add_epi16(load(col, k), absdiff16(lv, rev, k)) };
+                if let Some((sl, srev)) = sv {
+                    c = unsafe { _mm256_sub_epi16(c, absdiff16(sl, srev, k)) };
+                }
+                store(col, k, c);
+            }
+        }
+
+        #[inline(always)]
+        fn slide(sum: &mut [u16], add: &[u16], sub: &[u16]) {
+            for k in 0..sum.len() / LANES {
+                // SAFETY: as in `update`.
+                store(sum, k, unsafe { _mm256_sub_epi16(_mm256_add_epi16(load(sum, k), load(add, k)), load(sub, k)) });
+            }
+        }
+
+        #[inline(always)]
+        fn pick(sum: &[u16], nd: usize, uniqueness: f32) -> f32 {
+            // SAFETY: as in `update`. (No closures here: they would not inherit AVX2.)
+            unsafe {
+                let chunks = sum.len() / LANES;
+                let mut m = _mm256_set1_epi16(-1);
+                for k in 0..chunks {
+                    m = _mm256_min_epu16(m, cost(sum, k, nd));
+                }
+                let best = _mm256_set1_epi16(hmin(m) as i16);
+                let mut bd = usize::MAX;
+                for k in 0..chunks {
+                    let hit = _mm256_movemask_epi8(_mm256_cmpeq_epi16(cost(sum, k, nd), best)) as u32;
+                    if hit != 0 {
+                        bd = k * LANES + hit.trailing_zeros() as usize / 2;
+                        break;
+                    }
+                }
+                if bd == 0 || bd + 1 >= nd {
+                    return f32::NAN;
+                }
+                // The rival: the best cost more than 1 px away (lanes bd − 1 ..= bd + 1 masked).
+                let (from, two) = (_mm256_set1_epi16((bd - 1) as i16), _mm256_set1_epi16(2));
+                let mut rv = _mm256_set1_epi16(-1);
+                for k in 0..chunks {
+                    let t = _mm256_sub_epi16(lane(k), from);
+                    let near = _mm256_cmpeq_epi16(_mm256_min_epu16(t, two), t);
+                    rv = _mm256_min_epu16(rv, _mm256_or_si256(cost(sum, k, nd), near));
+                }
+                refine(sum, bd, hmin(rv), uniqueness)
+            }
+        }
+    }
+
+    /// The disparities of chunk `k`'s lanes.
+    #[inline(always)]
+    fn lane(k: usize) -> __m256i {
+        // SAFETY: as in `update`.
+        unsafe {
+            let iota = _mm256_setr_epi16(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+            _mm256_add_epi16(iota, _mm256_set1_epi16((k * LANES) as i16))
+        }
+    }
+
+    /// Chunk `k` of the costs, padding lanes (d ≥ nd) set to the largest cost so they never win.
+    #[inline(always)]
+    fn cost(sum: &[u16], k: usize, nd: usize) -> __m256i {
+        // SAFETY: as in `update`.
+        unsafe {
+            let pad = _mm256_cmpgt_epi16(lane(k), _mm256_set1_epi16(nd as i16 - 1));
+            _mm256_or_si256(load(sum, k), pad)
+        }
+    }
+}
+
+/// The texture test (standard deviation of the left window's grey levels ≥ `min_texture`),
+/// kept like the costs: per-column sums of v and v² over the window's rows, slid along each
+/// row; in integers, n²·variance = n·Σv² − (Σv)².
 struct Texture {
-    sum: Vec<u64>,
-    sq: Vec<u64>,
-    stride: usize,
-    r: usize,
+    sum: Vec<u32>,
+    sq: Vec<u32>,
+    /// Window side.
+    side: usize,
+    /// (min_texture · n)², n the window's pixel count.
+    limit: f64,
+    /// The test at each x of the current row.
+    textured: Vec<bool>,
 }
 
 impl Texture {
-    fn new(img: Grey, r: usize) -> Texture {
-        let (w, h, stride) = (img.width, img.height, img.width + 1);
-        let (mut sum, mut sq) = (vec![0u64; stride * (h + 1)], vec![0u64; stride * (h + 1)]);
-        for y in 0..h {
-            let (mut rs, mut rq) = (0u64, 0u64);
-            for x in 0..w {
-                let v = img.data[y * w + x] as u64;
-                rs += v;
-                rq += v * v;
-                sum[(y + 1) * stride + x + 1] = sum[y * stride + x + 1] + rs;
-                sq[(y + 1) * stride + x + 1] = sq[y * stride + x + 1] + rq;
-            }
-        }
-        Texture { sum, sq, stride, r }
+    fn new(width: usize, side: usize, min_texture: f32) -> Texture {
+        let n = (side * side) as f64;
+        let limit = (min_texture as f64 * n).powi(2);
+        Texture { sum: vec![0; width], sq: vec![0; width], side, limit, textured: vec![false; width] }
     }
 
-    fn sd(&self, x: usize, y: usize) -> f32 {
-        let (r, s) = (self.r, self.stride);
-        let (x0, y0, x1, y1) = (x - r, y - r, x + r + 1, y + r + 1);
-        let area = |t: &[u64]| t[y1 * s + x1] + t[y0 * s + x0] - t[y0 * s + x1] - t[y1 * s + x0];
-        let n = ((2 * r + 1) * (2 * r + 1)) as f64;
-        let mean = area(&self.sum) as f64 / n;
-        ((area(&self.sq) as f64 / n - mean * mean).max(0.0)).sqrt() as f32
+    /// Adds one image row to the window's rows, and removes another.
+    #[inline(always)]
+    fn update(&mut self, add: &[u8], sub: Option<&[u8]>) {
+        for ((s, q), &v) in self.sum.iter_mut().zip(&mut self.sq).zip(add) {
+            *s += v as u32;
+            *q += v as u32 * v as u32;
+        }
+        for ((s, q), &v) in self.sum.iter_mut().zip(&mut self.sq).zip(sub.unwrap_or_default()) {
+            *s -= v as u32;
+            *q -= v as u32 * v as u32;
+        }
+    }
+
+    /// Fills `textured` for every x whose window lies in the row.
+    fn slide(&mut self) {
+        let (side, n) = (self.side, (self.side * self.side) as u64);
+        let (mut s, mut q) = (0u64, 0u64);
+        for x in 0..self.sum.len() {
+            s += self.sum[x] as u64;
+            q += self.sq[x] as u64;
+            if x >= side {
+                s -= self.sum[x - side] as u64;
+                q -= self.sq[x - side] as u64;
+            }
+            if x + 1 >= side {
+                self.textured[x + 1 - side / 2 - 1] = (n * q - s * s) as f64 >= self.limit;
+            }
+        }
     }
 }
 
@@ -246,6 +441,33 @@ mod tests {
         assert!(mean_err < 0.02, "mean error {mean_err}");
         // No valid disparity where the window would leave the image.
         assert!(disp[0].is_nan() && disp[w * h - 1].is_nan());
+    }
+
+    /// The AVX2 kernel computes exactly what the portable one does, for disparity ranges that
+    /// are and are not multiples of its 16 lanes, on a pair with noise (costs never zero).
+    #[cfg(target_arch = "x86_64")]
+    #[test]
+    fn avx2_kernel_equals_the_portable_one() {
+        if !std::is_x86_feature_detected!("avx2") {
+            return;
+        }
+        let (w, h) = (160, 40);
+        let (l, mut r) = pair(w, h, 13);
+        let mut state = 7u32;
+        for v in r.iter_mut() {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            *v = v.saturating_add((state >> 29) as u8);
+        }
+        let (lg, rg) = (Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h });
+        for (window, nd) in [(5, 16), (7, 23), (15, 64), (9, 37)] {
+            let cfg = DenseConfig { window, max_disparity: nd, ..Default::default() };
+            let (mut a, mut b) = (vec![f32::NAN; w * h], vec![f32::NAN; w * h]);
+            band::<Portable>(lg, rg, &cfg, 0, h, window / 2, &mut a);
+            // SAFETY: AVX2 was detected above.
+            unsafe { avx2::match_band(lg, rg, &cfg, 0, h, window / 2, &mut b) };
+            assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "window {window}, {nd} disparities");
+            assert!(a.iter().filter(|d| !d.is_nan()).count() > w * h / 4, "window {window}, {nd}: too few matches");
+        }
     }
 
     #[test]
