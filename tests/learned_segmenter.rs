@@ -12,7 +12,7 @@ fn learned() -> SegmenterChoice {
 #[test]
 fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
     let mut seg = learned().build().unwrap();
-    // Family seed 2 is held out: the shipped model was trained on seed 1.
+    // Family seed 2 is held out: the shipped model was trained on seeds 1, 3 and 5.
     let e =
         evaluate(&Family::default(), 2, 40, seg.as_mut(), &Default::default(), Backend::Auto, None, |_| {}).unwrap();
     let q = e.pq.overall();
@@ -21,8 +21,9 @@ fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
     assert!(e.mask_segmenter.recall() > 0.5 && e.mask_segmenter.precision() > 0.5);
 }
 
-/// A little under what the shipped model measures on these 40 scenes (0.771; see models/README.md).
-const PQ_FLOOR: f64 = 0.75;
+/// The target; the shipped model measures 0.853 on these 40 scenes and 0.809 on all
+/// 300 (see models/README.md).
+const PQ_FLOOR: f64 = 0.80;
 
 #[test]
 fn recording_names_the_segmenter_and_its_time() {
