@@ -49,7 +49,8 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     let good = wall.iter().filter(|d| (*d - expect).abs() <= 0.5).count();
     assert!(good as f64 > 0.95 * wall.len() as f64, "{good} of {} within 0.5 px of {expect}", wall.len());
     // A window whose costs would overflow 16 bits is refused up front, and nothing is written.
-    let big = parallax().args(["stereo", "--window", "17"]).args(pair(&dir)).arg("--out").arg(dir.join("big.pfm")).output();
+    let big =
+        parallax().args(["stereo", "--window", "17"]).args(pair(&dir)).arg("--out").arg(dir.join("big.pfm")).output();
     let big = big.unwrap();
     assert_eq!(big.status.code(), Some(1));
     assert_eq!(
