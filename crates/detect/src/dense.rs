@@ -173,15 +173,14 @@ fn update_columns<K: Kernel>(
 struct Portable;
 
 impl Kernel for Portable {
+    // Written so that the compiler vectorises each loop (SSE2 on any x86_64, NEON on aarch64).
     #[inline(always)]
     fn update(col: &mut [u16], l: u8, rev: &[u8], sub: Option<(u8, &[u8])>) {
-        for (c, &b) in col.iter_mut().zip(rev) {
-            *c = c.wrapping_add(l.abs_diff(b) as u16);
-        }
-        if let Some((l, rev)) = sub {
-            for (c, &b) in col.iter_mut().zip(rev) {
-                *c = c.wrapping_sub(l.abs_diff(b) as u16);
-            }
+        match sub {
+            None => col.iter_mut().zip(rev).for_each(|(c, &b)| *c = c.wrapping_add(l.abs_diff(b) as u16)),
+            Some((ls, srev)) => col.iter_mut().zip(rev).zip(srev).for_each(|((c, &b), &s)| {
+                *c = c.wrapping_add(l.abs_diff(b) as u16).wrapping_sub(ls.abs_diff(s) as u16)
+            }),
         }
     }
 
@@ -196,13 +195,16 @@ impl Kernel for Portable {
     fn pick(sum: &[u16], nd: usize, uniqueness: f32) -> f32 {
         let cost = &sum[..nd];
         let best = *cost.iter().min().expect("nd >= 2");
-        let bd = cost.iter().position(|&c| c == best).expect("the minimum is there");
+        // The first chunk holding the best (a compare and an OR per lane), then a short scan.
+        let chunk = cost.chunks(LANES).position(|c| c.iter().fold(false, |hit, &x| hit | (x == best)));
+        let from = chunk.expect("the minimum is there") * LANES;
+        let bd = from + cost[from..].iter().position(|&c| c == best).expect("the minimum is there");
         if bd == 0 || bd + 1 >= nd {
             return f32::NAN;
         }
-        let lo = cost[..bd - 1].iter().copied().min().unwrap_or(u16::MAX);
-        let hi = cost[(bd + 2).min(nd)..].iter().copied().min().unwrap_or(u16::MAX);
-        refine(cost, bd, lo.min(hi), uniqueness)
+        let far = |(d, &c): (usize, &u16)| if d.abs_diff(bd) > 1 { c } else { u16::MAX };
+        let rival = cost.iter().enumerate().map(far).min().unwrap_or(u16::MAX);
+        refine(cost, bd, rival, uniqueness)
     }
 }
 
