@@ -478,8 +478,7 @@ fn stereo(
         disp = disparity_map(Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h }, &cfg);
         times.push(t.elapsed().as_secs_f64());
     }
-    times.sort_by(f64::total_cmp);
-    let took = times[times.len() / 2];
+    let took = bench::median(times);
     middlebury::write_pfm(out, w, h, &disp).with_context(|| format!("writing {}", out.display()))?;
     let valid = disp.iter().filter(|d| !d.is_nan()).count();
     println!(

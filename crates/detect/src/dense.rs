@@ -149,7 +149,7 @@ fn update_columns<K: Kernel>(
     right: Grey,
     nd: usize,
     add: (usize, &mut [u8]),
-    sub: Option<(usize, &mut [u8])>,
+    mut sub: Option<(usize, &mut [u8])>,
 ) {
     let w = left.width;
     let ndp = col.len() / w;
@@ -157,7 +157,6 @@ fn update_columns<K: Kernel>(
         rev[..w].iter_mut().zip(right.data[y * w..(y + 1) * w].iter().rev()).for_each(|(d, &s)| *d = s);
     };
     fill(add.0, add.1);
-    let mut sub = sub;
     if let Some((y, rev)) = sub.as_mut() {
         fill(*y, rev);
     }
