@@ -5,6 +5,7 @@ mod bench;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
+use parallax_detect::percent;
 use parallax_render::Backend;
 use parallax_scene::Scene;
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
@@ -438,7 +439,7 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> anyhow::Result<par
     };
     let r = parallax_eval::replay(&rec, &segmenter).map_err(anyhow::Error::msg)?;
     let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
-        println!("{label:28} precision {:5.1} %  recall {:5.1} %", 100.0 * m.precision(), 100.0 * m.recall())
+        println!("{label:28} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
     };
     println!("recording  {} (scene `{}`, {} frames)", path.display(), rec.scene.name, r.frames);
     pr("replayed vs ground truth", &r.replayed);
@@ -656,7 +657,7 @@ fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend,
     let mut records = sweep::finished(out).map_err(anyhow::Error::msg)?;
     records.sort_by_key(|r| r.index);
     records.dedup_by(|a, b| a.id == b.id);
-    let md = report::markdown(&plan.name, &records, notes);
+    let md = report::markdown(&plan.name, plan.target_rate, &records, notes);
     std::fs::write(out.join("report.md"), &md).with_context(|| format!("writing {}", out.display()))?;
     // One sample frame per family: its seed-0 scene as the first run drew it.
     let mut samples = vec![];
@@ -676,7 +677,7 @@ fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend,
         samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
     }
     let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
-    std::fs::write(out.join("report.html"), report::html(&plan.name, &records, notes, &samples))
+    std::fs::write(out.join("report.html"), report::html(&plan.name, plan.target_rate, &records, notes, &samples))
         .with_context(|| format!("writing {}", out.display()))?;
     println!("report     {} and {}", out.join("report.md").display(), out.join("report.html").display());
     Ok(())
@@ -725,12 +726,15 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
     }
     // The physics the paper's threshold ignores: what stopping from cruise actually needs.
     let v = scene.robot.speed;
-    let reaction = v * scene.controller.latency_s;
-    let braking = v * v / (2.0 * scene.robot.brake_friction * scene.physics.gravity);
+    let decel = parallax_world::World::braking_deceleration(scene);
+    let need =
+        parallax_control::stopping_distance(v, scene.controller.latency_s, 1.0 / scene.rig.rate_hz as f64, decel);
     println!(
-        "physics    stopping from {v:.1} m/s needs {:.2} m ({reaction:.2} m latency + {braking:.2} m braking at {:.2} g); threshold is {:.2} m",
-        reaction + braking,
-        scene.robot.brake_friction,
+        "physics    stopping from {v:.1} m/s needs {:.2} m ({:.2} m over latency + one frame, {:.2} m braking at {:.2} g); threshold is {:.2} m",
+        need.total(),
+        need.response_m,
+        need.braking_m,
+        decel / scene.physics.gravity,
         scene.detector.threshold_m
     );
     println!(
@@ -816,11 +820,7 @@ fn panoptic_eval(
     let q = e.pq.overall();
     println!("{:10} {:6.3} {:6.3} {:6.3}", "overall", q.pq, q.sq, q.rq);
     let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
-        println!(
-            "obstacle mask, {label:22} precision {:5.1} %  recall {:5.1} %",
-            100.0 * m.precision(),
-            100.0 * m.recall()
-        )
+        println!("obstacle mask, {label:22} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
     };
     pr(&format!("{} segmenter", seg.name()), &e.mask_segmenter);
     pr("gt segmenter", &e.mask_gt);

@@ -72,7 +72,9 @@ fn run_prints_the_outcome_and_writes_the_recording() {
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
     assert!(stdout.contains("outcome    COLLIDED at t = 1.14"), "{stdout}");
-    assert!(stdout.contains("needs 8.87 m (2.50 m latency + 6.37 m braking"), "{stdout}");
+    // The one stopping-distance formula (parallax_control::stopping_distance): 10 m/s over
+    // 250 ms latency + one 50 ms frame, then 100/(2·0.8·9.81) m of braking.
+    assert!(stdout.contains("needs 9.37 m (3.00 m over latency + one frame, 6.37 m braking at 0.80 g)"), "{stdout}");
     assert!(stdout.contains("detector   "), "{stdout}");
     assert!(out_path.exists());
     let _ = std::fs::remove_dir_all(dir);

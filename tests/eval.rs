@@ -81,6 +81,7 @@ fn four_shards_merged_equal_one_unsharded_run() {
 
     let md = std::fs::read_to_string(merged.join("report.md")).unwrap();
     assert!(md.contains("## Safety verdict") && md.contains("## Table 1") && md.contains("95 % CI"), "{md}");
+    report_agrees_with_results(&md, &merged.join("results.jsonl"));
     let html = std::fs::read_to_string(merged.join("report.html")).unwrap();
     assert!(html.matches("<svg").count() >= 3 && html.contains("data:image/png;base64,"), "plots and a sample frame");
     assert!(!html.contains("src=\"http") && !html.contains("<script") && !html.contains("<link"), "self-contained");
@@ -99,4 +100,34 @@ fn a_bad_plan_is_one_clear_error() {
     assert!(stderr.contains("family `f`") && stderr.contains("cannot read scene file"), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
+}
+
+/// The report's sweep-cell table against results.jsonl read as raw JSON, cell by cell: runs,
+/// collisions and nuisance stops.
+fn report_agrees_with_results(md: &str, results: &Path) {
+    use std::collections::BTreeMap;
+    type Key = (String, String, String, String);
+    let mut truth: BTreeMap<Key, (u64, u64, u64)> = BTreeMap::new();
+    for line in std::fs::read_to_string(results).unwrap().lines() {
+        let r: serde_json::Value = serde_json::from_str(line).unwrap();
+        let key = (
+            r["family"].as_str().unwrap().to_owned(),
+            format!("{} m/s", r["speed"].as_f64().unwrap()),
+            r["policy"].as_str().unwrap().to_owned(),
+            r["summary"]["segmenter"].as_str().unwrap().to_owned(),
+        );
+        let e = truth.entry(key).or_default();
+        e.0 += 1;
+        e.1 += (r["summary"]["outcome"]["kind"] == "collided") as u64;
+        e.2 += r["summary"]["nuisance_brake"].as_bool().unwrap() as u64;
+    }
+    let table = md.split("## Sweep cells").nth(1).expect("a sweep-cell table");
+    let mut reported: BTreeMap<Key, (u64, u64, u64)> = BTreeMap::new();
+    for row in table.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| family") && !l.starts_with("| ---")) {
+        let c: Vec<&str> = row.trim_matches('|').split('|').map(str::trim).collect();
+        let key = (c[0].to_owned(), c[1].to_owned(), c[2].to_owned(), c[4].to_owned());
+        reported.insert(key, (c[5].parse().unwrap(), c[6].parse().unwrap(), c[12].parse().unwrap()));
+    }
+    assert_eq!(reported, truth, "report.md's cells against results.jsonl");
+    assert!(truth.values().any(|v| v.1 > 0), "the tiny plan has collisions to count: {truth:?}");
 }

@@ -18,7 +18,7 @@ fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
     let q = e.pq.overall();
     println!("PQ {:.3} SQ {:.3} RQ {:.3} on 40 held-out scenes", q.pq, q.sq, q.rq);
     assert!(q.pq > PQ_FLOOR, "PQ {:.3}", q.pq);
-    assert!(e.mask_segmenter.recall() > 0.5 && e.mask_segmenter.precision() > 0.5);
+    assert!(e.mask_segmenter.recall().unwrap() > 0.5 && e.mask_segmenter.precision().unwrap() > 0.5);
 }
 
 /// The target; the shipped model measures 0.853 on these 40 scenes and 0.809 on all

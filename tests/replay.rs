@@ -20,7 +20,7 @@ fn golden_recording_replays_bit_identically() {
         "the detector no longer reproduces the recording"
     );
     assert_eq!(r.replayed, r.recorded);
-    assert!(r.recorded.precision() > 0.95 && r.recorded.recall() > 0.8, "{r:?}");
+    assert!(r.recorded.precision().unwrap() > 0.95 && r.recorded.recall().unwrap() > 0.8, "{r:?}");
 }
 
 #[test]

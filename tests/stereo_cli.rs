@@ -48,6 +48,41 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     assert!(wall.len() > 20_000, "{} valid wall pixels", wall.len());
     let good = wall.iter().filter(|d| (*d - expect).abs() <= 0.5).count();
     assert!(good as f64 > 0.95 * wall.len() as f64, "{good} of {} within 0.5 px of {expect}", wall.len());
+    // Middlebury's doffs enters the depth as Z = f·B/(d + doffs): with doffs = 18 px the wall's
+    // 8.75 px read 66.48/26.75 = 2.49 m, inside a 3 m threshold (without it: 7.6 m, outside).
+    let with_doffs = |doffs: f64, name: &str| {
+        let calib = dir.join(format!("calib-{name}.txt"));
+        std::fs::write(
+            &calib,
+            format!(
+                "cam0=[554 0 319.5; 0 554 239.5; 0 0 1]\ndoffs={doffs}\nbaseline=120\nwidth=640\nheight=480\nndisp=64\n"
+            ),
+        )
+        .unwrap();
+        let mask = dir.join(format!("mask-{name}.png"));
+        let o = parallax()
+            .args(["stereo", "--window", "15", "--threshold", "3.0", "--left"])
+            .arg(dir.join("left.png"))
+            .arg("--right")
+            .arg(dir.join("right.png"))
+            .arg("--calib")
+            .arg(&calib)
+            .arg("--out")
+            .arg(dir.join(format!("disp-{name}.pfm")))
+            .arg("--mask")
+            .arg(&mask)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let m = image::open(&mask).unwrap().to_luma8();
+        let on_wall = class.as_raw().iter().zip(m.as_raw()).filter(|(c, _)| **c == 2 * 40);
+        let (n, flagged) = on_wall.fold((0, 0), |(n, f), (_, &v)| (n + 1, f + (v == 255) as usize));
+        flagged as f64 / n as f64
+    };
+    let near = with_doffs(18.0, "near");
+    assert!(near > 0.8, "doffs = 18: {:.1} % of the wall within 3 m", near * 100.0);
+    let far = with_doffs(0.0, "zero");
+    assert!(far < 0.01, "doffs = 0: {:.1} % of the wall within 3 m", far * 100.0);
     // A window whose costs would overflow 16 bits is refused up front, and nothing is written.
     let big =
         parallax().args(["stereo", "--window", "17"]).args(pair(&dir)).arg("--out").arg(dir.join("big.pfm")).output();
@@ -94,5 +129,15 @@ fn object_level_detector_on_image_files() {
     let mask = image::open(dir.join("mask.png")).unwrap().to_luma8();
     assert!(mask.as_raw().iter().filter(|&&v| v == 255).count() > 1000);
     assert!(!run("2.5").contains("OBSTACLE"), "6.4 m is beyond 2.5 m");
+    // With doffs = 10.4 px the box's 10.4 px of disparity read f·B/(d + doffs) = 3.2 m.
+    std::fs::write(
+        dir.join("calib.txt"),
+        "cam0=[554 0 319.5; 0 554 239.5; 0 0 1]\ndoffs=10.4\nbaseline=120\nndisp=128\n",
+    )
+    .unwrap();
+    let out = run("10");
+    let line = out.lines().find(|l| l.starts_with("object")).unwrap();
+    let depth: f64 = line.split("depth").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
+    assert!((depth - 3.2).abs() < 0.16, "{line}");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -41,6 +41,30 @@ pub enum Policy {
     },
 }
 
+/// The distance a robot at `speed` (m/s) needs to stop for an obstacle that appears just
+/// after a frame: it travels `v·(latency + frame period)` before the brakes engage, then
+/// `v²/(2·decel)` braking. The one stopping-distance formula of Parallax: the policy's reach,
+/// `parallax run`'s printout and the evaluation's verdict all use it.
+pub fn stopping_distance(speed: f64, latency_s: f64, frame_period_s: f64, decel: f64) -> StoppingDistance {
+    let v = speed.max(0.0);
+    StoppingDistance { response_m: v * (latency_s + frame_period_s), braking_m: v * v / (2.0 * decel) }
+}
+
+/// [`stopping_distance`], in its two parts (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StoppingDistance {
+    /// Driven at speed before the brakes engage: latency and up to one frame period.
+    pub response_m: f64,
+    /// Driven while braking.
+    pub braking_m: f64,
+}
+
+impl StoppingDistance {
+    pub fn total(&self) -> f64 {
+        self.response_m + self.braking_m
+    }
+}
+
 impl Policy {
     /// The distance within which an in-path object triggers braking at `speed` (m), or None
     /// for the detector's own verdict.
@@ -48,8 +72,8 @@ impl Policy {
         match *self {
             Policy::Threshold => None,
             Policy::StoppingDistance { decel, frame_period, margin } => {
-                let v = speed.max(0.0);
-                Some(v * (latency_s as f32 + frame_period) + v * v / (2.0 * decel) + margin)
+                let d = stopping_distance(speed as f64, latency_s, frame_period as f64, decel as f64);
+                Some(d.total() as f32 + margin)
             }
         }
     }

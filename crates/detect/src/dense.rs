@@ -487,4 +487,12 @@ mod tests {
         // f·B = 60 px·m: d = 30 → 2 m (obstacle at 2.5 m), d = 20 → 3 m (not), NaN → not.
         assert_eq!(obstacle_mask(&[30.0, 20.0, f32::NAN], 500.0, 0.12, 0.0, 2.5), [255, 0, 0]);
     }
+
+    #[test]
+    fn mask_adds_doffs_to_the_disparity() {
+        // Z = f·B/(d + doffs) with f·B = 60: doffs = 10 makes d = 20 read 2 m (obstacle), and
+        // d = 12 read 2.73 m (not); doffs = −10 makes d = 30 read 3 m (not).
+        assert_eq!(obstacle_mask(&[20.0, 12.0], 500.0, 0.12, 10.0, 2.5), [255, 0]);
+        assert_eq!(obstacle_mask(&[30.0, 35.0], 500.0, 0.12, -10.0, 2.5), [0, 255]);
+    }
 }

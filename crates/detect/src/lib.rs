@@ -218,7 +218,7 @@ pub fn obstacle_mask(seg: &Segmentation, objects: &[ObjectDetection]) -> Obstacl
 
 /// Pixel counts of an obstacle mask against a true one. For evaluation only: the detector
 /// itself never sees ground truth.
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PrecisionRecall {
     pub tp: u64,
     pub fp: u64,
@@ -241,20 +241,20 @@ impl PrecisionRecall {
         self.fp += other.fp;
         self.fn_ += other.fn_;
     }
-    /// `tp / (tp + fp)`; 1 when nothing was flagged.
-    pub fn precision(&self) -> f64 {
-        if self.tp + self.fp == 0 { 1.0 } else { self.tp as f64 / (self.tp + self.fp) as f64 }
+    /// `tp / (tp + fp)`; not applicable (None) when nothing was flagged.
+    pub fn precision(&self) -> Option<f64> {
+        ratio(self.tp, self.tp + self.fp)
     }
-    /// `tp / (tp + fn)`; 1 when there was nothing to find.
-    pub fn recall(&self) -> f64 {
-        if self.tp + self.fn_ == 0 { 1.0 } else { self.tp as f64 / (self.tp + self.fn_) as f64 }
+    /// `tp / (tp + fn)`; not applicable (None) when there was nothing to find.
+    pub fn recall(&self) -> Option<f64> {
+        ratio(self.tp, self.tp + self.fn_)
     }
 }
 
 /// Object-level recall of an obstacle mask: of the true obstacle objects in view (instances
 /// with at least `min_px` pixels whose true depth is within the threshold), how many the mask
 /// touches on those pixels. For evaluation only, like [`PrecisionRecall`].
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObjectRecall {
     pub found: u64,
     pub total: u64,
@@ -280,10 +280,20 @@ impl ObjectRecall {
         self.found += o.found;
         self.total += o.total;
     }
-    /// `found / total`; 1 when there was nothing to find.
-    pub fn recall(&self) -> f64 {
-        if self.total == 0 { 1.0 } else { self.found as f64 / self.total as f64 }
+    /// `found / total`; not applicable (None) when there was nothing to find.
+    pub fn recall(&self) -> Option<f64> {
+        ratio(self.found, self.total)
     }
+}
+
+/// `k / n`, or None for `n = 0`: a rate over nothing is not applicable, never 0 or 1.
+fn ratio(k: u64, n: u64) -> Option<f64> {
+    (n > 0).then(|| k as f64 / n as f64)
+}
+
+/// A rate as a percentage with one decimal (`97.1 %`), or `n/a` when not applicable.
+pub fn percent(rate: Option<f64>) -> String {
+    rate.map_or_else(|| "n/a".to_owned(), |r| format!("{:.1} %", 100.0 * r))
 }
 
 #[cfg(test)]
@@ -354,6 +364,25 @@ mod tests {
         assert_eq!(on, o.area);
         assert_eq!(out.mask.data[120 * 320 + 180], 255);
         assert_eq!(out.mask.data[10 * 320 + 10], 0);
+    }
+
+    #[test]
+    fn depth_adds_doffs_to_the_disparity() {
+        // Middlebury convention Z = f·B/(d + doffs): d = 25 px, doffs = 25 px, f·B = 50 → 1.0 m.
+        let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
+        frame.intrinsics.doffs = 25.0;
+        let out =
+            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let o = &out.objects[0];
+        assert!((o.depth.unwrap() - 1.0).abs() < 0.02, "{:?}", o.depth);
+        // The camera point uses the same depth.
+        assert!((o.keypoints[0].camera.unwrap()[2] - 1.0).abs() < 0.02, "{:?}", o.keypoints[0].camera);
+        // With doffs = −15 px the same disparity reads 50/10 = 5 m: beyond the threshold.
+        frame.intrinsics.doffs = -15.0;
+        let out =
+            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        assert!((out.objects[0].depth.unwrap() - 5.0).abs() < 0.2, "{:?}", out.objects[0].depth);
+        assert!(!out.objects[0].obstacle);
     }
 
     #[test]

@@ -119,15 +119,61 @@ pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
         let got = impact.map_or("no collision".into(), |i| format!("{i:.2} m/s"));
         add("max_impact_speed", format!("<= {v} m/s"), got, impact.is_none_or(|i| i as f64 <= v));
     }
+    // Over an empty truth mask recall is not applicable (and precision with nothing
+    // flagged): an expectation on it cannot be met, so the scene says so instead of passing.
+    let fraction = |v: Option<f64>, none: &str| v.map_or_else(|| format!("n/a ({none})"), |v| format!("{v:.3}"));
     if let Some(r) = expect.min_recall {
         let got = s.mask.recall();
-        add("min_recall", format!(">= {r}"), format!("{got:.3}"), got >= r);
+        add("min_recall", format!(">= {r}"), fraction(got, "no true obstacle pixels"), got.is_some_and(|g| g >= r));
     }
     if let Some(p) = expect.min_precision {
         let got = s.mask.precision();
-        add("min_precision", format!(">= {p}"), format!("{got:.3}"), got >= p);
+        add("min_precision", format!(">= {p}"), fraction(got, "nothing flagged"), got.is_some_and(|g| g >= p));
+    }
+    if let Some([lo, hi]) = expect.stop_clearance_m {
+        let (got, pass) = match s.outcome {
+            Outcome::Stopped { clearance, .. } => {
+                (format!("stopped {clearance:.3} m short"), (lo..=hi).contains(&(clearance as f64)))
+            }
+            Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), false),
+            Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), false),
+        };
+        add("stop_clearance_m", format!("stopped {lo}–{hi} m short"), got, pass);
     }
     out
+}
+
+/// What a scene's run came to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Status {
+    /// Every check passed.
+    Pass,
+    /// A check failed.
+    Fail,
+    /// A check failed, as `known_failure` declares: the suite still passes.
+    XFail,
+    /// Every check passed although `known_failure` says one should not: the suite fails
+    /// until the key is removed, so that a fix is noticed.
+    XPass,
+    /// No run: a bad scene file, no renderer, no model…
+    Error,
+}
+
+impl Status {
+    pub fn label(self) -> &'static str {
+        match self {
+            Status::Pass => "PASS",
+            Status::Fail => "FAIL",
+            Status::XFail => "XFAIL",
+            Status::XPass => "XPASS",
+            Status::Error => "ERROR",
+        }
+    }
+    /// Whether the suite can pass with this result.
+    pub fn ok(self) -> bool {
+        matches!(self, Status::Pass | Status::XFail)
+    }
 }
 
 /// The verdict on one scene file.
@@ -136,21 +182,44 @@ pub struct SceneResult {
     pub path: PathBuf,
     /// The run and its checks, or why there was no run (bad file, no renderer…).
     pub result: Result<(RunSummary, Vec<Check>), String>,
+    /// The scene's `known_failure` for the segmenter it ran with.
+    pub known_failure: Option<String>,
     pub wall: Duration,
 }
 
 impl SceneResult {
-    pub fn passed(&self) -> bool {
-        matches!(&self.result, Ok((_, checks)) if checks.iter().all(|c| c.pass))
+    pub fn status(&self) -> Status {
+        match (&self.result, &self.known_failure) {
+            (Err(_), _) => Status::Error,
+            (Ok((_, checks)), known) => match (checks.iter().all(|c| c.pass), known.is_some()) {
+                (true, false) => Status::Pass,
+                (false, false) => Status::Fail,
+                (false, true) => Status::XFail,
+                (true, true) => Status::XPass,
+            },
+        }
     }
-    /// The failed checks (or the error), one line each.
+    /// Whether the suite can pass with this result (PASS or XFAIL).
+    pub fn passed(&self) -> bool {
+        self.status().ok()
+    }
+    /// The failed checks (or the error), one line each; for XPASS, the stale known failure.
     pub fn failures(&self) -> Vec<String> {
         match &self.result {
-            Ok((_, checks)) => checks
-                .iter()
-                .filter(|c| !c.pass)
-                .map(|c| format!("{}: wanted {}, got {}", c.name, c.wanted, c.got))
-                .collect(),
+            Ok((_, checks)) => {
+                let mut lines: Vec<String> = checks
+                    .iter()
+                    .filter(|c| !c.pass)
+                    .map(|c| format!("{}: wanted {}, got {}", c.name, c.wanted, c.got))
+                    .collect();
+                if let Some(why) = &self.known_failure {
+                    lines.push(match self.status() {
+                        Status::XPass => format!("known failure now passes: remove `known_failure` (\"{why}\")"),
+                        _ => format!("known failure: {why}"),
+                    });
+                }
+                lines
+            }
             Err(e) => vec![e.clone()],
         }
     }
@@ -186,6 +255,35 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Runs `work` on a pool of `jobs` threads and joins every thread of the pool — to the end
+/// of its exit, thread-local destructors included — before returning.
+///
+/// A dropped `rayon::ThreadPool` only asks its threads to stop, and `std::thread::scope`
+/// (rayon's `build_scoped`) waits for their closures but not for their thread-local
+/// destructors. A worker that drove a GL renderer frees its EGL thread state as it exits; if
+/// `main` has returned by then, libEGL's exit-time destructor frees the same state: heap
+/// corruption or SIGSEGV at exit in about 1 process in 50–100 (`tests/exit_stress.rs`).
+/// `JoinHandle::join` is `pthread_join`, which returns only once the thread is gone.
+pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> Result<R, String> {
+    let handles = std::sync::Mutex::new(Vec::new());
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs.max(1))
+        .spawn_handler(|thread| {
+            let handle = std::thread::Builder::new().name("parallax-worker".into()).spawn(|| thread.run())?;
+            handles.lock().expect("handles lock").push(handle);
+            Ok(())
+        })
+        .build()
+        .map_err(|e| e.to_string())?;
+    let out = pool.install(work);
+    drop(pool);
+    for handle in handles.into_inner().expect("handles lock") {
+        // A worker's panic already reached `install`'s caller; nothing is left to report.
+        let _ = handle.join();
+    }
+    Ok(out)
+}
+
 /// Runs every scene in `files` on `jobs` threads (without recording) and checks its
 /// expectations. `done` is called as each finishes; results come back in `files` order.
 pub fn run_suite(
@@ -194,24 +292,28 @@ pub fn run_suite(
     opts: &RunOptions,
     done: impl Fn(&SceneResult) + Sync,
 ) -> Result<Vec<SceneResult>, String> {
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs.max(1)).build().map_err(|e| e.to_string())?;
-    Ok(pool.install(|| {
+    on_joined_pool(jobs, || {
         files
             .par_iter()
             .map(|path| {
                 let t = Instant::now();
+                let mut known_failure = None;
                 let result = Scene::from_file(path).map_err(|e| e.to_string()).and_then(|scene| {
+                    let fail = |e: String| format!("{}: {e}", path.display());
+                    let kind = opts.segmenter_for(&scene).map_err(|e| fail(e.to_string()))?.kind();
+                    let expect = scene.expect.clone().unwrap_or_default().for_segmenter(kind);
+                    known_failure = expect.known_failure.clone();
                     let run = parallax_sim::run(&scene, &RunOptions { record: None, ..opts.clone() }, |_| {})
-                        .map_err(|e| format!("{}: {e}", path.display()))?;
-                    let checks = check(scene.expect.as_ref().unwrap_or(&Expect::default()), &run);
+                        .map_err(|e| fail(e.to_string()))?;
+                    let checks = check(&expect, &run);
                     Ok((run, checks))
                 });
-                let r = SceneResult { path: path.clone(), result, wall: t.elapsed() };
+                let r = SceneResult { path: path.clone(), result, known_failure, wall: t.elapsed() };
                 done(&r);
                 r
             })
             .collect()
-    }))
+    })
 }
 
 /// A plain-text table of the results: one row per scene, failures underneath.
@@ -231,15 +333,26 @@ pub fn table(results: &[SceneResult]) -> String {
             ),
             Err(_) => ("error".into(), "-".into()),
         };
-        let verdict = if r.passed() { "pass" } else { "FAIL" };
+        let verdict = r.status().label();
         let wall = format!("{:.1} s", r.wall.as_secs_f64());
         out += &format!("{:<44} {verdict:<6} {outcome:<28} {clearance:>9} {wall:>7}\n", r.path.display().to_string());
         for f in r.failures() {
             out += &format!("    {f}\n");
         }
     }
-    let passed = results.iter().filter(|r| r.passed()).count();
-    out += &format!("{passed} of {} scenes passed\n", results.len());
+    let count = |s: Status| results.iter().filter(|r| r.status() == s).count();
+    out += &format!("{} of {} scenes passed", count(Status::Pass), results.len());
+    for (s, what) in [
+        (Status::XFail, "known failures"),
+        (Status::XPass, "known failures now passing"),
+        (Status::Fail, "failed"),
+        (Status::Error, "errors"),
+    ] {
+        if count(s) > 0 {
+            out += &format!(", {} {what} ({})", count(s), s.label());
+        }
+    }
+    out += "\n";
     out
 }
 
@@ -248,13 +361,20 @@ pub fn junit(results: &[SceneResult]) -> String {
     use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
     let mut suite = TestSuite::new("parallax scenes");
     for r in results {
-        let status = if r.passed() {
-            TestCaseStatus::success()
-        } else {
-            let kind = if r.result.is_err() { NonSuccessKind::Error } else { NonSuccessKind::Failure };
-            let mut s = TestCaseStatus::non_success(kind);
-            s.set_message(r.failures().join("; "));
-            s
+        let status = match r.status() {
+            Status::Pass => TestCaseStatus::success(),
+            Status::XFail => {
+                let mut s = TestCaseStatus::skipped();
+                s.set_message(format!("XFAIL: {}", r.failures().join("; ")));
+                s
+            }
+            st => {
+                let kind = if st == Status::Error { NonSuccessKind::Error } else { NonSuccessKind::Failure };
+                let mut s = TestCaseStatus::non_success(kind);
+                s.set_message(r.failures().join("; "));
+                s.set_type(st.label());
+                s
+            }
         };
         let mut case = TestCase::new(r.path.display().to_string(), status);
         case.set_classname("scenes");
@@ -271,12 +391,13 @@ pub fn junit(results: &[SceneResult]) -> String {
     report.to_string().expect("JUnit serialises to memory")
 }
 
+/// Hand-made run summaries for unit tests.
 #[cfg(test)]
-mod tests {
+pub(crate) mod testing {
     use super::*;
     use parallax_sim::StageTimes;
 
-    fn summary(outcome: Outcome) -> RunSummary {
+    pub fn summary(outcome: Outcome) -> RunSummary {
         RunSummary {
             scene: "s".into(),
             segmenter: "gt".into(),
@@ -297,11 +418,19 @@ mod tests {
             stopping_distance_m: Some(0.3),
             ttc_at_brake_s: Some(1.0),
             nuisance_brake: false,
+            obstacle_ahead_at_end: false,
             baseline: None,
             median: StageTimes::default(),
             recording: None,
         }
     }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use crate::testing::summary;
 
     #[test]
     fn expectations_are_checked_against_the_run() {
@@ -315,6 +444,8 @@ mod tests {
             max_impact_speed: Some(1.0),
             min_recall: Some(0.8),
             min_precision: Some(0.9),
+            stop_clearance_m: Some([0.3, 0.5]),
+            ..Default::default()
         };
         let verdict: Vec<(&str, bool)> = check(&e, &s).iter().map(|c| (c.name, c.pass)).collect();
         assert_eq!(
@@ -328,6 +459,7 @@ mod tests {
                 ("max_impact_speed", true),
                 ("min_recall", false),
                 ("min_precision", true),
+                ("stop_clearance_m", true),
             ]
         );
         let hit = summary(Outcome::Collided { time: 0.9, impact_speed: 3.0, obstacle: 0 });
@@ -336,14 +468,87 @@ mod tests {
     }
 
     #[test]
+    fn a_stop_band_fails_too_early_and_too_late() {
+        let band = Expect { stop_clearance_m: Some([1.0, 2.0]), ..Default::default() };
+        let at = |clearance| check(&band, &summary(Outcome::Stopped { time: 1.0, clearance }))[0].pass;
+        assert!(at(1.0) && at(1.5) && at(2.0));
+        assert!(!at(0.99) && !at(2.01), "stopped too close, or absurdly early");
+        assert!(!check(&band, &summary(Outcome::TimedOut { time: 5.0, clearance: 1.5 }))[0].pass, "never stopped");
+    }
+
+    #[test]
+    fn rates_over_nothing_are_not_applicable() {
+        let mut s = summary(Outcome::Stopped { time: 1.0, clearance: 0.4 });
+        s.mask = PrecisionRecall { tp: 0, fp: 0, fn_: 0 };
+        let e = Expect { min_recall: Some(0.1), min_precision: Some(0.1), ..Default::default() };
+        let c = check(&e, &s);
+        assert_eq!((c[0].pass, c[0].got.as_str()), (false, "n/a (no true obstacle pixels)"));
+        assert_eq!((c[1].pass, c[1].got.as_str()), (false, "n/a (nothing flagged)"));
+        assert_eq!((PrecisionRecall::default().recall(), PrecisionRecall::default().precision()), (None, None));
+        assert_eq!(parallax_detect::ObjectRecall::default().recall(), None);
+    }
+
+    fn result(checks_pass: bool, known_failure: Option<&str>) -> SceneResult {
+        let check = Check { name: "braked", wanted: "false".into(), got: "true".into(), pass: checks_pass };
+        SceneResult {
+            path: "scenes/x.toml".into(),
+            result: Ok((summary(Outcome::Stopped { time: 1.0, clearance: 0.4 }), vec![check])),
+            known_failure: known_failure.map(str::to_owned),
+            wall: Duration::ZERO,
+        }
+    }
+
+    #[test]
+    fn known_failures_are_xfail_and_xpass() {
+        assert_eq!(result(true, None).status(), Status::Pass);
+        assert_eq!(result(false, None).status(), Status::Fail);
+        let xfail = result(false, Some("a border keypoint"));
+        assert_eq!(xfail.status(), Status::XFail);
+        assert!(xfail.passed(), "a declared failure does not fail the suite");
+        let xpass = result(true, Some("a border keypoint"));
+        assert_eq!(xpass.status(), Status::XPass);
+        assert!(!xpass.passed(), "a known failure that passes fails the suite until the key goes");
+        assert!(xpass.failures().iter().any(|f| f.contains("remove `known_failure`")), "{:?}", xpass.failures());
+        let t = table(&[result(true, None), xfail.clone(), xpass.clone()]);
+        assert!(t.contains("XFAIL") && t.contains("XPASS"), "{t}");
+        assert!(
+            t.ends_with("1 of 3 scenes passed, 1 known failures (XFAIL), 1 known failures now passing (XPASS)\n"),
+            "{t}"
+        );
+        let xml = junit(&[xfail, xpass]);
+        assert!(xml.contains("<skipped") && xml.contains("XFAIL: "), "{xml}");
+        assert!(xml.contains(r#"type="XPASS""#), "{xml}");
+    }
+
+    #[test]
+    fn expectations_can_differ_per_segmenter() {
+        use parallax_scene::SegmenterKind;
+        let text = "[expect]\ncollided = false\nbraked = false\n[expect.segmenter.learned]\nknown_failure = \"nuisance stop\"\n[expect.segmenter.gt]\nmin_recall = 0.5\n";
+        let scene = Scene::from_str_named(text, Path::new("t.toml")).unwrap();
+        let e = scene.expect.unwrap();
+        let learned = e.for_segmenter(SegmenterKind::Learned);
+        assert_eq!(
+            (learned.braked, learned.known_failure.as_deref(), learned.min_recall),
+            (Some(false), Some("nuisance stop"), None)
+        );
+        let gt = e.for_segmenter(SegmenterKind::Gt);
+        assert_eq!((gt.braked, gt.known_failure, gt.min_recall), (Some(false), None, Some(0.5)));
+    }
+
+    #[test]
     fn junit_names_every_scene_and_failure() {
         let ok = SceneResult {
             path: "scenes/a.toml".into(),
             result: Ok((summary(Outcome::Stopped { time: 1.0, clearance: 0.4 }), vec![])),
+            known_failure: None,
             wall: Duration::from_millis(1500),
         };
-        let bad =
-            SceneResult { path: "scenes/b.toml".into(), result: Err("b.toml:1:1: oops".into()), wall: Duration::ZERO };
+        let bad = SceneResult {
+            path: "scenes/b.toml".into(),
+            result: Err("b.toml:1:1: oops".into()),
+            known_failure: None,
+            wall: Duration::ZERO,
+        };
         let xml = junit(&[ok, bad]);
         assert!(xml.contains(r#"tests="2""#) && xml.contains(r#"errors="1""#), "{xml}");
         assert!(xml.contains("scenes/a.toml") && xml.contains("b.toml:1:1: oops"), "{xml}");

@@ -3,7 +3,8 @@
 //! verdict per speed, written as Markdown and as a self-contained HTML page with SVG plots.
 
 use crate::sweep::{RunRecord, policy_name};
-use parallax_detect::{ObjectRecall, PrecisionRecall};
+use parallax_detect::{ObjectRecall, PrecisionRecall, percent};
+use parallax_sim::Outcome;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -19,54 +20,22 @@ pub fn wilson(k: u64, n: u64) -> (f64, f64) {
     ((centre - half).max(0.0), (centre + half).min(1.0))
 }
 
-/// The fields of a stored run summary the report reads.
+/// What the report reads of one stored run.
 struct Run<'a> {
     r: &'a RunRecord,
     collided: bool,
     impact_speed: Option<f64>,
-    min_clearance: f64,
-    stopping: Option<f64>,
-    ttc: Option<f64>,
-    nuisance: bool,
-    segmenter: String,
-    mask: PrecisionRecall,
-    objects: ObjectRecall,
-    detector_s: f64,
-    baseline: Option<serde_json::Value>,
-}
-
-/// A stored `PrecisionRecall`.
-fn pr(v: &serde_json::Value) -> PrecisionRecall {
-    PrecisionRecall {
-        tp: v["tp"].as_u64().unwrap_or(0),
-        fp: v["fp"].as_u64().unwrap_or(0),
-        fn_: v["fn_"].as_u64().unwrap_or(0),
-    }
-}
-
-/// A stored `ObjectRecall`.
-fn or(v: &serde_json::Value) -> ObjectRecall {
-    ObjectRecall { found: v["found"].as_u64().unwrap_or(0), total: v["total"].as_u64().unwrap_or(0) }
+    /// Timed out with the obstacle still ahead: the run never reached it.
+    inconclusive: bool,
 }
 
 fn parse(r: &RunRecord) -> Run<'_> {
-    let s = &r.summary;
-    let f = |v: &serde_json::Value| v.as_f64();
-    let collided = s["outcome"]["kind"] == "collided";
-    Run {
-        r,
-        collided,
-        impact_speed: if collided { f(&s["outcome"]["impact_speed"]) } else { None },
-        min_clearance: f(&s["min_clearance_m"]).unwrap_or(0.0),
-        stopping: f(&s["stopping_distance_m"]),
-        ttc: f(&s["ttc_at_brake_s"]),
-        nuisance: s["nuisance_brake"].as_bool().unwrap_or(false),
-        segmenter: s["segmenter"].as_str().unwrap_or("?").to_owned(),
-        mask: pr(&s["mask"]),
-        objects: or(&s["objects"]),
-        detector_s: f(&s["median"]["detector_s"]).unwrap_or(0.0),
-        baseline: s.get("baseline").filter(|b| !b.is_null()).cloned(),
-    }
+    let impact_speed = match r.summary.outcome {
+        Outcome::Collided { impact_speed, .. } => Some(impact_speed as f64),
+        _ => None,
+    };
+    let inconclusive = matches!(r.summary.outcome, Outcome::TimedOut { .. }) && r.summary.obstacle_ahead_at_end;
+    Run { r, collided: impact_speed.is_some(), impact_speed, inconclusive }
 }
 
 /// Aggregates of one sweep cell (family × parameters, over seeds).
@@ -116,23 +85,29 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
                 speed: first.speed,
                 policy: policy_name(first.policy).to_owned(),
                 threshold_m: first.threshold_m,
-                segmenter: runs[0].segmenter.clone(),
+                segmenter: first.summary.segmenter.clone(),
                 runs: runs.len() as u64,
                 collisions,
                 interval: wilson(collisions, runs.len() as u64),
                 mean_impact_speed: mean(&runs.iter().filter_map(|r| r.impact_speed).collect::<Vec<_>>()),
-                min_clearance: runs.iter().map(|r| r.min_clearance).fold(f64::INFINITY, f64::min),
+                min_clearance: runs.iter().map(|r| r.r.summary.min_clearance_m as f64).fold(f64::INFINITY, f64::min),
                 mean_stopping: mean(
-                    &runs.iter().filter(|r| !r.collided).filter_map(|r| r.stopping).collect::<Vec<_>>(),
+                    &runs
+                        .iter()
+                        .filter(|r| !r.collided)
+                        .filter_map(|r| r.r.summary.stopping_distance_m.map(f64::from))
+                        .collect::<Vec<_>>(),
                 ),
-                mean_ttc: mean(&runs.iter().filter_map(|r| r.ttc).collect::<Vec<_>>()),
-                nuisance: runs.iter().filter(|r| r.nuisance).count() as u64,
-                detector_ms: runs.iter().map(|r| r.detector_s * 1e3).collect(),
+                mean_ttc: mean(
+                    &runs.iter().filter_map(|r| r.r.summary.ttc_at_brake_s.map(f64::from)).collect::<Vec<_>>(),
+                ),
+                nuisance: runs.iter().filter(|r| r.r.summary.nuisance_brake).count() as u64,
+                detector_ms: runs.iter().map(|r| r.r.summary.median.detector_s * 1e3).collect(),
                 ..Default::default()
             };
             for r in runs {
-                c.mask.merge(&r.mask);
-                c.objects.merge(&r.objects);
+                c.mask.merge(&r.r.summary.mask);
+                c.objects.merge(&r.r.summary.objects);
             }
             c
         })
@@ -151,22 +126,22 @@ pub struct Table1Row {
 
 pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
     let mut rows: BTreeMap<String, Table1Row> = BTreeMap::new();
-    for r in records.iter().map(parse) {
-        let Some(b) = &r.baseline else { continue };
-        let row = rows
-            .entry(r.segmenter.clone())
-            .or_insert_with(|| Table1Row { segmenter: r.segmenter.clone(), ..Default::default() });
-        let frames = b["frames"].as_u64().unwrap_or(0);
-        if frames == 0 {
+    for r in records {
+        let Some(b) = &r.summary.baseline else { continue };
+        if b.frames == 0 {
             continue;
         }
-        row.frames += frames;
-        row.object.0.merge(&pr(&b["detector_mask"]));
-        row.object.1.merge(&or(&b["detector_objects"]));
-        row.object.2.push(b["detector_time_s"].as_f64().unwrap_or(0.0) * 1e3);
-        row.pixel.0.merge(&pr(&b["mask"]));
-        row.pixel.1.merge(&or(&b["objects"]));
-        row.pixel.2.push(b["time_s"].as_f64().unwrap_or(0.0) * 1e3);
+        let segmenter = &r.summary.segmenter;
+        let row = rows
+            .entry(segmenter.clone())
+            .or_insert_with(|| Table1Row { segmenter: segmenter.clone(), ..Default::default() });
+        row.frames += b.frames;
+        row.object.0.merge(&b.detector_mask);
+        row.object.1.merge(&b.detector_objects);
+        row.object.2.push(b.detector_time_s * 1e3);
+        row.pixel.0.merge(&b.mask);
+        row.pixel.1.merge(&b.objects);
+        row.pixel.2.push(b.time_s * 1e3);
     }
     rows.into_values().collect()
 }
@@ -177,82 +152,235 @@ fn median(v: &[f64]) -> f64 {
     v.get(v.len() / 2).copied().unwrap_or(0.0)
 }
 
-/// The safety verdict per family and speed: for each policy (and threshold), the collision
-/// rate with its interval and whether it is zero; the distance the physics needs; the
-/// smallest swept threshold that avoided collisions.
-pub fn verdict(records: &[RunRecord]) -> String {
-    let cs = cells(records);
-    let mut out = String::new();
-    let mut families: Vec<&str> = cs.iter().map(|c| c.family.as_str()).collect();
+/// What the runs of one policy (and segmenter) at one speed show.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Finding {
+    /// A collision happened: the policy does not keep the rate at 0.
+    Collides,
+    /// No collision, but the brakes engaged with nothing in the path.
+    NuisanceStops,
+    /// No collision and no nuisance stop, but too few conclusive runs to put the 95 % upper
+    /// bound below the target: `more` further clean runs would.
+    TooFewRuns { more: u64 },
+    /// Every run ended before the robot could reach the obstacle.
+    Inconclusive,
+    /// No collision, no nuisance stop, and the 95 % upper bound is below the target.
+    Safe,
+}
+
+/// One policy (and segmenter) at one speed of one family.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PolicyVerdict {
+    /// `threshold 2.5 m` or `stopping-distance`.
+    pub policy: String,
+    pub segmenter: String,
+    pub runs: u64,
+    /// Runs that ended before the robot could reach the obstacle: counted in no rate.
+    pub inconclusive: u64,
+    pub collisions: u64,
+    pub nuisance: u64,
+    /// 95 % Wilson interval of the collision rate over the conclusive runs.
+    pub interval: (f64, f64),
+    pub finding: Finding,
+}
+
+impl PolicyVerdict {
+    /// Conclusive runs: those the rate is over.
+    pub fn conclusive(&self) -> u64 {
+        self.runs - self.inconclusive
+    }
+}
+
+/// The verdicts of one family at one speed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SpeedVerdict {
+    pub family: String,
+    pub speed: f64,
+    /// What stopping from this speed needs ([`parallax_control::stopping_distance`]).
+    pub need: parallax_control::StoppingDistance,
+    pub latency_s: f64,
+    pub frame_period_s: f64,
+    pub decel: f64,
+    pub policies: Vec<PolicyVerdict>,
+    /// With a threshold sweep: the smallest swept threshold whose runs were all collision
+    /// free (`Some(None)`: none was).
+    pub smallest_safe_threshold: Option<Option<f64>>,
+}
+
+/// Clean runs needed in all for the 95 % upper bound of 0 collisions to fall below `target`.
+pub fn runs_needed(target: f64) -> u64 {
+    // Wilson's upper bound for k = 0 is z²/(n + z²): below `target` once n > z²(1 − t)/t.
+    let z2 = 1.959964f64 * 1.959964;
+    (z2 * (1.0 - target) / target).floor() as u64 + 1
+}
+
+/// The safety verdict per family and speed: for each policy (and threshold, segmenter),
+/// collisions over the conclusive runs with their interval, nuisance stops, and what that
+/// shows against `target` (the collision rate a safe policy stays below, 95 % upper bound).
+pub fn verdicts(records: &[RunRecord], target: f64) -> Vec<SpeedVerdict> {
+    let mut out: Vec<SpeedVerdict> = vec![];
+    let mut families: Vec<&str> = records.iter().map(|r| r.family.as_str()).collect();
     families.dedup();
+    let mut seen = std::collections::BTreeSet::new();
+    families.retain(|f| seen.insert(*f));
     for fam in families {
-        let _ = writeln!(
-            out,
-            "### Family `{fam}`
-"
-        );
-        let mine: Vec<&CellStats> = cs.iter().filter(|c| c.family == fam).collect();
-        let mut speeds: Vec<f64> = mine.iter().map(|c| c.speed).collect();
+        let mine: Vec<&RunRecord> = records.iter().filter(|r| r.family == fam).collect();
+        let mut speeds: Vec<f64> = mine.iter().map(|r| r.speed).collect();
         speeds.sort_by(f64::total_cmp);
         speeds.dedup();
         for v in speeds {
-            let here: Vec<&&CellStats> = mine.iter().filter(|c| c.speed == v).collect();
-            let r = records.iter().find(|r| r.family == fam && r.speed == v).expect("a run at this speed");
-            let need = v * (r.latency_s + r.frame_period_s) + v * v / (2.0 * r.brake_friction * 9.81);
-            let _ = writeln!(
-                out,
-                "- **{v} m/s** — stopping needs {need:.2} m (v·(latency {:.2} s + frame {:.2} s) + v²/2μg at μ = {}):",
-                r.latency_s, r.frame_period_s, r.brake_friction
-            );
-            let mut by_policy: BTreeMap<(String, String), (u64, u64, u64)> = BTreeMap::new();
-            for c in &here {
-                let label =
-                    if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
-                let e = by_policy.entry((label, c.segmenter.clone())).or_default();
-                e.0 += c.collisions;
-                e.1 += c.runs;
-                e.2 += c.nuisance;
+            let here: Vec<&RunRecord> = mine.iter().copied().filter(|r| r.speed == v).collect();
+            let r0 = here[0];
+            let mut by_policy: BTreeMap<(String, String), Vec<&RunRecord>> = BTreeMap::new();
+            for r in &here {
+                let label = match r.policy {
+                    parallax_scene::BrakePolicy::Threshold => format!("threshold {} m", r.threshold_m),
+                    p => policy_name(p).to_owned(),
+                };
+                by_policy.entry((label, r.summary.segmenter.clone())).or_default().push(r);
             }
-            for ((policy, seg), (k, n, nuisance)) in by_policy {
-                let (lo, hi) = wilson(k, n);
-                let verdict = if k == 0 { "**keeps the collision rate at 0**" } else { "collides" };
-                let _ = writeln!(
-                    out,
-                    "  - {policy} ({seg}): {k}/{n} collided ({:.0} %, 95 % CI {:.0}–{:.0} %), {nuisance} nuisance stops — {verdict}",
-                    100.0 * k as f64 / n as f64,
-                    100.0 * lo,
-                    100.0 * hi
-                );
-            }
-            let swept: Vec<&&&CellStats> = here.iter().filter(|c| c.policy == "threshold").collect();
-            if !swept.is_empty() {
-                let mut thresholds: Vec<f64> = swept.iter().map(|c| c.threshold_m).collect();
+            let policies = by_policy
+                .into_iter()
+                .map(|((policy, segmenter), runs)| {
+                    let parsed: Vec<Run> = runs.iter().map(|r| parse(r)).collect();
+                    let count = |f: &dyn Fn(&Run) -> bool| parsed.iter().filter(|r| f(r)).count() as u64;
+                    let inconclusive = count(&|r| r.inconclusive);
+                    let collisions = count(&|r| r.collided);
+                    let nuisance = count(&|r| r.r.summary.nuisance_brake);
+                    let conclusive = runs.len() as u64 - inconclusive;
+                    let interval = wilson(collisions, conclusive);
+                    let finding = if collisions > 0 {
+                        Finding::Collides
+                    } else if nuisance > 0 {
+                        Finding::NuisanceStops
+                    } else if conclusive == 0 {
+                        Finding::Inconclusive
+                    } else if interval.1 >= target {
+                        Finding::TooFewRuns { more: runs_needed(target).saturating_sub(conclusive) }
+                    } else {
+                        Finding::Safe
+                    };
+                    PolicyVerdict {
+                        policy,
+                        segmenter,
+                        runs: runs.len() as u64,
+                        inconclusive,
+                        collisions,
+                        nuisance,
+                        interval,
+                        finding,
+                    }
+                })
+                .collect();
+            let swept: Vec<&RunRecord> =
+                here.iter().copied().filter(|r| r.policy == parallax_scene::BrakePolicy::Threshold).collect();
+            let smallest_safe_threshold = (!swept.is_empty()).then(|| {
+                let mut thresholds: Vec<f64> = swept.iter().map(|r| r.threshold_m).collect();
                 thresholds.sort_by(f64::total_cmp);
                 thresholds.dedup();
-                let safe = thresholds
-                    .iter()
-                    .find(|t| swept.iter().filter(|c| c.threshold_m == **t).all(|c| c.collisions == 0));
-                let _ = writeln!(
-                    out,
-                    "  - threshold policy: {} (analytic need ≥ {need:.2} m)",
-                    match safe {
-                        Some(t) => format!("{t} m is the smallest swept threshold without collisions"),
-                        None => "no swept threshold avoided collisions".into(),
-                    }
-                );
-            }
+                thresholds.into_iter().find(|t| {
+                    let at: Vec<Run> = swept.iter().filter(|r| r.threshold_m == *t).map(|r| parse(r)).collect();
+                    at.iter().all(|r| !r.collided) && at.iter().any(|r| !r.inconclusive)
+                })
+            });
+            out.push(SpeedVerdict {
+                family: fam.to_owned(),
+                speed: v,
+                need: parallax_control::stopping_distance(v, r0.latency_s, r0.frame_period_s, r0.decel),
+                latency_s: r0.latency_s,
+                frame_period_s: r0.frame_period_s,
+                decel: r0.decel,
+                policies,
+                smallest_safe_threshold,
+            });
         }
-        out.push('\n');
+    }
+    out
+}
+
+impl Finding {
+    /// The finding in words, for a `target` rate.
+    pub fn words(&self, target: f64) -> String {
+        let pct = 100.0 * target;
+        match *self {
+            Finding::Collides => "collides".into(),
+            Finding::NuisanceStops => "no collision, but stops for nothing: not safe to deploy".into(),
+            Finding::TooFewRuns { more } => {
+                format!("no collision yet, not shown below {pct:.0} %: needs {more} more clean runs")
+            }
+            Finding::Inconclusive => "inconclusive: no run reached the obstacle".into(),
+            Finding::Safe => format!("keeps the collision rate below {pct:.0} % (95 % upper bound)"),
+        }
+    }
+}
+
+/// The verdict as Markdown.
+pub fn verdict(records: &[RunRecord], target: f64) -> String {
+    let mut out = String::new();
+    let mut family = "";
+    for s in &verdicts(records, target).iter().collect::<Vec<_>>() {
+        if s.family != family {
+            if !family.is_empty() {
+                out.push('\n');
+            }
+            family = &s.family;
+            let _ = writeln!(out, "### Family `{family}`\n");
+        }
+        let _ = writeln!(
+            out,
+            "- **{} m/s** — stopping needs {:.2} m (v·(latency {:.2} s + frame {:.2} s) + v²/2a at a = {:.2} m/s²):",
+            s.speed,
+            s.need.total(),
+            s.latency_s,
+            s.frame_period_s,
+            s.decel
+        );
+        for p in &s.policies {
+            let inconclusive =
+                if p.inconclusive > 0 { format!(", {} inconclusive", p.inconclusive) } else { String::new() };
+            let rate = if p.conclusive() > 0 {
+                format!(
+                    "{:.0} %, 95 % CI {:.0}–{:.0} %",
+                    100.0 * p.collisions as f64 / p.conclusive() as f64,
+                    100.0 * p.interval.0,
+                    100.0 * p.interval.1
+                )
+            } else {
+                "no rate".into()
+            };
+            let words = p.finding.words(target);
+            let words = if p.finding == Finding::Safe { format!("**{words}**") } else { words };
+            let _ = writeln!(
+                out,
+                "  - {} ({}): {}/{} collided ({rate}){inconclusive}, {} nuisance stops — {words}",
+                p.policy,
+                p.segmenter,
+                p.collisions,
+                p.conclusive(),
+                p.nuisance
+            );
+        }
+        if let Some(safe) = s.smallest_safe_threshold {
+            let _ = writeln!(
+                out,
+                "  - threshold policy: {} (analytic need ≥ {:.2} m)",
+                match safe {
+                    Some(t) => format!("{t} m is the smallest swept threshold without collisions"),
+                    None => "no swept threshold avoided collisions".into(),
+                },
+                s.need.total()
+            );
+        }
     }
     out
 }
 
 /// The Markdown summary.
-pub fn markdown(name: &str, records: &[RunRecord], notes: &str) -> String {
+pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str) -> String {
     let mut md = format!(
         "# Evaluation `{name}`: {} runs\n\n{notes}\n\n## Safety verdict\n\n{}\n",
         records.len(),
-        verdict(records)
+        verdict(records, target_rate)
     );
     md += "## Table 1: object-level (the paper's method) vs pixel-level baseline, same frames\n\n";
     md += "| segmenter | method | frames | pixel recall | pixel precision | object recall | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- |\n";
@@ -260,12 +388,12 @@ pub fn markdown(name: &str, records: &[RunRecord], notes: &str) -> String {
         for (name, (m, o, times)) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
             let _ = writeln!(
                 md,
-                "| {} | {name} | {} | {:.1} % | {:.1} % | {:.1} % | {:.2} ms |",
+                "| {} | {name} | {} | {} | {} | {} | {:.2} ms |",
                 t.segmenter,
                 t.frames,
-                100.0 * m.recall(),
-                100.0 * m.precision(),
-                100.0 * o.recall(),
+                percent(m.recall()),
+                percent(m.precision()),
+                percent(o.recall()),
                 median(times)
             );
         }
@@ -276,7 +404,7 @@ pub fn markdown(name: &str, records: &[RunRecord], notes: &str) -> String {
     for c in cells(records) {
         let _ = writeln!(
             md,
-            "| {} | {} m/s | {} | {} m | {} | {} | {} | {:.0} % ({:.0}–{:.0} %) | {} | {:.2} m | {} | {} | {} | {:.1} / {:.1} % | {:.1} % |",
+            "| {} | {} m/s | {} | {} m | {} | {} | {} | {:.0} % ({:.0}–{:.0} %) | {} | {:.2} m | {} | {} | {} | {} / {} | {} |",
             c.family,
             c.speed,
             c.policy,
@@ -292,9 +420,9 @@ pub fn markdown(name: &str, records: &[RunRecord], notes: &str) -> String {
             opt(c.mean_stopping, "m"),
             opt(c.mean_ttc, "s"),
             c.nuisance,
-            100.0 * c.mask.precision(),
-            100.0 * c.mask.recall(),
-            100.0 * c.objects.recall()
+            percent(c.mask.precision()),
+            percent(c.mask.recall()),
+            percent(c.objects.recall())
         );
     }
     md
@@ -353,8 +481,9 @@ fn plot_table1(records: &[RunRecord]) -> String {
     let mut bars = vec![];
     for t in &rows {
         for (m, (pr, _, _)) in [("object", &t.object), ("pixel", &t.pixel)] {
-            bars.push((format!("{} {m} recall", t.segmenter), pr.recall()));
-            bars.push((format!("{} {m} precision", t.segmenter), pr.precision()));
+            // A rate that is not applicable draws no bar.
+            bars.push((format!("{} {m} recall", t.segmenter), pr.recall().unwrap_or(0.0)));
+            bars.push((format!("{} {m} precision", t.segmenter), pr.precision().unwrap_or(0.0)));
         }
     }
     let mut svg = String::new();
@@ -421,9 +550,9 @@ fn plot_latency(records: &[RunRecord]) -> String {
 
 /// The HTML report: the Markdown's content as tables plus the plots and sample frames
 /// (`samples`: caption and PNG bytes), all inline — no network needed to view it.
-pub fn html(name: &str, records: &[RunRecord], notes: &str, samples: &[(String, Vec<u8>)]) -> String {
+pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, samples: &[(String, Vec<u8>)]) -> String {
     use base64::Engine;
-    let md = markdown(name, records, notes);
+    let md = markdown(name, target_rate, records, notes);
     let mut body = String::new();
     let mut in_table = false;
     for line in md.lines() {
@@ -487,6 +616,145 @@ pub fn html(name: &str, records: &[RunRecord], notes: &str, samples: &[(String, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::sweep::Cell;
+    use crate::testing::summary;
+    use parallax_scene::BrakePolicy;
+
+    /// What one hand-made run came to.
+    #[derive(Clone, Copy)]
+    enum End {
+        Collided,
+        Stopped,
+        /// Braked with nothing in the path, then drove on.
+        Nuisance,
+        /// Timed out with the obstacle still ahead.
+        NeverReached,
+        /// Timed out having driven past (a beside-path family).
+        DroveOn,
+    }
+
+    fn record(index: u64, speed: f64, policy: BrakePolicy, threshold_m: f64, seed: u64, end: End) -> RunRecord {
+        let mut s = summary(match end {
+            End::Collided => Outcome::Collided { time: 1.0, impact_speed: 3.0, obstacle: 0 },
+            End::Stopped => Outcome::Stopped { time: 2.0, clearance: 0.5 },
+            _ => Outcome::TimedOut { time: 6.0, clearance: 1.0 },
+        });
+        s.nuisance_brake = matches!(end, End::Nuisance);
+        s.obstacle_ahead_at_end = matches!(end, End::NeverReached);
+        let p = policy_name(policy);
+        RunRecord {
+            index,
+            id: format!("fam/speed={speed}/policy={p}/threshold_m={threshold_m}/seed={seed}"),
+            family: "fam".into(),
+            seed,
+            cell: Cell {
+                speed: Some(speed),
+                policy: Some(policy),
+                threshold_m: Some(threshold_m),
+                ..Default::default()
+            },
+            speed,
+            policy,
+            threshold_m,
+            latency_s: 0.25,
+            decel: 0.8 * 9.81,
+            frame_period_s: 0.05,
+            summary: s,
+        }
+    }
+
+    /// `n` runs of one cell, `ends` cycled over the seeds.
+    fn cell(first: u64, speed: f64, policy: BrakePolicy, threshold_m: f64, ends: &[End], n: u64) -> Vec<RunRecord> {
+        (0..n).map(|i| record(first + i, speed, policy, threshold_m, i, ends[i as usize % ends.len()])).collect()
+    }
+
+    #[test]
+    fn runs_needed_puts_the_upper_bound_below_the_target() {
+        for target in [0.05, 0.01, 0.2] {
+            let n = runs_needed(target);
+            assert!(wilson(0, n).1 < target, "{n} runs at {target}");
+            assert!(wilson(0, n - 1).1 >= target, "{} runs at {target} already suffice", n - 1);
+        }
+        assert_eq!(runs_needed(0.05), 73);
+    }
+
+    #[test]
+    fn verdict_counts_intervals_and_findings() {
+        use BrakePolicy::{StoppingDistance as Sd, Threshold as Th};
+        let mut rs = vec![];
+        rs.extend(cell(0, 10.0, Th, 2.5, &[End::Collided, End::Collided, End::Stopped], 6)); // 4/6 collide
+        rs.extend(cell(100, 10.0, Sd, 2.5, &[End::Stopped], 80)); // 0/80: safe at 5 %
+        rs.extend(cell(200, 5.0, Sd, 2.5, &[End::Stopped], 3)); // 0/3: too few
+        rs.extend(cell(300, 5.0, Th, 2.5, &[End::Stopped, End::Nuisance], 4)); // nuisance
+        rs.extend(cell(400, 2.0, Sd, 2.5, &[End::NeverReached], 5)); // all inconclusive
+        rs.extend(cell(500, 2.0, Th, 2.5, &[End::NeverReached, End::Stopped], 4)); // 2 count
+        let v = verdicts(&rs, 0.05);
+        assert_eq!(v.iter().map(|s| s.speed).collect::<Vec<_>>(), [2.0, 5.0, 10.0]);
+        let find = |speed: f64, policy: &str| {
+            v.iter().find(|s| s.speed == speed).unwrap().policies.iter().find(|p| p.policy == policy).unwrap().clone()
+        };
+        let p = find(10.0, "threshold 2.5 m");
+        assert_eq!((p.collisions, p.runs, p.inconclusive, p.finding), (4, 6, 0, Finding::Collides));
+        assert_eq!(p.interval, wilson(4, 6));
+        let p = find(10.0, "stopping-distance");
+        assert_eq!((p.collisions, p.runs, p.finding), (0, 80, Finding::Safe));
+        assert!(p.interval.1 < 0.05);
+        let p = find(5.0, "stopping-distance");
+        assert_eq!(p.finding, Finding::TooFewRuns { more: 70 }, "73 clean runs in all are needed");
+        let p = find(5.0, "threshold 2.5 m");
+        assert_eq!((p.collisions, p.nuisance, p.finding), (0, 2, Finding::NuisanceStops));
+        let p = find(2.0, "stopping-distance");
+        assert_eq!((p.inconclusive, p.conclusive(), p.finding), (5, 0, Finding::Inconclusive));
+        let p = find(2.0, "threshold 2.5 m");
+        assert_eq!((p.inconclusive, p.conclusive(), p.finding), (2, 2, Finding::TooFewRuns { more: 71 }));
+        // The one stopping-distance formula: 10·(0.25 + 0.05) + 100/(2·7.848).
+        let s10 = v.iter().find(|s| s.speed == 10.0).unwrap();
+        assert!((s10.need.total() - (3.0 + 100.0 / (2.0 * 0.8 * 9.81))).abs() < 1e-9);
+
+        let md = verdict(&rs, 0.05);
+        assert!(
+            md.contains("  - threshold 2.5 m (gt): 4/6 collided (67 %, 95 % CI 30–90 %), 0 nuisance stops — collides"),
+            "{md}"
+        );
+        assert!(md.contains("0/80 collided (0 %, 95 % CI 0–5 %), 0 nuisance stops — **keeps the collision rate below 5 % (95 % upper bound)**"), "{md}");
+        assert!(md.contains("0/3 collided (0 %, 95 % CI 0–56 %), 0 nuisance stops — no collision yet, not shown below 5 %: needs 70 more clean runs"), "{md}");
+        assert!(
+            md.contains("0/4 collided (0 %, 95 % CI 0–49 %), 2 nuisance stops — no collision, but stops for nothing"),
+            "{md}"
+        );
+        assert!(md.contains("0/0 collided (no rate), 5 inconclusive, 0 nuisance stops — inconclusive"), "{md}");
+        assert_eq!(md.matches("keeps the collision rate").count(), 1, "only the 80-run cell is called safe: {md}");
+    }
+
+    #[test]
+    fn smallest_safe_threshold_is_the_smallest_swept_one_without_collisions() {
+        use BrakePolicy::Threshold as Th;
+        let mut rs = vec![];
+        rs.extend(cell(0, 10.0, Th, 2.5, &[End::Collided], 3));
+        rs.extend(cell(10, 10.0, Th, 6.0, &[End::Collided, End::Stopped], 3));
+        rs.extend(cell(20, 10.0, Th, 9.0, &[End::Stopped], 3));
+        rs.extend(cell(30, 10.0, Th, 12.0, &[End::Stopped], 3));
+        rs.extend(cell(40, 5.0, Th, 2.5, &[End::Collided], 3));
+        let v = verdicts(&rs, 0.05);
+        assert_eq!(v.iter().find(|s| s.speed == 10.0).unwrap().smallest_safe_threshold, Some(Some(9.0)));
+        assert_eq!(v.iter().find(|s| s.speed == 5.0).unwrap().smallest_safe_threshold, Some(None));
+        let md = verdict(&rs, 0.05);
+        assert!(md.contains("9 m is the smallest swept threshold without collisions"), "{md}");
+        assert!(md.contains("no swept threshold avoided collisions"), "{md}");
+    }
+
+    #[test]
+    fn cells_count_what_the_records_hold() {
+        use BrakePolicy::StoppingDistance as Sd;
+        let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Collided, End::Stopped, End::Nuisance, End::DroveOn], 8);
+        rs[0].summary.mask = PrecisionRecall { tp: 10, fp: 5, fn_: 5 };
+        let c = cells(&rs);
+        assert_eq!(c.len(), 1);
+        assert_eq!((c[0].runs, c[0].collisions, c[0].nuisance), (8, 2, 2));
+        assert_eq!(c[0].interval, wilson(2, 8));
+        assert_eq!(c[0].mean_impact_speed, Some(3.0));
+        assert_eq!(c[0].mask.tp, 90 * 7 + 10, "masks are summed over the runs");
+    }
 
     #[test]
     fn wilson_interval_matches_the_formula() {

@@ -7,6 +7,7 @@
 //! seeds = 8                 # runs per family and sweep cell (seeds 0..8 of each family)
 //! duration_s = 6.0          # overrides the scenes' duration
 //! baseline_every = 5        # also run the pixel-level baseline on every 5th frame (0: off)
+//! target_rate = 0.05        # "safe" = the collision rate's 95 % upper bound is below this
 //!
 //! [[family]]
 //! name = "box-in-path"
@@ -48,10 +49,18 @@ pub struct Plan {
     /// Write an MCAP per run (off by default in sweeps).
     #[serde(default)]
     pub record: bool,
+    /// The collision rate a policy must be shown to stay below (95 % upper bound) to be
+    /// called safe; default 5 %.
+    #[serde(default = "default_target_rate")]
+    pub target_rate: f64,
     #[serde(rename = "family")]
     pub families: Vec<Family>,
     #[serde(default)]
     pub sweep: Sweep,
+}
+
+fn default_target_rate() -> f64 {
+    0.05
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -111,9 +120,10 @@ pub struct RunRecord {
     pub policy: BrakePolicy,
     pub threshold_m: f64,
     pub latency_s: f64,
-    pub brake_friction: f64,
+    /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
+    pub decel: f64,
     pub frame_period_s: f64,
-    pub summary: serde_json::Value,
+    pub summary: RunSummary,
 }
 
 /// Which share of the runs this process does: runs with `index % n == k`.
@@ -189,6 +199,9 @@ impl Plan {
         }
         if plan.families.is_empty() || plan.seeds == 0 {
             return Err(format!("{}: a plan needs at least one [[family]] and seeds >= 1", path.display()));
+        }
+        if !(plan.target_rate > 0.0 && plan.target_rate < 1.0) {
+            return Err(format!("{}: target_rate must lie strictly between 0 and 1 (e.g. 0.05)", path.display()));
         }
         let sw = &plan.sweep;
         let positive = |name: &str, v: &Option<Vec<f64>>, zero_ok: bool| -> Result<(), String> {
@@ -404,8 +417,7 @@ pub fn run_plan(
     let warm_at = skipped + (2 * jobs as u64).min(todo.len() as u64);
     let rss_warm = Mutex::new(None);
     let failed = std::sync::atomic::AtomicU64::new(0);
-    let pool = rayon::ThreadPoolBuilder::new().num_threads(jobs.max(1)).build().map_err(|e| e.to_string())?;
-    let result: Result<(), String> = pool.install(|| {
+    let result: Result<(), String> = crate::on_joined_pool(jobs, || {
         todo.par_iter().try_for_each(|run| {
             let record = one_run(plan, run, out, threads, backend);
             let line = match record {
@@ -425,7 +437,7 @@ pub fn run_plan(
             done(n, mine.len() as u64);
             Ok(())
         })
-    });
+    })?;
     result?;
     Ok(SweepStats {
         runs: mine.len() as u64,
@@ -464,9 +476,9 @@ fn one_run(
         policy: scene.controller.policy,
         threshold_m: scene.detector.threshold_m,
         latency_s: scene.controller.latency_s,
-        brake_friction: scene.robot.brake_friction,
+        decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: 1.0 / scene.rig.rate_hz as f64,
-        summary: serde_json::to_value(&summary).expect("summaries serialise"),
+        summary,
     })
 }
 

@@ -766,3 +766,84 @@ fn projection(k: &Intrinsics) -> Mat4 {
         [0.0, 0.0, -a * NEAR, 0.0],
     ])
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    /// A `w × h` pair filled with one grey level.
+    fn flat_frame(level: u8) -> StereoFrame {
+        let (w, h) = (200usize, 100usize);
+        let image = || CameraImage { rgb: vec![level; w * h * 3], grey: vec![level; w * h], ..Default::default() };
+        StereoFrame {
+            time: 0.0,
+            intrinsics: Intrinsics {
+                width: w as u32,
+                height: h as u32,
+                fx: 100.0,
+                fy: 100.0,
+                cx: 99.5,
+                cy: 49.5,
+                doffs: 0.0,
+            },
+            baseline: 0.12,
+            left_pose: Affine3A::IDENTITY,
+            left: image(),
+            right: image(),
+        }
+    }
+
+    /// Mean and standard deviation of the RGB samples of both eyes.
+    fn stats(f: &StereoFrame) -> (f64, f64) {
+        let v: Vec<f64> = f.left.rgb.iter().chain(&f.right.rgb).map(|&c| c as f64).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / v.len() as f64;
+        (mean, var.sqrt())
+    }
+
+    #[test]
+    fn noise_has_the_configured_sd_and_exposure_scales_the_mean() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+        // 120 000 samples: the sample sd is within ±1 % of σ; rounding adds 1/12 to the variance.
+        let mut f = flat_frame(100);
+        expose(&mut f, &Sensor { noise_sd: 6.0, ..Default::default() }, &mut rng);
+        let (mean, sd) = stats(&f);
+        assert!((mean - 100.0).abs() < 0.1, "mean {mean}");
+        assert!((sd - (36.0f64 + 1.0 / 12.0).sqrt()).abs() < 0.1, "sd {sd} for noise_sd 6");
+        // Grey follows the noisy RGB, so that replay from the recording sees the same input.
+        assert!(f.left.rgb.chunks_exact(3).zip(&f.left.grey).all(|(px, &g)| g == luma(px)));
+
+        let mut f = flat_frame(100);
+        expose(&mut f, &Sensor { exposure: 0.6, ..Default::default() }, &mut rng);
+        assert_eq!(stats(&f), (60.0, 0.0), "a gain without noise scales every pixel");
+        assert!(f.right.grey.iter().all(|&g| g == 60));
+
+        let mut f = flat_frame(100);
+        expose(&mut f, &Sensor { exposure: 1.5, noise_sd: 3.0, ..Default::default() }, &mut rng);
+        let (mean, sd) = stats(&f);
+        assert!((mean - 150.0).abs() < 0.1 && (sd - 3.0).abs() < 0.1, "mean {mean}, sd {sd}");
+
+        // Nominal sensor: untouched.
+        let mut f = flat_frame(100);
+        expose(&mut f, &Sensor::default(), &mut rng);
+        assert_eq!(f, flat_frame(100));
+    }
+
+    #[test]
+    fn the_physical_rig_carries_the_sensor_errors() {
+        let scene = |s: &str| Scene::from_str_named(s, std::path::Path::new("t.toml")).unwrap();
+        let nominal = Rig::from_scene(&scene(""));
+        let r = Rig::physical(&scene("[sensor]\nbaseline_error_m = 0.005\nfocal_error = 0.02\n"));
+        // baseline_error_m is true − calibrated: the physical baseline is longer.
+        assert!((r.baseline - (nominal.baseline + 0.005)).abs() < 1e-6, "{} vs {}", r.baseline, nominal.baseline);
+        assert!((r.intrinsics.fx - nominal.intrinsics.fx * 1.02).abs() < 1e-3);
+        assert!((r.intrinsics.fy - nominal.intrinsics.fy * 1.02).abs() < 1e-3);
+        let [l, rr] = r.eye_poses(Vec3::ZERO, Quat::IDENTITY);
+        assert!(((l.translation - rr.translation).length() - r.baseline).abs() < 1e-6, "eyes a baseline apart");
+        // 1.5 px of vertical misalignment is a pitch of atan(1.5/f) of the right eye.
+        let m = Rig::physical(&scene("[sensor]\nvertical_misalignment_px = 1.5\n"));
+        assert!((m.right_pitch - (1.5 / nominal.intrinsics.fx).atan()).abs() < 1e-7);
+        assert_eq!(Rig::physical(&scene("")), nominal, "no errors: the calibrated rig");
+    }
+}

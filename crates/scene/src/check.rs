@@ -260,7 +260,36 @@ impl Scene {
 }
 
 fn check_expect(e: &Expect) -> Result<(), Invalid> {
-    let at = |k: &'static str| vec![Seg::Key("expect"), Seg::Key(k)];
+    if !e.has_checks() && e.segmenter.is_empty() {
+        return Err(Invalid {
+            path: vec![Seg::Key("expect")],
+            message: "is empty: state at least one expectation (e.g. `collided = false`) or remove the table".into(),
+        });
+    }
+    check_expectations(e, vec![Seg::Key("expect")])?;
+    for (kind, nested) in &e.segmenter {
+        let name = match kind {
+            crate::SegmenterKind::Gt => "gt",
+            crate::SegmenterKind::Learned => "learned",
+        };
+        let path = vec![Seg::Key("expect"), Seg::Key("segmenter"), Seg::Key(name)];
+        if !nested.segmenter.is_empty() {
+            return Err(Invalid { path, message: "cannot hold another `segmenter` table".into() });
+        }
+        if !nested.has_checks() && nested.known_failure.is_none() {
+            return Err(Invalid { path, message: "is empty: state an expectation or a `known_failure`".into() });
+        }
+        check_expectations(nested, path)?;
+    }
+    Ok(())
+}
+
+fn check_expectations(e: &Expect, table: Vec<Seg>) -> Result<(), Invalid> {
+    let at = |k: &'static str| {
+        let mut p = table.clone();
+        p.push(Seg::Key(k));
+        p
+    };
     let fraction = [("min_recall", e.min_recall), ("min_precision", e.min_precision)];
     for (k, v) in fraction {
         if v.is_some_and(|v| !(0.0..=1.0).contains(&v)) {
@@ -277,6 +306,14 @@ fn check_expect(e: &Expect) -> Result<(), Invalid> {
         if v.is_some_and(|v| !(v.is_finite() && v >= 0.0)) {
             return Err(Invalid { path: at(k), message: "must be a finite number >= 0".into() });
         }
+    }
+    if let Some([lo, hi]) = e.stop_clearance_m
+        && !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi)
+    {
+        return Err(Invalid { path: at("stop_clearance_m"), message: "must be [lo, hi] with 0 <= lo <= hi".into() });
+    }
+    if e.known_failure.as_deref().is_some_and(|w| w.trim().is_empty()) {
+        return Err(Invalid { path: at("known_failure"), message: "must say why the scene fails".into() });
     }
     if e.collided == Some(true) && e.min_clearance_m.is_some_and(|c| c > 0.0) {
         return Err(Invalid {

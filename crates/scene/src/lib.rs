@@ -261,6 +261,57 @@ pub struct Expect {
     /// Pixel precision of the obstacle mask against the ground-truth mask, over the run.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub min_precision: Option<f64>,
+    /// The robot comes to a standstill with a ground-truth clearance in `[lo, hi]` (m): it
+    /// stops, and not absurdly early.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stop_clearance_m: Option<[f64; 2]>,
+    /// A known limitation: the keys above say what *should* happen, this says why it does not
+    /// yet. The scene reports XFAIL while a check fails, and XPASS — a failure of the suite,
+    /// so that the fix is noticed and this key removed — once every check passes.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub known_failure: Option<String>,
+    /// Expectations that hold for one segmenter only (`[expect.segmenter.gt]`,
+    /// `[expect.segmenter.learned]`): laid over the keys above, key by key.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub segmenter: std::collections::BTreeMap<SegmenterKind, Expect>,
+}
+
+/// Which kind of segmenter a run used, for expectations that differ between them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum SegmenterKind {
+    /// The ground-truth oracle.
+    Gt,
+    /// A learned model (the shipped one or a user's ONNX file).
+    Learned,
+}
+
+impl Expect {
+    /// The expectations for a run with a `kind` segmenter: the per-segmenter table (if any)
+    /// laid over the common keys.
+    pub fn for_segmenter(&self, kind: SegmenterKind) -> Expect {
+        let Some(o) = self.segmenter.get(&kind) else {
+            return Expect { segmenter: Default::default(), ..self.clone() };
+        };
+        Expect {
+            collided: o.collided.or(self.collided),
+            braked: o.braked.or(self.braked),
+            stopped_within_s: o.stopped_within_s.or(self.stopped_within_s),
+            min_clearance_m: o.min_clearance_m.or(self.min_clearance_m),
+            max_deceleration: o.max_deceleration.or(self.max_deceleration),
+            max_impact_speed: o.max_impact_speed.or(self.max_impact_speed),
+            min_recall: o.min_recall.or(self.min_recall),
+            min_precision: o.min_precision.or(self.min_precision),
+            stop_clearance_m: o.stop_clearance_m.or(self.stop_clearance_m),
+            known_failure: o.known_failure.clone().or_else(|| self.known_failure.clone()),
+            segmenter: Default::default(),
+        }
+    }
+
+    /// True when the table states at least one thing to check about a run.
+    pub fn has_checks(&self) -> bool {
+        Expect { known_failure: None, segmenter: Default::default(), ..self.clone() } != Expect::default()
+    }
 }
 
 /// Which pixels the 4 extreme keypoints sit on.

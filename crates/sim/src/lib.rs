@@ -20,7 +20,7 @@ use parallax_scene::{BrakePolicy, Scene};
 use parallax_world::{Collision, World};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::Instant;
@@ -57,6 +57,14 @@ impl SegmenterChoice {
         }
     }
 
+    /// Gt or learned, for expectations that differ between them.
+    pub fn kind(&self) -> parallax_scene::SegmenterKind {
+        match self {
+            SegmenterChoice::Gt => parallax_scene::SegmenterKind::Gt,
+            SegmenterChoice::Learned { .. } => parallax_scene::SegmenterKind::Learned,
+        }
+    }
+
     /// Builds the segmenter.
     pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
         Ok(match self {
@@ -90,7 +98,7 @@ impl RunOptions {
 }
 
 /// How the run ended.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
 pub enum Outcome {
     /// The robot hit an obstacle.
@@ -102,7 +110,7 @@ pub enum Outcome {
 }
 
 /// Median wall-clock seconds per frame of each stage.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct StageTimes {
     pub render_s: f64,
     pub segment_s: f64,
@@ -112,7 +120,7 @@ pub struct StageTimes {
 }
 
 /// The pixel-level baseline's scores over a run (every n-th frame).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct BaselineScore {
     pub frames: u64,
     /// Its masks, and the object-level detector's on the same frames, against the truth.
@@ -126,7 +134,7 @@ pub struct BaselineScore {
 }
 
 /// The result of one run.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
     pub scene: String,
     pub segmenter: String,
@@ -159,6 +167,9 @@ pub struct RunSummary {
     pub ttc_at_brake_s: Option<f32>,
     /// The brakes engaged while no obstacle lay in the robot's path (ground truth).
     pub nuisance_brake: bool,
+    /// When the run ended an obstacle still lay ahead in the robot's path (ground truth): a
+    /// run that timed out so never reached it, and says nothing about avoiding it.
+    pub obstacle_ahead_at_end: bool,
     /// The pixel-level baseline on the same frames, when asked for.
     pub baseline: Option<BaselineScore>,
     pub median: StageTimes,
@@ -254,7 +265,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let policy = match c.policy {
         BrakePolicy::Threshold => Policy::Threshold,
         BrakePolicy::StoppingDistance => Policy::StoppingDistance {
-            decel: c.decel.unwrap_or(scene.robot.brake_friction * scene.physics.gravity) as f32,
+            decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
             frame_period: 1.0 / scene.rig.rate_hz as f32,
             margin: c.margin_m as f32,
         },
@@ -413,6 +424,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             .map(|(p, _)| (end - p).truncate().length()),
         ttc_at_brake_s: ttc_at_brake,
         nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
+        obstacle_ahead_at_end: path_blocked(scene, &world, &world.robot()),
         baseline,
         median,
         recording: None,

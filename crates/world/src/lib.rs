@@ -102,6 +102,13 @@ fn vec(v: [f64; 3]) -> Vec3 {
 }
 
 impl World {
+    /// The deceleration braking really gives in `scene` (m/s²): the robot's contact combines
+    /// friction by the minimum (`CoefficientCombineRule::Min`), so a ground more slippery
+    /// than `robot.brake_friction` caps it: `min(brake_friction, ground.friction) · g`.
+    pub fn braking_deceleration(scene: &Scene) -> f64 {
+        scene.robot.brake_friction.min(scene.ground.friction) * scene.physics.gravity
+    }
+
     /// Builds the world at time 0: robot at `robot.start`, cruising at `robot.speed`.
     pub fn new(scene: &Scene) -> World {
         let mut physics = PhysicsWorld::new();
@@ -346,6 +353,25 @@ mod tests {
     }
 
     #[test]
+    fn slippery_ground_caps_braking() {
+        // Ground friction 0.3 below the tyres' 0.8: the contact takes the minimum.
+        let s = scene("[ground]\nfriction = 0.3\n[robot]\nspeed = 5.0\nbrake_friction = 0.8\n");
+        let decel = World::braking_deceleration(&s);
+        assert!((decel - 0.3 * 9.81).abs() < 1e-9, "{decel}");
+        let mut w = World::new(&s);
+        for _ in 0..100 {
+            w.step(BrakeCommand { brake: false });
+        }
+        let start = w.robot();
+        while w.robot().speed > 1e-3 {
+            w.step(BrakeCommand { brake: true });
+        }
+        let d = w.robot().position.x - start.position.x;
+        let expect = start.speed * start.speed / (2.0 * decel as f32);
+        assert!((d - expect).abs() < 0.05 * expect, "braked {d} m, v²/2a = {expect} m");
+    }
+
+    #[test]
     fn collision_with_wall_is_reported_with_speed() {
         let s = scene(
             "[robot]\nspeed = 4.0\n[[obstacle]]\nname = \"wall\"\nshape = \"wall\"\nsize = [0.2, 4, 1]\nat = [3, 0]\n",
@@ -365,6 +391,20 @@ mod tests {
         // Front face of the robot reaches the wall face at x = 3 - 0.1 - 0.3 = 2.6 m: t = 0.65 s.
         assert!((h.time - 0.65).abs() < 0.011, "{}", h.time);
         assert!(before.distance < 0.03, "clearance just before contact {}", before.distance);
+    }
+
+    /// Head-on: robot at 4 m/s, a box driving toward it at 3 m/s; closing speed 7 m/s.
+    /// (A sum, not a difference: v_robot − v_obstacle with v_obstacle = −3 m/s along x.)
+    #[test]
+    fn impact_speed_with_a_head_on_moving_obstacle_is_the_closing_speed() {
+        let s = scene(
+            "[robot]\nspeed = 4.0\n[[obstacle]]\nshape = \"box\"\nsize = [0.4, 1, 1]\nat = [6, 0]\nmotion = { velocity = [-3.0, 0.0] }\n",
+        );
+        let mut w = World::new(&s);
+        let hit = (0..600).find_map(|_| w.step(BrakeCommand::default()).first().copied()).expect("they meet");
+        assert!((hit.impact_speed - 7.0).abs() < 0.1, "closing speed {} m/s, expected 7", hit.impact_speed);
+        // Gap 6 − 0.2 − 0.3 = 5.5 m closed at 7 m/s: 0.786 s.
+        assert!((hit.time - 5.5 / 7.0).abs() < 0.02, "{}", hit.time);
     }
 
     #[test]
