@@ -724,6 +724,15 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
         (Some(d), None, _) => println!("braking    obstacle decided at t = {d:.3} s, brakes never engaged (latency)"),
         _ => println!("braking    never"),
     }
+    if let Some(d) = &s.cause {
+        println!(
+            "cause      {} ({}) at t = {:.3} s: {}",
+            d.cause.name(),
+            if d.avoidable { "avoidable" } else { "unavoidable" },
+            d.time,
+            d.detail
+        );
+    }
     // The physics the paper's threshold ignores: what stopping from cruise actually needs.
     let v = scene.robot.speed;
     let decel = parallax_world::World::braking_deceleration(scene);

@@ -10,20 +10,29 @@ fn learned() -> SegmenterChoice {
 }
 
 #[test]
-fn panoptic_quality_on_held_out_scenes_is_above_a_floor() {
+fn panoptic_quality_on_the_full_held_out_set_is_above_a_floor() {
     let mut seg = learned().build().unwrap();
-    // Family seed 2 is held out: the shipped model was trained on seeds 1, 3 and 5.
-    let e =
-        evaluate(&Family::default(), 2, 40, seg.as_mut(), &Default::default(), Backend::Auto, None, |_| {}).unwrap();
+    // Family seed 2 is held out: the shipped model was trained on seeds 1, 3 and 5. All 300
+    // scenes of the model card's figure, not a friendlier subset.
+    let e = evaluate(&Family::default(), 2, HELD_OUT, seg.as_mut(), &Default::default(), Backend::Auto, None, |_| {})
+        .unwrap();
     let q = e.pq.overall();
-    println!("PQ {:.3} SQ {:.3} RQ {:.3} on 40 held-out scenes", q.pq, q.sq, q.rq);
-    assert!(q.pq > PQ_FLOOR, "PQ {:.3}", q.pq);
-    assert!(e.mask_segmenter.recall().unwrap() > 0.5 && e.mask_segmenter.precision().unwrap() > 0.5);
+    let (r, p) = (e.mask_segmenter.recall().unwrap(), e.mask_segmenter.precision().unwrap());
+    println!(
+        "PQ {:.3} SQ {:.3} RQ {:.3} on {HELD_OUT} held-out scenes; obstacle mask recall {r:.3} precision {p:.3}",
+        q.pq, q.sq, q.rq
+    );
+    assert!(q.pq >= PQ_FLOOR, "PQ {:.3}", q.pq);
+    assert!(r >= MASK_RECALL_FLOOR && p >= MASK_PRECISION_FLOOR, "obstacle mask recall {r:.3} precision {p:.3}");
 }
 
-/// The target; the shipped model measures 0.853 on these 40 scenes and 0.809 on all
-/// 300 (see models/README.md).
+/// The model card's held-out set (models/README.md).
+const HELD_OUT: u64 = 300;
+/// The target; the shipped model measures 0.809 on the 300 held-out scenes.
 const PQ_FLOOR: f64 = 0.80;
+/// Measured 0.739 and 0.971 on the same 300 scenes.
+const MASK_RECALL_FLOOR: f64 = 0.72;
+const MASK_PRECISION_FLOOR: f64 = 0.96;
 
 #[test]
 fn recording_names_the_segmenter_and_its_time() {

@@ -85,6 +85,9 @@ pub struct ControllerConfig {
     pub policy: Policy,
     /// Capture-to-brake latency (s).
     pub latency_s: f64,
+    /// Keep braking until the path has been clear this long (s) after the last frame that
+    /// braked; 0 releases on the first clear frame.
+    pub hold_s: f64,
     /// Half-width of the path corridor (m): robot half-width + margin.
     pub corridor_half_width: f32,
     /// robot ← left optical frame (where the detector's camera points live).
@@ -99,11 +102,16 @@ pub struct Decision {
     /// When the decision reaches the brakes (s).
     pub effective: f64,
     pub brake: bool,
+    /// Braking only because of `hold_s`: no in-path obstacle on this frame.
+    pub held: bool,
     /// Label of the nearest in-path obstacle that caused braking.
     pub cause: Option<u16>,
     /// Its depth (m).
     pub cause_depth: Option<f32>,
 }
+
+/// Odometry speed below which the robot counts as stopped (m/s): a hold ends there.
+pub const STOPPED_SPEED: f32 = 0.01;
 
 /// A braking policy with a response latency.
 pub struct Controller {
@@ -112,20 +120,22 @@ pub struct Controller {
     /// reach shrinks as the robot slows; holding it keeps the brakes on for the object that
     /// triggered them instead of releasing (and cruising on) half-way.
     latched: Option<f32>,
+    /// Capture time of the last frame with an in-path obstacle to brake for.
+    last_seen: Option<f64>,
     pending: VecDeque<Decision>,
     active: BrakeCommand,
 }
 
 impl Controller {
     pub fn new(config: ControllerConfig) -> Controller {
-        Controller { config, latched: None, pending: VecDeque::new(), active: BrakeCommand::default() }
+        Controller { config, latched: None, last_seen: None, pending: VecDeque::new(), active: BrakeCommand::default() }
     }
 
     /// Decides on the detections of a frame captured at `time` while the robot drives at
     /// `speed` (its own odometry, m/s).
     pub fn observe(&mut self, time: f64, speed: f32, detections: &Detections) -> Decision {
         let hw = self.config.corridor_half_width;
-        let reach = self.config.policy.reach(speed, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)));
+        let reach = self.reach(speed);
         let nearest = detections
             .objects
             .iter()
@@ -145,16 +155,33 @@ impl Controller {
                 lo <= hw && hi >= -hw
             })
             .min_by(|a, b| a.depth.unwrap_or(f32::INFINITY).total_cmp(&b.depth.unwrap_or(f32::INFINITY)));
-        self.latched = if nearest.is_some() { reach } else { None };
+        if nearest.is_some() {
+            self.last_seen = Some(time);
+        }
+        // Hold: the path cleared less than hold_s ago and the robot has not stopped yet.
+        let held = nearest.is_none()
+            && speed > STOPPED_SPEED
+            && self.last_seen.is_some_and(|t| time - t < self.config.hold_s - 1e-9);
+        if nearest.is_none() && !held {
+            self.last_seen = None;
+        }
+        self.latched = if nearest.is_some() || held { reach.or(self.latched) } else { None };
         let d = Decision {
             time,
             effective: time + self.config.latency_s,
-            brake: nearest.is_some(),
+            brake: nearest.is_some() || held,
+            held,
             cause: nearest.map(|o| o.label),
             cause_depth: nearest.and_then(|o| o.depth),
         };
         self.pending.push_back(d);
         d
+    }
+
+    /// How far out the policy brakes at `speed` right now (m; None: the detector's own
+    /// threshold), the latch included.
+    pub fn reach(&self, speed: f32) -> Option<f32> {
+        self.config.policy.reach(speed, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)))
     }
 
     /// The brake command in force at simulation time `time`.
@@ -211,6 +238,7 @@ mod tests {
         Controller::new(ControllerConfig {
             policy: Policy::Threshold,
             latency_s: 0.25,
+            hold_s: 0.0,
             corridor_half_width: 0.35,
             left_camera: forward_camera(),
         })
@@ -248,6 +276,27 @@ mod tests {
         c.observe(0.05, 2.0, &dets(vec![]));
         assert!(c.command(0.25).brake);
         assert!(!c.command(0.30).brake);
+    }
+
+    #[test]
+    fn hold_keeps_braking_through_a_blink_until_the_path_stays_clear() {
+        let mut c = Controller::new(ControllerConfig { hold_s: 0.5, ..controller().config });
+        let ahead = || dets(vec![object([-0.2, 0.2], 2.0, 2.5)]);
+        assert!(c.observe(0.0, 2.0, &ahead()).brake);
+        // One frame (and more) without the obstacle: still braking, marked as held...
+        let d = c.observe(0.05, 2.0, &dets(vec![]));
+        assert!(d.brake && d.held && d.cause.is_none(), "{d:?}");
+        assert!(c.observe(0.45, 2.0, &dets(vec![])).brake);
+        // ...until the path has been clear for hold_s after the last braking frame.
+        assert!(!c.observe(0.5, 2.0, &dets(vec![])).brake);
+        assert!(c.command(0.70).brake && !c.command(0.75).brake, "the release too goes through the latency");
+        // A fresh sighting restarts the hold from its own frame.
+        assert!(c.observe(1.0, 2.0, &ahead()).brake);
+        assert!(c.observe(1.3, 2.0, &dets(vec![])).held);
+        assert!(c.observe(1.4, 2.0, &ahead()).brake);
+        assert!(c.observe(1.85, 2.0, &dets(vec![])).held, "0.45 s after the last sighting at 1.4 s");
+        // Standing still ends a hold at once.
+        assert!(!c.observe(1.86, 0.0, &dets(vec![])).brake);
     }
 
     #[test]

@@ -42,6 +42,8 @@ pub mod topics {
     pub const ROBOT: &str = "/robot/state";
     pub const DECISION: &str = "/controller/decision";
     pub const COLLISION: &str = "/events/collision";
+    /// Why the run failed, stamped with the decisive frame's time.
+    pub const CAUSE: &str = "/events/cause";
     /// Every topic that a frame writes once (collisions are written per event).
     pub const PER_FRAME: [&str; 13] = [
         LEFT_IMAGE,
@@ -196,7 +198,7 @@ impl Recorder {
             add(topics::RIGHT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
             add(topics::TF, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
             add(topics::SCENE, fg::SceneUpdate::get_schema(), "protobuf").map_err(werr)?;
-            for t in [topics::DETECTIONS, topics::ROBOT, topics::DECISION, topics::COLLISION] {
+            for t in [topics::DETECTIONS, topics::ROBOT, topics::DECISION, topics::COLLISION, topics::CAUSE] {
                 add(t, None, "json").map_err(werr)?;
             }
         }
@@ -401,6 +403,13 @@ impl Recorder {
             "impact_speed": c.impact_speed,
         });
         self.put_json(topics::COLLISION, c.time, &v)
+    }
+
+    /// Writes why the run failed at the decisive frame's time `t`, so that it can be found
+    /// on the timeline.
+    pub fn cause(&mut self, t: f64, cause: &str, avoidable: bool, detail: &str) -> Result<(), RecordError> {
+        let v = serde_json::json!({ "time": t, "cause": cause, "avoidable": avoidable, "detail": detail });
+        self.put_json(topics::CAUSE, t, &v)
     }
 
     /// Writes the run summary as metadata, closes the file and gives it its final name.

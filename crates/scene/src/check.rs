@@ -112,6 +112,9 @@ impl Scene {
             );
         }
         let c = &self.controller;
+        if !(c.hold_s.is_finite() && c.hold_s >= 0.0) {
+            return bad(vec![Key("controller"), Key("hold_s")], "must be a finite number >= 0");
+        }
         if !(c.latency_s.is_finite() && c.latency_s >= 0.0) {
             return bad(vec![Key("controller"), Key("latency_s")], "must be a finite number >= 0");
         }

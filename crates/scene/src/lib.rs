@@ -399,10 +399,21 @@ pub struct Controller {
     pub latency_s: f64,
     /// Extra half-width added to each side of the robot's width to form the path corridor (m).
     pub corridor_margin: f64,
+    /// Once braking for an obstacle, keep braking until the robot has stopped or the path has
+    /// been clear for this long (s), as emergency-braking systems do; 0 = the paper's
+    /// per-frame rule (one frame without the obstacle releases the brakes).
+    pub hold_s: f64,
 }
 impl Default for Controller {
     fn default() -> Self {
-        Self { policy: BrakePolicy::Threshold, decel: None, margin_m: 0.5, latency_s: 0.25, corridor_margin: 0.15 }
+        Self {
+            policy: BrakePolicy::Threshold,
+            decel: None,
+            margin_m: 0.5,
+            latency_s: 0.25,
+            corridor_margin: 0.15,
+            hold_s: 0.0,
+        }
     }
 }
 

@@ -11,6 +11,9 @@
 //!
 //! Must not: implement any stage itself.
 
+pub mod cause;
+
+use cause::{Diagnosis, FrameFacts, Sighting};
 use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall, Segmenter};
 use parallax_panoptic::LearnedSegmenter;
@@ -167,6 +170,9 @@ pub struct RunSummary {
     pub ttc_at_brake_s: Option<f32>,
     /// The brakes engaged while no obstacle lay in the robot's path (ground truth).
     pub nuisance_brake: bool,
+    /// Why the run collided or stopped for nothing (None when it did neither), from ground
+    /// truth, with the decisive frame's time: [`cause`].
+    pub cause: Option<Diagnosis>,
     /// When the run ended an obstacle still lay ahead in the robot's path (ground truth): a
     /// run that timed out so never reached it, and says nothing about avoiding it.
     pub obstacle_ahead_at_end: bool,
@@ -222,19 +228,95 @@ pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
 /// Ground truth: does any obstacle lie in the robot's path ahead (its bounding circle
 /// overlapping the corridor, in front of the robot)?
 fn path_blocked(scene: &Scene, world: &World, robot: &parallax_world::RobotState) -> bool {
-    let hw = scene.robot.size[1] / 2.0 + scene.controller.corridor_margin;
-    let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
-    world.obstacles().iter().any(|p| {
-        let o = &scene.obstacles[p.index];
-        let he = o.geometry().half_extents();
-        let radius = he[0].hypot(he[1]);
-        let (x, y) = (p.position.x as f64, p.position.y as f64 - robot.position.y as f64);
-        x + radius > front && y.abs() < hw + radius && o.elevation < scene.robot.size[2] + scene.rig.mount_height
-    })
+    world.obstacles().iter().any(|p| in_path(scene, robot, p))
 }
 
-/// Speed below which a braking robot counts as stopped (m/s).
-const STOPPED_SPEED: f32 = 0.01;
+/// Ground truth: does obstacle `p` lie in the robot's path ahead?
+fn in_path(scene: &Scene, robot: &parallax_world::RobotState, p: &parallax_world::ObstaclePose) -> bool {
+    let hw = scene.robot.size[1] / 2.0 + scene.controller.corridor_margin;
+    let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
+    let o = &scene.obstacles[p.index];
+    let he = o.geometry().half_extents();
+    let radius = he[0].hypot(he[1]);
+    let (x, y) = (p.position.x as f64, p.position.y as f64 - robot.position.y as f64);
+    x + radius > front && y.abs() < hw + radius && o.elevation < scene.robot.size[2] + scene.rig.mount_height
+}
+
+/// Ground truth about every obstacle on this frame, and what the detector and controller
+/// made of it: the evidence [`cause::collision`] reads.
+fn sightings(
+    scene: &Scene,
+    frame: &StereoFrame,
+    segmentation: &parallax_detect::Segmentation,
+    detections: &parallax_detect::Detections,
+    decision: &parallax_control::Decision,
+    robot: &parallax_world::RobotState,
+    poses: &[parallax_world::ObstaclePose],
+) -> Vec<Sighting> {
+    let n = scene.obstacles.len();
+    let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
+    let mut overlap: BTreeMap<(u16, u16), u32> = BTreeMap::new();
+    for ((&id, &d), &label) in frame.left.instance.iter().zip(&frame.left.depth).zip(&segmentation.labels) {
+        if id > 0 && (id as usize) <= n {
+            px[id as usize] += 1;
+            depth_sum[id as usize] += d as f64;
+            *overlap.entry((id, label)).or_default() += 1;
+        }
+    }
+    poses
+        .iter()
+        .map(|p| {
+            let id = p.index + 1;
+            let count = px[id];
+            let object = detections
+                .objects
+                .iter()
+                .map(|o| (o, overlap.get(&(id as u16, o.label)).copied().unwrap_or(0)))
+                .filter(|&(_, k)| k > 0 && 3 * k >= count)
+                .max_by_key(|&(_, k)| k)
+                .map(|(o, _)| o);
+            Sighting {
+                obstacle: p.index,
+                in_path: in_path(scene, robot, p),
+                visible: count > 0 && count >= scene.detector.min_area_px,
+                true_depth: if count > 0 { (depth_sum[id] / count as f64) as f32 } else { f32::INFINITY },
+                segmented: object.is_some(),
+                depth: object.and_then(|o| o.depth),
+                braked_for: decision.brake && object.is_some_and(|o| decision.cause == Some(o.label)),
+            }
+        })
+        .collect()
+}
+
+/// A nuisance stop's cause on the frame that decided it: a keypoint whose depth disagrees
+/// with the ground-truth depth under it is a false match; otherwise the segment was wrong.
+fn nuisance(
+    frame: &StereoFrame,
+    detections: &parallax_detect::Detections,
+    decision: &parallax_control::Decision,
+) -> Diagnosis {
+    let w = frame.intrinsics.width as usize;
+    let object = detections.objects.iter().find(|o| Some(o.label) == decision.cause);
+    let wrong = object.and_then(|o| {
+        o.keypoints.iter().find_map(|k| {
+            let d = k.depth?;
+            let truth = frame.left.depth[k.y.round() as usize * w + k.x.round() as usize];
+            ((d - truth).abs() > (0.1 * truth).max(0.3)).then_some((k.kind, d, truth))
+        })
+    });
+    let (cause, detail) = match wrong {
+        Some((kind, d, truth)) => {
+            (cause::Cause::FalseMatch, format!("{kind:?} keypoint read {d:.2} m where the truth is {truth:.2} m"))
+        }
+        None => (
+            cause::Cause::Segmentation,
+            "braked for a segment whose depths agree with the truth, beside the path".into(),
+        ),
+    };
+    Diagnosis { cause, avoidable: true, time: frame.time, obstacle: None, detail }
+}
+
+use parallax_control::STOPPED_SPEED;
 
 fn median(v: &mut [f64]) -> f64 {
     if v.is_empty() {
@@ -273,6 +355,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut controller = Controller::new(ControllerConfig {
         policy,
         latency_s: scene.controller.latency_s,
+        hold_s: scene.controller.hold_s,
         corridor_half_width: (scene.robot.size[1] / 2.0 + scene.controller.corridor_margin) as f32,
         left_camera,
     });
@@ -298,6 +381,10 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut max_deceleration = 0.0f32;
     let dt = 1.0 / scene.physics.rate_hz as f32;
     let mut outcome = None;
+    let mut facts: Vec<FrameFacts> = vec![];
+    let mut nuisance_at: Option<Diagnosis> = None;
+    let decel = World::braking_deceleration(scene);
+    let frame_period = 1.0 / scene.rig.rate_hz as f64;
 
     while world.steps() < total_steps {
         let t = world.time();
@@ -342,6 +429,18 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             if decision.brake && first_detection.is_none() {
                 first_detection = Some(t);
             }
+            let seen = sightings(scene, &frame, &segmentation, &detections, &decision, &robot, &poses);
+            if decision.brake && !decision.held && nuisance_at.is_none() && !seen.iter().any(|s| s.in_path) {
+                nuisance_at = Some(nuisance(&frame, &detections, &decision));
+            }
+            facts.push(FrameFacts {
+                time: t,
+                speed: robot.speed,
+                need: parallax_control::stopping_distance(robot.speed as f64, c.latency_s, frame_period, decel).total(),
+                reach: controller.reach(robot.speed).map_or(scene.detector.threshold_m, f64::from),
+                brake: decision.brake,
+                sightings: seen,
+            });
             if let Some(rec) = recorder.as_mut() {
                 rec.frame(&FrameRecord {
                     frame: &frame,
@@ -423,13 +522,27 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             .filter(|_| matches!(outcome, Outcome::Stopped { .. }))
             .map(|(p, _)| (end - p).truncate().length()),
         ttc_at_brake_s: ttc_at_brake,
+        cause: match outcome {
+            Outcome::Collided { time, obstacle, .. } => Some(cause::collision(&facts, obstacle, time)),
+            _ if onset.is_some_and(|(_, blocked)| !blocked) => Some(nuisance_at.unwrap_or_else(|| Diagnosis {
+                cause: cause::Cause::Segmentation,
+                avoidable: true,
+                time: brake_onset.map_or(0.0, |b| b.0),
+                obstacle: None,
+                detail: "the brakes engaged with nothing in the path".into(),
+            })),
+            _ => None,
+        },
         nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
         obstacle_ahead_at_end: path_blocked(scene, &world, &world.robot()),
         baseline,
         median,
         recording: None,
     };
-    if let Some(rec) = recorder {
+    if let Some(mut rec) = recorder {
+        if let Some(d) = &summary.cause {
+            rec.cause(d.time, d.cause.name(), d.avoidable, &d.detail)?;
+        }
         summary.recording = Some(rec.finish(summary_metadata(&summary))?);
     }
     Ok(summary)

@@ -1,0 +1,308 @@
+//! Why a run failed, from ground truth: the cause of a collision or of a nuisance stop, from
+//! a fixed vocabulary ([`Cause`]), with the decisive frame.
+//!
+//! The loop records, per processed frame, what ground truth says about every obstacle and
+//! what the detector and controller made of it ([`FrameFacts`]); [`collision`] reads that
+//! history backwards from an impact. Pure logic: no rendering, no physics.
+
+use serde::{Deserialize, Serialize};
+
+/// Why a run collided or stopped for nothing. Documented in docs/causes.md.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Cause {
+    /// The obstacle entered view or the path when the robot was already inside the
+    /// analytic stopping distance: no detector could have stopped it.
+    Unavoidable,
+    /// On the last frame the robot could still have stopped, no segment covered the obstacle.
+    NotSegmented,
+    /// Segmented, but none of its keypoints matched: no depth.
+    NoDepth,
+    /// A valid depth, off by more than the policy's margin: it read the obstacle beyond the
+    /// policy's reach while it truly was within.
+    DepthError,
+    /// Depth right, but the keypoints put the obstacle beside the corridor.
+    LateralError,
+    /// The first correct detection came when the robot was already inside the stopping
+    /// distance.
+    Late,
+    /// The brakes had been decided for the obstacle, then released while it still lay in
+    /// the path.
+    BrakeReleased,
+    /// Detected correctly and in time, but the policy's rule does not brake that far out
+    /// (the paper's 2.5 m at 10 m/s).
+    Policy,
+    /// Nuisance stop: a keypoint with a wrong disparity put a beside-path object in the
+    /// corridor.
+    FalseMatch,
+    /// Nuisance stop: a segment that is no obstacle in the path, with depths that agree
+    /// with ground truth.
+    Segmentation,
+}
+
+impl Cause {
+    /// Every cause, in documentation order.
+    pub const ALL: [Cause; 10] = [
+        Cause::Unavoidable,
+        Cause::NotSegmented,
+        Cause::NoDepth,
+        Cause::DepthError,
+        Cause::LateralError,
+        Cause::Late,
+        Cause::BrakeReleased,
+        Cause::Policy,
+        Cause::FalseMatch,
+        Cause::Segmentation,
+    ];
+
+    /// The kebab-case name used in results.jsonl and the report.
+    pub fn name(self) -> &'static str {
+        match self {
+            Cause::Unavoidable => "unavoidable",
+            Cause::NotSegmented => "not-segmented",
+            Cause::NoDepth => "no-depth",
+            Cause::DepthError => "depth-error",
+            Cause::LateralError => "lateral-error",
+            Cause::Late => "late",
+            Cause::BrakeReleased => "brake-released",
+            Cause::Policy => "policy",
+            Cause::FalseMatch => "false-match",
+            Cause::Segmentation => "segmentation",
+        }
+    }
+}
+
+/// A failed run's cause, with the decisive frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Diagnosis {
+    pub cause: Cause,
+    /// Could a detector and policy working as intended have avoided the failure?
+    pub avoidable: bool,
+    /// Capture time of the decisive frame (s).
+    pub time: f64,
+    /// The obstacle it concerns (scene index), if one.
+    pub obstacle: Option<usize>,
+    /// One line for a person: the numbers behind the cause.
+    pub detail: String,
+}
+
+/// What ground truth says about one obstacle on one frame, and what the detector made of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sighting {
+    /// Scene index of the obstacle.
+    pub obstacle: usize,
+    /// Ground truth: in the robot's path ahead.
+    pub in_path: bool,
+    /// Ground truth: at least `detector.min_area_px` of its pixels in the left image.
+    pub visible: bool,
+    /// Ground truth: mean depth of its pixels (m).
+    pub true_depth: f32,
+    /// A segment covers at least a third of its pixels.
+    pub segmented: bool,
+    /// That segment's object depth, if it has one (m).
+    pub depth: Option<f32>,
+    /// The controller braked for that segment on this frame.
+    pub braked_for: bool,
+}
+
+/// One processed frame, as far as the diagnosis needs it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrameFacts {
+    pub time: f64,
+    /// Robot speed (m/s).
+    pub speed: f32,
+    /// What stopping from `speed` needs (m): [`parallax_control::stopping_distance`].
+    pub need: f64,
+    /// How far out the policy brakes at `speed` (m): the threshold, or the stopping-distance reach.
+    pub reach: f64,
+    /// The controller's decision on this frame.
+    pub brake: bool,
+    pub sightings: Vec<Sighting>,
+}
+
+/// Why the run collided with `obstacle` at `impact_time`, from the frames before it.
+pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Diagnosis {
+    let sighted: Vec<(&FrameFacts, Sighting)> = frames
+        .iter()
+        .filter(|f| f.time < impact_time)
+        .filter_map(|f| f.sightings.iter().find(|s| s.obstacle == obstacle).map(|s| (f, *s)))
+        .filter(|(_, s)| s.visible && s.in_path)
+        .collect();
+    let diag = |cause: Cause, time: f64, detail: String| Diagnosis {
+        avoidable: cause != Cause::Unavoidable,
+        cause,
+        time,
+        obstacle: Some(obstacle),
+        detail,
+    };
+    let Some((first, s0)) = sighted.first() else {
+        return diag(Cause::Unavoidable, impact_time, "never in view and in the path before the impact".into());
+    };
+    if (s0.true_depth as f64) < first.need {
+        return diag(
+            Cause::Unavoidable,
+            first.time,
+            format!(
+                "first in view and in the path at {:.2} m, inside the {:.2} m stopping from {:.1} m/s needs",
+                s0.true_depth, first.need, first.speed
+            ),
+        );
+    }
+    // Brakes decided for the obstacle in time, then released while it still lay in the path.
+    let mut braking = false;
+    for (f, s) in &sighted {
+        if f.brake && s.braked_for && (braking || s.true_depth as f64 >= f.need) {
+            braking = true;
+        } else if braking && !f.brake {
+            let seen = s.depth.map_or("no depth".into(), |d| format!("read {d:.2} m"));
+            return diag(
+                Cause::BrakeReleased,
+                f.time,
+                format!("brakes released at {:.2} m true depth ({seen}) after braking for it", s.true_depth),
+            );
+        }
+    }
+    // Frames on which braking could still stop the robot, and the policy fed the true depth
+    // would have braked.
+    let window: Vec<&(&FrameFacts, Sighting)> =
+        sighted.iter().filter(|(f, s)| s.true_depth as f64 >= f.need && s.true_depth as f64 <= f.reach).collect();
+    // Read right: within the policy's reach, and within 10 % (at least 0.3 m) of the truth.
+    let correct = |f: &FrameFacts, s: &Sighting| {
+        s.segmented
+            && s.depth.is_some_and(|d| d as f64 <= f.reach && (d - s.true_depth).abs() <= (0.1 * s.true_depth).max(0.3))
+    };
+    let Some((last, sl)) = window.last().copied() else {
+        let (f, s) =
+            sighted.iter().find(|(f, s)| s.true_depth as f64 <= f.reach).map_or((*first, *s0), |(f, s)| (*f, *s));
+        return diag(
+            Cause::Policy,
+            f.time,
+            format!(
+                "in the policy's {:.2} m reach only at {:.2} m true depth; stopping from {:.1} m/s needs {:.2} m",
+                f.reach, s.true_depth, f.speed, f.need
+            ),
+        );
+    };
+    if window.iter().any(|(f, s)| correct(f, s)) {
+        // Read right, in reach, and yet no brake: the keypoints put it beside the corridor.
+        let (f, s) = window.iter().find(|(f, s)| correct(f, s)).expect("one is correct");
+        return diag(
+            Cause::LateralError,
+            f.time,
+            format!(
+                "read {:.2} m (true {:.2} m), within reach, but not in the corridor",
+                s.depth.unwrap_or(0.0),
+                s.true_depth
+            ),
+        );
+    }
+    if let Some((f, s)) = sighted.iter().find(|(f, s)| f.time > last.time && correct(f, s)) {
+        return diag(
+            Cause::Late,
+            f.time,
+            format!(
+                "first read within reach at {:.2} m true depth, inside the {:.2} m stopping needs",
+                s.true_depth, f.need
+            ),
+        );
+    }
+    let (cause, detail) = match (sl.segmented, sl.depth) {
+        (false, _) => (Cause::NotSegmented, format!("no segment on it at {:.2} m", sl.true_depth)),
+        (true, None) => (Cause::NoDepth, format!("segmented at {:.2} m, no keypoint matched", sl.true_depth)),
+        (true, Some(d)) => (
+            Cause::DepthError,
+            format!("read {d:.2} m, truly {:.2} m: beyond the policy's {:.2} m reach", sl.true_depth, last.reach),
+        ),
+    };
+    diag(cause, last.time, detail)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Frames every 0.05 s of a robot at 10 m/s closing on obstacle 0 from `start` m, with
+    /// `need` 9.37 m and `reach` as given; `see` says what the detector made of frame i.
+    fn approach(start: f32, reach: f64, see: impl Fn(usize, f32) -> (bool, Option<f32>, bool)) -> Vec<FrameFacts> {
+        (0..40)
+            .map(|i| {
+                let z = start - 0.5 * i as f32;
+                let (segmented, depth, brake) = see(i, z);
+                FrameFacts {
+                    time: 0.05 * i as f64,
+                    speed: 10.0,
+                    need: 9.37,
+                    reach,
+                    brake,
+                    sightings: vec![Sighting {
+                        obstacle: 0,
+                        in_path: true,
+                        visible: true,
+                        true_depth: z,
+                        segmented,
+                        depth,
+                        braked_for: brake,
+                    }],
+                }
+            })
+            .filter(|f| f.sightings[0].true_depth > 0.0)
+            .collect()
+    }
+
+    #[test]
+    fn the_papers_threshold_at_10_ms_is_the_policy() {
+        let f = approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5));
+        let d = collision(&f, 0, 1.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
+    }
+
+    #[test]
+    fn a_depth_that_reads_too_far_is_a_depth_error() {
+        let f = approach(15.0, 9.87, |_, z| (true, Some(z + 5.0), false));
+        let d = collision(&f, 0, 1.5);
+        assert_eq!(d.cause, Cause::DepthError, "{d:?}");
+        // The last frame that could still stop the robot: true depth within [9.37, 9.87].
+        assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
+    }
+
+    #[test]
+    fn one_bad_frame_that_releases_the_brakes() {
+        let f = approach(15.0, 9.87, |i, z| {
+            let depth = if i == 13 { z + 30.0 } else { z };
+            (true, Some(depth), depth <= 9.87)
+        });
+        let d = collision(&f, 0, 1.5);
+        assert_eq!(d.cause, Cause::BrakeReleased, "{d:?}");
+        assert!((d.time - 0.65).abs() < 1e-9);
+    }
+
+    #[test]
+    fn a_release_after_braking_too_late_is_not_the_cause() {
+        // Decided at 2.5 m (inside the 9.37 m needed), then a frame without depth: the
+        // policy's reach is why, not the release.
+        let f = approach(15.0, 2.5, |_, z| if z < 1.0 { (true, None, false) } else { (true, Some(z), z <= 2.5) });
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Policy);
+    }
+
+    #[test]
+    fn segmentation_and_matching_failures() {
+        let f = approach(15.0, 9.87, |_, _| (false, None, false));
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NotSegmented);
+        let f = approach(15.0, 9.87, |_, _| (true, None, false));
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NoDepth);
+        // Unseen while it could still stop, then read right: late.
+        let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z), true) } else { (false, None, false) });
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Late);
+        // Read right and within reach, yet the controller did not brake: beside the corridor.
+        let f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::LateralError);
+    }
+
+    #[test]
+    fn an_obstacle_that_appears_inside_the_stopping_distance_is_unavoidable() {
+        let f = approach(6.0, 9.87, |_, z| (true, Some(z), true));
+        let d = collision(&f, 0, 1.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
+        assert_eq!(collision(&[], 0, 1.0).cause, Cause::Unavoidable);
+    }
+}
