@@ -353,6 +353,54 @@ mod tests {
     }
 
     #[test]
+    fn cruise_accelerates_at_most_at_the_tyre_friction_and_settles_at_the_set_speed() {
+        let s = scene("[robot]\nspeed = 4.0\nbrake_friction = 0.8\n");
+        let mut w = World::new(&s);
+        // 0.3 s of braking from 4 m/s leaves 1.65 m/s.
+        for _ in 0..60 {
+            w.step(BrakeCommand { brake: true });
+        }
+        // Released, the speed controller wants 5/s × 2.35 m/s = 11.8 m/s²: the force is
+        // clamped at μ·m·g, 7.85 m/s². (Rapier's contact lets go of the braking friction over
+        // about 6 steps, 30 ms, after the release: measured, not modelled.)
+        for _ in 0..8 {
+            w.step(BrakeCommand::default());
+        }
+        let (v0, t0) = (w.robot().speed, w.time());
+        for _ in 0..10 {
+            w.step(BrakeCommand::default());
+        }
+        let a = (w.robot().speed - v0) / (w.time() - t0) as f32;
+        assert!((a - 0.8 * 9.81).abs() < 0.1, "accelerates at {a} m/s² from {v0} m/s");
+        assert_eq!(w.steps(), 78);
+        // Near the set speed the gain takes over: dv/dt = 5/s × (4 − v).
+        for _ in 0..60 {
+            w.step(BrakeCommand::default());
+        }
+        let (v1, t1) = (w.robot().speed, w.time());
+        w.step(BrakeCommand::default());
+        let a = (w.robot().speed - v1) / (w.time() - t1) as f32;
+        assert!(v1 < 4.0 && (a - 5.0 * (4.0 - v1)).abs() < 0.05 * 5.0 * (4.0 - v1), "{a} m/s² at {v1} m/s");
+        for _ in 0..800 {
+            w.step(BrakeCommand::default());
+        }
+        assert!((w.robot().speed - 4.0).abs() < 0.01, "{}", w.robot().speed);
+        assert!((w.time() - w.steps() as f64 / 200.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_mesh_obstacle_collides_with_its_own_shape() {
+        // The shipped cone: a 0.44 m square base at x = 7 (face at 6.78 m); robot front at
+        // 0.3 m, 2 m/s: contact at t = 3.24 s.
+        let mut s = Scene::from_file("../../scenes/traffic_cone.toml").unwrap();
+        s.duration_s = 5.0;
+        let mut w = World::new(&s);
+        let hit = (0..1000).find_map(|_| w.step(BrakeCommand::default()).first().copied()).expect("hits the cone");
+        assert_eq!(hit.obstacle, 0);
+        assert!((hit.time - 3.24).abs() < 0.02, "{}", hit.time);
+    }
+
+    #[test]
     fn slippery_ground_caps_braking() {
         // Ground friction 0.3 below the tyres' 0.8: the contact takes the minimum.
         let s = scene("[ground]\nfriction = 0.3\n[robot]\nspeed = 5.0\nbrake_friction = 0.8\n");
