@@ -12,6 +12,9 @@
 //! Must not: read the clock (callers time it), decide braking, or look at ground truth
 //! except through [`GtSegmenter`]. Drivable classes (ground) are never obstacles.
 //!
+//! Beyond the paper, off by default: [`track`] (objects tracked across frames, filtered
+//! depth with outlier gating) for `[detector] tracking = true`.
+//!
 //! Also here, for comparison: the paper's "existing method", the pixel-level baseline
 //! ([`dense`]: dense block matching → depth → threshold), which knows no objects or classes.
 
@@ -19,6 +22,7 @@ pub mod dense;
 pub mod keypoints;
 pub mod segment;
 pub mod stereo;
+pub mod track;
 
 pub use keypoints::{KINDS, KeypointKind};
 pub use segment::{GtSegmenter, Segment, SegmentError, Segmentation, Segmenter};

@@ -417,6 +417,7 @@ pub(crate) mod testing {
             objects: Default::default(),
             stopping_distance_m: Some(0.3),
             ttc_at_brake_s: Some(1.0),
+            cause: None,
             nuisance_brake: false,
             obstacle_ahead_at_end: false,
             baseline: None,

@@ -233,10 +233,16 @@ pub fn verdicts(records: &[RunRecord], target: f64) -> Vec<SpeedVerdict> {
             let r0 = here[0];
             let mut by_policy: BTreeMap<(String, String), Vec<&RunRecord>> = BTreeMap::new();
             for r in &here {
-                let label = match r.policy {
+                let mut label = match r.policy {
                     parallax_scene::BrakePolicy::Threshold => format!("threshold {} m", r.threshold_m),
                     p => policy_name(p).to_owned(),
                 };
+                if r.tracking {
+                    label += " + tracking";
+                }
+                if r.hold_s > 0.0 {
+                    label += &format!(" + hold {} s", r.hold_s);
+                }
                 by_policy.entry((label, r.summary.segmenter.clone())).or_default().push(r);
             }
             let policies = by_policy
@@ -657,6 +663,8 @@ mod tests {
             policy,
             threshold_m,
             latency_s: 0.25,
+            tracking: false,
+            hold_s: 0.0,
             decel: 0.8 * 9.81,
             frame_period_s: 0.05,
             summary: s,

@@ -21,6 +21,9 @@
 //! segmenter = ["learned", "gt"]
 //! noise_sd = [0.0]
 //! baseline_error_m = [0.0]
+//! tracking = [false, true]  # [detector] tracking
+//! aggregate = ["mean"]      # [detector] aggregate: mean | median
+//! hold_s = [0.0, 1.0]       # [controller] hold_s
 //! ```
 //!
 //! A run's place in the plan (its index) decides its shard (`index % N == K`), so any
@@ -28,7 +31,7 @@
 //! shards' JSON lines gives exactly the unsharded result.
 
 use image::ImageEncoder;
-use parallax_scene::{BrakePolicy, Scene};
+use parallax_scene::{BrakePolicy, DepthAggregate, Scene};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -81,6 +84,12 @@ pub struct Sweep {
     pub segmenter: Option<Vec<String>>,
     pub noise_sd: Option<Vec<f64>>,
     pub baseline_error_m: Option<Vec<f64>>,
+    /// `[detector] tracking`.
+    pub tracking: Option<Vec<bool>>,
+    /// `[detector] aggregate`: mean | median.
+    pub aggregate: Option<Vec<DepthAggregate>>,
+    /// `[controller] hold_s`.
+    pub hold_s: Option<Vec<f64>>,
 }
 
 /// One cell of the sweep: the parameters a run uses (None: the scene's).
@@ -93,6 +102,12 @@ pub struct Cell {
     pub segmenter: Option<String>,
     pub noise_sd: Option<f64>,
     pub baseline_error_m: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tracking: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub aggregate: Option<DepthAggregate>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub hold_s: Option<f64>,
 }
 
 /// One run of the plan.
@@ -120,6 +135,8 @@ pub struct RunRecord {
     pub policy: BrakePolicy,
     pub threshold_m: f64,
     pub latency_s: f64,
+    pub tracking: bool,
+    pub hold_s: f64,
     /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
     pub decel: f64,
     pub frame_period_s: f64,
@@ -220,6 +237,10 @@ impl Plan {
         positive("threshold_m", &sw.threshold_m, false)?;
         positive("latency_s", &sw.latency_s, true)?;
         positive("noise_sd", &sw.noise_sd, true)?;
+        positive("hold_s", &sw.hold_s, true)?;
+        if sw.tracking.as_ref().is_some_and(Vec::is_empty) || sw.aggregate.as_ref().is_some_and(Vec::is_empty) {
+            return Err(format!("{}: sweep.tracking and sweep.aggregate need a non-empty list", path.display()));
+        }
         for s in sw.segmenter.iter().flatten() {
             s.parse::<SegmenterChoice>().map_err(|e| format!("{}: sweep.segmenter: {e}", path.display()))?;
         }
@@ -228,34 +249,35 @@ impl Plan {
 
     /// Every run of the plan, in index order.
     pub fn runs(&self) -> Vec<RunSpec> {
-        fn axis<T: Clone>(v: &Option<Vec<T>>) -> Vec<Option<T>> {
-            v.as_ref().map_or(vec![None], |v| v.iter().cloned().map(Some).collect())
-        }
         let s = &self.sweep;
-        let mut cells = vec![];
-        for speed in axis(&s.speed) {
-            for policy in axis(&s.policy) {
-                for threshold_m in axis(&s.threshold_m) {
-                    for latency_s in axis(&s.latency_s) {
-                        for segmenter in axis(&s.segmenter) {
-                            for noise_sd in axis(&s.noise_sd) {
-                                for baseline_error_m in axis(&s.baseline_error_m) {
-                                    cells.push(Cell {
-                                        speed,
-                                        policy,
-                                        threshold_m,
-                                        latency_s,
-                                        segmenter: segmenter.clone(),
-                                        noise_sd,
-                                        baseline_error_m,
-                                    });
-                                }
-                            }
-                        }
-                    }
-                }
-            }
+        // The cartesian product, first axis outermost (the order of the runs and their indices).
+        fn expand<T: Clone>(cells: Vec<Cell>, axis: &Option<Vec<T>>, set: impl Fn(&mut Cell, T)) -> Vec<Cell> {
+            let Some(values) = axis else { return cells };
+            cells
+                .into_iter()
+                .flat_map(|c| {
+                    values
+                        .iter()
+                        .map(|v| {
+                            let mut c = c.clone();
+                            set(&mut c, v.clone());
+                            c
+                        })
+                        .collect::<Vec<_>>()
+                })
+                .collect()
         }
+        let mut cells = vec![Cell::default()];
+        cells = expand(cells, &s.speed, |c, v| c.speed = Some(v));
+        cells = expand(cells, &s.policy, |c, v| c.policy = Some(v));
+        cells = expand(cells, &s.threshold_m, |c, v| c.threshold_m = Some(v));
+        cells = expand(cells, &s.latency_s, |c, v| c.latency_s = Some(v));
+        cells = expand(cells, &s.segmenter, |c, v| c.segmenter = Some(v));
+        cells = expand(cells, &s.noise_sd, |c, v| c.noise_sd = Some(v));
+        cells = expand(cells, &s.baseline_error_m, |c, v| c.baseline_error_m = Some(v));
+        cells = expand(cells, &s.tracking, |c, v| c.tracking = Some(v));
+        cells = expand(cells, &s.aggregate, |c, v| c.aggregate = Some(v));
+        cells = expand(cells, &s.hold_s, |c, v| c.hold_s = Some(v));
         let mut runs = vec![];
         for (f, fam) in self.families.iter().enumerate() {
             for cell in &cells {
@@ -283,7 +305,17 @@ fn cell_name(c: &Cell) -> String {
     put("segmenter", c.segmenter.clone());
     put("noise", c.noise_sd.map(|v| v.to_string()));
     put("baseline_error", c.baseline_error_m.map(|v| v.to_string()));
+    put("tracking", c.tracking.map(|v| v.to_string()));
+    put("aggregate", c.aggregate.map(|a| aggregate_name(a).to_owned()));
+    put("hold", c.hold_s.map(|v| v.to_string()));
     if parts.is_empty() { "default".into() } else { parts.join(",") }
+}
+
+pub fn aggregate_name(a: DepthAggregate) -> &'static str {
+    match a {
+        DepthAggregate::Mean => "mean",
+        DepthAggregate::Median => "median",
+    }
 }
 
 pub fn policy_name(p: BrakePolicy) -> &'static str {
@@ -312,6 +344,15 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
     }
     if let Some(n) = c.noise_sd {
         s.sensor.noise_sd = n;
+    }
+    if let Some(t) = c.tracking {
+        s.detector.tracking = t;
+    }
+    if let Some(a) = c.aggregate {
+        s.detector.aggregate = a;
+    }
+    if let Some(h) = c.hold_s {
+        s.controller.hold_s = h;
     }
     if let Some(b) = c.baseline_error_m {
         s.sensor.baseline_error_m = b;
@@ -476,6 +517,8 @@ fn one_run(
         policy: scene.controller.policy,
         threshold_m: scene.detector.threshold_m,
         latency_s: scene.controller.latency_s,
+        tracking: scene.detector.tracking,
+        hold_s: scene.controller.hold_s,
         decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: 1.0 / scene.rig.rate_hz as f64,
         summary,

@@ -352,6 +352,9 @@ pub struct Detector {
     pub aggregate: DepthAggregate,
     /// Segments smaller than this (pixels) are ignored.
     pub min_area_px: u32,
+    /// Track objects across frames (filtered depth and closing rate, outlier gating), so
+    /// that one bad frame cannot flip a decision. Off: the paper's per-frame rule.
+    pub tracking: bool,
     /// Segmenter of runs of this scene unless the command line picks one: `learned` (the
     /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
     pub segmenter: String,
@@ -367,6 +370,7 @@ impl Default for Detector {
             keypoints: KeypointMode::Paper,
             aggregate: DepthAggregate::Mean,
             min_area_px: 30,
+            tracking: false,
             segmenter: "learned".into(),
         }
     }

@@ -342,6 +342,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let mut drop_rng = ChaCha8Rng::seed_from_u64(scene.seed);
     drop_rng.set_stream(2);
     let mut detector = Detector::new(scene.detector.clone());
+    let mut tracker = scene.detector.tracking.then(parallax_detect::track::Tracker::default);
     let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
     let c = &scene.controller;
     let policy = match c.policy {
@@ -404,7 +405,17 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
             let t1 = Instant::now();
             let segmentation = segmenter.segment(&frame)?;
             let t2 = Instant::now();
-            let detections = detector.detect(&frame, &segmentation);
+            let mut detections = detector.detect(&frame, &segmentation);
+            if let Some(tr) = tracker.as_mut() {
+                tr.update(
+                    t,
+                    robot.speed,
+                    &frame.intrinsics,
+                    scene.detector.threshold_m,
+                    &segmentation,
+                    &mut detections,
+                );
+            }
             let t3 = Instant::now();
             t_render.push((t1 - t0).as_secs_f64());
             t_segment.push((t2 - t1).as_secs_f64());

@@ -1,0 +1,261 @@
+//! Tracking across frames (`[detector] tracking = true`; off in the paper's per-frame mode):
+//! objects associated from frame to frame by image overlap, each with a filtered depth and
+//! closing rate (an alpha–beta filter), so that one bad frame — one corrupted keypoint in
+//! the mean of five, a frame without a match — cannot flip a decision.
+//!
+//! A new track starts at its measured depth, closing at the robot's own speed (a static
+//! world is the prior). A measurement outside the gate around the prediction is rejected
+//! and the track coasts on its prediction; three rejections in a row restart the track at
+//! the measurement (the object really is elsewhere). An object with no valid depth on this
+//! frame keeps its track's predicted depth: a segment the tracker knows is never free space.
+//!
+//! Input: the frame's [`Detections`], its capture time and the robot's odometry speed.
+//! Output: the same detections with tracked depths, obstacle verdicts, keypoint camera
+//! points at the tracked depth, and the obstacle mask redrawn.
+
+use crate::{Detections, ObjectDetection, Segmentation, obstacle_mask};
+use parallax_render::Intrinsics;
+
+/// Filter gains and gates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackConfig {
+    /// Weight of a measurement in the depth estimate.
+    pub alpha: f32,
+    /// Weight of a measurement's residual in the closing rate (per frame).
+    pub beta: f32,
+    /// A measurement is accepted within `max(gate_m, gate_fraction · predicted depth)`.
+    pub gate_m: f32,
+    pub gate_fraction: f32,
+    /// Rejections in a row after which a track restarts at the measurement.
+    pub restart_after: u32,
+    /// A track not seen for this long is dropped (s).
+    pub forget_s: f64,
+}
+
+impl Default for TrackConfig {
+    fn default() -> Self {
+        TrackConfig { alpha: 0.5, beta: 0.2, gate_m: 0.5, gate_fraction: 0.2, restart_after: 3, forget_s: 0.5 }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+struct Track {
+    /// Image box of the object's keypoints when last seen: x0, y0, x1, y1.
+    bbox: [f32; 4],
+    depth: f32,
+    /// d(depth)/dt (m/s; negative when closing).
+    rate: f32,
+    time: f64,
+    rejected: u32,
+}
+
+/// The tracks of one run.
+#[derive(Debug, Clone, Default)]
+pub struct Tracker {
+    config: TrackConfig,
+    tracks: Vec<Track>,
+}
+
+/// Bounding box of an object's keypoints (they include its extreme points).
+fn bbox(o: &ObjectDetection) -> [f32; 4] {
+    let xs = o.keypoints.iter().map(|k| k.x);
+    let ys = o.keypoints.iter().map(|k| k.y);
+    [
+        xs.clone().fold(f32::INFINITY, f32::min),
+        ys.clone().fold(f32::INFINITY, f32::min),
+        xs.fold(f32::NEG_INFINITY, f32::max),
+        ys.fold(f32::NEG_INFINITY, f32::max),
+    ]
+}
+
+/// Intersection over union of two boxes (pixel-inclusive).
+fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0]) + 1.0).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1]) + 1.0).max(0.0);
+    let area = |r: [f32; 4]| (r[2] - r[0] + 1.0) * (r[3] - r[1] + 1.0);
+    let inter = w * h;
+    inter / (area(a) + area(b) - inter)
+}
+
+impl Tracker {
+    pub fn new(config: TrackConfig) -> Tracker {
+        Tracker { config, tracks: vec![] }
+    }
+
+    /// Associates `detections` (captured at `time`, the robot at `ego_speed`) with the
+    /// tracks, updates them and writes the tracked depths back; `threshold_m` is the
+    /// detector's obstacle threshold, `segmentation` redraws the mask.
+    pub fn update(
+        &mut self,
+        time: f64,
+        ego_speed: f32,
+        k: &Intrinsics,
+        threshold_m: f64,
+        segmentation: &Segmentation,
+        detections: &mut Detections,
+    ) {
+        let c = self.config;
+        self.tracks.retain(|t| time - t.time <= c.forget_s + 1e-9);
+        let mut taken = vec![false; self.tracks.len()];
+        let mut born = vec![];
+        for o in detections.objects.iter_mut() {
+            let b = bbox(o);
+            let best = self
+                .tracks
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !taken[*i])
+                .map(|(i, t)| (i, iou(b, t.bbox)))
+                .filter(|&(_, v)| v >= 0.2)
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            let depth = match best {
+                Some((i, _)) => {
+                    taken[i] = true;
+                    let t = &mut self.tracks[i];
+                    let dt = (time - t.time) as f32;
+                    let predicted = (t.depth + t.rate * dt).max(0.0);
+                    match o.depth {
+                        Some(m) if (m - predicted).abs() <= c.gate_m.max(c.gate_fraction * predicted) => {
+                            let r = m - predicted;
+                            t.depth = predicted + c.alpha * r;
+                            if dt > 0.0 {
+                                t.rate += c.beta * r / dt;
+                            }
+                            t.rejected = 0;
+                        }
+                        Some(m) => {
+                            t.rejected += 1;
+                            if t.rejected >= c.restart_after {
+                                *t = Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: 0 };
+                            } else {
+                                t.depth = predicted;
+                            }
+                        }
+                        // Segmented but unmatched: keep the prediction, never free space.
+                        None => t.depth = predicted,
+                    }
+                    t.bbox = b;
+                    t.time = time;
+                    Some(t.depth)
+                }
+                None => {
+                    if let Some(m) = o.depth {
+                        born.push(Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: 0 });
+                    }
+                    o.depth
+                }
+            };
+            if let Some(z) = depth {
+                o.depth = Some(z);
+                o.obstacle = z as f64 <= threshold_m;
+                for kp in o.keypoints.iter_mut() {
+                    kp.camera = Some([(kp.x - k.cx) * z / k.fx, (kp.y - k.cy) * z / k.fy, z]);
+                }
+            }
+        }
+        self.tracks.extend(born);
+        detections.mask = obstacle_mask(segmentation, &detections.objects);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{KINDS, Keypoint, MatchFailure, Segment};
+
+    fn intrinsics() -> Intrinsics {
+        Intrinsics { width: 64, height: 48, fx: 50.0, fy: 50.0, cx: 31.5, cy: 23.5, doffs: 0.0 }
+    }
+
+    /// One object (label 3) covering x 20..40, y 10..30, at `depth`.
+    fn frame(depth: Option<f32>) -> (Segmentation, Detections) {
+        let (w, h) = (64usize, 48usize);
+        let labels: Vec<u16> = (0..w * h)
+            .map(|i| if (20..=40).contains(&(i % w)) && (10..=30).contains(&(i / w)) { 3 } else { 1 })
+            .collect();
+        let seg = Segmentation {
+            width: w as u32,
+            height: h as u32,
+            labels,
+            segments: vec![Segment { label: 3, class: 3, area: 441 }],
+        };
+        let kp = |i: usize, x: f32, y: f32| Keypoint {
+            kind: KINDS[i],
+            x,
+            y,
+            disparity: depth.map_or(Err(MatchFailure::LowTexture), |d| Ok(50.0 * 0.1 / d)),
+            depth,
+            camera: None,
+        };
+        let o = ObjectDetection {
+            label: 3,
+            class: 3,
+            area: 441,
+            keypoints: [kp(0, 30.0, 20.0), kp(1, 20.0, 20.0), kp(2, 40.0, 20.0), kp(3, 30.0, 10.0), kp(4, 30.0, 30.0)],
+            depth,
+            obstacle: false,
+        };
+        (seg, Detections { objects: vec![o], mask: Default::default() })
+    }
+
+    /// Feeds the tracker a box closing at 10 m/s from 12 m, one frame every 50 ms, with
+    /// `measure(i, true depth)` as the detector's reading; returns the tracked depths.
+    fn run(measure: impl Fn(usize, f32) -> Option<f32>) -> Vec<(f32, Option<f32>, bool)> {
+        let mut t = Tracker::new(TrackConfig::default());
+        (0..16)
+            .map(|i| {
+                let truth = 12.0 - 0.5 * i as f32;
+                let (seg, mut d) = frame(measure(i, truth));
+                t.update(0.05 * i as f64, 10.0, &intrinsics(), 5.0, &seg, &mut d);
+                let o = &d.objects[0];
+                assert_eq!(o.obstacle, o.depth.is_some_and(|z| z <= 5.0));
+                assert_eq!(d.mask.data.iter().filter(|&&v| v == 255).count(), if o.obstacle { 441 } else { 0 });
+                (truth, o.depth, o.obstacle)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn one_bad_frame_does_not_move_the_track() {
+        // Frame 6 (true 9 m) reads 44.8 m, as one corrupted keypoint in a mean of five does.
+        for (i, (truth, depth, _)) in run(|i, z| Some(if i == 6 { 44.8 } else { z })).into_iter().enumerate() {
+            let d = depth.unwrap();
+            assert!((d - truth).abs() < 0.05, "frame {i}: tracked {d} m, true {truth} m");
+        }
+    }
+
+    #[test]
+    fn a_frame_without_depth_keeps_the_prediction() {
+        let out = run(|i, z| (i != 9 && i != 10).then_some(z));
+        for (i, (truth, depth, obstacle)) in out.into_iter().enumerate() {
+            let d = depth.expect("the tracked object always has a depth");
+            assert!((d - truth).abs() < 0.05, "frame {i}: tracked {d} m, true {truth} m");
+            assert_eq!(obstacle, truth <= 5.0, "frame {i}");
+        }
+    }
+
+    #[test]
+    fn a_real_jump_restarts_the_track_after_three_frames() {
+        // From frame 4 on the object is 3 m further (another object took its place).
+        let out = run(|i, z| Some(if i >= 4 { z + 3.0 } else { z }));
+        for i in 4..6 {
+            assert!((out[i].1.unwrap() - out[i].0).abs() < 0.05, "frame {i} still follows the old track");
+        }
+        // The third rejection in a row restarts the track at the measurement.
+        for i in 6..16 {
+            assert!((out[i].1.unwrap() - (out[i].0 + 3.0)).abs() < 0.05, "frame {i}: {:?}", out[i]);
+        }
+    }
+
+    #[test]
+    fn camera_points_sit_at_the_tracked_depth() {
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = frame(Some(4.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let (seg, mut d) = frame(None);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let p = d.objects[0].keypoints[1].camera.unwrap();
+        assert_eq!(p, [(20.0 - 31.5) * 4.0 / 50.0, (20.0 - 23.5) * 4.0 / 50.0, 4.0]);
+        assert!(d.objects[0].obstacle);
+    }
+}
