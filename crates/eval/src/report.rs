@@ -5,6 +5,7 @@
 use crate::sweep::{RunRecord, policy_name};
 use parallax_detect::{ObjectRecall, PrecisionRecall, percent};
 use parallax_sim::Outcome;
+use parallax_sim::cause::Cause;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 
@@ -57,6 +58,20 @@ pub struct CellStats {
     pub mask: PrecisionRecall,
     pub objects: ObjectRecall,
     pub detector_ms: Vec<f64>,
+    /// Failed runs per cause (collisions and nuisance stops).
+    pub causes: BTreeMap<Cause, u64>,
+}
+
+/// What a run used beyond the policy: ` + tracking`, ` + hold 1 s`.
+pub fn stack_suffix(r: &RunRecord) -> String {
+    let mut s = String::new();
+    if r.tracking {
+        s += " + tracking";
+    }
+    if r.hold_s > 0.0 {
+        s += &format!(" + hold {} s", r.hold_s);
+    }
+    s
 }
 
 fn mean(v: &[f64]) -> Option<f64> {
@@ -83,7 +98,7 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
             let mut c = CellStats {
                 family: first.family.clone(),
                 speed: first.speed,
-                policy: policy_name(first.policy).to_owned(),
+                policy: format!("{}{}", policy_name(first.policy), stack_suffix(first)),
                 threshold_m: first.threshold_m,
                 segmenter: first.summary.segmenter.clone(),
                 runs: runs.len() as u64,
@@ -108,6 +123,9 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
             for r in runs {
                 c.mask.merge(&r.r.summary.mask);
                 c.objects.merge(&r.r.summary.objects);
+                if let Some(d) = &r.r.summary.cause {
+                    *c.causes.entry(d.cause).or_default() += 1;
+                }
             }
             c
         })
@@ -237,12 +255,7 @@ pub fn verdicts(records: &[RunRecord], target: f64) -> Vec<SpeedVerdict> {
                     parallax_scene::BrakePolicy::Threshold => format!("threshold {} m", r.threshold_m),
                     p => policy_name(p).to_owned(),
                 };
-                if r.tracking {
-                    label += " + tracking";
-                }
-                if r.hold_s > 0.0 {
-                    label += &format!(" + hold {} s", r.hold_s);
-                }
+                label += &stack_suffix(r);
                 by_policy.entry((label, r.summary.segmenter.clone())).or_default().push(r);
             }
             let policies = by_policy
@@ -381,6 +394,44 @@ pub fn verdict(records: &[RunRecord], target: f64) -> String {
     out
 }
 
+/// `policy ×3, brake-released ×1`, or `–`.
+fn causes(counts: &BTreeMap<Cause, u64>) -> String {
+    if counts.is_empty() {
+        return "–".into();
+    }
+    counts.iter().map(|(c, n)| format!("{} ×{n}", c.name())).collect::<Vec<_>>().join(", ")
+}
+
+/// Every failed run (collision or nuisance stop) with its cause, decisive frame and detail.
+pub fn failures(records: &[RunRecord]) -> String {
+    let failed: Vec<&RunRecord> = records.iter().filter(|r| r.summary.cause.is_some()).collect();
+    let mut md = format!(
+        "\n## Failures: {} runs, each with its cause\n\nCauses (docs/causes.md): computed from ground truth at the decisive frame — the last frame on which braking could still have stopped the robot, or the frame that decided a nuisance stop.\n\n",
+        failed.len()
+    );
+    if failed.is_empty() {
+        return md;
+    }
+    md += "| run | outcome | cause | avoidable | decisive frame | detail |\n| --- | --- | --- | --- | --- | --- |\n";
+    for r in failed {
+        let d = r.summary.cause.as_ref().expect("filtered");
+        let outcome = match r.summary.outcome {
+            Outcome::Collided { impact_speed, .. } => format!("collided at {impact_speed:.2} m/s"),
+            _ => "nuisance stop".into(),
+        };
+        let _ = writeln!(
+            md,
+            "| {} | {outcome} | {} | {} | {:.2} s | {} |",
+            r.id,
+            d.cause.name(),
+            if d.avoidable { "yes" } else { "no" },
+            d.time,
+            d.detail.replace('|', "/")
+        );
+    }
+    md
+}
+
 /// The Markdown summary.
 pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str) -> String {
     let mut md = format!(
@@ -405,12 +456,12 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
         }
     }
     md += "\nPaper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.\n\n";
-    md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | stopping distance | TTC at brake | nuisance stops | pixel P / R | object recall |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | stopping distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     let opt = |v: Option<f64>, unit: &str| v.map_or("–".into(), |v| format!("{v:.2} {unit}"));
     for c in cells(records) {
         let _ = writeln!(
             md,
-            "| {} | {} m/s | {} | {} m | {} | {} | {} | {:.0} % ({:.0}–{:.0} %) | {} | {:.2} m | {} | {} | {} | {} / {} | {} |",
+            "| {} | {} m/s | {} | {} m | {} | {} | {} | {:.0} % ({:.0}–{:.0} %) | {} | {:.2} m | {} | {} | {} | {} / {} | {} | {} |",
             c.family,
             c.speed,
             c.policy,
@@ -428,9 +479,11 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
             c.nuisance,
             percent(c.mask.precision()),
             percent(c.mask.recall()),
-            percent(c.objects.recall())
+            percent(c.objects.recall()),
+            causes(&c.causes)
         );
     }
+    md += &failures(records);
     md
 }
 
