@@ -162,7 +162,7 @@ enum Command {
         #[arg(long)]
         junit: Option<PathBuf>,
         /// Scenes run at once [default: the number of cores].
-        #[arg(long)]
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         jobs: Option<usize>,
         /// Segmenter for every scene, overriding each scene's detector.segmenter.
         #[arg(long)]
@@ -245,7 +245,7 @@ enum Command {
         #[arg(long)]
         shard: Option<String>,
         /// Runs at once [default: the number of cores].
-        #[arg(long)]
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         jobs: Option<usize>,
         #[arg(long, default_value = "auto")]
         backend: Backend,
@@ -255,7 +255,7 @@ enum Command {
     /// Measure renderer, detector and closed-loop speed; prints medians.
     Bench {
         /// Frames per measurement.
-        #[arg(long, default_value_t = 200)]
+        #[arg(long, default_value_t = 200, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..))]
         frames: usize,
         #[arg(long, default_value = "auto")]
         backend: Backend,
@@ -517,7 +517,11 @@ fn detect(
 ) -> anyhow::Result<()> {
     use parallax_detect::{Detector, Segmentation};
     use parallax_render::{Intrinsics, StereoFrame};
-    anyhow::ensure!(window % 2 == 1 && window >= 3, "--window must be odd and >= 3 (got {window})");
+    let max = parallax_scene::MAX_WINDOW;
+    anyhow::ensure!(
+        window % 2 == 1 && (3..=max).contains(&window),
+        "--window must be odd, 3 to {max} (the costs are 16-bit; got {window})"
+    );
     let (l, r, w, h, c) = pair.read()?;
     let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
     let intrinsics =
@@ -537,6 +541,11 @@ fn detect(
             let values: Vec<u32> =
                 img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
             Segmentation::from_label_image(&values, w, h, parallax_scene::class::BOX)
+        }
+        (None, Some(SegmenterChoice::Gt)) => {
+            anyhow::bail!(
+                "--segmenter gt needs the renderer's ground truth, which image files do not have: give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"
+            )
         }
         (None, Some(s)) => s.build()?.segment(&frame)?,
         (None, None) => anyhow::bail!("give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"),

@@ -134,3 +134,20 @@ fn missing_onnx_runtime_is_a_clear_error() {
         "error: running scene `box-ahead-10ms`: ONNX Runtime 1.32.0: ORT_DYLIB_PATH=/no/such/libonnxruntime.so is not a file: point it at libonnxruntime.so.1.32.0, or unset it to fetch the pinned wheel"
     );
 }
+
+#[test]
+fn degenerate_arguments_get_one_line_errors_not_panics() {
+    for args in [
+        &["test", "--jobs", "0"][..],
+        &["eval", "plans/example.toml", "--out", "/tmp/parallax-never", "--jobs", "0"],
+        &["bench", "--frames", "0"],
+        &["stereo", "--left", "x.png", "--right", "y.png", "--calib", "c.txt", "--out", "d.pfm", "--window", "16"],
+    ] {
+        let out = parallax().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert!(matches!(out.status.code(), Some(1 | 2)), "{args:?}: {:?} {stderr}", out.status);
+        assert!(stderr.starts_with("error: "), "{args:?}: {stderr}");
+    }
+    assert!(!std::path::Path::new("/tmp/parallax-never").exists());
+}

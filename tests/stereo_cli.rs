@@ -139,5 +139,31 @@ fn object_level_detector_on_image_files() {
     let line = out.lines().find(|l| l.starts_with("object")).unwrap();
     let depth: f64 = line.split("depth").nth(1).unwrap().split_whitespace().next().unwrap().parse().unwrap();
     assert!((depth - 3.2).abs() < 0.16, "{line}");
+    // A window whose 16-bit costs would wrap is refused, as for `parallax stereo`.
+    let big = parallax()
+        .args(["detect", "--window", "17"])
+        .args(pair(&dir))
+        .arg("--segmentation")
+        .arg(dir.join("labels.png"))
+        .arg("--out")
+        .arg(dir.join("big.png"))
+        .output()
+        .unwrap();
+    assert_eq!(big.status.code(), Some(1));
+    assert_eq!(
+        String::from_utf8_lossy(&big.stderr).trim(),
+        "error: --window must be odd, 3 to 15 (the costs are 16-bit; got 17)"
+    );
+    assert!(!dir.join("big.png").exists());
+    // The GT segmenter needs the renderer's ground truth: refused in one line, no panic.
+    let gt =
+        parallax().args(["detect", "--segmenter", "gt"]).args(pair(&dir)).arg("--out").arg(dir.join("gt.png")).output();
+    let gt = gt.unwrap();
+    let stderr = String::from_utf8_lossy(&gt.stderr);
+    assert_eq!(gt.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.starts_with("error: --segmenter gt needs the renderer's ground truth") && stderr.lines().count() == 1,
+        "{stderr}"
+    );
     let _ = std::fs::remove_dir_all(dir);
 }

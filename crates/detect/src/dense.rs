@@ -30,7 +30,7 @@ pub struct DenseConfig {
 }
 
 /// The largest window whose SAD (≤ window² × 255) fits the 16-bit costs, as in StereoBM.
-pub const MAX_WINDOW: usize = 15;
+pub const MAX_WINDOW: usize = parallax_scene::MAX_WINDOW as usize;
 
 impl Default for DenseConfig {
     /// The benchmark setting: 15 × 15 windows, 64 disparities.

@@ -85,7 +85,11 @@ fn sad_dispatch(cost: &mut [u16], strip: &[u8], stride: usize, window: &[u8], wi
 impl BlockMatch {
     /// Disparity (px, sub-pixel) of left pixel `(x, y)`, by SAD over the window against the
     /// right image along the same row, with equiangular sub-pixel refinement.
+    ///
+    /// # Panics
+    /// If the window exceeds [`parallax_scene::MAX_WINDOW`] (its 16-bit costs would wrap).
     pub fn disparity(&self, left: Grey, right: Grey, x: i32, y: i32, s: &mut Scratch) -> Result<f32, MatchFailure> {
+        assert!(self.window <= parallax_scene::MAX_WINDOW, "window {} > {}", self.window, parallax_scene::MAX_WINDOW);
         let h = (self.window / 2) as i32;
         let (w, hgt) = (left.width as i32, left.height as i32);
         if x - h < 0 || x + h >= w || y - h < 0 || y + h >= hgt {
@@ -112,7 +116,7 @@ impl BlockMatch {
         }
         // cost[k] is the SAD at disparity d = dmax − k: the right strip starts dmax columns
         // left of the window. For each window pixel, all disparities are updated at once
-        // (vectorised); u16 holds 63² · 255 at most.
+        // (vectorised); u16 holds MAX_WINDOW² · 255 (the scene check and the CLI enforce it).
         let padded = nd.div_ceil(LANES) * LANES;
         let stride = padded + win;
         s.strip.clear();

@@ -76,8 +76,9 @@ impl Scene {
 
         let d = &self.detector;
         positive(vec![Key("detector"), Key("threshold_m")], d.threshold_m)?;
-        if d.window < 3 || d.window % 2 == 0 || d.window > 63 {
-            return bad(vec![Key("detector"), Key("window")], "must be an odd number between 3 and 63");
+        if d.window < 3 || d.window % 2 == 0 || d.window > crate::MAX_WINDOW {
+            let msg = format!("must be an odd number between 3 and {} (the costs are 16-bit)", crate::MAX_WINDOW);
+            return bad(vec![Key("detector"), Key("window")], &msg);
         }
         if d.max_disparity < 2 || d.max_disparity > 1024 {
             return bad(vec![Key("detector"), Key("max_disparity")], "must be between 2 and 1024");

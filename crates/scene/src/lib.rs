@@ -314,6 +314,10 @@ impl Expect {
     }
 }
 
+/// The largest block-matching window side: SAD costs are 16-bit, and 15² · 255 = 57,375 fits
+/// where 17² · 255 = 73,695 would wrap (and read a 2 m plane as 4.5 m).
+pub const MAX_WINDOW: u32 = 15;
+
 /// Which pixels the 4 extreme keypoints sit on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
