@@ -121,7 +121,7 @@ fn report_agrees_with_results(md: &str, results: &Path) {
         e.1 += (r["summary"]["outcome"]["kind"] == "collided") as u64;
         e.2 += r["summary"]["nuisance_brake"].as_bool().unwrap() as u64;
     }
-    let table = md.split("## Sweep cells").nth(1).expect("a sweep-cell table");
+    let table = md.split("## Sweep cells").nth(1).expect("a sweep-cell table").split("\n## ").next().unwrap();
     let mut reported: BTreeMap<Key, (u64, u64, u64)> = BTreeMap::new();
     for row in table.lines().filter(|l| l.starts_with("| ") && !l.starts_with("| family") && !l.starts_with("| ---")) {
         let c: Vec<&str> = row.trim_matches('|').split('|').map(str::trim).collect();

@@ -805,6 +805,63 @@ mod tests {
     }
 
     #[test]
+    fn cells_average_what_the_runs_measured() {
+        use BrakePolicy::StoppingDistance as Sd;
+        let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Stopped, End::Stopped, End::Collided], 3);
+        (rs[0].summary.stopping_distance_m, rs[0].summary.ttc_at_brake_s, rs[0].summary.min_clearance_m) =
+            (Some(1.0), Some(2.0), 0.7);
+        (rs[1].summary.stopping_distance_m, rs[1].summary.ttc_at_brake_s, rs[1].summary.min_clearance_m) =
+            (Some(2.0), Some(1.0), 0.5);
+        // A collided run's stopping distance is no stopping distance.
+        (rs[2].summary.stopping_distance_m, rs[2].summary.ttc_at_brake_s, rs[2].summary.min_clearance_m) =
+            (Some(9.0), Some(0.5), 0.0);
+        for (r, ms) in rs.iter_mut().zip([10.0, 30.0, 20.0]) {
+            r.summary.median.detector_s = ms / 1e3;
+        }
+        let c = &cells(&rs)[0];
+        assert_eq!(c.mean_stopping, Some(1.5));
+        assert_eq!(c.mean_ttc, Some(3.5 / 3.0));
+        assert_eq!(c.min_clearance, 0.0);
+        assert_eq!(c.detector_ms, [10.0, 30.0, 20.0]);
+        assert_eq!(
+            (c.family.as_str(), c.speed, c.policy.as_str(), c.threshold_m),
+            ("fam", 5.0, "stopping-distance", 2.5)
+        );
+        assert_eq!(c.causes, BTreeMap::new(), "hand-made runs carry no cause");
+    }
+
+    #[test]
+    fn table1_sums_the_baseline_frames_per_segmenter() {
+        use BrakePolicy::Threshold as Th;
+        let mut rs = cell(0, 5.0, Th, 2.5, &[End::Stopped], 3);
+        let score = |frames, tp, ms| parallax_sim::BaselineScore {
+            frames,
+            mask: PrecisionRecall { tp, fp: 10, fn_: 0 },
+            detector_mask: PrecisionRecall { tp: 2 * tp, fp: 0, fn_: 5 },
+            objects: ObjectRecall { found: 1, total: 2 },
+            detector_objects: ObjectRecall { found: 2, total: 2 },
+            time_s: ms / 1e3,
+            detector_time_s: ms / 2e3,
+        };
+        rs[0].summary.baseline = Some(score(4, 30, 6.0));
+        rs[1].summary.baseline = Some(score(2, 10, 8.0));
+        rs[2].summary.baseline = Some(score(0, 99, 99.0)); // no frame: not counted
+        let t = table1(&rs);
+        assert_eq!(t.len(), 1);
+        assert_eq!((t[0].segmenter.as_str(), t[0].frames), ("gt", 6));
+        assert_eq!(t[0].pixel.0, PrecisionRecall { tp: 40, fp: 20, fn_: 0 });
+        assert_eq!(t[0].object.0, PrecisionRecall { tp: 80, fp: 0, fn_: 10 });
+        assert_eq!(
+            (t[0].pixel.1, t[0].object.1),
+            (ObjectRecall { found: 2, total: 4 }, ObjectRecall { found: 4, total: 4 })
+        );
+        assert_eq!((t[0].pixel.2.clone(), t[0].object.2.clone()), (vec![6.0, 8.0], vec![3.0, 4.0]));
+        let md = markdown("t", 0.05, &rs, "");
+        assert!(md.contains("| gt | pixel-level (dense BM) | 6 | 100.0 % | 66.7 % | 50.0 % | 8.00 ms |"), "{md}");
+        assert!(md.contains("| gt | object-level | 6 | 88.9 % | 100.0 % | 100.0 % | 4.00 ms |"), "{md}");
+    }
+
+    #[test]
     fn cells_count_what_the_records_hold() {
         use BrakePolicy::StoppingDistance as Sd;
         let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Collided, End::Stopped, End::Nuisance, End::DroveOn], 8);

@@ -212,15 +212,17 @@ pub fn render_initial(scene: &Scene, renderer: &mut Renderer, rig: &Rig, frame: 
 }
 
 /// The pixel-level baseline's obstacle mask of `frame` (dense block matching, 15 × 15
-/// windows, 64 disparities, the detector's threshold).
+/// windows, the detector's disparity range `0..=max_disparity` and threshold: the same
+/// search as the object-level detector, so that nothing near is hidden from one of them).
 pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
     use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
     use parallax_detect::stereo::Grey;
     let (w, h) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
+    let config = DenseConfig { max_disparity: scene.detector.max_disparity as usize + 1, ..DenseConfig::default() };
     let disp = disparity_map(
         Grey { data: &frame.left.grey, width: w, height: h },
         Grey { data: &frame.right.grey, width: w, height: h },
-        &DenseConfig::default(),
+        &config,
     );
     obstacle_mask(&disp, frame.intrinsics.fx, frame.baseline, 0.0, scene.detector.threshold_m as f32)
 }
