@@ -3,10 +3,12 @@
 //! closing rate (an alpha–beta filter), so that one bad frame — one corrupted keypoint in
 //! the mean of five, a frame without a match — cannot flip a decision.
 //!
-//! A new track starts at its measured depth, closing at the robot's own speed (a static
-//! world is the prior). A measurement outside the gate around the prediction is rejected
-//! and the track coasts on its prediction; three rejections in a row restart the track at
-//! the measurement (the object really is elsewhere). An object with no valid depth on this
+//! A new track starts at the median of its keypoint depths, closing at the robot's own
+//! speed (a static world is the prior). The measurement is the mean of the object's keypoint depths that
+//! fall inside the gate around the prediction, so two good keypoints outvote three that
+//! matched the background. With none inside, the frame is rejected and the track coasts on
+//! its prediction; three rejections in a row whose readings agree with each other restart
+//! the track there (the object really is elsewhere). An object with no valid depth on this
 //! frame keeps its track's predicted depth: a segment the tracker knows is never free space.
 //!
 //! Input: the frame's [`Detections`], its capture time and the robot's odometry speed.
@@ -46,7 +48,8 @@ struct Track {
     /// d(depth)/dt (m/s; negative when closing).
     rate: f32,
     time: f64,
-    rejected: u32,
+    /// Readings rejected in a row: (capture time, object depth).
+    rejected: Vec<(f64, f32)>,
 }
 
 /// The tracks of one run.
@@ -75,6 +78,25 @@ fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
     let area = |r: [f32; 4]| (r[2] - r[0] + 1.0) * (r[3] - r[1] + 1.0);
     let inter = w * h;
     inter / (area(a) + area(b) - inter)
+}
+
+/// The median of an object's valid keypoint depths: a track starts (and restarts) there,
+/// where one corrupted keypoint cannot drag it as it drags the mean.
+fn median_depth(o: &ObjectDetection) -> Option<f32> {
+    let mut d: Vec<f32> = o.keypoints.iter().filter_map(|k| k.depth).collect();
+    d.sort_by(f32::total_cmp);
+    (!d.is_empty()).then(|| if d.len() % 2 == 1 { d[d.len() / 2] } else { (d[d.len() / 2 - 1] + d[d.len() / 2]) / 2.0 })
+}
+
+/// Whether the last `restart_after` rejected readings agree with each other (each within
+/// the gate of the one before, moved on at the robot's speed): then the object is there.
+fn restart_agrees(rejected: &[(f64, f32)], c: TrackConfig, ego_speed: f32) -> bool {
+    let n = c.restart_after as usize;
+    rejected.len() >= n
+        && rejected[rejected.len() - n..].windows(2).all(|w| {
+            let expected = w[0].1 - ego_speed * (w[1].0 - w[0].0) as f32;
+            (w[1].1 - expected).abs() <= c.gate_m.max(c.gate_fraction * expected)
+        })
 }
 
 impl Tracker {
@@ -114,35 +136,37 @@ impl Tracker {
                     let t = &mut self.tracks[i];
                     let dt = (time - t.time) as f32;
                     let predicted = (t.depth + t.rate * dt).max(0.0);
-                    match o.depth {
-                        Some(m) if (m - predicted).abs() <= c.gate_m.max(c.gate_fraction * predicted) => {
-                            let r = m - predicted;
-                            t.depth = predicted + c.alpha * r;
-                            if dt > 0.0 {
-                                t.rate += c.beta * r / dt;
-                            }
-                            t.rejected = 0;
+                    let gate = c.gate_m.max(c.gate_fraction * predicted);
+                    let inliers: Vec<f32> =
+                        o.keypoints.iter().filter_map(|k| k.depth).filter(|d| (d - predicted).abs() <= gate).collect();
+                    if !inliers.is_empty() {
+                        let r = inliers.iter().sum::<f32>() / inliers.len() as f32 - predicted;
+                        t.depth = predicted + c.alpha * r;
+                        if dt > 0.0 {
+                            t.rate += c.beta * r / dt;
                         }
-                        Some(m) => {
-                            t.rejected += 1;
-                            if t.rejected >= c.restart_after {
-                                *t = Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: 0 };
-                            } else {
-                                t.depth = predicted;
-                            }
+                        t.rejected.clear();
+                    } else if let Some(m) = median_depth(o) {
+                        t.rejected.push((time, m));
+                        if restart_agrees(&t.rejected, c, ego_speed) {
+                            *t = Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: vec![] };
+                        } else {
+                            t.depth = predicted;
                         }
+                    } else {
                         // Segmented but unmatched: keep the prediction, never free space.
-                        None => t.depth = predicted,
+                        t.depth = predicted;
                     }
                     t.bbox = b;
                     t.time = time;
                     Some(t.depth)
                 }
                 None => {
-                    if let Some(m) = o.depth {
-                        born.push(Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: 0 });
+                    let m = median_depth(o);
+                    if let Some(m) = m {
+                        born.push(Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: vec![] });
                     }
-                    o.depth
+                    m
                 }
             };
             if let Some(z) = depth {
@@ -244,6 +268,44 @@ mod tests {
         // The third rejection in a row restarts the track at the measurement.
         for i in 6..16 {
             assert!((out[i].1.unwrap() - (out[i].0 + 3.0)).abs() < 0.05, "frame {i}: {:?}", out[i]);
+        }
+    }
+
+    #[test]
+    fn good_keypoints_outvote_bad_ones_and_garbage_never_restarts_a_track() {
+        // Every frame, three of the five keypoints match the background far away (the
+        // object's mean reads 30–60 m); the other two read the truth.
+        let mut t = Tracker::new(TrackConfig::default());
+        for i in 0..16 {
+            let truth = 12.0 - 0.5 * i as f32;
+            let (seg, mut d) = frame(Some(truth));
+            let far = [61.0, 14.0 + 3.0 * i as f32, 59.0 - 2.0 * i as f32];
+            for (k, z) in d.objects[0].keypoints[2..].iter_mut().zip(far) {
+                k.depth = Some(z);
+            }
+            d.objects[0].depth = Some((2.0 * truth + far.iter().sum::<f32>()) / 5.0);
+            t.update(0.05 * i as f64, 10.0, &intrinsics(), 5.0, &seg, &mut d);
+            // Born at the keypoints' median (14 m), then locked on the two that agree: within
+            // 0.35 m from frame 3 (nearer, the safe side, while the rate settles), 0.05 m from frame 10.
+            let got = d.objects[0].depth.unwrap();
+            let tolerance = if i == 0 {
+                2.01
+            } else if i < 10 {
+                1.01
+            } else {
+                0.05
+            };
+            assert!((got - truth).abs() < tolerance, "frame {i}: tracked {got} m, true {truth} m");
+            assert!(i < 3 || (got <= truth + 0.05 && got > truth - 0.35), "frame {i}: tracked {got} m, true {truth} m");
+            assert_eq!(d.objects[0].obstacle, got <= 5.0);
+        }
+        // Readings that disagree with the track and with each other are rejected for good.
+        let mut t = Tracker::new(TrackConfig::default());
+        for (i, m) in [10.0, 42.0, 19.0, 33.0, 55.0, 25.0].into_iter().enumerate() {
+            let (seg, mut d) = frame(Some(m));
+            t.update(0.05 * i as f64, 10.0, &intrinsics(), 5.0, &seg, &mut d);
+            let expect = 10.0 - 0.5 * i as f32;
+            assert!((d.objects[0].depth.unwrap() - expect).abs() < 1e-4, "frame {i}: {:?}", d.objects[0].depth);
         }
     }
 

@@ -196,6 +196,17 @@ pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Di
             ),
         );
     }
+    // A depth read on the last chance, beyond reach while the truth was within: however
+    // small the error, it was more than the policy's margin.
+    if let (true, Some(d)) = (sl.segmented, sl.depth)
+        && d as f64 > last.reach
+    {
+        return diag(
+            Cause::DepthError,
+            last.time,
+            format!("read {d:.2} m, truly {:.2} m: beyond the policy's {:.2} m reach", sl.true_depth, last.reach),
+        );
+    }
     if let Some((f, s)) = sighted.iter().find(|(f, s)| f.time > last.time && correct(f, s)) {
         return diag(
             Cause::Late,
@@ -210,8 +221,8 @@ pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Di
         (false, _) => (Cause::NotSegmented, format!("no segment on it at {:.2} m", sl.true_depth)),
         (true, None) => (Cause::NoDepth, format!("segmented at {:.2} m, no keypoint matched", sl.true_depth)),
         (true, Some(d)) => (
-            Cause::DepthError,
-            format!("read {d:.2} m, truly {:.2} m: beyond the policy's {:.2} m reach", sl.true_depth, last.reach),
+            Cause::LateralError,
+            format!("read {d:.2} m (true {:.2} m), within reach, but not in the corridor", sl.true_depth),
         ),
     };
     diag(cause, last.time, detail)
