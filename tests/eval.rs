@@ -85,6 +85,12 @@ fn four_shards_merged_equal_one_unsharded_run() {
     let html = std::fs::read_to_string(merged.join("report.html")).unwrap();
     assert!(html.matches("<svg").count() >= 3 && html.contains("data:image/png;base64,"), "plots and a sample frame");
     assert!(!html.contains("src=\"http") && !html.contains("<script") && !html.contains("<link"), "self-contained");
+    // Every section is there, rendered: the verdict as a colour-coded matrix, no raw Markdown.
+    for section in ["<h2>Safety verdict</h2>", "<h2>Table 1", "<h2>Sweep cells", "<h2>Failures", "<h2>Plots</h2>"] {
+        assert!(html.contains(section), "{section} missing");
+    }
+    assert!(html.contains("<table class=\"verdict\">") && html.matches("<td class=\"").count() >= 4, "verdict matrix");
+    assert!(!html.contains("###") && !html.contains("**") && !html.contains("<p>- "), "raw Markdown left in the HTML");
     let _ = std::fs::remove_dir_all(dir);
 }
 

@@ -432,6 +432,81 @@ pub fn failures(records: &[RunRecord]) -> String {
     md
 }
 
+/// The verdict as HTML: per family a matrix of policy stacks (rows) × speeds (columns), each
+/// cell coloured by its finding, with collisions over conclusive runs, the 95 % interval and
+/// nuisance stops.
+pub fn verdict_html(records: &[RunRecord], target: f64) -> String {
+    let all = verdicts(records, target);
+    let mut out = format!(
+        "<h2>Safety verdict</h2>\n<p class=\"legend\"><span class=\"safe\">safe: 95 % upper bound below {:.0} %</span> <span class=\"few\">no collision, too few runs</span> <span class=\"nuisance\">nuisance stops</span> <span class=\"collides\">collides</span> <span class=\"inconclusive\">inconclusive</span></p>\n",
+        100.0 * target
+    );
+    let mut families: Vec<&str> = all.iter().map(|v| v.family.as_str()).collect();
+    families.dedup();
+    let mut seen = std::collections::BTreeSet::new();
+    families.retain(|f| seen.insert(*f));
+    for fam in families {
+        let here: Vec<&SpeedVerdict> = all.iter().filter(|v| v.family == fam).collect();
+        let mut rows: Vec<(String, String)> = vec![];
+        for v in &here {
+            for p in &v.policies {
+                let key = (p.policy.clone(), p.segmenter.clone());
+                if !rows.contains(&key) {
+                    rows.push(key);
+                }
+            }
+        }
+        let _ = write!(
+            out,
+            "<h3>Family <code>{}</code></h3>\n<table class=\"verdict\">\n<tr><th>policy</th><th>segmenter</th>",
+            esc(fam)
+        );
+        for v in &here {
+            let _ = write!(out, "<th>{} m/s<br><small>stopping needs {:.2} m</small></th>", v.speed, v.need.total());
+        }
+        out += "</tr>\n";
+        for (policy, seg) in rows {
+            let _ = write!(out, "<tr><td>{}</td><td>{}</td>", esc(&policy), esc(&seg));
+            for v in &here {
+                match v.policies.iter().find(|p| p.policy == policy && p.segmenter == seg) {
+                    None => out += "<td>–</td>",
+                    Some(p) => {
+                        let class = match p.finding {
+                            Finding::Safe => "safe",
+                            Finding::TooFewRuns { .. } => "few",
+                            Finding::NuisanceStops => "nuisance",
+                            Finding::Collides => "collides",
+                            Finding::Inconclusive => "inconclusive",
+                        };
+                        let _ = write!(
+                            out,
+                            "<td class=\"{class}\"><b>{}/{}</b> collided ({:.0}–{:.0} %)<br>{} nuisance{}<br><small>{}</small></td>",
+                            p.collisions,
+                            p.conclusive(),
+                            100.0 * p.interval.0,
+                            100.0 * p.interval.1,
+                            p.nuisance,
+                            if p.inconclusive > 0 {
+                                format!(", {} inconclusive", p.inconclusive)
+                            } else {
+                                String::new()
+                            },
+                            esc(&p.finding.words(target))
+                        );
+                    }
+                }
+            }
+            out += "</tr>\n";
+        }
+        out += "</table>\n";
+    }
+    out
+}
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+}
+
 /// The Markdown summary.
 pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str) -> String {
     let mut md = format!(
@@ -612,6 +687,11 @@ fn plot_latency(records: &[RunRecord]) -> String {
 pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, samples: &[(String, Vec<u8>)]) -> String {
     use base64::Engine;
     let md = markdown(name, target_rate, records, notes);
+    // The verdict is drawn from the typed verdicts as a colour-coded matrix; the rest of the
+    // Markdown is converted line by line.
+    let (head, rest) = md.split_once("## Safety verdict").unwrap_or((&md, ""));
+    let tail = rest.find("\n## ").map_or("", |i| &rest[i + 1..]);
+    let md = format!("{head}@@VERDICT@@\n{tail}");
     let mut body = String::new();
     let mut in_table = false;
     for line in md.lines() {
@@ -655,7 +735,7 @@ pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, sa
         }
         out
     };
-    let body = bold(body);
+    let body = bold(body).replace("<p>@@VERDICT@@</p>", &verdict_html(records, target_rate));
     let mut figures =
         format!("<h2>Plots</h2>\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_latency(records));
     if !samples.is_empty() {
@@ -668,7 +748,7 @@ pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, sa
         }
     }
     format!(
-        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>Parallax evaluation {name}</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}figure{{display:inline-block;margin:6px}}img{{width:320px}}</style></head>\n<body>\n{body}\n{figures}\n</body></html>\n"
+        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>Parallax evaluation {name}</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}.safe{{background:#c8e6c9}}.few{{background:#fff3c4}}.nuisance{{background:#ffe0b2}}.collides{{background:#ffcdd2}}.inconclusive{{background:#e0e0e0}}.legend span{{padding:2px 6px;margin-right:4px}}figure{{display:inline-block;margin:6px}}img{{width:320px}}</style></head>\n<body>\n{body}\n{figures}\n</body></html>\n"
     )
 }
 
