@@ -94,7 +94,7 @@ enum Command {
         /// Graphics backend: auto, gl or vulkan.
         #[arg(long, default_value = "auto")]
         backend: Backend,
-        /// Segmenter: learned (models/panoptic.onnx), gt (ground-truth oracle) or PATH.onnx
+        /// Segmenter: learned (the shipped model, built in; PARALLAX_MODEL replaces it), gt (ground-truth oracle) or PATH.onnx
         /// [default: the scene's detector.segmenter, itself "learned" by default].
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
@@ -140,7 +140,7 @@ enum Command {
         seed: u64,
         #[arg(long, default_value_t = 300)]
         count: u64,
-        /// learned (models/panoptic.onnx), gt or PATH.onnx.
+        /// learned (the shipped model, built in), gt or PATH.onnx.
         #[arg(long, default_value = "learned")]
         segmenter: SegmenterChoice,
         /// Also write the predictions here as COCO panoptic data.

@@ -151,3 +151,26 @@ fn degenerate_arguments_get_one_line_errors_not_panics() {
     }
     assert!(!std::path::Path::new("/tmp/parallax-never").exists());
 }
+
+#[test]
+fn the_shipped_model_is_found_from_any_directory() {
+    // The learned segmenter is built into the binary: a run from elsewhere needs no files.
+    let elsewhere = std::env::temp_dir();
+    let scene = std::env::current_dir().unwrap().join("scenes/box_ahead_2ms.toml");
+    let out = parallax().current_dir(&elsewhere).arg("run").arg(&scene).arg("--no-record").output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("segmenter learned:panoptic.onnx") && stdout.contains("STOPPED"), "{stdout}");
+    // PARALLAX_MODEL replaces it, and a missing file says so in one line.
+    let out = parallax()
+        .current_dir(&elsewhere)
+        .env("PARALLAX_MODEL", "/no/such/model.onnx")
+        .arg("run")
+        .arg(&scene)
+        .arg("--no-record")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("model /no/such/model.onnx not found") && stderr.trim().lines().count() == 1, "{stderr}");
+}

@@ -29,6 +29,13 @@ use std::path::{Path, PathBuf};
 /// The shipped model, relative to the repository root.
 pub const DEFAULT_MODEL: &str = "models/panoptic.onnx";
 
+/// The shipped model's bytes, built into the binary: `learned` works from any directory and
+/// on a machine that has only the binary. `PARALLAX_MODEL=/path/m.onnx` replaces it.
+pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/panoptic.onnx");
+
+/// The environment variable that replaces the shipped model.
+pub const MODEL_ENV: &str = "PARALLAX_MODEL";
+
 #[derive(Debug, thiserror::Error)]
 pub enum PanopticError {
     #[error(transparent)]
@@ -56,13 +63,29 @@ impl LearnedSegmenter {
         if !path.is_file() {
             return Err(PanopticError::MissingModel { path: path.to_owned() });
         }
+        LearnedSegmenter::load(path, None, threads)
+    }
+
+    /// The shipped model (built into the binary), or the file `PARALLAX_MODEL` names.
+    pub fn shipped(threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+        match std::env::var_os(MODEL_ENV) {
+            Some(p) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads),
+            _ => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads),
+        }
+    }
+
+    /// A session on `bytes` (named `path`), or on the file `path`.
+    fn load(path: &Path, bytes: Option<&[u8]>, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
         let env = runtime::environment()?;
         let model_err = |message: String| PanopticError::Model { path: path.to_owned(), message };
         let session = Session::builder(env)
             .and_then(|b| Ok(b.with_optimization_level(GraphOptimizationLevel::All)?))
             .and_then(|b| Ok(b.with_intra_threads(threads.max(1))?))
             .and_then(|b| Ok(b.with_intra_op_spinning(false)?))
-            .and_then(|mut b| b.commit_from_file(path))
+            .and_then(|mut b| match bytes {
+                Some(bytes) => b.commit_from_memory(bytes),
+                None => b.commit_from_file(path),
+            })
             .map_err(|e| model_err(e.to_string()))?;
         let input = session.inputs().first().ok_or_else(|| model_err("has no input".into()))?;
         let dims: Vec<i64> = input.dtype().tensor_shape().map(|s| s.iter().copied().collect()).unwrap_or_default();

@@ -34,18 +34,20 @@ pub enum SegmenterChoice {
     /// The oracle: segments from the renderer's ground-truth ids.
     #[default]
     Gt,
-    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime.
-    Learned { model: PathBuf, threads: usize },
+    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime: `model` is a file, or None for
+    /// the shipped one (built into the binary; `PARALLAX_MODEL` replaces it).
+    Learned { model: Option<PathBuf>, threads: usize },
 }
 
 impl std::str::FromStr for SegmenterChoice {
     type Err = String;
-    /// `gt`, `learned` (the shipped model, 2 threads) or a path to an `.onnx` file.
+    /// `gt`, `learned` (the shipped model built into the binary, 2 threads) or a path to an
+    /// `.onnx` file.
     fn from_str(s: &str) -> Result<Self, String> {
         Ok(match s {
             "gt" => SegmenterChoice::Gt,
-            "learned" => SegmenterChoice::Learned { model: parallax_panoptic::DEFAULT_MODEL.into(), threads: 2 },
-            path if path.ends_with(".onnx") => SegmenterChoice::Learned { model: path.into(), threads: 2 },
+            "learned" => SegmenterChoice::Learned { model: None, threads: 2 },
+            path if path.ends_with(".onnx") => SegmenterChoice::Learned { model: Some(path.into()), threads: 2 },
             other => return Err(format!("unknown segmenter `{other}`: use gt, learned or a path to a .onnx model")),
         })
     }
@@ -72,7 +74,10 @@ impl SegmenterChoice {
     pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
         Ok(match self {
             SegmenterChoice::Gt => Box::new(GtSegmenter),
-            SegmenterChoice::Learned { model, threads } => Box::new(LearnedSegmenter::from_file(model, *threads)?),
+            SegmenterChoice::Learned { model: Some(model), threads } => {
+                Box::new(LearnedSegmenter::from_file(model, *threads)?)
+            }
+            SegmenterChoice::Learned { model: None, threads } => Box::new(LearnedSegmenter::shipped(*threads)?),
         })
     }
 }
