@@ -71,9 +71,12 @@ enum EvalAction {
         dirs: Vec<PathBuf>,
         #[arg(long)]
         out: PathBuf,
-        /// The plan, for the report's sample frames and name.
+        /// The plan: checks that every run is there, and writes the report.
         #[arg(long)]
         plan: Option<PathBuf>,
+        /// Write the report even when runs of the plan are missing.
+        #[arg(long)]
+        allow_partial: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -351,8 +354,8 @@ fn main() -> ExitCode {
         Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
             report(detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
         }
-        Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, backend }), .. } => {
-            report(eval_merge(&dirs, &out, plan.as_deref(), backend))
+        Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, backend }), .. } => {
+            report(eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend))
         }
         Command::Eval { action: None, plan, out, shard, jobs, backend } => match (plan, out) {
             (Some(plan), Some(out)) => report(eval(&plan, &out, shard.as_deref(), jobs, backend)),
@@ -643,7 +646,14 @@ fn eval(
 }
 
 /// `parallax eval merge`.
-fn eval_merge(dirs: &[PathBuf], out: &Path, plan: Option<&Path>, backend: Backend) -> anyhow::Result<()> {
+fn eval_merge(
+    dirs: &[PathBuf],
+    out: &Path,
+    plan: Option<&Path>,
+    allow_partial: bool,
+    backend: Backend,
+) -> anyhow::Result<()> {
+    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose().map_err(anyhow::Error::msg)?;
     let merged = parallax_eval::sweep::merge(dirs, out).map_err(anyhow::Error::msg)?;
     println!(
         "merged     {} runs from {} folders into {}",
@@ -651,13 +661,18 @@ fn eval_merge(dirs: &[PathBuf], out: &Path, plan: Option<&Path>, backend: Backen
         dirs.len(),
         out.join("results.jsonl").display()
     );
-    match plan {
-        Some(p) => {
-            let plan = parallax_eval::sweep::Plan::from_file(p).map_err(anyhow::Error::msg)?;
-            write_report(&plan, out, backend, &format!("Merged from {} shard folders.", dirs.len()))
-        }
-        None => Ok(()),
+    let Some(plan) = plan else { return Ok(()) };
+    let missing = parallax_eval::sweep::missing(&plan, &merged);
+    let total = plan.runs().len();
+    if !missing.is_empty() {
+        let shown: Vec<&str> = missing.iter().take(5).map(String::as_str).collect();
+        let more = if missing.len() > 5 { format!(" and {} more", missing.len() - 5) } else { String::new() };
+        let what = format!("{} of {total} runs of plan `{}` are missing: {}{more}", missing.len(), plan.name, shown.join(", "));
+        anyhow::ensure!(allow_partial, "{what}; rerun the shards that hold them, or pass --allow-partial");
+        eprintln!("warning: {what}; the report covers the rest");
     }
+    let partial = if missing.is_empty() { String::new() } else { format!(" PARTIAL: {} of {total} runs missing.", missing.len()) };
+    write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))
 }
 
 /// report.md and report.html of the results in `out`.

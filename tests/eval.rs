@@ -70,9 +70,36 @@ fn four_shards_merged_equal_one_unsharded_run() {
         .output()
         .unwrap();
     assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    // Three of the four shards: the merge names what is missing and refuses to report.
+    let partial = dir.join("partial");
+    let only3: Vec<std::path::PathBuf> = (0..3).map(|k| dir.join(format!("shard-{k}"))).collect();
+    for (k, d) in only3.iter().enumerate() {
+        std::fs::create_dir_all(d).unwrap();
+        let f = format!("results-{k}-of-4.jsonl");
+        std::fs::copy(shards.join(&f), d.join(&f)).unwrap();
+    }
+    let m = parallax().args(["eval", "merge"]).args(&only3).arg("--out").arg(&partial).args(["--plan", PLAN]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&m.stderr);
+    assert_eq!(m.status.code(), Some(1), "{stderr}");
+    assert!(stderr.starts_with("error: 2 of 8 runs of plan `tiny` are missing: tiny/") && stderr.contains("--allow-partial"), "{stderr}");
+    assert!(!partial.join("report.md").exists(), "no report presented as whole");
+    let m = parallax()
+        .args(["eval", "merge"])
+        .args(&only3)
+        .arg("--out")
+        .arg(&partial)
+        .args(["--plan", PLAN, "--allow-partial"])
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    assert!(std::fs::read_to_string(partial.join("report.md")).unwrap().contains("PARTIAL: 2 of 8 runs missing."));
+
     let (a, b) = (content(&whole.join("results.jsonl")), content(&merged.join("results.jsonl")));
     assert_eq!(a.len(), 8);
     assert_eq!(a, b, "merged shards differ from the unsharded run");
+    // Byte for byte once re-serialised (floats round-trip exactly: serde_json float_roundtrip).
+    let bytes = |v: &[serde_json::Value]| v.iter().map(|r| serde_json::to_string(r).unwrap()).collect::<Vec<_>>();
+    assert_eq!(bytes(&a), bytes(&b));
 
     // Resuming: everything is done, nothing is appended.
     let out = eval(&whole, &[]);

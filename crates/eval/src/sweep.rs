@@ -548,6 +548,12 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, String> {
     Ok(all)
 }
 
+/// The ids of `plan`'s runs that `records` lack, in plan order.
+pub fn missing(plan: &Plan, records: &[RunRecord]) -> Vec<String> {
+    let have: std::collections::HashSet<&str> = records.iter().map(|r| r.id.as_str()).collect();
+    plan.runs().into_iter().filter(|r| !have.contains(r.id.as_str())).map(|r| r.id).collect()
+}
+
 /// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
 pub fn sample_frame(
     scene: &Scene,
