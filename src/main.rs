@@ -407,6 +407,11 @@ fn check(files: &[PathBuf]) -> ExitCode {
 
 /// `parallax test`: runs the suite with a progress bar, prints the table; Ok(all passed).
 fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions) -> anyhow::Result<bool> {
+    // A JUnit path that cannot be written fails now, not after the whole suite.
+    if let Some(dir) = junit.and_then(Path::parent).filter(|d| !d.as_os_str().is_empty()) {
+        anyhow::ensure!(dir.is_dir(), "--junit: folder {} does not exist", dir.display());
+    }
+    let clock = parallax_eval::SuiteClock::start();
     let files = parallax_eval::discover(paths).map_err(anyhow::Error::msg)?;
     anyhow::ensure!(
         !files.is_empty(),
@@ -427,7 +432,8 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
     bar.finish_and_clear();
     print!("{}", parallax_eval::table(&results));
     if let Some(p) = junit {
-        std::fs::write(p, parallax_eval::junit(&results)).with_context(|| format!("writing {}", p.display()))?;
+        std::fs::write(p, parallax_eval::junit(&results, &clock.stop()))
+            .with_context(|| format!("writing {}", p.display()))?;
         println!("junit      {}", p.display());
     }
     Ok(results.iter().all(|r| r.passed()))
@@ -667,11 +673,20 @@ fn eval_merge(
     if !missing.is_empty() {
         let shown: Vec<&str> = missing.iter().take(5).map(String::as_str).collect();
         let more = if missing.len() > 5 { format!(" and {} more", missing.len() - 5) } else { String::new() };
-        let what = format!("{} of {total} runs of plan `{}` are missing: {}{more}", missing.len(), plan.name, shown.join(", "));
+        let what = format!(
+            "{} of {total} runs of plan `{}` are missing: {}{more}",
+            missing.len(),
+            plan.name,
+            shown.join(", ")
+        );
         anyhow::ensure!(allow_partial, "{what}; rerun the shards that hold them, or pass --allow-partial");
         eprintln!("warning: {what}; the report covers the rest");
     }
-    let partial = if missing.is_empty() { String::new() } else { format!(" PARTIAL: {} of {total} runs missing.", missing.len()) };
+    let partial = if missing.is_empty() {
+        String::new()
+    } else {
+        format!(" PARTIAL: {} of {total} runs missing.", missing.len())
+    };
     write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))
 }
 

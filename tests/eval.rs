@@ -78,10 +78,21 @@ fn four_shards_merged_equal_one_unsharded_run() {
         let f = format!("results-{k}-of-4.jsonl");
         std::fs::copy(shards.join(&f), d.join(&f)).unwrap();
     }
-    let m = parallax().args(["eval", "merge"]).args(&only3).arg("--out").arg(&partial).args(["--plan", PLAN]).output().unwrap();
+    let m = parallax()
+        .args(["eval", "merge"])
+        .args(&only3)
+        .arg("--out")
+        .arg(&partial)
+        .args(["--plan", PLAN])
+        .output()
+        .unwrap();
     let stderr = String::from_utf8_lossy(&m.stderr);
     assert_eq!(m.status.code(), Some(1), "{stderr}");
-    assert!(stderr.starts_with("error: 2 of 8 runs of plan `tiny` are missing: tiny/") && stderr.contains("--allow-partial"), "{stderr}");
+    assert!(
+        stderr.starts_with("error: 2 of 8 runs of plan `tiny` are missing: tiny/")
+            && stderr.contains("--allow-partial"),
+        "{stderr}"
+    );
     assert!(!partial.join("report.md").exists(), "no report presented as whole");
     let m = parallax()
         .args(["eval", "merge"])

@@ -356,10 +356,48 @@ pub fn table(results: &[SceneResult]) -> String {
     out
 }
 
+/// When and where a suite ran, for its JUnit report.
+#[derive(Debug, Clone)]
+pub struct SuiteRun {
+    pub started: chrono::DateTime<chrono::FixedOffset>,
+    pub elapsed: Duration,
+    pub hostname: String,
+}
+
+/// Times a suite for its JUnit report (wall clock: what CI dashboards show, never the loop's).
+pub struct SuiteClock(chrono::DateTime<chrono::FixedOffset>, Instant);
+
+impl SuiteClock {
+    pub fn start() -> SuiteClock {
+        SuiteClock(chrono::Local::now().fixed_offset(), Instant::now())
+    }
+    /// The suite as it ran until now, on this host.
+    pub fn stop(&self) -> SuiteRun {
+        SuiteRun::ended(self.0, self.1.elapsed())
+    }
+}
+
+impl SuiteRun {
+    /// A suite that started at `started` (wall clock) and has just finished, on this host.
+    pub fn ended(started: chrono::DateTime<chrono::FixedOffset>, elapsed: Duration) -> SuiteRun {
+        let hostname = std::fs::read_to_string("/proc/sys/kernel/hostname")
+            .ok()
+            .map(|h| h.trim().to_owned())
+            .filter(|h| !h.is_empty())
+            .or_else(|| std::env::var("HOSTNAME").ok())
+            .unwrap_or_else(|| "localhost".into());
+        SuiteRun { started, elapsed, hostname }
+    }
+}
+
 /// The results as JUnit XML (one test case per scene, one suite), for CI dashboards.
-pub fn junit(results: &[SceneResult]) -> String {
+pub fn junit(results: &[SceneResult], run: &SuiteRun) -> String {
     use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
     let mut suite = TestSuite::new("parallax scenes");
+    // The attributes the strict (Ant) JUnit schema requires of a testsuite.
+    suite.set_timestamp(run.started);
+    suite.set_time(run.elapsed);
+    suite.extra.insert("hostname".into(), run.hostname.as_str().into());
     for r in results {
         let status = match r.status() {
             Status::Pass => TestCaseStatus::success(),
@@ -388,7 +426,9 @@ pub fn junit(results: &[SceneResult]) -> String {
     }
     let mut report = Report::new("parallax test");
     report.add_test_suite(suite);
-    report.to_string().expect("JUnit serialises to memory")
+    // quick-junit always writes `disabled`, which the strict Ant schema does not allow; we
+    // never disable a test case, so it is always 0 and says nothing.
+    report.to_string().expect("JUnit serialises to memory").replace(" disabled=\"0\"", "")
 }
 
 /// Hand-made run summaries for unit tests.
@@ -489,6 +529,11 @@ mod tests {
         assert_eq!(parallax_detect::ObjectRecall::default().recall(), None);
     }
 
+    fn run() -> SuiteRun {
+        let started = chrono::DateTime::parse_from_rfc3339("2026-12-14T10:00:00+00:00").unwrap();
+        SuiteRun { started, elapsed: Duration::from_millis(12_500), hostname: "ci-1".into() }
+    }
+
     fn result(checks_pass: bool, known_failure: Option<&str>) -> SceneResult {
         let check = Check { name: "braked", wanted: "false".into(), got: "true".into(), pass: checks_pass };
         SceneResult {
@@ -516,7 +561,7 @@ mod tests {
             t.ends_with("1 of 3 scenes passed, 1 known failures (XFAIL), 1 known failures now passing (XPASS)\n"),
             "{t}"
         );
-        let xml = junit(&[xfail, xpass]);
+        let xml = junit(&[xfail, xpass], &run());
         assert!(xml.contains("<skipped") && xml.contains("XFAIL: "), "{xml}");
         assert!(xml.contains(r#"type="XPASS""#), "{xml}");
     }
@@ -550,8 +595,14 @@ mod tests {
             known_failure: None,
             wall: Duration::ZERO,
         };
-        let xml = junit(&[ok, bad]);
+        let xml = junit(&[ok, bad], &run());
         assert!(xml.contains(r#"tests="2""#) && xml.contains(r#"errors="1""#), "{xml}");
+        let suite = xml.lines().find(|l| l.contains("<testsuite ")).expect("a testsuite");
+        for attr in [r#"time="12.500""#, r#"timestamp="2026-12-14T10:00:00.000+00:00""#, r#"hostname="ci-1""#] {
+            assert!(suite.contains(attr), "{attr} in {suite}");
+        }
+        assert!(xml.contains(r#"type="ERROR""#), "errors and failures carry a type: {xml}");
+        assert!(!xml.contains("disabled="), "the strict schema has no `disabled`: {xml}");
         assert!(xml.contains("scenes/a.toml") && xml.contains("b.toml:1:1: oops"), "{xml}");
     }
 }
