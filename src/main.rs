@@ -250,6 +250,9 @@ enum Command {
         /// Runs at once [default: the number of cores].
         #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         jobs: Option<usize>,
+        /// Discard results in --out that another plan wrote (otherwise refused).
+        #[arg(long)]
+        force: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -357,8 +360,8 @@ fn main() -> ExitCode {
         Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, backend }), .. } => {
             report(eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend))
         }
-        Command::Eval { action: None, plan, out, shard, jobs, backend } => match (plan, out) {
-            (Some(plan), Some(out)) => report(eval(&plan, &out, shard.as_deref(), jobs, backend)),
+        Command::Eval { action: None, plan, out, shard, jobs, force, backend } => match (plan, out) {
+            (Some(plan), Some(out)) => report(eval(&plan, &out, shard.as_deref(), jobs, force, backend)),
             _ => {
                 eprintln!("error: usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR");
                 ExitCode::from(2)
@@ -594,10 +597,12 @@ fn eval(
     out: &Path,
     shard: Option<&str>,
     jobs: Option<usize>,
+    force: bool,
     backend: Backend,
 ) -> anyhow::Result<()> {
-    use parallax_eval::sweep::{Plan, Shard, run_plan};
+    use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
     let plan = Plan::from_file(plan_path).map_err(anyhow::Error::msg)?;
+    claim_output(&plan, out, force).map_err(anyhow::Error::msg)?;
     let shard = match shard {
         Some(s) => Shard::parse(s).map_err(anyhow::Error::msg)?,
         None => Shard::from_env(|k| std::env::var(k).ok()).map_err(anyhow::Error::msg)?.unwrap_or(Shard::ALL),

@@ -175,3 +175,24 @@ fn report_agrees_with_results(md: &str, results: &Path) {
     assert_eq!(reported, truth, "report.md's cells against results.jsonl");
     assert!(truth.values().any(|v| v.1 > 0), "the tiny plan has collisions to count: {truth:?}");
 }
+
+#[test]
+fn a_folder_of_another_plan_is_refused_unless_forced() {
+    let dir = std::env::temp_dir().join(format!("parallax-fingerprint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run =
+        |plan: &str, extra: &[&str]| parallax().args(["eval", plan, "--out"]).arg(&dir).args(extra).output().unwrap();
+    assert!(run("tests/plans/exit_stress.toml", &[]).status.success());
+    assert!(run("tests/plans/exit_stress.toml", &[]).status.success(), "the same plan resumes");
+    let o = run(PLAN, &[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("holds results of a different plan") && stderr.contains("--force"), "{stderr}");
+    assert_eq!(content(&dir.join("results.jsonl")).len(), 4, "nothing mixed in");
+    let o = run(PLAN, &["--force"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let runs = content(&dir.join("results.jsonl"));
+    assert_eq!(runs.len(), 8, "only the tiny plan's runs");
+    assert!(runs.iter().all(|r| r["family"] == "tiny" && r["id"].as_str().unwrap().contains(",policy=")));
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -548,6 +548,66 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, String> {
     Ok(all)
 }
 
+/// A digest of what `plan`'s runs are: every run's id, the plan's run settings, and each
+/// family's resolved scene (includes and defaults filled in).
+pub fn fingerprint(plan: &Plan) -> Result<String, String> {
+    use sha2::{Digest, Sha256};
+    let mut h = Sha256::new();
+    h.update(format!("{:?}|{}|{}\n", plan.duration_s, plan.baseline_every, plan.record));
+    for r in plan.runs() {
+        h.update(r.id.as_bytes());
+        h.update(b"\n");
+    }
+    for f in &plan.families {
+        let scene = Scene::from_file(&f.scene).map_err(|e| e.to_string())?;
+        h.update(serde_json::to_vec(&scene).expect("scenes serialise"));
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// The file in an output folder that names the plan its results belong to.
+pub const FINGERPRINT_FILE: &str = "plan.sha256";
+
+/// Makes `out` the folder of `plan`'s results: a new folder gets the plan's fingerprint; one
+/// that holds another plan's results is refused, unless `force`, which discards them.
+pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> {
+    let mine = fingerprint(plan)?;
+    let path = out.join(FINGERPRINT_FILE);
+    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    match std::fs::read_to_string(&path) {
+        Ok(theirs) if theirs.trim() == mine => return Ok(()),
+        Ok(theirs) if !force => {
+            return Err(format!(
+                "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): use another --out folder, or --force to discard them",
+                out.display(),
+                &theirs.trim()[..12.min(theirs.trim().len())],
+                plan.name,
+                &mine[..12]
+            ));
+        }
+        Ok(_) => {
+            for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
+                let p = entry.map_err(|e| e.to_string())?.path();
+                let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                if name.starts_with("results") && name.ends_with(".jsonl") {
+                    std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+                }
+            }
+        }
+        Err(_) if !force && !finished(out)?.is_empty() => {
+            return Err(format!(
+                "{} holds results without a plan fingerprint: use another --out folder, or --force to discard them",
+                out.display()
+            ));
+        }
+        Err(_) => {}
+    }
+    // Shards may claim the folder at once: write whole, then rename.
+    let tmp = out.join(format!("{FINGERPRINT_FILE}.{}", std::process::id()));
+    std::fs::write(&tmp, format!("{mine}\n")).map_err(|e| format!("{}: {e}", tmp.display()))?;
+    std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
 /// The ids of `plan`'s runs that `records` lack, in plan order.
 pub fn missing(plan: &Plan, records: &[RunRecord]) -> Vec<String> {
     let have: std::collections::HashSet<&str> = records.iter().map(|r| r.id.as_str()).collect();
