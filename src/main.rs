@@ -427,9 +427,17 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
             .expect("valid template")
             .progress_chars("=> "),
     );
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let done = std::sync::atomic::AtomicUsize::new(0);
     let results = parallax_eval::run_suite(&files, jobs, &opts, |r| {
-        bar.set_message(format!("{} {}", if r.passed() { "pass" } else { "FAIL" }, r.path.display()));
+        let label = r.status().label();
+        bar.set_message(format!("{label} {}", r.path.display()));
         bar.inc(1);
+        // Without a terminal (CI logs) the bar draws nothing: one plain line per scene.
+        if plain {
+            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+            eprintln!("test       [{n}/{}] {label} {} ({:.1} s)", files.len(), r.path.display(), r.wall.as_secs_f64());
+        }
     })
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
@@ -618,9 +626,17 @@ fn eval(
             .progress_chars("=> "),
     );
     bar.set_message(format!("plan `{}`, shard {}/{}", plan.name, shard.k, shard.n));
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let last = std::sync::Mutex::new(std::time::Instant::now());
     let stats = run_plan(&plan, out, shard, jobs, threads, backend, |done, of| {
         bar.set_length(of);
         bar.set_position(done);
+        // Without a terminal (CI logs, Slurm, Kubernetes): a plain line every 10 s and at the end.
+        let mut last = last.lock().expect("progress lock");
+        if plain && (last.elapsed().as_secs_f64() >= 10.0 || done == of) {
+            *last = std::time::Instant::now();
+            eprintln!("eval       {done}/{of} runs of shard {}/{} done", shard.k, shard.n);
+        }
     })
     .map_err(anyhow::Error::msg)?;
     bar.finish_and_clear();
