@@ -13,7 +13,8 @@
 //!
 //! Input: the frame's [`Detections`], its capture time and the robot's odometry speed.
 //! Output: the same detections with tracked depths, obstacle verdicts, keypoint camera
-//! points at the tracked depth, and the obstacle mask redrawn.
+//! points only where they agree with the track (at the tracked depth when coasting), and the
+//! obstacle mask redrawn.
 
 use crate::{Detections, ObjectDetection, Segmentation, obstacle_mask};
 use parallax_render::Intrinsics;
@@ -172,8 +173,21 @@ impl Tracker {
             if let Some(z) = depth {
                 o.depth = Some(z);
                 o.obstacle = z as f64 <= threshold_m;
+                // Where the object is laterally: keypoints whose own depth agrees with the track
+                // keep their own 3-D point; a keypoint that disagrees is a false match and
+                // says nothing. With none agreeing (coasting), the keypoints are put at the
+                // tracked depth — unless the segment is cut by the image's side, where its
+                // visible pixels lie on a surface farther than the tracked face.
+                let gate = self.config.gate_m.max(self.config.gate_fraction * z);
+                let agreeing = o.keypoints.iter().filter(|kp| kp.depth.is_some_and(|d| (d - z).abs() <= gate)).count();
+                let cut = o.keypoints.iter().any(|kp| kp.x <= 0.5 || kp.x >= k.width as f32 - 1.5);
                 for kp in o.keypoints.iter_mut() {
-                    kp.camera = Some([(kp.x - k.cx) * z / k.fx, (kp.y - k.cy) * z / k.fy, z]);
+                    let at = |d: f32| [(kp.x - k.cx) * d / k.fx, (kp.y - k.cy) * d / k.fy, d];
+                    kp.camera = match kp.depth {
+                        Some(d) if (d - z).abs() <= gate => Some(at(d)),
+                        _ if agreeing == 0 && !cut => Some(at(z)),
+                        _ => None,
+                    };
                 }
             }
         }
@@ -307,6 +321,34 @@ mod tests {
             let expect = 10.0 - 0.5 * i as f32;
             assert!((d.objects[0].depth.unwrap() - expect).abs() < 1e-4, "frame {i}: {:?}", d.objects[0].depth);
         }
+    }
+
+    #[test]
+    fn a_coasting_object_cut_by_the_image_side_is_not_placed() {
+        // Passing beside the robot, an object leaves the view at the image's side with no
+        // match: its border pixels lie on its side face, not at the tracked front face.
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = frame(Some(1.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let (seg, mut d) = frame(None);
+        // An image 41 px wide: the object's max-x keypoint (column 40) is on its right side.
+        let narrow = Intrinsics { width: 41, ..intrinsics() };
+        t.update(0.05, 0.0, &narrow, 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(1.0), "still tracked");
+        assert!(d.objects[0].keypoints.iter().all(|kp| kp.camera.is_none()), "{:?}", d.objects[0].keypoints);
+    }
+
+    #[test]
+    fn a_false_match_does_not_place_the_object() {
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = frame(Some(4.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let (seg, mut d) = frame(Some(4.0));
+        d.objects[0].keypoints[1].depth = Some(0.9); // min-x matched something near
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let kps = &d.objects[0].keypoints;
+        assert_eq!(kps[1].camera, None, "the false match says nothing about where the object is");
+        assert_eq!(kps[2].camera.unwrap()[2], 4.0, "the others keep their own points");
     }
 
     #[test]

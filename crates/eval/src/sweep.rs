@@ -600,7 +600,16 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> 
                 out.display()
             ));
         }
-        Err(_) => {}
+        Err(_) => {
+            // --force on a folder of unknown results: discard them too.
+            for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
+                let p = entry.map_err(|e| e.to_string())?.path();
+                let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                if name.starts_with("results") && name.ends_with(".jsonl") {
+                    std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+                }
+            }
+        }
     }
     // Shards may claim the folder at once: write whole, then rename.
     let tmp = out.join(format!("{FINGERPRINT_FILE}.{}", std::process::id()));
