@@ -22,6 +22,40 @@ fn paper_case_10ms_25m_250ms_collides() {
     assert!((decided - 0.90).abs() < 0.051, "{decided}");
     assert!(time < decided + s.controller.latency_s, "the latency outlasts the remaining gap");
     assert!(impact_speed > 9.9, "hit at full speed: {impact_speed}");
+    // Why: the 2.5 m rule brakes only well inside the 9.37 m that stopping needs.
+    let cause = r.cause.expect("a collision has a cause");
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Policy, true), "{cause:?}");
+}
+
+/// The box-ahead family at 10 m/s with the stopping-distance policy, GT segmenter: seed 1 in
+/// the paper's per-frame mode, with `hold_s`, with tracking.
+fn box_ahead_10ms(hold_s: f64, tracking: bool) -> parallax_sim::RunSummary {
+    let mut s = Scene::from_file_seeded("plans/families/box_ahead.toml", 1).unwrap();
+    s.robot.speed = 10.0;
+    s.controller.policy = parallax_scene::BrakePolicy::StoppingDistance;
+    s.controller.hold_s = hold_s;
+    s.detector.tracking = tracking;
+    s.detector.segmenter = "gt".into();
+    go(&s)
+}
+
+#[test]
+fn one_bad_depth_frame_releases_the_brakes_unless_held() {
+    // Per frame, one corrupted keypoint in the mean of five reads the box far away: the
+    // decision flips to "no brake" and the robot drives into the box.
+    let r = box_ahead_10ms(0.0, false);
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::BrakeReleased, true), "{cause:?}");
+    // Holding the brakes for 1 s stops it, with or without tracking. (Tracking alone does not
+    // here: it still releases once, late, and touches the box at 1 m/s.)
+    for (hold, tracking) in [(1.0, false), (1.0, true)] {
+        let r = box_ahead_10ms(hold, tracking);
+        let Outcome::Stopped { clearance, .. } = r.outcome else {
+            panic!("hold {hold}, tracking {tracking}: {:?}", r.outcome)
+        };
+        assert!(clearance > 0.0 && r.cause.is_none(), "hold {hold}, tracking {tracking}: {clearance} m, {:?}", r.cause);
+    }
 }
 
 #[test]
