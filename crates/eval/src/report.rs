@@ -942,6 +942,24 @@ mod tests {
     }
 
     #[test]
+    fn tracking_and_hold_name_their_own_rows() {
+        use BrakePolicy::StoppingDistance as Sd;
+        let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Stopped], 2);
+        let mut held = cell(10, 5.0, Sd, 2.5, &[End::Collided], 2);
+        for r in &mut held {
+            (r.tracking, r.hold_s) = (true, 1.0);
+            r.id = r.id.replace("/seed=", ",tracking=true,hold=1/seed=");
+        }
+        rs.extend(held);
+        let v = verdicts(&rs, 0.05);
+        let labels: Vec<&str> = v[0].policies.iter().map(|p| p.policy.as_str()).collect();
+        assert_eq!(labels, ["stopping-distance", "stopping-distance + tracking + hold 1 s"]);
+        assert_eq!((v[0].policies[0].collisions, v[0].policies[1].collisions), (0, 2));
+        assert_eq!(cells(&rs)[1].policy, "stopping-distance + tracking + hold 1 s");
+        assert_eq!(stack_suffix(&rs[0]), "");
+    }
+
+    #[test]
     fn cells_count_what_the_records_hold() {
         use BrakePolicy::StoppingDistance as Sd;
         let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Collided, End::Stopped, End::Nuisance, End::DroveOn], 8);
