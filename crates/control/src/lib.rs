@@ -158,9 +158,10 @@ impl Controller {
         if nearest.is_some() {
             self.last_seen = Some(time);
         }
-        // Hold: the path cleared less than hold_s ago and the robot has not stopped yet.
+        // Hold: the path cleared less than hold_s ago and the robot has not stopped yet
+        // (stopped: slower than STOPPED_SPEED, as the loop counts it).
         let held = nearest.is_none()
-            && speed > STOPPED_SPEED
+            && speed >= STOPPED_SPEED
             && self.last_seen.is_some_and(|t| time - t < self.config.hold_s - 1e-9);
         if nearest.is_none() && !held {
             self.last_seen = None;
@@ -295,8 +296,9 @@ mod tests {
         assert!(c.observe(1.3, 2.0, &dets(vec![])).held);
         assert!(c.observe(1.4, 2.0, &ahead()).brake);
         assert!(c.observe(1.85, 2.0, &dets(vec![])).held, "0.45 s after the last sighting at 1.4 s");
-        // Standing still ends a hold at once.
-        assert!(!c.observe(1.86, 0.0, &dets(vec![])).brake);
+        // At the stopped speed itself the robot still moves; below it, a hold ends at once.
+        assert!(c.observe(1.86, STOPPED_SPEED, &dets(vec![])).held);
+        assert!(!c.observe(1.87, STOPPED_SPEED * 0.99, &dets(vec![])).brake);
     }
 
     #[test]
