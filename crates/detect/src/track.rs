@@ -6,9 +6,11 @@
 //! A new track starts at the median of its keypoint depths, closing at the robot's own
 //! speed (a static world is the prior). The measurement is the mean of the object's keypoint depths that
 //! fall inside the gate around the prediction, so two good keypoints outvote three that
-//! matched the background. With none inside, the frame is rejected and the track coasts on
-//! its prediction; three rejections in a row whose readings agree with each other restart
-//! the track there (the object really is elsewhere). An object with no valid depth on this
+//! matched the background — unless three or more keypoints agree with each other and not
+//! with the track, which outvote the few that do (the track may have locked onto a false
+//! match). A rejected frame leaves the track coasting on its prediction; two rejected frames
+//! in a row on which such a majority agrees, or three whose readings agree, restart the track
+//! there (the object really is elsewhere). An object with no valid depth on this
 //! frame keeps its track's predicted depth: a segment the tracker knows is never free space.
 //!
 //! Input: the frame's [`Detections`], its capture time and the robot's odometry speed.
@@ -49,8 +51,17 @@ struct Track {
     /// d(depth)/dt (m/s; negative when closing).
     rate: f32,
     time: f64,
-    /// Readings rejected in a row: (capture time, object depth).
-    rejected: Vec<(f64, f32)>,
+    /// Readings rejected in a row.
+    rejected: Vec<Rejected>,
+}
+
+/// A reading the track did not take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Rejected {
+    time: f64,
+    depth: f32,
+    /// Three or more of the object's keypoints agreed on it.
+    majority: bool,
 }
 
 /// The tracks of one run.
@@ -89,15 +100,28 @@ fn median_depth(o: &ObjectDetection) -> Option<f32> {
     (!d.is_empty()).then(|| if d.len() % 2 == 1 { d[d.len() / 2] } else { (d[d.len() / 2 - 1] + d[d.len() / 2]) / 2.0 })
 }
 
-/// Whether the last `restart_after` rejected readings agree with each other (each within
-/// the gate of the one before, moved on at the robot's speed): then the object is there.
-fn restart_agrees(rejected: &[(f64, f32)], c: TrackConfig, ego_speed: f32) -> bool {
-    let n = c.restart_after as usize;
-    rejected.len() >= n
-        && rejected[rejected.len() - n..].windows(2).all(|w| {
-            let expected = w[0].1 - ego_speed * (w[1].0 - w[0].0) as f32;
-            (w[1].1 - expected).abs() <= c.gate_m.max(c.gate_fraction * expected)
+/// The mean of the largest group of an object's keypoint depths that agree with their median
+/// (within the gate), and its size, when at least three do.
+fn majority(o: &ObjectDetection, c: TrackConfig) -> Option<(f32, usize)> {
+    let m = median_depth(o)?;
+    let gate = c.gate_m.max(c.gate_fraction * m);
+    let near: Vec<f32> = o.keypoints.iter().filter_map(|k| k.depth).filter(|d| (d - m).abs() <= gate).collect();
+    (near.len() >= 3).then(|| (near.iter().sum::<f32>() / near.len() as f32, near.len()))
+}
+
+/// Whether the last rejected readings agree with each other (each within the gate of the
+/// one before, moved on at the robot's speed), so that the object is there: two in a row
+/// that a majority of keypoints read, or `restart_after` of any kind.
+fn restart_agrees(rejected: &[Rejected], c: TrackConfig, ego_speed: f32) -> bool {
+    let agree = |run: &[Rejected]| {
+        run.windows(2).all(|w| {
+            let expected = w[0].depth - ego_speed * (w[1].time - w[0].time) as f32;
+            (w[1].depth - expected).abs() <= c.gate_m.max(c.gate_fraction * expected)
         })
+    };
+    let last = |n: usize| &rejected[rejected.len().saturating_sub(n)..];
+    let n = c.restart_after as usize;
+    (rejected.len() >= 2 && last(2).iter().all(|r| r.majority) && agree(last(2))) || (rejected.len() >= n && agree(last(n)))
 }
 
 impl Tracker {
@@ -140,15 +164,18 @@ impl Tracker {
                     let gate = c.gate_m.max(c.gate_fraction * predicted);
                     let inliers: Vec<f32> =
                         o.keypoints.iter().filter_map(|k| k.depth).filter(|d| (d - predicted).abs() <= gate).collect();
-                    if !inliers.is_empty() {
+                    // Three or more keypoints that agree with each other and not with the track
+                    // outvote the one or two that do: the track may have locked onto a false match.
+                    let majority = majority(o, c).filter(|&(m, n)| (m - predicted).abs() > gate && n > inliers.len());
+                    if !inliers.is_empty() && majority.is_none() {
                         let r = inliers.iter().sum::<f32>() / inliers.len() as f32 - predicted;
                         t.depth = predicted + c.alpha * r;
                         if dt > 0.0 {
                             t.rate += c.beta * r / dt;
                         }
                         t.rejected.clear();
-                    } else if let Some(m) = median_depth(o) {
-                        t.rejected.push((time, m));
+                    } else if let Some(m) = majority.map(|(m, _)| m).or_else(|| median_depth(o)) {
+                        t.rejected.push(Rejected { time, depth: m, majority: majority.is_some() });
                         if restart_agrees(&t.rejected, c, ego_speed) {
                             *t = Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: vec![] };
                         } else {
@@ -276,11 +303,9 @@ mod tests {
     fn a_real_jump_restarts_the_track_after_three_frames() {
         // From frame 4 on the object is 3 m further (another object took its place).
         let out = run(|i, z| Some(if i >= 4 { z + 3.0 } else { z }));
-        for i in 4..6 {
-            assert!((out[i].1.unwrap() - out[i].0).abs() < 0.05, "frame {i} still follows the old track");
-        }
-        // The third rejection in a row restarts the track at the measurement.
-        for i in 6..16 {
+        assert!((out[4].1.unwrap() - out[4].0).abs() < 0.05, "frame 4 still follows the old track");
+        // All five keypoints agree on the new depth: the second such frame restarts the track.
+        for i in 5..16 {
             assert!((out[i].1.unwrap() - (out[i].0 + 3.0)).abs() < 0.05, "frame {i}: {:?}", out[i]);
         }
     }
@@ -349,6 +374,32 @@ mod tests {
         let kps = &d.objects[0].keypoints;
         assert_eq!(kps[1].camera, None, "the false match says nothing about where the object is");
         assert_eq!(kps[2].camera.unwrap()[2], 4.0, "the others keep their own points");
+    }
+
+    #[test]
+    fn a_track_born_on_a_false_match_gives_way_to_the_majority() {
+        // The object is at 7 m; on frame 0 three keypoints matched something at 3 m.
+        let mut t = Tracker::new(TrackConfig::default());
+        let with = |depths: [Option<f32>; 5]| {
+            let (seg, mut d) = frame(Some(7.0));
+            for (k, z) in d.objects[0].keypoints.iter_mut().zip(depths) {
+                k.depth = z;
+            }
+            (seg, d)
+        };
+        let (seg, mut d) = with([Some(3.0), Some(3.1), Some(2.9), Some(7.0), None]);
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(3.05), "born at the median: the false match");
+        // Then one keypoint keeps matching at 3 m, four read the truth.
+        let (seg, mut d) = with([Some(3.0), Some(7.1), Some(6.9), Some(7.0), Some(7.2)]);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(3.05), "one frame of disagreement: coasting");
+        assert!(d.objects[0].keypoints.iter().all(|k| k.camera.is_none_or(|p| p[2] == 3.0)));
+        let (seg, mut d) = with([Some(3.0), Some(7.0), Some(6.9), Some(7.1), Some(7.0)]);
+        t.update(0.10, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let z = d.objects[0].depth.unwrap();
+        assert!((z - 7.0).abs() < 0.1, "the second frame of a majority restarts the track: {z}");
+        assert_eq!(d.objects[0].keypoints[0].camera, None, "the false match no longer places it");
     }
 
     #[test]
