@@ -894,14 +894,15 @@ mod tests {
             (Some(2.0), Some(1.0), 0.5);
         // A collided run's stopping distance is no stopping distance.
         (rs[2].summary.stopping_distance_m, rs[2].summary.ttc_at_brake_s, rs[2].summary.min_clearance_m) =
-            (Some(9.0), Some(0.5), 0.0);
+            (Some(9.0), Some(0.5), 0.3);
         for (r, ms) in rs.iter_mut().zip([10.0, 30.0, 20.0]) {
             r.summary.median.detector_s = ms / 1e3;
         }
         let c = &cells(&rs)[0];
         assert_eq!(c.mean_stopping, Some(1.5));
         assert_eq!(c.mean_ttc, Some(3.5 / 3.0));
-        assert_eq!(c.min_clearance, 0.0);
+        assert_eq!(c.min_clearance, 0.3_f32 as f64);
+        assert_eq!(c.segmenter, "gt");
         assert_eq!(c.detector_ms, [10.0, 30.0, 20.0]);
         assert_eq!(
             (c.family.as_str(), c.speed, c.policy.as_str(), c.threshold_m),
