@@ -121,7 +121,8 @@ fn restart_agrees(rejected: &[Rejected], c: TrackConfig, ego_speed: f32) -> bool
     };
     let last = |n: usize| &rejected[rejected.len().saturating_sub(n)..];
     let n = c.restart_after as usize;
-    (rejected.len() >= 2 && last(2).iter().all(|r| r.majority) && agree(last(2))) || (rejected.len() >= n && agree(last(n)))
+    (rejected.len() >= 2 && last(2).iter().all(|r| r.majority) && agree(last(2)))
+        || (rejected.len() >= n && agree(last(n)))
 }
 
 impl Tracker {

@@ -585,36 +585,36 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> 
                 &mine[..12]
             ));
         }
-        Ok(_) => {
-            for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
-                let p = entry.map_err(|e| e.to_string())?.path();
-                let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                if name.starts_with("results") && name.ends_with(".jsonl") {
-                    std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-                }
+        Ok(_) => discard_results(out)?,
+        Err(_) if force => discard_results(out)?,
+        Err(_) if !finished(out)?.is_empty() => {
+            // Another shard of this plan may have claimed the folder a moment ago.
+            if std::fs::read_to_string(&path).is_ok_and(|theirs| theirs.trim() == mine) {
+                return Ok(());
             }
-        }
-        Err(_) if !force && !finished(out)?.is_empty() => {
             return Err(format!(
                 "{} holds results without a plan fingerprint: use another --out folder, or --force to discard them",
                 out.display()
             ));
         }
-        Err(_) => {
-            // --force on a folder of unknown results: discard them too.
-            for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
-                let p = entry.map_err(|e| e.to_string())?.path();
-                let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-                if name.starts_with("results") && name.ends_with(".jsonl") {
-                    std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
-                }
-            }
-        }
+        Err(_) => {}
     }
     // Shards may claim the folder at once: write whole, then rename.
     let tmp = out.join(format!("{FINGERPRINT_FILE}.{}", std::process::id()));
     std::fs::write(&tmp, format!("{mine}\n")).map_err(|e| format!("{}: {e}", tmp.display()))?;
     std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))
+}
+
+/// Removes the results files in `out` (for `--force`).
+fn discard_results(out: &Path) -> Result<(), String> {
+    for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
+        let p = entry.map_err(|e| e.to_string())?.path();
+        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if name.starts_with("results") && name.ends_with(".jsonl") {
+            std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+        }
+    }
+    Ok(())
 }
 
 /// The ids of `plan`'s runs that `records` lack, in plan order.
