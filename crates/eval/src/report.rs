@@ -225,6 +225,12 @@ pub struct SpeedVerdict {
     pub smallest_safe_threshold: Option<Option<f64>>,
 }
 
+/// The distinct items of `items`, in the order they first appear (families in plan order).
+fn first_seen<'a>(items: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
+    let mut seen = std::collections::BTreeSet::new();
+    items.filter(|f| seen.insert(*f)).collect()
+}
+
 /// Clean runs needed in all for the 95 % upper bound of 0 collisions to fall below `target`.
 pub fn runs_needed(target: f64) -> u64 {
     // Wilson's upper bound for k = 0 is z²/(n + z²): below `target` once n > z²(1 − t)/t.
@@ -237,11 +243,7 @@ pub fn runs_needed(target: f64) -> u64 {
 /// shows against `target` (the collision rate a safe policy stays below, 95 % upper bound).
 pub fn verdicts(records: &[RunRecord], target: f64) -> Vec<SpeedVerdict> {
     let mut out: Vec<SpeedVerdict> = vec![];
-    let mut families: Vec<&str> = records.iter().map(|r| r.family.as_str()).collect();
-    families.dedup();
-    let mut seen = std::collections::BTreeSet::new();
-    families.retain(|f| seen.insert(*f));
-    for fam in families {
+    for fam in first_seen(records.iter().map(|r| r.family.as_str())) {
         let mine: Vec<&RunRecord> = records.iter().filter(|r| r.family == fam).collect();
         let mut speeds: Vec<f64> = mine.iter().map(|r| r.speed).collect();
         speeds.sort_by(f64::total_cmp);
@@ -441,11 +443,7 @@ pub fn verdict_html(records: &[RunRecord], target: f64) -> String {
         "<h2>Safety verdict</h2>\n<p class=\"legend\"><span class=\"safe\">safe: 95 % upper bound below {:.0} %</span> <span class=\"few\">no collision, too few runs</span> <span class=\"nuisance\">nuisance stops</span> <span class=\"collides\">collides</span> <span class=\"inconclusive\">inconclusive</span></p>\n",
         100.0 * target
     );
-    let mut families: Vec<&str> = all.iter().map(|v| v.family.as_str()).collect();
-    families.dedup();
-    let mut seen = std::collections::BTreeSet::new();
-    families.retain(|f| seen.insert(*f));
-    for fam in families {
+    for fam in first_seen(all.iter().map(|v| v.family.as_str())) {
         let here: Vec<&SpeedVerdict> = all.iter().filter(|v| v.family == fam).collect();
         let mut rows: Vec<(String, String)> = vec![];
         for v in &here {
