@@ -963,7 +963,15 @@ mod tests {
         use BrakePolicy::StoppingDistance as Sd;
         let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Collided, End::Stopped, End::Nuisance, End::DroveOn], 8);
         rs[0].summary.mask = PrecisionRecall { tp: 10, fp: 5, fn_: 5 };
+        let because = |cause| {
+            Some(parallax_sim::cause::Diagnosis { cause, avoidable: true, time: 1.0, obstacle: None, detail: String::new() })
+        };
+        rs[0].summary.cause = because(Cause::Policy);
+        rs[4].summary.cause = because(Cause::Policy);
+        rs[2].summary.cause = because(Cause::FalseMatch);
         let c = cells(&rs);
+        assert_eq!(c[0].causes, BTreeMap::from([(Cause::Policy, 2), (Cause::FalseMatch, 1)]));
+        assert!(markdown("t", 0.05, &rs, "").contains("| policy ×2, false-match ×1 |"), "the cell's causes column");
         assert_eq!(c.len(), 1);
         assert_eq!((c[0].runs, c[0].collisions, c[0].nuisance), (8, 2, 2));
         assert_eq!(c[0].interval, wilson(2, 8));
