@@ -964,7 +964,13 @@ mod tests {
         let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Collided, End::Stopped, End::Nuisance, End::DroveOn], 8);
         rs[0].summary.mask = PrecisionRecall { tp: 10, fp: 5, fn_: 5 };
         let because = |cause| {
-            Some(parallax_sim::cause::Diagnosis { cause, avoidable: true, time: 1.0, obstacle: None, detail: String::new() })
+            Some(parallax_sim::cause::Diagnosis {
+                cause,
+                avoidable: true,
+                time: 1.0,
+                obstacle: None,
+                detail: String::new(),
+            })
         };
         rs[0].summary.cause = because(Cause::Policy);
         rs[4].summary.cause = because(Cause::Policy);

@@ -770,6 +770,7 @@ fn projection(k: &Intrinsics) -> Mat4 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use glam::Vec3A;
     use rand::SeedableRng;
 
     /// A `w × h` pair filled with one grey level.
@@ -828,6 +829,26 @@ mod tests {
         let mut f = flat_frame(100);
         expose(&mut f, &Sensor::default(), &mut rng);
         assert_eq!(f, flat_frame(100));
+    }
+
+    #[test]
+    fn the_calibrated_rig_sits_where_the_scene_says() {
+        let scene = Scene::from_str_named(
+            "[rig]\nwidth = 320\nheight = 240\nmount_height = 0.5\nmount_forward = 0.25\npitch_deg = 10\n[robot]\nsize = [0.6, 0.4, 0.3]\n",
+            std::path::Path::new("t.toml"),
+        )
+        .unwrap();
+        let rig = Rig::from_scene(&scene);
+        // Pixel centres at integers: the principal point is the image centre.
+        assert_eq!((rig.intrinsics.cx, rig.intrinsics.cy), (159.5, 119.5));
+        // robot ← rig: 0.25 m forward, 0.5 m above the ground = 0.35 m above the body centre.
+        let t = rig.mount.translation;
+        assert!((t - Vec3A::new(0.25, 0.0, 0.35)).length() < 1e-6, "{t:?}");
+        // Optical z (forward) pitched 10° down: robot (cos 10°, 0, −sin 10°); optical x is robot −Y.
+        let z = rig.mount.matrix3 * Vec3A::Z;
+        let down = 10f32.to_radians();
+        assert!((z - Vec3A::new(down.cos(), 0.0, -down.sin())).length() < 1e-6, "{z:?}");
+        assert!((rig.mount.matrix3 * Vec3A::X - Vec3A::NEG_Y).length() < 1e-6);
     }
 
     #[test]
