@@ -404,6 +404,36 @@ mod tests {
     }
 
     #[test]
+    fn iou_of_pixel_boxes() {
+        // Boxes are pixel-inclusive: [0, 9] is 10 px wide.
+        assert_eq!(iou([0.0, 0.0, 9.0, 9.0], [0.0, 0.0, 9.0, 9.0]), 1.0);
+        assert_eq!(iou([0.0, 0.0, 9.0, 9.0], [10.0, 0.0, 19.0, 9.0]), 0.0);
+        // Half of each overlaps: 50 / (100 + 100 − 50).
+        assert_eq!(iou([0.0, 0.0, 9.0, 9.0], [5.0, 0.0, 14.0, 9.0]), 50.0 / 150.0);
+        // 2 × 5 inside a 10 × 20 box.
+        assert_eq!(iou([0.0, 0.0, 9.0, 19.0], [3.0, 7.0, 4.0, 11.0]), 10.0 / 200.0);
+        assert_eq!(
+            iou([0.0, 0.0, 9.0, 19.0], [3.0, 7.0, 4.0, 11.0]),
+            iou([3.0, 7.0, 4.0, 11.0], [0.0, 0.0, 9.0, 19.0])
+        );
+    }
+
+    #[test]
+    fn a_detection_elsewhere_in_the_image_starts_its_own_track() {
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = frame(Some(4.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        // The same depth reading 40 px away, and far off in depth: no association, so it
+        // keeps its own reading instead of being gated against the first track.
+        let (seg, mut d) = frame(Some(9.0));
+        for k in d.objects[0].keypoints.iter_mut() {
+            k.x += 40.0;
+        }
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(9.0));
+    }
+
+    #[test]
     fn camera_points_sit_at_the_tracked_depth() {
         let mut t = Tracker::new(TrackConfig::default());
         let (seg, mut d) = frame(Some(4.0));
