@@ -155,7 +155,8 @@ impl Detector {
     }
 }
 
-fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
+/// The object depth of its keypoints: mean or median of the valid ones.
+pub(crate) fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
     let mut d: Vec<f32> = kps.iter().filter_map(|k| k.depth).collect();
     if d.is_empty() {
         return None;

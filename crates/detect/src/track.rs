@@ -92,12 +92,11 @@ fn iou(a: [f32; 4], b: [f32; 4]) -> f32 {
     inter / (area(a) + area(b) - inter)
 }
 
-/// The median of an object's valid keypoint depths: a track starts (and restarts) there,
-/// where one corrupted keypoint cannot drag it as it drags the mean.
+/// The median of an object's valid keypoint depths (the detector's own `median` aggregate):
+/// a track starts (and restarts) there, where one corrupted keypoint cannot drag it as it
+/// drags the mean.
 fn median_depth(o: &ObjectDetection) -> Option<f32> {
-    let mut d: Vec<f32> = o.keypoints.iter().filter_map(|k| k.depth).collect();
-    d.sort_by(f32::total_cmp);
-    (!d.is_empty()).then(|| if d.len() % 2 == 1 { d[d.len() / 2] } else { (d[d.len() / 2 - 1] + d[d.len() / 2]) / 2.0 })
+    crate::aggregate(&o.keypoints, parallax_scene::DepthAggregate::Median)
 }
 
 /// The mean of the largest group of an object's keypoint depths that agree with their median
