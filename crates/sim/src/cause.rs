@@ -263,8 +263,45 @@ mod tests {
     #[test]
     fn the_papers_threshold_at_10_ms_is_the_policy() {
         let f = approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5));
-        let d = collision(&f, 0, 1.5);
+        let d = collision(&f, 0, 2.0);
         assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
+        // Decisive: the first frame within the 2.5 m reach (15 − 0.5·25 m, at 1.25 s).
+        assert!((d.time - 1.25).abs() < 1e-9, "{d:?}");
+    }
+
+    #[test]
+    fn names_are_the_serialised_names() {
+        for c in Cause::ALL {
+            assert_eq!(serde_json::to_string(&c).unwrap(), format!("\"{}\"", c.name()));
+        }
+        let names: std::collections::BTreeSet<&str> = Cause::ALL.iter().map(|c| c.name()).collect();
+        assert_eq!(names.len(), Cause::ALL.len());
+        assert!(names.contains("brake-released") && names.contains("false-match"));
+    }
+
+    #[test]
+    fn only_frames_with_the_obstacle_in_view_and_in_the_path_count() {
+        // Beside the path (visible) until it steps in at 6 m, inside the 9.37 m needed.
+        let mut f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
+        for fr in &mut f {
+            fr.sightings[0].in_path = fr.sightings[0].true_depth < 6.0;
+        }
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Unavoidable);
+    }
+
+    #[test]
+    fn late_needs_a_reading_that_is_right() {
+        // Unseen while stopping was possible; then read 0.5 m long (within 10 %): late.
+        let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z + 0.5), true) } else { (false, None, false) });
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Late);
+        // Read at half the distance (within reach, but wrong): not a correct detection.
+        let f =
+            approach(
+                15.0,
+                9.87,
+                |_, z| if z < 9.0 && z > 2.0 { (true, Some(0.5 * z), true) } else { (false, None, false) },
+            );
+        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NotSegmented);
     }
 
     #[test]
