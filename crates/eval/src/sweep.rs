@@ -368,12 +368,8 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
 pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, String> {
     let mut out = vec![];
     let Ok(entries) = std::fs::read_dir(dir) else { return Ok(out) };
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl"))
-        })
-        .collect();
+    let mut files: Vec<PathBuf> =
+        entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_results_file(p)).collect();
     files.sort();
     for f in files {
         out.extend(read_records(&f)?);
@@ -605,12 +601,16 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> 
     std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))
 }
 
+/// `results.jsonl` or a shard's `results-K-of-N.jsonl`.
+fn is_results_file(p: &Path) -> bool {
+    p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl"))
+}
+
 /// Removes the results files in `out` (for `--force`).
 fn discard_results(out: &Path) -> Result<(), String> {
     for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
         let p = entry.map_err(|e| e.to_string())?.path();
-        let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-        if name.starts_with("results") && name.ends_with(".jsonl") {
+        if is_results_file(&p) {
             std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
         }
     }

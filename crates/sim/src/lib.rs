@@ -262,12 +262,18 @@ fn sightings(
 ) -> Vec<Sighting> {
     let n = scene.obstacles.len();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
-    let mut overlap: BTreeMap<(u16, u16), u32> = BTreeMap::new();
+    // Per obstacle, the segment labels on its pixels and how many: a few labels each, so a
+    // short list beats a map on this per-frame pass over every obstacle pixel.
+    let mut overlap: Vec<Vec<(u16, u32)>> = vec![Vec::new(); n + 1];
     for ((&id, &d), &label) in frame.left.instance.iter().zip(&frame.left.depth).zip(&segmentation.labels) {
         if id > 0 && (id as usize) <= n {
-            px[id as usize] += 1;
-            depth_sum[id as usize] += d as f64;
-            *overlap.entry((id, label)).or_default() += 1;
+            let i = id as usize;
+            px[i] += 1;
+            depth_sum[i] += d as f64;
+            match overlap[i].iter_mut().find(|(l, _)| *l == label) {
+                Some((_, k)) => *k += 1,
+                None => overlap[i].push((label, 1)),
+            }
         }
     }
     poses
@@ -278,7 +284,7 @@ fn sightings(
             let object = detections
                 .objects
                 .iter()
-                .map(|o| (o, overlap.get(&(id as u16, o.label)).copied().unwrap_or(0)))
+                .map(|o| (o, overlap[id].iter().find(|(l, _)| *l == o.label).map_or(0, |&(_, k)| k)))
                 .filter(|&(_, k)| k > 0 && 3 * k >= count)
                 .max_by_key(|&(_, k)| k)
                 .map(|(o, _)| o);
