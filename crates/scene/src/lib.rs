@@ -798,6 +798,83 @@ mod tests {
     }
 
     #[test]
+    fn only_a_single_key_inline_table_is_a_distribution() {
+        // Two keys, or a `[table]` header: plain data, which the scene types then reject.
+        let e = parse("[robot]\nspeed = { uniform = [2.0, 2.0], x = 1 }\n").unwrap_err();
+        assert!(e.starts_with("s.toml:2:9: invalid type: map, expected f64"), "{e}");
+        let e = parse("[robot.speed]\nuniform = [2.0, 2.0]\n").unwrap_err();
+        assert!(e.contains("invalid type: map, expected f64"), "{e}");
+    }
+
+    #[test]
+    fn every_malformed_distribution_is_an_error_at_its_argument() {
+        let cases = [
+            ("{ uniform = [1.0, 2.0, 3.0] }", "uniform: needs [low, high], two numbers"),
+            ("{ uniform = [1.0, \"a\"] }", "uniform: needs [low, high], two numbers"),
+            ("{ uniform = [1.0, 2.0, \"a\"] }", "uniform: needs [low, high], two numbers"),
+            ("{ uniform = [3.0, 1.0] }", "uniform: needs finite [low, high] with low <= high"),
+            ("{ uniform = [-inf, 1.0] }", "uniform: needs finite [low, high] with low <= high"),
+            ("{ uniform = [1.0, nan] }", "uniform: needs finite [low, high] with low <= high"),
+            ("{ normal = [1.0] }", "normal: needs [mean, sd], two numbers"),
+            ("{ normal = [1.0, -0.5] }", "normal: needs finite [mean, sd] with sd >= 0"),
+            ("{ normal = [inf, 1.0] }", "normal: needs finite [mean, sd] with sd >= 0"),
+            ("{ normal = [1.0, inf] }", "normal: needs finite [mean, sd] with sd >= 0"),
+            ("{ choice = [] }", "choice: needs a non-empty list of values"),
+            ("{ choice = 3 }", "choice: needs a non-empty list of values"),
+        ];
+        for (dist, why) in cases {
+            let e = parse(&format!("[robot]\nspeed = {dist}\n")).unwrap_err();
+            let col = dist.find('=').unwrap() + 2 + "speed = ".len() + 1;
+            assert_eq!(e, format!("s.toml:2:{col}: {why}"), "{dist}");
+        }
+    }
+
+    #[test]
+    fn uniform_draws_integers_only_between_integer_bounds() {
+        for seed in 0..8 {
+            let s = parse(&format!("seed = {seed}\n[robot]\nspeed = {{ uniform = [2, 3.5] }}\nmass = {{ uniform = [20, 22] }}\n")).unwrap();
+            assert!((2.0..=3.5).contains(&s.robot.speed) && s.robot.speed.fract() != 0.0, "{}", s.robot.speed);
+            assert!([20.0, 21.0, 22.0].contains(&s.robot.mass), "{}", s.robot.mass);
+        }
+    }
+
+    #[test]
+    fn includes_replace_arrays_other_than_obstacles() {
+        let dir = std::env::temp_dir().join(format!("parallax-include-arrays-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("base.toml"), "[ground.material]\ncolor = [0.1, 0.2, 0.3]\n").unwrap();
+        let s = Scene::from_str_named("include = [\"base.toml\"]\n[ground.material]\ncolor = [0.4, 0.5, 0.6]\n", &dir.join("d.toml")).unwrap();
+        assert_eq!(s.ground.material.color, [0.4, 0.5, 0.6]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn meshes_resolve_against_the_file_that_names_them() {
+        let dir = std::env::temp_dir().join(format!("parallax-include-mesh-{}", std::process::id()));
+        std::fs::create_dir_all(dir.join("sub")).unwrap();
+        // One quad (two triangles once triangulated), 2 m × 4 m × 0, off-centre.
+        std::fs::write(dir.join("sub/quad.obj"), "v 1 1 0\nv 3 1 0\nv 3 5 0\nv 1 5 0\nf 1 2 3 4\n").unwrap();
+        let sphere = "[[obstacle]]\nshape = \"sphere\"\nradius = 0.3\nat = [6, 0]\n";
+        std::fs::write(dir.join("a.toml"), sphere).unwrap();
+        std::fs::write(dir.join("sub/b.toml"), format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"quad.obj\"\nscale = 0.5\nat = [8, 0]\n")).unwrap();
+        let main = format!("include = [\"a.toml\", \"sub/b.toml\"]\n{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"sub/quad.obj\"\nat = [9, 0]\n");
+        let s = Scene::from_str_named(&main, &dir.join("d.toml")).unwrap();
+        assert_eq!(s.obstacles.len(), 5);
+        let (included, own) = (s.obstacles[2].trimesh.as_ref().unwrap(), s.obstacles[4].trimesh.as_ref().unwrap());
+        assert_eq!(own.triangles.len(), 2, "the quad is triangulated");
+        assert_eq!(own.half_extents, [1.0, 2.0, 0.0]);
+        assert_eq!(included.half_extents, [0.5, 1.0, 0.0], "scale 0.5");
+        assert!(own.vertices.contains(&[-1.0, -2.0, 0.0]), "centred on its bounding box: {:?}", own.vertices);
+        // A missing mesh is reported in the file and at the obstacle that names it.
+        let e = Scene::from_str_named(&main.replace("sub/quad.obj", "nope.obj"), &dir.join("d.toml")).unwrap_err();
+        assert!(e.to_string().starts_with(&format!("{}:8:8: obstacle[4].mesh: cannot load", dir.join("d.toml").display())), "{e}");
+        std::fs::write(dir.join("sub/b.toml"), format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"nope.obj\"\nat = [8, 0]\n")).unwrap();
+        let e = Scene::from_str_named(&main, &dir.join("d.toml")).unwrap_err();
+        assert!(e.to_string().starts_with(&format!("{}:7:8: obstacle[2].mesh: cannot load", dir.join("sub/b.toml").display())), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
     fn includes_merge_tables_and_append_obstacles() {
         let dir = std::env::temp_dir().join(format!("parallax-include-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

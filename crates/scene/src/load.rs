@@ -353,7 +353,7 @@ fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> 
         let at = span_of(&src.sampled, &[Seg::Key("obstacle"), Seg::Index(local), Seg::Key("mesh")]).map(|(s, _)| s);
         let path = src.file.parent().unwrap_or(Path::new("")).join(name);
         let fail = |why: String| src.error(at.clone(), format!("obstacle[{i}].mesh: {why}"));
-        let options = tobj::LoadOptions { triangulate: true, single_index: true, ..Default::default() };
+        let options = tobj::LoadOptions { triangulate: true, ..Default::default() };
         let (models, _) =
             tobj::load_obj(&path, &options).map_err(|e| fail(format!("cannot load {}: {e}", path.display())))?;
         let scale = o.scale.filter(|s| *s > 0.0).unwrap_or(1.0) as f32;
