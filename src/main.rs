@@ -32,33 +32,8 @@ struct PairArgs {
 }
 
 impl PairArgs {
-    /// Both images (RGB and grey levels), their size and the calibration.
-    fn read(
-        &self,
-    ) -> anyhow::Result<(
-        parallax_render::CameraImage,
-        parallax_render::CameraImage,
-        u32,
-        u32,
-        parallax_eval::middlebury::Calib,
-    )> {
-        let text = std::fs::read_to_string(&self.calib).with_context(|| format!("reading {}", self.calib.display()))?;
-        let c = parallax_eval::middlebury::parse_calib(&text, &self.calib).map_err(anyhow::Error::msg)?;
-        let camera = |p: &Path| -> anyhow::Result<(parallax_render::CameraImage, u32, u32)> {
-            let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
-            let (w, h) = img.dimensions();
-            let rgb = img.into_raw();
-            let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
-            Ok((parallax_render::CameraImage { rgb, grey, ..Default::default() }, w, h))
-        };
-        let ((l, w, h), (r, w2, h2)) = (camera(&self.left)?, camera(&self.right)?);
-        anyhow::ensure!(
-            (w, h) == (w2, h2),
-            "{} is {w}×{h} but {} is {w2}×{h2}",
-            self.left.display(),
-            self.right.display()
-        );
-        Ok((l, r, w, h, c))
+    fn read(&self) -> Result<parallax_eval::middlebury::Pair, Failure> {
+        parallax_eval::middlebury::read_pair(&self.left, &self.right, &self.calib).bad_input()
     }
 }
 
@@ -102,7 +77,7 @@ enum Command {
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
         /// ONNX Runtime intra-op threads for a learned segmenter.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         threads: usize,
     },
     /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
@@ -120,7 +95,7 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Number of images.
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
         count: u64,
         /// Seed of the scene family; use different seeds for training and held-out sets.
         #[arg(long)]
@@ -141,7 +116,7 @@ enum Command {
         /// Family seed of the held-out scenes (training used another).
         #[arg(long, default_value_t = 2)]
         seed: u64,
-        #[arg(long, default_value_t = 300)]
+        #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
         count: u64,
         /// learned (the shipped model, built in), gt or PATH.onnx.
         #[arg(long, default_value = "learned")]
@@ -180,8 +155,8 @@ enum Command {
         /// Segmenter [default: the recorded scene's detector.segmenter].
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
-        /// Exit with 1 unless at least this share of frames reproduces the recorded mask exactly.
-        #[arg(long, default_value_t = 1.0)]
+        /// Exit with 1 unless at least this share (0 to 1) of frames reproduces the recorded mask exactly.
+        #[arg(long, default_value_t = 1.0, value_parser = fraction, allow_negative_numbers = true)]
         min_identical: f64,
     },
     /// Dense block-matching disparity (the pixel-level baseline) of any rectified pair, e.g.
@@ -196,13 +171,13 @@ enum Command {
         #[arg(long, default_value_t = 15)]
         window: usize,
         /// Disparities searched [default: the calib's ndisp, else 64].
-        #[arg(long)]
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=65_536), allow_negative_numbers = true)]
         max_disparity: Option<usize>,
         /// Also write the pixel-level obstacle mask (PNG): depth within --threshold.
         #[arg(long)]
         mask: Option<PathBuf>,
         /// Obstacle threshold for --mask (m).
-        #[arg(long, default_value_t = 2.5)]
+        #[arg(long, default_value_t = 2.5, value_parser = positive, allow_negative_numbers = true)]
         threshold: f64,
         /// Match this many times and print the median time (a benchmark on your own pair).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
@@ -223,13 +198,13 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
         /// Obstacle threshold (m).
-        #[arg(long, default_value_t = 2.5)]
+        #[arg(long, default_value_t = 2.5, value_parser = positive, allow_negative_numbers = true)]
         threshold: f64,
         /// Block-matching window side (odd).
         #[arg(long, default_value_t = 11)]
         window: u32,
         /// Disparities searched [default: the calib's ndisp, else 128].
-        #[arg(long)]
+        #[arg(long, value_parser = clap::value_parser!(u32).range(1..=65_536), allow_negative_numbers = true)]
         max_disparity: Option<u32>,
     },
     /// Collision-rate evaluation: scenario families × a parameter sweep × seeds, in parallel,
@@ -268,6 +243,62 @@ enum Command {
     },
 }
 
+/// The exit-code table, one for every command (README, "Exit codes"). Argument errors found
+/// by clap exit 2 as well.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Exit {
+    /// The command ran and what it checks did not pass: a scene failed its `[expect]` (or
+    /// passed a known failure), a replay differs, a merged set misses runs.
+    CheckFailed = 1,
+    /// Bad input: arguments, scene, plan, calib, image, recording or model files, an output
+    /// folder that another plan wrote.
+    BadInput = 2,
+    /// The command failed while running: no renderer, an inference error, an output that
+    /// cannot be written.
+    Runtime = 3,
+}
+
+/// A failed command: what it means to the caller, and the one line that says why.
+#[derive(Debug)]
+struct Failure {
+    exit: Exit,
+    error: anyhow::Error,
+}
+
+/// `?` on an `anyhow` error (an I/O context, a renderer) is a runtime failure; input is
+/// marked where it is read, with [`Classify::bad_input`].
+impl From<anyhow::Error> for Failure {
+    fn from(error: anyhow::Error) -> Self {
+        Failure { exit: Exit::Runtime, error }
+    }
+}
+
+/// A simulation error is the user's to fix when it names a model or a setting.
+impl From<parallax_sim::SimError> for Failure {
+    fn from(e: parallax_sim::SimError) -> Self {
+        let exit = if e.is_bad_input() { Exit::BadInput } else { Exit::Runtime };
+        Failure { exit, error: e.into() }
+    }
+}
+
+trait Classify<T> {
+    fn bad_input(self) -> Result<T, Failure>;
+    fn runtime(self) -> Result<T, Failure>;
+}
+impl<T, E: std::fmt::Display> Classify<T> for Result<T, E> {
+    fn bad_input(self) -> Result<T, Failure> {
+        self.map_err(|e| Failure { exit: Exit::BadInput, error: anyhow::anyhow!("{e:#}") })
+    }
+    fn runtime(self) -> Result<T, Failure> {
+        self.map_err(|e| Failure { exit: Exit::Runtime, error: anyhow::anyhow!("{e:#}") })
+    }
+}
+
+/// Fails with `exit` unless `ok`.
+fn ensure(ok: bool, exit: Exit, why: impl FnOnce() -> String) -> Result<(), Failure> {
+    if ok { Ok(()) } else { Err(Failure { exit, error: anyhow::Error::msg(why()) }) }
+}
+
 fn main() -> ExitCode {
     // `parallax … | head` ends quietly, as command-line tools do, instead of panicking in println.
     #[cfg(unix)]
@@ -275,118 +306,102 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
-    let cli = Cli::parse();
-    match cli.command {
-        Command::Run { scene, out, no_record, backend, segmenter, threads } => {
-            let scene_doc = match Scene::from_file(&scene) {
-                Ok(s) => s,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&scene)));
-            let segmenter = match segmenter.map_or_else(|| scene_doc.detector.segmenter.parse(), Ok) {
-                Ok(s) => Some(s.with_threads(threads)),
-                Err(e) => {
-                    eprintln!("error: {}: detector.segmenter: {e}", scene.display());
-                    return ExitCode::from(2);
-                }
-            };
-            report(run(&scene_doc, RunOptions { record: out, backend, segmenter, ..Default::default() }))
+    match dispatch(Cli::parse().command) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(f) => {
+            eprintln!("error: {:#}", f.error);
+            ExitCode::from(f.exit as u8)
         }
-        Command::Snapshot { scene, out, backend } => match Scene::from_file(&scene) {
-            Ok(s) => report(snapshot(&s, &out, backend)),
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
-        },
+    }
+}
+
+fn dispatch(command: Command) -> Result<(), Failure> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match command {
+        Command::Run { scene: path, out, no_record, backend, segmenter, threads } => {
+            let scene = Scene::from_file(&path).bad_input()?;
+            let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
+            let segmenter = match segmenter {
+                Some(s) => s,
+                None => scene.detector.segmenter.parse().map_err(|e| format!("{}: detector.segmenter: {e}", path.display())).bad_input()?,
+            };
+            run(&scene, RunOptions { record: out, backend, segmenter: Some(segmenter.with_threads(threads)), ..Default::default() })
+        }
+        Command::Snapshot { scene, out, backend } => snapshot(&Scene::from_file(&scene).bad_input()?, &out, backend),
         Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
             let family = parallax_dataset::Family { min_objects, max_objects, max_distance, ..Default::default() };
-            if min_objects > max_objects || !(max_distance > 1.2) {
-                eprintln!("error: need --min-objects <= --max-objects and --max-distance > 1.2");
-                return ExitCode::from(2);
-            }
+            ensure(min_objects <= max_objects && max_distance > 1.2, Exit::BadInput, || {
+                "need --min-objects <= --max-objects and --max-distance > 1.2".into()
+            })?;
             let bar = ProgressBar::new(count);
             let r = parallax_dataset::export(&out, &family, count, seed, backend, |n| bar.set_position(n));
             bar.finish_and_clear();
-            report(r.map(|p| println!("wrote {count} images and {}", p.display())).map_err(anyhow::Error::from))
+            println!("wrote {count} images and {}", r.runtime()?.display());
+            Ok(())
         }
         Command::PanopticEval { seed, count, segmenter, export, backend } => {
-            report(panoptic_eval(seed, count, &segmenter, export.as_deref(), backend))
+            panoptic_eval(seed, count, &segmenter, export.as_deref(), backend)
         }
         Command::Check { files } => check(&files),
         Command::Test { paths, junit, jobs, segmenter, backend } => {
             let paths = if paths.is_empty() { vec![PathBuf::from("scenes")] } else { paths };
-            let jobs = jobs.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+            let jobs = jobs.unwrap_or(cores);
             // Share the cores between parallel runs rather than oversubscribing them.
-            let threads = (std::thread::available_parallelism().map_or(1, |n| n.get()) / jobs).max(1);
-            let segmenter = segmenter.map(|s| s.with_threads(threads));
-            match suite(
-                &paths,
-                junit.as_deref(),
-                jobs,
-                RunOptions { record: None, backend, segmenter, ..Default::default() },
-            ) {
-                Ok(true) => ExitCode::SUCCESS,
-                Ok(false) => ExitCode::FAILURE,
-                Err(e) => {
-                    eprintln!("error: {e:#}");
-                    ExitCode::from(2)
-                }
-            }
+            let segmenter = segmenter.map(|s| s.with_threads((cores / jobs).max(1)));
+            let passed =
+                suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter, ..Default::default() })?;
+            ensure(passed, Exit::CheckFailed, || "the suite did not pass (see the table above)".into())
         }
-        Command::Replay { recording, segmenter, min_identical } => match replay(&recording, segmenter) {
-            Ok(r) if (r.identical_frames as f64) >= min_identical * r.frames as f64 => ExitCode::SUCCESS,
-            Ok(_) => {
-                eprintln!(
-                    "replay differs from the recording (fewer than {:.0} % identical frames)",
-                    min_identical * 100.0
-                );
-                ExitCode::FAILURE
-            }
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                ExitCode::from(2)
-            }
-        },
+        Command::Replay { recording, segmenter, min_identical } => {
+            let r = replay(&recording, segmenter)?;
+            ensure((r.identical_frames as f64) >= min_identical * r.frames as f64, Exit::CheckFailed, || {
+                format!("replay differs from the recording (fewer than {:.0} % identical frames)", min_identical * 100.0)
+            })
+        }
         Command::Stereo { pair, out, window, max_disparity, mask, threshold, repeat } => {
-            report(stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold, repeat))
+            stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold, repeat)
         }
         Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
-            report(detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity))
+            detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
         Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, backend }), .. } => {
-            report(eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend))
+            eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend)
         }
-        Command::Eval { action: None, plan, out, shard, jobs, force, backend } => match (plan, out) {
-            (Some(plan), Some(out)) => report(eval(&plan, &out, shard.as_deref(), jobs, force, backend)),
-            _ => {
-                eprintln!("error: usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR");
-                ExitCode::from(2)
-            }
-        },
+        Command::Eval { action: None, plan: Some(plan), out: Some(out), shard, jobs, force, backend } => {
+            eval(&plan, &out, shard.as_deref(), jobs, force, backend)
+        }
+        Command::Eval { .. } => Err(Failure {
+            exit: Exit::BadInput,
+            error: anyhow::anyhow!("usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR"),
+        }),
         Command::Schema => {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
-            ExitCode::SUCCESS
+            Ok(())
         }
-        Command::Bench { frames, backend } => report(bench::run(frames, backend)),
+        Command::Bench { frames, backend } => Ok(bench::run(frames, backend)?),
     }
 }
 
-fn report(r: anyhow::Result<()>) -> ExitCode {
-    match r {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("error: {e:#}");
-            ExitCode::FAILURE
-        }
+/// A share from 0 to 1 (`--min-identical 0.95`).
+fn fraction(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+        Ok(v) => Err(format!("must be a share from 0 to 1 (0.95 for 95 %), got {v}")),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A finite number > 0 (a distance, a threshold).
+fn positive(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Ok(v) => Err(format!("must be a finite number > 0, got {v}")),
+        Err(e) => Err(e.to_string()),
     }
 }
 
 /// `parallax check`: every file, every error with its caret; exit 2 if any is bad.
-fn check(files: &[PathBuf]) -> ExitCode {
+fn check(files: &[PathBuf]) -> Result<(), Failure> {
     let mut bad = 0;
     for f in files {
         match Scene::from_file(f) {
@@ -405,22 +420,20 @@ fn check(files: &[PathBuf]) -> ExitCode {
             }
         }
     }
-    if bad == 0 { ExitCode::SUCCESS } else { ExitCode::from(2) }
+    ensure(bad == 0, Exit::BadInput, || format!("{bad} of {} scene files have errors", files.len()))
 }
 
 /// `parallax test`: runs the suite with a progress bar, prints the table; Ok(all passed).
-fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions) -> anyhow::Result<bool> {
+fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions) -> Result<bool, Failure> {
     // A JUnit path that cannot be written fails now, not after the whole suite.
     if let Some(dir) = junit.and_then(Path::parent).filter(|d| !d.as_os_str().is_empty()) {
-        anyhow::ensure!(dir.is_dir(), "--junit: folder {} does not exist", dir.display());
+        ensure(dir.is_dir(), Exit::BadInput, || format!("--junit: folder {} does not exist", dir.display()))?;
     }
     let clock = parallax_eval::SuiteClock::start();
-    let files = parallax_eval::discover(paths).map_err(anyhow::Error::msg)?;
-    anyhow::ensure!(
-        !files.is_empty(),
-        "no scene with [expect] under {}",
-        paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
-    );
+    let files = parallax_eval::discover(paths).bad_input()?;
+    ensure(!files.is_empty(), Exit::BadInput, || {
+        format!("no scene with [expect] under {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))
+    })?;
     let bar = ProgressBar::new(files.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} scenes ({elapsed}, ETA {eta}) {msg}")
@@ -439,7 +452,7 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
             eprintln!("test       [{n}/{}] {label} {} ({:.1} s)", files.len(), r.path.display(), r.wall.as_secs_f64());
         }
     })
-    .map_err(anyhow::Error::msg)?;
+    .runtime()?;
     bar.finish_and_clear();
     print!("{}", parallax_eval::table(&results));
     if let Some(p) = junit {
@@ -451,13 +464,13 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
 }
 
 /// `parallax replay`: prints the comparison.
-fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> anyhow::Result<parallax_eval::Replay> {
-    let rec = parallax_record::read::Recording::open(path)?;
+fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> Result<parallax_eval::Replay, Failure> {
+    let rec = parallax_record::read::Recording::open(path).bad_input()?;
     let segmenter = match segmenter {
         Some(s) => s,
-        None => rec.scene.detector.segmenter.parse().map_err(anyhow::Error::msg)?,
+        None => rec.scene.detector.segmenter.parse().bad_input()?,
     };
-    let r = parallax_eval::replay(&rec, &segmenter).map_err(anyhow::Error::msg)?;
+    let r = parallax_eval::replay(&rec, &segmenter).runtime()?;
     let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
         println!("{label:28} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
     };
@@ -480,15 +493,14 @@ fn stereo(
     mask: Option<&Path>,
     threshold: f64,
     repeat: u32,
-) -> anyhow::Result<()> {
+) -> Result<(), Failure> {
     use parallax_detect::dense::{DenseConfig, MAX_WINDOW, disparity_map, obstacle_mask};
     use parallax_detect::stereo::Grey;
     use parallax_eval::middlebury;
-    anyhow::ensure!(
-        window % 2 == 1 && (3..=MAX_WINDOW).contains(&window),
-        "--window must be odd, 3 to {MAX_WINDOW} (the costs are 16-bit; got {window})"
-    );
-    let (l, r, w, h, c) = pair.read()?;
+    ensure(window % 2 == 1 && (3..=MAX_WINDOW).contains(&window), Exit::BadInput, || {
+        format!("--window must be odd, 3 to {MAX_WINDOW} (the costs are 16-bit; got {window})")
+    })?;
+    let parallax_eval::middlebury::Pair { left: l, right: r, width: w, height: h, calib: c } = pair.read()?;
     let (l, r) = (l.grey, r.grey);
     let cfg = DenseConfig { window, max_disparity: max_disparity.or(c.ndisp).unwrap_or(64), ..Default::default() };
     let (w, h) = (w as usize, h as usize);
@@ -534,41 +546,38 @@ fn detect(
     threshold: f64,
     window: u32,
     max_disparity: Option<u32>,
-) -> anyhow::Result<()> {
+) -> Result<(), Failure> {
     use parallax_detect::{Detector, Segmentation};
-    use parallax_render::{Intrinsics, StereoFrame};
     let max = parallax_scene::MAX_WINDOW;
-    anyhow::ensure!(
-        window % 2 == 1 && (3..=max).contains(&window),
-        "--window must be odd, 3 to {max} (the costs are 16-bit; got {window})"
-    );
-    let (l, r, w, h, c) = pair.read()?;
-    let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
-    let intrinsics =
-        Intrinsics { width: w, height: h, fx: c.focal_px as f32, fy: c.focal_px as f32, cx, cy, doffs: c.doffs as f32 };
-    let frame = StereoFrame {
-        time: 0.0,
-        intrinsics,
-        baseline: c.baseline_m as f32,
-        left_pose: glam::Affine3A::IDENTITY,
-        left: l,
-        right: r,
-    };
+    ensure(window % 2 == 1 && (3..=max).contains(&window), Exit::BadInput, || {
+        format!("--window must be odd, 3 to {max} (the costs are 16-bit; got {window})")
+    })?;
+    let pair = pair.read()?;
+    let (w, h, c) = (pair.width, pair.height, pair.calib);
+    let frame = pair.into_frame();
     let seg = match (segmentation, segmenter) {
         (Some(p), _) => {
-            let img = image::open(p).with_context(|| format!("reading {}", p.display()))?.to_rgb8();
-            anyhow::ensure!(img.dimensions() == (w, h), "{} is not {w}×{h}", p.display());
+            let img = image::open(p).map_err(|e| format!("{}: cannot read the image: {e}", p.display())).bad_input()?.to_rgb8();
+            ensure(img.dimensions() == (w, h), Exit::BadInput, || format!("{} is not {w}×{h}", p.display()))?;
             let values: Vec<u32> =
                 img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
             Segmentation::from_label_image(&values, w, h, parallax_scene::class::BOX)
         }
         (None, Some(SegmenterChoice::Gt)) => {
-            anyhow::bail!(
-                "--segmenter gt needs the renderer's ground truth, which image files do not have: give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"
-            )
+            return Err(Failure {
+                exit: Exit::BadInput,
+                error: anyhow::anyhow!(
+                    "--segmenter gt needs the renderer's ground truth, which image files do not have: give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"
+                ),
+            });
         }
-        (None, Some(s)) => s.build()?.segment(&frame)?,
-        (None, None) => anyhow::bail!("give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"),
+        (None, Some(s)) => s.build()?.segment(&frame).runtime()?,
+        (None, None) => {
+            return Err(Failure {
+                exit: Exit::BadInput,
+                error: anyhow::anyhow!("give --segmentation LABELS.png or --segmenter learned|MODEL.onnx"),
+            });
+        }
     };
     let config = parallax_scene::Detector {
         threshold_m: threshold,
@@ -581,15 +590,7 @@ fn detect(
     let took = t.elapsed().as_secs_f64();
     image::save_buffer(out, &dets.mask.data, w, h, image::ColorType::L8)
         .with_context(|| format!("writing {}", out.display()))?;
-    for o in &dets.objects {
-        println!(
-            "object {:5} area {:7} px  depth {:>8}  {}",
-            o.label,
-            o.area,
-            o.depth.map_or("-".into(), |d| format!("{d:.3} m")),
-            if o.obstacle { "OBSTACLE" } else { "" }
-        );
-    }
+    dets.objects.iter().for_each(print_object);
     println!(
         "detector   {} objects in {:.2} ms (stereo stage); mask {}",
         dets.objects.len(),
@@ -607,13 +608,13 @@ fn eval(
     jobs: Option<usize>,
     force: bool,
     backend: Backend,
-) -> anyhow::Result<()> {
+) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
-    let plan = Plan::from_file(plan_path).map_err(anyhow::Error::msg)?;
-    claim_output(&plan, out, force).map_err(anyhow::Error::msg)?;
+    let plan = Plan::from_file(plan_path).bad_input()?;
+    claim_output(&plan, out, force).bad_input()?;
     let shard = match shard {
-        Some(s) => Shard::parse(s).map_err(anyhow::Error::msg)?,
-        None => Shard::from_env(|k| std::env::var(k).ok()).map_err(anyhow::Error::msg)?.unwrap_or(Shard::ALL),
+        Some(s) => Shard::parse(s).bad_input()?,
+        None => Shard::from_env(|k| std::env::var(k).ok()).bad_input()?.unwrap_or(Shard::ALL),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or(cores);
@@ -638,7 +639,7 @@ fn eval(
             eprintln!("eval       {done}/{of} runs of shard {}/{} done", shard.k, shard.n);
         }
     })
-    .map_err(anyhow::Error::msg)?;
+    .runtime()?;
     bar.finish_and_clear();
     let ran = stats.runs - stats.skipped;
     println!(
@@ -679,9 +680,9 @@ fn eval_merge(
     plan: Option<&Path>,
     allow_partial: bool,
     backend: Backend,
-) -> anyhow::Result<()> {
-    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose().map_err(anyhow::Error::msg)?;
-    let merged = parallax_eval::sweep::merge(dirs, out).map_err(anyhow::Error::msg)?;
+) -> Result<(), Failure> {
+    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose().bad_input()?;
+    let merged = parallax_eval::sweep::merge(dirs, out).bad_input()?;
     println!(
         "merged     {} runs from {} folders into {}",
         merged.len(),
@@ -700,7 +701,7 @@ fn eval_merge(
             plan.name,
             shown.join(", ")
         );
-        anyhow::ensure!(allow_partial, "{what}; rerun the shards that hold them, or pass --allow-partial");
+        ensure(allow_partial, Exit::CheckFailed, || format!("{what}; rerun the shards that hold them, or pass --allow-partial"))?;
         eprintln!("warning: {what}; the report covers the rest");
     }
     let partial = if missing.is_empty() {
@@ -708,7 +709,7 @@ fn eval_merge(
     } else {
         format!(" PARTIAL: {} of {total} runs missing.", missing.len())
     };
-    write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))
+    Ok(write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))?)
 }
 
 /// report.md and report.html of the results in `out`.
@@ -748,7 +749,7 @@ fn default_recording(scene: &Path) -> PathBuf {
     PathBuf::from("recordings").join(format!("{stem}.mcap"))
 }
 
-fn run(scene: &Scene, opts: RunOptions) -> anyhow::Result<()> {
+fn run(scene: &Scene, opts: RunOptions) -> Result<(), Failure> {
     let bar = ProgressBar::new((scene.duration_s * 1000.0) as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} ms simulated ({elapsed})")
@@ -756,8 +757,7 @@ fn run(scene: &Scene, opts: RunOptions) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_message(scene.name.clone());
-    let summary = parallax_sim::run(scene, &opts, |t| bar.set_position((t * 1000.0) as u64))
-        .with_context(|| format!("running scene `{}`", scene.name))?;
+    let summary = parallax_sim::run(scene, &opts, |t| bar.set_position((t * 1000.0) as u64))?;
     bar.finish_and_clear();
     print_summary(scene, &summary);
     Ok(())
@@ -825,15 +825,15 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 
 /// Writes what the rig sees at t = 0: both images, the GT depth (grey, near = white), the
 /// GT classes and the detector's obstacle mask, as PNGs.
-fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
+fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
     use parallax_detect::{Detector, GtSegmenter, Segmenter};
     use parallax_render::{Renderer, Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
-    let mut renderer = Renderer::new(w, h, backend)?;
+    let mut renderer = Renderer::new(w, h, backend).runtime()?;
     let mut frame = StereoFrame::new(&rig);
     parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
-    let seg = GtSegmenter.segment(&frame)?;
+    let seg = GtSegmenter.segment(&frame).runtime()?;
     let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let save = |name: &str, color: image::ColorType, data: &[u8]| -> anyhow::Result<()> {
@@ -849,16 +849,20 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> anyhow::Result<()> {
     let class: Vec<u8> = frame.left.class.iter().map(|c| c.saturating_mul(40)).collect();
     save("class_gt.png", image::ColorType::L8, &class)?;
     save("obstacle_mask.png", image::ColorType::L8, &dets.mask.data)?;
-    for o in &dets.objects {
-        println!(
-            "object {:5} class {:8} depth {:?} obstacle {}",
-            o.label,
-            parallax_scene::class::NAMES[o.class as usize],
-            o.depth,
-            o.obstacle
-        );
-    }
+    dets.objects.iter().for_each(print_object);
     Ok(())
+}
+
+/// One line per detected object: label, class, area, depth and the verdict.
+fn print_object(o: &parallax_detect::ObjectDetection) {
+    println!(
+        "object {:5} {:8} area {:7} px  depth {:>9}  {}",
+        o.label,
+        parallax_scene::class::NAMES.get(o.class as usize).unwrap_or(&"?"),
+        o.area,
+        o.depth.map_or("none".into(), |d| format!("{d:.3} m")),
+        if o.obstacle { "OBSTACLE" } else { "" }
+    );
 }
 
 fn panoptic_eval(
@@ -867,7 +871,7 @@ fn panoptic_eval(
     segmenter: &SegmenterChoice,
     export: Option<&Path>,
     backend: Backend,
-) -> anyhow::Result<()> {
+) -> Result<(), Failure> {
     let mut seg = segmenter.build()?;
     let bar = ProgressBar::new(count);
     let family = parallax_dataset::Family::default();
@@ -875,7 +879,7 @@ fn panoptic_eval(
     let e = parallax_dataset::evaluate(&family, seed, count, seg.as_mut(), &detector, backend, export, |n| {
         bar.set_position(n)
     })
-    .map_err(|e| anyhow::anyhow!("{e}"))?;
+    .runtime()?;
     bar.finish_and_clear();
     println!("segmenter {} on {count} held-out scenes (family seed {seed})", seg.name());
     println!("{:10} {:>6} {:>6} {:>6} {:>5} {:>5} {:>5}", "class", "PQ", "SQ", "RQ", "TP", "FP", "FN");

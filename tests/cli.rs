@@ -44,7 +44,8 @@ fn check_reports_every_bad_file_with_a_caret() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!stderr.contains("panicked"));
     let errors: Vec<&str> = stderr.lines().filter(|l| l.starts_with("error: ")).collect();
-    assert_eq!(errors.len(), files.len(), "{stderr}");
+    assert_eq!(errors.len(), files.len() + 1, "{stderr}");
+    assert_eq!(errors.last(), Some(&format!("error: {0} of {0} scene files have errors", files.len()).as_str()));
     // Each positioned error is followed by its source line and a caret line.
     let negative = stderr.split("error: ").find(|e| e.starts_with("bad_scenes/negative_size.toml")).unwrap();
     assert_eq!(negative.lines().skip(1).collect::<Vec<_>>(), ["4 | size = [1, -2, 3]", "  |            ^^"]);
@@ -127,29 +128,107 @@ fn missing_onnx_runtime_is_a_clear_error() {
         .env("ORT_DYLIB_PATH", "/no/such/libonnxruntime.so")
         .output()
         .unwrap();
-    assert_eq!(out.status.code(), Some(1));
+    assert_eq!(out.status.code(), Some(3), "a setup failure while running");
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(
         stderr.trim_end(),
-        "error: running scene `box-ahead-10ms`: ONNX Runtime 1.32.0: ORT_DYLIB_PATH=/no/such/libonnxruntime.so is not a file: point it at libonnxruntime.so.1.32.0, or unset it to fetch the pinned wheel"
+        "error: ONNX Runtime 1.32.0: ORT_DYLIB_PATH=/no/such/libonnxruntime.so is not a file: point it at libonnxruntime.so.1.32.0, or unset it to fetch the pinned wheel"
     );
 }
 
 #[test]
 fn degenerate_arguments_get_one_line_errors_not_panics() {
-    for args in [
-        &["test", "--jobs", "0"][..],
-        &["eval", "plans/example.toml", "--out", "/tmp/parallax-never", "--jobs", "0"],
-        &["bench", "--frames", "0"],
-        &["stereo", "--left", "x.png", "--right", "y.png", "--calib", "c.txt", "--out", "d.pfm", "--window", "16"],
-    ] {
-        let out = parallax().args(args).output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
-        assert!(matches!(out.status.code(), Some(1 | 2)), "{args:?}: {:?} {stderr}", out.status);
-        assert!(stderr.starts_with("error: "), "{args:?}: {stderr}");
+    // Every subcommand with zero, negative and huge numbers, empty and wrong files and
+    // mismatched sizes: one `error:` line (clap adds only its `--help` hint), exit code 2
+    // (bad input, README "Exit codes"), no panic, nothing written.
+    let dir = std::env::temp_dir().join(format!("parallax-degenerate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("empty_folder")).unwrap();
+    let f = |name: &str| dir.join(name).to_string_lossy().into_owned();
+    std::fs::write(f("empty"), "").unwrap();
+    std::fs::write(f("text.png"), "not an image").unwrap();
+    std::fs::write(f("garbage.toml"), "\u{0}\u{1} = = [").unwrap();
+    std::fs::write(f("calib.txt"), "cam0=[100 0 2; 0 100 2; 0 0 1]\nbaseline=100\nndisp=4\n").unwrap();
+    std::fs::write(f("calib0.txt"), "cam0=[100 0 2; 0 100 2; 0 0 1]\nbaseline=100\nndisp=0\n").unwrap();
+    for (name, side) in [("a.png", 8), ("b.png", 8), ("small.png", 5)] {
+        image::save_buffer(f(name), &vec![128u8; side * side], side as u32, side as u32, image::ColorType::L8).unwrap();
     }
-    assert!(!std::path::Path::new("/tmp/parallax-never").exists());
+    let pair = |l: &str, r: &str, c: &str| -> Vec<String> {
+        vec!["--left".into(), f(l), "--right".into(), f(r), "--calib".into(), f(c)]
+    };
+    let good = pair("a.png", "b.png", "calib.txt");
+    let stereo = |extra: &[&str], p: Vec<String>| -> Vec<String> {
+        let mut v: Vec<String> = vec!["stereo".into(), "--out".into(), f("d.pfm")];
+        v.extend(p);
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let detect = |extra: &[&str]| -> Vec<String> {
+        let mut v: Vec<String> = vec!["detect".into(), "--out".into(), f("m.png"), "--segmentation".into(), f("a.png")];
+        v.extend(good.clone());
+        v.extend(extra.iter().map(|s| s.to_string()));
+        v
+    };
+    let words = |a: &[&str]| a.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let out = f("out");
+    let cases: Vec<Vec<String>> = vec![
+        words(&["test", "--jobs", "0"]),
+        words(&["test", "--jobs", "100000"]),
+        words(&["test", &f("empty_folder")]),
+        words(&["eval", "plans/example.toml", "--out", &out, "--jobs", "0"]),
+        words(&["eval", &f("empty"), "--out", &out]),
+        words(&["eval", &f("garbage.toml"), "--out", &out]),
+        words(&["eval", "merge", &f("no_such_folder"), "--out", &out]),
+        words(&["eval", "plans/example.toml"]),
+        words(&["bench", "--frames", "0"]),
+        words(&["bench", "--frames", "99999999999999999999999"]),
+        words(&["run", &f("garbage.toml"), "--no-record"]),
+        words(&["run", &f("missing.toml"), "--no-record"]),
+        words(&["run", "scenes/box_ahead_2ms.toml", "--no-record", "--segmenter", &f("text.png")]),
+        words(&["run", "scenes/box_ahead_2ms.toml", "--no-record", "--threads", "0"]),
+        words(&["snapshot", &f("garbage.toml"), "--out", &out]),
+        words(&["replay", &f("empty")]),
+        words(&["replay", &f("text.png")]),
+        words(&["replay", "x.mcap", "--min-identical", "95"]),
+        words(&["replay", "x.mcap", "--min-identical", "-0.5"]),
+        words(&["panoptic-eval", "--count", "0"]),
+        words(&["dataset", "--out", &out, "--count", "0", "--seed", "1"]),
+        words(&["dataset", "--out", &out, "--count", "1", "--seed", "1", "--min-objects", "5", "--max-objects", "2"]),
+        stereo(&["--window", "16"], good.clone()),
+        stereo(&["--window", "0"], good.clone()),
+        stereo(&["--max-disparity", "0"], good.clone()),
+        stereo(&["--max-disparity", "-3"], good.clone()),
+        stereo(&["--threshold", "-1"], good.clone()),
+        stereo(&["--threshold", "nan"], good.clone()),
+        stereo(&["--repeat", "0"], good.clone()),
+        stereo(&[], pair("empty", "b.png", "calib.txt")),
+        stereo(&[], pair("text.png", "b.png", "calib.txt")),
+        stereo(&[], pair("a.png", "small.png", "calib.txt")),
+        stereo(&[], pair("a.png", "b.png", "calib0.txt")),
+        stereo(&[], pair("a.png", "b.png", "empty")),
+        stereo(&[], pair("a.png", "b.png", "missing.txt")),
+        detect(&["--max-disparity", "0"]),
+        detect(&["--window", "63"]),
+        detect(&["--threshold", "0"]),
+        {
+            let mut v = detect(&[]);
+            v[4] = f("small.png");
+            v
+        },
+    ];
+    for args in &cases {
+        let o = parallax().args(args).output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {stderr}");
+        let lines: Vec<&str> =
+            stderr.lines().filter(|l| !l.trim().is_empty() && !l.starts_with("For more information")).collect();
+        assert!(lines.len() == 1 && lines[0].starts_with("error: "), "{args:?}: {stderr}");
+    }
+    for written in ["out", "d.pfm", "m.png"] {
+        assert!(!dir.join(written).exists(), "{written} was written");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -171,6 +250,6 @@ fn the_shipped_model_is_found_from_any_directory() {
         .output()
         .unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(1), "{stderr}");
+    assert_eq!(out.status.code(), Some(2), "bad input: {stderr}");
     assert!(stderr.contains("model /no/such/model.onnx not found") && stderr.trim().lines().count() == 1, "{stderr}");
 }

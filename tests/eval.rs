@@ -140,7 +140,7 @@ fn a_bad_plan_is_one_clear_error() {
         .unwrap();
     let o = parallax().args(["eval"]).arg(dir.join("p.toml")).arg("--out").arg(dir.join("out")).output().unwrap();
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(stderr.contains("family `f`") && stderr.contains("cannot read scene file"), "{stderr}");
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
@@ -186,7 +186,7 @@ fn a_folder_of_another_plan_is_refused_unless_forced() {
     assert!(run("tests/plans/exit_stress.toml", &[]).status.success(), "the same plan resumes");
     let o = run(PLAN, &[]);
     let stderr = String::from_utf8_lossy(&o.stderr);
-    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
     assert!(stderr.contains("holds results of a different plan") && stderr.contains("--force"), "{stderr}");
     assert_eq!(content(&dir.join("results.jsonl")).len(), 4, "nothing mixed in");
     let o = run(PLAN, &["--force"]);

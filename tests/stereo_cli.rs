@@ -87,7 +87,7 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     let big =
         parallax().args(["stereo", "--window", "17"]).args(pair(&dir)).arg("--out").arg(dir.join("big.pfm")).output();
     let big = big.unwrap();
-    assert_eq!(big.status.code(), Some(1));
+    assert_eq!(big.status.code(), Some(2));
     assert_eq!(
         String::from_utf8_lossy(&big.stderr).trim(),
         "error: --window must be odd, 3 to 15 (the costs are 16-bit; got 17)"
@@ -149,7 +149,7 @@ fn object_level_detector_on_image_files() {
         .arg(dir.join("big.png"))
         .output()
         .unwrap();
-    assert_eq!(big.status.code(), Some(1));
+    assert_eq!(big.status.code(), Some(2));
     assert_eq!(
         String::from_utf8_lossy(&big.stderr).trim(),
         "error: --window must be odd, 3 to 15 (the costs are 16-bit; got 17)"
@@ -160,7 +160,7 @@ fn object_level_detector_on_image_files() {
         parallax().args(["detect", "--segmenter", "gt"]).args(pair(&dir)).arg("--out").arg(dir.join("gt.png")).output();
     let gt = gt.unwrap();
     let stderr = String::from_utf8_lossy(&gt.stderr);
-    assert_eq!(gt.status.code(), Some(1), "{stderr}");
+    assert_eq!(gt.status.code(), Some(2), "{stderr}");
     assert!(
         stderr.starts_with("error: --segmenter gt needs the renderer's ground truth") && stderr.lines().count() == 1,
         "{stderr}"

@@ -43,8 +43,10 @@ impl RowSpans {
     }
 }
 
-/// Convex hull (counter-clockwise in image coordinates, no collinear points) of the pixels
-/// described by `spans`: Andrew's monotone chain over the row extremes.
+/// Convex hull of the pixels described by `spans`: Andrew's monotone chain over the row
+/// extremes. No collinear points; it starts at the smallest `(x, y)` and turns with positive
+/// cross products (clockwise as seen on screen, x right and y down). Fewer than three
+/// points (a pixel, a one-row or one-column segment's ends) are returned as they are.
 pub fn convex_hull(spans: &RowSpans) -> Vec<(i32, i32)> {
     let mut pts = spans.points();
     pts.sort_unstable();
@@ -199,7 +201,7 @@ mod tests {
     fn rectangle_hull_centroid_and_extremes() {
         let s = spans_of(&rect(10, 29, 5, 14));
         let hull = convex_hull(&s);
-        assert_eq!(hull.len(), 4);
+        assert_eq!(hull, [(10, 5), (29, 5), (29, 14), (10, 14)], "from the smallest (x, y), clockwise on screen");
         assert_eq!(hull_centroid(&hull), (19.5, 9.5));
         assert_eq!(extremes(&hull), [(10.0, 9.5), (29.0, 9.5), (19.5, 5.0), (19.5, 14.0)]);
     }
@@ -214,6 +216,40 @@ mod tests {
         let mx = px.iter().map(|p| p.0 as f32).sum::<f32>() / n;
         let my = px.iter().map(|p| p.1 as f32).sum::<f32>() / n;
         assert!((cx - mx).abs() < 1e-5 && (cy - my).abs() < 1e-5, "({cx}, {cy}) vs ({mx}, {my})");
+    }
+
+    #[test]
+    fn degenerate_segments_keep_their_points() {
+        assert_eq!(convex_hull(&spans_of(&[(7, 3)])), [(7, 3)], "one pixel");
+        assert_eq!(convex_hull(&spans_of(&[(7, 3), (7, 4), (7, 5)])), [(7, 3), (7, 5)], "a column: its two ends");
+        assert_eq!(convex_hull(&spans_of(&rect(2, 9, 4, 4))), [(2, 4), (9, 4)], "a row: its two ends");
+        assert_eq!(hull_centroid(&[(7, 3)]), (7.0, 3.0));
+        assert_eq!(hull_centroid(&[(7, 3), (7, 5)]), (7.0, 4.0));
+    }
+
+    #[test]
+    fn centroid_is_the_pixel_mean_anywhere_in_the_plane() {
+        // A triangle with no edge on an axis, moved around (negative coordinates included:
+        // the function takes any polygon, not only on-image ones).
+        let tri: Vec<(i32, i32)> = (0..=12).flat_map(|y| (y / 2..=12 - y / 3).map(move |x| (x, y))).collect();
+        for (dx, dy) in [(0, 0), (100, 50), (-40, -30)] {
+            let px: Vec<_> = tri.iter().map(|&(x, y)| (x + dx, y + dy)).collect();
+            let hull = convex_hull(&spans_of(&px));
+            let inside: Vec<_> = px.iter().filter(|p| hull_contains(&hull, **p)).collect();
+            assert_eq!(inside.len(), px.len(), "the segment is convex");
+            let (cx, cy) = hull_centroid(&hull);
+            let n = px.len() as f32;
+            let (mx, my) = (px.iter().map(|p| p.0 as f32).sum::<f32>() / n, px.iter().map(|p| p.1 as f32).sum::<f32>() / n);
+            assert!((cx - mx).abs() < 1e-3 && (cy - my).abs() < 1e-3, "shift ({dx}, {dy}): ({cx}, {cy}) vs ({mx}, {my})");
+        }
+    }
+
+    /// Whether `p` lies inside or on the hull (positive cross products).
+    fn hull_contains(hull: &[(i32, i32)], p: (i32, i32)) -> bool {
+        (0..hull.len()).all(|i| {
+            let (a, b) = (hull[i], hull[(i + 1) % hull.len()]);
+            (b.0 - a.0) as i64 * (p.1 - a.1) as i64 - (b.1 - a.1) as i64 * (p.0 - a.0) as i64 >= 0
+        })
     }
 
     #[test]

@@ -1,6 +1,7 @@
 //! Real stereo data in and out, in the Middlebury formats the paper evaluated on:
 //! `calib.txt` (camera matrices, `doffs`, `baseline` in mm, `ndisp`) and PFM disparity maps.
 
+use parallax_render::{CameraImage, Intrinsics, StereoFrame};
 use std::io::Write;
 use std::path::Path;
 
@@ -38,12 +39,69 @@ pub fn parse_calib(text: &str, file: &Path) -> Result<Calib, String> {
         .next()
         .and_then(|f| f.parse().ok())
         .ok_or_else(|| format!("{}:{line}: cannot read the focal length from cam0 = {cam0}", file.display()))?;
-    Ok(Calib {
-        focal_px,
-        baseline_m: num("baseline")? / 1000.0,
-        doffs: if get.contains_key("doffs") { num("doffs")? } else { 0.0 },
-        ndisp: get.contains_key("ndisp").then(|| num("ndisp")).transpose()?.map(|n| n as usize),
-    })
+    let at = |k: &str| format!("{}:{}", file.display(), get.get(k).map_or(0, |(line, _)| *line));
+    let positive = |k: &str, v: f64| -> Result<f64, String> {
+        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(format!("{}: `{k}` must be a finite number > 0, got {v}", at(k))) }
+    };
+    if !(focal_px > 0.0 && f64::is_finite(focal_px)) {
+        return Err(format!("{}:{line}: the focal length in cam0 must be > 0, got {focal_px}", file.display()));
+    }
+    let doffs = if get.contains_key("doffs") { num("doffs")? } else { 0.0 };
+    if !doffs.is_finite() {
+        return Err(format!("{}: `doffs` must be finite, got {doffs}", at("doffs")));
+    }
+    let ndisp = match get.contains_key("ndisp").then(|| num("ndisp")).transpose()? {
+        Some(n) if n >= 1.0 && n.fract() == 0.0 && n <= 65_536.0 => Some(n as usize),
+        Some(n) => return Err(format!("{}: `ndisp` must be a whole number from 1 to 65536, got {n}", at("ndisp"))),
+        None => None,
+    };
+    Ok(Calib { focal_px, baseline_m: positive("baseline", num("baseline")?)? / 1000.0, doffs, ndisp })
+}
+
+/// A rectified pair read from image files, with its calibration.
+pub struct Pair {
+    pub left: CameraImage,
+    pub right: CameraImage,
+    pub width: u32,
+    pub height: u32,
+    pub calib: Calib,
+}
+
+/// Reads a rectified pair (any format the `image` crate reads; colour or grey) and its
+/// Middlebury `calib.txt`. Errors are one line naming the file.
+pub fn read_pair(left: &Path, right: &Path, calib: &Path) -> Result<Pair, String> {
+    let text = std::fs::read_to_string(calib).map_err(|e| format!("{}: cannot read: {e}", calib.display()))?;
+    let calib = parse_calib(&text, calib)?;
+    let camera = |p: &Path| -> Result<(CameraImage, u32, u32), String> {
+        let img = image::open(p).map_err(|e| format!("{}: cannot read the image: {e}", p.display()))?.to_rgb8();
+        let (w, h) = img.dimensions();
+        let rgb = img.into_raw();
+        let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
+        Ok((CameraImage { rgb, grey, ..Default::default() }, w, h))
+    };
+    let ((l, w, h), (r, w2, h2)) = (camera(left)?, camera(right)?);
+    if (w, h) != (w2, h2) {
+        return Err(format!("{} is {w}×{h} but {} is {w2}×{h2}", left.display(), right.display()));
+    }
+    Ok(Pair { left: l, right: r, width: w, height: h, calib })
+}
+
+impl Pair {
+    /// The pair as the detector's input: principal point at the image centre, the left
+    /// eye at the origin, time 0.
+    pub fn into_frame(self) -> StereoFrame {
+        let (w, h, c) = (self.width, self.height, self.calib);
+        let (cx, cy) = ((w as f32 - 1.0) / 2.0, (h as f32 - 1.0) / 2.0);
+        let (fx, doffs) = (c.focal_px as f32, c.doffs as f32);
+        StereoFrame {
+            time: 0.0,
+            intrinsics: Intrinsics { width: w, height: h, fx, fy: fx, cx, cy, doffs },
+            baseline: c.baseline_m as f32,
+            left_pose: glam::Affine3A::IDENTITY,
+            left: self.left,
+            right: self.right,
+        }
+    }
 }
 
 /// Writes a single-channel PFM (`Pf`, little-endian, rows bottom to top); `inf` marks
@@ -81,7 +139,8 @@ pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), String> {
     }
     let (w, h): (usize, usize) = (fields[1].parse().map_err(|_| bad())?, fields[2].parse().map_err(|_| bad())?);
     let little = fields[3].parse::<f32>().map_err(|_| bad())? < 0.0;
-    let body = bytes.get(at..at + w * h * 4).ok_or_else(bad)?;
+    let end = w.checked_mul(h).and_then(|n| n.checked_mul(4)).and_then(|n| n.checked_add(at)).ok_or_else(bad)?;
+    let body = bytes.get(at..end).ok_or_else(bad)?;
     let mut data = vec![0.0; w * h];
     for (i, b) in body.chunks_exact(4).enumerate() {
         let b = [b[0], b[1], b[2], b[3]];
@@ -102,6 +161,18 @@ mod tests {
         assert_eq!(c, Calib { focal_px: 3997.684, baseline_m: 0.193001, doffs: 131.111, ndisp: Some(280) });
         let e = parse_calib("cam0=[1 0 0; 0 1 0; 0 0 1]\nbaseline=abc\n", Path::new("c.txt")).unwrap_err();
         assert_eq!(e, "c.txt:2: `baseline` is not a number: abc");
+        let cam0 = "cam0=[100 0 0; 0 100 0; 0 0 1]\n";
+        for (rest, why) in [
+            ("baseline=0\n", "c.txt:2: `baseline` must be a finite number > 0, got 0"),
+            ("baseline=-5\n", "c.txt:2: `baseline` must be a finite number > 0, got -5"),
+            ("baseline=5\nndisp=0\n", "c.txt:3: `ndisp` must be a whole number from 1 to 65536, got 0"),
+            ("baseline=5\nndisp=2.5\n", "c.txt:3: `ndisp` must be a whole number from 1 to 65536, got 2.5"),
+            ("baseline=5\ndoffs=inf\n", "c.txt:3: `doffs` must be finite, got inf"),
+        ] {
+            assert_eq!(parse_calib(&format!("{cam0}{rest}"), Path::new("c.txt")).unwrap_err(), why, "{rest}");
+        }
+        let e = parse_calib("cam0=[0 0 0; 0 0 0; 0 0 1]\nbaseline=5\n", Path::new("c.txt")).unwrap_err();
+        assert_eq!(e, "c.txt:1: the focal length in cam0 must be > 0, got 0");
     }
 
     #[test]

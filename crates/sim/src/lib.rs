@@ -201,6 +201,15 @@ pub enum SimError {
     Config(String),
 }
 
+impl SimError {
+    /// Whether the user can fix this in the input: a missing or unreadable model, a bad
+    /// setting. Otherwise something failed while running (renderer, inference, writing).
+    pub fn is_bad_input(&self) -> bool {
+        use parallax_panoptic::PanopticError;
+        matches!(self, SimError::Config(_) | SimError::Panoptic(PanopticError::MissingModel { .. } | PanopticError::Model { .. }))
+    }
+}
+
 /// Everything to draw for the world as it stands: the ground and every obstacle.
 pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
     let mut items = vec![DrawItem::ground(scene)];
