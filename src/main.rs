@@ -218,10 +218,14 @@ enum Command {
         /// Output folder (results are appended; finished runs are not redone).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Run only runs with index % N == K [default: from JOB_COMPLETION_INDEX/JOB_COMPLETIONS
-        /// or SLURM_ARRAY_TASK_ID/SLURM_ARRAY_TASK_COUNT, else all].
-        #[arg(long)]
+        /// Run only runs with index % N == K [default: in a job array, shard K = the array
+        /// index (JOB_COMPLETION_INDEX or SLURM_ARRAY_TASK_ID) of --shards; else all].
+        #[arg(long, conflicts_with = "shards")]
         shard: Option<String>,
+        /// In a job array: the number of shards the plan is split into; the array index is the
+        /// shard [default: PARALLAX_SHARDS, or JOB_COMPLETIONS for Kubernetes].
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        shards: Option<u64>,
         /// Runs at once [default: the number of cores].
         #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         jobs: Option<usize>,
@@ -367,8 +371,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, backend }), .. } => {
             eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend)
         }
-        Command::Eval { action: None, plan: Some(plan), out: Some(out), shard, jobs, force, backend } => {
-            eval(&plan, &out, shard.as_deref(), jobs, force, backend)
+        Command::Eval { action: None, plan: Some(plan), out: Some(out), shard, shards, jobs, force, backend } => {
+            eval(&plan, &out, shard.as_deref(), shards, jobs, force, backend)
         }
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
@@ -605,6 +609,7 @@ fn eval(
     plan_path: &Path,
     out: &Path,
     shard: Option<&str>,
+    shards: Option<u64>,
     jobs: Option<usize>,
     force: bool,
     backend: Backend,
@@ -614,7 +619,7 @@ fn eval(
     claim_output(&plan, out, force).bad_input()?;
     let shard = match shard {
         Some(s) => Shard::parse(s).bad_input()?,
-        None => Shard::from_env(|k| std::env::var(k).ok()).bad_input()?.unwrap_or(Shard::ALL),
+        None => Shard::from_env(|k| std::env::var(k).ok(), shards).bad_input()?.unwrap_or(Shard::ALL),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or(cores);

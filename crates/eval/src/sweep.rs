@@ -164,23 +164,46 @@ impl Shard {
         Ok(Shard { k, n })
     }
 
-    /// From a job array's environment: a Kubernetes Indexed Job (`JOB_COMPLETION_INDEX`, with
-    /// the completion count in `JOB_COMPLETIONS`, which the manifest sets) or a Slurm array
-    /// (`SLURM_ARRAY_TASK_ID` − `SLURM_ARRAY_TASK_MIN` of `SLURM_ARRAY_TASK_COUNT`).
-    pub fn from_env(get: impl Fn(&str) -> Option<String>) -> Result<Option<Shard>, String> {
+    /// From a job array's environment. The shard index is the array index as it is, and the
+    /// shard count is what the plan was split into, declared by the user: `shards`
+    /// (`--shards N`), else `PARALLAX_SHARDS`, else for a Kubernetes Indexed Job
+    /// `JOB_COMPLETIONS` (the manifest sets it to `completions`).
+    /// - Kubernetes: shard `JOB_COMPLETION_INDEX` of N.
+    /// - Slurm: shard `SLURM_ARRAY_TASK_ID` of N. Slurm's own task count is the size of this
+    ///   submission, not of the split: a stepped (`--array=0-6:2`), listed (`1,3,7`) or
+    ///   resubmitted (`--array=3`) array runs exactly the shards it names, so N must be
+    ///   declared and an index beyond it is an error.
+    pub fn from_env(get: impl Fn(&str) -> Option<String>, shards: Option<u64>) -> Result<Option<Shard>, String> {
         let num = |k: &str| -> Result<Option<u64>, String> {
             get(k).map(|v| v.trim().parse().map_err(|_| format!("{k}={v} is not a number"))).transpose()
         };
+        let declared = match shards {
+            Some(n) => Some(n),
+            None => num("PARALLAX_SHARDS")?,
+        };
+        let shard = |k: u64, n: u64, from: &str| -> Result<Option<Shard>, String> {
+            if k >= n {
+                return Err(format!("{from}={k} is not a shard of {n} (shards are 0 to {})", n.saturating_sub(1)));
+            }
+            Shard::parse(&format!("{k}/{n}")).map(Some)
+        };
         if let Some(k) = num("JOB_COMPLETION_INDEX")? {
-            let n = num("JOB_COMPLETIONS")?
-                .ok_or("JOB_COMPLETION_INDEX is set but JOB_COMPLETIONS is not: set it to the Job's completions")?;
-            return Shard::parse(&format!("{k}/{n}")).map(Some);
+            let n = match declared {
+                Some(n) => n,
+                None => num("JOB_COMPLETIONS")?.ok_or(
+                    "JOB_COMPLETION_INDEX is set but JOB_COMPLETIONS is not: set it to the Job's completions (or pass --shards N)",
+                )?,
+            };
+            return shard(k, n, "JOB_COMPLETION_INDEX");
         }
-        if let Some(id) = num("SLURM_ARRAY_TASK_ID")? {
-            let n =
-                num("SLURM_ARRAY_TASK_COUNT")?.ok_or("SLURM_ARRAY_TASK_ID is set but SLURM_ARRAY_TASK_COUNT is not")?;
-            let min = num("SLURM_ARRAY_TASK_MIN")?.unwrap_or(0);
-            return Shard::parse(&format!("{}/{n}", id.saturating_sub(min))).map(Some);
+        if let Some(k) = num("SLURM_ARRAY_TASK_ID")? {
+            let n = declared.ok_or(
+                "SLURM_ARRAY_TASK_ID is set: pass --shards N (or set PARALLAX_SHARDS), the number of shards the plan is split into; the task id is the shard index",
+            )?;
+            return shard(k, n, "SLURM_ARRAY_TASK_ID");
+        }
+        if declared.is_some() {
+            return Err("--shards (or PARALLAX_SHARDS) needs a job array's index (SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX); outside one, use --shard K/N".into());
         }
         Ok(None)
     }
@@ -663,15 +686,27 @@ mod tests {
         let env = |pairs: &'static [(&'static str, &'static str)]| {
             move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
         };
-        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]));
+        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]), None);
         assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
-        let slurm = Shard::from_env(env(&[
-            ("SLURM_ARRAY_TASK_ID", "5"),
-            ("SLURM_ARRAY_TASK_MIN", "1"),
-            ("SLURM_ARRAY_TASK_COUNT", "6"),
-        ]));
-        assert_eq!(slurm, Ok(Some(Shard { k: 4, n: 6 })));
-        assert_eq!(Shard::from_env(env(&[])), Ok(None));
-        assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")])).is_err());
+        assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")]), None).is_err());
+        assert_eq!(Shard::from_env(env(&[]), None), Ok(None));
+        // Slurm: the task id is the shard, of the declared count, whatever the array's shape.
+        // `--array=0-6:2` of 8 shards: task 6 (min 0, count 4) is shard 6/8, not 6/4.
+        let stepped: &[_] = &[("SLURM_ARRAY_TASK_ID", "6"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")];
+        assert_eq!(Shard::from_env(env(stepped), Some(8)), Ok(Some(Shard { k: 6, n: 8 })));
+        // `--array=1,3,7`: task 7 (min 1, count 3) is shard 7/8.
+        let listed: &[_] = &[("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "3")];
+        assert_eq!(Shard::from_env(env(listed), Some(8)), Ok(Some(Shard { k: 7, n: 8 })));
+        // A resubmitted failed task, `--array=1`, is shard 1/8 again, not the whole plan.
+        let again: &[_] = &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "1")];
+        assert_eq!(Shard::from_env(env(again), Some(8)), Ok(Some(Shard { k: 1, n: 8 })));
+        let declared: &[_] = &[("SLURM_ARRAY_TASK_ID", "1"), ("PARALLAX_SHARDS", "8")];
+        assert_eq!(Shard::from_env(env(declared), None), Ok(Some(Shard { k: 1, n: 8 })));
+        // Undeclared, or an index beyond the split: refused, saying what to do.
+        let e = Shard::from_env(env(again), None).unwrap_err();
+        assert!(e.contains("pass --shards N"), "{e}");
+        let e = Shard::from_env(env(listed), Some(4)).unwrap_err();
+        assert_eq!(e, "SLURM_ARRAY_TASK_ID=7 is not a shard of 4 (shards are 0 to 3)");
+        assert!(Shard::from_env(env(&[]), Some(4)).unwrap_err().contains("--shard K/N"));
     }
 }
