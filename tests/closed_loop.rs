@@ -59,6 +59,26 @@ fn one_bad_depth_frame_releases_the_brakes_unless_held() {
 }
 
 #[test]
+fn a_segment_without_depth_is_free_space_to_the_paper_and_an_obstacle_when_unmeasured_counts() {
+    // The texture-less box with keypoints inset into the segment: every window is flat, no
+    // keypoint matches. The paper's rule drives into it (cause `no-depth`); with
+    // `unmeasured = "obstacle"` the large in-path segment without depth is braked for.
+    let mut s = Scene::from_file("scenes/low_texture_box.toml").unwrap();
+    s.detector.keypoints = parallax_scene::KeypointMode::Inset;
+    s.detector.segmenter = "gt".into();
+    let r = go(&s);
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::NoDepth, true), "{cause:?}");
+    s.detector.unmeasured = parallax_scene::Unmeasured::Obstacle;
+    let r = go(&s);
+    let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };
+    // It brakes as soon as the segment is large enough (2 % of the image): with no depth
+    // there is no telling how near, so it stops early rather than late.
+    assert!(clearance > 1.0 && r.cause.is_none(), "{clearance} m");
+}
+
+#[test]
 fn slow_robot_stops_short_of_a_wall() {
     let r = go(&Scene::from_file("scenes/wall_ahead_2ms.toml").unwrap());
     let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };

@@ -9,6 +9,10 @@
 //! * [`Policy::StoppingDistance`]: its depth is within what stopping from the current speed
 //!   needs, `v·(latency + frame period) + v²/(2·a_max) + margin`.
 //!
+//! An object of unknown depth (the detector's `unmeasured`) is braked for when its keypoint
+//! rays, taken at the farthest distance that matters (the policy's reach, or the
+//! threshold), lie in the corridor: nearer, they lie nearer the axis.
+//!
 //! A decision on a frame captured at `t` reaches the brakes at `t + latency` (paper: 250 ms).
 //!
 //! Input: [`Detections`] with their capture time. Output: [`BrakeCommand`] per physics step
@@ -28,8 +32,8 @@ use std::collections::VecDeque;
 /// When an in-path object is near enough to brake for.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Policy {
-    /// The detector's verdict (depth within its fixed threshold).
-    Threshold,
+    /// The detector's verdict (depth within its fixed threshold, `threshold_m`).
+    Threshold { threshold_m: f32 },
     /// Depth within `v·(latency + frame_period) + v²/(2·decel) + margin` at the current speed v.
     StoppingDistance {
         /// Braking deceleration the robot can count on (m/s²).
@@ -70,7 +74,7 @@ impl Policy {
     /// for the detector's own verdict.
     pub fn reach(&self, speed: f32, latency_s: f64) -> Option<f32> {
         match *self {
-            Policy::Threshold => None,
+            Policy::Threshold { .. } => None,
             Policy::StoppingDistance { decel, frame_period, margin } => {
                 let d = stopping_distance(speed as f64, latency_s, frame_period as f64, decel as f64);
                 Some(d.total() as f32 + margin)
@@ -136,20 +140,27 @@ impl Controller {
     pub fn observe(&mut self, time: f64, speed: f32, detections: &Detections) -> Decision {
         let hw = self.config.corridor_half_width;
         let reach = self.reach(speed);
+        // An object of unknown depth is in the path when it would be at the farthest distance
+        // that matters (the reach, or the threshold): nearer, its rays are nearer the axis.
+        let horizon = match (reach, self.config.policy) {
+            (Some(r), _) => r,
+            (None, Policy::Threshold { threshold_m }) => threshold_m,
+            (None, Policy::StoppingDistance { .. }) => unreachable!("the stopping-distance policy has a reach"),
+        };
         let nearest = detections
             .objects
             .iter()
             .filter(|o| match reach {
                 None => o.obstacle,
-                Some(r) => o.depth.is_some_and(|d| d <= r),
+                Some(r) => o.unmeasured || o.depth.is_some_and(|d| d <= r),
             })
             .filter(|o| {
-                let lateral: Vec<f32> = o
-                    .keypoints
-                    .iter()
-                    .filter_map(|k| k.camera)
-                    .map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y)
-                    .collect();
+                let points = o.keypoints.iter().filter_map(|k| match (k.camera, o.unmeasured) {
+                    (_, true) => Some(k.ray.map(|r| r * horizon)),
+                    (camera, false) => camera,
+                });
+                let lateral: Vec<f32> =
+                    points.map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y).collect();
                 let lo = lateral.iter().copied().fold(f32::INFINITY, f32::min);
                 let hi = lateral.iter().copied().fold(f32::NEG_INFINITY, f32::max);
                 lo <= hw && hi >= -hw
@@ -215,6 +226,8 @@ mod tests {
             y: 0.0,
             disparity: Ok(1.0),
             depth: Some(depth),
+            nearer_than: None,
+            ray: [x / depth, 0.0, 1.0],
             camera: Some([x, 0.0, depth]),
         };
         let none =
@@ -231,13 +244,14 @@ mod tests {
                 none(4),
             ],
             depth: Some(depth),
+            unmeasured: false,
             obstacle: depth <= threshold,
         }
     }
 
     fn controller() -> Controller {
         Controller::new(ControllerConfig {
-            policy: Policy::Threshold,
+            policy: Policy::Threshold { threshold_m: 2.5 },
             latency_s: 0.25,
             hold_s: 0.0,
             corridor_half_width: 0.35,
@@ -268,6 +282,38 @@ mod tests {
         assert!(c.observe(0.0, 2.0, &dets(vec![object([0.3, 0.9], 1.0, 2.5)])).brake);
         // In the path but beyond the threshold.
         assert!(!c.observe(0.0, 2.0, &dets(vec![object([-0.1, 0.1], 3.0, 2.5)])).brake);
+    }
+
+    /// An object of unknown depth (`unmeasured = "obstacle"`) whose keypoint rays run at
+    /// `per_metre` m lateral per metre of depth (camera x).
+    fn unmeasured(per_metre: [f32; 2]) -> ObjectDetection {
+        let mut o = object(per_metre, 1.0, 2.5);
+        let mid = (per_metre[0] + per_metre[1]) / 2.0;
+        for (k, x) in o.keypoints.iter_mut().zip([mid, per_metre[0], per_metre[1], mid, mid]) {
+            (k.depth, k.camera, k.disparity, k.ray) = (None, None, Err(MatchFailure::LowTexture), [x, 0.0, 1.0]);
+        }
+        (o.depth, o.unmeasured, o.obstacle) = (None, true, true);
+        o
+    }
+
+    #[test]
+    fn an_unmeasured_object_brakes_when_it_is_in_the_path_at_the_reach() {
+        // Threshold policy: in the corridor (0.35 m) if it were at the 2.5 m threshold.
+        let mut c = controller();
+        let d = c.observe(0.0, 2.0, &dets(vec![unmeasured([-0.1, 0.1])]));
+        assert!(d.brake && d.cause == Some(3) && d.cause_depth.is_none(), "{d:?}");
+        // Rays 0.2..0.4 m per metre: 0.5..1.0 m beside the path at 2.5 m.
+        assert!(!c.observe(0.1, 2.0, &dets(vec![unmeasured([0.2, 0.4])])).brake);
+        // Stopping-distance policy at 10 m/s: a reach of ~10 m, so rays 0.05 m/m (0.5 m at
+        // the reach) are beside the path, 0.02 m/m (0.2 m) in it.
+        let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        assert!(c.reach(10.0).unwrap() > 9.0);
+        assert!(!c.observe(0.0, 10.0, &dets(vec![unmeasured([0.05, 0.08])])).brake);
+        assert!(c.observe(0.05, 10.0, &dets(vec![unmeasured([0.02, 0.08])])).brake);
+        // A measured in-path obstacle is the cause when both are there.
+        let d = c.observe(0.1, 10.0, &dets(vec![unmeasured([-0.01, 0.01]), object([-0.2, 0.2], 6.0, 2.5)]));
+        assert_eq!(d.cause_depth, Some(6.0));
     }
 
     #[test]

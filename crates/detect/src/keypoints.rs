@@ -151,31 +151,21 @@ pub fn keypoints(
 }
 
 /// Walks from `p` toward `c` one pixel at a time and returns the first position whose
-/// `(2h+1)²` window is entirely inside the segment; failing that, the position whose window
-/// had the most inside pixels.
+/// `(2h+1)²` window has the most inside pixels: the first entirely inside the segment when
+/// there is one.
 fn inset(p: (f32, f32), c: (f32, f32), h: i32, inside: &impl Fn(i32, i32) -> bool) -> (f32, f32) {
     let (dx, dy) = (c.0 - p.0, c.1 - p.1);
     let steps = dx.abs().max(dy.abs()).ceil() as i32;
-    let full = (2 * h + 1) * (2 * h + 1);
-    let mut best = (p, -1);
-    for s in 0..=steps.max(0) {
-        let t = if steps == 0 { 0.0 } else { s as f32 / steps as f32 };
-        let q = (p.0 + t * dx, p.1 + t * dy);
-        let (qx, qy) = (q.0.round() as i32, q.1.round() as i32);
-        let mut count = 0;
-        for y in qy - h..=qy + h {
-            for x in qx - h..=qx + h {
-                count += inside(x, y) as i32;
-            }
-        }
-        if count == full {
-            return q;
-        }
-        if count > best.1 {
-            best = (q, count);
-        }
-    }
-    best.0
+    (0..=steps.max(0))
+        .map(|s| {
+            let t = if steps == 0 { 0.0 } else { s as f32 / steps as f32 };
+            let q = (p.0 + t * dx, p.1 + t * dy);
+            let (qx, qy) = (q.0.round() as i32, q.1.round() as i32);
+            let count = (qy - h..=qy + h).flat_map(|y| (qx - h..=qx + h).map(move |x| (x, y)));
+            (q, count.filter(|&(x, y)| inside(x, y)).count())
+        })
+        .min_by_key(|&(_, count)| std::cmp::Reverse(count))
+        .map_or(p, |(q, _)| q)
 }
 
 #[cfg(test)]
@@ -275,6 +265,50 @@ mod tests {
         assert_eq!(paper[1], (10.0, 29.5));
         assert_eq!(inset[1].0.round(), 13.0, "window half 3 fits from x = 13: {:?}", inset[1]);
         assert_eq!(inset[2].0.round(), 46.0);
+        assert_eq!((inset[3].0, inset[3].1.round()), (29.5, 13.0), "min y moves down until the window fits");
+        assert_eq!((inset[4].0, inset[4].1.round()), (29.5, 46.0));
         assert_eq!(inset[0], paper[0]);
+    }
+
+    #[test]
+    fn inset_walks_diagonally_and_settles_where_most_of_the_window_fits() {
+        // A right triangle: the min-y extreme is its top vertex, and the path to the centroid
+        // runs diagonally; the first position whose 7 × 7 window lies inside is taken.
+        let px: Vec<_> = (0..=40).flat_map(|y| (0..=y).map(move |x| (x + 10, y + 10))).collect();
+        let s = spans_of(&px);
+        let inside = |x: i32, y: i32| (10..=50).contains(&y) && (10..=y).contains(&x);
+        let c = hull_centroid(&convex_hull(&s));
+        let k = keypoints(&s, KeypointMode::Inset, 7, inside);
+        let fits = |q: (f32, f32)| {
+            let (qx, qy) = (q.0.round() as i32, q.1.round() as i32);
+            (qy - 3..=qy + 3).all(|y| (qx - 3..=qx + 3).all(|x| inside(x, y)))
+        };
+        for (i, q) in k.iter().enumerate().skip(1) {
+            assert!(fits(*q), "keypoint {i} at {q:?}");
+            // On the segment from its paper position to the centroid, and no earlier step fits.
+            let p = keypoints(&s, KeypointMode::Paper, 7, inside)[i];
+            let (dx, dy) = (c.0 - p.0, c.1 - p.1);
+            let steps = dx.abs().max(dy.abs()).ceil();
+            let t = if dx.abs() >= dy.abs() { (q.0 - p.0) / dx } else { (q.1 - p.1) / dy };
+            assert!(((q.0 - p.0) - t * dx).abs() < 1e-3 && ((q.1 - p.1) - t * dy).abs() < 1e-3, "keypoint {i}");
+            let step = (t * steps).round() as i32;
+            for s in 0..step {
+                let u = s as f32 / steps;
+                assert!(!fits((p.0 + u * dx, p.1 + u * dy)), "keypoint {i}: step {s} of {step} already fits");
+            }
+        }
+        // A bar thinner than the window (3 rows, window 7): it fits nowhere, so the first
+        // position with the most inside pixels (all three rows, 21) is taken.
+        let bar = rect(10, 69, 20, 22);
+        let inside = |x: i32, y: i32| (10..=69).contains(&x) && (20..=22).contains(&y);
+        let k = keypoints(&spans_of(&bar), KeypointMode::Inset, 7, inside);
+        assert_eq!((k[1].0.round(), k[2].0.round()), (13.0, 66.0), "{k:?}");
+    }
+
+    #[test]
+    fn extremes_take_the_middle_of_tied_points() {
+        // Hull of a right triangle: x = 0 is held by (0, 0) and (0, 10); y = 0 by (0, 0), (10, 0).
+        let e = extremes(&[(0, 0), (10, 0), (0, 10)]);
+        assert_eq!(e, [(0.0, 5.0), (10.0, 0.0), (5.0, 0.0), (0.0, 10.0)]);
     }
 }

@@ -12,8 +12,14 @@
 //! Must not: read the clock (callers time it), decide braking, or look at ground truth
 //! except through [`GtSegmenter`]. Drivable classes (ground) are never obstacles.
 //!
-//! Beyond the paper, off by default: [`track`] (objects tracked across frames, filtered
-//! depth with outlier gating) for `[detector] tracking = true`.
+//! Beyond the paper, each off by default: [`track`] (objects tracked across frames, filtered
+//! depth with outlier gating) for `[detector] tracking = true`; a left–right consistency
+//! check of every match (`lr_check`, [`MatchFailure::Inconsistent`]); and
+//! `unmeasured = "obstacle"`, under which unknown is not free — a point whose best match is
+//! the search range's end counts at its bound `f·B/(max_disparity + doffs)`, and a segment
+//! of at least `unmeasured_area` of the image without any depth is an obstacle of unknown
+//! depth ([`ObjectDetection::unmeasured`]). The bound is reported either way
+//! ([`Keypoint::nearer_than`]).
 //!
 //! Also here, for comparison: the paper's "existing method", the pixel-level baseline
 //! ([`dense`]: dense block matching → depth → threshold), which knows no objects or classes.
@@ -30,7 +36,7 @@ pub use stereo::{BlockMatch, MatchFailure};
 
 use keypoints::RowSpans;
 use parallax_render::StereoFrame;
-use parallax_scene::{DepthAggregate, class};
+use parallax_scene::{DepthAggregate, Unmeasured, class};
 use serde::Serialize;
 
 /// One of an object's five keypoints and what block matching made of it.
@@ -42,9 +48,15 @@ pub struct Keypoint {
     pub y: f32,
     /// Disparity (px) or why there is none.
     pub disparity: Result<f32, MatchFailure>,
-    /// `f·B/(d + doffs)` (m) for a valid disparity.
+    /// `f·B/(d + doffs)` (m) for a valid disparity; with `unmeasured = "obstacle"`, also the
+    /// bound [`Keypoint::nearer_than`] for a point beyond the search range.
     pub depth: Option<f32>,
-    /// The point in the left optical frame (x right, y down, z forward; m), when valid.
+    /// Best match at the end of the search range: the point is nearer than this,
+    /// `f·B/(max_disparity + doffs)` (m). Never free space, whatever the setting.
+    pub nearer_than: Option<f32>,
+    /// The pixel's ray in the left optical frame, scaled to z = 1 (x right, y down, z forward).
+    pub ray: [f32; 3],
+    /// The point in the left optical frame (m): `depth · ray`, when there is a depth.
     pub camera: Option<[f32; 3]>,
 }
 
@@ -56,9 +68,12 @@ pub struct ObjectDetection {
     pub class: u8,
     pub area: u32,
     pub keypoints: [Keypoint; 5],
-    /// Aggregate of the valid keypoint depths (m); `None` when no keypoint matched.
+    /// Aggregate of the keypoint depths (m); `None` when no keypoint has one.
     pub depth: Option<f32>,
-    /// Depth within the threshold.
+    /// No depth at all, and (with `unmeasured = "obstacle"`) large enough that this is not
+    /// free space: an obstacle of unknown depth.
+    pub unmeasured: bool,
+    /// Depth within the threshold, or unmeasured.
     pub obstacle: bool,
 }
 
@@ -101,6 +116,7 @@ impl Detector {
             max_disparity: config.max_disparity,
             uniqueness: config.uniqueness as f32,
             min_texture: config.min_texture as f32,
+            lr_check: config.lr_check,
         };
         Detector { config, matcher, scratch: stereo::Scratch::default() }
     }
@@ -127,6 +143,9 @@ impl Detector {
         let left = stereo::Grey { data: &frame.left.grey, width: w, height: h };
         let right = stereo::Grey { data: &frame.right.grey, width: w, height: h };
         let fb = k.fx * frame.baseline;
+        let bound = fb / (self.config.max_disparity as f32 + k.doffs);
+        let counts_unmeasured = self.config.unmeasured == Unmeasured::Obstacle;
+        let large = (self.config.unmeasured_area * (w * h) as f64).ceil() as u32;
         gathered
             .iter()
             .map(|g| {
@@ -143,13 +162,18 @@ impl Detector {
                     let (x, y) = pts[i];
                     let disparity =
                         self.matcher.disparity(left, right, x.round() as i32, y.round() as i32, &mut self.scratch);
-                    let depth = disparity.ok().map(|d| fb / (d + k.doffs));
-                    let camera = depth.map(|z| [(x - k.cx) * z / k.fx, (y - k.cy) * z / k.fy, z]);
-                    Keypoint { kind: KINDS[i], x, y, disparity, depth, camera }
+                    let nearer_than = (disparity == Err(MatchFailure::OutOfRange)).then_some(bound);
+                    let measured = disparity.ok().map(|d| fb / (d + k.doffs));
+                    let depth = measured.or(nearer_than.filter(|_| counts_unmeasured));
+                    let ray = [(x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0];
+                    let camera = depth.map(|z| ray.map(|r| r * z));
+                    Keypoint { kind: KINDS[i], x, y, disparity, depth, nearer_than, ray, camera }
                 });
                 let depth = aggregate(&kps, self.config.aggregate);
-                let obstacle = depth.is_some_and(|d| d as f64 <= self.config.threshold_m);
-                ObjectDetection { label, class: g.segment.class, area: g.segment.area, keypoints: kps, depth, obstacle }
+                let unmeasured = counts_unmeasured && depth.is_none() && g.segment.area >= large;
+                let obstacle = unmeasured || depth.is_some_and(|d| d as f64 <= self.config.threshold_m);
+                let (class, area) = (g.segment.class, g.segment.area);
+                ObjectDetection { label, class, area, keypoints: kps, depth, unmeasured, obstacle }
             })
             .collect()
     }
@@ -372,6 +396,37 @@ mod tests {
     }
 
     #[test]
+    fn camera_points_are_the_back_projected_keypoints() {
+        // Centroid (180, 120), principal point (159.5, 119.5), f = 500 px, Z = 2 m.
+        let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
+        frame.intrinsics.fy = 400.0;
+        let out =
+            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let c = &out.objects[0].keypoints[0];
+        assert_eq!(c.ray, [20.5 / 500.0, 0.5 / 400.0, 1.0]);
+        let [x, y, z] = c.camera.unwrap();
+        assert!((z - 2.0).abs() < 0.01 && (x - 20.5 * z / 500.0).abs() < 1e-6 && (y - 0.5 * z / 400.0).abs() < 1e-6);
+        // A point up and left of the principal point has negative x and y (y down).
+        let top = &out.objects[0].keypoints[3];
+        assert!(top.ray[1] < 0.0 && top.camera.unwrap()[1] < 0.0, "{top:?}");
+    }
+
+    #[test]
+    fn inset_keypoints_of_a_segment_in_the_image_corner_keep_their_windows_inside() {
+        // The rectangle reaches the right and bottom borders: pixels beyond them are not the
+        // segment's, so the inset windows stop inside the image.
+        let (frame, seg) = synthetic(25.0, (200, 319, 150, 239));
+        let out =
+            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let o = &out.objects[0];
+        let h = 5.0; // window 11
+        for k in &o.keypoints {
+            assert!(k.x.round() + h <= 319.0 && k.y.round() + h <= 239.0, "{:?} at ({}, {})", k.kind, k.x, k.y);
+        }
+        assert_eq!((o.keypoints[2].x.round(), o.keypoints[4].y.round()), (314.0, 234.0));
+    }
+
+    #[test]
     fn depth_adds_doffs_to_the_disparity() {
         // Middlebury convention Z = f·B/(d + doffs): d = 25 px, doffs = 25 px, f·B = 50 → 1.0 m.
         let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
@@ -416,6 +471,82 @@ mod tests {
     }
 
     #[test]
+    fn the_lr_check_rejects_border_points_whose_match_does_not_come_back() {
+        // Paper keypoints on the rectangle's border: their windows straddle the background
+        // (d = 4), which the rectangle (d = 25) occludes in part in the right image. A window
+        // that mixes two depths does not match back to itself: the check rejects it even
+        // where the one-way match happened to be right (the price of the check).
+        let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
+        let points = |lr_check: bool| {
+            let out = Detector::new(DetectorConfig { lr_check, ..Default::default() }).detect(&frame, &seg);
+            out.objects[0].keypoints
+        };
+        let (paper, checked) = (points(false), points(true));
+        let wrong = |kps: &[Keypoint; 5]| {
+            kps.iter().filter_map(|k| k.disparity.ok()).filter(|d| (d - 25.0).abs() >= 0.5).collect::<Vec<_>>()
+        };
+        assert!(paper.iter().all(|k| k.disparity != Err(MatchFailure::Inconsistent)));
+        let rejected = checked.iter().filter(|k| k.disparity == Err(MatchFailure::Inconsistent)).count();
+        assert!(rejected >= 1 && wrong(&checked).len() <= wrong(&paper).len(), "{paper:?}\n{checked:?}");
+        // What it keeps wrong is a consistent match of the background itself (a window mostly
+        // over the background: a segmentation-border problem no stereo check can see).
+        assert!(wrong(&checked).iter().all(|d| (d - 4.0).abs() < 0.5), "{checked:?}");
+        for (p, c) in paper.iter().zip(&checked) {
+            if c.disparity != Err(MatchFailure::Inconsistent) {
+                assert_eq!(p.disparity, c.disparity, "a point that passes is matched as before");
+            }
+        }
+    }
+
+    #[test]
+    fn nearer_than_the_search_range_is_reported_and_counts_under_unmeasured_obstacle() {
+        // The rectangle at 32 px, the search only to 30: its best match is the range's end.
+        let (frame, seg) = synthetic(32.0, (140, 220, 80, 160));
+        let config = DetectorConfig { keypoints: KeypointMode::Inset, max_disparity: 30, ..Default::default() };
+        let bound = 50.0 / 30.0;
+        let paper = Detector::new(config.clone()).detect(&frame, &seg);
+        let o = &paper.objects[0];
+        let near = o.keypoints.iter().filter(|k| k.nearer_than == Some(bound)).count();
+        assert!(near >= 3, "{:?}", o.keypoints);
+        assert!(o.keypoints.iter().all(|k| k.nearer_than.is_none() || k.depth.is_none()), "paper: no depth");
+        let robust = Detector::new(DetectorConfig { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config })
+            .detect(&frame, &seg);
+        let o = &robust.objects[0];
+        assert_eq!(o.keypoints.iter().filter(|k| k.depth == Some(bound)).count(), near, "the bound is the depth");
+        assert!(o.depth.unwrap() <= bound + 1e-6 && o.obstacle, "{:?}", o.depth);
+        assert!(!paper.objects[0].obstacle || paper.objects[0].depth.is_some());
+    }
+
+    #[test]
+    fn a_large_segment_without_depth_is_not_free_under_unmeasured_obstacle() {
+        // A flat (textureless) rectangle: every keypoint fails the texture test.
+        let flat = |rect: (usize, usize, usize, usize)| {
+            let (mut frame, seg) = synthetic(25.0, rect);
+            for (i, l) in seg.labels.iter().enumerate() {
+                if *l == 7 {
+                    frame.left.grey[i] = 90;
+                }
+            }
+            frame.right.grey.iter_mut().zip(&seg.labels).for_each(|(g, &l)| *g = if l == 7 { 90 } else { *g });
+            (frame, seg)
+        };
+        let (frame, seg) = flat((100, 220, 60, 180));
+        let inset = DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() };
+        let paper = Detector::new(inset.clone()).detect(&frame, &seg);
+        assert!(paper.objects[0].depth.is_none() && !paper.objects[0].obstacle, "paper: free space");
+        let config = DetectorConfig { unmeasured: Unmeasured::Obstacle, ..inset };
+        let robust = Detector::new(config.clone()).detect(&frame, &seg);
+        let o = &robust.objects[0];
+        assert!(o.keypoints.iter().all(|k| k.disparity == Err(MatchFailure::LowTexture)), "{:?}", o.keypoints);
+        assert!(o.unmeasured && o.obstacle && o.depth.is_none());
+        assert_eq!(robust.mask.data.iter().filter(|&&v| v == 255).count() as u32, o.area);
+        // Under the share of the image (2 % of 320 × 240 = 1536 px) it stays unmeasured, not an obstacle.
+        let (frame, seg) = flat((150, 180, 100, 130));
+        let o = &Detector::new(config).detect(&frame, &seg).objects[0];
+        assert!(o.area < 1536 && !o.unmeasured && !o.obstacle, "{} px", o.area);
+    }
+
+    #[test]
     fn median_resists_one_bad_point() {
         let kp = |depth: Option<f32>| Keypoint {
             kind: KeypointKind::Centroid,
@@ -423,11 +554,20 @@ mod tests {
             y: 0.0,
             disparity: Err(MatchFailure::LowTexture),
             depth,
+            nearer_than: None,
+            ray: [0.0, 0.0, 1.0],
             camera: None,
         };
         let kps = [kp(Some(2.0)), kp(Some(2.1)), kp(Some(1.9)), kp(Some(9.0)), kp(None)];
         assert_eq!(aggregate(&kps, DepthAggregate::Median), Some(2.05));
         assert_eq!(aggregate(&kps, DepthAggregate::Mean), Some(3.75));
         assert_eq!(aggregate(&[kp(None); 5], DepthAggregate::Mean), None);
+        // Odd counts take the middle value: five, three and one valid depths.
+        let five = [kp(Some(2.0)), kp(Some(9.0)), kp(Some(1.9)), kp(Some(2.2)), kp(Some(2.1))];
+        assert_eq!(aggregate(&five, DepthAggregate::Median), Some(2.1));
+        let three = [kp(Some(4.0)), kp(None), kp(Some(1.0)), kp(None), kp(Some(2.0))];
+        assert_eq!(aggregate(&three, DepthAggregate::Median), Some(2.0));
+        let one = [kp(None), kp(None), kp(Some(3.5)), kp(None), kp(None)];
+        assert_eq!(aggregate(&one, DepthAggregate::Median), Some(3.5));
     }
 }

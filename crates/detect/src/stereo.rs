@@ -17,7 +17,14 @@ pub enum MatchFailure {
     OutOfRange,
     /// Best disparity ≈ 0: the point is at infinity for this rig.
     NoDisparity,
+    /// Matched back from the right image, the point lands more than
+    /// [`LR_TOLERANCE_PX`] away from where it started (left–right check): an occlusion or a
+    /// false match.
+    Inconsistent,
 }
+
+/// How far (integer disparity, px) the left–right check lets the match back differ.
+pub const LR_TOLERANCE_PX: i32 = 1;
 
 /// Block-matching parameters.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -29,6 +36,8 @@ pub struct BlockMatch {
     pub uniqueness: f32,
     /// Minimum mean absolute deviation of the left window (grey levels).
     pub min_texture: f32,
+    /// Match each point back from the right image (left–right consistency).
+    pub lr_check: bool,
 }
 
 /// A grey-level image, row-major, one byte per pixel.
@@ -103,10 +112,9 @@ impl BlockMatch {
         let win = self.window as usize;
         let nd = dmax as usize + 1;
         let (x0, y0) = ((x - h) as usize, (y - h) as usize);
-        s.window.clear();
-        for r in 0..win {
-            s.window.extend_from_slice(&left.data[(y0 + r) * left.width + x0..][..win]);
-        }
+        // cost[k] is the SAD at disparity d = dmax − k: the right strip starts dmax columns
+        // left of the window.
+        sad_costs(left, x0, right, x0 - dmax as usize, y0, win, nd, s);
         let n = (win * win) as u32;
         let sum: u32 = s.window.iter().map(|&v| v as u32).sum();
         // Mean absolute deviation, scaled by n² to stay in integers.
@@ -114,21 +122,6 @@ impl BlockMatch {
         if mad < self.min_texture {
             return Err(MatchFailure::LowTexture);
         }
-        // cost[k] is the SAD at disparity d = dmax − k: the right strip starts dmax columns
-        // left of the window. For each window pixel, all disparities are updated at once
-        // (vectorised); u16 holds MAX_WINDOW² · 255 (the scene check and the CLI enforce it).
-        let padded = nd.div_ceil(LANES) * LANES;
-        let stride = padded + win;
-        s.strip.clear();
-        s.strip.resize(win * stride, 0);
-        for r in 0..win {
-            let src = &right.data[(y0 + r) * right.width + x0 - dmax as usize..][..nd - 1 + win];
-            s.strip[r * stride..][..src.len()].copy_from_slice(src);
-        }
-        s.cost.clear();
-        s.cost.resize(padded, 0);
-        sad_dispatch(&mut s.cost, &s.strip, stride, &s.window, win);
-        s.cost.truncate(nd);
         let (kbest, &cbest) = s.cost.iter().enumerate().min_by_key(|&(k, &c)| (c, k)).expect("non-empty range");
         let second =
             s.cost.iter().enumerate().filter(|(k, _)| k.abs_diff(kbest) > 1).map(|(_, &c)| c).min().unwrap_or(u16::MAX);
@@ -148,12 +141,44 @@ impl BlockMatch {
         let c0 = cbest as f32;
         let denom = 2.0 * (cm.max(cp) - c0);
         let delta = if denom > 0.0 { (cm - cp) / denom } else { 0.0 };
+        // |delta| <= 1/2 (c0 is the least cost), so with d >= 1 the result is at least 0.5.
         let sub = d as f32 + delta;
-        if sub < 0.5 {
-            return Err(MatchFailure::NoDisparity);
+        if self.lr_check {
+            // The right window at x − d, searched along the left row: d' = 0 at its own column.
+            let xr = (x - d) as usize - h as usize;
+            let nd = (self.max_disparity as usize).min(w as usize - win - xr) + 1;
+            sad_costs(right, xr, left, xr, y0, win, nd, s);
+            let (back, _) = s.cost.iter().enumerate().min_by_key(|&(k, &c)| (c, k)).expect("d' = d is in range");
+            if (back as i32 - d).abs() > LR_TOLERANCE_PX {
+                return Err(MatchFailure::Inconsistent);
+            }
         }
         Ok(sub)
     }
+}
+
+/// The SAD of the `win × win` window of `a` at column `ax`, rows from `y0`, against `b`'s
+/// windows at columns `bx + k` for k in 0..nd: into `s.cost[k]` (the window itself into
+/// `s.window`). For each window pixel all k are updated at once (vectorised); u16 holds
+/// MAX_WINDOW² · 255 (the scene check and the CLI enforce it).
+#[allow(clippy::too_many_arguments)]
+fn sad_costs(a: Grey, ax: usize, b: Grey, bx: usize, y0: usize, win: usize, nd: usize, s: &mut Scratch) {
+    s.window.clear();
+    for r in 0..win {
+        s.window.extend_from_slice(&a.data[(y0 + r) * a.width + ax..][..win]);
+    }
+    let padded = nd.div_ceil(LANES) * LANES;
+    let stride = padded + win;
+    s.strip.clear();
+    s.strip.resize(win * stride, 0);
+    for r in 0..win {
+        let src = &b.data[(y0 + r) * b.width + bx..][..nd - 1 + win];
+        s.strip[r * stride..][..src.len()].copy_from_slice(src);
+    }
+    s.cost.clear();
+    s.cost.resize(padded, 0);
+    sad_dispatch(&mut s.cost, &s.strip, stride, &s.window, win);
+    s.cost.truncate(nd);
 }
 
 #[cfg(test)]
@@ -175,7 +200,7 @@ mod tests {
     }
 
     fn bm() -> BlockMatch {
-        BlockMatch { window: 11, max_disparity: 64, uniqueness: 0.9, min_texture: 2.0 }
+        BlockMatch { window: 11, max_disparity: 64, uniqueness: 0.9, min_texture: 2.0, lr_check: false }
     }
 
     #[test]
@@ -189,6 +214,94 @@ mod tests {
             let got = bm().disparity(l, r, 120, 30, &mut Scratch::default()).unwrap();
             assert!((got - d).abs() < 0.25, "d = {d}: got {got}");
         }
+    }
+
+    #[test]
+    fn the_lr_check_keeps_true_matches_and_rejects_an_occluded_one() {
+        let (w, h) = (200, 60);
+        let left = texture(w, h, |_, _| 0.0);
+        // Right pixel u sees the left at u + 20, except columns 30..60, where an occluder
+        // (white noise) hides what the left sees at 50..80.
+        let other: Vec<u8> = (0..w * h).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 24) as u8).collect();
+        let mut right = texture(w, h, |_, _| 20.0);
+        for y in 0..h {
+            for x in 30..60 {
+                right[y * w + x] = other[y * w + x];
+            }
+        }
+        let (l, r) = (Grey { data: &left, width: w, height: h }, Grey { data: &right, width: w, height: h });
+        let one_way = BlockMatch { uniqueness: 1.0, ..bm() };
+        let checked = BlockMatch { lr_check: true, ..one_way };
+        let s = &mut Scratch::default();
+        for x in [40, 100, 150, 170] {
+            let d = checked.disparity(l, r, x, 30, s).unwrap();
+            assert!((d - 20.0).abs() < 0.25, "x = {x}: {d}");
+            assert_eq!(one_way.disparity(l, r, x, 30, s), Ok(d), "the check changes nothing where it passes");
+        }
+        // x in 55..75: the true match (right columns 35..55) is occluded. Where one-way
+        // matching still returns a disparity, it is wrong, and matched back it does not return.
+        let mut wrong = 0;
+        for x in 55..75 {
+            if let Ok(d) = one_way.disparity(l, r, x, 30, s) {
+                assert!((d - 20.0).abs() > 1.0, "x = {x}: {d}");
+                assert_eq!(checked.disparity(l, r, x, 30, s), Err(MatchFailure::Inconsistent), "x = {x}: {d}");
+                wrong += 1;
+            }
+        }
+        assert!(wrong >= 5, "one-way matching returns a wrong disparity at {wrong} of 20 occluded points");
+    }
+
+    #[test]
+    fn windows_and_searches_stop_at_the_image_borders() {
+        let (w, h) = (200, 60);
+        let left = texture(w, h, |_, _| 0.0);
+        let right = texture(w, h, |_, _| 8.0);
+        let (l, r) = (Grey { data: &left, width: w, height: h }, Grey { data: &right, width: w, height: h });
+        let s = &mut Scratch::default();
+        let m = bm(); // window 11: half 5
+        // The window leaves the image on any side.
+        for (x, y) in [(4, 30), (195, 30), (100, 4), (100, 55), (-1, 30), (100, 60)] {
+            assert_eq!(m.disparity(l, r, x, y, s), Err(MatchFailure::OutOfImage), "({x}, {y})");
+        }
+        // The last positions whose window fits, the bottom-right corner included, are matched.
+        for (x, y) in [(194, 30), (194, 54), (100, 5), (194, 5)] {
+            let d = m.disparity(l, r, x, y, s).unwrap_or_else(|e| panic!("({x}, {y}): {e:?}"));
+            assert!((d - 8.0).abs() < 0.25, "({x}, {y}): {d}");
+        }
+        // Near the left border only the disparities the right image has are searched: at
+        // x = 20 up to 15, which holds d = 8.
+        let d = m.disparity(l, r, 20, 30, s).unwrap();
+        assert!((d - 8.0).abs() < 0.25, "{d}");
+        // Fewer than two disparities left: nothing to refine.
+        for x in [5, 6] {
+            assert_eq!(m.disparity(l, r, x, 30, s), Err(MatchFailure::OutOfImage), "x = {x}");
+        }
+        // Exactly two (x = 7): d = 1 can still be found between them.
+        let right1 = texture(w, h, |_, _| 1.0);
+        let r1 = Grey { data: &right1, width: w, height: h };
+        let d = m.disparity(l, r1, 7, 30, s).unwrap();
+        assert!((d - 1.0).abs() < 0.25, "{d}");
+        // The true match lies beyond the left border (d = 8 > the 4 searchable at x = 9): the
+        // best is at the border's end, which is not "nearer than the range" but out of image.
+        assert_eq!(m.disparity(l, r, 9, 30, s), Err(MatchFailure::OutOfImage));
+    }
+
+    #[test]
+    fn the_texture_test_is_the_mean_absolute_deviation() {
+        // Window 11 (121 px) of grey 100 with one pixel of 221 at its centre: mean 101, mean
+        // absolute deviation (120 · 1 + 120) / 121 = 1.983.
+        let (w, h) = (60, 30);
+        let mut left = vec![100u8; w * h];
+        left[15 * w + 40] = 221;
+        let right = left.clone();
+        let (l, r) = (Grey { data: &left, width: w, height: h }, Grey { data: &right, width: w, height: h });
+        let mad = 29_040.0f32 / 14_641.0;
+        assert!((mad - 240.0 / 121.0).abs() < 1e-6);
+        let s = &mut Scratch::default();
+        let at = |min_texture: f32, s: &mut Scratch| BlockMatch { min_texture, ..bm() }.disparity(l, r, 40, 15, s);
+        assert_eq!(at(mad + 1e-4, s), Err(MatchFailure::LowTexture));
+        assert_ne!(at(mad, s), Err(MatchFailure::LowTexture), "exactly at the bound passes");
+        assert_ne!(at(mad - 1e-4, s), Err(MatchFailure::LowTexture));
     }
 
     #[test]

@@ -199,6 +199,7 @@ impl Tracker {
             };
             if let Some(z) = depth {
                 o.depth = Some(z);
+                o.unmeasured = false;
                 o.obstacle = z as f64 <= threshold_m;
                 // Where the object is laterally: keypoints whose own depth agrees with the track
                 // keep their own 3-D point; a keypoint that disagrees is a false match and
@@ -209,7 +210,7 @@ impl Tracker {
                 let agreeing = o.keypoints.iter().filter(|kp| kp.depth.is_some_and(|d| (d - z).abs() <= gate)).count();
                 let cut = o.keypoints.iter().any(|kp| kp.x <= 0.5 || kp.x >= k.width as f32 - 1.5);
                 for kp in o.keypoints.iter_mut() {
-                    let at = |d: f32| [(kp.x - k.cx) * d / k.fx, (kp.y - k.cy) * d / k.fy, d];
+                    let at = |d: f32| kp.ray.map(|r| r * d);
                     kp.camera = match kp.depth {
                         Some(d) if (d - z).abs() <= gate => Some(at(d)),
                         _ if agreeing == 0 && !cut => Some(at(z)),
@@ -250,6 +251,8 @@ mod tests {
             y,
             disparity: depth.map_or(Err(MatchFailure::LowTexture), |d| Ok(50.0 * 0.1 / d)),
             depth,
+            nearer_than: None,
+            ray: [(x - 31.5) / 50.0, (y - 23.5) / 50.0, 1.0],
             camera: None,
         };
         let o = ObjectDetection {
@@ -258,6 +261,7 @@ mod tests {
             area: 441,
             keypoints: [kp(0, 30.0, 20.0), kp(1, 20.0, 20.0), kp(2, 40.0, 20.0), kp(3, 30.0, 10.0), kp(4, 30.0, 30.0)],
             depth,
+            unmeasured: false,
             obstacle: false,
         };
         (seg, Detections { objects: vec![o], mask: Default::default() })

@@ -62,7 +62,8 @@ pub struct CellStats {
     pub causes: BTreeMap<Cause, u64>,
 }
 
-/// What a run used beyond the policy: ` + tracking`, ` + hold 1 s`.
+/// What a run used beyond the policy: ` + tracking`, ` + hold 1 s`, ` + LR check`,
+/// ` + unmeasured = obstacle`.
 pub fn stack_suffix(r: &RunRecord) -> String {
     let mut s = String::new();
     if r.tracking {
@@ -70,6 +71,12 @@ pub fn stack_suffix(r: &RunRecord) -> String {
     }
     if r.hold_s > 0.0 {
         s += &format!(" + hold {} s", r.hold_s);
+    }
+    if r.lr_check {
+        s += " + LR check";
+    }
+    if r.unmeasured == parallax_scene::Unmeasured::Obstacle {
+        s += " + unmeasured = obstacle";
     }
     s
 }
@@ -796,6 +803,8 @@ mod tests {
             latency_s: 0.25,
             tracking: false,
             hold_s: 0.0,
+            lr_check: false,
+            unmeasured: parallax_scene::Unmeasured::Free,
             decel: 0.8 * 9.81,
             frame_period_s: 0.05,
             summary: s,

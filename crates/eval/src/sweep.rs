@@ -24,6 +24,8 @@
 //! tracking = [false, true]  # [detector] tracking
 //! aggregate = ["mean"]      # [detector] aggregate: mean | median
 //! hold_s = [0.0, 1.0]       # [controller] hold_s
+//! lr_check = [false, true]  # [detector] lr_check
+//! unmeasured = ["free", "obstacle"]  # [detector] unmeasured
 //! ```
 //!
 //! A run's place in the plan (its index) decides its shard (`index % N == K`), so any
@@ -31,7 +33,7 @@
 //! shards' JSON lines gives exactly the unsharded result.
 
 use image::ImageEncoder;
-use parallax_scene::{BrakePolicy, DepthAggregate, Scene};
+use parallax_scene::{BrakePolicy, DepthAggregate, Scene, Unmeasured};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -90,6 +92,10 @@ pub struct Sweep {
     pub aggregate: Option<Vec<DepthAggregate>>,
     /// `[controller] hold_s`.
     pub hold_s: Option<Vec<f64>>,
+    /// `[detector] lr_check`.
+    pub lr_check: Option<Vec<bool>>,
+    /// `[detector] unmeasured`: free | obstacle.
+    pub unmeasured: Option<Vec<Unmeasured>>,
 }
 
 /// One cell of the sweep: the parameters a run uses (None: the scene's).
@@ -108,6 +114,10 @@ pub struct Cell {
     pub aggregate: Option<DepthAggregate>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub hold_s: Option<f64>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub lr_check: Option<bool>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub unmeasured: Option<Unmeasured>,
 }
 
 /// One run of the plan.
@@ -137,10 +147,19 @@ pub struct RunRecord {
     pub latency_s: f64,
     pub tracking: bool,
     pub hold_s: f64,
+    #[serde(default)]
+    pub lr_check: bool,
+    #[serde(default = "paper_unmeasured")]
+    pub unmeasured: Unmeasured,
     /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
     pub decel: f64,
     pub frame_period_s: f64,
     pub summary: RunSummary,
+}
+
+/// Records written before `unmeasured` existed ran the paper's rule.
+fn paper_unmeasured() -> Unmeasured {
+    Unmeasured::Free
 }
 
 /// Which share of the runs this process does: runs with `index % n == k`.
@@ -261,8 +280,15 @@ impl Plan {
         positive("latency_s", &sw.latency_s, true)?;
         positive("noise_sd", &sw.noise_sd, true)?;
         positive("hold_s", &sw.hold_s, true)?;
-        if sw.tracking.as_ref().is_some_and(Vec::is_empty) || sw.aggregate.as_ref().is_some_and(Vec::is_empty) {
-            return Err(format!("{}: sweep.tracking and sweep.aggregate need a non-empty list", path.display()));
+        for (name, empty) in [
+            ("tracking", sw.tracking.as_ref().is_some_and(Vec::is_empty)),
+            ("aggregate", sw.aggregate.as_ref().is_some_and(Vec::is_empty)),
+            ("lr_check", sw.lr_check.as_ref().is_some_and(Vec::is_empty)),
+            ("unmeasured", sw.unmeasured.as_ref().is_some_and(Vec::is_empty)),
+        ] {
+            if empty {
+                return Err(format!("{}: sweep.{name} needs a non-empty list", path.display()));
+            }
         }
         for s in sw.segmenter.iter().flatten() {
             s.parse::<SegmenterChoice>().map_err(|e| format!("{}: sweep.segmenter: {e}", path.display()))?;
@@ -301,6 +327,8 @@ impl Plan {
         cells = expand(cells, &s.tracking, |c, v| c.tracking = Some(v));
         cells = expand(cells, &s.aggregate, |c, v| c.aggregate = Some(v));
         cells = expand(cells, &s.hold_s, |c, v| c.hold_s = Some(v));
+        cells = expand(cells, &s.lr_check, |c, v| c.lr_check = Some(v));
+        cells = expand(cells, &s.unmeasured, |c, v| c.unmeasured = Some(v));
         let mut runs = vec![];
         for (f, fam) in self.families.iter().enumerate() {
             for cell in &cells {
@@ -331,6 +359,8 @@ fn cell_name(c: &Cell) -> String {
     put("tracking", c.tracking.map(|v| v.to_string()));
     put("aggregate", c.aggregate.map(|a| aggregate_name(a).to_owned()));
     put("hold", c.hold_s.map(|v| v.to_string()));
+    put("lr_check", c.lr_check.map(|v| v.to_string()));
+    put("unmeasured", c.unmeasured.map(|u| unmeasured_name(u).to_owned()));
     if parts.is_empty() { "default".into() } else { parts.join(",") }
 }
 
@@ -338,6 +368,13 @@ pub fn aggregate_name(a: DepthAggregate) -> &'static str {
     match a {
         DepthAggregate::Mean => "mean",
         DepthAggregate::Median => "median",
+    }
+}
+
+pub fn unmeasured_name(u: Unmeasured) -> &'static str {
+    match u {
+        Unmeasured::Free => "free",
+        Unmeasured::Obstacle => "obstacle",
     }
 }
 
@@ -376,6 +413,12 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
     }
     if let Some(h) = c.hold_s {
         s.controller.hold_s = h;
+    }
+    if let Some(v) = c.lr_check {
+        s.detector.lr_check = v;
+    }
+    if let Some(u) = c.unmeasured {
+        s.detector.unmeasured = u;
     }
     if let Some(b) = c.baseline_error_m {
         s.sensor.baseline_error_m = b;
@@ -538,6 +581,8 @@ fn one_run(
         latency_s: scene.controller.latency_s,
         tracking: scene.detector.tracking,
         hold_s: scene.controller.hold_s,
+        lr_check: scene.detector.lr_check,
+        unmeasured: scene.detector.unmeasured,
         decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: 1.0 / scene.rig.rate_hz as f64,
         summary,

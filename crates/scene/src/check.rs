@@ -89,6 +89,9 @@ impl Scene {
         if !(d.min_texture.is_finite() && d.min_texture >= 0.0) {
             return bad(vec![Key("detector"), Key("min_texture")], "must be a finite number >= 0");
         }
+        if !(0.0..=1.0).contains(&d.unmeasured_area) {
+            return bad(vec![Key("detector"), Key("unmeasured_area")], "must be a share of the image, 0 to 1");
+        }
         let s = &self.sensor;
         if !(s.noise_sd.is_finite() && s.noise_sd >= 0.0) {
             return bad(vec![Key("sensor"), Key("noise_sd")], "must be a finite number >= 0");

@@ -338,6 +338,20 @@ pub enum DepthAggregate {
     Median,
 }
 
+/// What the detector makes of a keypoint or an object it could not measure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum Unmeasured {
+    /// The paper's: a point without a valid disparity says nothing, and an object without
+    /// one is free space.
+    Free,
+    /// Unknown is not free: a point whose best match is at the end of the search range is
+    /// nearer than `f·B/(max_disparity + doffs)` and counts at that depth, and an object of
+    /// at least `unmeasured_area` of the image with no depth at all is an obstacle of
+    /// unknown depth (braked for when it lies in the path at the policy's reach).
+    Obstacle,
+}
+
 /// The paper's object-level detector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
@@ -359,6 +373,15 @@ pub struct Detector {
     /// Track objects across frames (filtered depth and closing rate, outlier gating), so
     /// that one bad frame cannot flip a decision. Off: the paper's per-frame rule.
     pub tracking: bool,
+    /// Left–right consistency: match every keypoint back from the right image, and reject a
+    /// disparity that does not come back within 1 px (`inconsistent`). Off: the paper's
+    /// one-way matching.
+    pub lr_check: bool,
+    /// `free` (the paper's) or `obstacle`: what an unmeasured point or object means.
+    pub unmeasured: Unmeasured,
+    /// Smallest share of the image an object without any depth must cover to count as an
+    /// obstacle under `unmeasured = "obstacle"` (0 to 1).
+    pub unmeasured_area: f64,
     /// Segmenter of runs of this scene unless the command line picks one: `learned` (the
     /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
     pub segmenter: String,
@@ -375,6 +398,9 @@ impl Default for Detector {
             aggregate: DepthAggregate::Mean,
             min_area_px: 30,
             tracking: false,
+            lr_check: false,
+            unmeasured: Unmeasured::Free,
+            unmeasured_area: 0.02,
             segmenter: "learned".into(),
         }
     }

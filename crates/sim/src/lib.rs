@@ -368,7 +368,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
     let c = &scene.controller;
     let policy = match c.policy {
-        BrakePolicy::Threshold => Policy::Threshold,
+        BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
         BrakePolicy::StoppingDistance => Policy::StoppingDistance {
             decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
             frame_period: 1.0 / scene.rig.rate_hz as f32,
