@@ -253,13 +253,26 @@ enum Command {
 enum Exit {
     /// The command ran and what it checks did not pass: a scene failed its `[expect]` (or
     /// passed a known failure), a replay differs, a merged set misses runs.
-    CheckFailed = 1,
+    CheckFailed,
     /// Bad input: arguments, scene, plan, calib, image, recording or model files, an output
     /// folder that another plan wrote.
-    BadInput = 2,
+    BadInput,
     /// The command failed while running: no renderer, an inference error, an output that
     /// cannot be written.
-    Runtime = 3,
+    Runtime,
+    /// `run` was stopped by this signal (SIGINT, SIGTERM): 128 + its number, as shells report it.
+    Interrupted(i32),
+}
+
+impl Exit {
+    fn code(self) -> u8 {
+        match self {
+            Exit::CheckFailed => 1,
+            Exit::BadInput => 2,
+            Exit::Runtime => 3,
+            Exit::Interrupted(signal) => (128 + signal) as u8,
+        }
+    }
 }
 
 /// A failed command: what it means to the caller, and the one line that says why.
@@ -314,7 +327,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(f) => {
             eprintln!("error: {:#}", f.error);
-            ExitCode::from(f.exit as u8)
+            ExitCode::from(f.exit.code())
         }
     }
 }
@@ -329,7 +342,30 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 Some(s) => s,
                 None => scene.detector.segmenter.parse().map_err(|e| format!("{}: detector.segmenter: {e}", path.display())).bad_input()?,
             };
-            run(&scene, RunOptions { record: out, backend, segmenter: Some(segmenter.with_threads(threads)), ..Default::default() })
+            // Ctrl-C or SIGTERM end the run at the next frame and finish its recording; a
+            // second Ctrl-C ends the process at once.
+            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+            let signal = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+                signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stop.clone()).runtime()?;
+                signal_hook::flag::register(sig, stop.clone()).runtime()?;
+                signal_hook::flag::register_usize(sig, signal.clone(), sig as usize).runtime()?;
+            }
+            let segmenter = Some(segmenter.with_threads(threads));
+            let record = out.clone();
+            let s = run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), ..Default::default() })?;
+            match s.outcome {
+                Outcome::Interrupted { time, .. } => {
+                    let sig = signal.load(std::sync::atomic::Ordering::Relaxed) as i32;
+                    let name = if sig == signal_hook::consts::SIGTERM { "SIGTERM" } else { "SIGINT" };
+                    let kept = record.map_or(String::new(), |p| format!("; {} holds the run up to there", p.display()));
+                    Err(Failure {
+                        exit: Exit::Interrupted(sig),
+                        error: anyhow::anyhow!("interrupted by {name} at t = {time:.3} s{kept}"),
+                    })
+                }
+                _ => Ok(()),
+            }
         }
         Command::Snapshot { scene, out, backend } => snapshot(&Scene::from_file(&scene).bad_input()?, &out, backend),
         Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
@@ -479,6 +515,9 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> Result<parallax_ev
         println!("{label:28} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
     };
     println!("recording  {} (scene `{}`, {} frames)", path.display(), rec.scene.name, r.frames);
+    if rec.unfinished {
+        println!("unfinished recording (the run was killed before it ended): {} frames recovered", r.frames);
+    }
     pr("replayed vs ground truth", &r.replayed);
     pr("recorded vs ground truth", &r.recorded);
     println!(
@@ -754,7 +793,7 @@ fn default_recording(scene: &Path) -> PathBuf {
     PathBuf::from("recordings").join(format!("{stem}.mcap"))
 }
 
-fn run(scene: &Scene, opts: RunOptions) -> Result<(), Failure> {
+fn run(scene: &Scene, opts: RunOptions) -> Result<RunSummary, Failure> {
     let bar = ProgressBar::new((scene.duration_s * 1000.0) as u64);
     bar.set_style(
         ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} ms simulated ({elapsed})")
@@ -762,10 +801,19 @@ fn run(scene: &Scene, opts: RunOptions) -> Result<(), Failure> {
             .progress_chars("=> "),
     );
     bar.set_message(scene.name.clone());
-    let summary = parallax_sim::run(scene, &opts, |t| bar.set_position((t * 1000.0) as u64))?;
+    // Without a terminal (CI logs) the bar draws nothing: a plain line every 10 s of wall time.
+    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
+    let mut last = std::time::Instant::now();
+    let summary = parallax_sim::run(scene, &opts, |t| {
+        bar.set_position((t * 1000.0) as u64);
+        if plain && last.elapsed().as_secs_f64() >= 10.0 {
+            last = std::time::Instant::now();
+            eprintln!("run        `{}`: {t:.2} of {} s simulated", scene.name, scene.duration_s);
+        }
+    })?;
     bar.finish_and_clear();
     print_summary(scene, &summary);
-    Ok(())
+    Ok(summary)
 }
 
 fn print_summary(scene: &Scene, s: &RunSummary) {
@@ -780,6 +828,9 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
         }
         Outcome::TimedOut { time, clearance } => {
             println!("outcome    no collision, still moving at t = {time:.3} s (clearance {clearance:.3} m)")
+        }
+        Outcome::Interrupted { time, clearance } => {
+            println!("outcome    INTERRUPTED at t = {time:.3} s (clearance {clearance:.3} m): the run was stopped from outside")
         }
     }
     match (s.first_detection_s, s.brake_onset_s, s.brake_onset_speed) {

@@ -81,44 +81,78 @@ fn run_prints_the_outcome_and_writes_the_recording() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
-#[test]
-fn a_killed_run_leaves_a_readable_partial_recording() {
-    let dir = std::env::temp_dir().join(format!("parallax-kill-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+/// Starts `parallax run` on a long slow scene recording into `dir`, and waits until its
+/// partial recording holds a few flushed batches of frames.
+fn start_long_run(dir: &std::path::Path) -> (std::process::Child, std::path::PathBuf) {
+    std::fs::create_dir_all(dir).unwrap();
     let scene = dir.join("long.toml");
-    std::fs::write(&scene, "duration_s = 60\n[robot]\nspeed = 0.5\n").unwrap();
+    std::fs::write(&scene, "duration_s = 60\n[robot]\nspeed = 0.5\n[detector]\nsegmenter = \"gt\"\n").unwrap();
     let rec = dir.join("long.mcap");
-    let partial = dir.join("long.mcap.partial");
-    let mut child = parallax()
+    let child = parallax()
         .arg("run")
         .arg(&scene)
         .arg("--out")
         .arg(&rec)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    // Wait for a few flushes (every 10 frames), then kill without warning.
+    // Named so that tools going by the extension open it.
+    let partial = dir.join("long.partial.mcap");
     let start = Instant::now();
     while std::fs::metadata(&partial).map_or(0, |m| m.len()) < 8 << 20 {
         assert!(start.elapsed() < Duration::from_secs(60), "no recording appeared");
         std::thread::sleep(Duration::from_millis(50));
     }
+    (child, rec)
+}
+
+#[test]
+fn a_killed_run_leaves_a_partial_recording_that_replay_reads() {
+    let dir = std::env::temp_dir().join(format!("parallax-kill-{}", std::process::id()));
+    let (mut child, rec) = start_long_run(&dir);
     child.kill().unwrap();
     child.wait().unwrap();
     assert!(!rec.exists(), "an unfinished run is never given the final name");
-    let bytes = std::fs::read(&partial).unwrap();
-    let opts = enumset::enum_set!(mcap::read::Options::IgnoreEndMagic);
-    let mut images = 0;
-    for m in mcap::MessageStream::new_with_options(&bytes, opts).unwrap() {
-        match m {
-            Ok(m) if m.channel.topic == "/camera/left/image_rect" => images += 1,
-            Ok(_) => {}
-            Err(_) => break, // the torn tail
-        }
-    }
-    assert!(images >= 10, "at least one flushed batch of frames is readable: {images}");
+    let partial = dir.join("long.partial.mcap");
+    let out = parallax().arg("replay").arg(&partial).output().unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}{}", String::from_utf8_lossy(&out.stderr));
+    let recovered: u64 = stdout
+        .split("unfinished recording (the run was killed before it ended): ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("{stdout}"));
+    assert!(recovered >= 10, "at least one flushed batch of frames: {recovered}");
+    assert!(stdout.contains(&format!("{recovered} of {recovered} frames identical")), "{stdout}");
     let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn ctrl_c_and_sigterm_finish_the_recording_and_exit_128_plus_the_signal() {
+    for (signal, code, name) in [(libc::SIGINT, 130, "SIGINT"), (libc::SIGTERM, 143, "SIGTERM")] {
+        let dir = std::env::temp_dir().join(format!("parallax-{name}-{}", std::process::id()));
+        let (child, rec) = start_long_run(&dir);
+        // SAFETY: sending a signal to our own child process, which is still running.
+        assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+        let out = child.wait_with_output().unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{name}: {stderr}");
+        assert!(stderr.trim_end().ends_with(&format!("{} holds the run up to there", rec.display())), "{stderr}");
+        assert!(stderr.contains(&format!("error: interrupted by {name} at t = ")), "{stderr}");
+        assert!(String::from_utf8_lossy(&out.stdout).contains("outcome    INTERRUPTED at t = "));
+        // A finished file under its final name, its summary saying how the run ended.
+        assert!(rec.exists() && !dir.join("long.partial.mcap").exists());
+        let r = parallax_record::read::Recording::open(&rec).unwrap();
+        assert!(!r.unfinished);
+        let bytes = std::fs::read(&rec).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+        let index = summary.metadata_indexes.iter().find(|m| m.name == "run_summary").expect("run_summary");
+        let meta = mcap::read::metadata(&bytes, index).unwrap();
+        assert!(meta.metadata.values().any(|v| v.contains("interrupted")), "{:?}", meta.metadata);
+        let _ = std::fs::remove_dir_all(dir);
+    }
 }
 
 #[test]

@@ -14,7 +14,7 @@ fn recording_has_every_topic_per_frame() {
     let path = dir.join("run.mcap");
     let summary = run(&scene, &RunOptions { record: Some(path.clone()), ..Default::default() }, |_| {}).unwrap();
     assert_eq!(summary.recording.as_deref(), Some(path.as_path()));
-    assert!(!dir.join("run.mcap.partial").exists(), "the partial file was renamed");
+    assert!(!dir.join("run.partial.mcap").exists(), "the partial file was renamed");
     let bytes = std::fs::read(&path).unwrap();
 
     let mut count: BTreeMap<String, u64> = BTreeMap::new();

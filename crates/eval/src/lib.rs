@@ -104,6 +104,7 @@ pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
             Outcome::Stopped { time, .. } => (format!("stopped at {time:.3} s"), time <= t),
             Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), false),
             Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), false),
+            Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), false),
         };
         add("stopped_within_s", format!("<= {t} s"), got, pass);
     }
@@ -137,6 +138,7 @@ pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
             }
             Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), false),
             Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), false),
+            Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), false),
         };
         add("stop_clearance_m", format!("stopped {lo}–{hi} m short"), got, pass);
     }
@@ -328,6 +330,7 @@ pub fn table(results: &[SceneResult]) -> String {
                     }
                     Outcome::Stopped { time, .. } => format!("stopped {time:.2} s"),
                     Outcome::TimedOut { time, .. } => format!("drove on to {time:.1} s"),
+                    Outcome::Interrupted { time, .. } => format!("interrupted at {time:.1} s"),
                 },
                 format!("{:.2} m", s.min_clearance_m),
             ),

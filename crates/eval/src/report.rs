@@ -35,7 +35,9 @@ fn parse(r: &RunRecord) -> Run<'_> {
         Outcome::Collided { impact_speed, .. } => Some(impact_speed as f64),
         _ => None,
     };
-    let inconclusive = matches!(r.summary.outcome, Outcome::TimedOut { .. }) && r.summary.obstacle_ahead_at_end;
+    // A run cut short (its duration, or an interruption) before it could reach the obstacle.
+    let inconclusive = matches!(r.summary.outcome, Outcome::Interrupted { .. })
+        || matches!(r.summary.outcome, Outcome::TimedOut { .. }) && r.summary.obstacle_ahead_at_end;
     Run { r, collided: impact_speed.is_some(), impact_speed, inconclusive }
 }
 

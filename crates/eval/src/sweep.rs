@@ -567,6 +567,7 @@ fn one_run(
         backend,
         segmenter: Some(segmenter.with_threads(threads)),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
+        stop: None,
     };
     let summary: RunSummary = parallax_sim::run(&scene, &o, |_| {}).map_err(|e| e.to_string())?;
     Ok(RunRecord {

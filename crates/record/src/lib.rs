@@ -6,8 +6,10 @@
 //! use Foxglove's well-known protobuf schemas, so Foxglove, Lichtblick and Rerun open the
 //! file; detector, robot, controller and collision records are JSON. See [`topics`].
 //!
-//! The file is written as `NAME.mcap.partial`, flushed every [`FLUSH_EVERY`] frames so a
-//! killed run leaves a readable prefix, and renamed to `NAME.mcap` only by [`Recorder::finish`].
+//! The file is written as `NAME.partial.mcap` ([`partial_path`]: tools that go by the
+//! extension open it), flushed every [`FLUSH_EVERY`] frames so a killed run leaves a readable
+//! prefix ([`read::Recording::open`] recovers it), and renamed to `NAME.mcap` only by
+//! [`Recorder::finish`] — also after an interruption (Ctrl-C), with the run summary saying so.
 //!
 //! Must not: change or decide anything in the loop; it only writes what it is handed.
 
@@ -120,6 +122,15 @@ pub struct Recorder {
     buf: Vec<u8>,
 }
 
+/// Where the recording of `path` is written until it is finished: `NAME.partial.mcap` for
+/// `NAME.mcap` (else `PATH.partial.mcap`).
+pub fn partial_path(path: &Path) -> PathBuf {
+    match path.extension().filter(|e| *e == "mcap") {
+        Some(_) => path.with_extension("partial.mcap"),
+        None => PathBuf::from(format!("{}.partial.mcap", path.display())),
+    }
+}
+
 fn stamp(t: f64) -> fg::Timestamp {
     let ns = (t * 1e9).round() as u64;
     fg::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
@@ -149,10 +160,10 @@ fn transform(t: f64, parent: &str, child: &str, a: Affine3A) -> fg::FrameTransfo
 }
 
 impl Recorder {
-    /// Creates `path` (as `path.partial` until [`Recorder::finish`]) and writes the scene
+    /// Creates `path` (as [`partial_path`] until [`Recorder::finish`]) and writes the scene
     /// as metadata.
     pub fn create(path: &Path, scene: &Scene, rig: &Rig) -> Result<Recorder, RecordError> {
-        let partial = PathBuf::from(format!("{}.partial", path.display()));
+        let partial = partial_path(path);
         let create_err = |source| RecordError::Create { path: partial.clone(), source };
         if let Some(dir) = partial.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(create_err)?;

@@ -17,6 +17,9 @@ pub struct Recording {
     bytes: Vec<u8>,
     /// The resolved scene the run used.
     pub scene: Scene,
+    /// The file has no summary section: the run was killed before it finished (a
+    /// `.partial.mcap`). Its messages are read in order up to the torn end.
+    pub unfinished: bool,
 }
 
 /// One recorded camera frame: what the detector saw, and what it said.
@@ -26,6 +29,11 @@ pub struct RecordedFrame {
     pub frame: StereoFrame,
     /// The obstacle mask the detector published for this frame.
     pub mask: Vec<u8>,
+}
+
+/// Reading options for a file without its end: the torn tail is expected.
+fn tolerant() -> enumset::EnumSet<mcap::read::Options> {
+    mcap::read::Options::IgnoreEndMagic.into()
 }
 
 /// Topics that make up one frame for replay.
@@ -40,30 +48,59 @@ const REPLAY_TOPICS: [&str; 7] = [
 ];
 
 impl Recording {
+    /// Reads a finished recording through its summary, or an unfinished one (no summary:
+    /// the process was killed) sequentially from its start.
     pub fn open(path: &Path) -> Result<Recording, RecordError> {
         let err = |what: String| RecordError::Read { path: path.to_owned(), message: what };
         let bytes = std::fs::read(path).map_err(|e| err(format!("cannot read recording: {e}")))?;
-        let summary = mcap::Summary::read(&bytes)
-            .map_err(|e| err(format!("not a readable MCAP file ({e})")))?
-            .ok_or_else(|| err("has no summary section: an unfinished (.partial) recording?".into()))?;
-        let index = summary
-            .metadata_indexes
-            .iter()
-            .find(|m| m.name == "scene")
-            .ok_or_else(|| err("has no `scene` metadata: not a Parallax recording".into()))?;
-        let meta = mcap::read::metadata(&bytes, index).map_err(|e| err(format!("bad scene metadata: {e}")))?;
+        let (meta, unfinished) = match mcap::Summary::read(&bytes) {
+            Ok(Some(summary)) => {
+                let index = summary
+                    .metadata_indexes
+                    .iter()
+                    .find(|m| m.name == "scene")
+                    .ok_or_else(|| err("has no `scene` metadata: not a Parallax recording".into()))?;
+                (mcap::read::metadata(&bytes, index).map_err(|e| err(format!("bad scene metadata: {e}")))?, false)
+            }
+            Ok(None) | Err(_) => {
+                // No summary: read records in order until the scene metadata (written first).
+                let records = mcap::read::ChunkFlattener::new_with_options(&bytes, tolerant())
+                    .map_err(|e| err(format!("not a readable MCAP file ({e})")))?;
+                let meta = records
+                    .map_while(Result::ok)
+                    .find_map(|r| match r {
+                        mcap::records::Record::Metadata(m) if m.name == "scene" => Some(m),
+                        _ => None,
+                    })
+                    .ok_or_else(|| err("unfinished and without `scene` metadata: not a Parallax recording".into()))?;
+                (meta, true)
+            }
+        };
         let json = meta.metadata.get("scene_json").ok_or_else(|| err("scene metadata lacks scene_json".into()))?;
         let scene: Scene =
             serde_json::from_str(json).map_err(|e| err(format!("recorded scene does not parse: {e}")))?;
-        Ok(Recording { path: path.to_owned(), bytes, scene })
+        Ok(Recording { path: path.to_owned(), bytes, scene, unfinished })
+    }
+
+    /// Every message in file order; an unfinished file's torn end ends it quietly.
+    fn messages(&self) -> Result<impl Iterator<Item = Result<mcap::Message<'_>, RecordError>>, RecordError> {
+        let err = |what: String| RecordError::Read { path: self.path.clone(), message: what };
+        let opts = if self.unfinished { tolerant() } else { Default::default() };
+        let stream = mcap::MessageStream::new_with_options(&self.bytes, opts).map_err(|e| err(e.to_string()))?;
+        let unfinished = self.unfinished;
+        Ok(stream.map_while(move |m| match m {
+            Ok(m) => Some(Ok(m)),
+            Err(_) if unfinished => None,
+            Err(e) => Some(Err(err(e.to_string()))),
+        }))
     }
 
     /// Calls `each` with every complete recorded frame, in time order.
     pub fn for_each_frame(&self, mut each: impl FnMut(RecordedFrame)) -> Result<(), RecordError> {
         let err = |what: String| RecordError::Read { path: self.path.clone(), message: what };
         let mut pending: BTreeMap<u64, BTreeMap<String, Vec<u8>>> = BTreeMap::new();
-        for m in mcap::MessageStream::new(&self.bytes).map_err(|e| err(e.to_string()))? {
-            let m = m.map_err(|e| err(e.to_string()))?;
+        for m in self.messages()? {
+            let m = m?;
             if !REPLAY_TOPICS.contains(&m.channel.topic.as_str()) {
                 continue;
             }
@@ -126,8 +163,8 @@ impl Recording {
     pub fn content_digest(&self) -> Result<String, RecordError> {
         let err = |what: String| RecordError::Read { path: self.path.clone(), message: what };
         let mut hash = Sha256::new();
-        for m in mcap::MessageStream::new(&self.bytes).map_err(|e| err(e.to_string()))? {
-            let m = m.map_err(|e| err(e.to_string()))?;
+        for m in self.messages()? {
+            let m = m?;
             hash.update(m.channel.topic.as_bytes());
             hash.update(m.log_time.to_le_bytes());
             if m.channel.topic == topics::DETECTIONS {

@@ -5,7 +5,7 @@
 //! into the world, with every frame handed to the recorder. Physics steps at the scene's
 //! fixed rate; the camera fires every `physics.rate_hz / rig.rate_hz` steps.
 //!
-//! Owns the run's outcome ([`RunSummary`]): collided, stopped or timed out, clearances and
+//! Owns the run's outcome ([`RunSummary`]): collided, stopped, timed out or interrupted, clearances and
 //! timings. Wall-clock time is read only to *report* stage timings; it never feeds back
 //! into the loop, so the same scene gives the same run.
 //!
@@ -93,6 +93,9 @@ pub struct RunOptions {
     /// Also run the pixel-level baseline (dense block matching) on every n-th processed
     /// frame, scored like the detector: the paper's Table 1 comparison on the same frames.
     pub baseline_every: Option<u32>,
+    /// Set from outside (Ctrl-C, SIGTERM) to end the run at the next frame: the outcome is
+    /// [`Outcome::Interrupted`] and the recording is finished properly up to there.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 }
 
 impl RunOptions {
@@ -115,6 +118,8 @@ pub enum Outcome {
     Stopped { time: f64, clearance: f32 },
     /// `duration_s` elapsed first.
     TimedOut { time: f64, clearance: f32 },
+    /// Stopped from outside ([`RunOptions::stop`]) before any of the above.
+    Interrupted { time: f64, clearance: f32 },
 }
 
 /// Median wall-clock seconds per frame of each stage.
@@ -409,7 +414,12 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
     let decel = World::braking_deceleration(scene);
     let frame_period = 1.0 / scene.rig.rate_hz as f64;
 
+    let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
     while world.steps() < total_steps {
+        if world.steps().is_multiple_of(steps_per_frame) && stop_requested() {
+            outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
+            break;
+        }
         let t = world.time();
         let dropped =
             world.steps().is_multiple_of(steps_per_frame) && drop_rng.random::<f64>() < scene.sensor.frame_drop_rate;
