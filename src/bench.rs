@@ -1,8 +1,10 @@
 //! `parallax bench`: medians of the renderer, the detector's stages and the closed loop.
 
 use anyhow::Context;
-use parallax_detect::{Detector, GtSegmenter, Segmenter};
-use parallax_render::{Backend, Renderer, Rig, StereoFrame};
+use parallax_detect::{Detector, GtSegmenter};
+use parallax_types::Segmenter;
+use parallax_render::{Backend, Renderer};
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::Scene;
 use parallax_sim::{RunOptions, SegmenterChoice};
 use std::path::Path;

@@ -590,7 +590,8 @@ fn detect(
     window: u32,
     max_disparity: Option<u32>,
 ) -> Result<(), Failure> {
-    use parallax_detect::{Detector, Segmentation};
+    use parallax_detect::Detector;
+    use parallax_types::Segmentation;
     let max = parallax_scene::MAX_WINDOW;
     ensure(window % 2 == 1 && (3..=max).contains(&window), Exit::BadInput, || {
         format!("--window must be odd, 3 to {max} (the costs are 16-bit; got {window})")
@@ -622,7 +623,7 @@ fn detect(
             });
         }
     };
-    let config = parallax_scene::Detector {
+    let config = parallax_scene::DetectorSettings {
         threshold_m: threshold,
         window,
         max_disparity: max_disparity.or(c.ndisp.map(|n| n as u32)).unwrap_or(128),
@@ -882,8 +883,10 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 /// Writes what the rig sees at t = 0: both images, the GT depth (grey, near = white), the
 /// GT classes and the detector's obstacle mask, as PNGs.
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
-    use parallax_detect::{Detector, GtSegmenter, Segmenter};
-    use parallax_render::{Renderer, Rig, StereoFrame};
+    use parallax_detect::{Detector, GtSegmenter};
+    use parallax_types::Segmenter;
+    use parallax_render::Renderer;
+    use parallax_types::{Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend).runtime()?;
@@ -910,7 +913,7 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
 }
 
 /// One line per detected object: label, class, area, depth and the verdict.
-fn print_object(o: &parallax_detect::ObjectDetection) {
+fn print_object(o: &parallax_types::ObjectDetection) {
     println!(
         "object {:5} {:8} area {:7} px  depth {:>9}  {}",
         o.label,
@@ -931,7 +934,7 @@ fn panoptic_eval(
     let mut seg = segmenter.build()?;
     let bar = ProgressBar::new(count);
     let family = parallax_dataset::Family::default();
-    let detector = parallax_scene::Detector::default();
+    let detector = parallax_scene::DetectorSettings::default();
     let e = parallax_dataset::evaluate(&family, seed, count, seg.as_mut(), &detector, backend, export, |n| {
         bar.set_position(n)
     })

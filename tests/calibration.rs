@@ -1,8 +1,11 @@
 //! The detector believes the calibration, the renderer images through the truth: a rig whose
 //! true baseline differs from the calibrated one reads depth as `Z·B_cal/B_true`.
 
-use parallax_detect::{Detector, GtSegmenter, Segmenter};
-use parallax_render::{Backend, Renderer, Rig, StereoFrame};
+use parallax_detect::{Detector, GtSegmenter};
+
+use parallax_types::Segmenter;
+use parallax_render::{Backend, Renderer};
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{KeypointMode, Scene};
 use std::path::Path;
 

@@ -2,8 +2,11 @@
 //! paper's extreme points (on the object's border, where the matching window straddles the
 //! background) corrupt depth, and how the inset variant compares.
 
-use parallax_detect::{Detector, GtSegmenter, KeypointKind, Segmenter};
-use parallax_render::{Backend, Renderer, Rig, StereoFrame};
+use parallax_detect::{Detector, GtSegmenter};
+
+use parallax_types::{KeypointKind, Segmenter};
+use parallax_render::{Backend, Renderer};
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{KeypointMode, Scene};
 use std::path::Path;
 
@@ -62,7 +65,7 @@ fn inset_keypoints_corrupt_depth_less_than_the_papers() {
             (KeypointMode::Paper, &mut paper_ext, &mut paper_obj_bad),
             (KeypointMode::Inset, &mut inset_ext, &mut inset_obj_bad),
         ] {
-            let config = parallax_scene::Detector { keypoints: mode, ..scene.detector.clone() };
+            let config = parallax_scene::DetectorSettings { keypoints: mode, ..scene.detector.clone() };
             let dets = Detector::new(config).detect(&frame, &seg);
             let o = dets.objects.iter().find(|o| o.label == 1).expect("the object is in view");
             // The object's true depth: median GT depth over its pixels.
@@ -135,12 +138,12 @@ fn textureless_object_is_seen_only_by_its_border_points() {
     let seg = GtSegmenter.segment(&frame).unwrap();
     for mode in [KeypointMode::Paper, KeypointMode::Inset] {
         let dets =
-            Detector::new(parallax_scene::Detector { keypoints: mode, ..scene.detector.clone() }).detect(&frame, &seg);
+            Detector::new(parallax_scene::DetectorSettings { keypoints: mode, ..scene.detector.clone() }).detect(&frame, &seg);
         let o = &dets.objects[0];
         let kinds: Vec<_> =
             o.keypoints.iter().map(|k| (k.kind, k.disparity.map(|d| (d * 10.0).round() / 10.0))).collect();
         println!("{mode:?}: depth {:?}, obstacle {}, keypoints {kinds:?}", o.depth, o.obstacle);
-        assert_eq!(o.keypoints[0].disparity, Err(parallax_detect::MatchFailure::LowTexture));
+        assert_eq!(o.keypoints[0].disparity, Err(parallax_types::MatchFailure::LowTexture));
         if mode == KeypointMode::Paper {
             let d = o.depth.expect("the edges match");
             assert!((d - 2.0).abs() < 0.1, "{d}");

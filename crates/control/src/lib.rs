@@ -24,9 +24,7 @@
 //! robot — the latency alone eats the whole 2.5 m and braking needs `v²/(2μg)` more.
 
 use glam::{Affine3A, Vec3};
-use parallax_detect::Detections;
-use parallax_world::BrakeCommand;
-use serde::Serialize;
+use parallax_types::{BrakeCommand, Decision, Detections};
 use std::collections::VecDeque;
 
 /// When an in-path object is near enough to brake for.
@@ -96,22 +94,6 @@ pub struct ControllerConfig {
     pub corridor_half_width: f32,
     /// robot ← left optical frame (where the detector's camera points live).
     pub left_camera: Affine3A,
-}
-
-/// What the controller decided on one frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Decision {
-    /// Capture time of the frame (s).
-    pub time: f64,
-    /// When the decision reaches the brakes (s).
-    pub effective: f64,
-    pub brake: bool,
-    /// Braking only because of `hold_s`: no in-path obstacle on this frame.
-    pub held: bool,
-    /// Label of the nearest in-path obstacle that caused braking.
-    pub cause: Option<u16>,
-    /// Its depth (m).
-    pub cause_depth: Option<f32>,
 }
 
 /// Odometry speed below which the robot counts as stopped (m/s): a hold ends there.
@@ -212,7 +194,7 @@ impl Controller {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parallax_detect::{KINDS, Keypoint, MatchFailure, ObjectDetection};
+    use parallax_types::{KINDS, Keypoint, MatchFailure, ObjectDetection};
 
     /// Left optical frame of a rig at the robot's front centre, looking forward.
     fn forward_camera() -> Affine3A {

@@ -11,7 +11,9 @@
 //!
 //! Must not: train or run a model. Deterministic: sample `i` of seed `s` is always the same.
 
-use parallax_render::{Backend, RenderError, Renderer, Rig, StereoFrame};
+use parallax_render::{Backend, RenderError, Renderer};
+
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{Light, Material, Obstacle, Scene, ShapeKind, Texture, class};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -333,13 +335,14 @@ pub fn evaluate(
     family: &Family,
     seed: u64,
     count: u64,
-    segmenter: &mut dyn parallax_detect::Segmenter,
-    detector: &parallax_scene::Detector,
+    segmenter: &mut dyn parallax_types::Segmenter,
+    detector: &parallax_scene::DetectorSettings,
     backend: Backend,
     export: Option<&Path>,
     mut progress: impl FnMut(u64),
 ) -> Result<Evaluation, Box<dyn std::error::Error>> {
-    use parallax_detect::{Detector, GtSegmenter, Segmenter};
+    use parallax_detect::{Detector, GtSegmenter};
+    use parallax_types::Segmenter;
     use std::collections::HashMap;
     let rig = Rig::from_scene(&random_scene(family, seed, 0));
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);

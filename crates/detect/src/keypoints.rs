@@ -2,20 +2,6 @@
 //! four extreme points (min x, max x, min y, max y).
 
 use parallax_scene::KeypointMode;
-use serde::Serialize;
-
-/// Which of the five keypoints.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum KeypointKind {
-    Centroid,
-    MinX,
-    MaxX,
-    MinY,
-    MaxY,
-}
-pub const KINDS: [KeypointKind; 5] =
-    [KeypointKind::Centroid, KeypointKind::MinX, KeypointKind::MaxX, KeypointKind::MinY, KeypointKind::MaxY];
 
 /// Per-row horizontal extent of one segment's pixels.
 #[derive(Debug, Clone, PartialEq)]

@@ -30,74 +30,17 @@ pub mod segment;
 pub mod stereo;
 pub mod track;
 
-pub use keypoints::{KINDS, KeypointKind};
-pub use segment::{GtSegmenter, Segment, SegmentError, Segmentation, Segmenter};
-pub use stereo::{BlockMatch, MatchFailure};
+pub use segment::GtSegmenter;
+pub use stereo::BlockMatch;
 
 use keypoints::RowSpans;
-use parallax_render::StereoFrame;
-use parallax_scene::{DepthAggregate, Unmeasured, class};
-use serde::Serialize;
+use parallax_types::{Detections, KINDS, Keypoint, MatchFailure, ObjectDetection, ObstacleMask, Segment, Segmentation, StereoFrame};
+use parallax_scene::{DepthAggregate, DetectorSettings, Unmeasured, class};
 
-/// One of an object's five keypoints and what block matching made of it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Keypoint {
-    pub kind: KeypointKind,
-    /// Pixel position in the left image (matched at the nearest pixel).
-    pub x: f32,
-    pub y: f32,
-    /// Disparity (px) or why there is none.
-    pub disparity: Result<f32, MatchFailure>,
-    /// `f·B/(d + doffs)` (m) for a valid disparity; with `unmeasured = "obstacle"`, also the
-    /// bound [`Keypoint::nearer_than`] for a point beyond the search range.
-    pub depth: Option<f32>,
-    /// Best match at the end of the search range: the point is nearer than this,
-    /// `f·B/(max_disparity + doffs)` (m). Never free space, whatever the setting.
-    pub nearer_than: Option<f32>,
-    /// The pixel's ray in the left optical frame, scaled to z = 1 (x right, y down, z forward).
-    pub ray: [f32; 3],
-    /// The point in the left optical frame (m): `depth · ray`, when there is a depth.
-    pub camera: Option<[f32; 3]>,
-}
-
-/// The detector's verdict on one segment.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ObjectDetection {
-    /// Segment label in the segmentation.
-    pub label: u16,
-    pub class: u8,
-    pub area: u32,
-    pub keypoints: [Keypoint; 5],
-    /// Aggregate of the keypoint depths (m); `None` when no keypoint has one.
-    pub depth: Option<f32>,
-    /// No depth at all, and (with `unmeasured = "obstacle"`) large enough that this is not
-    /// free space: an obstacle of unknown depth.
-    pub unmeasured: bool,
-    /// Depth within the threshold, or unmeasured.
-    pub obstacle: bool,
-}
-
-/// Binary obstacle image: 255 where a pixel belongs to an obstacle, else 0.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct ObstacleMask {
-    pub width: u32,
-    pub height: u32,
-    pub data: Vec<u8>,
-}
-
-/// Everything the detector says about one frame.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Detections {
-    pub objects: Vec<ObjectDetection>,
-    pub mask: ObstacleMask,
-}
-
-/// Detector settings (the scene's `[detector]` table).
-pub type DetectorConfig = parallax_scene::Detector;
 
 /// The object-level detector. Keeps scratch buffers between frames.
 pub struct Detector {
-    config: DetectorConfig,
+    config: DetectorSettings,
     matcher: BlockMatch,
     scratch: stereo::Scratch,
 }
@@ -110,7 +53,7 @@ pub struct Gathered {
 }
 
 impl Detector {
-    pub fn new(config: DetectorConfig) -> Detector {
+    pub fn new(config: DetectorSettings) -> Detector {
         let matcher = BlockMatch {
             window: config.window,
             max_disparity: config.max_disparity,
@@ -328,7 +271,7 @@ pub fn percent(rate: Option<f64>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parallax_render::{CameraImage, Intrinsics};
+    use parallax_types::{CameraImage, Intrinsics, KeypointKind};
     use parallax_scene::KeypointMode;
 
     /// A synthetic rectified pair: textured background at disparity 4 px and a textured
@@ -377,7 +320,7 @@ mod tests {
     fn object_depth_from_known_disparity() {
         // d = 25 px with f·B = 50 → Z = 2.0 m: within 2.5 m, an obstacle.
         let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
-        let mut det = Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() });
+        let mut det = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() });
         let out = det.detect(&frame, &seg);
         assert_eq!(out.objects.len(), 1, "ground is never an object");
         let o = &out.objects[0];
@@ -401,7 +344,7 @@ mod tests {
         let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
         frame.intrinsics.fy = 400.0;
         let out =
-            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
         let c = &out.objects[0].keypoints[0];
         assert_eq!(c.ray, [20.5 / 500.0, 0.5 / 400.0, 1.0]);
         let [x, y, z] = c.camera.unwrap();
@@ -417,7 +360,7 @@ mod tests {
         // segment's, so the inset windows stop inside the image.
         let (frame, seg) = synthetic(25.0, (200, 319, 150, 239));
         let out =
-            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
         let o = &out.objects[0];
         let h = 5.0; // window 11
         for k in &o.keypoints {
@@ -432,7 +375,7 @@ mod tests {
         let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
         frame.intrinsics.doffs = 25.0;
         let out =
-            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
         let o = &out.objects[0];
         assert!((o.depth.unwrap() - 1.0).abs() < 0.02, "{:?}", o.depth);
         // The camera point uses the same depth.
@@ -440,7 +383,7 @@ mod tests {
         // With doffs = −15 px the same disparity reads 50/10 = 5 m: beyond the threshold.
         frame.intrinsics.doffs = -15.0;
         let out =
-            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
         assert!((out.objects[0].depth.unwrap() - 5.0).abs() < 0.2, "{:?}", out.objects[0].depth);
         assert!(!out.objects[0].obstacle);
     }
@@ -450,7 +393,7 @@ mod tests {
         // d = 10 px → Z = 5 m.
         let (frame, seg) = synthetic(10.0, (140, 220, 80, 160));
         let out =
-            Detector::new(DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
         let o = &out.objects[0];
         assert!((o.depth.unwrap() - 5.0).abs() < 0.2, "{:?}", o.depth);
         assert!(!o.obstacle);
@@ -462,7 +405,7 @@ mod tests {
         // On the border, half the window sees the background (d = 4): the paper's extreme
         // points can be corrupted; the centroid is not.
         let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
-        let out = Detector::new(DetectorConfig::default()).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings::default()).detect(&frame, &seg);
         let o = &out.objects[0];
         assert_eq!((o.keypoints[1].x, o.keypoints[2].x), (140.0, 220.0));
         assert!((o.keypoints[0].disparity.unwrap() - 25.0).abs() < 0.3);
@@ -478,7 +421,7 @@ mod tests {
         // where the one-way match happened to be right (the price of the check).
         let (frame, seg) = synthetic(25.0, (140, 220, 80, 160));
         let points = |lr_check: bool| {
-            let out = Detector::new(DetectorConfig { lr_check, ..Default::default() }).detect(&frame, &seg);
+            let out = Detector::new(DetectorSettings { lr_check, ..Default::default() }).detect(&frame, &seg);
             out.objects[0].keypoints
         };
         let (paper, checked) = (points(false), points(true));
@@ -502,14 +445,14 @@ mod tests {
     fn nearer_than_the_search_range_is_reported_and_counts_under_unmeasured_obstacle() {
         // The rectangle at 32 px, the search only to 30: its best match is the range's end.
         let (frame, seg) = synthetic(32.0, (140, 220, 80, 160));
-        let config = DetectorConfig { keypoints: KeypointMode::Inset, max_disparity: 30, ..Default::default() };
+        let config = DetectorSettings { keypoints: KeypointMode::Inset, max_disparity: 30, ..Default::default() };
         let bound = 50.0 / 30.0;
         let paper = Detector::new(config.clone()).detect(&frame, &seg);
         let o = &paper.objects[0];
         let near = o.keypoints.iter().filter(|k| k.nearer_than == Some(bound)).count();
         assert!(near >= 3, "{:?}", o.keypoints);
         assert!(o.keypoints.iter().all(|k| k.nearer_than.is_none() || k.depth.is_none()), "paper: no depth");
-        let robust = Detector::new(DetectorConfig { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config })
+        let robust = Detector::new(DetectorSettings { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config })
             .detect(&frame, &seg);
         let o = &robust.objects[0];
         assert_eq!(o.keypoints.iter().filter(|k| k.depth == Some(bound)).count(), near, "the bound is the depth");
@@ -531,10 +474,10 @@ mod tests {
             (frame, seg)
         };
         let (frame, seg) = flat((100, 220, 60, 180));
-        let inset = DetectorConfig { keypoints: KeypointMode::Inset, ..Default::default() };
+        let inset = DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() };
         let paper = Detector::new(inset.clone()).detect(&frame, &seg);
         assert!(paper.objects[0].depth.is_none() && !paper.objects[0].obstacle, "paper: free space");
-        let config = DetectorConfig { unmeasured: Unmeasured::Obstacle, ..inset };
+        let config = DetectorSettings { unmeasured: Unmeasured::Obstacle, ..inset };
         let robust = Detector::new(config.clone()).detect(&frame, &seg);
         let o = &robust.objects[0];
         assert!(o.keypoints.iter().all(|k| k.disparity == Err(MatchFailure::LowTexture)), "{:?}", o.keypoints);

@@ -1,27 +1,6 @@
 //! Sparse block matching on a rectified pair: the disparity of one left-image point.
 
-use serde::Serialize;
-
-/// Why a point has no disparity. An invalid point is never given a depth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum MatchFailure {
-    /// The window (or the disparity search) leaves the image.
-    OutOfImage,
-    /// The left window is too flat to match (texture test).
-    LowTexture,
-    /// Another disparity, away from the best, matches almost as well (uniqueness test).
-    Ambiguous,
-    /// The best match is at the end of the search range: the point is nearer than the
-    /// range covers.
-    OutOfRange,
-    /// Best disparity ≈ 0: the point is at infinity for this rig.
-    NoDisparity,
-    /// Matched back from the right image, the point lands more than
-    /// [`LR_TOLERANCE_PX`] away from where it started (left–right check): an occlusion or a
-    /// false match.
-    Inconsistent,
-}
+use parallax_types::MatchFailure;
 
 /// How far (integer disparity, px) the left–right check lets the match back differ.
 pub const LR_TOLERANCE_PX: i32 = 1;

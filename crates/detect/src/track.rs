@@ -18,8 +18,8 @@
 //! points only where they agree with the track (at the tracked depth when coasting), and the
 //! obstacle mask redrawn.
 
-use crate::{Detections, ObjectDetection, Segmentation, obstacle_mask};
-use parallax_render::Intrinsics;
+use crate::obstacle_mask;
+use parallax_types::{Detections, Intrinsics, ObjectDetection, Segmentation};
 
 /// Filter gains and gates.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,7 +1,7 @@
 //! Real stereo data in and out, in the Middlebury formats the paper evaluated on:
 //! `calib.txt` (camera matrices, `doffs`, `baseline` in mm, `ndisp`) and PFM disparity maps.
 
-use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use std::io::Write;
 use std::path::Path;
 
@@ -76,7 +76,7 @@ pub fn read_pair(left: &Path, right: &Path, calib: &Path) -> Result<Pair, String
         let img = image::open(p).map_err(|e| format!("{}: cannot read the image: {e}", p.display()))?.to_rgb8();
         let (w, h) = img.dimensions();
         let rgb = img.into_raw();
-        let grey = rgb.chunks_exact(3).map(parallax_render::luma).collect();
+        let grey = rgb.chunks_exact(3).map(parallax_types::luma).collect();
         Ok((CameraImage { rgb, grey, ..Default::default() }, w, h))
     };
     let ((l, w, h), (r, w2, h2)) = (camera(left)?, camera(right)?);

@@ -698,7 +698,8 @@ pub fn sample_frame(
     segmenter: &SegmenterChoice,
     backend: parallax_render::Backend,
 ) -> Result<Vec<u8>, String> {
-    use parallax_render::{Renderer, Rig, StereoFrame};
+    use parallax_render::Renderer;
+    use parallax_types::{Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend).map_err(|e| e.to_string())?;

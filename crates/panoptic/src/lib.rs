@@ -21,8 +21,8 @@ use ndarray::Array4;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
-use parallax_detect::{SegmentError, Segmentation, Segmenter};
-use parallax_render::StereoFrame;
+use parallax_types::{SegmentError, Segmentation, Segmenter};
+use parallax_types::StereoFrame;
 use post::{Heads, PostConfig};
 use std::path::{Path, PathBuf};
 
@@ -180,7 +180,7 @@ pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     for &l in &labels {
         area[l as usize] += 1;
     }
-    let segments = s.segments.iter().map(|g| parallax_detect::Segment { area: area[g.label as usize], ..*g }).collect();
+    let segments = s.segments.iter().map(|g| parallax_types::Segment { area: area[g.label as usize], ..*g }).collect();
     Segmentation { width: width as u32, height: height as u32, labels, segments }
 }
 

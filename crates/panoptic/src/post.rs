@@ -1,7 +1,7 @@
 //! Panoptic-DeepLab post-processing: semantic argmax, centre NMS and top-k, offset
 //! grouping of thing pixels to centres, and the stuff/thing merge.
 
-use parallax_detect::{Segment, Segmentation};
+use parallax_types::{Segment, Segmentation};
 use parallax_scene::class;
 
 /// Post-processing parameters. Centre threshold and NMS window were chosen on a validation

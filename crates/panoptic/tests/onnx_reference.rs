@@ -2,7 +2,7 @@
 //! input (fixture written by tools/make_panoptic_fixture.py).
 
 use parallax_panoptic::{LearnedSegmenter, PanopticError};
-use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use std::path::Path;
 
 fn model() -> std::path::PathBuf {

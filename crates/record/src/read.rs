@@ -5,7 +5,7 @@
 use crate::{RecordError, topics};
 use foxglove::Decode;
 use foxglove::messages::{CameraCalibration, RawImage};
-use parallax_render::{CameraImage, Intrinsics, StereoFrame};
+use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use parallax_scene::Scene;
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
@@ -62,6 +62,7 @@ impl Recording {
                     .ok_or_else(|| err("has no `scene` metadata: not a Parallax recording".into()))?;
                 (mcap::read::metadata(&bytes, index).map_err(|e| err(format!("bad scene metadata: {e}")))?, false)
             }
+            Err(e) if !bytes.starts_with(mcap::MAGIC) => return Err(err(format!("not a readable MCAP file ({e})"))),
             Ok(None) | Err(_) => {
                 // No summary: read records in order until the scene metadata (written first).
                 let records = mcap::read::ChunkFlattener::new_with_options(&bytes, tolerant())
@@ -131,7 +132,7 @@ impl Recording {
             doffs: 0.0,
         };
         let camera = |rgb: Vec<u8>| CameraImage {
-            grey: rgb.chunks_exact(3).map(parallax_render::luma).collect(),
+            grey: rgb.chunks_exact(3).map(parallax_types::luma).collect(),
             rgb,
             ..Default::default()
         };

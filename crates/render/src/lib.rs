@@ -20,162 +20,10 @@
 mod mesh;
 
 use bytemuck::{Pod, Zeroable};
-use glam::{Affine3A, Mat3A, Mat4, Quat, Vec3};
+use glam::{Mat4, Quat, Vec3};
 use parallax_scene::{Light, Obstacle, Scene, Sensor, Shape, Texture, class};
+use parallax_types::{Intrinsics, Rig, StereoFrame, luma};
 use std::fmt;
-
-/// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-    /// Principal points' x-difference, right − left (pixels): depth is `fx·B / (d + doffs)`.
-    /// 0 for Parallax's rig; Middlebury's `doffs` for its pairs.
-    pub doffs: f32,
-}
-
-/// The stereo rig: intrinsics, baseline and where it sits on the robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Rig {
-    pub intrinsics: Intrinsics,
-    /// Distance between the optical centres (m). The left camera is at `+B/2` along robot Y.
-    pub baseline: f32,
-    /// robot ← rig centre, with optical axes (x right, y down, z forward).
-    pub mount: Affine3A,
-    /// Pitch of the right camera against the left about its optical x axis (rad): a
-    /// vertical misalignment rectification did not remove. 0 for a calibrated rig.
-    pub right_pitch: f32,
-}
-
-impl Rig {
-    /// The rig of `scene` as calibrated (what the detector believes), mounted on its robot.
-    pub fn from_scene(scene: &Scene) -> Rig {
-        let r = &scene.rig;
-        let intrinsics = Intrinsics {
-            width: r.width,
-            height: r.height,
-            fx: r.focal() as f32,
-            fy: r.focal() as f32,
-            cx: (r.width as f32 - 1.0) / 2.0,
-            cy: (r.height as f32 - 1.0) / 2.0,
-            doffs: 0.0,
-        };
-        // Optical axes in robot coordinates: x = −Y, y = −Z, z = +X; then pitch down about x.
-        let optical = Mat3A::from_cols(Vec3::NEG_Y.into(), Vec3::NEG_Z.into(), Vec3::X.into());
-        let pitch = Mat3A::from_rotation_x(-(r.pitch_deg as f32).to_radians());
-        let mount = Affine3A::from_mat3_translation(
-            (optical * pitch).into(),
-            Vec3::new(r.mount_forward as f32, 0.0, (r.mount_height - scene.robot.size[2] / 2.0) as f32),
-        );
-        Rig { intrinsics, baseline: r.baseline as f32, mount, right_pitch: 0.0 }
-    }
-
-    /// The rig as it physically is, with the `[sensor]` calibration errors of `scene`: what
-    /// the renderer images through.
-    pub fn physical(scene: &Scene) -> Rig {
-        let s = &scene.sensor;
-        let mut rig = Rig::from_scene(scene);
-        let f = rig.intrinsics.fx;
-        rig.intrinsics.fx *= 1.0 + s.focal_error as f32;
-        rig.intrinsics.fy *= 1.0 + s.focal_error as f32;
-        rig.baseline += s.baseline_error_m as f32;
-        // A point on the optical axis lands `px` rows lower in the right image.
-        rig.right_pitch = (s.vertical_misalignment_px as f32 / f).atan();
-        rig
-    }
-
-    /// world ← (left, right) optical frames for a robot at `position` with `rotation`.
-    pub fn eye_poses(&self, position: Vec3, rotation: Quat) -> [Affine3A; 2] {
-        let robot = Affine3A::from_rotation_translation(rotation, position);
-        let half = self.baseline / 2.0;
-        // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
-        let [left, right] =
-            [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
-        // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
-        [left, right * Affine3A::from_rotation_x(self.right_pitch)]
-    }
-}
-
-/// One camera's image and ground truth, row-major, `width × height` pixels.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct CameraImage {
-    /// RGB8, 3 bytes per pixel.
-    pub rgb: Vec<u8>,
-    /// Grey levels ([`luma`] of `rgb`), 1 byte per pixel: what block matching reads.
-    pub grey: Vec<u8>,
-    /// Depth along the optical axis (m); `+∞` where nothing was hit (sky).
-    pub depth: Vec<f32>,
-    /// Instance id per pixel: `k + 1` for obstacle `k`, 0 for ground and sky.
-    pub instance: Vec<u16>,
-    /// Semantic class per pixel (see `parallax_scene::class`).
-    pub class: Vec<u8>,
-}
-
-impl CameraImage {
-    /// The true obstacle mask: pixels of anything but sky and drivable ground whose true
-    /// depth is within `threshold` (m). What a perfect detector would flag.
-    pub fn obstacle_truth(&self, threshold: f32) -> Vec<bool> {
-        let mut out = Vec::new();
-        self.obstacle_truth_into(threshold, &mut out);
-        out
-    }
-
-    /// [`CameraImage::obstacle_truth`] into a reused buffer (per-frame use).
-    pub fn obstacle_truth_into(&self, threshold: f32, out: &mut Vec<bool>) {
-        out.clear();
-        out.extend(
-            self.class
-                .iter()
-                .zip(&self.depth)
-                .map(|(&c, &d)| c != class::NONE && !class::is_drivable(c) && d <= threshold),
-        );
-    }
-}
-
-/// A rectified stereo pair with ground truth, the renderer's output.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StereoFrame {
-    /// Simulation time of capture (s).
-    pub time: f64,
-    pub intrinsics: Intrinsics,
-    pub baseline: f32,
-    /// world ← left optical frame at capture.
-    pub left_pose: Affine3A,
-    pub left: CameraImage,
-    pub right: CameraImage,
-}
-
-impl StereoFrame {
-    /// An empty frame of the rig's size, to be filled by [`Renderer::render`].
-    pub fn new(rig: &Rig) -> StereoFrame {
-        let n = (rig.intrinsics.width * rig.intrinsics.height) as usize;
-        let image = || CameraImage {
-            rgb: vec![0; n * 3],
-            grey: vec![0; n],
-            depth: vec![0.0; n],
-            instance: vec![0; n],
-            class: vec![0; n],
-        };
-        StereoFrame {
-            time: 0.0,
-            intrinsics: rig.intrinsics,
-            baseline: rig.baseline,
-            left_pose: Affine3A::IDENTITY,
-            left: image(),
-            right: image(),
-        }
-    }
-}
-
-/// BT.601 luma of an 8-bit RGB pixel, rounded: the grey level block matching reads. Integer
-/// arithmetic, so grey images are exactly reproducible from recorded RGB.
-pub fn luma(rgb: &[u8]) -> u8 {
-    ((299 * rgb[0] as u32 + 587 * rgb[1] as u32 + 114 * rgb[2] as u32 + 500) / 1000) as u8
-}
 
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
 /// pixel noise drawn from `rng` (the run's sensor stream), grey levels recomputed from the
@@ -770,7 +618,8 @@ fn projection(k: &Intrinsics) -> Mat4 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use glam::Vec3A;
+    use glam::Affine3A;
+    use parallax_types::CameraImage;
     use rand::SeedableRng;
 
     /// A `w × h` pair filled with one grey level.
@@ -829,42 +678,5 @@ mod tests {
         let mut f = flat_frame(100);
         expose(&mut f, &Sensor::default(), &mut rng);
         assert_eq!(f, flat_frame(100));
-    }
-
-    #[test]
-    fn the_calibrated_rig_sits_where_the_scene_says() {
-        let scene = Scene::from_str_named(
-            "[rig]\nwidth = 320\nheight = 240\nmount_height = 0.5\nmount_forward = 0.25\npitch_deg = 10\n[robot]\nsize = [0.6, 0.4, 0.3]\n",
-            std::path::Path::new("t.toml"),
-        )
-        .unwrap();
-        let rig = Rig::from_scene(&scene);
-        // Pixel centres at integers: the principal point is the image centre.
-        assert_eq!((rig.intrinsics.cx, rig.intrinsics.cy), (159.5, 119.5));
-        // robot ← rig: 0.25 m forward, 0.5 m above the ground = 0.35 m above the body centre.
-        let t = rig.mount.translation;
-        assert!((t - Vec3A::new(0.25, 0.0, 0.35)).length() < 1e-6, "{t:?}");
-        // Optical z (forward) pitched 10° down: robot (cos 10°, 0, −sin 10°); optical x is robot −Y.
-        let z = rig.mount.matrix3 * Vec3A::Z;
-        let down = 10f32.to_radians();
-        assert!((z - Vec3A::new(down.cos(), 0.0, -down.sin())).length() < 1e-6, "{z:?}");
-        assert!((rig.mount.matrix3 * Vec3A::X - Vec3A::NEG_Y).length() < 1e-6);
-    }
-
-    #[test]
-    fn the_physical_rig_carries_the_sensor_errors() {
-        let scene = |s: &str| Scene::from_str_named(s, std::path::Path::new("t.toml")).unwrap();
-        let nominal = Rig::from_scene(&scene(""));
-        let r = Rig::physical(&scene("[sensor]\nbaseline_error_m = 0.005\nfocal_error = 0.02\n"));
-        // baseline_error_m is true − calibrated: the physical baseline is longer.
-        assert!((r.baseline - (nominal.baseline + 0.005)).abs() < 1e-6, "{} vs {}", r.baseline, nominal.baseline);
-        assert!((r.intrinsics.fx - nominal.intrinsics.fx * 1.02).abs() < 1e-3);
-        assert!((r.intrinsics.fy - nominal.intrinsics.fy * 1.02).abs() < 1e-3);
-        let [l, rr] = r.eye_poses(Vec3::ZERO, Quat::IDENTITY);
-        assert!(((l.translation - rr.translation).length() - r.baseline).abs() < 1e-6, "eyes a baseline apart");
-        // 1.5 px of vertical misalignment is a pitch of atan(1.5/f) of the right eye.
-        let m = Rig::physical(&scene("[sensor]\nvertical_misalignment_px = 1.5\n"));
-        assert!((m.right_pitch - (1.5 / nominal.intrinsics.fx).atan()).abs() < 1e-7);
-        assert_eq!(Rig::physical(&scene("")), nominal, "no errors: the calibrated rig");
     }
 }

@@ -1,7 +1,8 @@
 //! The renderer's ground truth against geometry worked out by hand.
 
 use glam::{Quat, Vec3};
-use parallax_render::{Backend, DrawItem, Renderer, Rig, StereoFrame};
+use parallax_render::{Backend, DrawItem, Renderer};
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{Scene, class};
 use std::path::Path;
 

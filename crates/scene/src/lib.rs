@@ -46,13 +46,13 @@ pub struct Scene {
     #[serde(default)]
     pub robot: Robot,
     #[serde(default)]
-    pub rig: Rig,
+    pub rig: RigSettings,
     #[serde(default)]
     pub sensor: Sensor,
     #[serde(default)]
-    pub detector: Detector,
+    pub detector: DetectorSettings,
     #[serde(default)]
-    pub controller: Controller,
+    pub controller: ControllerSettings,
     /// Static and moving obstacles; `[[obstacle]]` tables in the file.
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<Obstacle>,
@@ -152,7 +152,7 @@ impl Default for Robot {
 /// The stereo rig: two parallel, identical pinhole cameras, rigidly mounted on the robot.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct Rig {
+pub struct RigSettings {
     /// Distance between the two optical centres (m). Left camera at `+baseline/2` (robot +Y).
     pub baseline: f64,
     /// Focal length in pixels (both axes) [default: 554, a 60° horizontal field at 640 px].
@@ -173,7 +173,7 @@ pub struct Rig {
     /// Downward pitch of the rig (degrees; positive looks down).
     pub pitch_deg: f64,
 }
-impl Default for Rig {
+impl Default for RigSettings {
     fn default() -> Self {
         Self {
             baseline: 0.12,
@@ -189,7 +189,7 @@ impl Default for Rig {
     }
 }
 
-impl Rig {
+impl RigSettings {
     /// The focal length in pixels: `focal_px`, else from `fov_deg`, else 554.
     pub fn focal(&self) -> f64 {
         match (self.focal_px, self.fov_deg) {
@@ -355,7 +355,7 @@ pub enum Unmeasured {
 /// The paper's object-level detector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct Detector {
+pub struct DetectorSettings {
     /// An object is an obstacle iff its depth is within this distance (m). Paper: 2.5.
     pub threshold_m: f64,
     /// Block-matching window side (pixels, odd).
@@ -386,7 +386,7 @@ pub struct Detector {
     /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
     pub segmenter: String,
 }
-impl Default for Detector {
+impl Default for DetectorSettings {
     fn default() -> Self {
         Self {
             threshold_m: 2.5,
@@ -420,7 +420,7 @@ pub enum BrakePolicy {
 /// The braking controller.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
-pub struct Controller {
+pub struct ControllerSettings {
     /// `threshold` (the paper's fixed distance) or `stopping-distance`.
     pub policy: BrakePolicy,
     /// Braking deceleration the stopping-distance policy counts on (m/s²)
@@ -438,7 +438,7 @@ pub struct Controller {
     /// per-frame rule (one frame without the obstacle releases the brakes).
     pub hold_s: f64,
 }
-impl Default for Controller {
+impl Default for ControllerSettings {
     fn default() -> Self {
         Self {
             policy: BrakePolicy::Threshold,
@@ -897,6 +897,18 @@ mod tests {
         std::fs::write(dir.join("sub/b.toml"), format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"nope.obj\"\nat = [8, 0]\n")).unwrap();
         let e = Scene::from_str_named(&main, &dir.join("d.toml")).unwrap_err();
         assert!(e.to_string().starts_with(&format!("{}:7:8: obstacle[2].mesh: cannot load", dir.join("sub/b.toml").display())), "{e}");
+        // Two objects in one file: each triangle indexes its own object's vertices.
+        let one = |obj: &str| {
+            std::fs::write(dir.join("m.obj"), obj).unwrap();
+            Scene::from_str_named("[[obstacle]]\nshape = \"mesh\"\nmesh = \"m.obj\"\nat = [9, 0]\n", &dir.join("m.toml"))
+        };
+        let two = one("o a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\no b\nv 0 0 1\nv 1 0 1\nv 0 1 1\nf 4 5 6\n").unwrap();
+        let m = two.obstacles[0].trimesh.as_ref().unwrap();
+        assert_eq!(m.triangles, [[0, 1, 2], [3, 4, 5]]);
+        assert_eq!(m.vertices[3], [-0.5, -0.5, 0.5], "the second object's first vertex, centred");
+        // A file without faces is refused.
+        let e = one("v 0 0 0\nv 1 0 0\nv 0 1 0\n").unwrap_err().to_string();
+        assert!(e.contains("has no triangles"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -944,5 +956,21 @@ mod tests {
             assert!(props.contains_key(key), "{key}");
         }
         assert!(v["$defs"]["Distribution"].is_object());
+    }
+
+    #[test]
+    fn the_schema_lets_every_number_be_a_distribution() {
+        let v = schema();
+        let dist = serde_json::json!({ "$ref": "#/$defs/Distribution" });
+        let allows = |s: &serde_json::Value| s["anyOf"].as_array().is_some_and(|a| a.contains(&dist));
+        let speed = &v["$defs"]["Robot"]["properties"]["speed"];
+        assert!(allows(speed), "{speed}");
+        assert!(speed["description"].is_string() && speed["default"].is_number(), "hover text stays: {speed}");
+        // Inside arrays, in optional numbers, and in the variants of an enum (a list of schemas).
+        assert!(allows(&v["$defs"]["Obstacle"]["properties"]["at"]["items"]));
+        let scale = &v["$defs"]["Obstacle"]["properties"]["scale"];
+        assert!(allows(scale), "optional numbers too: {scale}");
+        let motion = v["$defs"]["Motion"]["anyOf"].as_array().expect("Motion's variants");
+        assert!(allows(&motion[0]["properties"]["velocity"]["items"]), "{}", motion[0]);
     }
 }

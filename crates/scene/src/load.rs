@@ -482,7 +482,13 @@ pub(crate) fn allow_distributions(schema: &mut serde_json::Value) {
     fn walk(v: &mut Value) {
         match v {
             Value::Object(map) => {
-                let numeric = matches!(map.get("type"), Some(Value::String(t)) if t == "number" || t == "integer");
+                // `"number"`, or `["number", "null"]` for an optional one.
+                let is_number = |t: &Value| matches!(t, Value::String(t) if t == "number" || t == "integer");
+                let numeric = match map.get("type") {
+                    Some(Value::Array(types)) => types.iter().any(is_number),
+                    Some(t) => is_number(t),
+                    None => false,
+                };
                 if numeric {
                     let mut plain = std::mem::take(map);
                     // What the value means stays on the value, for editors' hover text.

@@ -15,12 +15,15 @@ pub mod cause;
 
 use cause::{Diagnosis, FrameFacts, Sighting};
 use parallax_control::{Controller, ControllerConfig, Policy};
-use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall, Segmenter};
+use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall};
+use parallax_types::Segmenter;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
-use parallax_render::{Backend, DrawItem, RenderError, Renderer, Rig, StereoFrame};
+use parallax_render::{Backend, DrawItem, RenderError, Renderer};
+use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{BrakePolicy, Scene};
-use parallax_world::{Collision, World};
+use parallax_world::World;
+use parallax_types::Collision;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -201,7 +204,7 @@ pub enum SimError {
     #[error(transparent)]
     Panoptic(#[from] parallax_panoptic::PanopticError),
     #[error(transparent)]
-    Segment(#[from] parallax_detect::SegmentError),
+    Segment(#[from] parallax_types::SegmentError),
     #[error("{0}")]
     Config(String),
 }
@@ -248,12 +251,12 @@ pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
 
 /// Ground truth: does any obstacle lie in the robot's path ahead (its bounding circle
 /// overlapping the corridor, in front of the robot)?
-fn path_blocked(scene: &Scene, world: &World, robot: &parallax_world::RobotState) -> bool {
+fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types::RobotState) -> bool {
     world.obstacles().iter().any(|p| in_path(scene, robot, p))
 }
 
 /// Ground truth: does obstacle `p` lie in the robot's path ahead?
-fn in_path(scene: &Scene, robot: &parallax_world::RobotState, p: &parallax_world::ObstaclePose) -> bool {
+fn in_path(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose) -> bool {
     let hw = scene.robot.size[1] / 2.0 + scene.controller.corridor_margin;
     let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
     let o = &scene.obstacles[p.index];
@@ -268,11 +271,11 @@ fn in_path(scene: &Scene, robot: &parallax_world::RobotState, p: &parallax_world
 fn sightings(
     scene: &Scene,
     frame: &StereoFrame,
-    segmentation: &parallax_detect::Segmentation,
-    detections: &parallax_detect::Detections,
-    decision: &parallax_control::Decision,
-    robot: &parallax_world::RobotState,
-    poses: &[parallax_world::ObstaclePose],
+    segmentation: &parallax_types::Segmentation,
+    detections: &parallax_types::Detections,
+    decision: &parallax_types::Decision,
+    robot: &parallax_types::RobotState,
+    poses: &[parallax_types::ObstaclePose],
 ) -> Vec<Sighting> {
     let n = scene.obstacles.len();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
@@ -319,8 +322,8 @@ fn sightings(
 /// with the ground-truth depth under it is a false match; otherwise the segment was wrong.
 fn nuisance(
     frame: &StereoFrame,
-    detections: &parallax_detect::Detections,
-    decision: &parallax_control::Decision,
+    detections: &parallax_types::Detections,
+    decision: &parallax_types::Decision,
 ) -> Diagnosis {
     let w = frame.intrinsics.width as usize;
     let object = detections.objects.iter().find(|o| Some(o.label) == decision.cause);

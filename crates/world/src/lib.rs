@@ -16,63 +16,11 @@
 //! wheels: the contact gets the robot's `brake_friction`, and rapier's Coulomb friction
 //! decelerates it by at most `μ·g`, so the stopping distance is the physical `v²/(2μg)`.
 
-use glam::{Quat, Vec3};
+use glam::Vec3;
 use parallax_scene::{Scene, Shape};
+use parallax_types::{BrakeCommand, Clearance, Collision, ObstaclePose, RobotState};
 use rapier3d::prelude::*;
 use std::sync::mpsc::{Receiver, channel};
-
-/// What the controller asks of the plant each physics step.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct BrakeCommand {
-    /// Lock the wheels.
-    pub brake: bool,
-}
-
-/// Kinematic state of the robot.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RobotState {
-    /// Simulation time (s).
-    pub time: f64,
-    /// Centre of the body in the world frame (m).
-    pub position: Vec3,
-    /// Body orientation (world ← robot); robot frame is X forward, Y left, Z up.
-    pub rotation: Quat,
-    /// World-frame velocity (m/s).
-    pub velocity: Vec3,
-    /// Forward speed (m/s).
-    pub speed: f32,
-    /// Wheels locked this step.
-    pub braking: bool,
-}
-
-/// Pose of one obstacle (index into `Scene::obstacles`).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct ObstaclePose {
-    pub index: usize,
-    /// Centre of the obstacle's bounding box (m).
-    pub position: Vec3,
-    /// Rotation about Z (world ← obstacle).
-    pub rotation: Quat,
-}
-
-/// The robot touched an obstacle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Collision {
-    /// Simulation time of the physics step where contact began (s).
-    pub time: f64,
-    /// Obstacle index into `Scene::obstacles`.
-    pub obstacle: usize,
-    /// Robot speed relative to the obstacle just before contact (m/s).
-    pub impact_speed: f32,
-}
-
-/// Ground-truth distance between the robot's body and the nearest obstacle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Clearance {
-    /// Metres; 0 when touching or overlapping; infinite with no obstacles.
-    pub distance: f32,
-    pub obstacle: Option<usize>,
-}
 
 struct ObstacleBody {
     body: RigidBodyHandle,
