@@ -464,6 +464,7 @@ pub(crate) mod testing {
             nuisance_brake: false,
             obstacle_ahead_at_end: false,
             baseline: None,
+            depth_readings: vec![],
             median: StageTimes::default(),
             recording: None,
         }

@@ -176,7 +176,176 @@ pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
 fn median(v: &[f64]) -> f64 {
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
-    v.get(v.len() / 2).copied().unwrap_or(0.0)
+    quantile(&v, 0.5).unwrap_or(0.0)
+}
+
+/// The `q`-quantile of sorted values (nearest rank, the upper middle for the median); None
+/// for no values.
+fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
+    let i = ((q * sorted.len() as f64).floor() as usize).min(sorted.len().checked_sub(1)?);
+    Some(sorted[i])
+}
+
+/// Far edges (m) of the depth-fidelity range bins; the first starts at 0, the last is open.
+const DEPTH_BIN_EDGES: [f64; 8] = [2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0];
+
+/// The disparity error the theoretical depth resolution assumes (px): the sub-pixel fit of
+/// block matching on a textured surface is good to about a quarter pixel.
+pub const DISPARITY_ERROR_PX: f64 = 0.25;
+
+/// The depth resolution of a rig with focal length × baseline `fb` (px·m) at range `z` (m)
+/// for a disparity error of `DISPARITY_ERROR_PX`: `ΔZ = Z²·δd/(f·B)`.
+pub fn resolution(z: f64, fb: f64) -> f64 {
+    z * z * DISPARITY_ERROR_PX / fb
+}
+
+/// The detector's depth against ground truth in one range bin `[lo, hi)`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DepthBin {
+    pub lo: f64,
+    /// `f64::INFINITY` for the last bin.
+    pub hi: f64,
+    /// Readings whose true depth falls in the bin.
+    pub readings: usize,
+    /// Of those, segmented objects without any depth.
+    pub no_depth: usize,
+    /// Median and 90th percentile of |object depth − true depth| (m).
+    pub p50: Option<f64>,
+    pub p90: Option<f64>,
+    /// [`resolution`] at the bin's far edge (its middle for the open last bin).
+    pub theory: Option<f64>,
+}
+
+/// Focal length × baseline (px·m) of the records' rig (their median, if several).
+fn rig_fb(records: &[RunRecord]) -> Option<f64> {
+    let mut fb: Vec<f64> = records.iter().map(|r| r.focal_px * r.baseline_m).filter(|v| *v > 0.0).collect();
+    fb.sort_by(f64::total_cmp);
+    quantile(&fb, 0.5)
+}
+
+/// Depth error against range over every depth reading of `records`.
+pub fn depth_fidelity(records: &[RunRecord]) -> Vec<DepthBin> {
+    let fb = rig_fb(records);
+    let mut lo = 0.0;
+    let mut bins = vec![];
+    for hi in DEPTH_BIN_EDGES.iter().copied().chain([f64::INFINITY]) {
+        let mut err = vec![];
+        let mut readings = 0;
+        for d in records.iter().flat_map(|r| &r.summary.depth_readings) {
+            if (lo..hi).contains(&(d.true_m as f64)) {
+                readings += 1;
+                err.extend(d.depth_m.map(|z| (z as f64 - d.true_m as f64).abs()));
+            }
+        }
+        err.sort_by(f64::total_cmp);
+        let edge = if hi.is_finite() { hi } else { lo * 1.25 };
+        let theory = fb.map(|fb| resolution(edge, fb));
+        let (p50, p90) = (quantile(&err, 0.5), quantile(&err, 0.9));
+        bins.push(DepthBin { lo, hi, readings, no_depth: readings - err.len(), p50, p90, theory });
+        lo = hi;
+    }
+    bins
+}
+
+/// Whether the rig's depth is good enough at one speed: the error where braking must begin.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adequacy {
+    pub speed: f64,
+    /// What stopping from `speed` needs ([`parallax_control::stopping_distance`]).
+    pub need_m: f64,
+    /// The stopping-distance policy's margin: the depth error braking can absorb.
+    pub margin_m: f64,
+    /// The range bin holding `need_m`, if it has readings with depth.
+    pub at_need: Option<DepthBin>,
+    /// Every bin with depths up to this range (m) has its 90th percentile within the margin.
+    pub good_to_m: f64,
+}
+
+impl Adequacy {
+    pub fn adequate(&self) -> bool {
+        self.at_need.as_ref().and_then(|b| b.p90).is_some_and(|p| p <= self.margin_m)
+    }
+}
+
+/// [`Adequacy`] at each speed of `records`.
+pub fn adequacy(records: &[RunRecord], bins: &[DepthBin]) -> Vec<Adequacy> {
+    let mut speeds: Vec<&RunRecord> = vec![];
+    for r in records {
+        if !speeds.iter().any(|s| s.speed == r.speed) {
+            speeds.push(r);
+        }
+    }
+    speeds.sort_by(|a, b| a.speed.total_cmp(&b.speed));
+    speeds
+        .into_iter()
+        .map(|r| {
+            let need_m = parallax_control::stopping_distance(r.speed, r.latency_s, r.frame_period_s, r.decel).total();
+            let margin_m = r.margin_m;
+            let at_need = bins.iter().find(|b| (b.lo..b.hi).contains(&need_m)).filter(|b| b.p90.is_some()).cloned();
+            let good_to_m = bins
+                .iter()
+                .filter(|b| b.p90.is_some())
+                .take_while(|b| b.p90.is_some_and(|p| p <= margin_m))
+                .last()
+                .map_or(0.0, |b| b.hi);
+            Adequacy { speed: r.speed, need_m, margin_m, at_need, good_to_m }
+        })
+        .collect()
+}
+
+/// The depth-fidelity section of the report.
+pub fn depth_section(records: &[RunRecord]) -> String {
+    let bins = depth_fidelity(records);
+    let n: usize = bins.iter().map(|b| b.readings).sum();
+    let mut md = String::from("## Depth fidelity: the detector's object depth against ground truth
+
+");
+    if n == 0 {
+        md += "No depth readings in these results.
+
+";
+        return md;
+    }
+    let fb = rig_fb(records).map_or("unknown".into(), |fb| format!("{fb:.1} px·m"));
+    let _ = writeln!(
+        md,
+        "Every visible, segmented obstacle on every processed frame ({n} readings): |object depth − true depth|, the object depth being the detector's aggregate of its keypoints and the true depth the mean over its pixels, per range bin; beside it the rig's theoretical resolution ΔZ = Z²·δd/(f·B) at the bin's far edge for δd = {DISPARITY_ERROR_PX} px (f·B = {fb}).
+"
+    );
+    md += "| true range | readings | no depth | median error | 90th percentile | theory (0.25 px) |
+| --- | --- | --- | --- | --- | --- |
+";
+    let m = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.2} m"));
+    for b in &bins {
+        let range = if b.hi.is_finite() { format!("{}–{} m", b.lo, b.hi) } else { format!("≥ {} m", b.lo) };
+        let _ = writeln!(md, "| {range} | {} | {} | {} | {} | {} |", b.readings, b.no_depth, m(b.p50), m(b.p90), m(b.theory));
+    }
+    md += "
+";
+    for a in adequacy(records, &bins) {
+        let at = match &a.at_need {
+            Some(b) => format!(
+                "readings at {}–{} m have a 90th-percentile error of {:.2} m, {} the {} m margin",
+                b.lo,
+                if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
+                b.p90.unwrap_or(0.0),
+                if a.adequate() { "within" } else { "more than" },
+                a.margin_m
+            ),
+            None => "no readings with depth at that range".into(),
+        };
+        let _ = writeln!(
+            md,
+            "- At {} m/s stopping needs {:.2} m: {at} — the rig is **{}** at this speed. Its depth stays within the margin (90th percentile) up to {} m.",
+            a.speed,
+            a.need_m,
+            if a.adequate() { "adequate" } else { "not adequate" },
+            a.good_to_m
+        );
+    }
+    md += "
+";
+    md
 }
 
 /// What the runs of one policy (and segmenter) at one speed show.
@@ -538,6 +707,7 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
         }
     }
     md += "\nPaper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.\n\n";
+    md += &depth_section(records);
     md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | stopping distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     let opt = |v: Option<f64>, unit: &str| v.map_or("–".into(), |v| format!("{v:.2} {unit}"));
     for c in cells(records) {
@@ -655,6 +825,47 @@ fn plot_table1(records: &[RunRecord]) -> String {
     svg
 }
 
+/// SVG: depth error against range (median and 90th percentile per bin) beside the
+/// theoretical resolution.
+fn plot_depth(records: &[RunRecord]) -> String {
+    use plotters::prelude::*;
+    let bins: Vec<DepthBin> = depth_fidelity(records).into_iter().filter(|b| b.p50.is_some()).collect();
+    let fb = rig_fb(records);
+    let centre = |b: &DepthBin| if b.hi.is_finite() { (b.lo + b.hi) / 2.0 } else { b.lo * 1.125 };
+    let x_max = bins.iter().map(|b| centre(b)).fold(20.0, f64::max) * 1.05;
+    let y_max = bins.iter().filter_map(|b| b.p90).fold(0.5, f64::max) * 1.1;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (640, 360)).into_drawing_area();
+        let _ = root.fill(&WHITE);
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Object depth error vs true range", ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+            .expect("chart");
+        let _ = chart.configure_mesh().x_desc("true range (m)").y_desc("|error| (m)").draw();
+        for (q, colour, label) in [(0, BLUE, "median"), (1, RED, "90th percentile")] {
+            let pts: Vec<(f64, f64)> =
+                bins.iter().filter_map(|b| [b.p50, b.p90][q].map(|v| (centre(b), v))).collect();
+            if let Ok(s) = chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2))) {
+                s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+            }
+            let _ = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())));
+        }
+        if let Some(fb) = fb {
+            let curve: Vec<(f64, f64)> = (0..=100).map(|i| x_max * i as f64 / 100.0).map(|z| (z, resolution(z, fb))).collect();
+            if let Ok(s) = chart.draw_series(LineSeries::new(curve, BLACK.mix(0.5))) {
+                s.label("theory, 0.25 px").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.mix(0.5)));
+            }
+        }
+        let _ = chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw();
+        let _ = root.present();
+    }
+    svg
+}
+
 /// SVG: histogram of the per-run median detector time.
 fn plot_latency(records: &[RunRecord]) -> String {
     use plotters::prelude::*;
@@ -744,7 +955,7 @@ pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, sa
     };
     let body = bold(body).replace("<p>@@VERDICT@@</p>", &verdict_html(records, target_rate));
     let mut figures =
-        format!("<h2>Plots</h2>\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_latency(records));
+        format!("<h2>Plots</h2>\n{}\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_depth(records), plot_latency(records));
     if !samples.is_empty() {
         figures += "<h2>Sample frames (left image, obstacle mask in red)</h2>\n";
         for (caption, png) in samples {
@@ -807,6 +1018,9 @@ mod tests {
             hold_s: 0.0,
             lr_check: false,
             unmeasured: parallax_scene::Unmeasured::Free,
+            focal_px: 554.0,
+            baseline_m: 0.12,
+            margin_m: 0.5,
             decel: 0.8 * 9.81,
             frame_period_s: 0.05,
             summary: s,
@@ -816,6 +1030,40 @@ mod tests {
     /// `n` runs of one cell, `ends` cycled over the seeds.
     fn cell(first: u64, speed: f64, policy: BrakePolicy, threshold_m: f64, ends: &[End], n: u64) -> Vec<RunRecord> {
         (0..n).map(|i| record(first + i, speed, policy, threshold_m, i, ends[i as usize % ends.len()])).collect()
+    }
+
+    #[test]
+    fn depth_fidelity_bins_errors_by_true_range_beside_the_theory() {
+        use parallax_sim::DepthReading;
+        let reading = |true_m: f32, depth_m: Option<f32>| DepthReading { true_m, depth_m };
+        let mut slow = record(0, 5.0, BrakePolicy::StoppingDistance, 2.5, 0, End::Stopped);
+        // 1–2 m: errors 0.1, 0.2, 0.3 and one without depth; 8–10 m: errors 0.2 … 2.0.
+        slow.summary.depth_readings =
+            vec![reading(1.0, Some(1.1)), reading(1.5, Some(1.3)), reading(1.8, Some(2.1)), reading(1.2, None)];
+        let mut fast = record(1, 10.0, BrakePolicy::StoppingDistance, 2.5, 0, End::Stopped);
+        fast.summary.depth_readings = (1..=10).map(|i| reading(9.0, Some(9.0 + 0.2 * i as f32))).collect();
+        let records = [slow, fast];
+        let bins = depth_fidelity(&records);
+        assert_eq!(bins.len(), 9);
+        let near = &bins[0];
+        assert_eq!((near.lo, near.hi, near.readings, near.no_depth), (0.0, 2.0, 4, 1));
+        assert!((near.p50.unwrap() - 0.2).abs() < 1e-6 && (near.p90.unwrap() - 0.3).abs() < 1e-6, "{near:?}");
+        // ΔZ = Z²·δd/(f·B) at the far edge: 4 · 0.25 / (554 · 0.12).
+        assert!((near.theory.unwrap() - 4.0 * 0.25 / 66.48).abs() < 1e-9);
+        let far = &bins[4];
+        assert_eq!((far.lo, far.hi, far.readings, far.no_depth), (8.0, 10.0, 10, 0));
+        assert!((far.p50.unwrap() - 1.2).abs() < 1e-5 && (far.p90.unwrap() - 2.0).abs() < 1e-5, "{far:?}");
+        assert!(bins[1].p50.is_none() && bins[8].hi.is_infinite());
+        // 5 m/s needs 1.5 + 1.59 = 3.09 m: no readings there. 10 m/s needs 9.37 m: p90 2.0 m
+        // against the 0.5 m margin — not adequate; the depth is within the margin up to 2 m.
+        let a = adequacy(&records, &bins);
+        assert_eq!(a.len(), 2);
+        assert!((a[1].need_m - 9.371).abs() < 0.01 && !a[1].adequate() && a[1].good_to_m == 2.0, "{:?}", a[1]);
+        assert!(a[0].at_need.is_none() && !a[0].adequate());
+        let md = depth_section(&records);
+        assert!(md.contains("| 8–10 m | 10 | 0 | 1.20 m | 2.00 m | 0.38 m |"), "{md}");
+        assert!(md.contains("At 10 m/s stopping needs 9.37 m: readings at 8–10 m have a 90th-percentile error of 2.00 m, more than the 0.5 m margin — the rig is **not adequate** at this speed."), "{md}");
+        assert!(md.contains("At 5 m/s stopping needs 3.09 m: no readings with depth at that range"), "{md}");
     }
 
     #[test]

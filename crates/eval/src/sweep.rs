@@ -151,6 +151,15 @@ pub struct RunRecord {
     pub lr_check: bool,
     #[serde(default = "paper_unmeasured")]
     pub unmeasured: Unmeasured,
+    /// The calibrated rig: focal length (px) and baseline (m), for the depth resolution
+    /// `Z²·δd/(f·B)`; 0 in records written before they were stored.
+    #[serde(default)]
+    pub focal_px: f64,
+    #[serde(default)]
+    pub baseline_m: f64,
+    /// The stopping-distance policy's margin (m).
+    #[serde(default)]
+    pub margin_m: f64,
     /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
     pub decel: f64,
     pub frame_period_s: f64,
@@ -584,6 +593,9 @@ fn one_run(
         hold_s: scene.controller.hold_s,
         lr_check: scene.detector.lr_check,
         unmeasured: scene.detector.unmeasured,
+        focal_px: scene.rig.focal(),
+        baseline_m: scene.rig.baseline,
+        margin_m: scene.controller.margin_m,
         decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: 1.0 / scene.rig.rate_hz as f64,
         summary,

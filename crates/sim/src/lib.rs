@@ -111,6 +111,14 @@ impl RunOptions {
     }
 }
 
+/// One obstacle on one frame: the mean true depth of its pixels and the object depth the
+/// detector gave its segment (None: segmented, but no depth).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DepthReading {
+    pub true_m: f32,
+    pub depth_m: Option<f32>,
+}
+
 /// How the run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -191,6 +199,10 @@ pub struct RunSummary {
     pub obstacle_ahead_at_end: bool,
     /// The pixel-level baseline on the same frames, when asked for.
     pub baseline: Option<BaselineScore>,
+    /// Depth fidelity: every visible, segmented obstacle on every processed frame, its true
+    /// depth against the detector's object depth.
+    #[serde(default)]
+    pub depth_readings: Vec<DepthReading>,
     pub median: StageTimes,
     pub recording: Option<PathBuf>,
 }
@@ -582,6 +594,12 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
         obstacle_ahead_at_end: path_blocked(scene, &world, &world.robot()),
         baseline,
+        depth_readings: facts
+            .iter()
+            .flat_map(|f| &f.sightings)
+            .filter(|s| s.visible && s.segmented && s.true_depth.is_finite())
+            .map(|s| DepthReading { true_m: s.true_depth, depth_m: s.depth })
+            .collect(),
         median,
         recording: None,
     };
