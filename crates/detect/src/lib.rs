@@ -199,7 +199,14 @@ pub struct PrecisionRecall {
 
 impl PrecisionRecall {
     pub fn add(&mut self, mask: &[u8], truth: &[bool]) {
-        for (&m, &t) in mask.iter().zip(truth) {
+        self.add_where(mask, truth, |_| true);
+    }
+    /// [`PrecisionRecall::add`] over the pixels `i` with `keep(i)` only (e.g. not ground).
+    pub fn add_where(&mut self, mask: &[u8], truth: &[bool], keep: impl Fn(usize) -> bool) {
+        for (i, (&m, &t)) in mask.iter().zip(truth).enumerate() {
+            if !keep(i) {
+                continue;
+            }
             match (m != 0, t) {
                 (true, true) => self.tp += 1,
                 (true, false) => self.fp += 1,
@@ -223,38 +230,82 @@ impl PrecisionRecall {
     }
 }
 
+/// Share of an object's true obstacle pixels a mask must cover for the object to count as
+/// found ([`ObjectRecall`]), and of a flagged segment's pixels that must be true obstacle
+/// pixels for it to count as correct ([`ObjectPrecision`]).
+pub const OBJECT_OVERLAP: f64 = 0.5;
+
 /// Object-level recall of an obstacle mask: of the true obstacle objects in view (instances
 /// with at least `min_px` pixels whose true depth is within the threshold), how many the mask
-/// touches on those pixels. For evaluation only, like [`PrecisionRecall`].
+/// covers on at least [`OBJECT_OVERLAP`] of those pixels (`found`), and how many it merely
+/// touches (`touched`, one pixel: the looser count). For evaluation only, like [`PrecisionRecall`].
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObjectRecall {
     pub found: u64,
+    #[serde(default)]
+    pub touched: u64,
     pub total: u64,
 }
 
 impl ObjectRecall {
     /// Scores one frame: `truth` is the true obstacle mask, `instance` the true instance ids.
     pub fn add(&mut self, mask: &[u8], truth: &[bool], instance: &[u16], min_px: u32) {
-        let mut near = std::collections::BTreeMap::<u16, (u32, bool)>::new();
+        // Per instance: true obstacle pixels, and how many of them the mask covers.
+        let mut near = std::collections::BTreeMap::<u16, (u32, u32)>::new();
         for ((&m, &t), &id) in mask.iter().zip(truth).zip(instance) {
             if t && id > 0 {
                 let e = near.entry(id).or_default();
                 e.0 += 1;
-                e.1 |= m != 0;
+                e.1 += (m != 0) as u32;
             }
         }
-        for (_, hit) in near.into_values().filter(|(px, _)| *px >= min_px) {
+        for (px, covered) in near.into_values().filter(|(px, _)| *px >= min_px) {
             self.total += 1;
-            self.found += hit as u64;
+            self.touched += (covered > 0) as u64;
+            self.found += (covered as f64 >= OBJECT_OVERLAP * px as f64) as u64;
         }
     }
     pub fn merge(&mut self, o: &ObjectRecall) {
         self.found += o.found;
+        self.touched += o.touched;
         self.total += o.total;
     }
     /// `found / total`; not applicable (None) when there was nothing to find.
     pub fn recall(&self) -> Option<f64> {
         ratio(self.found, self.total)
+    }
+}
+
+/// Object-level precision of the detector: of the segments it flagged as obstacles, how many
+/// are right — at least [`OBJECT_OVERLAP`] of their pixels are true obstacle pixels. For
+/// evaluation only, like [`PrecisionRecall`].
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ObjectPrecision {
+    pub correct: u64,
+    pub flagged: u64,
+}
+
+impl ObjectPrecision {
+    /// Scores one frame's detections against the true obstacle mask.
+    pub fn add(&mut self, seg: &Segmentation, detections: &Detections, truth: &[bool]) {
+        let mut px = vec![(0u32, 0u32); u16::MAX as usize + 1];
+        for (&l, &t) in seg.labels.iter().zip(truth) {
+            px[l as usize].0 += 1;
+            px[l as usize].1 += t as u32;
+        }
+        for o in detections.objects.iter().filter(|o| o.obstacle) {
+            let (all, obstacle) = px[o.label as usize];
+            self.flagged += 1;
+            self.correct += (all > 0 && obstacle as f64 >= OBJECT_OVERLAP * all as f64) as u64;
+        }
+    }
+    pub fn merge(&mut self, o: &ObjectPrecision) {
+        self.correct += o.correct;
+        self.flagged += o.flagged;
+    }
+    /// `correct / flagged`; not applicable (None) when nothing was flagged.
+    pub fn precision(&self) -> Option<f64> {
+        ratio(self.correct, self.flagged)
     }
 }
 
@@ -487,6 +538,53 @@ mod tests {
         let (frame, seg) = flat((150, 180, 100, 130));
         let o = &Detector::new(config).detect(&frame, &seg).objects[0];
         assert!(o.area < 1536 && !o.unmeasured && !o.obstacle, "{} px", o.area);
+    }
+
+    #[test]
+    fn objects_count_as_found_and_right_by_half_their_pixels() {
+        // Two true obstacles of 10 px each (ids 1, 2); the mask covers 4 of the first, 6 of the second.
+        let instance: Vec<u16> = (0..20).map(|i| if i < 10 { 1 } else { 2 }).collect();
+        let truth = vec![true; 20];
+        let mask: Vec<u8> = (0..20).map(|i| if i < 4 || (10..16).contains(&i) { 255 } else { 0 }).collect();
+        let mut r = ObjectRecall::default();
+        r.add(&mask, &truth, &instance, 5);
+        assert_eq!(r, ObjectRecall { found: 1, touched: 2, total: 2 });
+        r.add(&mask, &truth, &instance, 11); // both too small to count
+        assert_eq!(r.total, 2);
+        // Two flagged segments (labels 1, 2) of 10 px: 5 and 4 of them true obstacle pixels.
+        let seg = Segmentation {
+            width: 20,
+            height: 1,
+            labels: instance.clone(),
+            segments: vec![Segment { label: 1, class: class::BOX, area: 10 }, Segment { label: 2, class: class::BOX, area: 10 }],
+        };
+        let truth: Vec<bool> = (0..20).map(|i| i < 5 || (10..14).contains(&i)).collect();
+        let flagged = |label: u16, obstacle: bool| ObjectDetection {
+            label,
+            class: class::BOX,
+            area: 10,
+            keypoints: [Keypoint {
+                kind: KeypointKind::Centroid,
+                x: 0.0,
+                y: 0.0,
+                disparity: Err(MatchFailure::LowTexture),
+                depth: None,
+                nearer_than: None,
+                ray: [0.0, 0.0, 1.0],
+                camera: None,
+            }; 5],
+            depth: Some(1.0),
+            unmeasured: false,
+            obstacle,
+        };
+        let dets = Detections { objects: vec![flagged(1, true), flagged(2, true)], mask: Default::default() };
+        let mut p = ObjectPrecision::default();
+        p.add(&seg, &dets, &truth);
+        assert_eq!(p, ObjectPrecision { correct: 1, flagged: 2 });
+        let none = Detections { objects: vec![flagged(1, false)], mask: Default::default() };
+        let mut q = ObjectPrecision::default();
+        q.add(&seg, &none, &truth);
+        assert_eq!(q.precision(), None, "nothing flagged: not applicable");
     }
 
     #[test]

@@ -3,7 +3,7 @@
 //! verdict per speed, written as Markdown and as a self-contained HTML page with SVG plots.
 
 use crate::sweep::{RunRecord, policy_name};
-use parallax_detect::{ObjectRecall, PrecisionRecall, percent};
+use parallax_detect::{OBJECT_OVERLAP, ObjectPrecision, ObjectRecall, PrecisionRecall, percent};
 use parallax_sim::Outcome;
 use parallax_sim::cause::Cause;
 use std::collections::BTreeMap;
@@ -147,8 +147,21 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
 pub struct Table1Row {
     pub segmenter: String,
     pub frames: u64,
-    pub object: (PrecisionRecall, ObjectRecall, Vec<f64>),
-    pub pixel: (PrecisionRecall, ObjectRecall, Vec<f64>),
+    pub object: Table1Method,
+    pub pixel: Table1Method,
+}
+
+/// One method's scores in [`Table1Row`].
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Table1Method {
+    pub mask: PrecisionRecall,
+    /// The mask without the drivable ground's pixels.
+    pub mask_no_ground: PrecisionRecall,
+    pub objects: ObjectRecall,
+    /// Object-level precision; None for the baseline, which has no objects.
+    pub object_precision: Option<ObjectPrecision>,
+    /// Median ms per frame of each run.
+    pub times_ms: Vec<f64>,
 }
 
 pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
@@ -163,12 +176,15 @@ pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
             .entry(segmenter.clone())
             .or_insert_with(|| Table1Row { segmenter: segmenter.clone(), ..Default::default() });
         row.frames += b.frames;
-        row.object.0.merge(&b.detector_mask);
-        row.object.1.merge(&b.detector_objects);
-        row.object.2.push(b.detector_time_s * 1e3);
-        row.pixel.0.merge(&b.mask);
-        row.pixel.1.merge(&b.objects);
-        row.pixel.2.push(b.time_s * 1e3);
+        row.object.mask.merge(&b.detector_mask);
+        row.object.mask_no_ground.merge(&b.detector_mask_no_ground);
+        row.object.objects.merge(&b.detector_objects);
+        row.object.object_precision.get_or_insert_default().merge(&b.detector_object_precision);
+        row.object.times_ms.push(b.detector_time_s * 1e3);
+        row.pixel.mask.merge(&b.mask);
+        row.pixel.mask_no_ground.merge(&b.mask_no_ground);
+        row.pixel.objects.merge(&b.objects);
+        row.pixel.times_ms.push(b.time_s * 1e3);
     }
     rows.into_values().collect()
 }
@@ -691,21 +707,32 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
         verdict(records, target_rate)
     );
     md += "## Table 1: object-level (the paper's method) vs pixel-level baseline, same frames\n\n";
-    md += "| segmenter | method | frames | pixel recall | pixel precision | object recall | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- |\n";
+    md += "| segmenter | method | frames | pixel recall | pixel precision | without ground: recall / precision | object recall | objects touched | object precision | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     for t in table1(records) {
-        for (name, (m, o, times)) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
+        for (name, m) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
+            let touched = ObjectRecall { found: m.objects.touched, ..m.objects };
             let _ = writeln!(
                 md,
-                "| {} | {name} | {} | {} | {} | {} | {:.2} ms |",
+                "| {} | {name} | {} | {} | {} | {} / {} | {} | {} | {} | {:.2} ms |",
                 t.segmenter,
                 t.frames,
-                percent(m.recall()),
-                percent(m.precision()),
-                percent(o.recall()),
-                median(times)
+                percent(m.mask.recall()),
+                percent(m.mask.precision()),
+                percent(m.mask_no_ground.recall()),
+                percent(m.mask_no_ground.precision()),
+                percent(m.objects.recall()),
+                percent(touched.recall()),
+                m.object_precision.map_or("– (no objects)".into(), |p| percent(p.precision())),
+                median(&m.times_ms)
             );
         }
     }
+    let _ = writeln!(
+        md,
+        "\nDefinitions: pixel recall and precision over every pixel of the left image against the true obstacle mask (obstacle pixels within the threshold); *without ground* leaves out the drivable ground's pixels, which the class-blind baseline flags when they are near; *object recall*: true obstacle objects (instances with at least `min_area_px` true obstacle pixels) of which the mask covers at least {:.0} %; *objects touched*: of which it covers one pixel; *object precision*: segments the detector flagged of which at least {:.0} % of the pixels are true obstacle pixels.",
+        100.0 * OBJECT_OVERLAP,
+        100.0 * OBJECT_OVERLAP
+    );
     md += "\nPaper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.\n\n";
     md += &depth_section(records);
     md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | stopping distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
@@ -791,7 +818,7 @@ fn plot_table1(records: &[RunRecord]) -> String {
     let rows = table1(records);
     let mut bars = vec![];
     for t in &rows {
-        for (m, (pr, _, _)) in [("object", &t.object), ("pixel", &t.pixel)] {
+        for (m, pr) in [("object", &t.object.mask), ("pixel", &t.pixel.mask)] {
             // A rate that is not applicable draws no bar.
             bars.push((format!("{} {m} recall", t.segmenter), pr.recall().unwrap_or(0.0)));
             bars.push((format!("{} {m} precision", t.segmenter), pr.precision().unwrap_or(0.0)));
@@ -1176,8 +1203,11 @@ mod tests {
             frames,
             mask: PrecisionRecall { tp, fp: 10, fn_: 0 },
             detector_mask: PrecisionRecall { tp: 2 * tp, fp: 0, fn_: 5 },
-            objects: ObjectRecall { found: 1, total: 2 },
-            detector_objects: ObjectRecall { found: 2, total: 2 },
+            mask_no_ground: PrecisionRecall { tp, fp: 1, fn_: 0 },
+            detector_mask_no_ground: PrecisionRecall { tp: 2 * tp, fp: 0, fn_: 5 },
+            objects: ObjectRecall { found: 1, touched: 2, total: 2 },
+            detector_objects: ObjectRecall { found: 2, touched: 2, total: 2 },
+            detector_object_precision: ObjectPrecision { correct: 3, flagged: 4 },
             time_s: ms / 1e3,
             detector_time_s: ms / 2e3,
         };
@@ -1187,16 +1217,25 @@ mod tests {
         let t = table1(&rs);
         assert_eq!(t.len(), 1);
         assert_eq!((t[0].segmenter.as_str(), t[0].frames), ("gt", 6));
-        assert_eq!(t[0].pixel.0, PrecisionRecall { tp: 40, fp: 20, fn_: 0 });
-        assert_eq!(t[0].object.0, PrecisionRecall { tp: 80, fp: 0, fn_: 10 });
+        assert_eq!(t[0].pixel.mask, PrecisionRecall { tp: 40, fp: 20, fn_: 0 });
+        assert_eq!(t[0].object.mask, PrecisionRecall { tp: 80, fp: 0, fn_: 10 });
+        assert_eq!(t[0].pixel.mask_no_ground, PrecisionRecall { tp: 40, fp: 2, fn_: 0 });
         assert_eq!(
-            (t[0].pixel.1, t[0].object.1),
-            (ObjectRecall { found: 2, total: 4 }, ObjectRecall { found: 4, total: 4 })
+            (t[0].pixel.objects, t[0].object.objects),
+            (ObjectRecall { found: 2, touched: 4, total: 4 }, ObjectRecall { found: 4, touched: 4, total: 4 })
         );
-        assert_eq!((t[0].pixel.2.clone(), t[0].object.2.clone()), (vec![6.0, 8.0], vec![3.0, 4.0]));
+        assert_eq!(
+            (t[0].pixel.object_precision, t[0].object.object_precision),
+            (None, Some(ObjectPrecision { correct: 6, flagged: 8 }))
+        );
+        assert_eq!((t[0].pixel.times_ms.clone(), t[0].object.times_ms.clone()), (vec![6.0, 8.0], vec![3.0, 4.0]));
         let md = markdown("t", 0.05, &rs, "");
-        assert!(md.contains("| gt | pixel-level (dense BM) | 6 | 100.0 % | 66.7 % | 50.0 % | 8.00 ms |"), "{md}");
-        assert!(md.contains("| gt | object-level | 6 | 88.9 % | 100.0 % | 100.0 % | 4.00 ms |"), "{md}");
+        assert!(
+            md.contains("| gt | pixel-level (dense BM) | 6 | 100.0 % | 66.7 % | 100.0 % / 95.2 % | 50.0 % | 100.0 % | – (no objects) | 8.00 ms |"),
+            "{md}"
+        );
+        assert!(md.contains("| gt | object-level | 6 | 88.9 % | 100.0 % | 88.9 % / 100.0 % | 100.0 % | 100.0 % | 75.0 % | 4.00 ms |"), "{md}");
+        assert!(md.contains("covers at least 50 %"), "the definitions are written: {md}");
     }
 
     #[test]

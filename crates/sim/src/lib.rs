@@ -15,7 +15,7 @@ pub mod cause;
 
 use cause::{Diagnosis, FrameFacts, Sighting};
 use parallax_control::{Controller, ControllerConfig, Policy};
-use parallax_detect::{Detector, GtSegmenter, ObjectRecall, PrecisionRecall};
+use parallax_detect::{Detector, GtSegmenter, ObjectPrecision, ObjectRecall, PrecisionRecall};
 use parallax_types::Segmenter;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
@@ -150,8 +150,17 @@ pub struct BaselineScore {
     /// Its masks, and the object-level detector's on the same frames, against the truth.
     pub mask: PrecisionRecall,
     pub detector_mask: PrecisionRecall,
+    /// The same two masks scored without the drivable ground's pixels (the baseline, which
+    /// knows no classes, flags near ground as obstacle).
+    #[serde(default)]
+    pub mask_no_ground: PrecisionRecall,
+    #[serde(default)]
+    pub detector_mask_no_ground: PrecisionRecall,
     pub objects: ObjectRecall,
     pub detector_objects: ObjectRecall,
+    /// The detector's object-level precision on the same frames (the baseline has no objects).
+    #[serde(default)]
+    pub detector_object_precision: ObjectPrecision,
     /// Median seconds per frame of dense matching + mask, and of the detector.
     pub time_s: f64,
     pub detector_time_s: f64,
@@ -480,6 +489,10 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
                 b.frames += 1;
                 b.mask.add(&dense, &truth);
                 b.detector_mask.add(&detections.mask.data, &truth);
+                let off_ground = |i: usize| !parallax_scene::class::is_drivable(frame.left.class[i]);
+                b.mask_no_ground.add_where(&dense, &truth, off_ground);
+                b.detector_mask_no_ground.add_where(&detections.mask.data, &truth, off_ground);
+                b.detector_object_precision.add(&segmentation, &detections, &truth);
                 b.objects.add(&dense, &truth, &frame.left.instance, scene.detector.min_area_px);
                 b.detector_objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
             }
