@@ -478,6 +478,57 @@ mod tests {
     use crate::testing::summary;
 
     #[test]
+    fn discover_finds_the_scenes_with_expectations_in_folders_and_files() {
+        let dir = std::env::temp_dir().join(format!("parallax-discover-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(dir.join("sub/deeper")).unwrap();
+        let expecting = "[expect]\ncollided = false\n";
+        std::fs::write(dir.join("b.toml"), expecting).unwrap();
+        std::fs::write(dir.join("sub/deeper/a.toml"), expecting).unwrap();
+        std::fs::write(dir.join("sub/plain.toml"), "seed = 1\n").unwrap(); // no [expect]: not a test
+        std::fs::write(dir.join("sub/broken.toml"), "= = =\n").unwrap(); // reported, not skipped
+        std::fs::write(dir.join("notes.txt"), expecting).unwrap();
+        let found = discover(std::slice::from_ref(&dir)).unwrap();
+        let names: Vec<_> = found.iter().map(|p| p.strip_prefix(&dir).unwrap().to_string_lossy().into_owned()).collect();
+        assert_eq!(names, ["b.toml", "sub/broken.toml", "sub/deeper/a.toml"]);
+        // A file given twice (and through its folder) is listed once.
+        let twice = discover(&[dir.join("b.toml"), dir.clone(), dir.join("b.toml")]).unwrap();
+        assert_eq!(twice.len(), 3);
+        let e = discover(&[dir.join("missing")]).unwrap_err();
+        assert!(e.ends_with("missing: no such file or folder"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn the_suite_runs_every_scene_and_reports_its_checks() {
+        // A short real run: the GT segmenter on a small frame, nothing in the way.
+        let dir = std::env::temp_dir().join(format!("parallax-suite-unit-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let scene = "duration_s = 0.3\n[rig]\nwidth = 96\nheight = 72\n[detector]\nsegmenter = \"gt\"\n";
+        std::fs::write(dir.join("ok.toml"), format!("{scene}[expect]\ncollided = false\n")).unwrap();
+        std::fs::write(dir.join("bad.toml"), format!("{scene}[expect]\ncollided = true\n")).unwrap();
+        let files = discover(std::slice::from_ref(&dir)).unwrap();
+        let results = run_suite(&files, 2, &RunOptions::default(), |_| {}).unwrap();
+        assert_eq!(results.len(), 2);
+        let bad = results.iter().find(|r| r.path.ends_with("bad.toml")).unwrap();
+        let ok = results.iter().find(|r| r.path.ends_with("ok.toml")).unwrap();
+        assert!(ok.passed() && ok.failures().is_empty(), "{:?}", ok.failures());
+        assert!(!bad.passed());
+        assert_eq!(bad.failures(), ["collided: wanted true, got false"]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn a_suite_run_names_this_host() {
+        let run = SuiteRun::ended(chrono::Local::now().fixed_offset(), Duration::from_secs(3));
+        match std::fs::read_to_string("/proc/sys/kernel/hostname").map(|h| h.trim().to_owned()) {
+            Ok(h) if !h.is_empty() => assert_eq!(run.hostname, h),
+            _ => assert!(!run.hostname.is_empty()),
+        }
+        assert_eq!(run.elapsed, Duration::from_secs(3));
+    }
+
+    #[test]
     fn expectations_are_checked_against_the_run() {
         let s = summary(Outcome::Stopped { time: 1.2, clearance: 0.4 });
         let e = Expect {
