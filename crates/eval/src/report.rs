@@ -887,7 +887,12 @@ fn plot_depth(records: &[RunRecord]) -> String {
                 s.label("theory, 0.25 px").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.mix(0.5)));
             }
         }
-        let _ = chart.configure_series_labels().border_style(BLACK).background_style(WHITE.mix(0.8)).draw();
+        let _ = chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .draw();
         let _ = root.present();
     }
     svg
