@@ -131,6 +131,13 @@ enum Command {
     Check {
         #[arg(required = true)]
         files: Vec<PathBuf>,
+        /// Also draw the (one) scene from above as an SVG: robot, corridor, obstacles, their
+        /// motion, and the spread of its distributions over --draws further seeds.
+        #[arg(long)]
+        map: Option<PathBuf>,
+        /// Further draws of the scene's distributions shown on the map.
+        #[arg(long, default_value_t = 32, value_parser = clap::value_parser!(u64).range(0..=1000))]
+        draws: u64,
     },
     /// Run every scene with `[expect]` under PATHS (files or folders) and check it.
     Test {
@@ -382,7 +389,17 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::PanopticEval { seed, count, segmenter, export, backend } => {
             panoptic_eval(seed, count, &segmenter, export.as_deref(), backend)
         }
-        Command::Check { files } => check(&files),
+        Command::Check { files, map, draws } => {
+            check(&files)?;
+            match (map, files.as_slice()) {
+                (None, _) => Ok(()),
+                (Some(out), [file]) => draw_map(file, &out, draws),
+                (Some(_), _) => Err(Failure {
+                    exit: Exit::BadInput,
+                    error: anyhow::anyhow!("--map draws one scene: give one file"),
+                }),
+            }
+        }
         Command::Test { paths, junit, jobs, segmenter, backend } => {
             let paths = if paths.is_empty() { vec![PathBuf::from("scenes")] } else { paths };
             let jobs = jobs.unwrap_or(cores);
@@ -461,6 +478,22 @@ fn check(files: &[PathBuf]) -> Result<(), Failure> {
         }
     }
     ensure(bad == 0, Exit::BadInput, || format!("{bad} of {} scene files have errors", files.len()))
+}
+
+/// `parallax check --map`: the scene from above, with `draws` further seeds of its distributions.
+fn draw_map(file: &Path, out: &Path, draws: u64) -> Result<(), Failure> {
+    let scene = Scene::from_file(file).bad_input()?;
+    let seed = scene.seed;
+    let others: Vec<Scene> = (1..=draws)
+        .map(|k| Scene::from_file_seeded(file, seed.wrapping_add(k)))
+        .collect::<Result<_, _>>()
+        .bad_input()?;
+    // A scene without distributions draws the same every time: nothing faint to show.
+    let others: Vec<Scene> = others.into_iter().filter(|s| s.obstacles != scene.obstacles).collect();
+    let svg = parallax_scene::map::map_svg(&scene, &others);
+    std::fs::write(out, svg).with_context(|| format!("writing {}", out.display()))?;
+    println!("map        {} ({} further draws)", out.display(), others.len());
+    Ok(())
 }
 
 /// `parallax test`: runs the suite with a progress bar, prints the table; Ok(all passed).

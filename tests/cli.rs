@@ -55,6 +55,14 @@ fn check_reports_every_bad_file_with_a_caret() {
         String::from_utf8_lossy(&good.stdout).trim(),
         "scenes/box_ahead_10ms.toml: ok (1 obstacles, has [expect])"
     );
+    // --map draws the scene from above, its distributions as further draws.
+    let map = std::env::temp_dir().join(format!("parallax-map-{}.svg", std::process::id()));
+    let out = parallax().args(["check", "plans/families/box_ahead.toml", "--draws", "5", "--map"]).arg(&map).output().unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("(5 further draws)"));
+    let svg = std::fs::read_to_string(&map).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("box-ahead: top view"), "{svg}");
+    let _ = std::fs::remove_file(&map);
 }
 
 #[test]
@@ -221,6 +229,7 @@ fn degenerate_arguments_get_one_line_errors_not_panics() {
         words(&["run", "scenes/box_ahead_2ms.toml", "--no-record", "--segmenter", &f("text.png")]),
         words(&["run", "scenes/box_ahead_2ms.toml", "--no-record", "--threads", "0"]),
         words(&["snapshot", &f("garbage.toml"), "--out", &out]),
+        words(&["check", "scenes/box_ahead_2ms.toml", "scenes/box_ahead_10ms.toml", "--map", &f("m.svg")]),
         words(&["replay", &f("empty")]),
         words(&["replay", &f("text.png")]),
         words(&["replay", "x.mcap", "--min-identical", "95"]),

@@ -15,6 +15,7 @@
 
 mod check;
 pub mod load;
+pub mod map;
 
 pub use load::SceneError;
 use schemars::JsonSchema;
@@ -695,6 +696,13 @@ impl Scene {
     /// Number of physics steps per camera frame.
     pub fn steps_per_frame(&self) -> u32 {
         self.physics.rate_hz / self.rig.rate_hz
+    }
+
+    /// Half-width of the path corridor (m): the robot's half-width plus
+    /// `controller.corridor_margin`. What the controller brakes within and what counts as
+    /// "in the path" for ground truth.
+    pub fn corridor_half_width(&self) -> f64 {
+        self.robot.size[1] / 2.0 + self.controller.corridor_margin
     }
 
     /// Display name of obstacle `index` (its `name`, or `"<shape>#<index>"`).

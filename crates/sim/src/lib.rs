@@ -278,7 +278,7 @@ fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types::RobotState
 
 /// Ground truth: does obstacle `p` lie in the robot's path ahead?
 fn in_path(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose) -> bool {
-    let hw = scene.robot.size[1] / 2.0 + scene.controller.corridor_margin;
+    let hw = scene.corridor_half_width();
     let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
     let o = &scene.obstacles[p.index];
     let he = o.geometry().half_extents();
@@ -408,7 +408,7 @@ pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> R
         policy,
         latency_s: scene.controller.latency_s,
         hold_s: scene.controller.hold_s,
-        corridor_half_width: (scene.robot.size[1] / 2.0 + scene.controller.corridor_margin) as f32,
+        corridor_half_width: scene.corridor_half_width() as f32,
         left_camera,
     });
     let mut recorder = opts.record.as_deref().map(|p| Recorder::create(p, scene, &rig)).transpose()?;
