@@ -1,7 +1,7 @@
 //! The MCAP a run writes, read back with the `mcap` crate's reader.
 
 use foxglove::Decode;
-use foxglove::messages::{CameraCalibration, FrameTransforms, RawImage, SceneUpdate};
+use foxglove::messages::{CameraCalibration, FrameTransforms, PoseInFrame, RawImage, SceneUpdate};
 use parallax_record::topics;
 use parallax_scene::Scene;
 use parallax_sim::{Outcome, RunOptions, run};
@@ -50,18 +50,51 @@ fn recording_has_every_topic_per_frame() {
                 assert!((c.p[3] - tx).abs() < 1e-3, "{t}: P[3] = {} vs {tx}", c.p[3]);
                 assert_eq!(c.k[0], scene.rig.focal());
             }
-            topics::TF => assert_eq!(FrameTransforms::decode(&m.data[..]).unwrap().transforms.len(), 3),
-            topics::SCENE => assert_eq!(SceneUpdate::decode(&m.data[..]).unwrap().entities.len(), 1),
+            // ROS conventions: world → base_link per frame, the rig's optical frames once on
+            // /tf_static; the robot's pose; the robot drawn in the scene.
+            topics::TF => {
+                let tf = FrameTransforms::decode(&m.data[..]).unwrap();
+                let pairs: Vec<_> = tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
+                assert_eq!(pairs, [("world", "base_link")]);
+            }
+            topics::TF_STATIC => {
+                assert_eq!(m.log_time, 0);
+                let tf = FrameTransforms::decode(&m.data[..]).unwrap();
+                let children: Vec<_> = tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
+                assert_eq!(children, [("base_link", "camera_left_optical_frame"), ("base_link", "camera_right_optical_frame")]);
+                let dy = tf.transforms[0].translation.unwrap().y - tf.transforms[1].translation.unwrap().y;
+                assert!((dy - scene.rig.baseline).abs() < 1e-6, "the left eye a baseline left of the right: {dy}");
+            }
+            topics::ROBOT_POSE => {
+                let p = PoseInFrame::decode(&m.data[..]).unwrap();
+                assert_eq!(p.frame_id, "world");
+                assert!(p.pose.unwrap().position.unwrap().x >= 0.0);
+            }
+            topics::SCENE => {
+                let ids: Vec<_> = SceneUpdate::decode(&m.data[..]).unwrap().entities.into_iter().map(|e| e.id).collect();
+                assert_eq!(ids, ["robot", "box"]);
+            }
             _ => {
+                // JSON messages carry a real JSON Schema, and each message meets it.
                 assert_eq!(m.channel.message_encoding, "json");
+                assert_eq!(schema.encoding, "jsonschema");
                 let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
                 assert!(v["time"].is_number(), "{topic}: {v}");
+                let s: serde_json::Value = serde_json::from_slice(&schema.data).unwrap();
+                assert!(s["properties"]["time"].is_object(), "{topic}: {s}");
+                let validator = jsonschema::validator_for(&s).unwrap();
+                if let Err(e) = validator.validate(&v) {
+                    panic!("{topic}: {e}\n{v}");
+                }
+                let text = String::from_utf8_lossy(&m.data);
+                assert!(!text.contains("\"Ok\"") && !text.contains("\"Err\""), "{topic}: no Rust enums leak: {text}");
             }
         }
     }
     for t in topics::PER_FRAME {
         assert_eq!(count.get(t).copied(), Some(summary.frames), "{t}");
     }
+    assert_eq!(count.get(topics::TF_STATIC).copied(), Some(1));
     assert!(matches!(summary.outcome, Outcome::Collided { .. }));
     assert_eq!(count.get(topics::COLLISION).copied(), Some(1));
 

@@ -80,10 +80,11 @@ impl BlockMatch {
         assert!(self.window <= parallax_scene::MAX_WINDOW, "window {} > {}", self.window, parallax_scene::MAX_WINDOW);
         let h = (self.window / 2) as i32;
         let (w, hgt) = (left.width as i32, left.height as i32);
-        if x - h < 0 || x + h >= w || y - h < 0 || y + h >= hgt {
+        if x + h >= w || y - h < 0 || y + h >= hgt {
             return Err(MatchFailure::OutOfImage);
         }
-        // Search d in 0..=dmax, limited by the right image's left border.
+        // Search d in 0..=dmax, limited by the right image's left border (which also refuses
+        // a window that leaves the image on the left: x − h < 2).
         let dmax = (self.max_disparity as i32).min(x - h);
         if dmax < 2 {
             return Err(MatchFailure::OutOfImage);
@@ -192,6 +193,9 @@ mod tests {
             let (l, r) = (Grey { data: &left, width: w, height: h }, Grey { data: &right, width: w, height: h });
             let got = bm().disparity(l, r, 120, 30, &mut Scratch::default()).unwrap();
             assert!((got - d).abs() < 0.25, "d = {d}: got {got}");
+            // A true match comes back within the tolerance, half-pixel disparities included.
+            let checked = BlockMatch { lr_check: true, ..bm() };
+            assert_eq!(checked.disparity(l, r, 120, 30, &mut Scratch::default()), Ok(got), "d = {d}");
         }
     }
 
@@ -199,10 +203,11 @@ mod tests {
     fn the_lr_check_keeps_true_matches_and_rejects_an_occluded_one() {
         let (w, h) = (200, 60);
         let left = texture(w, h, |_, _| 0.0);
-        // Right pixel u sees the left at u + 20, except columns 30..60, where an occluder
-        // (white noise) hides what the left sees at 50..80.
+        // Right pixel u sees the left at u + 20 (u + 8 from column 120 on, a nearer and a
+        // farther surface), except columns 30..60, where an occluder (white noise) hides what
+        // the left sees at 50..80.
         let other: Vec<u8> = (0..w * h).map(|i| ((i as u32).wrapping_mul(2_654_435_761) >> 24) as u8).collect();
-        let mut right = texture(w, h, |_, _| 20.0);
+        let mut right = texture(w, h, |x, _| if x < 120 { 20.0 } else { 8.0 });
         for y in 0..h {
             for x in 30..60 {
                 right[y * w + x] = other[y * w + x];
@@ -212,9 +217,9 @@ mod tests {
         let one_way = BlockMatch { uniqueness: 1.0, ..bm() };
         let checked = BlockMatch { lr_check: true, ..one_way };
         let s = &mut Scratch::default();
-        for x in [40, 100, 150, 170] {
+        for (x, want) in [(40, 20.0), (100, 20.0), (150, 8.0), (170, 8.0)] {
             let d = checked.disparity(l, r, x, 30, s).unwrap();
-            assert!((d - 20.0).abs() < 0.25, "x = {x}: {d}");
+            assert!((d - want).abs() < 0.25, "x = {x}: {d}");
             assert_eq!(one_way.disparity(l, r, x, 30, s), Ok(d), "the check changes nothing where it passes");
         }
         // x in 55..75: the true match (right columns 35..55) is occluded. Where one-way
@@ -246,6 +251,9 @@ mod tests {
         for (x, y) in [(194, 30), (194, 54), (100, 5), (194, 5)] {
             let d = m.disparity(l, r, x, y, s).unwrap_or_else(|e| panic!("({x}, {y}): {e:?}"));
             assert!((d - 8.0).abs() < 0.25, "({x}, {y}): {d}");
+            // Matched back, the search along the left row ends at its right border too.
+            let checked = BlockMatch { lr_check: true, ..m };
+            assert_eq!(checked.disparity(l, r, x, y, s), Ok(d), "({x}, {y})");
         }
         // Near the left border only the disparities the right image has are searched: at
         // x = 20 up to 15, which holds d = 8.

@@ -40,6 +40,10 @@ pub mod topics {
     pub const OBSTACLE_MASK: &str = "/detector/obstacle_mask";
     pub const DETECTIONS: &str = "/detector/objects";
     pub const TF: &str = "/tf";
+    /// The rig's transforms (base_link → both optical frames), written once at t = 0.
+    pub const TF_STATIC: &str = "/tf_static";
+    /// The robot's pose in the world frame (`foxglove.PoseInFrame`).
+    pub const ROBOT_POSE: &str = "/robot/pose";
     pub const SCENE: &str = "/scene/obstacles";
     pub const ROBOT: &str = "/robot/state";
     pub const DECISION: &str = "/controller/decision";
@@ -47,7 +51,7 @@ pub mod topics {
     /// Why the run failed, stamped with the decisive frame's time.
     pub const CAUSE: &str = "/events/cause";
     /// Every topic that a frame writes once (collisions are written per event).
-    pub const PER_FRAME: [&str; 13] = [
+    pub const PER_FRAME: [&str; 14] = [
         LEFT_IMAGE,
         RIGHT_IMAGE,
         LEFT_CALIBRATION,
@@ -60,18 +64,80 @@ pub mod topics {
         TF,
         SCENE,
         ROBOT,
+        ROBOT_POSE,
         DECISION,
     ];
+}
+
+/// The JSON messages of the recording, typed: each channel carries its JSON Schema
+/// (generated from these types), so readers know every field and its unit.
+pub mod messages {
+    use parallax_types::ObjectDetection;
+    use schemars::JsonSchema;
+    use serde::Serialize;
+
+    /// `/detector/objects`: what the detector said about one frame.
+    #[derive(Debug, Serialize, JsonSchema)]
+    pub struct Detector<'a> {
+        /// Capture time (s, simulation clock).
+        pub time: f64,
+        pub segmenter: &'a str,
+        /// Wall-clock seconds the segmentation and the stereo stage took on this machine.
+        pub segment_s: f64,
+        pub stereo_s: f64,
+        /// The obstacle threshold (m).
+        pub threshold_m: f64,
+        pub objects: &'a [ObjectDetection],
+    }
+
+    /// `/robot/state`: odometry and ground-truth clearance.
+    #[derive(Debug, Serialize, JsonSchema)]
+    pub struct Robot {
+        /// Simulation time (s).
+        pub time: f64,
+        /// Body centre in the world frame (m).
+        pub position: [f32; 3],
+        /// Forward speed (m/s).
+        pub speed: f32,
+        /// Wheels locked.
+        pub braking: bool,
+        /// Ground-truth distance to the nearest obstacle (m); none without obstacles.
+        pub clearance_m: Option<f32>,
+        /// Its index in the scene's obstacles.
+        pub nearest_obstacle: Option<usize>,
+    }
+
+    /// `/events/collision`: the robot touched an obstacle.
+    #[derive(Debug, Serialize, JsonSchema)]
+    pub struct Collision<'a> {
+        /// Simulation time of the physics step where contact began (s).
+        pub time: f64,
+        pub obstacle: usize,
+        pub obstacle_name: &'a str,
+        /// Robot speed relative to the obstacle just before contact (m/s).
+        pub impact_speed: f32,
+    }
+
+    /// `/events/cause`: why the run failed, at the decisive frame (see docs/causes.md).
+    #[derive(Debug, Serialize, JsonSchema)]
+    pub struct Cause<'a> {
+        /// Simulation time of the decisive frame (s).
+        pub time: f64,
+        pub cause: &'a str,
+        pub avoidable: bool,
+        pub detail: &'a str,
+    }
 }
 
 /// Frames between flushes of the MCAP chunk (at 20 Hz: every half second).
 pub const FLUSH_EVERY: u64 = 10;
 
-/// Frame ids of the transform tree `world → base_link → camera_{left,right}`.
+/// Frame ids of the transform tree `world → base_link → camera_{left,right}_optical_frame`,
+/// named as ROS does (REP 103/105): the optical frames are x right, y down, z forward.
 pub const WORLD: &str = "world";
 pub const ROBOT_FRAME: &str = "base_link";
-pub const LEFT_FRAME: &str = "camera_left";
-pub const RIGHT_FRAME: &str = "camera_right";
+pub const LEFT_FRAME: &str = "camera_left_optical_frame";
+pub const RIGHT_FRAME: &str = "camera_right_optical_frame";
 
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -117,7 +183,6 @@ pub struct Recorder {
     frames: u64,
     partial: PathBuf,
     path: PathBuf,
-    rig: Rig,
     scene: Scene,
     buf: Vec<u8>,
 }
@@ -129,6 +194,20 @@ pub fn partial_path(path: &Path) -> PathBuf {
         Some(_) => path.with_extension("partial.mcap"),
         None => PathBuf::from(format!("{}.partial.mcap", path.display())),
     }
+}
+
+/// The JSON Schema of a JSON topic's messages.
+fn json_schema(topic: &str) -> Vec<u8> {
+    use schemars::schema_for;
+    let schema = match topic {
+        topics::DETECTIONS => schema_for!(messages::Detector),
+        topics::ROBOT => schema_for!(messages::Robot),
+        topics::DECISION => schema_for!(parallax_types::Decision),
+        topics::COLLISION => schema_for!(messages::Collision),
+        topics::CAUSE => schema_for!(messages::Cause),
+        other => unreachable!("{other} is not a JSON topic"),
+    };
+    serde_json::to_vec(&schema).expect("schemas serialise")
 }
 
 fn stamp(t: f64) -> fg::Timestamp {
@@ -183,14 +262,11 @@ impl Recorder {
                            schema: Option<foxglove::Schema>,
                            encoding: &str|
              -> Result<(), mcap::McapError> {
-                let schema_id = match schema {
-                    Some(s) => writer.add_schema(&s.name, &s.encoding, &s.data)?,
-                    None => writer.add_schema(
-                        &format!("parallax{}", topic.replace('/', ".")),
-                        "jsonschema",
-                        br#"{"type":"object"}"#,
-                    )?,
-                };
+                let schema_id = writer.add_schema(
+                    &schema.as_ref().map_or(format!("parallax{}", topic.replace('/', ".")), |s| s.name.clone()),
+                    schema.as_ref().map_or("jsonschema", |s| s.encoding.as_ref()),
+                    &schema.as_ref().map_or_else(|| json_schema(topic), |s| s.data.to_vec()),
+                )?;
                 by_topic.insert(topic, writer.add_channel(schema_id, topic, encoding, &BTreeMap::new())?);
                 Ok(())
             };
@@ -208,6 +284,8 @@ impl Recorder {
             add(topics::LEFT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
             add(topics::RIGHT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
             add(topics::TF, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
+            add(topics::TF_STATIC, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
+            add(topics::ROBOT_POSE, fg::PoseInFrame::get_schema(), "protobuf").map_err(werr)?;
             add(topics::SCENE, fg::SceneUpdate::get_schema(), "protobuf").map_err(werr)?;
             for t in [topics::DETECTIONS, topics::ROBOT, topics::DECISION, topics::COLLISION, topics::CAUSE] {
                 add(t, None, "json").map_err(werr)?;
@@ -221,17 +299,23 @@ impl Recorder {
                 metadata: BTreeMap::from([("name".into(), scene.name.clone()), ("scene_json".into(), scene_json)]),
             })
             .map_err(werr)?;
-        Ok(Recorder {
+        let mut recorder = Recorder {
             writer,
             channels: Channels { by_topic },
             sequence: 0,
             frames: 0,
             partial,
             path: path.to_owned(),
-            rig: *rig,
             scene: scene.clone(),
             buf: Vec::new(),
-        })
+        };
+        // The rig is rigid: its transforms once, as ROS tools expect them on /tf_static.
+        let [left, right] = rig.eye_mounts();
+        let rig_tf = fg::FrameTransforms {
+            transforms: vec![transform(0.0, ROBOT_FRAME, LEFT_FRAME, left), transform(0.0, ROBOT_FRAME, RIGHT_FRAME, right)],
+        };
+        recorder.put_proto(topics::TF_STATIC, 0.0, &rig_tf)?;
+        Ok(recorder)
     }
 
     fn err(&self, source: mcap::McapError) -> RecordError {
@@ -259,8 +343,8 @@ impl Recorder {
         r
     }
 
-    fn put_json(&mut self, topic: &str, t: f64, value: &serde_json::Value) -> Result<(), RecordError> {
-        let bytes = serde_json::to_vec(value).expect("JSON values serialise");
+    fn put_json(&mut self, topic: &str, t: f64, value: &impl serde::Serialize) -> Result<(), RecordError> {
+        let bytes = serde_json::to_vec(value).expect("messages serialise");
         self.put(topic, t, &bytes)
     }
 
@@ -305,39 +389,37 @@ impl Recorder {
         self.put_proto(topics::RIGHT_CALIBRATION, t, &calib(RIGHT_FRAME, -fx * self.scene.rig.baseline))?;
 
         let robot = Affine3A::from_rotation_translation(r.robot.rotation, r.robot.position);
-        let half = self.rig.baseline / 2.0;
-        let eye = |x: f32| self.rig.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0));
-        let tf = fg::FrameTransforms {
-            transforms: vec![
-                transform(t, WORLD, ROBOT_FRAME, robot),
-                transform(t, ROBOT_FRAME, LEFT_FRAME, eye(-half)),
-                transform(t, ROBOT_FRAME, RIGHT_FRAME, eye(half)),
-            ],
-        };
+        let tf = fg::FrameTransforms { transforms: vec![transform(t, WORLD, ROBOT_FRAME, robot)] };
         self.put_proto(topics::TF, t, &tf)?;
+        let robot_pose = fg::PoseInFrame {
+            timestamp: Some(stamp(t)),
+            frame_id: WORLD.into(),
+            pose: Some(pose(r.robot.position, r.robot.rotation)),
+        };
+        self.put_proto(topics::ROBOT_POSE, t, &robot_pose)?;
         let scene = self.scene_update(t, r.obstacles);
         self.put_proto(topics::SCENE, t, &scene)?;
 
-        let dets = serde_json::json!({
-            "time": t,
-            "segmenter": r.report.segmenter,
-            "segment_s": r.report.segment_s,
-            "stereo_s": r.report.stereo_s,
-            "threshold_m": self.scene.detector.threshold_m,
-            "objects": r.detections.objects,
-        });
+        let dets = messages::Detector {
+            time: t,
+            segmenter: r.report.segmenter,
+            segment_s: r.report.segment_s,
+            stereo_s: r.report.stereo_s,
+            threshold_m: self.scene.detector.threshold_m,
+            objects: &r.detections.objects,
+        };
         self.put_json(topics::DETECTIONS, t, &dets)?;
         let p = r.robot.position;
-        let robot_json = serde_json::json!({
-            "time": t,
-            "position": [p.x, p.y, p.z],
-            "speed": r.robot.speed,
-            "braking": r.robot.braking,
-            "clearance_m": if r.clearance.distance.is_finite() { Some(r.clearance.distance) } else { None },
-            "nearest_obstacle": r.clearance.obstacle,
-        });
+        let robot_json = messages::Robot {
+            time: t,
+            position: [p.x, p.y, p.z],
+            speed: r.robot.speed,
+            braking: r.robot.braking,
+            clearance_m: r.clearance.distance.is_finite().then_some(r.clearance.distance),
+            nearest_obstacle: r.clearance.obstacle,
+        };
         self.put_json(topics::ROBOT, t, &robot_json)?;
-        self.put_json(topics::DECISION, t, &serde_json::to_value(r.decision).expect("decision serialises"))?;
+        self.put_json(topics::DECISION, t, r.decision)?;
 
         self.frames += 1;
         if self.frames.is_multiple_of(FLUSH_EVERY) {
@@ -347,7 +429,21 @@ impl Recorder {
     }
 
     fn scene_update(&self, t: f64, poses: &[ObstaclePose]) -> fg::SceneUpdate {
-        let entities = poses
+        // The robot's body, locked to base_link.
+        let [l, w, h] = self.scene.robot.size;
+        let robot = fg::SceneEntity {
+            timestamp: Some(stamp(t)),
+            frame_id: ROBOT_FRAME.into(),
+            id: "robot".into(),
+            frame_locked: true,
+            cubes: vec![fg::CubePrimitive {
+                pose: Some(pose(Vec3::ZERO, Quat::IDENTITY)),
+                size: Some(fg::Vector3 { x: l, y: w, z: h }),
+                color: Some(fg::Color { r: 0.2, g: 0.4, b: 0.9, a: 0.9 }),
+            }],
+            ..Default::default()
+        };
+        let entities = std::iter::once(robot).chain(poses
             .iter()
             .map(|p| {
                 let o = &self.scene.obstacles[p.index];
@@ -400,27 +496,22 @@ impl Recorder {
                     }),
                 }
                 e
-            })
+            }))
             .collect();
         fg::SceneUpdate { deletions: vec![], entities }
     }
 
     /// Writes a collision event.
     pub fn collision(&mut self, c: &Collision) -> Result<(), RecordError> {
-        let v = serde_json::json!({
-            "time": c.time,
-            "obstacle": c.obstacle,
-            "obstacle_name": self.scene.obstacle_name(c.obstacle),
-            "impact_speed": c.impact_speed,
-        });
+        let name = self.scene.obstacle_name(c.obstacle);
+        let v = messages::Collision { time: c.time, obstacle: c.obstacle, obstacle_name: &name, impact_speed: c.impact_speed };
         self.put_json(topics::COLLISION, c.time, &v)
     }
 
     /// Writes why the run failed at the decisive frame's time `t`, so that it can be found
     /// on the timeline.
     pub fn cause(&mut self, t: f64, cause: &str, avoidable: bool, detail: &str) -> Result<(), RecordError> {
-        let v = serde_json::json!({ "time": t, "cause": cause, "avoidable": avoidable, "detail": detail });
-        self.put_json(topics::CAUSE, t, &v)
+        self.put_json(topics::CAUSE, t, &messages::Cause { time: t, cause, avoidable, detail })
     }
 
     /// Writes the run summary as metadata, closes the file and gives it its final name.

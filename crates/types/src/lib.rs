@@ -14,6 +14,7 @@
 
 use glam::{Affine3A, Mat3A, Quat, Vec3};
 use parallax_scene::{Scene, class};
+use schemars::JsonSchema;
 use serde::Serialize;
 
 // ---- The camera (render's output) ----
@@ -82,15 +83,19 @@ impl Rig {
         rig
     }
 
+    /// robot ← (left, right) optical frames: where the eyes sit on the robot.
+    pub fn eye_mounts(&self) -> [Affine3A; 2] {
+        let half = self.baseline / 2.0;
+        // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
+        let [left, right] = [-half, half].map(|x| self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
+        // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
+        [left, right * Affine3A::from_rotation_x(self.right_pitch)]
+    }
+
     /// world ← (left, right) optical frames for a robot at `position` with `rotation`.
     pub fn eye_poses(&self, position: Vec3, rotation: Quat) -> [Affine3A; 2] {
         let robot = Affine3A::from_rotation_translation(rotation, position);
-        let half = self.baseline / 2.0;
-        // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
-        let [left, right] =
-            [-half, half].map(|x| robot * self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
-        // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
-        [left, right * Affine3A::from_rotation_x(self.right_pitch)]
+        self.eye_mounts().map(|eye| robot * eye)
     }
 }
 
@@ -239,7 +244,7 @@ pub trait Segmenter {
 // ---- Detections (the detector's output) ----
 
 /// Which of the five keypoints.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum KeypointKind {
     Centroid,
@@ -252,7 +257,7 @@ pub const KINDS: [KeypointKind; 5] =
     [KeypointKind::Centroid, KeypointKind::MinX, KeypointKind::MaxX, KeypointKind::MinY, KeypointKind::MaxY];
 
 /// Why a point has no disparity. An invalid point is never given a depth.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
 pub enum MatchFailure {
     /// The window (or the disparity search) leaves the image.
@@ -272,14 +277,33 @@ pub enum MatchFailure {
     Inconsistent,
 }
 
+/// How a keypoint's disparity is written: the number (px), or why there is none.
+#[derive(Serialize, JsonSchema)]
+#[serde(untagged)]
+enum DisparityJson {
+    /// Disparity (px).
+    Px(f32),
+    Failure(MatchFailure),
+}
+
+fn disparity_json<S: serde::Serializer>(d: &Result<f32, MatchFailure>, s: S) -> Result<S::Ok, S::Error> {
+    match *d {
+        Ok(px) => DisparityJson::Px(px),
+        Err(f) => DisparityJson::Failure(f),
+    }
+    .serialize(s)
+}
+
 /// One of an object's five keypoints and what block matching made of it.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct Keypoint {
     pub kind: KeypointKind,
     /// Pixel position in the left image (matched at the nearest pixel).
     pub x: f32,
     pub y: f32,
-    /// Disparity (px) or why there is none.
+    /// Disparity (px) or why there is none; written as the number, or the failure's name.
+    #[serde(serialize_with = "disparity_json")]
+    #[schemars(with = "DisparityJson")]
     pub disparity: Result<f32, MatchFailure>,
     /// `f·B/(d + doffs)` (m) for a valid disparity; with `unmeasured = "obstacle"`, also the
     /// bound [`Keypoint::nearer_than`] for a point beyond the search range.
@@ -294,7 +318,7 @@ pub struct Keypoint {
 }
 
 /// The detector's verdict on one segment.
-#[derive(Debug, Clone, PartialEq, Serialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, JsonSchema)]
 pub struct ObjectDetection {
     /// Segment label in the segmentation.
     pub label: u16,
@@ -383,7 +407,7 @@ pub struct Clearance {
 // ---- The controller's decision ----
 
 /// What the controller decided on one frame.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, JsonSchema)]
 pub struct Decision {
     /// Capture time of the frame (s).
     pub time: f64,
