@@ -471,6 +471,100 @@ mod tests {
         }
     }
 
+    /// The dense matcher written the slow, obvious way: for every pixel the texture test on
+    /// its window, the SAD of every disparity summed pixel by pixel, the best (first of
+    /// equals), the range-end, uniqueness and parabola rules. What the running sums, the
+    /// kernels and the bands must reproduce exactly.
+    fn reference(l: &[u8], r: &[u8], w: usize, h: usize, cfg: &DenseConfig) -> Vec<f32> {
+        let (rad, nd) = (cfg.window / 2, cfg.max_disparity);
+        let n = (cfg.window * cfg.window) as u64;
+        let mut out = vec![f32::NAN; w * h];
+        for y in rad..h.saturating_sub(rad) {
+            for x in rad + nd - 1..w.saturating_sub(rad) {
+                let window = || (y - rad..=y + rad).flat_map(move |yy| (x - rad..=x + rad).map(move |xx| (xx, yy)));
+                let (s, q) = window().fold((0u64, 0u64), |(s, q), (xx, yy)| {
+                    let v = l[yy * w + xx] as u64;
+                    (s + v, q + v * v)
+                });
+                if ((n * q - s * s) as f64) < (cfg.min_texture as f64 * n as f64).powi(2) {
+                    continue;
+                }
+                let cost: Vec<u16> = (0..nd)
+                    .map(|d| window().map(|(xx, yy)| l[yy * w + xx].abs_diff(r[yy * w + xx - d]) as u16).sum())
+                    .collect();
+                let best = *cost.iter().min().unwrap();
+                let bd = cost.iter().position(|&c| c == best).unwrap();
+                if bd == 0 || bd + 1 >= nd {
+                    continue;
+                }
+                let rival = (0..nd).filter(|d| d.abs_diff(bd) > 1).map(|d| cost[d]).min().unwrap_or(u16::MAX);
+                if best as f32 > cfg.uniqueness * rival as f32 {
+                    continue;
+                }
+                let (a, b, e) = (cost[bd - 1] as f32, best as f32, cost[bd + 1] as f32);
+                let denom = a - 2.0 * b + e;
+                out[y * w + x] = bd as f32 + if denom > 0.0 { 0.5 * (a - e) / denom } else { 0.0 };
+            }
+        }
+        out
+    }
+
+    /// A scene with several depths, a flat patch and noise: background at disparity 3, a
+    /// rectangle at 11, a ramp from 4 to 14, and a flat (texture-less) square.
+    fn varied_pair(w: usize, h: usize) -> (Vec<u8>, Vec<u8>) {
+        let mut state = 99u32;
+        let mut rnd = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 24) as u8
+        };
+        let tex: Vec<u8> = (0..(w + 32) * h).map(|_| rnd()).collect();
+        let disparity = |x: usize, y: usize| match (x, y) {
+            (30..=50, 8..=25) => 11,
+            (60..=90, _) => 4 + (x - 60) / 3,
+            _ => 3,
+        };
+        let flat = |x: usize, y: usize| (20..=28).contains(&x) && (28..=36).contains(&y);
+        let left: Vec<u8> = (0..w * h).map(|i| if flat(i % w, i / w) { 90 } else { tex[(i / w) * (w + 32) + i % w + 16] }).collect();
+        // Right pixel u shows what the left shows at u + d (d of that left pixel), plus noise.
+        let mut right = vec![0u8; w * h];
+        for y in 0..h {
+            for u in 0..w {
+                let d = (0..=16).find(|&d| u + d < w && disparity(u + d, y) == d).unwrap_or(3);
+                let x = u + d;
+                let v = if x < w && flat(x, y) { 90 } else { tex[y * (w + 32) + x + 16] };
+                right[y * w + u] = v.saturating_add(rnd() >> 6);
+            }
+        }
+        (left, right)
+    }
+
+    #[test]
+    fn both_kernels_compute_exactly_the_naive_matcher() {
+        let (w, h) = (112, 44);
+        let (l, r) = varied_pair(w, h);
+        let (lg, rg) = (Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h });
+        let same = |a: &[f32], b: &[f32]| a.iter().zip(b).position(|(x, y)| x.to_bits() != y.to_bits());
+        for (window, nd, uniqueness, min_texture) in [(5, 16, 0.9, 2.0), (7, 23, 0.95, 4.0), (3, 18, 1.0, 0.5), (9, 17, 0.8, 2.0)] {
+            let cfg = DenseConfig { window, max_disparity: nd, uniqueness, min_texture };
+            let want = reference(&l, &r, w, h, &cfg);
+            let valid = want.iter().filter(|d| !d.is_nan()).count();
+            assert!(valid > w * h / 4, "{cfg:?}: the reference finds {valid} matches");
+            let mut portable = vec![f32::NAN; w * h];
+            band::<Portable>(lg, rg, &cfg, 0, h, window / 2, &mut portable);
+            if let Some(i) = same(&portable, &want) {
+                panic!("{cfg:?}: portable at ({}, {}): {} vs {}", i % w, i / w, portable[i], want[i]);
+            }
+            // The run-time choice (AVX2 here when the CPU has it), in parallel bands.
+            let got = disparity_map(lg, rg, &cfg);
+            if let Some(i) = same(&got, &want) {
+                panic!("{cfg:?}: disparity_map at ({}, {}): {} vs {}", i % w, i / w, got[i], want[i]);
+            }
+        }
+        // Windows or ranges that do not fit the image: nothing is matched.
+        let tiny = DenseConfig { window: 5, max_disparity: 110, ..Default::default() };
+        assert!(disparity_map(lg, rg, &tiny).iter().all(|d| d.is_nan()));
+    }
+
     #[test]
     fn flat_images_have_no_disparity() {
         let flat = vec![128u8; 64 * 32];
