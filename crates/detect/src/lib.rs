@@ -541,6 +541,46 @@ mod tests {
     }
 
     #[test]
+    fn pixel_scores_count_merge_and_divide() {
+        let mut a = PrecisionRecall::default();
+        // mask: flagged, flagged, clear, clear, flagged; truth: yes, no, yes, no, yes.
+        a.add(&[255, 255, 0, 0, 7], &[true, false, true, false, true]);
+        assert_eq!(a, PrecisionRecall { tp: 2, fp: 1, fn_: 1 });
+        let mut b = PrecisionRecall { tp: 3, fp: 4, fn_: 5 };
+        b.merge(&a);
+        assert_eq!(b, PrecisionRecall { tp: 5, fp: 5, fn_: 6 });
+        assert_eq!((b.precision(), b.recall()), (Some(0.5), Some(5.0 / 11.0)));
+        let mut c = PrecisionRecall::default();
+        c.add_where(&[255, 255, 0], &[true, false, true], |i| i != 1);
+        assert_eq!(c, PrecisionRecall { tp: 1, fp: 0, fn_: 1 }, "the left-out pixel is not counted");
+        let none = PrecisionRecall { tp: 0, fp: 0, fn_: 3 };
+        assert_eq!((none.precision(), none.recall()), (None, Some(0.0)), "nothing flagged: precision n/a");
+        let mut o = ObjectRecall { found: 1, touched: 2, total: 3 };
+        o.merge(&ObjectRecall { found: 4, touched: 5, total: 6 });
+        assert_eq!(o, ObjectRecall { found: 5, touched: 7, total: 9 });
+        assert_eq!(o.recall(), Some(5.0 / 9.0));
+    }
+
+    #[test]
+    fn gathered_spans_start_at_the_segment_s_first_row() {
+        // Segment 7 on rows 5..=8 of a 10 × 12 image, columns 2..=4 (row 6: 3..=6).
+        let (w, h) = (10usize, 12usize);
+        let labels: Vec<u16> = (0..w * h)
+            .map(|i| {
+                let (x, y) = (i % w, i / w);
+                let inside = (5..=8).contains(&y) && if y == 6 { (3..=6).contains(&x) } else { (2..=4).contains(&x) };
+                if inside { 7 } else { 0 }
+            })
+            .collect();
+        let area = labels.iter().filter(|&&l| l == 7).count() as u32;
+        let seg = Segmentation { width: w as u32, height: h as u32, labels, segments: vec![Segment { label: 7, class: class::BOX, area }] };
+        let g = gather(&seg, 1);
+        assert_eq!(g.len(), 1);
+        assert_eq!((g[0].spans.y0, g[0].spans.spans.clone()), (5, vec![(2, 4), (3, 6), (2, 4), (2, 4)]));
+        assert!(gather(&seg, area + 1).is_empty(), "smaller than min_area_px");
+    }
+
+    #[test]
     fn objects_count_as_found_and_right_by_half_their_pixels() {
         // Two true obstacles of 10 px each (ids 1, 2); the mask covers 4 of the first, 6 of the second.
         let instance: Vec<u16> = (0..20).map(|i| if i < 10 { 1 } else { 2 }).collect();

@@ -508,8 +508,11 @@ mod tests {
         std::fs::write(dir.join("ok.toml"), format!("{scene}[expect]\ncollided = false\n")).unwrap();
         std::fs::write(dir.join("bad.toml"), format!("{scene}[expect]\ncollided = true\n")).unwrap();
         let files = discover(std::slice::from_ref(&dir)).unwrap();
-        let results = run_suite(&files, 2, &RunOptions::default(), |_| {}).unwrap();
+        // A suite records nothing, whatever the options it is handed say.
+        let opts = RunOptions { record: Some(dir.join("never.mcap")), ..Default::default() };
+        let results = run_suite(&files, 2, &opts, |_| {}).unwrap();
         assert_eq!(results.len(), 2);
+        assert!(!dir.join("never.mcap").exists() && !dir.join("never.partial.mcap").exists());
         let bad = results.iter().find(|r| r.path.ends_with("bad.toml")).unwrap();
         let ok = results.iter().find(|r| r.path.ends_with("ok.toml")).unwrap();
         assert!(ok.passed() && ok.failures().is_empty(), "{:?}", ok.failures());
