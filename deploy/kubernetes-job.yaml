@@ -2,8 +2,20 @@
 # `parallax eval` on its share (index % completions) and writes its own
 # results-K-of-N.jsonl to the shared volume; afterwards, merge once:
 #   parallax eval merge /results --out /results/merged --plan plans/example.toml
-# Build the image from this repository (any image with the release binary, models/ and
-# the plan; ONNX Runtime is fetched on first use, or bake ~/.cache/parallax in).
+# The image is deploy/Dockerfile's (the binary with the model built in, ONNX Runtime in its
+# cache, the plans and scenes): pods need no network. The results volume is the
+# ReadWriteMany claim defined below; adjust its storage class to the cluster's.
+# Keep JOB_COMPLETIONS equal to `completions` (the shard count).
+apiVersion: v1
+kind: PersistentVolumeClaim
+metadata:
+  name: parallax-results
+spec:
+  accessModes: ["ReadWriteMany"]
+  resources:
+    requests:
+      storage: 20Gi
+---
 apiVersion: batch/v1
 kind: Job
 metadata:
@@ -18,9 +30,9 @@ spec:
       restartPolicy: OnFailure
       containers:
         - name: eval
-          image: registry.example.com/parallax:latest
+          image: registry.example.com/parallax:0.1.0   # built from deploy/Dockerfile
           workingDir: /parallax
-          command: ["parallax", "eval", "plans/example.toml", "--out", "/results"]
+          args: ["eval", "plans/example.toml", "--out", "/results"]
           env:
             # JOB_COMPLETION_INDEX is set by Kubernetes; the shard count is not, so pass it.
             - name: JOB_COMPLETIONS
