@@ -79,6 +79,23 @@ fn a_segment_without_depth_is_free_space_to_the_paper_and_an_obstacle_when_unmea
 }
 
 #[test]
+fn an_obstacle_that_enters_the_path_inside_the_stopping_distance_is_unavoidable() {
+    // At 10 m/s stopping needs 9.37 m; a box crossing at 6 m/s enters the corridor about
+    // 2 m ahead of the robot. No policy could stop: the cause says so, and it is not counted
+    // as an avoidable failure.
+    let s = Scene::from_str_named(
+        "duration_s = 2\n[robot]\nspeed = 10\n[controller]\npolicy = \"stopping-distance\"\n[detector]\nsegmenter = \"gt\"\n\
+         [[obstacle]]\nname = \"crosser\"\nshape = \"box\"\nsize = [0.6, 0.6, 1.0]\nat = [7.0, 3.4]\nmotion = { velocity = [0, -6] }\n",
+        std::path::Path::new("crossing.toml"),
+    )
+    .unwrap();
+    let r = go(&s);
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Unavoidable, false), "{cause:?}");
+}
+
+#[test]
 fn slow_robot_stops_short_of_a_wall() {
     let r = go(&Scene::from_file("scenes/wall_ahead_2ms.toml").unwrap());
     let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };
