@@ -96,6 +96,39 @@ fn an_obstacle_that_enters_the_path_inside_the_stopping_distance_is_unavoidable(
 }
 
 #[test]
+fn a_rig_that_reads_depth_too_far_collides_with_cause_depth_error() {
+    // The true baseline 4 cm shorter than calibrated: every depth reads 1.5× too far, so at
+    // the last frame braking could still stop the robot the box reads beyond the reach.
+    let s = Scene::from_str_named(
+        "duration_s = 3\n[robot]\nspeed = 10\n[controller]\npolicy = \"stopping-distance\"\n[detector]\nsegmenter = \"gt\"\n\
+         [sensor]\nbaseline_error_m = -0.04\n[[obstacle]]\nname = \"box\"\nshape = \"box\"\nsize = [0.8, 1.2, 1.0]\nat = [16.0, 0.0]\n\
+         material = { texture = \"noise\", scale = 0.05, contrast = 0.8 }\n",
+        std::path::Path::new("far_reading.toml"),
+    )
+    .unwrap();
+    let r = go(&s);
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::DepthError, true), "{cause:?}");
+}
+
+#[test]
+fn a_false_match_beside_the_path_is_a_nuisance_stop_with_its_cause() {
+    // The learned segmenter's segment of an object beside the path takes in background; one
+    // extreme keypoint matches it and reads 2.4 m where the truth is 9 m: the robot brakes
+    // for nothing. The GT segmenter's segments do not, and it drives on.
+    let scene = Scene::from_file("scenes/objects_beside_path.toml").unwrap();
+    let r = go(&scene);
+    assert!(r.nuisance_brake, "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::FalseMatch, true), "{cause:?}");
+    let mut gt = scene.clone();
+    gt.detector.segmenter = "gt".into();
+    let r = go(&gt);
+    assert!(!r.nuisance_brake && r.cause.is_none() && r.brake_onset_s.is_none(), "{:?}", r.cause);
+}
+
+#[test]
 fn slow_robot_stops_short_of_a_wall() {
     let r = go(&Scene::from_file("scenes/wall_ahead_2ms.toml").unwrap());
     let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };
