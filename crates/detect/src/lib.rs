@@ -503,12 +503,17 @@ mod tests {
         let near = o.keypoints.iter().filter(|k| k.nearer_than == Some(bound)).count();
         assert!(near >= 3, "{:?}", o.keypoints);
         assert!(o.keypoints.iter().all(|k| k.nearer_than.is_none() || k.depth.is_none()), "paper: no depth");
-        let robust = Detector::new(DetectorSettings { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config })
+        let robust = Detector::new(DetectorSettings { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config.clone() })
             .detect(&frame, &seg);
         let o = &robust.objects[0];
         assert_eq!(o.keypoints.iter().filter(|k| k.depth == Some(bound)).count(), near, "the bound is the depth");
         assert!(o.depth.unwrap() <= bound + 1e-6 && o.obstacle, "{:?}", o.depth);
         assert!(!paper.objects[0].obstacle || paper.objects[0].depth.is_some());
+        // With Middlebury's doffs the bound is f·B/(max_disparity + doffs).
+        let mut shifted = frame.clone();
+        shifted.intrinsics.doffs = 10.0;
+        let o = &Detector::new(config).detect(&shifted, &seg).objects[0];
+        assert!(o.keypoints.iter().any(|k| k.nearer_than == Some(50.0 / 40.0)), "{:?}", o.keypoints);
     }
 
     #[test]
