@@ -2,11 +2,11 @@
 
 use anyhow::Context;
 use parallax_detect::{Detector, GtSegmenter};
-use parallax_types::Segmenter;
 use parallax_render::{Backend, Renderer};
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::Scene;
 use parallax_sim::{RunOptions, SegmenterChoice};
+use parallax_types::Segmenter;
+use parallax_types::{Rig, StereoFrame};
 use std::path::Path;
 use std::time::Instant;
 

@@ -347,7 +347,12 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
             let segmenter = match segmenter {
                 Some(s) => s,
-                None => scene.detector.segmenter.parse().map_err(|e| format!("{}: detector.segmenter: {e}", path.display())).bad_input()?,
+                None => scene
+                    .detector
+                    .segmenter
+                    .parse()
+                    .map_err(|e| format!("{}: detector.segmenter: {e}", path.display()))
+                    .bad_input()?,
             };
             // Ctrl-C or SIGTERM end the run at the next frame and finish its recording; a
             // second Ctrl-C ends the process at once.
@@ -360,7 +365,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             }
             let segmenter = Some(segmenter.with_threads(threads));
             let record = out.clone();
-            let s = run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), ..Default::default() })?;
+            let s =
+                run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), ..Default::default() })?;
             match s.outcome {
                 Outcome::Interrupted { time, .. } => {
                     let sig = signal.load(std::sync::atomic::Ordering::Relaxed) as i32;
@@ -405,14 +411,21 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let jobs = jobs.unwrap_or(cores);
             // Share the cores between parallel runs rather than oversubscribing them.
             let segmenter = segmenter.map(|s| s.with_threads((cores / jobs).max(1)));
-            let passed =
-                suite(&paths, junit.as_deref(), jobs, RunOptions { record: None, backend, segmenter, ..Default::default() })?;
+            let passed = suite(
+                &paths,
+                junit.as_deref(),
+                jobs,
+                RunOptions { record: None, backend, segmenter, ..Default::default() },
+            )?;
             ensure(passed, Exit::CheckFailed, || "the suite did not pass (see the table above)".into())
         }
         Command::Replay { recording, segmenter, min_identical } => {
             let r = replay(&recording, segmenter)?;
             ensure((r.identical_frames as f64) >= min_identical * r.frames as f64, Exit::CheckFailed, || {
-                format!("replay differs from the recording (fewer than {:.0} % identical frames)", min_identical * 100.0)
+                format!(
+                    "replay differs from the recording (fewer than {:.0} % identical frames)",
+                    min_identical * 100.0
+                )
             })
         }
         Command::Stereo { pair, out, window, max_disparity, mask, threshold, repeat } => {
@@ -505,7 +518,10 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
     let clock = parallax_eval::SuiteClock::start();
     let files = parallax_eval::discover(paths).bad_input()?;
     ensure(!files.is_empty(), Exit::BadInput, || {
-        format!("no scene with [expect] under {}", paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", "))
+        format!(
+            "no scene with [expect] under {}",
+            paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
+        )
     })?;
     let bar = ProgressBar::new(files.len() as u64);
     bar.set_style(
@@ -634,7 +650,10 @@ fn detect(
     let frame = pair.into_frame();
     let seg = match (segmentation, segmenter) {
         (Some(p), _) => {
-            let img = image::open(p).map_err(|e| format!("{}: cannot read the image: {e}", p.display())).bad_input()?.to_rgb8();
+            let img = image::open(p)
+                .map_err(|e| format!("{}: cannot read the image: {e}", p.display()))
+                .bad_input()?
+                .to_rgb8();
             ensure(img.dimensions() == (w, h), Exit::BadInput, || format!("{} is not {w}×{h}", p.display()))?;
             let values: Vec<u32> =
                 img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
@@ -779,7 +798,9 @@ fn eval_merge(
             plan.name,
             shown.join(", ")
         );
-        ensure(allow_partial, Exit::CheckFailed, || format!("{what}; rerun the shards that hold them, or pass --allow-partial"))?;
+        ensure(allow_partial, Exit::CheckFailed, || {
+            format!("{what}; rerun the shards that hold them, or pass --allow-partial")
+        })?;
         eprintln!("warning: {what}; the report covers the rest");
     }
     let partial = if missing.is_empty() {
@@ -864,7 +885,9 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             println!("outcome    no collision, still moving at t = {time:.3} s (clearance {clearance:.3} m)")
         }
         Outcome::Interrupted { time, clearance } => {
-            println!("outcome    INTERRUPTED at t = {time:.3} s (clearance {clearance:.3} m): the run was stopped from outside")
+            println!(
+                "outcome    INTERRUPTED at t = {time:.3} s (clearance {clearance:.3} m): the run was stopped from outside"
+            )
         }
     }
     match (s.first_detection_s, s.brake_onset_s, s.brake_onset_speed) {
@@ -917,8 +940,8 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 /// GT classes and the detector's obstacle mask, as PNGs.
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
     use parallax_detect::{Detector, GtSegmenter};
-    use parallax_types::Segmenter;
     use parallax_render::Renderer;
+    use parallax_types::Segmenter;
     use parallax_types::{Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);

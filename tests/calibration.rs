@@ -3,10 +3,10 @@
 
 use parallax_detect::{Detector, GtSegmenter};
 
-use parallax_types::Segmenter;
 use parallax_render::{Backend, Renderer};
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{KeypointMode, Scene};
+use parallax_types::Segmenter;
+use parallax_types::{Rig, StereoFrame};
 use std::path::Path;
 
 /// (measured wall depth, true wall depth, calibrated baseline, true baseline).

@@ -57,7 +57,11 @@ fn check_reports_every_bad_file_with_a_caret() {
     );
     // --map draws the scene from above, its distributions as further draws.
     let map = std::env::temp_dir().join(format!("parallax-map-{}.svg", std::process::id()));
-    let out = parallax().args(["check", "plans/families/box_ahead.toml", "--draws", "5", "--map"]).arg(&map).output().unwrap();
+    let out = parallax()
+        .args(["check", "plans/families/box_ahead.toml", "--draws", "5", "--map"])
+        .arg(&map)
+        .output()
+        .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("(5 further draws)"));
     let svg = std::fs::read_to_string(&map).unwrap();

@@ -122,12 +122,20 @@ fn four_shards_merged_equal_one_unsharded_run() {
     report_agrees_with_results(&md, &merged.join("results.jsonl"));
     let html = std::fs::read_to_string(merged.join("report.html")).unwrap();
     assert!(html.matches("<svg").count() >= 4 && html.contains("data:image/png;base64,"), "plots and a sample frame");
-    assert!(html.contains("Object depth error vs true range") && md.contains("| 2–4 m |"), "the depth-fidelity plot and table");
+    assert!(
+        html.contains("Object depth error vs true range") && md.contains("| 2–4 m |"),
+        "the depth-fidelity plot and table"
+    );
     assert!(!html.contains("src=\"http") && !html.contains("<script") && !html.contains("<link"), "self-contained");
     // Every section is there, rendered: the verdict as a colour-coded matrix, no raw Markdown.
-    for section in
-        ["<h2>Safety verdict</h2>", "<h2>Table 1", "<h2>Depth fidelity", "<h2>Sweep cells", "<h2>Failures", "<h2>Plots</h2>"]
-    {
+    for section in [
+        "<h2>Safety verdict</h2>",
+        "<h2>Table 1",
+        "<h2>Depth fidelity",
+        "<h2>Sweep cells",
+        "<h2>Failures",
+        "<h2>Plots</h2>",
+    ] {
         assert!(html.contains(section), "{section} missing");
     }
     assert!(html.contains("<table class=\"verdict\">") && html.matches("<td class=\"").count() >= 4, "verdict matrix");

@@ -4,10 +4,10 @@
 
 use parallax_detect::{Detector, GtSegmenter};
 
-use parallax_types::{KeypointKind, Segmenter};
 use parallax_render::{Backend, Renderer};
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{KeypointMode, Scene};
+use parallax_types::{KeypointKind, Segmenter};
+use parallax_types::{Rig, StereoFrame};
 use std::path::Path;
 
 #[derive(Default, Debug)]
@@ -137,8 +137,8 @@ fn textureless_object_is_seen_only_by_its_border_points() {
     parallax_sim::render_initial(&scene, &mut renderer, &rig, &mut frame);
     let seg = GtSegmenter.segment(&frame).unwrap();
     for mode in [KeypointMode::Paper, KeypointMode::Inset] {
-        let dets =
-            Detector::new(parallax_scene::DetectorSettings { keypoints: mode, ..scene.detector.clone() }).detect(&frame, &seg);
+        let dets = Detector::new(parallax_scene::DetectorSettings { keypoints: mode, ..scene.detector.clone() })
+            .detect(&frame, &seg);
         let o = &dets.objects[0];
         let kinds: Vec<_> =
             o.keypoints.iter().map(|k| (k.kind, k.disparity.map(|d| (d * 10.0).round() / 10.0))).collect();

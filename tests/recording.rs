@@ -54,14 +54,19 @@ fn recording_has_every_topic_per_frame() {
             // /tf_static; the robot's pose; the robot drawn in the scene.
             topics::TF => {
                 let tf = FrameTransforms::decode(&m.data[..]).unwrap();
-                let pairs: Vec<_> = tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
+                let pairs: Vec<_> =
+                    tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
                 assert_eq!(pairs, [("world", "base_link")]);
             }
             topics::TF_STATIC => {
                 assert_eq!(m.log_time, 0);
                 let tf = FrameTransforms::decode(&m.data[..]).unwrap();
-                let children: Vec<_> = tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
-                assert_eq!(children, [("base_link", "camera_left_optical_frame"), ("base_link", "camera_right_optical_frame")]);
+                let children: Vec<_> =
+                    tf.transforms.iter().map(|t| (t.parent_frame_id.as_str(), t.child_frame_id.as_str())).collect();
+                assert_eq!(
+                    children,
+                    [("base_link", "camera_left_optical_frame"), ("base_link", "camera_right_optical_frame")]
+                );
                 let dy = tf.transforms[0].translation.unwrap().y - tf.transforms[1].translation.unwrap().y;
                 assert!((dy - scene.rig.baseline).abs() < 1e-6, "the left eye a baseline left of the right: {dy}");
             }
@@ -71,7 +76,8 @@ fn recording_has_every_topic_per_frame() {
                 assert!(p.pose.unwrap().position.unwrap().x >= 0.0);
             }
             topics::SCENE => {
-                let ids: Vec<_> = SceneUpdate::decode(&m.data[..]).unwrap().entities.into_iter().map(|e| e.id).collect();
+                let ids: Vec<_> =
+                    SceneUpdate::decode(&m.data[..]).unwrap().entities.into_iter().map(|e| e.id).collect();
                 assert_eq!(ids, ["robot", "box"]);
             }
             _ => {

@@ -13,8 +13,8 @@
 
 use parallax_render::{Backend, RenderError, Renderer};
 
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{Light, Material, Obstacle, Scene, ShapeKind, Texture, class};
+use parallax_types::{Rig, StereoFrame};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;

@@ -524,7 +524,8 @@ mod tests {
             _ => 3,
         };
         let flat = |x: usize, y: usize| (20..=28).contains(&x) && (28..=36).contains(&y);
-        let left: Vec<u8> = (0..w * h).map(|i| if flat(i % w, i / w) { 90 } else { tex[(i / w) * (w + 32) + i % w + 16] }).collect();
+        let left: Vec<u8> =
+            (0..w * h).map(|i| if flat(i % w, i / w) { 90 } else { tex[(i / w) * (w + 32) + i % w + 16] }).collect();
         // Right pixel u shows what the left shows at u + d (d of that left pixel), plus noise.
         let mut right = vec![0u8; w * h];
         for y in 0..h {
@@ -544,7 +545,9 @@ mod tests {
         let (l, r) = varied_pair(w, h);
         let (lg, rg) = (Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h });
         let same = |a: &[f32], b: &[f32]| a.iter().zip(b).position(|(x, y)| x.to_bits() != y.to_bits());
-        for (window, nd, uniqueness, min_texture) in [(5, 16, 0.9, 2.0), (7, 23, 0.95, 4.0), (3, 18, 1.0, 0.5), (9, 17, 0.8, 2.0)] {
+        for (window, nd, uniqueness, min_texture) in
+            [(5, 16, 0.9, 2.0), (7, 23, 0.95, 4.0), (3, 18, 1.0, 0.5), (9, 17, 0.8, 2.0)]
+        {
             let cfg = DenseConfig { window, max_disparity: nd, uniqueness, min_texture };
             let want = reference(&l, &r, w, h, &cfg);
             let valid = want.iter().filter(|d| !d.is_nan()).count();

@@ -215,8 +215,12 @@ mod tests {
             assert_eq!(inside.len(), px.len(), "the segment is convex");
             let (cx, cy) = hull_centroid(&hull);
             let n = px.len() as f32;
-            let (mx, my) = (px.iter().map(|p| p.0 as f32).sum::<f32>() / n, px.iter().map(|p| p.1 as f32).sum::<f32>() / n);
-            assert!((cx - mx).abs() < 1e-3 && (cy - my).abs() < 1e-3, "shift ({dx}, {dy}): ({cx}, {cy}) vs ({mx}, {my})");
+            let (mx, my) =
+                (px.iter().map(|p| p.0 as f32).sum::<f32>() / n, px.iter().map(|p| p.1 as f32).sum::<f32>() / n);
+            assert!(
+                (cx - mx).abs() < 1e-3 && (cy - my).abs() < 1e-3,
+                "shift ({dx}, {dy}): ({cx}, {cy}) vs ({mx}, {my})"
+            );
         }
     }
 

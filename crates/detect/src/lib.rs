@@ -34,9 +34,10 @@ pub use segment::GtSegmenter;
 pub use stereo::BlockMatch;
 
 use keypoints::RowSpans;
-use parallax_types::{Detections, KINDS, Keypoint, MatchFailure, ObjectDetection, ObstacleMask, Segment, Segmentation, StereoFrame};
 use parallax_scene::{DepthAggregate, DetectorSettings, Unmeasured, class};
-
+use parallax_types::{
+    Detections, KINDS, Keypoint, MatchFailure, ObjectDetection, ObstacleMask, Segment, Segmentation, StereoFrame,
+};
 
 /// The object-level detector. Keeps scratch buffers between frames.
 pub struct Detector {
@@ -322,8 +323,8 @@ pub fn percent(rate: Option<f64>) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parallax_types::{CameraImage, Intrinsics, KeypointKind};
     use parallax_scene::KeypointMode;
+    use parallax_types::{CameraImage, Intrinsics, KeypointKind};
 
     /// A synthetic rectified pair: textured background at disparity 4 px and a textured
     /// rectangle (segment 7) at disparity `d` px.
@@ -394,8 +395,8 @@ mod tests {
         // Centroid (180, 120), principal point (159.5, 119.5), f = 500 px, Z = 2 m.
         let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
         frame.intrinsics.fy = 400.0;
-        let out =
-            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() })
+            .detect(&frame, &seg);
         let c = &out.objects[0].keypoints[0];
         assert_eq!(c.ray, [20.5 / 500.0, 0.5 / 400.0, 1.0]);
         let [x, y, z] = c.camera.unwrap();
@@ -410,8 +411,8 @@ mod tests {
         // The rectangle reaches the right and bottom borders: pixels beyond them are not the
         // segment's, so the inset windows stop inside the image.
         let (frame, seg) = synthetic(25.0, (200, 319, 150, 239));
-        let out =
-            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() })
+            .detect(&frame, &seg);
         let o = &out.objects[0];
         let h = 5.0; // window 11
         for k in &o.keypoints {
@@ -425,16 +426,16 @@ mod tests {
         // Middlebury convention Z = f·B/(d + doffs): d = 25 px, doffs = 25 px, f·B = 50 → 1.0 m.
         let (mut frame, seg) = synthetic(25.0, (140, 220, 80, 160));
         frame.intrinsics.doffs = 25.0;
-        let out =
-            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() })
+            .detect(&frame, &seg);
         let o = &out.objects[0];
         assert!((o.depth.unwrap() - 1.0).abs() < 0.02, "{:?}", o.depth);
         // The camera point uses the same depth.
         assert!((o.keypoints[0].camera.unwrap()[2] - 1.0).abs() < 0.02, "{:?}", o.keypoints[0].camera);
         // With doffs = −15 px the same disparity reads 50/10 = 5 m: beyond the threshold.
         frame.intrinsics.doffs = -15.0;
-        let out =
-            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() })
+            .detect(&frame, &seg);
         assert!((out.objects[0].depth.unwrap() - 5.0).abs() < 0.2, "{:?}", out.objects[0].depth);
         assert!(!out.objects[0].obstacle);
     }
@@ -443,8 +444,8 @@ mod tests {
     fn far_object_is_not_an_obstacle() {
         // d = 10 px → Z = 5 m.
         let (frame, seg) = synthetic(10.0, (140, 220, 80, 160));
-        let out =
-            Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() }).detect(&frame, &seg);
+        let out = Detector::new(DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() })
+            .detect(&frame, &seg);
         let o = &out.objects[0];
         assert!((o.depth.unwrap() - 5.0).abs() < 0.2, "{:?}", o.depth);
         assert!(!o.obstacle);
@@ -503,8 +504,9 @@ mod tests {
         let near = o.keypoints.iter().filter(|k| k.nearer_than == Some(bound)).count();
         assert!(near >= 3, "{:?}", o.keypoints);
         assert!(o.keypoints.iter().all(|k| k.nearer_than.is_none() || k.depth.is_none()), "paper: no depth");
-        let robust = Detector::new(DetectorSettings { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config.clone() })
-            .detect(&frame, &seg);
+        let robust =
+            Detector::new(DetectorSettings { unmeasured: Unmeasured::Obstacle, threshold_m: 1.8, ..config.clone() })
+                .detect(&frame, &seg);
         let o = &robust.objects[0];
         assert_eq!(o.keypoints.iter().filter(|k| k.depth == Some(bound)).count(), near, "the bound is the depth");
         assert!(o.depth.unwrap() <= bound + 1e-6 && o.obstacle, "{:?}", o.depth);
@@ -578,7 +580,12 @@ mod tests {
             })
             .collect();
         let area = labels.iter().filter(|&&l| l == 7).count() as u32;
-        let seg = Segmentation { width: w as u32, height: h as u32, labels, segments: vec![Segment { label: 7, class: class::BOX, area }] };
+        let seg = Segmentation {
+            width: w as u32,
+            height: h as u32,
+            labels,
+            segments: vec![Segment { label: 7, class: class::BOX, area }],
+        };
         let g = gather(&seg, 1);
         assert_eq!(g.len(), 1);
         assert_eq!((g[0].spans.y0, g[0].spans.spans.clone()), (5, vec![(2, 4), (3, 6), (2, 4), (2, 4)]));
@@ -601,7 +608,10 @@ mod tests {
             width: 20,
             height: 1,
             labels: instance.clone(),
-            segments: vec![Segment { label: 1, class: class::BOX, area: 10 }, Segment { label: 2, class: class::BOX, area: 10 }],
+            segments: vec![
+                Segment { label: 1, class: class::BOX, area: 10 },
+                Segment { label: 2, class: class::BOX, area: 10 },
+            ],
         };
         let truth: Vec<bool> = (0..20).map(|i| i < 5 || (10..14).contains(&i)).collect();
         let flagged = |label: u16, obstacle: bool| ObjectDetection {

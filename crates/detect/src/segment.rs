@@ -1,7 +1,7 @@
 //! Segmentation: the panoptic labelling of the left image that the detector starts from.
 
-use parallax_types::{Segment, SegmentError, Segmentation, Segmenter, StereoFrame};
 use parallax_scene::class;
+use parallax_types::{Segment, SegmentError, Segmentation, Segmenter, StereoFrame};
 
 /// The oracle: segments straight from the renderer's instance and class ids.
 /// Each obstacle instance is a segment (label = instance id); the ground is one stuff

@@ -489,7 +489,8 @@ mod tests {
         std::fs::write(dir.join("sub/broken.toml"), "= = =\n").unwrap(); // reported, not skipped
         std::fs::write(dir.join("notes.txt"), expecting).unwrap();
         let found = discover(std::slice::from_ref(&dir)).unwrap();
-        let names: Vec<_> = found.iter().map(|p| p.strip_prefix(&dir).unwrap().to_string_lossy().into_owned()).collect();
+        let names: Vec<_> =
+            found.iter().map(|p| p.strip_prefix(&dir).unwrap().to_string_lossy().into_owned()).collect();
         assert_eq!(names, ["b.toml", "sub/broken.toml", "sub/deeper/a.toml"]);
         // A file given twice (and through its folder) is listed once.
         let twice = discover(&[dir.join("b.toml"), dir.clone(), dir.join("b.toml")]).unwrap();

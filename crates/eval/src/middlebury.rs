@@ -41,7 +41,11 @@ pub fn parse_calib(text: &str, file: &Path) -> Result<Calib, String> {
         .ok_or_else(|| format!("{}:{line}: cannot read the focal length from cam0 = {cam0}", file.display()))?;
     let at = |k: &str| format!("{}:{}", file.display(), get.get(k).map_or(0, |(line, _)| *line));
     let positive = |k: &str, v: f64| -> Result<f64, String> {
-        if v.is_finite() && v > 0.0 { Ok(v) } else { Err(format!("{}: `{k}` must be a finite number > 0, got {v}", at(k))) }
+        if v.is_finite() && v > 0.0 {
+            Ok(v)
+        } else {
+            Err(format!("{}: `{k}` must be a finite number > 0, got {v}", at(k)))
+        }
     };
     if !(focal_px > 0.0 && f64::is_finite(focal_px)) {
         return Err(format!("{}:{line}: the focal length in cam0 must be > 0, got {focal_px}", file.display()));

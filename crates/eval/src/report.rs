@@ -313,9 +313,11 @@ pub fn adequacy(records: &[RunRecord], bins: &[DepthBin]) -> Vec<Adequacy> {
 pub fn depth_section(records: &[RunRecord]) -> String {
     let bins = depth_fidelity(records);
     let n: usize = bins.iter().map(|b| b.readings).sum();
-    let mut md = String::from("## Depth fidelity: the detector's object depth against ground truth
+    let mut md = String::from(
+        "## Depth fidelity: the detector's object depth against ground truth
 
-");
+",
+    );
     if n == 0 {
         md += "No depth readings in these results.
 
@@ -334,7 +336,15 @@ pub fn depth_section(records: &[RunRecord]) -> String {
     let m = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.2} m"));
     for b in &bins {
         let range = if b.hi.is_finite() { format!("{}–{} m", b.lo, b.hi) } else { format!("≥ {} m", b.lo) };
-        let _ = writeln!(md, "| {range} | {} | {} | {} | {} | {} |", b.readings, b.no_depth, m(b.p50), m(b.p90), m(b.theory));
+        let _ = writeln!(
+            md,
+            "| {range} | {} | {} | {} | {} | {} |",
+            b.readings,
+            b.no_depth,
+            m(b.p50),
+            m(b.p90),
+            m(b.theory)
+        );
     }
     md += "
 ";
@@ -874,15 +884,15 @@ fn plot_depth(records: &[RunRecord]) -> String {
             .expect("chart");
         let _ = chart.configure_mesh().x_desc("true range (m)").y_desc("|error| (m)").draw();
         for (q, colour, label) in [(0, BLUE, "median"), (1, RED, "90th percentile")] {
-            let pts: Vec<(f64, f64)> =
-                bins.iter().filter_map(|b| [b.p50, b.p90][q].map(|v| (centre(b), v))).collect();
+            let pts: Vec<(f64, f64)> = bins.iter().filter_map(|b| [b.p50, b.p90][q].map(|v| (centre(b), v))).collect();
             if let Ok(s) = chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2))) {
                 s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
             }
             let _ = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())));
         }
         if let Some(fb) = fb {
-            let curve: Vec<(f64, f64)> = (0..=100).map(|i| x_max * i as f64 / 100.0).map(|z| (z, resolution(z, fb))).collect();
+            let curve: Vec<(f64, f64)> =
+                (0..=100).map(|i| x_max * i as f64 / 100.0).map(|z| (z, resolution(z, fb))).collect();
             if let Ok(s) = chart.draw_series(LineSeries::new(curve, BLACK.mix(0.5))) {
                 s.label("theory, 0.25 px").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.mix(0.5)));
             }
@@ -986,8 +996,13 @@ pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, sa
         out
     };
     let body = bold(body).replace("<p>@@VERDICT@@</p>", &verdict_html(records, target_rate));
-    let mut figures =
-        format!("<h2>Plots</h2>\n{}\n{}\n{}\n{}\n", plot_collisions(records), plot_table1(records), plot_depth(records), plot_latency(records));
+    let mut figures = format!(
+        "<h2>Plots</h2>\n{}\n{}\n{}\n{}\n",
+        plot_collisions(records),
+        plot_table1(records),
+        plot_depth(records),
+        plot_latency(records)
+    );
     if !samples.is_empty() {
         figures += "<h2>Sample frames (left image, obstacle mask in red)</h2>\n";
         for (caption, png) in samples {
@@ -1239,7 +1254,12 @@ mod tests {
             md.contains("| gt | pixel-level (dense BM) | 6 | 100.0 % | 66.7 % | 100.0 % / 95.2 % | 50.0 % | 100.0 % | – (no objects) | 8.00 ms |"),
             "{md}"
         );
-        assert!(md.contains("| gt | object-level | 6 | 88.9 % | 100.0 % | 88.9 % / 100.0 % | 100.0 % | 100.0 % | 75.0 % | 4.00 ms |"), "{md}");
+        assert!(
+            md.contains(
+                "| gt | object-level | 6 | 88.9 % | 100.0 % | 88.9 % / 100.0 % | 100.0 % | 100.0 % | 75.0 % | 4.00 ms |"
+            ),
+            "{md}"
+        );
         assert!(md.contains("covers at least 50 %"), "the definitions are written: {md}");
     }
 

@@ -751,13 +751,16 @@ mod tests {
         assert_eq!(Shard::from_env(env(&[]), None), Ok(None));
         // Slurm: the task id is the shard, of the declared count, whatever the array's shape.
         // `--array=0-6:2` of 8 shards: task 6 (min 0, count 4) is shard 6/8, not 6/4.
-        let stepped: &[_] = &[("SLURM_ARRAY_TASK_ID", "6"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")];
+        let stepped: &[_] =
+            &[("SLURM_ARRAY_TASK_ID", "6"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")];
         assert_eq!(Shard::from_env(env(stepped), Some(8)), Ok(Some(Shard { k: 6, n: 8 })));
         // `--array=1,3,7`: task 7 (min 1, count 3) is shard 7/8.
-        let listed: &[_] = &[("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "3")];
+        let listed: &[_] =
+            &[("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "3")];
         assert_eq!(Shard::from_env(env(listed), Some(8)), Ok(Some(Shard { k: 7, n: 8 })));
         // A resubmitted failed task, `--array=1`, is shard 1/8 again, not the whole plan.
-        let again: &[_] = &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "1")];
+        let again: &[_] =
+            &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "1")];
         assert_eq!(Shard::from_env(env(again), Some(8)), Ok(Some(Shard { k: 1, n: 8 })));
         let declared: &[_] = &[("SLURM_ARRAY_TASK_ID", "1"), ("PARALLAX_SHARDS", "8")];
         assert_eq!(Shard::from_env(env(declared), None), Ok(Some(Shard { k: 1, n: 8 })));

@@ -21,8 +21,8 @@ use ndarray::Array4;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
-use parallax_types::{SegmentError, Segmentation, Segmenter};
 use parallax_types::StereoFrame;
+use parallax_types::{SegmentError, Segmentation, Segmenter};
 use post::{Heads, PostConfig};
 use std::path::{Path, PathBuf};
 

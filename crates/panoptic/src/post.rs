@@ -1,8 +1,8 @@
 //! Panoptic-DeepLab post-processing: semantic argmax, centre NMS and top-k, offset
 //! grouping of thing pixels to centres, and the stuff/thing merge.
 
-use parallax_types::{Segment, Segmentation};
 use parallax_scene::class;
+use parallax_types::{Segment, Segmentation};
 
 /// Post-processing parameters. Centre threshold and NMS window were chosen on a validation
 /// family (seed 4, 300 scenes; neither the training seeds 1 and 3 nor the held-out seed 2):

@@ -18,11 +18,11 @@ pub mod read;
 use foxglove::Encode;
 use foxglove::messages as fg;
 use glam::{Affine3A, Quat, Vec3};
+use parallax_scene::{Scene, Shape};
 use parallax_types::Decision;
 use parallax_types::Detections;
-use parallax_types::{Rig, StereoFrame};
-use parallax_scene::{Scene, Shape};
 use parallax_types::{Clearance, Collision, ObstaclePose, RobotState};
+use parallax_types::{Rig, StereoFrame};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -312,7 +312,10 @@ impl Recorder {
         // The rig is rigid: its transforms once, as ROS tools expect them on /tf_static.
         let [left, right] = rig.eye_mounts();
         let rig_tf = fg::FrameTransforms {
-            transforms: vec![transform(0.0, ROBOT_FRAME, LEFT_FRAME, left), transform(0.0, ROBOT_FRAME, RIGHT_FRAME, right)],
+            transforms: vec![
+                transform(0.0, ROBOT_FRAME, LEFT_FRAME, left),
+                transform(0.0, ROBOT_FRAME, RIGHT_FRAME, right),
+            ],
         };
         recorder.put_proto(topics::TF_STATIC, 0.0, &rig_tf)?;
         Ok(recorder)
@@ -443,9 +446,8 @@ impl Recorder {
             }],
             ..Default::default()
         };
-        let entities = std::iter::once(robot).chain(poses
-            .iter()
-            .map(|p| {
+        let entities = std::iter::once(robot)
+            .chain(poses.iter().map(|p| {
                 let o = &self.scene.obstacles[p.index];
                 let m = o.material.color;
                 let color = Some(fg::Color { r: m[0], g: m[1], b: m[2], a: 0.8 });
@@ -504,7 +506,12 @@ impl Recorder {
     /// Writes a collision event.
     pub fn collision(&mut self, c: &Collision) -> Result<(), RecordError> {
         let name = self.scene.obstacle_name(c.obstacle);
-        let v = messages::Collision { time: c.time, obstacle: c.obstacle, obstacle_name: &name, impact_speed: c.impact_speed };
+        let v = messages::Collision {
+            time: c.time,
+            obstacle: c.obstacle,
+            obstacle_name: &name,
+            impact_speed: c.impact_speed,
+        };
         self.put_json(topics::COLLISION, c.time, &v)
     }
 

@@ -5,8 +5,8 @@
 use crate::{RecordError, topics};
 use foxglove::Decode;
 use foxglove::messages::{CameraCalibration, RawImage};
-use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use parallax_scene::Scene;
+use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use sha2::{Digest, Sha256};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

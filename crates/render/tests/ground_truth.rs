@@ -2,8 +2,8 @@
 
 use glam::{Quat, Vec3};
 use parallax_render::{Backend, DrawItem, Renderer};
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{Scene, class};
+use parallax_types::{Rig, StereoFrame};
 use std::path::Path;
 
 fn render(scene_text: &str) -> (Scene, Rig, StereoFrame) {

@@ -866,7 +866,10 @@ mod tests {
     #[test]
     fn uniform_draws_integers_only_between_integer_bounds() {
         for seed in 0..8 {
-            let s = parse(&format!("seed = {seed}\n[robot]\nspeed = {{ uniform = [2, 3.5] }}\nmass = {{ uniform = [20, 22] }}\n")).unwrap();
+            let s = parse(&format!(
+                "seed = {seed}\n[robot]\nspeed = {{ uniform = [2, 3.5] }}\nmass = {{ uniform = [20, 22] }}\n"
+            ))
+            .unwrap();
             assert!((2.0..=3.5).contains(&s.robot.speed) && s.robot.speed.fract() != 0.0, "{}", s.robot.speed);
             assert!([20.0, 21.0, 22.0].contains(&s.robot.mass), "{}", s.robot.mass);
         }
@@ -877,7 +880,11 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("parallax-include-arrays-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::write(dir.join("base.toml"), "[ground.material]\ncolor = [0.1, 0.2, 0.3]\n").unwrap();
-        let s = Scene::from_str_named("include = [\"base.toml\"]\n[ground.material]\ncolor = [0.4, 0.5, 0.6]\n", &dir.join("d.toml")).unwrap();
+        let s = Scene::from_str_named(
+            "include = [\"base.toml\"]\n[ground.material]\ncolor = [0.4, 0.5, 0.6]\n",
+            &dir.join("d.toml"),
+        )
+        .unwrap();
         assert_eq!(s.ground.material.color, [0.4, 0.5, 0.6]);
         std::fs::remove_dir_all(&dir).unwrap();
     }
@@ -890,8 +897,14 @@ mod tests {
         std::fs::write(dir.join("sub/quad.obj"), "v 1 1 0\nv 3 1 0\nv 3 5 0\nv 1 5 0\nf 1 2 3 4\n").unwrap();
         let sphere = "[[obstacle]]\nshape = \"sphere\"\nradius = 0.3\nat = [6, 0]\n";
         std::fs::write(dir.join("a.toml"), sphere).unwrap();
-        std::fs::write(dir.join("sub/b.toml"), format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"quad.obj\"\nscale = 0.5\nat = [8, 0]\n")).unwrap();
-        let main = format!("include = [\"a.toml\", \"sub/b.toml\"]\n{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"sub/quad.obj\"\nat = [9, 0]\n");
+        std::fs::write(
+            dir.join("sub/b.toml"),
+            format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"quad.obj\"\nscale = 0.5\nat = [8, 0]\n"),
+        )
+        .unwrap();
+        let main = format!(
+            "include = [\"a.toml\", \"sub/b.toml\"]\n{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"sub/quad.obj\"\nat = [9, 0]\n"
+        );
         let s = Scene::from_str_named(&main, &dir.join("d.toml")).unwrap();
         assert_eq!(s.obstacles.len(), 5);
         let (included, own) = (s.obstacles[2].trimesh.as_ref().unwrap(), s.obstacles[4].trimesh.as_ref().unwrap());
@@ -901,14 +914,28 @@ mod tests {
         assert!(own.vertices.contains(&[-1.0, -2.0, 0.0]), "centred on its bounding box: {:?}", own.vertices);
         // A missing mesh is reported in the file and at the obstacle that names it.
         let e = Scene::from_str_named(&main.replace("sub/quad.obj", "nope.obj"), &dir.join("d.toml")).unwrap_err();
-        assert!(e.to_string().starts_with(&format!("{}:8:8: obstacle[4].mesh: cannot load", dir.join("d.toml").display())), "{e}");
-        std::fs::write(dir.join("sub/b.toml"), format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"nope.obj\"\nat = [8, 0]\n")).unwrap();
+        assert!(
+            e.to_string().starts_with(&format!("{}:8:8: obstacle[4].mesh: cannot load", dir.join("d.toml").display())),
+            "{e}"
+        );
+        std::fs::write(
+            dir.join("sub/b.toml"),
+            format!("{sphere}[[obstacle]]\nshape = \"mesh\"\nmesh = \"nope.obj\"\nat = [8, 0]\n"),
+        )
+        .unwrap();
         let e = Scene::from_str_named(&main, &dir.join("d.toml")).unwrap_err();
-        assert!(e.to_string().starts_with(&format!("{}:7:8: obstacle[2].mesh: cannot load", dir.join("sub/b.toml").display())), "{e}");
+        assert!(
+            e.to_string()
+                .starts_with(&format!("{}:7:8: obstacle[2].mesh: cannot load", dir.join("sub/b.toml").display())),
+            "{e}"
+        );
         // Two objects in one file: each triangle indexes its own object's vertices.
         let one = |obj: &str| {
             std::fs::write(dir.join("m.obj"), obj).unwrap();
-            Scene::from_str_named("[[obstacle]]\nshape = \"mesh\"\nmesh = \"m.obj\"\nat = [9, 0]\n", &dir.join("m.toml"))
+            Scene::from_str_named(
+                "[[obstacle]]\nshape = \"mesh\"\nmesh = \"m.obj\"\nat = [9, 0]\n",
+                &dir.join("m.toml"),
+            )
         };
         let two = one("o a\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\no b\nv 0 0 1\nv 1 0 1\nv 0 1 1\nf 4 5 6\n").unwrap();
         let m = two.obstacles[0].trimesh.as_ref().unwrap();

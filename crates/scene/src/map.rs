@@ -34,7 +34,8 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
     let drive = r.speed * scene.duration_s;
     let hw = scene.corridor_half_width();
     // The drawn area: the corridor and every footprint of every draw, with a margin.
-    let mut pts: Vec<(f64, f64)> = vec![(r.start[0] - r.size[0], r.start[1] - hw), (r.start[0] + drive, r.start[1] + hw)];
+    let mut pts: Vec<(f64, f64)> =
+        vec![(r.start[0] - r.size[0], r.start[1] - hw), (r.start[0] + drive, r.start[1] + hw)];
     for s in std::iter::once(scene).chain(draws) {
         for i in 0..s.obstacles.len() {
             for t in [0.0, s.duration_s] {
@@ -70,7 +71,10 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
         // The corridor the robot sweeps at cruise speed over the whole run.
         let corridor = [(r.start[0], r.start[1] - hw), (r.start[0] + drive, r.start[1] + hw)];
         let _ = chart.draw_series([Rectangle::new(corridor, RGBColor(230, 236, 245).filled())]);
-        let body = [(r.start[0] - r.size[0] / 2.0, r.start[1] - r.size[1] / 2.0), (r.start[0] + r.size[0] / 2.0, r.start[1] + r.size[1] / 2.0)];
+        let body = [
+            (r.start[0] - r.size[0] / 2.0, r.start[1] - r.size[1] / 2.0),
+            (r.start[0] + r.size[0] / 2.0, r.start[1] + r.size[1] / 2.0),
+        ];
         let _ = chart.draw_series([Rectangle::new(body, BLUE.filled())]);
         let _ = chart.draw_series([Text::new("robot", (r.start[0], r.start[1] + hw + 0.2), ("sans-serif", 12))]);
         for s in draws {
@@ -81,17 +85,19 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
         for (i, o) in scene.obstacles.iter().enumerate() {
             if o.is_moving() {
                 let steps = (scene.duration_s / 0.1).ceil() as usize;
-                let path: Vec<(f64, f64)> = (0..=steps)
-                    .map(|k| o.position_at(k as f64 * 0.1))
-                    .map(|[x, y]| (x, y))
-                    .collect();
+                let path: Vec<(f64, f64)> =
+                    (0..=steps).map(|k| o.position_at(k as f64 * 0.1)).map(|[x, y]| (x, y)).collect();
                 let _ = chart.draw_series([PathElement::new(path, RED.mix(0.6).stroke_width(2))]);
                 let end = footprint(scene, i, scene.duration_s);
                 let _ = chart.draw_series([Polygon::new(end, RED.mix(0.25))]);
             }
             let _ = chart.draw_series([Polygon::new(footprint(scene, i, 0.0), RED.mix(0.7))]);
             let [x, y] = o.at;
-            let _ = chart.draw_series([Text::new(scene.obstacle_name(i), (x, y + o.geometry().half_extents()[1] + 0.2), ("sans-serif", 12))]);
+            let _ = chart.draw_series([Text::new(
+                scene.obstacle_name(i),
+                (x, y + o.geometry().half_extents()[1] + 0.2),
+                ("sans-serif", 12),
+            )]);
         }
         let _ = root.present();
     }
@@ -109,7 +115,11 @@ mod tests {
                     [[obstacle]]\nname = \"crate\"\nshape = \"box\"\nsize = [1, 2, 1]\nat = [{ uniform = [5.0, 9.0] }, 0]\nyaw_deg = 30\n\
                     [[obstacle]]\nname = \"walker\"\nshape = \"cylinder\"\nradius = 0.3\nheight = 1.7\nat = [4, 3]\nmotion = { velocity = [0, -1] }\n";
         let scene = |seed: u64| {
-            Scene::from_str_named(&text.replace("name = \"m\"", &format!("name = \"m\"\nseed = {seed}")), Path::new("m.toml")).unwrap()
+            Scene::from_str_named(
+                &text.replace("name = \"m\"", &format!("name = \"m\"\nseed = {seed}")),
+                Path::new("m.toml"),
+            )
+            .unwrap()
         };
         let draws: Vec<Scene> = (1..=8).map(scene).collect();
         let svg = map_svg(&scene(0), &draws);

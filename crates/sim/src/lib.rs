@@ -16,14 +16,14 @@ pub mod cause;
 use cause::{Diagnosis, FrameFacts, Sighting};
 use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, GtSegmenter, ObjectPrecision, ObjectRecall, PrecisionRecall};
-use parallax_types::Segmenter;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer};
-use parallax_types::{Rig, StereoFrame};
 use parallax_scene::{BrakePolicy, Scene};
-use parallax_world::World;
 use parallax_types::Collision;
+use parallax_types::Segmenter;
+use parallax_types::{Rig, StereoFrame};
+use parallax_world::World;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -235,7 +235,10 @@ impl SimError {
     /// setting. Otherwise something failed while running (renderer, inference, writing).
     pub fn is_bad_input(&self) -> bool {
         use parallax_panoptic::PanopticError;
-        matches!(self, SimError::Config(_) | SimError::Panoptic(PanopticError::MissingModel { .. } | PanopticError::Model { .. }))
+        matches!(
+            self,
+            SimError::Config(_) | SimError::Panoptic(PanopticError::MissingModel { .. } | PanopticError::Model { .. })
+        )
     }
 }
 
