@@ -429,7 +429,9 @@ impl Renderer {
                 Texture::Checker => 2,
             };
             let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
-            let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, 0];
+            // Closed solids are drawn from outside unless the near plane cuts them (shader).
+            let closed = matches!(item.mesh, Mesh::Cube | Mesh::Cylinder | Mesh::Sphere | Mesh::Capsule) as u32;
+            let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, closed];
             self.vertex_data.extend(m.vertices.iter().map(|v| {
                 let (local, normal) = item.local(v);
                 WorldVertex {
@@ -487,7 +489,7 @@ impl Renderer {
                 position: Vec3::from(pose.translation).extend(1.0).to_array(),
                 forward: Vec3::from(pose.matrix3.z_axis).normalize().extend(0.0).to_array(),
                 sun: sun.extend(0.0).to_array(),
-                light: [light.ambient as f32, light.sun as f32, 0.0, 0.0],
+                light: [light.ambient as f32, light.sun as f32, NEAR, 0.0],
             };
             self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
         }

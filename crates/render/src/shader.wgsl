@@ -14,7 +14,7 @@ struct Eye {
     forward: vec4<f32>,
     // unit vector toward the sun (xyz)
     sun: vec4<f32>,
-    // ambient (x) and sun (y) light
+    // ambient (x) and sun (y) light, near plane (z, metres)
     light: vec4<f32>,
 };
 @group(0) @binding(0) var<uniform> eye: Eye;
@@ -43,6 +43,9 @@ struct VertexOut {
     @location(3) @interpolate(flat) feature: f32,
     @location(4) @interpolate(flat) color: vec4<f32>,
     @location(5) @interpolate(flat) info: vec4<u32>,
+    // world-frame normal and position, for telling an inside face from an outside one
+    @location(6) normal: vec3<f32>,
+    @location(7) world: vec3<f32>,
 };
 
 @vertex
@@ -55,6 +58,8 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.feature = v.feature;
     out.color = v.color;
     out.info = v.info;
+    out.normal = v.normal;
+    out.world = v.position;
     return out;
 }
 
@@ -122,5 +127,12 @@ fn fs_main(in: VertexOut) -> FragOut {
     out.color = vec4<f32>(rgb, 1.0);
     out.depth = bitcast<u32>(in.depth);
     out.id = in.info.z;
+    // A closed solid (info.w = 1) seen from inside: the near plane has cut away the face in
+    // front of the eye, so the solid is nearer than the near plane. Report it so (depth at
+    // the near plane, the solid's ids) in a dark unlit colour, not as its far side.
+    if (in.info.w == 1u && dot(in.normal, in.world - eye.position.xyz) > 0.0) {
+        out.color = vec4<f32>(albedo * 0.05, 1.0);
+        out.depth = bitcast<u32>(eye.light.z);
+    }
     return out;
 }

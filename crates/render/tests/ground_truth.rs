@@ -185,3 +185,24 @@ fn vertical_misalignment_moves_the_right_image_down() {
     let moved = foot[1][1] as i64 - foot[0][1] as i64;
     assert!((moved - 3).abs() <= 1, "right image moved {moved} rows");
 }
+
+#[test]
+fn a_box_nearer_than_the_near_plane_fills_the_view_at_the_near_plane() {
+    // The box's front face 2 cm ahead of the optical centre (mount 0.3 m forward), inside the
+    // 5 cm near plane: the face is cut away, and without care the view would show the box's
+    // far side, 1 m deeper. What the camera sees is the box, touching close.
+    let (_, rig, frame) =
+        render("[[obstacle]]\nshape = \"box\"\nsize = [1, 3, 3]\nat = [0.82, 0]\nmaterial = { texture = \"noise\" }\n");
+    let (w, h) = (rig.intrinsics.width as usize, rig.intrinsics.height as usize);
+    let centre = (h / 2) * w + w / 2;
+    assert_eq!(frame.left.instance[centre], 1, "the box");
+    assert!(frame.left.depth[centre] <= 0.05 + 1e-6, "depth {} m: the far side shows", frame.left.depth[centre]);
+    let of_box: Vec<f32> =
+        frame.left.depth.iter().zip(&frame.left.instance).filter(|(_, i)| **i == 1).map(|(d, _)| *d).collect();
+    assert!(of_box.iter().all(|d| *d <= 0.05 + 1e-6), "no pixel of the box shows its far side");
+    // The rest is the ground, coplanar with the box's bottom face inside it.
+    assert!(of_box.len() > w * h * 4 / 5, "the box fills the view: {} of {} pixels", of_box.len(), w * h);
+    // From outside, nothing changes: the same box 3 m ahead is at its face's depth.
+    let (_, _, far) = render("[[obstacle]]\nshape = \"box\"\nsize = [1, 3, 3]\nat = [3.8, 0]\n");
+    assert!((far.left.depth[centre] - 3.0).abs() < 0.01, "{}", far.left.depth[centre]);
+}
