@@ -93,7 +93,7 @@ pub fn hull_centroid(hull: &[(i32, i32)]) -> (f32, f32) {
     ((sx / n) as f32, (sy / n) as f32)
 }
 
-/// The hull's extreme points in [`KINDS`] order after the centroid: min x, max x, min y,
+/// The hull's extreme points in [`parallax_types::KINDS`] order after the centroid: min x, max x, min y,
 /// max y. Where several hull points tie, the middle one of the tied run is taken.
 pub fn extremes(hull: &[(i32, i32)]) -> [(f32, f32); 4] {
     let pick = |key: &dyn Fn(&(i32, i32)) -> i32, best: i32, other: &dyn Fn(&(i32, i32)) -> i32| {

@@ -149,7 +149,7 @@ pub struct StereoFrame {
 }
 
 impl StereoFrame {
-    /// An empty frame of the rig's size, to be filled by [`Renderer::render`].
+    /// An empty frame of the rig's size, to be filled by the renderer (`parallax_render::Renderer::render`).
     pub fn new(rig: &Rig) -> StereoFrame {
         let n = (rig.intrinsics.width * rig.intrinsics.height) as usize;
         let image = || CameraImage {
@@ -233,8 +233,8 @@ impl std::fmt::Display for SegmentError {
 }
 impl std::error::Error for SegmentError {}
 
-/// Turns a left image into a [`Segmentation`]. Implementations: [`GtSegmenter`] (oracle)
-/// here, the learned one in `parallax-panoptic`.
+/// Turns a left image into a [`Segmentation`]. Implementations: the oracle
+/// (`parallax_detect::GtSegmenter`) and the learned one (`parallax-panoptic`).
 pub trait Segmenter {
     /// Short name recorded with each run (`gt`, `learned:panoptic.onnx`, …).
     fn name(&self) -> &str;
