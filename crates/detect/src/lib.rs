@@ -594,20 +594,24 @@ mod tests {
 
     #[test]
     fn objects_count_as_found_and_right_by_half_their_pixels() {
-        // Two true obstacles of 10 px each (ids 1, 2); the mask covers 4 of the first, 6 of the second.
-        let instance: Vec<u16> = (0..20).map(|i| if i < 10 { 1 } else { 2 }).collect();
-        let truth = vec![true; 20];
-        let mask: Vec<u8> = (0..20).map(|i| if i < 4 || (10..16).contains(&i) { 255 } else { 0 }).collect();
+        // Three true obstacles of 10 px each (ids 1, 2, 3); the mask covers 3 of the first, 7 of
+        // the second and exactly half of the third. Six more pixels of id 1 lie beyond the
+        // threshold (not true obstacle pixels), and six true pixels belong to no instance; the
+        // mask covers all twelve.
+        let instance: Vec<u16> = (0..42).map(|i| [1, 2, 3, 1, 0][(i / 10).min(3) + (i >= 36) as usize]).collect();
+        let truth: Vec<bool> = (0..42).map(|i| !(30..36).contains(&i)).collect();
+        let mask: Vec<u8> =
+            (0..42).map(|i| if i < 3 || (10..17).contains(&i) || (20..25).contains(&i) || i >= 30 { 255 } else { 0 }).collect();
         let mut r = ObjectRecall::default();
         r.add(&mask, &truth, &instance, 5);
-        assert_eq!(r, ObjectRecall { found: 1, touched: 2, total: 2 });
-        r.add(&mask, &truth, &instance, 11); // both too small to count
-        assert_eq!(r.total, 2);
+        assert_eq!(r, ObjectRecall { found: 2, touched: 3, total: 3 }, "half covered counts as found");
+        r.add(&mask, &truth, &instance, 11); // all too small to count
+        assert_eq!(r.total, 3);
         // Two flagged segments (labels 1, 2) of 10 px: 5 and 4 of them true obstacle pixels.
         let seg = Segmentation {
             width: 20,
             height: 1,
-            labels: instance.clone(),
+            labels: (0..20).map(|i| if i < 10 { 1 } else { 2 }).collect(),
             segments: vec![
                 Segment { label: 1, class: class::BOX, area: 10 },
                 Segment { label: 2, class: class::BOX, area: 10 },
