@@ -419,6 +419,12 @@ mod tests {
             assert!(k.x.round() + h <= 319.0 && k.y.round() + h <= 239.0, "{:?} at ({}, {})", k.kind, k.x, k.y);
         }
         assert_eq!((o.keypoints[2].x.round(), o.keypoints[4].y.round()), (314.0, 234.0));
+        // A band across the whole width: the pixel past the right border is not the next
+        // row's first (which is the band's too).
+        let (frame, seg) = synthetic(25.0, (0, 319, 100, 140));
+        let config = DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() };
+        let o = &Detector::new(config).detect(&frame, &seg).objects[0];
+        assert!(o.keypoints[2].x.round() + 5.0 <= 319.0 && o.keypoints[1].x.round() - 5.0 >= 0.0, "{:?}", o.keypoints);
     }
 
     #[test]
@@ -600,8 +606,9 @@ mod tests {
         // mask covers all twelve.
         let instance: Vec<u16> = (0..42).map(|i| [1, 2, 3, 1, 0][(i / 10).min(3) + (i >= 36) as usize]).collect();
         let truth: Vec<bool> = (0..42).map(|i| !(30..36).contains(&i)).collect();
-        let mask: Vec<u8> =
-            (0..42).map(|i| if i < 3 || (10..17).contains(&i) || (20..25).contains(&i) || i >= 30 { 255 } else { 0 }).collect();
+        let mask: Vec<u8> = (0..42)
+            .map(|i| if i < 3 || (10..17).contains(&i) || (20..25).contains(&i) || i >= 30 { 255 } else { 0 })
+            .collect();
         let mut r = ObjectRecall::default();
         r.add(&mask, &truth, &instance, 5);
         assert_eq!(r, ObjectRecall { found: 2, touched: 3, total: 3 }, "half covered counts as found");
