@@ -428,6 +428,45 @@ mod tests {
     use glam::Vec3A;
 
     #[test]
+    fn luma_is_rounded_integer_bt601() {
+        for (rgb, grey) in [
+            ([0, 0, 0], 0),
+            ([255, 255, 255], 255),
+            ([255, 0, 0], 76),
+            ([0, 255, 0], 150),
+            ([0, 0, 255], 29),
+            ([10, 20, 30], 18),
+        ] {
+            assert_eq!(luma(&rgb), grey, "{rgb:?}");
+        }
+    }
+
+    #[test]
+    fn the_true_obstacle_mask_is_near_non_ground_pixels() {
+        let img = CameraImage {
+            class: vec![class::NONE, class::GROUND, class::BOX, class::BOX, class::WALL],
+            depth: vec![1.0, 1.0, 2.0, 3.0, 2.5],
+            ..Default::default()
+        };
+        assert_eq!(img.obstacle_truth(2.5), [false, false, true, false, true]);
+        let mut out = vec![true; 9];
+        img.obstacle_truth_into(1.0, &mut out);
+        assert_eq!(out, [false; 5], "the buffer is refilled");
+    }
+
+    #[test]
+    fn a_label_image_becomes_one_segment_per_value() {
+        let s = Segmentation::from_label_image(&[0, 7, 7, 9, 0, 9, 9], 7, 1, class::BOX);
+        assert_eq!(s.labels, [0, 1, 1, 2, 0, 2, 2]);
+        assert_eq!(
+            s.segments,
+            [Segment { label: 1, class: class::BOX, area: 2 }, Segment { label: 2, class: class::BOX, area: 3 }]
+        );
+        assert_eq!((s.width, s.height), (7, 1));
+        assert_eq!(SegmentError("no session".into()).to_string(), "segmentation failed: no session");
+    }
+
+    #[test]
     fn the_calibrated_rig_sits_where_the_scene_says() {
         let scene = Scene::from_str_named(
             "[rig]\nwidth = 320\nheight = 240\nmount_height = 0.5\nmount_forward = 0.25\npitch_deg = 10\n[robot]\nsize = [0.6, 0.4, 0.3]\n",
