@@ -79,6 +79,11 @@ enum Command {
         /// ONNX Runtime intra-op threads for a learned segmenter.
         #[arg(long, default_value_t = 2, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
         threads: usize,
+        /// Run every stage on one thread, one after the other, instead of detecting each frame
+        /// while the next renders and recording on a thread of its own (same run, same recording
+        /// content; slower).
+        #[arg(long)]
+        sequential: bool,
     },
     /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
     Snapshot {
@@ -342,7 +347,7 @@ fn main() -> ExitCode {
 fn dispatch(command: Command) -> Result<(), Failure> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match command {
-        Command::Run { scene: path, out, no_record, backend, segmenter, threads } => {
+        Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential } => {
             let scene = Scene::from_file(&path).bad_input()?;
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
             let segmenter = match segmenter {
@@ -366,7 +371,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let segmenter = Some(segmenter.with_threads(threads));
             let record = out.clone();
             let s =
-                run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), ..Default::default() })?;
+                run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), sequential, ..Default::default() })?;
             match s.outcome {
                 Outcome::Interrupted { time, .. } => {
                     let sig = signal.load(std::sync::atomic::Ordering::Relaxed) as i32;

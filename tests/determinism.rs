@@ -25,3 +25,45 @@ fn ten_reruns_record_identical_content() {
     assert_ne!(Recording::open(&path).unwrap().content_digest().unwrap(), digests[0]);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn the_pipelined_loop_records_what_the_sequential_one_does() {
+    // Detecting frame k while frame k + 1 renders, and recording on a thread, must change
+    // nothing: not the run, not one message of the recording. Covered: a collision (the run
+    // ends with a frame in flight and the collision waits for it), sensor noise and dropped
+    // frames with the learned segmenter, tracking and the hold.
+    let dir = std::env::temp_dir().join(format!("parallax-pipe-{}", std::process::id()));
+    let mut noisy = Scene::from_file("scenes/noisy_sensor.toml").unwrap();
+    noisy.duration_s = 1.5;
+    let mut held = Scene::from_file("scenes/box_ahead_10ms.toml").unwrap();
+    held.detector.tracking = true;
+    held.controller.hold_s = 1.0;
+    for (name, scene) in
+        [("collides", Scene::from_file("scenes/box_ahead_10ms.toml").unwrap()), ("noisy", noisy), ("held", held)]
+    {
+        assert!(parallax_sim::can_pipeline(&scene), "{name}: latency {} s", scene.controller.latency_s);
+        let go = |sequential: bool| {
+            let path = dir.join(format!("{name}-{sequential}.mcap"));
+            let s = run(&scene, &RunOptions { record: Some(path.clone()), sequential, ..Default::default() }, |_| {})
+                .unwrap();
+            (s, Recording::open(&path).unwrap().content_digest().unwrap())
+        };
+        let ((a, da), (b, db)) = (go(false), go(true));
+        assert_eq!(da, db, "{name}: recordings differ");
+        assert_eq!((a.outcome, a.frames, a.dropped_frames), (b.outcome, b.frames, b.dropped_frames), "{name}");
+        assert_eq!((a.first_detection_s, a.min_clearance_m, a.cause), (b.first_detection_s, b.min_clearance_m, b.cause));
+        assert_eq!((a.mask, a.objects, a.depth_readings), (b.mask, b.objects, b.depth_readings), "{name}");
+    }
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn a_latency_shorter_than_a_frame_runs_sequentially() {
+    // Frame k's decision would take effect before frame k + 1 is taken: the loop cannot
+    // detect it while it renders the next one, and does not.
+    let mut scene = Scene::from_file("scenes/box_ahead_10ms.toml").unwrap();
+    scene.controller.latency_s = 0.5 / scene.rig.rate_hz as f64;
+    assert!(!parallax_sim::can_pipeline(&scene));
+    scene.controller.latency_s = 1.0 / scene.rig.rate_hz as f64;
+    assert!(parallax_sim::can_pipeline(&scene), "a latency of exactly one frame is after the last step before the next");
+}

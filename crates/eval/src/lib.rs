@@ -286,6 +286,21 @@ pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> 
     Ok(out)
 }
 
+/// The runs of one pool share their costly stages: a run takes a set (or builds one) and puts
+/// it back, so each worker builds its renderer and segmenter once rather than once a run.
+/// Made inside [`on_joined_pool`]'s work, so the sets are dropped before its threads end.
+#[derive(Default)]
+pub(crate) struct StagePool(std::sync::Mutex<Vec<parallax_sim::Stages>>);
+
+impl StagePool {
+    pub(crate) fn run(&self, scene: &Scene, opts: &RunOptions) -> Result<RunSummary, parallax_sim::SimError> {
+        let mut stages = self.0.lock().expect("stage pool").pop().unwrap_or_default();
+        let run = stages.run(scene, opts, |_| {});
+        self.0.lock().expect("stage pool").push(stages);
+        run
+    }
+}
+
 /// Runs every scene in `files` on `jobs` threads (without recording) and checks its
 /// expectations. `done` is called as each finishes; results come back in `files` order.
 pub fn run_suite(
@@ -295,6 +310,7 @@ pub fn run_suite(
     done: impl Fn(&SceneResult) + Sync,
 ) -> Result<Vec<SceneResult>, String> {
     on_joined_pool(jobs, || {
+        let stages = StagePool::default();
         files
             .par_iter()
             .map(|path| {
@@ -305,7 +321,8 @@ pub fn run_suite(
                     let kind = opts.segmenter_for(&scene).map_err(|e| fail(e.to_string()))?.kind();
                     let expect = scene.expect.clone().unwrap_or_default().for_segmenter(kind);
                     known_failure = expect.known_failure.clone();
-                    let run = parallax_sim::run(&scene, &RunOptions { record: None, ..opts.clone() }, |_| {})
+                    let run = stages
+                        .run(&scene, &RunOptions { record: None, ..opts.clone() })
                         .map_err(|e| fail(e.to_string()))?;
                     let checks = check(&expect, &run);
                     Ok((run, checks))

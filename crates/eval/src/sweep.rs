@@ -530,8 +530,9 @@ pub fn run_plan(
     let rss_warm = Mutex::new(None);
     let failed = std::sync::atomic::AtomicU64::new(0);
     let result: Result<(), String> = crate::on_joined_pool(jobs, || {
+        let stages = crate::StagePool::default();
         todo.par_iter().try_for_each(|run| {
-            let record = one_run(plan, run, out, threads, backend);
+            let record = one_run(plan, run, out, threads, backend, &stages);
             let line = match record {
                 Ok(r) => serde_json::to_string(&r).expect("records serialise"),
                 Err(e) => {
@@ -568,6 +569,7 @@ fn one_run(
     out: &Path,
     threads: usize,
     backend: parallax_render::Backend,
+    stages: &crate::StagePool,
 ) -> Result<RunRecord, String> {
     let scene = scene_of(plan, run)?;
     let segmenter = run.cell.segmenter.as_ref().unwrap_or(&scene.detector.segmenter).parse::<SegmenterChoice>()?;
@@ -576,9 +578,9 @@ fn one_run(
         backend,
         segmenter: Some(segmenter.with_threads(threads)),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
-        stop: None,
+        ..Default::default()
     };
-    let summary: RunSummary = parallax_sim::run(&scene, &o, |_| {}).map_err(|e| e.to_string())?;
+    let summary: RunSummary = stages.run(&scene, &o).map_err(|e| e.to_string())?;
     Ok(RunRecord {
         index: run.index,
         id: run.id.clone(),

@@ -119,16 +119,29 @@ impl LearnedSegmenter {
 
     /// Runs the network on the left image and returns the raw heads (planar copies).
     pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
+        self.with_heads(frame, |h| (h.semantic.to_vec(), h.center.to_vec(), h.offset.to_vec()))
+    }
+
+    /// Runs the network on the left image and hands `then` its heads, borrowed from ONNX
+    /// Runtime's output buffers (no copy).
+    fn with_heads<T>(&mut self, frame: &StereoFrame, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
         let (fw, fh) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
         area_average(&frame.left.rgb, fw, fh, &mut self.input);
         let tensor = TensorRef::from_array_view(&self.input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = self.session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
-        let take = |name: &str| -> Result<Vec<f32>, SegmentError> {
+        let take = |name: &str| -> Result<&[f32], SegmentError> {
             let (_, data) =
                 outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
-            Ok(data.to_vec())
+            Ok(data)
         };
-        Ok((take("semantic")?, take("center")?, take("offset")?))
+        let heads = Heads {
+            width: self.width,
+            height: self.height,
+            semantic: take("semantic")?,
+            center: take("center")?,
+            offset: take("offset")?,
+        };
+        Ok(then(&heads))
     }
 }
 
@@ -138,10 +151,8 @@ impl Segmenter for LearnedSegmenter {
     }
 
     fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError> {
-        let (semantic, center, offset) = self.infer(frame)?;
-        let heads =
-            Heads { width: self.width, height: self.height, semantic: &semantic, center: &center, offset: &offset };
-        let small = post::panoptic(&heads, &self.post);
+        let post = self.post;
+        let small = self.with_heads(frame, |heads| post::panoptic(heads, &post))?;
         Ok(upsample(&small, frame.intrinsics.width as usize, frame.intrinsics.height as usize))
     }
 }
@@ -150,22 +161,26 @@ impl Segmenter for LearnedSegmenter {
 /// rounded to 8 bits as the training data was (half to even, like numpy) and scaled to [0, 1].
 pub fn area_average(rgb: &[u8], fw: usize, fh: usize, input: &mut Array4<f32>) {
     let (h, w) = (input.shape()[2], input.shape()[3]);
+    let span = |i: usize, full: usize, n: usize| (i * full / n, ((i + 1) * full / n).max(i * full / n + 1));
+    let columns: Vec<(usize, usize)> = (0..w).map(|x| span(x, fw, w)).collect();
+    let planes = input.as_slice_mut().expect("the input tensor is contiguous");
+    let mut sums = vec![[0u32; 3]; w];
     for y in 0..h {
-        let (y0, y1) = (y * fh / h, ((y + 1) * fh / h).max(y * fh / h + 1));
-        for x in 0..w {
-            let (x0, x1) = (x * fw / w, ((x + 1) * fw / w).max(x * fw / w + 1));
-            let mut sum = [0u32; 3];
-            for yy in y0..y1 {
-                for xx in x0..x1 {
-                    let p = &rgb[(yy * fw + xx) * 3..][..3];
+        let (y0, y1) = span(y, fh, h);
+        sums.fill([0; 3]);
+        for row in rgb[y0 * fw * 3..y1 * fw * 3].chunks_exact(fw * 3) {
+            for (sum, &(x0, x1)) in sums.iter_mut().zip(&columns) {
+                for p in row[x0 * 3..x1 * 3].chunks_exact(3) {
                     for c in 0..3 {
                         sum[c] += p[c] as u32;
                     }
                 }
             }
+        }
+        for (x, (sum, &(x0, x1))) in sums.iter().zip(&columns).enumerate() {
             let n = ((y1 - y0) * (x1 - x0)) as f32;
             for c in 0..3 {
-                input[[0, c, y, x]] = (sum[c] as f32 / n).round_ties_even() / 255.0;
+                planes[(c * h + y) * w + x] = (sum[c] as f32 / n).round_ties_even() / 255.0;
             }
         }
     }
@@ -174,11 +189,18 @@ pub fn area_average(rgb: &[u8], fw: usize, fh: usize, input: &mut Array4<f32>) {
 /// Nearest-neighbour resize of a segmentation to `width × height` (areas recounted).
 pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     let (sw, sh) = (s.width as usize, s.height as usize);
-    let labels: Vec<u16> =
-        (0..width * height).map(|p| s.labels[(p / width) * sh / height * sw + (p % width) * sw / width]).collect();
-    let mut area = vec![0u32; u16::MAX as usize + 1];
+    let columns: Vec<usize> = (0..width).map(|x| x * sw / width).collect();
+    let mut labels = Vec::with_capacity(width * height);
+    for y in 0..height {
+        let row = &s.labels[y * sh / height * sw..][..sw];
+        labels.extend(columns.iter().map(|&x| row[x]));
+    }
+    let top = s.segments.iter().map(|g| g.label as usize).max().unwrap_or(0);
+    let mut area = vec![0u32; top + 1];
     for &l in &labels {
-        area[l as usize] += 1;
+        if let Some(a) = area.get_mut(l as usize) {
+            *a += 1;
+        }
     }
     let segments = s.segments.iter().map(|g| parallax_types::Segment { area: area[g.label as usize], ..*g }).collect();
     Segmentation { width: width as u32, height: height as u32, labels, segments }

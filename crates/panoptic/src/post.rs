@@ -118,17 +118,16 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
             labels[p] = stuff_label(c);
         }
     }
-    // Each instance takes the majority class of its pixels.
-    let mut area = std::collections::BTreeMap::<u16, u32>::new();
+    // Each instance takes the majority class of its pixels. Labels are thing numbers
+    // 1..=top_k and stuff labels 1000 + class: a dense table covers them all.
+    let mut area = vec![0u32; (stuff_label(u8::MAX) as usize).max(centres.len()) + 1];
     for &l in &labels {
-        *area.entry(l).or_default() += 1;
+        area[l as usize] += 1;
     }
     let mut segments = Vec::new();
-    let mut keep = std::collections::BTreeSet::new();
-    for (&label, &a) in &area {
-        if label == 0 {
-            continue;
-        }
+    let mut keep = vec![false; area.len()];
+    for (label, &a) in area.iter().enumerate().skip(1).filter(|(_, a)| **a > 0) {
+        let label = label as u16;
         let (c, min) = if label >= 1000 {
             ((label - 1000) as u8, cfg.min_stuff_area)
         } else {
@@ -137,11 +136,11 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
         };
         if a >= min {
             segments.push(Segment { label, class: c, area: a });
-            keep.insert(label);
+            keep[label as usize] = true;
         }
     }
     for l in labels.iter_mut() {
-        if *l != 0 && !keep.contains(l) {
+        if !keep[*l as usize] {
             *l = 0;
         }
     }

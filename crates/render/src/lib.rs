@@ -409,6 +409,8 @@ impl Renderer {
     fn upload(&mut self, items: &[&DrawItem]) {
         self.vertex_data.clear();
         self.index_data.clear();
+        // Meshes no item holds any more (an earlier scene's) are forgotten.
+        self.scene_meshes.retain(|(k, _)| std::sync::Arc::strong_count(k) > 1);
         for item in items {
             if let Mesh::Triangles(t) = &item.mesh
                 && !self.scene_meshes.iter().any(|(k, _)| std::sync::Arc::ptr_eq(k, t))

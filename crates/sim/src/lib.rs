@@ -11,21 +11,20 @@
 //!
 //! Must not: implement any stage itself.
 
+mod blocks;
 pub mod cause;
 
-use cause::{Diagnosis, FrameFacts, Sighting};
-use parallax_control::{Controller, ControllerConfig, Policy};
-use parallax_detect::{Detector, GtSegmenter, ObjectPrecision, ObjectRecall, PrecisionRecall};
+use cause::{Diagnosis, Sighting};
+use parallax_control::STOPPED_SPEED;
+use parallax_detect::{GtSegmenter, ObjectPrecision, ObjectRecall, PrecisionRecall};
 use parallax_panoptic::LearnedSegmenter;
-use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
+use parallax_record::{RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer};
-use parallax_scene::{BrakePolicy, Scene};
+use parallax_scene::Scene;
 use parallax_types::Collision;
 use parallax_types::Segmenter;
 use parallax_types::{Rig, StereoFrame};
 use parallax_world::World;
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -99,6 +98,10 @@ pub struct RunOptions {
     /// Set from outside (Ctrl-C, SIGTERM) to end the run at the next frame: the outcome is
     /// [`Outcome::Interrupted`] and the recording is finished properly up to there.
     pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Run every block on this thread, one after the other, even where the loop could detect
+    /// a frame while it renders the next ([`can_pipeline`]): the reference the pipelined loop
+    /// is tested against (same run, same recording content).
+    pub sequential: bool,
 }
 
 impl RunOptions {
@@ -275,7 +278,7 @@ pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
 
 /// Ground truth: does any obstacle lie in the robot's path ahead (its bounding circle
 /// overlapping the corridor, in front of the robot)?
-fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types::RobotState) -> bool {
+pub(crate) fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types::RobotState) -> bool {
     world.obstacles().iter().any(|p| in_path(scene, robot, p))
 }
 
@@ -292,7 +295,7 @@ fn in_path(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types
 
 /// Ground truth about every obstacle on this frame, and what the detector and controller
 /// made of it: the evidence [`cause::collision`] reads.
-fn sightings(
+pub(crate) fn sightings(
     scene: &Scene,
     frame: &StereoFrame,
     segmentation: &parallax_types::Segmentation,
@@ -344,7 +347,7 @@ fn sightings(
 
 /// A nuisance stop's cause on the frame that decided it: a keypoint whose depth disagrees
 /// with the ground-truth depth under it is a false match; otherwise the segment was wrong.
-fn nuisance(
+pub(crate) fn nuisance(
     frame: &StereoFrame,
     detections: &parallax_types::Detections,
     decision: &parallax_types::Decision,
@@ -370,266 +373,176 @@ fn nuisance(
     Diagnosis { cause, avoidable: true, time: frame.time, obstacle: None, detail }
 }
 
-use parallax_control::STOPPED_SPEED;
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+/// The costly parts of a run, built once and kept across runs by whoever runs many (a
+/// suite's or a plan's worker): the renderer (device, pipeline, shaders) and the segmenters
+/// (an ONNX Runtime session each). They hold no state from one run to the next.
+#[derive(Default)]
+pub struct Stages {
+    renderer: Option<(Backend, u32, u32, Renderer)>,
+    segmenters: Vec<(SegmenterChoice, Box<dyn Segmenter>)>,
 }
 
-/// Runs `scene` in closed loop until collision, standstill or `duration_s`.
-/// `progress` gets the simulation time after every frame.
-pub fn run(scene: &Scene, opts: &RunOptions, mut progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
+impl Stages {
+    /// A renderer for `rig`'s image size on `backend`, and the segmenter `choice`: reused
+    /// when they were built before.
+    fn for_run(
+        &mut self,
+        rig: &Rig,
+        backend: Backend,
+        choice: &SegmenterChoice,
+    ) -> Result<(&mut Renderer, &mut dyn Segmenter), SimError> {
+        let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
+        if !matches!(&self.renderer, Some((b, rw, rh, _)) if (*b, *rw, *rh) == (backend, w, h)) {
+            self.renderer = None; // one device at a time
+            self.renderer = Some((backend, w, h, Renderer::new(w, h, backend)?));
+        }
+        let k = match self.segmenters.iter().position(|(c, _)| c == choice) {
+            Some(k) => k,
+            None => {
+                self.segmenters.push((choice.clone(), choice.build()?));
+                self.segmenters.len() - 1
+            }
+        };
+        let renderer = &mut self.renderer.as_mut().expect("just built").3;
+        Ok((renderer, self.segmenters[k].1.as_mut()))
+    }
+
+    /// Runs `scene` in closed loop until collision, standstill or `duration_s`, on these
+    /// stages. `progress` gets the simulation time after every processed frame.
+    pub fn run(
+        &mut self,
+        scene: &Scene,
+        opts: &RunOptions,
+        progress: impl FnMut(f64),
+    ) -> Result<RunSummary, SimError> {
+        let rig = Rig::from_scene(scene);
+        let choice = opts.segmenter_for(scene)?;
+        let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
+        closed_loop(scene, opts, renderer, segmenter, progress)
+    }
+}
+
+/// Runs `scene` in closed loop until collision, standstill or `duration_s` (building its
+/// renderer and segmenter; [`Stages::run`] reuses them across runs). `progress` gets the
+/// simulation time after every processed frame.
+pub fn run(scene: &Scene, opts: &RunOptions, progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
+    Stages::default().run(scene, opts, progress)
+}
+
+/// Whether the loop may detect frame k while it steps the world to frame k + 1 and renders
+/// it: every brake decision of frame k takes effect after the response latency, so when that
+/// is later than the last physics step before frame k + 1, no step before frame k + 1 can
+/// depend on it, and running both at once gives exactly the sequential run.
+pub fn can_pipeline(scene: &Scene) -> bool {
+    let frame_period = 1.0 / scene.rig.rate_hz as f64;
+    let step = 1.0 / scene.physics.rate_hz as f64;
+    scene.controller.latency_s >= frame_period - step / 2.0
+}
+
+/// The loop itself: wires the blocks of [`blocks`] together, on one thread
+/// ([`RunOptions::sequential`], or when [`can_pipeline`] says no) or on three (this one
+/// steps physics and renders, one detects the previous frame, one writes the recording).
+/// Both give the same run and the same recording content.
+fn closed_loop(
+    scene: &Scene,
+    opts: &RunOptions,
+    renderer: &mut Renderer,
+    segmenter: &mut dyn Segmenter,
+    mut progress: impl FnMut(f64),
+) -> Result<RunSummary, SimError> {
+    use blocks::{Camera, Detect, Evidence, Perception, Sink};
     let wall = Instant::now();
-    // The detector believes the calibrated rig; the renderer images through the true one.
-    let rig = Rig::from_scene(scene);
-    let physical = Rig::physical(scene);
-    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, opts.backend)?;
     let mut world = World::new(scene);
-    let mut segmenter = opts.segmenter_for(scene)?.build()?;
-    // Independent streams, so that adding noise does not change which frames drop.
-    let mut noise_rng = ChaCha8Rng::seed_from_u64(scene.seed);
-    noise_rng.set_stream(1);
-    let mut drop_rng = ChaCha8Rng::seed_from_u64(scene.seed);
-    drop_rng.set_stream(2);
-    let mut detector = Detector::new(scene.detector.clone());
-    let mut tracker = scene.detector.tracking.then(parallax_detect::track::Tracker::default);
-    let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
-    let c = &scene.controller;
-    let policy = match c.policy {
-        BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
-        BrakePolicy::StoppingDistance => Policy::StoppingDistance {
-            decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
-            frame_period: 1.0 / scene.rig.rate_hz as f32,
-            margin: c.margin_m as f32,
-        },
-    };
-    let mut controller = Controller::new(ControllerConfig {
-        policy,
-        latency_s: scene.controller.latency_s,
-        hold_s: scene.controller.hold_s,
-        corridor_half_width: scene.corridor_half_width() as f32,
-        left_camera,
-    });
-    let mut recorder = opts.record.as_deref().map(|p| Recorder::create(p, scene, &rig)).transpose()?;
-    let mut frame = StereoFrame::new(&rig);
+    let mut camera = Camera::new(scene, renderer);
+    let adapter = camera.adapter().to_owned();
+    let segmenter_name = segmenter.name().to_owned();
+    let mut perception = Perception::new(scene, segmenter);
+    let mut controller = blocks::controller(scene, camera.rig());
+    let mut evidence = Evidence::new(scene, &world, opts.baseline_every);
+    let recorder = opts.record.as_deref().map(|p| Recorder::create(p, scene, camera.rig())).transpose()?;
+    let pipelined = !opts.sequential && can_pipeline(scene);
 
     let steps_per_frame = scene.steps_per_frame() as u64;
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
-    let (mut t_render, mut t_segment, mut t_stereo) = (vec![], vec![], vec![]);
-    let mut min_clearance = world.clearance().distance;
-    let mut brake_onset: Option<(f64, f32)> = None;
-    let mut first_detection = None;
-    let mut frames = 0u64;
-    let mut dropped_frames = 0u64;
-    let mut mask = PrecisionRecall::default();
-    let mut objects = ObjectRecall::default();
-    let mut baseline = opts.baseline_every.map(|_| BaselineScore::default());
-    let (mut t_baseline, mut t_detector_on_baseline) = (vec![], vec![]);
-    let threshold = scene.detector.threshold_m as f32;
-    let mut truth = Vec::new();
-    let mut onset: Option<(glam::Vec3, bool)> = None;
-    let mut ttc_at_brake = None;
-    let mut max_deceleration = 0.0f32;
-    let dt = 1.0 / scene.physics.rate_hz as f32;
-    let mut outcome = None;
-    let mut facts: Vec<FrameFacts> = vec![];
-    let mut nuisance_at: Option<Diagnosis> = None;
-    let decel = World::braking_deceleration(scene);
-    let frame_period = 1.0 / scene.rig.rate_hz as f64;
-
     let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
-    while world.steps() < total_steps {
-        if world.steps().is_multiple_of(steps_per_frame) && stop_requested() {
-            outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
-            break;
-        }
-        let t = world.time();
-        let dropped =
-            world.steps().is_multiple_of(steps_per_frame) && drop_rng.random::<f64>() < scene.sensor.frame_drop_rate;
-        dropped_frames += dropped as u64;
-        if world.steps().is_multiple_of(steps_per_frame) && !dropped {
-            let robot = world.robot();
-            let poses = world.obstacles();
-            let items = draw_items(scene, &world);
-            let t0 = Instant::now();
-            renderer.render(&physical, &scene.light, robot.position, robot.rotation, &items, &mut frame);
-            parallax_render::expose(&mut frame, &scene.sensor, &mut noise_rng);
-            frame.time = t;
-            frame.intrinsics = rig.intrinsics;
-            frame.baseline = rig.baseline;
-            let t1 = Instant::now();
-            let segmentation = segmenter.segment(&frame)?;
-            let t2 = Instant::now();
-            let mut detections = detector.detect(&frame, &segmentation);
-            if let Some(tr) = tracker.as_mut() {
-                tr.update(
-                    t,
-                    robot.speed,
-                    &frame.intrinsics,
-                    scene.detector.threshold_m,
-                    &segmentation,
-                    &mut detections,
-                );
-            }
-            let t3 = Instant::now();
-            t_render.push((t1 - t0).as_secs_f64());
-            t_segment.push((t2 - t1).as_secs_f64());
-            t_stereo.push((t3 - t2).as_secs_f64());
-            frame.left.obstacle_truth_into(threshold, &mut truth);
-            mask.add(&detections.mask.data, &truth);
-            objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
-            if let (Some(b), Some(n)) = (baseline.as_mut(), opts.baseline_every)
-                && frames.is_multiple_of(n.max(1) as u64)
-            {
-                let t4 = Instant::now();
-                let dense = pixel_baseline(&frame, scene);
-                t_baseline.push(t4.elapsed().as_secs_f64());
-                t_detector_on_baseline.push((t3 - t1).as_secs_f64());
-                b.frames += 1;
-                b.mask.add(&dense, &truth);
-                b.detector_mask.add(&detections.mask.data, &truth);
-                let off_ground = |i: usize| !parallax_scene::class::is_drivable(frame.left.class[i]);
-                b.mask_no_ground.add_where(&dense, &truth, off_ground);
-                b.detector_mask_no_ground.add_where(&detections.mask.data, &truth, off_ground);
-                b.detector_object_precision.add(&segmentation, &detections, &truth);
-                b.objects.add(&dense, &truth, &frame.left.instance, scene.detector.min_area_px);
-                b.detector_objects.add(&detections.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
-            }
-            let decision = controller.observe(t, robot.speed, &detections);
-            if decision.brake && first_detection.is_none() {
-                first_detection = Some(t);
-            }
-            let seen = sightings(scene, &frame, &segmentation, &detections, &decision, &robot, &poses);
-            if decision.brake && !decision.held && nuisance_at.is_none() && !seen.iter().any(|s| s.in_path) {
-                nuisance_at = Some(nuisance(&frame, &detections, &decision));
-            }
-            facts.push(FrameFacts {
-                time: t,
-                speed: robot.speed,
-                need: parallax_control::stopping_distance(robot.speed as f64, c.latency_s, frame_period, decel).total(),
-                reach: controller.reach(robot.speed).map_or(scene.detector.threshold_m, f64::from),
-                brake: decision.brake,
-                sightings: seen,
-            });
-            if let Some(rec) = recorder.as_mut() {
-                rec.frame(&FrameRecord {
-                    frame: &frame,
-                    robot: &robot,
-                    clearance: world.clearance(),
-                    obstacles: &poses,
-                    detections: &detections,
-                    report: DetectorReport {
-                        segmenter: segmenter.name(),
-                        segment_s: (t2 - t1).as_secs_f64(),
-                        stereo_s: (t3 - t2).as_secs_f64(),
-                    },
-                    decision: &decision,
-                })?;
-            }
-            frames += 1;
+    let dt = 1.0 / scene.physics.rate_hz as f32;
+
+    std::thread::scope(|threads| {
+        let threads = pipelined.then_some(threads);
+        let mut sink = Sink::new(recorder, threads, &segmenter_name, camera.rig());
+        let mut detect = Detect::new(&mut perception, threads);
+        // A detected frame: the controller's decision, the evidence, the recording.
+        let mut decide = |done: blocks::Done,
+                          sink: &mut Sink,
+                          controller: &mut parallax_control::Controller,
+                          evidence: &mut Evidence| {
+            let (t, speed) = (done.captured.frame.time, done.captured.robot.speed);
+            let decision = controller.observe(t, speed, &done.perceived.detections);
+            evidence.frame(scene, &done, &decision, controller);
             progress(t);
-        }
+            sink.frame(done, decision)
+        };
+        let mut outcome = None;
+        while world.steps() < total_steps {
+            if world.steps().is_multiple_of(steps_per_frame) {
+                if stop_requested() {
+                    outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
+                    break;
+                }
+                // The frame in flight is decided before any step its decision could reach.
+                if let Some(done) = detect.finish()? {
+                    decide(done, &mut sink, &mut controller, &mut evidence)?;
+                }
+                sink.flush_events()?;
+                match camera.capture(scene, &world, sink.spare_frame()) {
+                    Ok(captured) => {
+                        if let Some(done) = detect.start(captured)? {
+                            decide(done, &mut sink, &mut controller, &mut evidence)?;
+                        }
+                    }
+                    Err(unused) => {
+                        evidence.dropped();
+                        sink.return_frame(unused);
+                    }
+                }
+            }
 
-        let cmd = controller.command(t);
-        let speed_before = world.robot().speed;
-        if cmd.brake && brake_onset.is_none() {
-            brake_onset = Some((t, speed_before));
-            let r = world.robot();
-            onset = Some((r.position, path_blocked(scene, &world, &r)));
-            ttc_at_brake = Some(world.clearance().distance / speed_before.max(1e-3));
-        }
-        let hits: Vec<Collision> = world.step(cmd);
-        min_clearance = min_clearance.min(world.clearance().distance);
-        if let Some(rec) = recorder.as_mut() {
+            let t = world.time();
+            let cmd = controller.command(t);
+            if cmd.brake {
+                evidence.braking(scene, &world, t);
+            }
+            let speed_before = world.robot().speed;
+            let hits: Vec<Collision> = world.step(cmd);
+            evidence.stepped(&world, speed_before, dt, !hits.is_empty());
             for c in &hits {
-                rec.collision(c)?;
+                sink.collision(*c);
+            }
+            if let Some(c) = hits.first() {
+                outcome = Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
+                break;
+            }
+            let r = world.robot();
+            if r.braking && r.speed.abs() < STOPPED_SPEED {
+                outcome = Some(Outcome::Stopped { time: world.time(), clearance: world.clearance().distance });
+                break;
             }
         }
-        if let Some(c) = hits.first() {
-            outcome = Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
-            break;
+        if let Some(done) = detect.finish()? {
+            decide(done, &mut sink, &mut controller, &mut evidence)?;
         }
-        let r = world.robot();
-        max_deceleration = max_deceleration.max((speed_before - r.speed) / dt);
-        if r.braking && r.speed.abs() < STOPPED_SPEED {
-            outcome = Some(Outcome::Stopped { time: world.time(), clearance: world.clearance().distance });
-            break;
-        }
-    }
-    let outcome = outcome.unwrap_or(Outcome::TimedOut { time: world.time(), clearance: world.clearance().distance });
-
-    if let Some(b) = baseline.as_mut() {
-        b.time_s = median(&mut t_baseline);
-        b.detector_time_s = median(&mut t_detector_on_baseline);
-    }
-    let mut detector_s: Vec<f64> = t_segment.iter().zip(&t_stereo).map(|(a, b)| a + b).collect();
-    let median = StageTimes {
-        render_s: median(&mut t_render),
-        segment_s: median(&mut t_segment),
-        stereo_s: median(&mut t_stereo),
-        detector_s: median(&mut detector_s),
-    };
-    let end = world.robot().position;
-    let wall_time_s = wall.elapsed().as_secs_f64();
-    let mut summary = RunSummary {
-        scene: scene.name.clone(),
-        segmenter: segmenter.name().to_owned(),
-        adapter: renderer.adapter().to_owned(),
-        outcome,
-        frames,
-        sim_time_s: world.time(),
-        wall_time_s,
-        realtime_factor: world.time() / wall_time_s,
-        min_clearance_m: min_clearance,
-        brake_onset_s: brake_onset.map(|b| b.0),
-        brake_onset_speed: brake_onset.map(|b| b.1),
-        first_detection_s: first_detection,
-        max_deceleration,
-        dropped_frames,
-        mask,
-        objects,
-        stopping_distance_m: onset
-            .filter(|_| matches!(outcome, Outcome::Stopped { .. }))
-            .map(|(p, _)| (end - p).truncate().length()),
-        ttc_at_brake_s: ttc_at_brake,
-        cause: match outcome {
-            Outcome::Collided { time, obstacle, .. } => Some(cause::collision(&facts, obstacle, time)),
-            _ if onset.is_some_and(|(_, blocked)| !blocked) => Some(nuisance_at.unwrap_or_else(|| Diagnosis {
-                cause: cause::Cause::Segmentation,
-                avoidable: true,
-                time: brake_onset.map_or(0.0, |b| b.0),
-                obstacle: None,
-                detail: "the brakes engaged with nothing in the path".into(),
-            })),
-            _ => None,
-        },
-        nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
-        obstacle_ahead_at_end: path_blocked(scene, &world, &world.robot()),
-        baseline,
-        depth_readings: facts
-            .iter()
-            .flat_map(|f| &f.sightings)
-            .filter(|s| s.visible && s.segmented && s.true_depth.is_finite())
-            .map(|s| DepthReading { true_m: s.true_depth, depth_m: s.depth })
-            .collect(),
-        median,
-        recording: None,
-    };
-    if let Some(mut rec) = recorder {
-        if let Some(d) = &summary.cause {
-            rec.cause(d.time, d.cause.name(), d.avoidable, &d.detail)?;
-        }
-        summary.recording = Some(rec.finish(summary_metadata(&summary))?);
-    }
-    Ok(summary)
+        drop(detect);
+        sink.flush_events()?;
+        let outcome =
+            outcome.unwrap_or(Outcome::TimedOut { time: world.time(), clearance: world.clearance().distance });
+        let wall_time_s = wall.elapsed().as_secs_f64();
+        let summary = evidence.summary(scene, &world, outcome, segmenter_name.clone(), adapter, wall_time_s);
+        sink.finish(summary)
+    })
 }
 
 /// The summary as MCAP metadata (string → string; nested values as JSON).
-fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
+pub(crate) fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
     let v = serde_json::to_value(s).expect("summaries serialise");
     v.as_object()
         .expect("summary is an object")

@@ -234,8 +234,9 @@ impl std::fmt::Display for SegmentError {
 impl std::error::Error for SegmentError {}
 
 /// Turns a left image into a [`Segmentation`]. Implementations: the oracle
-/// (`parallax_detect::GtSegmenter`) and the learned one (`parallax-panoptic`).
-pub trait Segmenter {
+/// (`parallax_detect::GtSegmenter`) and the learned one (`parallax-panoptic`). `Send`: the
+/// closed loop segments one frame on its own thread while it renders the next.
+pub trait Segmenter: Send {
     /// Short name recorded with each run (`gt`, `learned:panoptic.onnx`, …).
     fn name(&self) -> &str;
     fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError>;

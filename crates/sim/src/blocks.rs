@@ -1,0 +1,602 @@
+//! The blocks the closed loop wires together, each with what it takes and gives:
+//!
+//! | block | takes | gives |
+//! | --- | --- | --- |
+//! | [`Camera`] | the world as it stands | a [`Captured`] frame through the physical rig (or a drop) |
+//! | [`Perception`] | a captured frame | [`Perceived`]: segmentation, detections, stage times |
+//! | [`Detect`] | captured frames, in order | each frame's [`Done`], inline or one frame behind on a thread |
+//! | the controller | detections, speed, time | decisions; the brake command in force at a time |
+//! | [`Evidence`] | every frame, decision and physics step | the run's [`RunSummary`] |
+//! | [`Sink`] | frames, decisions, collisions | the MCAP recording, inline or on a thread |
+//!
+//! Nothing here reads wall-clock time into the loop: stage times are measured, never used.
+
+use crate::cause::{self, Diagnosis, FrameFacts};
+use crate::{BaselineScore, DepthReading, Outcome, RunSummary, SimError, StageTimes};
+use parallax_control::{Controller, ControllerConfig, Policy};
+use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, track::Tracker};
+use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
+use parallax_render::Renderer;
+use parallax_scene::{BrakePolicy, Scene};
+use parallax_types::{
+    Clearance, Collision, Decision, Detections, ObstaclePose, Rig, RobotState, SegmentError, Segmentation, Segmenter,
+    StereoFrame,
+};
+use parallax_world::World;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
+use std::thread::{Scope, ScopedJoinHandle};
+use std::time::Instant;
+
+/// One camera frame and the world it was taken in.
+pub(crate) struct Captured {
+    pub frame: StereoFrame,
+    pub robot: RobotState,
+    pub poses: Vec<ObstaclePose>,
+    pub clearance: Clearance,
+    /// Wall-clock seconds of render + readback + sensor effects.
+    pub render_s: f64,
+}
+
+/// What perception made of a frame.
+pub(crate) struct Perceived {
+    pub segmentation: Segmentation,
+    pub detections: Detections,
+    pub segment_s: f64,
+    pub stereo_s: f64,
+}
+
+/// A detected frame, ready for the controller.
+pub(crate) struct Done {
+    pub captured: Captured,
+    pub perceived: Perceived,
+}
+
+/// The sensor: renders the world through the physical rig, applies the sensor's effects
+/// (noise, drops: each its own seeded stream) and stamps the frame with the calibrated rig
+/// that the detector believes.
+pub(crate) struct Camera<'r> {
+    renderer: &'r mut Renderer,
+    rig: Rig,
+    physical: Rig,
+    noise: ChaCha8Rng,
+    drops: ChaCha8Rng,
+}
+
+impl<'r> Camera<'r> {
+    pub fn new(scene: &Scene, renderer: &'r mut Renderer) -> Camera<'r> {
+        // Independent streams, so that adding noise does not change which frames drop.
+        let mut noise = ChaCha8Rng::seed_from_u64(scene.seed);
+        noise.set_stream(1);
+        let mut drops = ChaCha8Rng::seed_from_u64(scene.seed);
+        drops.set_stream(2);
+        Camera { renderer, rig: Rig::from_scene(scene), physical: Rig::physical(scene), noise, drops }
+    }
+
+    /// The calibrated rig.
+    pub fn rig(&self) -> &Rig {
+        &self.rig
+    }
+
+    pub fn adapter(&self) -> &str {
+        self.renderer.adapter()
+    }
+
+    /// Takes the world as it stands into `frame`; gives the frame back unused when the
+    /// sensor drops it.
+    pub fn capture(&mut self, scene: &Scene, world: &World, mut frame: StereoFrame) -> Result<Captured, StereoFrame> {
+        if self.drops.random::<f64>() < scene.sensor.frame_drop_rate {
+            return Err(frame);
+        }
+        let robot = world.robot();
+        let poses = world.obstacles();
+        let items = crate::draw_items(scene, world);
+        let t0 = Instant::now();
+        self.renderer.render(&self.physical, &scene.light, robot.position, robot.rotation, &items, &mut frame);
+        parallax_render::expose(&mut frame, &scene.sensor, &mut self.noise);
+        frame.time = world.time();
+        frame.intrinsics = self.rig.intrinsics;
+        frame.baseline = self.rig.baseline;
+        Ok(Captured { frame, robot, poses, clearance: world.clearance(), render_s: t0.elapsed().as_secs_f64() })
+    }
+}
+
+/// Segmentation, the object-level detector and (if on) the tracker.
+pub(crate) struct Perception<'s> {
+    segmenter: &'s mut dyn Segmenter,
+    detector: Detector,
+    tracker: Option<Tracker>,
+    threshold_m: f64,
+}
+
+impl<'s> Perception<'s> {
+    pub fn new(scene: &Scene, segmenter: &'s mut dyn Segmenter) -> Perception<'s> {
+        Perception {
+            segmenter,
+            detector: Detector::new(scene.detector.clone()),
+            tracker: scene.detector.tracking.then(Tracker::default),
+            threshold_m: scene.detector.threshold_m,
+        }
+    }
+
+    pub fn perceive(&mut self, c: &Captured) -> Result<Perceived, SegmentError> {
+        let t1 = Instant::now();
+        let segmentation = self.segmenter.segment(&c.frame)?;
+        let t2 = Instant::now();
+        let mut detections = self.detector.detect(&c.frame, &segmentation);
+        if let Some(tr) = self.tracker.as_mut() {
+            let f = &c.frame;
+            tr.update(f.time, c.robot.speed, &f.intrinsics, self.threshold_m, &segmentation, &mut detections);
+        }
+        let t3 = Instant::now();
+        Ok(Perceived {
+            segmentation,
+            detections,
+            segment_s: (t2 - t1).as_secs_f64(),
+            stereo_s: (t3 - t2).as_secs_f64(),
+        })
+    }
+}
+
+/// Perception driven frame by frame: inline (each frame is done when it is started), or on
+/// its own thread, one frame behind (a frame is done when the next one starts, or at the end).
+pub(crate) enum Detect<'a, 's> {
+    Inline(&'a mut Perception<'s>),
+    Worker { to: Option<SyncSender<Captured>>, from: Receiver<Result<Done, SegmentError>>, in_flight: bool },
+}
+
+impl<'a, 's: 'a> Detect<'a, 's> {
+    pub fn new<'scope, 'env>(
+        perception: &'a mut Perception<'s>,
+        threads: Option<&'scope Scope<'scope, 'env>>,
+    ) -> Detect<'a, 's>
+    where
+        'a: 'scope,
+    {
+        let Some(threads) = threads else { return Detect::Inline(perception) };
+        let (to, frames) = sync_channel::<Captured>(1);
+        let (results, from) = sync_channel(1);
+        threads.spawn(move || {
+            for captured in frames {
+                let done = perception.perceive(&captured).map(|perceived| Done { captured, perceived });
+                let failed = done.is_err();
+                if results.send(done).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        Detect::Worker { to: Some(to), from, in_flight: false }
+    }
+
+    /// Starts perceiving `captured`; inline, gives it back done.
+    pub fn start(&mut self, captured: Captured) -> Result<Option<Done>, SimError> {
+        match self {
+            Detect::Inline(p) => {
+                let perceived = p.perceive(&captured)?;
+                Ok(Some(Done { captured, perceived }))
+            }
+            Detect::Worker { to, in_flight, .. } => {
+                debug_assert!(!*in_flight, "one frame in flight at a time");
+                to.as_ref().expect("open until dropped").send(captured).map_err(|_| worker_gone())?;
+                *in_flight = true;
+                Ok(None)
+            }
+        }
+    }
+
+    /// The frame in flight, done (None if there is none).
+    pub fn finish(&mut self) -> Result<Option<Done>, SimError> {
+        match self {
+            Detect::Inline(_) => Ok(None),
+            Detect::Worker { from, in_flight, .. } if *in_flight => {
+                *in_flight = false;
+                Ok(Some(from.recv().map_err(|_| worker_gone())??))
+            }
+            Detect::Worker { .. } => Ok(None),
+        }
+    }
+}
+
+impl Drop for Detect<'_, '_> {
+    fn drop(&mut self) {
+        // Closing the channel ends the worker's loop, so the scope can join it.
+        if let Detect::Worker { to, .. } = self {
+            to.take();
+        }
+    }
+}
+
+fn worker_gone() -> SimError {
+    SimError::Config("the detector's thread stopped".into())
+}
+
+/// The controller of `scene`, for the left camera of `rig`.
+pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
+    let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
+    let c = &scene.controller;
+    let policy = match c.policy {
+        BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
+        BrakePolicy::StoppingDistance => Policy::StoppingDistance {
+            decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
+            frame_period: 1.0 / scene.rig.rate_hz as f32,
+            margin: c.margin_m as f32,
+        },
+    };
+    Controller::new(ControllerConfig {
+        policy,
+        latency_s: c.latency_s,
+        hold_s: c.hold_s,
+        corridor_half_width: scene.corridor_half_width() as f32,
+        left_camera,
+    })
+}
+
+/// Everything the summary is made of, collected frame by frame and step by step.
+pub(crate) struct Evidence {
+    baseline_every: Option<u32>,
+    threshold: f32,
+    decel: f64,
+    frame_period: f64,
+    latency_s: f64,
+    truth: Vec<bool>,
+    frames: u64,
+    dropped: u64,
+    mask: PrecisionRecall,
+    objects: ObjectRecall,
+    baseline: Option<BaselineScore>,
+    t_render: Vec<f64>,
+    t_segment: Vec<f64>,
+    t_stereo: Vec<f64>,
+    t_baseline: Vec<f64>,
+    t_detector_on_baseline: Vec<f64>,
+    first_detection: Option<f64>,
+    facts: Vec<FrameFacts>,
+    nuisance_at: Option<Diagnosis>,
+    min_clearance: f32,
+    max_deceleration: f32,
+    brake_onset: Option<(f64, f32)>,
+    onset: Option<(glam::Vec3, bool)>,
+    ttc_at_brake: Option<f32>,
+}
+
+impl Evidence {
+    pub fn new(scene: &Scene, world: &World, baseline_every: Option<u32>) -> Evidence {
+        Evidence {
+            baseline_every,
+            threshold: scene.detector.threshold_m as f32,
+            decel: World::braking_deceleration(scene),
+            frame_period: 1.0 / scene.rig.rate_hz as f64,
+            latency_s: scene.controller.latency_s,
+            truth: Vec::new(),
+            frames: 0,
+            dropped: 0,
+            mask: PrecisionRecall::default(),
+            objects: ObjectRecall::default(),
+            baseline: baseline_every.map(|_| BaselineScore::default()),
+            t_render: vec![],
+            t_segment: vec![],
+            t_stereo: vec![],
+            t_baseline: vec![],
+            t_detector_on_baseline: vec![],
+            first_detection: None,
+            facts: vec![],
+            nuisance_at: None,
+            min_clearance: world.clearance().distance,
+            max_deceleration: 0.0,
+            brake_onset: None,
+            onset: None,
+            ttc_at_brake: None,
+        }
+    }
+
+    pub fn dropped(&mut self) {
+        self.dropped += 1;
+    }
+
+    /// A detected frame and the controller's decision on it.
+    pub fn frame(&mut self, scene: &Scene, done: &Done, decision: &Decision, controller: &Controller) {
+        let (frame, robot) = (&done.captured.frame, &done.captured.robot);
+        let p = &done.perceived;
+        self.t_render.push(done.captured.render_s);
+        self.t_segment.push(p.segment_s);
+        self.t_stereo.push(p.stereo_s);
+        frame.left.obstacle_truth_into(self.threshold, &mut self.truth);
+        let truth = &self.truth;
+        let min_area = scene.detector.min_area_px;
+        self.mask.add(&p.detections.mask.data, truth);
+        self.objects.add(&p.detections.mask.data, truth, &frame.left.instance, min_area);
+        if let (Some(b), Some(n)) = (self.baseline.as_mut(), self.baseline_every)
+            && self.frames.is_multiple_of(n.max(1) as u64)
+        {
+            let t4 = Instant::now();
+            let dense = crate::pixel_baseline(frame, scene);
+            self.t_baseline.push(t4.elapsed().as_secs_f64());
+            self.t_detector_on_baseline.push(p.segment_s + p.stereo_s);
+            let mask = &p.detections.mask.data;
+            b.frames += 1;
+            b.mask.add(&dense, truth);
+            b.detector_mask.add(mask, truth);
+            let off_ground = |i: usize| !parallax_scene::class::is_drivable(frame.left.class[i]);
+            b.mask_no_ground.add_where(&dense, truth, off_ground);
+            b.detector_mask_no_ground.add_where(mask, truth, off_ground);
+            b.detector_object_precision.add(&p.segmentation, &p.detections, truth);
+            b.objects.add(&dense, truth, &frame.left.instance, min_area);
+            b.detector_objects.add(mask, truth, &frame.left.instance, min_area);
+        }
+        if decision.brake && self.first_detection.is_none() {
+            self.first_detection = Some(frame.time);
+        }
+        let seen = crate::sightings(scene, frame, &p.segmentation, &p.detections, decision, robot, &done.captured.poses);
+        if decision.brake && !decision.held && self.nuisance_at.is_none() && !seen.iter().any(|s| s.in_path) {
+            self.nuisance_at = Some(crate::nuisance(frame, &p.detections, decision));
+        }
+        let need = parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel);
+        self.facts.push(FrameFacts {
+            time: frame.time,
+            speed: robot.speed,
+            need: need.total(),
+            reach: controller.reach(robot.speed).map_or(scene.detector.threshold_m, f64::from),
+            brake: decision.brake,
+            sightings: seen,
+        });
+        self.frames += 1;
+    }
+
+    /// The brakes are commanded on for the step at `t`.
+    pub fn braking(&mut self, scene: &Scene, world: &World, t: f64) {
+        if self.brake_onset.is_none() {
+            let r = world.robot();
+            self.brake_onset = Some((t, r.speed));
+            self.onset = Some((r.position, crate::path_blocked(scene, world, &r)));
+            self.ttc_at_brake = Some(world.clearance().distance / r.speed.max(1e-3));
+        }
+    }
+
+    /// A physics step was taken from `speed_before`; `collided` if it ended in contact.
+    pub fn stepped(&mut self, world: &World, speed_before: f32, dt: f32, collided: bool) {
+        self.min_clearance = self.min_clearance.min(world.clearance().distance);
+        if !collided {
+            self.max_deceleration = self.max_deceleration.max((speed_before - world.robot().speed) / dt);
+        }
+    }
+
+    pub fn summary(
+        mut self,
+        scene: &Scene,
+        world: &World,
+        outcome: Outcome,
+        segmenter: String,
+        adapter: String,
+        wall_time_s: f64,
+    ) -> RunSummary {
+        if let Some(b) = self.baseline.as_mut() {
+            b.time_s = median(&mut self.t_baseline);
+            b.detector_time_s = median(&mut self.t_detector_on_baseline);
+        }
+        let mut detector_s: Vec<f64> = self.t_segment.iter().zip(&self.t_stereo).map(|(a, b)| a + b).collect();
+        let median = StageTimes {
+            render_s: median(&mut self.t_render),
+            segment_s: median(&mut self.t_segment),
+            stereo_s: median(&mut self.t_stereo),
+            detector_s: median(&mut detector_s),
+        };
+        let end = world.robot().position;
+        let (onset, brake_onset) = (self.onset, self.brake_onset);
+        RunSummary {
+            scene: scene.name.clone(),
+            segmenter,
+            adapter,
+            outcome,
+            frames: self.frames,
+            sim_time_s: world.time(),
+            wall_time_s,
+            realtime_factor: world.time() / wall_time_s,
+            min_clearance_m: self.min_clearance,
+            brake_onset_s: brake_onset.map(|b| b.0),
+            brake_onset_speed: brake_onset.map(|b| b.1),
+            first_detection_s: self.first_detection,
+            max_deceleration: self.max_deceleration,
+            dropped_frames: self.dropped,
+            mask: self.mask,
+            objects: self.objects,
+            stopping_distance_m: onset
+                .filter(|_| matches!(outcome, Outcome::Stopped { .. }))
+                .map(|(p, _)| (end - p).truncate().length()),
+            ttc_at_brake_s: self.ttc_at_brake,
+            cause: match outcome {
+                Outcome::Collided { time, obstacle, .. } => Some(cause::collision(&self.facts, obstacle, time)),
+                _ if onset.is_some_and(|(_, blocked)| !blocked) => Some(self.nuisance_at.unwrap_or_else(|| Diagnosis {
+                    cause: cause::Cause::Segmentation,
+                    avoidable: true,
+                    time: brake_onset.map_or(0.0, |b| b.0),
+                    obstacle: None,
+                    detail: "the brakes engaged with nothing in the path".into(),
+                })),
+                _ => None,
+            },
+            nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
+            obstacle_ahead_at_end: crate::path_blocked(scene, world, &world.robot()),
+            baseline: self.baseline,
+            depth_readings: self
+                .facts
+                .iter()
+                .flat_map(|f| &f.sightings)
+                .filter(|s| s.visible && s.segmented && s.true_depth.is_finite())
+                .map(|s| DepthReading { true_m: s.true_depth, depth_m: s.depth })
+                .collect(),
+            median,
+            recording: None,
+        }
+    }
+}
+
+fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// What the recording thread is handed, in the order the sequential loop writes it.
+enum Entry {
+    Frame(Box<(Done, Decision)>),
+    Collision(Collision),
+}
+
+/// The recording (if any) and the pool of frame buffers: written inline, or on its own
+/// thread, which hands each frame's buffers back when it has written them. Collisions wait
+/// for the frame in flight, so that the file holds the messages in the sequential order.
+pub(crate) struct Sink<'scope> {
+    writer: Writer<'scope>,
+    segmenter: String,
+    spare: Vec<StereoFrame>,
+    events: Vec<Collision>,
+    rig: Rig,
+}
+
+enum Writer<'scope> {
+    None,
+    Inline(Recorder),
+    Thread {
+        to: SyncSender<Entry>,
+        back: Receiver<StereoFrame>,
+        handle: ScopedJoinHandle<'scope, Result<Recorder, RecordError>>,
+    },
+}
+
+/// Writes one detected frame with its decision.
+fn write_frame(rec: &mut Recorder, done: &Done, decision: &Decision, segmenter: &str) -> Result<(), RecordError> {
+    let (c, p) = (&done.captured, &done.perceived);
+    rec.frame(&FrameRecord {
+        frame: &c.frame,
+        robot: &c.robot,
+        clearance: c.clearance,
+        obstacles: &c.poses,
+        detections: &p.detections,
+        report: DetectorReport { segmenter, segment_s: p.segment_s, stereo_s: p.stereo_s },
+        decision,
+    })
+}
+
+impl<'scope> Sink<'scope> {
+    pub fn new<'env>(
+        recorder: Option<Recorder>,
+        threads: Option<&'scope Scope<'scope, 'env>>,
+        segmenter: &str,
+        rig: &Rig,
+    ) -> Sink<'scope> {
+        let writer = match (recorder, threads) {
+            (None, _) => Writer::None,
+            (Some(rec), None) => Writer::Inline(rec),
+            (Some(mut rec), Some(threads)) => {
+                let (to, entries) = sync_channel::<Entry>(2);
+                let (give_back, back) = sync_channel(4);
+                let name = segmenter.to_owned();
+                let handle = threads.spawn(move || {
+                    for entry in entries {
+                        match entry {
+                            Entry::Frame(b) => {
+                                let (done, decision) = *b;
+                                write_frame(&mut rec, &done, &decision, &name)?;
+                                let _ = give_back.try_send(done.captured.frame);
+                            }
+                            Entry::Collision(c) => rec.collision(&c)?,
+                        }
+                    }
+                    Ok(rec)
+                });
+                Writer::Thread { to, back, handle }
+            }
+        };
+        Sink { writer, segmenter: segmenter.to_owned(), spare: vec![], events: vec![], rig: rig.clone() }
+    }
+
+    /// A frame buffer to render into: one handed back, or a new one.
+    pub fn spare_frame(&mut self) -> StereoFrame {
+        if let Writer::Thread { back, .. } = &self.writer
+            && let Ok(f) = back.try_recv()
+        {
+            return f;
+        }
+        self.spare.pop().unwrap_or_else(|| StereoFrame::new(&self.rig))
+    }
+
+    pub fn return_frame(&mut self, frame: StereoFrame) {
+        self.spare.push(frame);
+    }
+
+    /// Records a detected frame and its decision.
+    pub fn frame(&mut self, done: Done, decision: Decision) -> Result<(), SimError> {
+        match &mut self.writer {
+            Writer::None => self.spare.push(done.captured.frame),
+            Writer::Inline(rec) => {
+                write_frame(rec, &done, &decision, &self.segmenter)?;
+                self.spare.push(done.captured.frame);
+            }
+            Writer::Thread { to, .. } => {
+                if to.send(Entry::Frame(Box::new((done, decision)))).is_err() {
+                    return Err(self.writer_error());
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// A collision, written once the frame in flight is.
+    pub fn collision(&mut self, c: Collision) {
+        self.events.push(c);
+    }
+
+    /// Writes the collisions that waited for the frame in flight.
+    pub fn flush_events(&mut self) -> Result<(), SimError> {
+        for c in std::mem::take(&mut self.events) {
+            match &mut self.writer {
+                Writer::None => {}
+                Writer::Inline(rec) => rec.collision(&c)?,
+                Writer::Thread { to, .. } => {
+                    if to.send(Entry::Collision(c)).is_err() {
+                        return Err(self.writer_error());
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// The recording thread stopped early: its error.
+    fn writer_error(&mut self) -> SimError {
+        match std::mem::replace(&mut self.writer, Writer::None) {
+            Writer::Thread { to, handle, .. } => {
+                drop(to);
+                match handle.join() {
+                    Ok(Err(e)) => e.into(),
+                    Ok(Ok(_)) => SimError::Config("the recording thread stopped".into()),
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            }
+            _ => SimError::Config("the recording thread stopped".into()),
+        }
+    }
+
+    /// Writes the cause and the summary and closes the file; the summary gets its path.
+    pub fn finish(self, mut summary: RunSummary) -> Result<RunSummary, SimError> {
+        let mut rec = match self.writer {
+            Writer::None => return Ok(summary),
+            Writer::Inline(rec) => rec,
+            Writer::Thread { to, handle, .. } => {
+                drop(to);
+                match handle.join() {
+                    Ok(r) => r?,
+                    Err(panic) => std::panic::resume_unwind(panic),
+                }
+            }
+        };
+        if let Some(d) = &summary.cause {
+            rec.cause(d.time, d.cause.name(), d.avoidable, &d.detail)?;
+        }
+        summary.recording = Some(rec.finish(crate::summary_metadata(&summary))?);
+        Ok(summary)
+    }
+}
