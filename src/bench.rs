@@ -34,9 +34,17 @@ pub(crate) fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn time(n: usize, mut f: impl FnMut()) -> f64 {
+/// Median wall-clock seconds of `f` over `n` calls (after one warm-up call).
+fn time(n: usize, f: impl FnMut()) -> f64 {
+    time_cpu(n, f).0
+}
+
+/// Median wall-clock seconds of `f` over `n` calls, and the process's mean CPU seconds per
+/// call (every thread: llvmpipe's and ONNX Runtime's included) — on 2 cores the loop's budget.
+fn time_cpu(n: usize, mut f: impl FnMut()) -> (f64, f64) {
     f(); // warm-up: shader compilation, first allocations
-    median(
+    let cpu0 = cpu_seconds();
+    let wall = median(
         (0..n)
             .map(|_| {
                 let t = Instant::now();
@@ -44,7 +52,26 @@ fn time(n: usize, mut f: impl FnMut()) -> f64 {
                 t.elapsed().as_secs_f64()
             })
             .collect(),
-    )
+    );
+    (wall, (cpu_seconds() - cpu0) / n as f64)
+}
+
+/// User + system CPU seconds of this process so far.
+fn cpu_seconds() -> f64 {
+    #[cfg(unix)]
+    {
+        // SAFETY: `rusage` is plain data (all-zero is a valid value), getrusage only writes
+        // into the one we own, and RUSAGE_SELF is always a valid target.
+        let usage = unsafe {
+            let mut u: libc::rusage = std::mem::zeroed();
+            (libc::getrusage(libc::RUSAGE_SELF, &mut u) == 0).then_some(u)
+        };
+        if let Some(u) = usage {
+            let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+            return s(u.ru_utime) + s(u.ru_stime);
+        }
+    }
+    f64::NAN
 }
 
 pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
@@ -62,9 +89,13 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         rig.intrinsics.height,
         frames
     );
-    let render =
-        time(frames, || renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame));
-    println!("render + readback per stereo pair   {:8.3} ms   (target <= 8 ms)", render * 1e3);
+    let (render, render_cpu) =
+        time_cpu(frames, || renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame));
+    println!(
+        "render + readback per stereo pair   {:8.3} ms   (target <= 8 ms); CPU {:.1} ms",
+        render * 1e3,
+        render_cpu * 1e3
+    );
 
     let seg = GtSegmenter.segment(&frame)?;
     let mut detector = Detector::new(scene.detector.clone());
@@ -124,50 +155,163 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         dense / stereo
     );
 
-    let loop_scene =
-        Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
-    // The headline scene held still (the box stays in view at 11.7 m, nothing ends the run).
-    let mut long = loop_scene.clone();
-    long.robot.speed = 0.0;
-    long.duration_s = frames as f64 / long.rig.rate_hz as f64;
-    let learned: SegmenterChoice = "learned".parse().expect("a known segmenter");
-    let tmp = std::env::temp_dir().join(format!("parallax-bench-{}.mcap", std::process::id()));
-    for (label, record, segmenter) in [
-        ("GT segmenter, no recording", None, SegmenterChoice::Gt),
-        ("GT segmenter, MCAP recording", Some(tmp.clone()), SegmenterChoice::Gt),
-        ("learned segmenter, no recording", None, learned.clone()),
-    ] {
-        let s = parallax_sim::run(
-            &long,
-            &RunOptions { record: record.clone(), backend, segmenter: Some(segmenter), ..Default::default() },
-            |_| {},
-        )?;
-        println!(
-            "closed loop, {label:32} {:6.1} frames/s = {:5.2}x real time (target >= 5x); detector {:.2} ms/frame",
-            s.frames as f64 / s.wall_time_s,
-            s.realtime_factor,
-            s.median.detector_s * 1e3
-        );
-        if let Some(p) = record {
-            let _ = std::fs::remove_file(p);
+    segmentation(&frame, &mut detector, frames)?;
+    recording(&scene, &rig, &frame, &seg, &mut detector, frames)?;
+    closed_loop(frames, backend)?;
+    throughput(backend)
+}
+
+/// The learned segmenter on the 20-object frame: both shipped models, whole and in parts.
+fn segmentation(frame: &StereoFrame, detector: &mut Detector, frames: usize) -> anyhow::Result<()> {
+    use parallax_panoptic::{LearnedSegmenter, Shipped};
+    for (name, which) in [("float", Shipped::Float), ("int8", Shipped::Int8)] {
+        for threads in [1, 2] {
+            let mut net = LearnedSegmenter::shipped(which, threads)?;
+            let (whole, cpu) = time_cpu(frames, || {
+                std::hint::black_box(net.segment(frame).expect("inference runs"));
+            });
+            println!(
+                "learned segmentation, {name} model, {threads} thread(s), incl. pre/post {:6.2} ms   (target <= 10 ms); CPU {:.1} ms",
+                whole * 1e3,
+                cpu * 1e3
+            );
+            if (which, threads) == (Shipped::Float, 2) {
+                let mut parts = vec![];
+                time(frames, || parts.push(net.profile(frame).expect("inference runs").1));
+                let part = |f: fn(&parallax_panoptic::Profile) -> f64| median(parts.iter().map(f).collect()) * 1e3;
+                println!(
+                    "  of which pre-processing {:.2} ms, inference {:.2} ms, post-processing + upsampling {:.2} ms",
+                    part(|p| p.pre_s),
+                    part(|p| p.inference_s),
+                    part(|p| p.post_s)
+                );
+                let whole = time(frames, || {
+                    let seg = net.segment(frame).expect("inference runs");
+                    std::hint::black_box(detector.detect(frame, &seg));
+                });
+                let seg = net.segment(frame)?;
+                println!(
+                    "whole detector, learned (float, 2 threads)  {:6.2} ms   (target <= 25 ms); {} objects found",
+                    whole * 1e3,
+                    detector.gather(&seg).len()
+                );
+            }
         }
     }
+    Ok(())
+}
 
-    // The learned segmenter alone, and the whole detector with it, on the 20-object frame.
-    let mut net = learned.build()?;
-    let inference = time(frames, || {
-        std::hint::black_box(net.segment(&frame).expect("inference runs"));
-    });
-    let seg = net.segment(&frame)?;
-    let whole = time(frames, || {
-        let seg = net.segment(&frame).expect("inference runs");
-        std::hint::black_box(detector.detect(&frame, &seg));
-    });
-    println!("learned segmentation (incl. pre/post-processing) {:8.2} ms   (target <= 20 ms)", inference * 1e3);
+/// Writing one frame of the 20-object scene to an MCAP (encode + compress), and its size.
+fn recording(
+    scene: &Scene,
+    rig: &Rig,
+    frame: &StereoFrame,
+    seg: &parallax_types::Segmentation,
+    detector: &mut Detector,
+    frames: usize,
+) -> anyhow::Result<()> {
+    use parallax_record::{DetectorReport, FrameRecord, Recorder};
+    let path = std::env::temp_dir().join(format!("parallax-bench-rec-{}.mcap", std::process::id()));
+    let mut rec = Recorder::create(&path, scene, rig)?;
+    let world = parallax_world::World::new(scene);
+    let detections = detector.detect(frame, seg);
+    let decision = parallax_types::Decision {
+        time: 0.0,
+        effective: 0.25,
+        brake: false,
+        held: false,
+        cause: None,
+        cause_depth: None,
+    };
+    let robot = world.robot();
+    let poses = world.obstacles();
+    let record = FrameRecord {
+        frame,
+        robot: &robot,
+        clearance: world.clearance(),
+        obstacles: &poses,
+        detections: &detections,
+        report: DetectorReport { segmenter: "gt", segment_s: 0.0, stereo_s: 0.0 },
+        decision: &decision,
+    };
+    let (per_frame, cpu) = time_cpu(frames, || rec.frame(&record).expect("writes"));
+    let written = rec.finish(Default::default())?;
+    let bytes = std::fs::metadata(&written)?.len() as f64 / (frames + 1) as f64;
+    let _ = std::fs::remove_file(&written);
     println!(
-        "whole detector, learned segmenter   {:8.2} ms   (target <= 25 ms); {} objects found",
-        whole * 1e3,
-        detector.gather(&seg).len()
+        "recording a frame (all topics, encode + zstd), on its own thread {:6.2} ms (CPU {:.1} ms); {:.2} MB per frame = {:.1} MB per second at {} Hz",
+        per_frame * 1e3,
+        cpu * 1e3,
+        bytes / 1e6,
+        bytes / 1e6 * scene.rig.rate_hz as f64,
+        scene.rig.rate_hz
+    );
+    Ok(())
+}
+
+/// The closed loop as `parallax run` runs it: the headline scene held still (the box stays
+/// in view at 11.7 m, nothing ends the run) for 5 s at 20 Hz, pipelined and sequential side by
+/// side.
+fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
+    let loop_scene =
+        Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
+    let mut long = loop_scene.clone();
+    long.robot.speed = 0.0;
+    long.duration_s = (frames.min(100) as f64 / long.rig.rate_hz as f64).max(1.0);
+    let tmp = std::env::temp_dir().join(format!("parallax-bench-{}.mcap", std::process::id()));
+    let choice = |s: &str| -> SegmenterChoice { s.parse().expect("a known segmenter") };
+    let mut stages = parallax_sim::Stages::default();
+    println!(
+        "closed loop, {:.0} s at {} Hz, {}x{} (`parallax run`; targets: >= 3x real time, recording <= 2 ms of the loop a frame):",
+        long.duration_s, long.rig.rate_hz, long.rig.width, long.rig.height
+    );
+    for (label, record, segmenter, sequential) in [
+        ("learned (float), full MCAP recording", true, "learned-float", false),
+        ("  the same, sequential", true, "learned-float", true),
+        ("learned (int8), full MCAP recording", true, "learned-int8", false),
+        ("  the same, sequential", true, "learned-int8", true),
+        ("learned (float), no recording", false, "learned-float", false),
+        ("GT segmenter, full MCAP recording", true, "gt", false),
+        ("GT segmenter, no recording", false, "gt", false),
+    ] {
+        let opts = RunOptions {
+            record: record.then(|| tmp.clone()),
+            backend,
+            segmenter: Some(choice(segmenter)),
+            sequential,
+            ..Default::default()
+        };
+        stages.run(&long, &opts, |_| {})?; // warm-up: shaders, model
+        let s = stages.run(&long, &opts, |_| {})?;
+        let size = s.recording_bytes.map_or(String::new(), |b| {
+            format!("; {:.1} MB/s of run, loop paid {:.2} ms a frame for it", b as f64 / 1e6 / s.sim_time_s, s.median.record_s * 1e3)
+        });
+        println!(
+            "  {label:40} {:6.1} frames/s = {:5.2}x real time; render {:.1} ms, segmentation {:.1} ms{size}",
+            s.frames as f64 / s.wall_time_s,
+            s.realtime_factor,
+            s.median.render_s * 1e3,
+            s.median.segment_s * 1e3,
+        );
+        let _ = std::fs::remove_file(&tmp);
+    }
+    Ok(())
+}
+
+/// A short sweep of `plans/throughput.toml` (its family and cells, 2 seeds a cell = 12 runs):
+/// runs per hour as `parallax eval` runs them.
+fn throughput(backend: Backend) -> anyhow::Result<()> {
+    use parallax_eval::sweep::{Plan, Shard, run_plan};
+    let mut plan = Plan::from_file(Path::new("plans/throughput.toml")).map_err(anyhow::Error::msg)?;
+    plan.seeds = 2;
+    let out = std::env::temp_dir().join(format!("parallax-bench-plan-{}", std::process::id()));
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let stats = run_plan(&plan, &out, Shard::ALL, cores, 1, backend, |_, _| {}).map_err(anyhow::Error::msg)?;
+    let _ = std::fs::remove_dir_all(&out);
+    println!(
+        "plan throughput (plans/throughput.toml, {} six-second runs on {cores} jobs) {:6.0} runs/hour   (target >= 3000; memory: run the whole plan)",
+        stats.runs,
+        stats.runs as f64 / stats.wall_s * 3600.0
     );
     Ok(())
 }

@@ -925,19 +925,25 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
         scene.detector.threshold_m
     );
     println!(
-        "frames     {} in {:.2} s simulated, {:.2} s wall: {:.1}x real time",
-        s.frames, s.sim_time_s, s.wall_time_s, s.realtime_factor
+        "frames     {} in {:.2} s simulated, {:.2} s wall: {:.1}x real time ({:.1} frames/s; start-up {:.2} s more: renderer, segmenter)",
+        s.frames,
+        s.sim_time_s,
+        s.wall_time_s,
+        s.realtime_factor,
+        s.frames as f64 / s.wall_time_s,
+        s.startup_s
     );
     println!(
-        "detector   {:.3} ms per frame median (segmentation {:.3} ms + stereo {:.3} ms); render {:.2} ms",
-        s.median.detector_s * 1e3,
+        "stages     per frame, medians: render {:.2} ms, segmentation {:.2} ms, stereo {:.3} ms; recording cost the loop {:.2} ms",
+        s.median.render_s * 1e3,
         s.median.segment_s * 1e3,
         s.median.stereo_s * 1e3,
-        s.median.render_s * 1e3
+        s.median.record_s * 1e3
     );
     println!("clearance  min {:.3} m", s.min_clearance_m);
     if let Some(p) = &s.recording {
-        println!("recording  {}", p.display());
+        let mb = s.recording_bytes.unwrap_or(0) as f64 / 1e6;
+        println!("recording  {} ({mb:.1} MB, {:.1} MB per simulated second)", p.display(), mb / s.sim_time_s.max(1e-9));
     }
 }
 

@@ -33,6 +33,20 @@ pub const DEFAULT_MODEL: &str = "models/panoptic.onnx";
 /// on a machine that has only the binary. `PARALLAX_MODEL=/path/m.onnx` replaces it.
 pub static SHIPPED_MODEL: &[u8] = include_bytes!("../../../models/panoptic.onnx");
 
+/// The int8 variant of the shipped model (`tools/quantize_panoptic.py`; model card:
+/// models/README.md), built into the binary beside it.
+pub static SHIPPED_INT8_MODEL: &[u8] = include_bytes!("../../../models/panoptic-int8.onnx");
+
+/// Which of the models built into the binary.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub enum Shipped {
+    /// `models/panoptic.onnx`, float32.
+    #[default]
+    Float,
+    /// `models/panoptic-int8.onnx`: its convolutions int8 except the heads'.
+    Int8,
+}
+
 /// The environment variable that replaces the shipped model.
 pub const MODEL_ENV: &str = "PARALLAX_MODEL";
 
@@ -66,11 +80,14 @@ impl LearnedSegmenter {
         LearnedSegmenter::load(path, None, threads)
     }
 
-    /// The shipped model (built into the binary), or the file `PARALLAX_MODEL` names.
-    pub fn shipped(threads: usize) -> Result<LearnedSegmenter, PanopticError> {
-        match std::env::var_os(MODEL_ENV) {
-            Some(p) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads),
-            _ => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads),
+    /// A model built into the binary, or the file `PARALLAX_MODEL` names.
+    pub fn shipped(which: Shipped, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+        match (std::env::var_os(MODEL_ENV), which) {
+            (Some(p), _) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads),
+            (_, Shipped::Float) => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads),
+            (_, Shipped::Int8) => {
+                LearnedSegmenter::load(Path::new("panoptic-int8.onnx"), Some(SHIPPED_INT8_MODEL), threads)
+            }
         }
     }
 
@@ -119,14 +136,19 @@ impl LearnedSegmenter {
 
     /// Runs the network on the left image and returns the raw heads (planar copies).
     pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
-        self.with_heads(frame, |h| (h.semantic.to_vec(), h.center.to_vec(), h.offset.to_vec()))
+        self.prepare(frame);
+        self.with_heads(|h| (h.semantic.to_vec(), h.center.to_vec(), h.offset.to_vec()))
     }
 
-    /// Runs the network on the left image and hands `then` its heads, borrowed from ONNX
-    /// Runtime's output buffers (no copy).
-    fn with_heads<T>(&mut self, frame: &StereoFrame, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
+    /// Area-averages the left image into the input tensor.
+    fn prepare(&mut self, frame: &StereoFrame) {
         let (fw, fh) = (frame.intrinsics.width as usize, frame.intrinsics.height as usize);
         area_average(&frame.left.rgb, fw, fh, &mut self.input);
+    }
+
+    /// Runs the network on the prepared input and hands `then` its heads, borrowed from ONNX
+    /// Runtime's output buffers (no copy).
+    fn with_heads<T>(&mut self, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
         let tensor = TensorRef::from_array_view(&self.input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = self.session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
         let take = |name: &str| -> Result<&[f32], SegmentError> {
@@ -145,14 +167,44 @@ impl LearnedSegmenter {
     }
 }
 
+/// Where one segmentation's time goes (wall-clock seconds).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Profile {
+    /// Area-averaging the left image into the input tensor.
+    pub pre_s: f64,
+    /// ONNX Runtime's run.
+    pub inference_s: f64,
+    /// Panoptic post-processing and upsampling to the camera's resolution.
+    pub post_s: f64,
+}
+
+impl LearnedSegmenter {
+    /// Segments `frame` as [`Segmenter::segment`] does, timing its three parts.
+    pub fn profile(&mut self, frame: &StereoFrame) -> Result<(Segmentation, Profile), SegmentError> {
+        let t0 = std::time::Instant::now();
+        self.prepare(frame);
+        let t1 = std::time::Instant::now();
+        let (post, mut t2) = (self.post, t1);
+        let small = self.with_heads(|heads| {
+            t2 = std::time::Instant::now();
+            post::panoptic(heads, &post)
+        })?;
+        let seg = upsample(&small, frame.intrinsics.width as usize, frame.intrinsics.height as usize);
+        let secs = |a: std::time::Instant, b: std::time::Instant| (b - a).as_secs_f64();
+        let profile = Profile { pre_s: secs(t0, t1), inference_s: secs(t1, t2), post_s: t2.elapsed().as_secs_f64() };
+        Ok((seg, profile))
+    }
+}
+
 impl Segmenter for LearnedSegmenter {
     fn name(&self) -> &str {
         &self.name
     }
 
     fn segment(&mut self, frame: &StereoFrame) -> Result<Segmentation, SegmentError> {
+        self.prepare(frame);
         let post = self.post;
-        let small = self.with_heads(frame, |heads| post::panoptic(heads, &post))?;
+        let small = self.with_heads(|heads| post::panoptic(heads, &post))?;
         Ok(upsample(&small, frame.intrinsics.width as usize, frame.intrinsics.height as usize))
     }
 }

@@ -368,9 +368,18 @@ impl Recorder {
         };
         self.put_proto(topics::LEFT_IMAGE, t, &image(LEFT_FRAME, "rgb8", 3, f.left.rgb.clone()))?;
         self.put_proto(topics::RIGHT_IMAGE, t, &image(RIGHT_FRAME, "rgb8", 3, f.right.rgb.clone()))?;
-        let depth: Vec<u8> = f.left.depth.iter().flat_map(|d| d.to_le_bytes()).collect();
+        // Multi-byte pixels little-endian (what readers of RawImage assume): the buffers as
+        // they are on a little-endian machine, else swapped pixel by pixel.
+        let le_bytes = |words: &[u8], size: usize| -> Vec<u8> {
+            if cfg!(target_endian = "little") {
+                words.to_vec()
+            } else {
+                words.chunks_exact(size).flat_map(|w| w.iter().rev().copied()).collect()
+            }
+        };
+        let depth = le_bytes(bytemuck::cast_slice(&f.left.depth), 4);
         self.put_proto(topics::LEFT_DEPTH, t, &image(LEFT_FRAME, "32FC1", 4, depth))?;
-        let inst: Vec<u8> = f.left.instance.iter().flat_map(|d| d.to_le_bytes()).collect();
+        let inst = le_bytes(bytemuck::cast_slice(&f.left.instance), 2);
         self.put_proto(topics::LEFT_INSTANCE, t, &image(LEFT_FRAME, "16UC1", 2, inst))?;
         self.put_proto(topics::LEFT_CLASS, t, &image(LEFT_FRAME, "mono8", 1, f.left.class.clone()))?;
         self.put_proto(topics::OBSTACLE_MASK, t, &image(LEFT_FRAME, "mono8", 1, r.detections.mask.data.clone()))?;

@@ -220,6 +220,8 @@ pub struct Renderer {
     vertex_data: Vec<WorldVertex>,
     index_data: Vec<u32>,
     readback: wgpu::Buffer,
+    /// Read back the right eye's depth and ids too ([`Renderer::read_right_truth`]).
+    right_truth: bool,
     padded_row: u32,
     width: u32,
     height: u32,
@@ -389,6 +391,7 @@ impl Renderer {
             vertex_data: Vec::new(),
             index_data: Vec::new(),
             readback,
+            right_truth: true,
             padded_row,
             width,
             height,
@@ -459,6 +462,15 @@ impl Renderer {
         }
         self.queue.write_buffer(&self.vertices, 0, vbytes);
         self.queue.write_buffer(&self.indices, 0, ibytes);
+    }
+
+    /// Whether [`Renderer::render`] reads back the right eye's ground truth (depth, ids,
+    /// classes) as well as its image; on by default. The closed loop needs only the left
+    /// eye's truth, and leaves the right's out (two of six planes, a sixth of the readback
+    /// cost). Off, `render` leaves the right image's truth buffers as they are: all zero in
+    /// a frame from [`StereoFrame::new`].
+    pub fn read_right_truth(&mut self, on: bool) {
+        self.right_truth = on;
     }
 
     /// Adapter name and backend, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Gl)`.
@@ -547,8 +559,9 @@ impl Renderer {
             }
         }
         let plane = self.padded_row as u64 * self.height as u64;
+        let planes = |e: usize| if e == 0 || self.right_truth { 3 } else { 1 };
         for (e, eye) in self.eyes.iter().enumerate() {
-            for (k, tex) in [&eye.color, &eye.depth, &eye.id].into_iter().enumerate() {
+            for (k, tex) in [&eye.color, &eye.depth, &eye.id].into_iter().enumerate().take(planes(e)) {
                 encoder.copy_texture_to_buffer(
                     wgpu::TexelCopyTextureInfo {
                         texture: tex,
@@ -569,7 +582,9 @@ impl Renderer {
             }
         }
         self.queue.submit([encoder.finish()]);
-        let slice = self.readback.slice(..);
+        // Only the copied planes are mapped: the right eye's colour ends the range without its truth.
+        let mapped = plane * if self.right_truth { 6 } else { 4 };
+        let slice = self.readback.slice(..mapped);
         slice.map_async(wgpu::MapMode::Read, |r| r.expect("map readback buffer"));
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("GPU device lost while rendering");
         {
@@ -577,23 +592,29 @@ impl Renderer {
             let (w, h, row) = (self.width as usize, self.height as usize, self.padded_row as usize);
             for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
                 let plane_at = |k: usize| &data[(e * 3 + k) * row * h..(e * 3 + k + 1) * row * h];
-                let (color, depth, id) = (plane_at(0), plane_at(1), plane_at(2));
-                for y in 0..h {
-                    let c = &color[y * row..y * row + w * 4];
-                    let rgb = &mut image.rgb[y * w * 3..(y + 1) * w * 3];
-                    let grey = &mut image.grey[y * w..(y + 1) * w];
-                    for ((dst, g), src) in rgb.chunks_exact_mut(3).zip(grey).zip(c.chunks_exact(4)) {
-                        dst.copy_from_slice(&src[..3]);
+                for ((src, rgb), grey) in
+                    plane_at(0).chunks_exact(row).zip(image.rgb.chunks_exact_mut(w * 3)).zip(image.grey.chunks_exact_mut(w))
+                {
+                    for ((dst, g), px) in rgb.chunks_exact_mut(3).zip(grey).zip(src[..w * 4].chunks_exact(4)) {
+                        dst.copy_from_slice(&px[..3]);
                         *g = luma(dst);
                     }
-                    let d: &[u32] = bytemuck::cast_slice(&depth[y * row..y * row + w * 4]);
-                    for (dst, src) in image.depth[y * w..(y + 1) * w].iter_mut().zip(d) {
-                        *dst = f32::from_bits(*src);
+                }
+                if planes(e) == 1 {
+                    continue;
+                }
+                for (src, depth) in plane_at(1).chunks_exact(row).zip(image.depth.chunks_exact_mut(w)) {
+                    let d: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
+                    for (dst, bits) in depth.iter_mut().zip(d) {
+                        *dst = f32::from_bits(*bits);
                     }
-                    let ids: &[u32] = bytemuck::cast_slice(&id[y * row..y * row + w * 4]);
-                    for x in 0..w {
-                        image.instance[y * w + x] = (ids[x] & 0xffff) as u16;
-                        image.class[y * w + x] = (ids[x] >> 16) as u8;
+                }
+                let rows = image.instance.chunks_exact_mut(w).zip(image.class.chunks_exact_mut(w));
+                for (src, (instance, class)) in plane_at(2).chunks_exact(row).zip(rows) {
+                    let ids: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
+                    for ((i, c), id) in instance.iter_mut().zip(class.iter_mut()).zip(ids) {
+                        *i = (id & 0xffff) as u16;
+                        *c = (id >> 16) as u8;
                     }
                 }
             }

@@ -7,6 +7,10 @@ use parallax_types::{Rig, StereoFrame};
 use std::path::Path;
 
 fn render(scene_text: &str) -> (Scene, Rig, StereoFrame) {
+    render_with(scene_text, true)
+}
+
+fn render_with(scene_text: &str, right_truth: bool) -> (Scene, Rig, StereoFrame) {
     let scene = Scene::from_str_named(scene_text, Path::new("t.toml")).unwrap();
     let rig = Rig::from_scene(&scene);
     let mut r = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
@@ -18,6 +22,7 @@ fn render(scene_text: &str) -> (Scene, Rig, StereoFrame) {
     }
     let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
     let mut frame = StereoFrame::new(&rig);
+    r.read_right_truth(right_truth);
     r.render(&rig, &scene.light, robot, Quat::IDENTITY, &items, &mut frame);
     (scene, rig, frame)
 }
@@ -93,6 +98,19 @@ fn frames_are_deterministic() {
     let (_, _, a) = render(WALL);
     let (_, _, b) = render(WALL);
     assert!(a == b);
+}
+
+#[test]
+fn leaving_out_the_right_truth_changes_nothing_else() {
+    // The closed loop reads back both images but only the left eye's truth.
+    let scene = "[[obstacle]]\nshape = \"box\"\nsize = [0.5, 0.5, 0.5]\nat = [3, 0.2]\nmaterial = { texture = \"noise\" }\n";
+    let (_, _, all) = render_with(scene, true);
+    let (_, _, part) = render_with(scene, false);
+    assert!(all.left == part.left, "the left eye, truth and all, is the same");
+    assert!(all.right.rgb == part.right.rgb && all.right.grey == part.right.grey);
+    assert!(all.right.instance.iter().any(|&i| i == 1), "with it on, the right eye sees the box's ids");
+    assert!(part.right.depth.iter().all(|&d| d == 0.0) && part.right.instance.iter().all(|&i| i == 0));
+    assert!(part.right.class.iter().all(|&c| c == 0));
 }
 
 #[test]

@@ -71,6 +71,8 @@ impl<'r> Camera<'r> {
         noise.set_stream(1);
         let mut drops = ChaCha8Rng::seed_from_u64(scene.seed);
         drops.set_stream(2);
+        // Nothing downstream reads the right eye's truth (the recording holds the left's).
+        renderer.read_right_truth(false);
         Camera { renderer, rig: Rig::from_scene(scene), physical: Rig::physical(scene), noise, drops }
     }
 
@@ -248,6 +250,7 @@ pub(crate) struct Evidence {
     t_render: Vec<f64>,
     t_segment: Vec<f64>,
     t_stereo: Vec<f64>,
+    t_record: Vec<f64>,
     t_baseline: Vec<f64>,
     t_detector_on_baseline: Vec<f64>,
     first_detection: Option<f64>,
@@ -277,6 +280,7 @@ impl Evidence {
             t_render: vec![],
             t_segment: vec![],
             t_stereo: vec![],
+            t_record: vec![],
             t_baseline: vec![],
             t_detector_on_baseline: vec![],
             first_detection: None,
@@ -288,6 +292,11 @@ impl Evidence {
             onset: None,
             ttc_at_brake: None,
         }
+    }
+
+    /// What handing a frame to the recording cost the loop (s).
+    pub fn recorded(&mut self, seconds: f64) {
+        self.t_record.push(seconds);
     }
 
     pub fn dropped(&mut self) {
@@ -380,6 +389,7 @@ impl Evidence {
             segment_s: median(&mut self.t_segment),
             stereo_s: median(&mut self.t_stereo),
             detector_s: median(&mut detector_s),
+            record_s: median(&mut self.t_record),
         };
         let end = world.robot().position;
         let (onset, brake_onset) = (self.onset, self.brake_onset);
@@ -426,7 +436,9 @@ impl Evidence {
                 .map(|s| DepthReading { true_m: s.true_depth, depth_m: s.depth })
                 .collect(),
             median,
+            startup_s: 0.0,
             recording: None,
+            recording_bytes: None,
         }
     }
 }
@@ -513,6 +525,11 @@ impl<'scope> Sink<'scope> {
         Sink { writer, segmenter: segmenter.to_owned(), spare: vec![], events: vec![], rig: rig.clone() }
     }
 
+    /// Whether there is a recording.
+    pub fn records(&self) -> bool {
+        !matches!(self.writer, Writer::None)
+    }
+
     /// A frame buffer to render into: one handed back, or a new one.
     pub fn spare_frame(&mut self) -> StereoFrame {
         if let Writer::Thread { back, .. } = &self.writer
@@ -596,7 +613,9 @@ impl<'scope> Sink<'scope> {
         if let Some(d) = &summary.cause {
             rec.cause(d.time, d.cause.name(), d.avoidable, &d.detail)?;
         }
-        summary.recording = Some(rec.finish(crate::summary_metadata(&summary))?);
+        let path = rec.finish(crate::summary_metadata(&summary))?;
+        summary.recording_bytes = std::fs::metadata(&path).ok().map(|m| m.len());
+        summary.recording = Some(path);
         Ok(summary)
     }
 }

@@ -36,21 +36,36 @@ pub enum SegmenterChoice {
     /// The oracle: segments from the renderer's ground-truth ids.
     #[default]
     Gt,
-    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime: `model` is a file, or None for
-    /// the shipped one (built into the binary; `PARALLAX_MODEL` replaces it).
-    Learned { model: Option<PathBuf>, threads: usize },
+    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime with `threads` intra-op threads.
+    Learned { model: Model, threads: usize },
+}
+
+/// The learned segmenter's model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Model {
+    /// Built into the binary (`PARALLAX_MODEL` replaces it).
+    Shipped(parallax_panoptic::Shipped),
+    File(PathBuf),
 }
 
 impl std::str::FromStr for SegmenterChoice {
     type Err = String;
-    /// `gt`, `learned` (the shipped model built into the binary, 2 threads) or a path to an
-    /// `.onnx` file.
+    /// `gt`, `learned` (the shipped model, built in, 2 threads), `learned-float` /
+    /// `learned-int8` (either shipped variant) or a path to an `.onnx` file.
     fn from_str(s: &str) -> Result<Self, String> {
+        use parallax_panoptic::Shipped;
+        let learned = |model| SegmenterChoice::Learned { model, threads: 2 };
         Ok(match s {
             "gt" => SegmenterChoice::Gt,
-            "learned" => SegmenterChoice::Learned { model: None, threads: 2 },
-            path if path.ends_with(".onnx") => SegmenterChoice::Learned { model: Some(path.into()), threads: 2 },
-            other => return Err(format!("unknown segmenter `{other}`: use gt, learned or a path to a .onnx model")),
+            "learned" => learned(Model::Shipped(Shipped::default())),
+            "learned-float" => learned(Model::Shipped(Shipped::Float)),
+            "learned-int8" => learned(Model::Shipped(Shipped::Int8)),
+            path if path.ends_with(".onnx") => learned(Model::File(path.into())),
+            other => {
+                return Err(format!(
+                    "unknown segmenter `{other}`: use gt, learned, learned-float, learned-int8 or a path to a .onnx model"
+                ));
+            }
         })
     }
 }
@@ -76,10 +91,12 @@ impl SegmenterChoice {
     pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
         Ok(match self {
             SegmenterChoice::Gt => Box::new(GtSegmenter),
-            SegmenterChoice::Learned { model: Some(model), threads } => {
-                Box::new(LearnedSegmenter::from_file(model, *threads)?)
+            SegmenterChoice::Learned { model: Model::File(path), threads } => {
+                Box::new(LearnedSegmenter::from_file(path, *threads)?)
             }
-            SegmenterChoice::Learned { model: None, threads } => Box::new(LearnedSegmenter::shipped(*threads)?),
+            SegmenterChoice::Learned { model: Model::Shipped(which), threads } => {
+                Box::new(LearnedSegmenter::shipped(*which, *threads)?)
+            }
         })
     }
 }
@@ -144,6 +161,10 @@ pub struct StageTimes {
     pub stereo_s: f64,
     /// Segmentation + stereo stage: the detector's time per frame.
     pub detector_s: f64,
+    /// What recording a frame cost the loop itself: the whole write when recording inline,
+    /// the hand-over to the recording thread when pipelined (0 without a recording).
+    #[serde(default)]
+    pub record_s: f64,
 }
 
 /// The pixel-level baseline's scores over a run (every n-th frame).
@@ -216,7 +237,14 @@ pub struct RunSummary {
     #[serde(default)]
     pub depth_readings: Vec<DepthReading>,
     pub median: StageTimes,
+    /// Wall-clock seconds spent building the renderer and the segmenter before the loop (0
+    /// when they were reused from an earlier run); `wall_time_s` is the loop alone.
+    #[serde(default)]
+    pub startup_s: f64,
     pub recording: Option<PathBuf>,
+    /// Size of the finished recording (bytes).
+    #[serde(default)]
+    pub recording_bytes: Option<u64>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -415,10 +443,12 @@ impl Stages {
         opts: &RunOptions,
         progress: impl FnMut(f64),
     ) -> Result<RunSummary, SimError> {
+        let t0 = Instant::now();
         let rig = Rig::from_scene(scene);
         let choice = opts.segmenter_for(scene)?;
         let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
-        closed_loop(scene, opts, renderer, segmenter, progress)
+        let startup_s = t0.elapsed().as_secs_f64();
+        Ok(RunSummary { startup_s, ..closed_loop(scene, opts, renderer, segmenter, progress)? })
     }
 }
 
@@ -480,7 +510,13 @@ fn closed_loop(
             let decision = controller.observe(t, speed, &done.perceived.detections);
             evidence.frame(scene, &done, &decision, controller);
             progress(t);
-            sink.frame(done, decision)
+            let t0 = Instant::now();
+            let recording = sink.records();
+            sink.frame(done, decision)?;
+            if recording {
+                evidence.recorded(t0.elapsed().as_secs_f64());
+            }
+            Ok::<(), SimError>(())
         };
         let mut outcome = None;
         while world.steps() < total_steps {
