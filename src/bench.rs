@@ -30,8 +30,7 @@ fn twenty_objects() -> String {
 }
 
 pub(crate) fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
+    parallax_sim::median(&mut v)
 }
 
 /// Median wall-clock seconds of `f` over `n` calls (after one warm-up call).
@@ -284,7 +283,11 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
         stages.run(&long, &opts, |_| {})?; // warm-up: shaders, model
         let s = stages.run(&long, &opts, |_| {})?;
         let size = s.recording_bytes.map_or(String::new(), |b| {
-            format!("; {:.1} MB/s of run, loop paid {:.2} ms a frame for it", b as f64 / 1e6 / s.sim_time_s, s.median.record_s * 1e3)
+            format!(
+                "; {:.1} MB/s of run, loop paid {:.2} ms a frame for it",
+                b as f64 / 1e6 / s.sim_time_s,
+                s.median.record_s * 1e3
+            )
         });
         println!(
             "  {label:40} {:6.1} frames/s = {:5.2}x real time; render {:.1} ms, segmentation {:.1} ms{size}",

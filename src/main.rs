@@ -72,7 +72,7 @@ enum Command {
         /// Graphics backend: auto, gl or vulkan.
         #[arg(long, default_value = "auto")]
         backend: Backend,
-        /// Segmenter: learned (the shipped model, built in; PARALLAX_MODEL replaces it), gt (ground-truth oracle) or PATH.onnx
+        /// Segmenter: learned (the shipped model, built in; PARALLAX_MODEL replaces it), learned-int8 (its int8 variant, built in), gt (ground-truth oracle) or PATH.onnx
         /// [default: the scene's detector.segmenter, itself "learned" by default].
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
@@ -123,7 +123,7 @@ enum Command {
         seed: u64,
         #[arg(long, default_value_t = 300, value_parser = clap::value_parser!(u64).range(1..))]
         count: u64,
-        /// learned (the shipped model, built in), gt or PATH.onnx.
+        /// learned (the shipped model, built in), learned-int8, gt or PATH.onnx.
         #[arg(long, default_value = "learned")]
         segmenter: SegmenterChoice,
         /// Also write the predictions here as COCO panoptic data.
@@ -350,15 +350,15 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential } => {
             let scene = Scene::from_file(&path).bad_input()?;
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
-            let segmenter = match segmenter {
-                Some(s) => s,
-                None => scene
-                    .detector
-                    .segmenter
-                    .parse()
-                    .map_err(|e| format!("{}: detector.segmenter: {e}", path.display()))
-                    .bad_input()?,
+            let opts = RunOptions {
+                record: out,
+                backend,
+                segmenter,
+                threads: Some(threads),
+                sequential,
+                ..Default::default()
             };
+            opts.segmenter_for(&scene).map_err(|e| format!("{}: {e}", path.display())).bad_input()?;
             // Ctrl-C or SIGTERM end the run at the next frame and finish its recording; a
             // second Ctrl-C ends the process at once.
             let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
@@ -368,10 +368,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 signal_hook::flag::register(sig, stop.clone()).runtime()?;
                 signal_hook::flag::register_usize(sig, signal.clone(), sig as usize).runtime()?;
             }
-            let segmenter = Some(segmenter.with_threads(threads));
-            let record = out.clone();
-            let s =
-                run(&scene, RunOptions { record: out, backend, segmenter, stop: Some(stop), sequential, ..Default::default() })?;
+            let record = opts.record.clone();
+            let s = run(&scene, RunOptions { stop: Some(stop), ..opts })?;
             match s.outcome {
                 Outcome::Interrupted { time, .. } => {
                     let sig = signal.load(std::sync::atomic::Ordering::Relaxed) as i32;
@@ -415,12 +413,12 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let paths = if paths.is_empty() { vec![PathBuf::from("scenes")] } else { paths };
             let jobs = jobs.unwrap_or(cores);
             // Share the cores between parallel runs rather than oversubscribing them.
-            let segmenter = segmenter.map(|s| s.with_threads((cores / jobs).max(1)));
+            let threads = Some((cores / jobs).max(1));
             let passed = suite(
                 &paths,
                 junit.as_deref(),
                 jobs,
-                RunOptions { record: None, backend, segmenter, ..Default::default() },
+                RunOptions { record: None, backend, segmenter, threads, ..Default::default() },
             )?;
             ensure(passed, Exit::CheckFailed, || "the suite did not pass (see the table above)".into())
         }
@@ -757,8 +755,14 @@ fn eval(
     );
     if let (Some(a), Some(b)) = (stats.rss_start_kb, stats.rss_end_kb) {
         let mb = |kb: u64| kb as f64 / 1024.0;
-        let warm =
-            stats.rss_warm_kb.map_or(String::new(), |w| format!(", {:.1} MB after the first {} runs", mb(w), 2 * jobs));
+        let warm = stats.rss_warm_kb.map_or(String::new(), |w| {
+            let change = (b as f64 / w as f64 - 1.0) * 100.0;
+            format!(
+                ", {:.1} MB after the first {} runs ({change:+.1} % from there to the end)",
+                mb(w),
+                parallax_eval::sweep::WARM_RUNS
+            )
+        });
         println!("memory     resident {:.1} MB at the start{warm}, {:.1} MB at the end", mb(a), mb(b));
     }
     println!("results    {}", shard.results_file(out).display());

@@ -51,7 +51,10 @@ fn the_pipelined_loop_records_what_the_sequential_one_does() {
         let ((a, da), (b, db)) = (go(false), go(true));
         assert_eq!(da, db, "{name}: recordings differ");
         assert_eq!((a.outcome, a.frames, a.dropped_frames), (b.outcome, b.frames, b.dropped_frames), "{name}");
-        assert_eq!((a.first_detection_s, a.min_clearance_m, a.cause), (b.first_detection_s, b.min_clearance_m, b.cause));
+        assert_eq!(
+            (a.first_detection_s, a.min_clearance_m, a.cause),
+            (b.first_detection_s, b.min_clearance_m, b.cause)
+        );
         assert_eq!((a.mask, a.objects, a.depth_readings), (b.mask, b.objects, b.depth_readings), "{name}");
     }
     let _ = std::fs::remove_dir_all(dir);
@@ -65,5 +68,8 @@ fn a_latency_shorter_than_a_frame_runs_sequentially() {
     scene.controller.latency_s = 0.5 / scene.rig.rate_hz as f64;
     assert!(!parallax_sim::can_pipeline(&scene));
     scene.controller.latency_s = 1.0 / scene.rig.rate_hz as f64;
-    assert!(parallax_sim::can_pipeline(&scene), "a latency of exactly one frame is after the last step before the next");
+    assert!(
+        parallax_sim::can_pipeline(&scene),
+        "a latency of exactly one frame is after the last step before the next"
+    );
 }

@@ -190,9 +190,7 @@ pub fn table1(records: &[RunRecord]) -> Vec<Table1Row> {
 }
 
 fn median(v: &[f64]) -> f64 {
-    let mut v = v.to_vec();
-    v.sort_by(f64::total_cmp);
-    quantile(&v, 0.5).unwrap_or(0.0)
+    parallax_sim::median(&mut v.to_vec())
 }
 
 /// The `q`-quantile of sorted values (nearest rank, the upper middle for the median); None

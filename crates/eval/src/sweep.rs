@@ -483,7 +483,7 @@ pub struct SweepStats {
     pub skipped: u64,
     pub failed: u64,
     pub wall_s: f64,
-    /// Resident memory (kB) before the first run, once the first runs (2 per job) have
+    /// Resident memory (kB) before the first run, once the first [`WARM_RUNS`] runs have
     /// finished (renderers and ONNX Runtime loaded), and after the last run.
     pub rss_start_kb: Option<u64>,
     pub rss_warm_kb: Option<u64>,
@@ -495,6 +495,10 @@ pub fn rss_kb() -> Option<u64> {
     let s = std::fs::read_to_string("/proc/self/status").ok()?;
     s.lines().find_map(|l| l.strip_prefix("VmRSS:")).and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
 }
+
+/// Runs after which resident memory counts as warmed up ([`SweepStats::rss_warm_kb`]): from
+/// there to the last run it should stay flat.
+pub const WARM_RUNS: u64 = 10;
 
 /// Runs this shard's share of `plan` on `jobs` threads (each learned segmenter with
 /// `threads` ONNX Runtime threads), appending one JSON line per finished run to the shard's
@@ -526,7 +530,7 @@ pub fn run_plan(
             .map_err(|e| format!("{}: {e}", file.display()))?,
     );
     let count = std::sync::atomic::AtomicU64::new(skipped);
-    let warm_at = skipped + (2 * jobs as u64).min(todo.len() as u64);
+    let warm_at = skipped + WARM_RUNS.min(todo.len() as u64);
     let rss_warm = Mutex::new(None);
     let failed = std::sync::atomic::AtomicU64::new(0);
     let result: Result<(), String> = crate::on_joined_pool(jobs, || {
@@ -572,11 +576,11 @@ fn one_run(
     stages: &crate::StagePool,
 ) -> Result<RunRecord, String> {
     let scene = scene_of(plan, run)?;
-    let segmenter = run.cell.segmenter.as_ref().unwrap_or(&scene.detector.segmenter).parse::<SegmenterChoice>()?;
     let o = RunOptions {
         record: plan.record.then(|| out.join("recordings").join(format!("run-{:06}.mcap", run.index))),
         backend,
-        segmenter: Some(segmenter.with_threads(threads)),
+        segmenter: run.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?,
+        threads: Some(threads),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
         ..Default::default()
     };

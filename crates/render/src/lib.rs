@@ -592,8 +592,10 @@ impl Renderer {
             let (w, h, row) = (self.width as usize, self.height as usize, self.padded_row as usize);
             for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
                 let plane_at = |k: usize| &data[(e * 3 + k) * row * h..(e * 3 + k + 1) * row * h];
-                for ((src, rgb), grey) in
-                    plane_at(0).chunks_exact(row).zip(image.rgb.chunks_exact_mut(w * 3)).zip(image.grey.chunks_exact_mut(w))
+                for ((src, rgb), grey) in plane_at(0)
+                    .chunks_exact(row)
+                    .zip(image.rgb.chunks_exact_mut(w * 3))
+                    .zip(image.grey.chunks_exact_mut(w))
                 {
                     for ((dst, g), px) in rgb.chunks_exact_mut(3).zip(grey).zip(src[..w * 4].chunks_exact(4)) {
                         dst.copy_from_slice(&px[..3]);

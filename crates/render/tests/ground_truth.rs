@@ -103,7 +103,8 @@ fn frames_are_deterministic() {
 #[test]
 fn leaving_out_the_right_truth_changes_nothing_else() {
     // The closed loop reads back both images but only the left eye's truth.
-    let scene = "[[obstacle]]\nshape = \"box\"\nsize = [0.5, 0.5, 0.5]\nat = [3, 0.2]\nmaterial = { texture = \"noise\" }\n";
+    let scene =
+        "[[obstacle]]\nshape = \"box\"\nsize = [0.5, 0.5, 0.5]\nat = [3, 0.2]\nmaterial = { texture = \"noise\" }\n";
     let (_, _, all) = render_with(scene, true);
     let (_, _, part) = render_with(scene, false);
     assert!(all.left == part.left, "the left eye, truth and all, is the same");

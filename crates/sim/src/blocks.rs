@@ -12,7 +12,7 @@
 //! Nothing here reads wall-clock time into the loop: stage times are measured, never used.
 
 use crate::cause::{self, Diagnosis, FrameFacts};
-use crate::{BaselineScore, DepthReading, Outcome, RunSummary, SimError, StageTimes};
+use crate::{BaselineScore, DepthReading, Outcome, RunSummary, SimError, StageTimes, median};
 use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, track::Tracker};
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
@@ -336,11 +336,13 @@ impl Evidence {
         if decision.brake && self.first_detection.is_none() {
             self.first_detection = Some(frame.time);
         }
-        let seen = crate::sightings(scene, frame, &p.segmentation, &p.detections, decision, robot, &done.captured.poses);
+        let seen =
+            crate::sightings(scene, frame, &p.segmentation, &p.detections, decision, robot, &done.captured.poses);
         if decision.brake && !decision.held && self.nuisance_at.is_none() && !seen.iter().any(|s| s.in_path) {
             self.nuisance_at = Some(crate::nuisance(frame, &p.detections, decision));
         }
-        let need = parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel);
+        let need =
+            parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel);
         self.facts.push(FrameFacts {
             time: frame.time,
             speed: robot.speed,
@@ -416,13 +418,15 @@ impl Evidence {
             ttc_at_brake_s: self.ttc_at_brake,
             cause: match outcome {
                 Outcome::Collided { time, obstacle, .. } => Some(cause::collision(&self.facts, obstacle, time)),
-                _ if onset.is_some_and(|(_, blocked)| !blocked) => Some(self.nuisance_at.unwrap_or_else(|| Diagnosis {
-                    cause: cause::Cause::Segmentation,
-                    avoidable: true,
-                    time: brake_onset.map_or(0.0, |b| b.0),
-                    obstacle: None,
-                    detail: "the brakes engaged with nothing in the path".into(),
-                })),
+                _ if onset.is_some_and(|(_, blocked)| !blocked) => {
+                    Some(self.nuisance_at.unwrap_or_else(|| Diagnosis {
+                        cause: cause::Cause::Segmentation,
+                        avoidable: true,
+                        time: brake_onset.map_or(0.0, |b| b.0),
+                        obstacle: None,
+                        detail: "the brakes engaged with nothing in the path".into(),
+                    }))
+                }
                 _ => None,
             },
             nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
@@ -441,14 +445,6 @@ impl Evidence {
             recording_bytes: None,
         }
     }
-}
-
-fn median(v: &mut [f64]) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// What the recording thread is handed, in the order the sequential loop writes it.

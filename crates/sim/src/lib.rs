@@ -5,6 +5,13 @@
 //! into the world, with every frame handed to the recorder. Physics steps at the scene's
 //! fixed rate; the camera fires every `physics.rate_hz / rig.rate_hz` steps.
 //!
+//! The loop is a handful of blocks (`src/blocks.rs`: camera, perception, controller, evidence,
+//! recording sink) with typed hand-overs. Where the response latency is at least a frame
+//! ([`can_pipeline`]) it detects frame k on one thread while it steps the world to frame k + 1
+//! and renders it on another, and writes the recording on a third; the result is exactly the
+//! sequential loop's ([`RunOptions::sequential`]; `tests/determinism.rs` compares recordings).
+//! [`Stages`] keeps the costly stages (renderer, segmenter) for a worker's next run.
+//!
 //! Owns the run's outcome ([`RunSummary`]): collided, stopped, timed out or interrupted, clearances and
 //! timings. Wall-clock time is read only to *report* stage timings; it never feeds back
 //! into the loop, so the same scene gives the same run.
@@ -119,15 +126,24 @@ pub struct RunOptions {
     /// a frame while it renders the next ([`can_pipeline`]): the reference the pipelined loop
     /// is tested against (same run, same recording content).
     pub sequential: bool,
+    /// ONNX Runtime intra-op threads for a learned segmenter, whichever chose it (None: 2).
+    pub threads: Option<usize>,
 }
 
 impl RunOptions {
-    /// The segmenter a run of `scene` uses: the override, else the scene's choice.
+    /// The segmenter a run of `scene` uses: the override, else the scene's
+    /// `detector.segmenter`; with [`RunOptions::threads`]. The one place that decides it.
     pub fn segmenter_for(&self, scene: &Scene) -> Result<SegmenterChoice, SimError> {
-        match &self.segmenter {
-            Some(s) => Ok(s.clone()),
-            None => scene.detector.segmenter.parse().map_err(SimError::Config),
-        }
+        let choice = match &self.segmenter {
+            Some(s) => s.clone(),
+            None => {
+                scene.detector.segmenter.parse().map_err(|e| SimError::Config(format!("detector.segmenter: {e}")))?
+            }
+        };
+        Ok(match self.threads {
+            Some(t) => choice.with_threads(t),
+            None => choice,
+        })
     }
 }
 
@@ -271,6 +287,16 @@ impl SimError {
             SimError::Config(_) | SimError::Panoptic(PanopticError::MissingModel { .. } | PanopticError::Model { .. })
         )
     }
+}
+
+/// The median of wall-clock timings (the upper middle of an even count; 0 for none): the
+/// one definition behind every stage time the loop, the report and `parallax bench` print.
+pub fn median(v: &mut [f64]) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
 }
 
 /// Everything to draw for the world as it stands: the ground and every obstacle.
@@ -437,12 +463,7 @@ impl Stages {
 
     /// Runs `scene` in closed loop until collision, standstill or `duration_s`, on these
     /// stages. `progress` gets the simulation time after every processed frame.
-    pub fn run(
-        &mut self,
-        scene: &Scene,
-        opts: &RunOptions,
-        progress: impl FnMut(f64),
-    ) -> Result<RunSummary, SimError> {
+    pub fn run(&mut self, scene: &Scene, opts: &RunOptions, progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
         let t0 = Instant::now();
         let rig = Rig::from_scene(scene);
         let choice = opts.segmenter_for(scene)?;
@@ -469,7 +490,7 @@ pub fn can_pipeline(scene: &Scene) -> bool {
     scene.controller.latency_s >= frame_period - step / 2.0
 }
 
-/// The loop itself: wires the blocks of [`blocks`] together, on one thread
+/// The loop itself: wires the blocks of `blocks.rs` together, on one thread
 /// ([`RunOptions::sequential`], or when [`can_pipeline`] says no) or on three (this one
 /// steps physics and renders, one detects the previous frame, one writes the recording).
 /// Both give the same run and the same recording content.
