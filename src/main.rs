@@ -822,33 +822,8 @@ fn eval_merge(
 
 /// report.md and report.html of the results in `out`.
 fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend, notes: &str) -> anyhow::Result<()> {
-    use parallax_eval::{report, sweep};
-    let mut records = sweep::finished(out).map_err(anyhow::Error::msg)?;
-    records.sort_by_key(|r| r.index);
-    records.dedup_by(|a, b| a.id == b.id);
-    let md = report::markdown(&plan.name, plan.target_rate, &records, notes);
-    std::fs::write(out.join("report.md"), &md).with_context(|| format!("writing {}", out.display()))?;
-    // One sample frame per family: its seed-0 scene as the first run drew it.
-    let mut samples = vec![];
-    for run in plan.runs().iter().filter(|r| r.seed == 0) {
-        if samples.iter().any(|(f, _): &(usize, _)| *f == run.family) {
-            continue;
-        }
-        let scene = sweep::scene_of(plan, run).map_err(anyhow::Error::msg)?;
-        let seg: SegmenterChoice = run
-            .cell
-            .segmenter
-            .clone()
-            .unwrap_or(scene.detector.segmenter.clone())
-            .parse()
-            .map_err(anyhow::Error::msg)?;
-        let png = sweep::sample_frame(&scene, &seg, backend).map_err(anyhow::Error::msg)?;
-        samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
-    }
-    let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
-    std::fs::write(out.join("report.html"), report::html(&plan.name, plan.target_rate, &records, notes, &samples))
-        .with_context(|| format!("writing {}", out.display()))?;
-    println!("report     {} and {}", out.join("report.md").display(), out.join("report.html").display());
+    let [md, html] = parallax_eval::sweep::write_report(plan, out, backend, notes).map_err(anyhow::Error::msg)?;
+    println!("report     {} and {}", md.display(), html.display());
     Ok(())
 }
 

@@ -740,6 +740,38 @@ pub fn sample_frame(
     Ok(png)
 }
 
+/// Writes `report.md` and `report.html` (with one sample frame per family: its seed-0 scene
+/// as the plan's first run of it drew it, with the detector's mask) for the finished runs in
+/// `out`; returns their paths.
+pub fn write_report(
+    plan: &Plan,
+    out: &Path,
+    backend: parallax_render::Backend,
+    notes: &str,
+) -> Result<[PathBuf; 2], String> {
+    use crate::report;
+    let mut records = finished(out)?;
+    records.sort_by_key(|r| r.index);
+    records.dedup_by(|a, b| a.id == b.id);
+    let (md, html) = (out.join("report.md"), out.join("report.html"));
+    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()));
+    write(&md, report::markdown(&plan.name, plan.target_rate, &records, notes))?;
+    let mut samples: Vec<(usize, (String, Vec<u8>))> = vec![];
+    for run in plan.runs().iter().filter(|r| r.seed == 0) {
+        if samples.iter().any(|(f, _)| *f == run.family) {
+            continue;
+        }
+        let scene = scene_of(plan, run)?;
+        let segmenter = run.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?;
+        let seg = RunOptions { segmenter, ..Default::default() }.segmenter_for(&scene).map_err(|e| e.to_string())?;
+        let png = sample_frame(&scene, &seg, backend)?;
+        samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
+    }
+    let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
+    write(&html, report::html(&plan.name, plan.target_rate, &records, notes, &samples))?;
+    Ok([md, html])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
