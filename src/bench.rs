@@ -309,7 +309,7 @@ fn throughput(backend: Backend) -> anyhow::Result<()> {
     plan.seeds = 2;
     let out = std::env::temp_dir().join(format!("parallax-bench-plan-{}", std::process::id()));
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let stats = run_plan(&plan, &out, Shard::ALL, cores, 1, backend, |_, _| {}).map_err(anyhow::Error::msg)?;
+    let stats = run_plan(&plan, &out, Shard::ALL, cores, 1, backend, None, |_, _| {}).map_err(anyhow::Error::msg)?;
     let _ = std::fs::remove_dir_all(&out);
     println!(
         "plan throughput (plans/throughput.toml, {} six-second runs on {cores} jobs) {:6.0} runs/hour   (target >= 3000; memory: run the whole plan)",

@@ -344,6 +344,37 @@ fn main() -> ExitCode {
     }
 }
 
+/// Ctrl-C and SIGTERM, caught: the first sets `flag` (the command ends at its next frame or
+/// run and says so), a second ends the process at once.
+struct Interrupt {
+    flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    signal: std::sync::Arc<std::sync::atomic::AtomicUsize>,
+}
+
+impl Interrupt {
+    fn catch() -> Result<Interrupt, Failure> {
+        let flag = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let signal = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
+        for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+            signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, flag.clone()).runtime()?;
+            signal_hook::flag::register(sig, flag.clone()).runtime()?;
+            signal_hook::flag::register_usize(sig, signal.clone(), sig as usize).runtime()?;
+        }
+        Ok(Interrupt { flag, signal })
+    }
+
+    fn caught(&self) -> bool {
+        self.flag.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The failure an interrupted command ends with: `what` happened, exit 128 + signal.
+    fn failure(&self, what: &str) -> Failure {
+        let sig = self.signal.load(std::sync::atomic::Ordering::Relaxed) as i32;
+        let name = if sig == signal_hook::consts::SIGTERM { "SIGTERM" } else { "SIGINT" };
+        Failure { exit: Exit::Interrupted(sig), error: anyhow::anyhow!("interrupted by {name} {what}") }
+    }
+}
+
 fn dispatch(command: Command) -> Result<(), Failure> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match command {
@@ -359,26 +390,14 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 ..Default::default()
             };
             opts.segmenter_for(&scene).map_err(|e| format!("{}: {e}", path.display())).bad_input()?;
-            // Ctrl-C or SIGTERM end the run at the next frame and finish its recording; a
-            // second Ctrl-C ends the process at once.
-            let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-            let signal = std::sync::Arc::new(std::sync::atomic::AtomicUsize::new(0));
-            for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
-                signal_hook::flag::register_conditional_shutdown(sig, 128 + sig, stop.clone()).runtime()?;
-                signal_hook::flag::register(sig, stop.clone()).runtime()?;
-                signal_hook::flag::register_usize(sig, signal.clone(), sig as usize).runtime()?;
-            }
+            // Ctrl-C or SIGTERM end the run at the next frame and finish its recording.
+            let interrupt = Interrupt::catch()?;
             let record = opts.record.clone();
-            let s = run(&scene, RunOptions { stop: Some(stop), ..opts })?;
+            let s = run(&scene, RunOptions { stop: Some(interrupt.flag.clone()), ..opts })?;
             match s.outcome {
                 Outcome::Interrupted { time, .. } => {
-                    let sig = signal.load(std::sync::atomic::Ordering::Relaxed) as i32;
-                    let name = if sig == signal_hook::consts::SIGTERM { "SIGTERM" } else { "SIGINT" };
                     let kept = record.map_or(String::new(), |p| format!("; {} holds the run up to there", p.display()));
-                    Err(Failure {
-                        exit: Exit::Interrupted(sig),
-                        error: anyhow::anyhow!("interrupted by {name} at t = {time:.3} s{kept}"),
-                    })
+                    Err(interrupt.failure(&format!("at t = {time:.3} s{kept}")))
                 }
                 _ => Ok(()),
             }
@@ -414,12 +433,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let jobs = jobs.unwrap_or(cores);
             // Share the cores between parallel runs rather than oversubscribing them.
             let threads = Some((cores / jobs).max(1));
-            let passed = suite(
-                &paths,
-                junit.as_deref(),
-                jobs,
-                RunOptions { record: None, backend, segmenter, threads, ..Default::default() },
-            )?;
+            let opts = RunOptions { record: None, backend, segmenter, threads, ..Default::default() };
+            let passed = suite(&paths, junit.as_deref(), jobs, opts)?;
             ensure(passed, Exit::CheckFailed, || "the suite did not pass (see the table above)".into())
         }
         Command::Replay { recording, segmenter, min_identical } => {
@@ -534,6 +549,9 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
     );
     let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let done = std::sync::atomic::AtomicUsize::new(0);
+    // Ctrl-C or SIGTERM: the scenes running end at their next frame, the rest do not start.
+    let interrupt = Interrupt::catch()?;
+    let opts = RunOptions { stop: Some(interrupt.flag.clone()), ..opts };
     let results = parallax_eval::run_suite(&files, jobs, &opts, |r| {
         let label = r.status().label();
         bar.set_message(format!("{label} {}", r.path.display()));
@@ -547,6 +565,11 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
     .runtime()?;
     bar.finish_and_clear();
     print!("{}", parallax_eval::table(&results));
+    if interrupt.caught() {
+        let finished = results.iter().filter(|r| r.finished()).count();
+        let junit = junit.map_or(String::new(), |p| format!("; {} not written", p.display()));
+        return Err(interrupt.failure(&format!("after {finished} of {} scenes ran to their end{junit}", results.len())));
+    }
     if let Some(p) = junit {
         std::fs::write(p, parallax_eval::junit(&results, &clock.stop()))
             .with_context(|| format!("writing {}", p.display()))?;
@@ -729,7 +752,8 @@ fn eval(
     bar.set_message(format!("plan `{}`, shard {}/{}", plan.name, shard.k, shard.n));
     let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let last = std::sync::Mutex::new(std::time::Instant::now());
-    let stats = run_plan(&plan, out, shard, jobs, threads, backend, |done, of| {
+    let interrupt = Interrupt::catch()?;
+    let stats = run_plan(&plan, out, shard, jobs, threads, backend, Some(interrupt.flag.clone()), |done, of| {
         bar.set_length(of);
         bar.set_position(done);
         // Without a terminal (CI logs, Slurm, Kubernetes): a plain line every 10 s and at the end.
@@ -741,6 +765,14 @@ fn eval(
     })
     .runtime()?;
     bar.finish_and_clear();
+    if interrupt.caught() {
+        let have = parallax_eval::sweep::read_records(&shard.results_file(out)).map_or(0, |r| r.len());
+        return Err(interrupt.failure(&format!(
+            "with {have} of {} runs done in {}: the same command carries on from there (no report written)",
+            stats.runs,
+            out.display()
+        )));
+    }
     let ran = stats.runs - stats.skipped;
     println!(
         "eval       plan `{}`: {} runs in the plan, {} in shard {}/{} ({} already done), {ran} run in {:.1} s = {:.0} runs/hour on {jobs} jobs",

@@ -168,6 +168,56 @@ fn ctrl_c_and_sigterm_finish_the_recording_and_exit_128_plus_the_signal() {
 }
 
 #[test]
+fn ctrl_c_stops_an_eval_between_runs_and_the_same_command_resumes() {
+    let dir = std::env::temp_dir().join(format!("parallax-eval-int-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // Three runs of 20 simulated seconds each (a slow robot, nothing in its way).
+    std::fs::write(
+        dir.join("family.toml"),
+        "duration_s = 20\n[robot]\nspeed = 0.5\n[rig]\nwidth = 160\nheight = 120\n[detector]\nsegmenter = \"gt\"\n",
+    )
+    .unwrap();
+    let plan = dir.join("plan.toml");
+    std::fs::write(&plan, "name = \"slow\"\nseeds = 3\n[[family]]\nname = \"slow\"\nscene = \"family.toml\"\n").unwrap();
+    let out = dir.join("out");
+    let eval = || {
+        let mut c = parallax();
+        c.arg("eval").arg(&plan).arg("--out").arg(&out).args(["--jobs", "1"]);
+        c.stdout(Stdio::piped()).stderr(Stdio::piped());
+        c
+    };
+    let child = eval().spawn().unwrap();
+    let results = out.join("results.jsonl");
+    let start = Instant::now();
+    while std::fs::read_to_string(&results).map_or(0, |t| t.lines().count()) < 1 {
+        assert!(start.elapsed() < Duration::from_secs(120), "no run finished");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    // SAFETY: sending a signal to our own child process, which is still running.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
+    let stopped = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&stopped.stderr);
+    assert_eq!(stopped.status.code(), Some(130), "{stderr}");
+    let line = stderr.lines().last().unwrap_or_default();
+    assert!(line.starts_with("error: interrupted by SIGINT with ") && line.ends_with("(no report written)"), "{stderr}");
+    let kept = std::fs::read_to_string(&results).unwrap();
+    assert!((1..3).contains(&kept.lines().count()), "the run in flight is not written:\n{kept}");
+    for l in kept.lines() {
+        assert!(serde_json::from_str::<serde_json::Value>(l).is_ok(), "a whole record: {l}");
+    }
+    assert!(!out.join("report.md").exists(), "nothing reported for a part of the plan");
+    // The same command carries on and finishes the plan.
+    let resumed = eval().output().unwrap();
+    assert!(resumed.status.success(), "{}", String::from_utf8_lossy(&resumed.stderr));
+    let stdout = String::from_utf8_lossy(&resumed.stdout);
+    assert!(stdout.contains(&format!("({} already done)", kept.lines().count())), "{stdout}");
+    assert_eq!(std::fs::read_to_string(&results).unwrap().lines().count(), 3);
+    assert!(out.join("report.md").exists());
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn missing_onnx_runtime_is_a_clear_error() {
     let out = parallax()
         .args(["run", "scenes/box_ahead_10ms.toml", "--no-record", "--segmenter", "learned"])

@@ -201,6 +201,10 @@ impl SceneResult {
             },
         }
     }
+    /// Whether the scene ran to its end (not stopped from outside, nor skipped for it).
+    pub fn finished(&self) -> bool {
+        self.result.as_ref().is_ok_and(|(run, _)| !matches!(run.outcome, Outcome::Interrupted { .. }))
+    }
     /// Whether the suite can pass with this result (PASS or XFAIL).
     pub fn passed(&self) -> bool {
         self.status().ok()
@@ -316,7 +320,9 @@ pub fn run_suite(
             .map(|path| {
                 let t = Instant::now();
                 let mut known_failure = None;
-                let result = Scene::from_file(path).map_err(|e| e.to_string()).and_then(|scene| {
+                let stopped = opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
+                let result = if stopped { Err("not run: interrupted".into()) } else { Scene::from_file(path).map_err(|e| e.to_string()) };
+                let result = result.and_then(|scene| {
                     let fail = |e: String| format!("{}: {e}", path.display());
                     let kind = opts.segmenter_for(&scene).map_err(|e| fail(e.to_string()))?.kind();
                     let expect = scene.expect.clone().unwrap_or_default().for_segmenter(kind);

@@ -487,6 +487,8 @@ pub struct SweepStats {
     /// finished (renderers and ONNX Runtime loaded), and after the last run.
     pub rss_start_kb: Option<u64>,
     pub rss_warm_kb: Option<u64>,
+    /// After how many runs `rss_warm_kb` was taken ([`WARM_RUNS`], or fewer in a short plan).
+    pub warm_runs: u64,
     pub rss_end_kb: Option<u64>,
 }
 
@@ -503,7 +505,9 @@ pub const WARM_RUNS: u64 = 10;
 /// Runs this shard's share of `plan` on `jobs` threads (each learned segmenter with
 /// `threads` ONNX Runtime threads), appending one JSON line per finished run to the shard's
 /// results file in `out`; runs already there are not redone. `done` is called after each run
-/// with (finished so far, total for this shard).
+/// with (finished so far, total for this shard). Once `stop` is set (Ctrl-C), the runs going
+/// end at their next frame and are not written (a rerun redoes them), and no more start.
+#[allow(clippy::too_many_arguments)]
 pub fn run_plan(
     plan: &Plan,
     out: &Path,
@@ -511,6 +515,7 @@ pub fn run_plan(
     jobs: usize,
     threads: usize,
     backend: parallax_render::Backend,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     done: impl Fn(u64, u64) + Sync,
 ) -> Result<SweepStats, String> {
     let t0 = std::time::Instant::now();
@@ -536,8 +541,13 @@ pub fn run_plan(
     let result: Result<(), String> = crate::on_joined_pool(jobs, || {
         let stages = crate::StagePool::default();
         todo.par_iter().try_for_each(|run| {
-            let record = one_run(plan, run, out, threads, backend, &stages);
+            let stopped = || stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
+            if stopped() {
+                return Ok(());
+            }
+            let record = one_run(plan, run, out, threads, backend, &stages, stop.clone());
             let line = match record {
+                Ok(r) if matches!(r.summary.outcome, parallax_sim::Outcome::Interrupted { .. }) => return Ok(()),
                 Ok(r) => serde_json::to_string(&r).expect("records serialise"),
                 Err(e) => {
                     failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -563,6 +573,7 @@ pub fn run_plan(
         wall_s: t0.elapsed().as_secs_f64(),
         rss_start_kb,
         rss_warm_kb: rss_warm.into_inner().expect("rss lock"),
+        warm_runs: warm_at - skipped,
         rss_end_kb: rss_kb(),
     })
 }
@@ -574,6 +585,7 @@ fn one_run(
     threads: usize,
     backend: parallax_render::Backend,
     stages: &crate::StagePool,
+    stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 ) -> Result<RunRecord, String> {
     let scene = scene_of(plan, run)?;
     let o = RunOptions {
@@ -582,6 +594,7 @@ fn one_run(
         segmenter: run.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?,
         threads: Some(threads),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
+        stop,
         ..Default::default()
     };
     let summary: RunSummary = stages.run(&scene, &o).map_err(|e| e.to_string())?;

@@ -155,6 +155,23 @@ pub struct DepthReading {
     pub depth_m: Option<f32>,
 }
 
+/// A clearance is infinite in a scene without obstacles; JSON has no infinity, so it is
+/// written `null` and read back as infinite (a plain f32 would write `null` and fail to read).
+mod clearance {
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    pub fn serialize<S: Serializer>(v: &f32, s: S) -> Result<S::Ok, S::Error> {
+        match v.is_finite() {
+            true => s.serialize_f32(*v),
+            false => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<f32, D::Error> {
+        Ok(Option::<f32>::deserialize(d)?.unwrap_or(f32::INFINITY))
+    }
+}
+
 /// How the run ended.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -162,11 +179,23 @@ pub enum Outcome {
     /// The robot hit an obstacle.
     Collided { time: f64, impact_speed: f32, obstacle: usize },
     /// The robot braked to a standstill.
-    Stopped { time: f64, clearance: f32 },
+    Stopped {
+        time: f64,
+        #[serde(with = "clearance")]
+        clearance: f32,
+    },
     /// `duration_s` elapsed first.
-    TimedOut { time: f64, clearance: f32 },
+    TimedOut {
+        time: f64,
+        #[serde(with = "clearance")]
+        clearance: f32,
+    },
     /// Stopped from outside ([`RunOptions::stop`]) before any of the above.
-    Interrupted { time: f64, clearance: f32 },
+    Interrupted {
+        time: f64,
+        #[serde(with = "clearance")]
+        clearance: f32,
+    },
 }
 
 /// Median wall-clock seconds per frame of each stage.
@@ -219,6 +248,7 @@ pub struct RunSummary {
     /// Simulated seconds per wall-clock second.
     pub realtime_factor: f64,
     /// Smallest ground-truth clearance over every physics step (m).
+    #[serde(with = "clearance")]
     pub min_clearance_m: f32,
     /// Time the brakes first engaged (s).
     pub brake_onset_s: Option<f64>,
@@ -607,4 +637,20 @@ pub(crate) fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
         .filter(|(k, _)| k.as_str() != "recording")
         .map(|(k, v)| (k.clone(), v.as_str().map_or_else(|| v.to_string(), str::to_owned)))
         .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn an_infinite_clearance_survives_json() {
+        // A scene without obstacles: nothing is ever near. The results file must read back.
+        let o = Outcome::TimedOut { time: 6.0, clearance: f32::INFINITY };
+        let text = serde_json::to_string(&o).unwrap();
+        assert_eq!(text, r#"{"kind":"timed-out","time":6.0,"clearance":null}"#);
+        assert_eq!(serde_json::from_str::<Outcome>(&text).unwrap(), o);
+        let near = Outcome::Stopped { time: 1.0, clearance: 0.5 };
+        assert_eq!(serde_json::from_str::<Outcome>(&serde_json::to_string(&near).unwrap()).unwrap(), near);
+    }
 }
