@@ -789,11 +789,7 @@ fn eval(
         let mb = |kb: u64| kb as f64 / 1024.0;
         let warm = stats.rss_warm_kb.map_or(String::new(), |w| {
             let change = (b as f64 / w as f64 - 1.0) * 100.0;
-            format!(
-                ", {:.1} MB after the first {} runs ({change:+.1} % from there to the end)",
-                mb(w),
-                parallax_eval::sweep::WARM_RUNS
-            )
+            format!(", {:.1} MB after the first {} runs ({change:+.1} % from there to the end)", mb(w), stats.warm_runs)
         });
         println!("memory     resident {:.1} MB at the start{warm}, {:.1} MB at the end", mb(a), mb(b));
     }

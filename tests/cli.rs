@@ -179,7 +179,8 @@ fn ctrl_c_stops_an_eval_between_runs_and_the_same_command_resumes() {
     )
     .unwrap();
     let plan = dir.join("plan.toml");
-    std::fs::write(&plan, "name = \"slow\"\nseeds = 3\n[[family]]\nname = \"slow\"\nscene = \"family.toml\"\n").unwrap();
+    std::fs::write(&plan, "name = \"slow\"\nseeds = 3\n[[family]]\nname = \"slow\"\nscene = \"family.toml\"\n")
+        .unwrap();
     let out = dir.join("out");
     let eval = || {
         let mut c = parallax();
@@ -200,7 +201,10 @@ fn ctrl_c_stops_an_eval_between_runs_and_the_same_command_resumes() {
     let stderr = String::from_utf8_lossy(&stopped.stderr);
     assert_eq!(stopped.status.code(), Some(130), "{stderr}");
     let line = stderr.lines().last().unwrap_or_default();
-    assert!(line.starts_with("error: interrupted by SIGINT with ") && line.ends_with("(no report written)"), "{stderr}");
+    assert!(
+        line.starts_with("error: interrupted by SIGINT with ") && line.ends_with("(no report written)"),
+        "{stderr}"
+    );
     let kept = std::fs::read_to_string(&results).unwrap();
     assert!((1..3).contains(&kept.lines().count()), "the run in flight is not written:\n{kept}");
     for l in kept.lines() {

@@ -23,7 +23,7 @@ fn content(path: &Path) -> Vec<serde_json::Value> {
         std::fs::read_to_string(path).unwrap().lines().map(|l| serde_json::from_str(l).unwrap()).collect();
     for r in &mut records {
         let s = r["summary"].as_object_mut().unwrap();
-        for k in ["wall_time_s", "realtime_factor", "median"] {
+        for k in ["wall_time_s", "realtime_factor", "median", "startup_s"] {
             s.remove(k);
         }
         if let Some(b) = s.get_mut("baseline").and_then(|b| b.as_object_mut()) {
@@ -139,6 +139,19 @@ fn four_shards_merged_equal_one_unsharded_run() {
         assert!(html.contains(section), "{section} missing");
     }
     assert!(html.contains("<table class=\"verdict\">") && html.matches("<td class=\"").count() >= 4, "verdict matrix");
+    // The failure gallery: each failed run's decisive frame, re-created at the time its cause
+    // names (every cause once before any twice, at most 12).
+    let failed: Vec<serde_json::Value> =
+        content(&merged.join("results.jsonl")).into_iter().filter(|r| !r["summary"]["cause"].is_null()).collect();
+    assert!(!failed.is_empty(), "the tiny plan has failures to show");
+    let (_, gallery) = html.split_once("<h2>Failure gallery").expect("a failure gallery");
+    assert_eq!(gallery.matches("<figure>").count(), failed.len().min(12), "one frame per failed run");
+    for r in failed.iter().take(12) {
+        let t = r["summary"]["cause"]["time"].as_f64().unwrap();
+        let caption = format!("{}: {} (", r["id"].as_str().unwrap(), r["summary"]["cause"]["cause"].as_str().unwrap());
+        let at = gallery.find(&caption).unwrap_or_else(|| panic!("{caption} not in the gallery"));
+        assert!(gallery[at..].contains(&format!("at t = {t:.2} s")), "{caption}: the frame of the decisive time");
+    }
     assert!(!html.contains("###") && !html.contains("**") && !html.contains("<p>- "), "raw Markdown left in the HTML");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -321,7 +321,11 @@ pub fn run_suite(
                 let t = Instant::now();
                 let mut known_failure = None;
                 let stopped = opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
-                let result = if stopped { Err("not run: interrupted".into()) } else { Scene::from_file(path).map_err(|e| e.to_string()) };
+                let result = if stopped {
+                    Err("not run: interrupted".into())
+                } else {
+                    Scene::from_file(path).map_err(|e| e.to_string())
+                };
                 let result = result.and_then(|scene| {
                     let fail = |e: String| format!("{}: {e}", path.display());
                     let kind = opts.segmenter_for(&scene).map_err(|e| fail(e.to_string()))?.kind();

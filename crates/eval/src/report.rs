@@ -942,7 +942,14 @@ fn plot_latency(records: &[RunRecord]) -> String {
 
 /// The HTML report: the Markdown's content as tables plus the plots and sample frames
 /// (`samples`: caption and PNG bytes), all inline — no network needed to view it.
-pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, samples: &[(String, Vec<u8>)]) -> String {
+pub fn html(
+    name: &str,
+    target_rate: f64,
+    records: &[RunRecord],
+    notes: &str,
+    samples: &[(String, Vec<u8>)],
+    gallery: &[(String, Vec<u8>)],
+) -> String {
     use base64::Engine;
     let md = markdown(name, target_rate, records, notes);
     // The verdict is drawn from the typed verdicts as a colour-coded matrix; the rest of the
@@ -1001,15 +1008,26 @@ pub fn html(name: &str, target_rate: f64, records: &[RunRecord], notes: &str, sa
         plot_depth(records),
         plot_latency(records)
     );
-    if !samples.is_empty() {
-        figures += "<h2>Sample frames (left image, obstacle mask in red)</h2>\n";
-        for (caption, png) in samples {
-            let b64 = base64::engine::general_purpose::STANDARD.encode(png);
-            figures += &format!(
-                "<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n"
-            );
+    let mut images = |title: &str, shots: &[(String, Vec<u8>)]| {
+        if !shots.is_empty() {
+            figures += &format!("<h2>{title}</h2>\n");
+            for (caption, png) in shots {
+                let b64 = base64::engine::general_purpose::STANDARD.encode(png);
+                let caption = caption.replace('&', "&amp;").replace('<', "&lt;");
+                figures += &format!(
+                    "<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n"
+                );
+            }
         }
-    }
+    };
+    images("Sample frames (left image, obstacle mask in red)", samples);
+    images(
+        &format!(
+            "Failure gallery: the decisive frame of failed runs, re-created (every cause once before any twice, at most {}; mask red, keypoints green with a depth, yellow without)",
+            crate::sweep::GALLERY
+        ),
+        gallery,
+    );
     format!(
         "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>Parallax evaluation {name}</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}.safe{{background:#c8e6c9}}.few{{background:#fff3c4}}.nuisance{{background:#ffe0b2}}.collides{{background:#ffcdd2}}.inconclusive{{background:#e0e0e0}}.legend span{{padding:2px 6px;margin-right:4px}}figure{{display:inline-block;margin:6px}}img{{width:320px}}</style></head>\n<body>\n{body}\n{figures}\n</body></html>\n"
     )

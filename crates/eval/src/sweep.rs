@@ -737,13 +737,35 @@ pub fn sample_frame(
     let mut frame = StereoFrame::new(&rig);
     parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
     let seg = segmenter.build().map_err(|e| e.to_string())?.segment(&frame).map_err(|e| e.to_string())?;
-    let mask = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg).mask.data;
+    let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
+    overlay_png(&frame, &detections)
+}
+
+/// The left image with the detector's verdict drawn on it, as PNG: the obstacle mask tinted
+/// red, each keypoint a cross — green with a depth, yellow without one.
+fn overlay_png(
+    frame: &parallax_types::StereoFrame,
+    detections: &parallax_types::Detections,
+) -> Result<Vec<u8>, String> {
+    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     let mut rgb = frame.left.rgb.clone();
-    for (px, &m) in rgb.chunks_exact_mut(3).zip(&mask) {
+    for (px, &m) in rgb.chunks_exact_mut(3).zip(&detections.mask.data) {
         if m > 0 {
             px[0] = px[0] / 2 + 127;
             px[1] /= 2;
             px[2] /= 2;
+        }
+    }
+    for k in detections.objects.iter().flat_map(|o| &o.keypoints) {
+        let colour = if k.depth.is_some() { [40, 230, 40] } else { [250, 220, 0] };
+        let (x, y) = (k.x.round() as i64, k.y.round() as i64);
+        for d in -3i64..=3 {
+            for (px, py) in [(x + d, y), (x, y + d)] {
+                if (0..w as i64).contains(&px) && (0..h as i64).contains(&py) {
+                    let i = (py as usize * w as usize + px as usize) * 3;
+                    rgb[i..i + 3].copy_from_slice(&colour);
+                }
+            }
         }
     }
     let mut png = vec![];
@@ -751,6 +773,52 @@ pub fn sample_frame(
         .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
         .map_err(|e| e.to_string())?;
     Ok(png)
+}
+
+/// At most this many failed runs get their decisive frame drawn in the HTML report.
+pub const GALLERY: usize = 12;
+
+/// The decisive frames of failed runs, re-created by re-running each (the same run, frame for
+/// frame): every cause once before any twice, at most [`GALLERY`]. Caption and PNG each.
+pub fn failure_gallery(
+    plan: &Plan,
+    records: &[RunRecord],
+    backend: parallax_render::Backend,
+) -> Result<Vec<(String, Vec<u8>)>, String> {
+    let mut failed: Vec<(usize, &RunRecord)> = vec![];
+    let mut seen = std::collections::BTreeMap::new();
+    for r in records {
+        if let Some(d) = &r.summary.cause {
+            let n = seen.entry(d.cause).or_insert(0usize);
+            failed.push((*n, r));
+            *n += 1;
+        }
+    }
+    failed.sort_by_key(|&(rank, r)| (rank, r.index));
+    let runs = plan.runs();
+    let mut stages = parallax_sim::Stages::default();
+    let mut gallery = vec![];
+    for (_, r) in failed.into_iter().take(GALLERY) {
+        let d = r.summary.cause.as_ref().expect("failed runs have a cause");
+        let Some(spec) = runs.iter().find(|s| s.id == r.id) else { continue };
+        let scene = scene_of(plan, spec)?;
+        let segmenter = spec.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?;
+        let opts = RunOptions { segmenter, backend, threads: Some(1), ..Default::default() };
+        let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(|e| format!("{}: {e}", r.id))? else {
+            continue;
+        };
+        let decision = if shot.decision.brake { "brake" } else { "no brake" };
+        let caption = format!(
+            "{}: {} ({}) at t = {:.2} s, decision: {decision}. {}",
+            r.id,
+            d.cause.name(),
+            if d.avoidable { "avoidable" } else { "unavoidable" },
+            shot.frame.time,
+            d.detail
+        );
+        gallery.push((caption, overlay_png(&shot.frame, &shot.detections)?));
+    }
+    Ok(gallery)
 }
 
 /// Writes `report.md` and `report.html` (with one sample frame per family: its seed-0 scene
@@ -781,7 +849,8 @@ pub fn write_report(
         samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
     }
     let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
-    write(&html, report::html(&plan.name, plan.target_rate, &records, notes, &samples))?;
+    let gallery = failure_gallery(plan, &records, backend)?;
+    write(&html, report::html(&plan.name, plan.target_rate, &records, notes, &samples, &gallery))?;
     Ok([md, html])
 }
 

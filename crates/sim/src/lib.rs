@@ -499,8 +499,31 @@ impl Stages {
         let choice = opts.segmenter_for(scene)?;
         let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
         let startup_s = t0.elapsed().as_secs_f64();
-        Ok(RunSummary { startup_s, ..closed_loop(scene, opts, renderer, segmenter, progress)? })
+        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, progress)?;
+        Ok(RunSummary { startup_s, ..summary })
     }
+
+    /// Runs `scene` again up to the processed frame taken at simulation time `time` (a
+    /// failure's decisive frame, say) and gives it back as the detector saw it; None when no
+    /// frame was processed then (a dropped frame, or the run ended before). The run is the
+    /// same run, frame for frame, as any other of the same scene and options.
+    pub fn frame_at(&mut self, scene: &Scene, opts: &RunOptions, time: f64) -> Result<Option<Snapshot>, SimError> {
+        let rig = Rig::from_scene(scene);
+        let choice = opts.segmenter_for(scene)?;
+        let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
+        let opts = RunOptions { record: None, ..opts.clone() };
+        Ok(closed_loop(scene, &opts, renderer, segmenter, Some(time), |_| {})?.1)
+    }
+}
+
+/// One processed frame as the loop saw it: the stereo frame, what the detector made of it
+/// and what the controller decided.
+#[derive(Debug, Clone)]
+pub struct Snapshot {
+    pub frame: StereoFrame,
+    pub segmentation: parallax_types::Segmentation,
+    pub detections: parallax_types::Detections,
+    pub decision: parallax_types::Decision,
 }
 
 /// Runs `scene` in closed loop until collision, standstill or `duration_s` (building its
@@ -529,8 +552,9 @@ fn closed_loop(
     opts: &RunOptions,
     renderer: &mut Renderer,
     segmenter: &mut dyn Segmenter,
+    keep_at: Option<f64>,
     mut progress: impl FnMut(f64),
-) -> Result<RunSummary, SimError> {
+) -> Result<(RunSummary, Option<Snapshot>), SimError> {
     use blocks::{Camera, Detect, Evidence, Perception, Sink};
     let wall = Instant::now();
     let mut world = World::new(scene);
@@ -547,8 +571,11 @@ fn closed_loop(
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
     let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
     let dt = 1.0 / scene.physics.rate_hz as f32;
+    // The frame to keep (`Stages::frame_at`); once kept, the run ends at the next frame.
+    let kept = std::cell::RefCell::new(None);
+    let half_frame = 0.5 / scene.rig.rate_hz as f64;
 
-    std::thread::scope(|threads| {
+    let summary = std::thread::scope(|threads| {
         let threads = pipelined.then_some(threads);
         let mut sink = Sink::new(recorder, threads, &segmenter_name, camera.rig());
         let mut detect = Detect::new(&mut perception, threads);
@@ -560,6 +587,14 @@ fn closed_loop(
             let (t, speed) = (done.captured.frame.time, done.captured.robot.speed);
             let decision = controller.observe(t, speed, &done.perceived.detections);
             evidence.frame(scene, &done, &decision, controller);
+            if keep_at.is_some_and(|k| (k - t).abs() < half_frame) {
+                *kept.borrow_mut() = Some(Snapshot {
+                    frame: done.captured.frame.clone(),
+                    segmentation: done.perceived.segmentation.clone(),
+                    detections: done.perceived.detections.clone(),
+                    decision,
+                });
+            }
             progress(t);
             let t0 = Instant::now();
             let recording = sink.records();
@@ -572,7 +607,7 @@ fn closed_loop(
         let mut outcome = None;
         while world.steps() < total_steps {
             if world.steps().is_multiple_of(steps_per_frame) {
-                if stop_requested() {
+                if stop_requested() || kept.borrow().is_some() {
                     outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
                     break;
                 }
@@ -625,7 +660,8 @@ fn closed_loop(
         let wall_time_s = wall.elapsed().as_secs_f64();
         let summary = evidence.summary(scene, &world, outcome, segmenter_name.clone(), adapter, wall_time_s);
         sink.finish(summary)
-    })
+    })?;
+    Ok((summary, kept.into_inner()))
 }
 
 /// The summary as MCAP metadata (string → string; nested values as JSON).
