@@ -600,20 +600,26 @@ mod tests {
 
     #[test]
     fn objects_count_as_found_and_right_by_half_their_pixels() {
-        // Three true obstacles of 10 px each (ids 1, 2, 3); the mask covers 3 of the first, 7 of
-        // the second and exactly half of the third. Six more pixels of id 1 lie beyond the
-        // threshold (not true obstacle pixels), and six true pixels belong to no instance; the
-        // mask covers all twelve.
-        let instance: Vec<u16> = (0..42).map(|i| [1, 2, 3, 1, 0][(i / 10).min(3) + (i >= 36) as usize]).collect();
-        let truth: Vec<bool> = (0..42).map(|i| !(30..36).contains(&i)).collect();
-        let mask: Vec<u8> = (0..42)
-            .map(|i| if i < 3 || (10..17).contains(&i) || (20..25).contains(&i) || i >= 30 { 255 } else { 0 })
-            .collect();
+        // Four true obstacles of 10 px each (ids 1, 2, 3, 4); the mask covers 3 of the first, 7
+        // of the second, exactly half of the third and none of the fourth. Six more pixels of
+        // id 1 lie beyond the threshold (not true obstacle pixels), and six true pixels belong
+        // to no instance; the mask covers all twelve.
+        let id = |i: usize| match i {
+            0..10 | 30..36 => 1,
+            10..20 => 2,
+            20..30 => 3,
+            36..42 => 0,
+            _ => 4,
+        };
+        let instance: Vec<u16> = (0..52).map(id).collect();
+        let truth: Vec<bool> = (0..52).map(|i| !(30..36).contains(&i)).collect();
+        let covered = |i: usize| i < 3 || (10..17).contains(&i) || (20..25).contains(&i) || (30..42).contains(&i);
+        let mask: Vec<u8> = (0..52).map(|i| if covered(i) { 255 } else { 0 }).collect();
         let mut r = ObjectRecall::default();
         r.add(&mask, &truth, &instance, 5);
-        assert_eq!(r, ObjectRecall { found: 2, touched: 3, total: 3 }, "half covered counts as found");
+        assert_eq!(r, ObjectRecall { found: 2, touched: 3, total: 4 }, "half covered counts as found");
         r.add(&mask, &truth, &instance, 11); // all too small to count
-        assert_eq!(r.total, 3);
+        assert_eq!(r.total, 4);
         // Two flagged segments (labels 1, 2) of 10 px: 5 and 4 of them true obstacle pixels.
         let seg = Segmentation {
             width: 20,
