@@ -88,8 +88,10 @@ fn run_prints_the_outcome_and_writes_the_recording() {
     // The one stopping-distance formula (parallax_control::stopping_distance): 10 m/s over
     // 250 ms latency + one 50 ms frame, then 100/(2·0.8·9.81) m of braking.
     assert!(stdout.contains("needs 9.37 m (3.00 m over latency + one frame, 6.37 m braking at 0.80 g)"), "{stdout}");
-    assert!(stdout.contains("detector   "), "{stdout}");
-    assert!(out_path.exists());
+    assert!(stdout.contains("stages     per frame, medians: render "), "{stdout}");
+    // The size it prints is the file's.
+    let mb = std::fs::metadata(&out_path).unwrap().len() as f64 / 1e6;
+    assert!(stdout.contains(&format!("{} ({mb:.1} MB, ", out_path.display())), "{stdout}");
     let _ = std::fs::remove_dir_all(dir);
 }
 
