@@ -649,10 +649,13 @@ mod tests {
             unmeasured: false,
             obstacle,
         };
-        let dets = Detections { objects: vec![flagged(1, true), flagged(2, true)], mask: Default::default() };
+        // Label 3 has no pixels in this segmentation (a detector out of step with it): flagged,
+        // never correct.
+        let dets =
+            Detections { objects: vec![flagged(1, true), flagged(2, true), flagged(3, true)], mask: Default::default() };
         let mut p = ObjectPrecision::default();
         p.add(&seg, &dets, &truth);
-        assert_eq!(p, ObjectPrecision { correct: 1, flagged: 2 });
+        assert_eq!(p, ObjectPrecision { correct: 1, flagged: 3 });
         let none = Detections { objects: vec![flagged(1, false)], mask: Default::default() };
         let mut q = ObjectPrecision::default();
         q.add(&seg, &none, &truth);
