@@ -493,7 +493,9 @@ pub(crate) mod testing {
             baseline: None,
             depth_readings: vec![],
             median: StageTimes::default(),
+            startup_s: 0.0,
             recording: None,
+            recording_bytes: None,
         }
     }
 }
