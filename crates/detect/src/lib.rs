@@ -572,6 +572,15 @@ mod tests {
         o.merge(&ObjectRecall { found: 4, touched: 5, total: 6 });
         assert_eq!(o, ObjectRecall { found: 5, touched: 7, total: 9 });
         assert_eq!(o.recall(), Some(5.0 / 9.0));
+        let mut p = ObjectPrecision { correct: 1, flagged: 2 };
+        p.merge(&ObjectPrecision { correct: 3, flagged: 5 });
+        assert_eq!(p, ObjectPrecision { correct: 4, flagged: 7 });
+        assert_eq!(p.precision(), Some(4.0 / 7.0));
+        // How the report and the CLI print a rate.
+        assert_eq!(
+            (percent(Some(0.9714)), percent(Some(1.0)), percent(None)),
+            ("97.1 %".into(), "100.0 %".into(), "n/a".into())
+        );
     }
 
     #[test]
@@ -651,8 +660,10 @@ mod tests {
         };
         // Label 3 has no pixels in this segmentation (a detector out of step with it): flagged,
         // never correct.
-        let dets =
-            Detections { objects: vec![flagged(1, true), flagged(2, true), flagged(3, true)], mask: Default::default() };
+        let dets = Detections {
+            objects: vec![flagged(1, true), flagged(2, true), flagged(3, true)],
+            mask: Default::default(),
+        };
         let mut p = ObjectPrecision::default();
         p.add(&seg, &dets, &truth);
         assert_eq!(p, ObjectPrecision { correct: 1, flagged: 3 });
