@@ -109,3 +109,50 @@ fn recording_has_every_topic_per_frame() {
     assert_eq!(names, ["scene", "run_summary"]);
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn the_foxglove_layout_names_only_what_a_recording_holds() {
+    // docs/foxglove-layout.json (Foxglove / Lichtblick: Layouts → Import from file): every topic
+    // it shows is one the recorder writes, every plotted field is a field of that topic's
+    // message, and every panel it places is configured (and the other way round).
+    let layout: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string("docs/foxglove-layout.json").unwrap()).unwrap();
+    let written: Vec<&str> =
+        topics::PER_FRAME.iter().copied().chain([topics::TF_STATIC, topics::COLLISION, topics::CAUSE]).collect();
+    let config = layout["configById"].as_object().unwrap();
+    let mut shown = vec![];
+    for (id, panel) in config {
+        for key in ["imageTopic", "calibrationTopic"] {
+            shown.extend(panel["imageMode"][key].as_str().map(|t| (id, t.to_owned(), None)));
+        }
+        shown.extend(panel["topicPath"].as_str().map(|t| (id, t.to_owned(), None)));
+        for t in panel["topics"].as_object().into_iter().flat_map(|t| t.keys()) {
+            shown.push((id, t.clone(), None));
+        }
+        for p in panel["paths"].as_array().into_iter().flatten() {
+            let (topic, field) = p["value"].as_str().unwrap().split_once('.').unwrap();
+            shown.push((id, topic.to_owned(), Some(field.to_owned())));
+        }
+    }
+    assert!(shown.len() >= 8, "{shown:?}");
+    let robot_schema = serde_json::to_value(schemars::schema_for!(parallax_record::messages::Robot)).unwrap();
+    for (id, topic, field) in &shown {
+        assert!(written.contains(&topic.as_str()), "{id}: {topic} is not recorded");
+        if let Some(f) = field {
+            assert_eq!(topic, topics::ROBOT, "{id}: plots read /robot/state");
+            assert!(robot_schema["properties"].get(f).is_some(), "{id}: /robot/state has no field {f}");
+        }
+    }
+    fn panels(node: &serde_json::Value, out: &mut Vec<String>) {
+        match node {
+            serde_json::Value::String(id) => out.push(id.clone()),
+            n => ["first", "second"].iter().for_each(|k| panels(&n[k], out)),
+        }
+    }
+    let mut placed = vec![];
+    panels(&layout["layout"], &mut placed);
+    placed.sort();
+    let mut configured: Vec<String> = config.keys().cloned().collect();
+    configured.sort();
+    assert_eq!(placed, configured);
+}
