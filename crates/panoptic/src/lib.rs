@@ -1,6 +1,7 @@
 //! # parallax-panoptic — the paper's deep-learning stage: a learned panoptic segmenter
 //!
-//! Owns the [`LearnedSegmenter`]: a Panoptic-DeepLab-shaped ONNX network (semantic,
+//! Owns the [`LearnedSegmenter`] (the shipped float model or its int8 variant, both built
+//! into the binary: [`Shipped`]; or any file): a Panoptic-DeepLab-shaped ONNX network (semantic,
 //! instance-centre and centre-offset heads) run by ONNX Runtime through `ort`, with the
 //! preprocessing and Panoptic-DeepLab's post-processing ([`post`]) written here; panoptic
 //! quality ([`pq`]); and obtaining ONNX Runtime itself ([`runtime`]).
