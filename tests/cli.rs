@@ -224,6 +224,34 @@ fn ctrl_c_stops_an_eval_between_runs_and_the_same_command_resumes() {
 }
 
 #[test]
+fn ctrl_c_stops_a_suite_without_writing_its_junit() {
+    let dir = std::env::temp_dir().join(format!("parallax-test-int-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let junit = dir.join("suite.xml");
+    let child = parallax()
+        .args(["test", "scenes", "--jobs", "1", "--segmenter", "gt", "--junit"])
+        .arg(&junit)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // The suite takes far longer than this on any machine: it is stopped part-way.
+    std::thread::sleep(Duration::from_secs(3));
+    // SAFETY: sending a signal to our own child process, which is still running.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(143), "{stderr}");
+    let last = stderr.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("error: interrupted by SIGTERM after ") && last.ends_with("suite.xml not written"),
+        "{stderr}"
+    );
+    assert!(!junit.exists(), "no JUnit for a suite that did not run to its end");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
 fn missing_onnx_runtime_is_a_clear_error() {
     let out = parallax()
         .args(["run", "scenes/box_ahead_10ms.toml", "--no-record", "--segmenter", "learned"])
