@@ -912,6 +912,15 @@ mod tests {
         assert_eq!(own.half_extents, [1.0, 2.0, 0.0]);
         assert_eq!(included.half_extents, [0.5, 1.0, 0.0], "scale 0.5");
         assert!(own.vertices.contains(&[-1.0, -2.0, 0.0]), "centred on its bounding box: {:?}", own.vertices);
+        // A mesh that is the first obstacle of its file, after a file with obstacles: still
+        // resolved against its own file (sub/), not the one before it.
+        std::fs::write(
+            dir.join("sub/c.toml"),
+            format!("[[obstacle]]\nshape = \"mesh\"\nmesh = \"quad.obj\"\nat = [8, 0]\n{sphere}"),
+        )
+        .unwrap();
+        let first = Scene::from_str_named("include = [\"a.toml\", \"sub/c.toml\"]\n", &dir.join("d.toml")).unwrap();
+        assert_eq!(first.obstacles[1].trimesh.as_ref().map(|m| m.triangles.len()), Some(2));
         // A missing mesh is reported in the file and at the obstacle that names it.
         let e = Scene::from_str_named(&main.replace("sub/quad.obj", "nope.obj"), &dir.join("d.toml")).unwrap_err();
         assert!(
