@@ -121,6 +121,18 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         stereo * 1e6
     );
     println!("  object gathering (label pass)     {:8.1} us", gather * 1e6);
+    // What the loop scores on every frame against the truth (the evidence block's per-pixel work).
+    let dets = detector.detect(&frame, &seg);
+    let mut truth = vec![];
+    let scoring = time(frames, || {
+        frame.left.obstacle_truth_into(scene.detector.threshold_m as f32, &mut truth);
+        let mut pixels = parallax_detect::PrecisionRecall::default();
+        pixels.add(&dets.mask.data, &truth);
+        let mut objects = parallax_detect::ObjectRecall::default();
+        objects.add(&dets.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
+        std::hint::black_box((pixels, objects));
+    });
+    println!("  scoring a frame against the truth (mask, pixels, objects) {:8.1} us", scoring * 1e6);
     println!("  GT segmentation                   {:8.1} us", segment * 1e6);
     println!("  whole detector after segmentation {:8.1} us", whole * 1e6);
 
