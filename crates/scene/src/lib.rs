@@ -921,6 +921,15 @@ mod tests {
         .unwrap();
         let first = Scene::from_str_named("include = [\"a.toml\", \"sub/c.toml\"]\n", &dir.join("d.toml")).unwrap();
         assert_eq!(first.obstacles[1].trimesh.as_ref().map(|m| m.triangles.len()), Some(2));
+        // Scale applies to every axis: a tetrahedron 2 × 4 × 6 m at scale 0.5.
+        std::fs::write(dir.join("tet.obj"), "v 0 0 0\nv 2 0 0\nv 0 4 0\nv 0 0 6\nf 1 2 3\nf 1 2 4\nf 1 3 4\nf 2 3 4\n")
+            .unwrap();
+        let tet = Scene::from_str_named(
+            "[[obstacle]]\nshape = \"mesh\"\nmesh = \"tet.obj\"\nscale = 0.5\nat = [8, 0]\n",
+            &dir.join("d.toml"),
+        )
+        .unwrap();
+        assert_eq!(tet.obstacles[0].trimesh.as_ref().unwrap().half_extents, [0.5, 1.0, 1.5]);
         // A missing mesh is reported in the file and at the obstacle that names it.
         let e = Scene::from_str_named(&main.replace("sub/quad.obj", "nope.obj"), &dir.join("d.toml")).unwrap_err();
         assert!(
