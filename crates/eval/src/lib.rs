@@ -633,6 +633,16 @@ mod tests {
     }
 
     #[test]
+    fn a_scene_stopped_from_outside_or_not_run_did_not_finish() {
+        assert!(result(true, None).finished());
+        let mut stopped = result(true, None);
+        stopped.result = Ok((summary(Outcome::Interrupted { time: 0.3, clearance: 2.0 }), vec![]));
+        assert!(!stopped.finished(), "interrupted (Ctrl-C) at its next frame");
+        stopped.result = Err("not run: interrupted".into());
+        assert!(!stopped.finished());
+    }
+
+    #[test]
     fn known_failures_are_xfail_and_xpass() {
         assert_eq!(result(true, None).status(), Status::Pass);
         assert_eq!(result(false, None).status(), Status::Fail);
