@@ -480,7 +480,7 @@ mod tests {
         let n = (cfg.window * cfg.window) as u64;
         let mut out = vec![f32::NAN; w * h];
         for y in rad..h.saturating_sub(rad) {
-            for x in rad + nd - 1..w.saturating_sub(rad) {
+            for x in (rad + nd).saturating_sub(1).max(rad)..w.saturating_sub(rad) {
                 let window = || (y - rad..=y + rad).flat_map(move |yy| (x - rad..=x + rad).map(move |xx| (xx, yy)));
                 let (s, q) = window().fold((0u64, 0u64), |(s, q), (xx, yy)| {
                     let v = l[yy * w + xx] as u64;
@@ -492,7 +492,7 @@ mod tests {
                 let cost: Vec<u16> = (0..nd)
                     .map(|d| window().map(|(xx, yy)| l[yy * w + xx].abs_diff(r[yy * w + xx - d]) as u16).sum())
                     .collect();
-                let best = *cost.iter().min().unwrap();
+                let Some(&best) = cost.iter().min() else { continue };
                 let bd = cost.iter().position(|&c| c == best).unwrap();
                 if bd == 0 || bd + 1 >= nd {
                     continue;
@@ -566,6 +566,36 @@ mod tests {
         // Windows or ranges that do not fit the image: nothing is matched.
         let tiny = DenseConfig { window: 5, max_disparity: 110, ..Default::default() };
         assert!(disparity_map(lg, rg, &tiny).iter().all(|d| d.is_nan()));
+        // At the edges of what fits, still exactly the naive matcher (and no panic): images one
+        // window tall or wide, or narrower and shorter than one; ranges of 0, 1, 2 and 3.
+        let crop = |img: &[u8], cw: usize, ch: usize| -> Vec<u8> {
+            (0..ch).flat_map(|y| img[y * w..y * w + cw].iter().copied()).collect()
+        };
+        for (cw, ch, window, nd) in [
+            (w, 5, 5, 16),
+            (w, 7, 7, 9),
+            (w, 4, 5, 16),
+            (5, h, 5, 16),
+            (4, h, 5, 16),
+            (w, h, 5, 0),
+            (w, h, 5, 1),
+            (w, h, 5, 2),
+            (w, h, 5, 3),
+        ] {
+            let cfg = DenseConfig { window, max_disparity: nd, uniqueness: 0.95, min_texture: 2.0 };
+            let (cl, cr) = (crop(&l, cw, ch), crop(&r, cw, ch));
+            let want = reference(&cl, &cr, cw, ch, &cfg);
+            let got = disparity_map(
+                Grey { data: &cl, width: cw, height: ch },
+                Grey { data: &cr, width: cw, height: ch },
+                &cfg,
+            );
+            if let Some(i) = same(&got, &want) {
+                panic!("{cw}x{ch} {cfg:?}: at ({}, {}): {} vs {}", i % cw, i / cw, got[i], want[i]);
+            }
+            let matched = want.iter().filter(|d| !d.is_nan()).count();
+            assert_eq!(matched > 0, ch >= window && cw > window && nd >= 3, "{cw}x{ch} {cfg:?}: {matched} matches");
+        }
     }
 
     #[test]

@@ -210,7 +210,7 @@ impl Drop for Detect<'_, '_> {
 }
 
 fn worker_gone() -> SimError {
-    SimError::Config("the detector's thread stopped".into())
+    SimError::Stopped("the detector's thread stopped".into())
 }
 
 /// The controller of `scene`, for the left camera of `rig`.
@@ -585,11 +585,11 @@ impl<'scope> Sink<'scope> {
                 drop(to);
                 match handle.join() {
                     Ok(Err(e)) => e.into(),
-                    Ok(Ok(_)) => SimError::Config("the recording thread stopped".into()),
+                    Ok(Ok(_)) => SimError::Stopped("the recording thread stopped".into()),
                     Err(panic) => std::panic::resume_unwind(panic),
                 }
             }
-            _ => SimError::Config("the recording thread stopped".into()),
+            _ => SimError::Stopped("the recording thread stopped".into()),
         }
     }
 

@@ -305,6 +305,9 @@ pub enum SimError {
     Segment(#[from] parallax_types::SegmentError),
     #[error("{0}")]
     Config(String),
+    /// One of the loop's own threads stopped early (a failure while running, not bad input).
+    #[error("{0}")]
+    Stopped(String),
 }
 
 impl SimError {
