@@ -237,22 +237,22 @@ mod avx2 {
 
     #[inline(always)]
     fn load(s: &[u16], k: usize) -> __m256i {
-        let v = &s[k * LANES..(k + 1) * LANES];
-        // SAFETY: `v` holds 16 u16 = 32 bytes; unaligned loads are allowed.
+        let v: &[u16; LANES] = s[k * LANES..(k + 1) * LANES].try_into().expect("one whole vector");
+        // SAFETY: `v` is exactly 16 u16 = 32 bytes; unaligned loads are allowed.
         unsafe { _mm256_loadu_si256(v.as_ptr().cast()) }
     }
 
     #[inline(always)]
     fn store(s: &mut [u16], k: usize, x: __m256i) {
-        let v = &mut s[k * LANES..(k + 1) * LANES];
+        let v: &mut [u16; LANES] = (&mut s[k * LANES..(k + 1) * LANES]).try_into().expect("one whole vector");
         // SAFETY: as in `load`.
         unsafe { _mm256_storeu_si256(v.as_mut_ptr().cast(), x) }
     }
 
     #[inline(always)]
     fn absdiff16(l: __m128i, rev: &[u8], k: usize) -> __m256i {
-        let v = &rev[k * LANES..(k + 1) * LANES];
-        // SAFETY: `v` holds 16 bytes. The callers run with AVX2 enabled (see `match_band`).
+        let v: &[u8; LANES] = rev[k * LANES..(k + 1) * LANES].try_into().expect("one whole vector");
+        // SAFETY: `v` is exactly 16 bytes. The callers run with AVX2 enabled (see `match_band`).
         unsafe {
             let r = _mm_loadu_si128(v.as_ptr().cast());
             _mm256_cvtepu8_epi16(_mm_or_si128(_mm_subs_epu8(r, l), _mm_subs_epu8(l, r)))
