@@ -470,14 +470,10 @@ pub struct Stages {
 }
 
 impl Stages {
-    /// A renderer for `rig`'s image size on `backend`, and the segmenter `choice`: reused
-    /// when they were built before.
-    fn for_run(
-        &mut self,
-        rig: &Rig,
-        backend: Backend,
-        choice: &SegmenterChoice,
-    ) -> Result<(&mut Renderer, &mut dyn Segmenter), SimError> {
+    /// A renderer for the scene's image size on the run's backend, and the run's segmenter:
+    /// reused when they were built before.
+    fn for_run(&mut self, scene: &Scene, opts: &RunOptions) -> Result<(&mut Renderer, &mut dyn Segmenter), SimError> {
+        let (rig, backend, choice) = (Rig::from_scene(scene), opts.backend, &opts.segmenter_for(scene)?);
         let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
         if !matches!(&self.renderer, Some((b, rw, rh, _)) if (*b, *rw, *rh) == (backend, w, h)) {
             self.renderer = None; // one device at a time
@@ -498,9 +494,7 @@ impl Stages {
     /// stages. `progress` gets the simulation time after every processed frame.
     pub fn run(&mut self, scene: &Scene, opts: &RunOptions, progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
         let t0 = Instant::now();
-        let rig = Rig::from_scene(scene);
-        let choice = opts.segmenter_for(scene)?;
-        let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
+        let (renderer, segmenter) = self.for_run(scene, opts)?;
         let startup_s = t0.elapsed().as_secs_f64();
         let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, progress)?;
         Ok(RunSummary { startup_s, ..summary })
@@ -511,9 +505,7 @@ impl Stages {
     /// frame was processed then (a dropped frame, or the run ended before). The run is the
     /// same run, frame for frame, as any other of the same scene and options.
     pub fn frame_at(&mut self, scene: &Scene, opts: &RunOptions, time: f64) -> Result<Option<Snapshot>, SimError> {
-        let rig = Rig::from_scene(scene);
-        let choice = opts.segmenter_for(scene)?;
-        let (renderer, segmenter) = self.for_run(&rig, opts.backend, &choice)?;
+        let (renderer, segmenter) = self.for_run(scene, opts)?;
         let opts = RunOptions { record: None, ..opts.clone() };
         Ok(closed_loop(scene, &opts, renderer, segmenter, Some(time), |_| {})?.1)
     }
