@@ -447,4 +447,107 @@ mod tests {
         assert_eq!(p, [(20.0 - 31.5) * 4.0 / 50.0, (20.0 - 23.5) * 4.0 / 50.0, 4.0]);
         assert!(d.objects[0].obstacle);
     }
+
+    /// A frame whose five keypoints read `depths`.
+    fn reading(depths: [Option<f32>; 5]) -> (Segmentation, Detections) {
+        let (seg, mut d) = frame(Some(10.0));
+        for (k, z) in d.objects[0].keypoints.iter_mut().zip(depths) {
+            k.depth = z;
+        }
+        (seg, d)
+    }
+
+    /// A track born at 10 m, the robot standing (so the prediction stays at 10 m, gate 2 m).
+    fn at_ten() -> Tracker {
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = frame(Some(10.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        t
+    }
+
+    #[test]
+    fn the_majority_gate_grows_with_depth() {
+        // Median 11.5 m: the gate is 20 % of it (2.3 m), not the 0.5 m floor, so four agree.
+        let (_, d) = reading([Some(10.0), Some(10.3), Some(11.5), Some(11.6), Some(30.0)]);
+        let (m, n) = majority(&d.objects[0], TrackConfig::default()).unwrap();
+        assert_eq!(n, 4);
+        assert!((m - 10.85).abs() < 1e-5, "{m}");
+        // Two near the median and three scattered: no majority.
+        let (_, d) = reading([Some(3.0), Some(10.0), Some(10.1), Some(20.0), Some(40.0)]);
+        assert_eq!(majority(&d.objects[0], TrackConfig::default()), None);
+    }
+
+    #[test]
+    fn rejected_readings_agree_when_they_move_at_the_robots_speed() {
+        let c = TrackConfig::default();
+        let r = |time: f64, depth: f32, majority: bool| Rejected { time, depth, majority };
+        // Closing at 10 m/s over half-second gaps: each is where the one before predicts.
+        assert!(restart_agrees(&[r(0.0, 20.0, false), r(0.5, 15.0, false), r(1.0, 10.0, false)], c, 10.0));
+        // 1 m off a 15 m expectation is inside its 20 % gate (3 m), though beyond the 0.5 m floor.
+        assert!(restart_agrees(&[r(0.0, 20.0, false), r(0.5, 16.0, false), r(1.0, 12.0, false)], c, 10.0));
+        // Standing still, the same readings do not agree.
+        assert!(!restart_agrees(&[r(0.0, 20.0, false), r(0.5, 15.0, false), r(1.0, 10.0, false)], c, 0.0));
+        // Two majority readings are enough; two plain ones are not (three are needed).
+        assert!(restart_agrees(&[r(0.0, 20.0, true), r(0.5, 15.0, true)], c, 10.0));
+        assert!(!restart_agrees(&[r(0.0, 20.0, false), r(0.5, 15.0, false)], c, 10.0));
+        assert!(!restart_agrees(&[r(0.0, 20.0, true), r(0.5, 25.0, true)], c, 10.0));
+    }
+
+    #[test]
+    fn a_track_is_forgotten_after_forget_s_and_not_before() {
+        // Unseen for exactly `forget_s` (0.5 s): still the same track, so a 9 m reading is gated.
+        let mut t = at_ten();
+        let (seg, mut d) = frame(Some(13.0));
+        t.update(0.5, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(10.0), "coasting on the remembered track");
+        // Unseen for longer: forgotten, the reading starts a new track.
+        let mut t = at_ten();
+        let (seg, mut d) = frame(Some(13.0));
+        t.update(0.55, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(13.0), "a new track");
+    }
+
+    #[test]
+    fn a_majority_that_agrees_with_the_track_does_not_overrule_it() {
+        // Four keypoints agree with each other (mean 11.55 m), within the track's 2 m gate of
+        // 10 m; only two are inside that gate. The track takes those two: 10 + 0.5 · 0.75.
+        let mut t = at_ten();
+        let (seg, mut d) = reading([Some(10.5), Some(11.0), Some(12.3), Some(12.4), Some(30.0)]);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(10.375));
+        // A majority 2.23 m off the track, but as many keypoints inside the track's gate as in
+        // the majority: the track keeps its inliers (mean 10.733 m).
+        let mut t = at_ten();
+        let (seg, mut d) = reading([Some(11.8), Some(11.9), Some(13.0), Some(8.5), Some(7.0)]);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let z = d.objects[0].depth.unwrap();
+        assert!((z - (10.0 + 0.5 * (32.2 / 3.0 - 10.0))).abs() < 1e-5, "{z}");
+    }
+
+    #[test]
+    fn a_second_reading_at_the_same_instant_moves_the_depth_not_the_rate() {
+        let mut t = at_ten();
+        let (seg, mut d) = frame(Some(11.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(10.5));
+        // No time has passed: the closing rate stays 0, so the prediction 50 ms on is 10.5 m.
+        let (seg, mut d) = frame(Some(10.5));
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(10.5));
+    }
+
+    #[test]
+    fn keypoints_within_the_depth_scaled_gate_keep_their_own_points() {
+        let mut t = at_ten();
+        let (seg, mut d) = reading([Some(10.0), Some(10.0), Some(10.0), None, Some(11.5)]);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let z = d.objects[0].depth.unwrap();
+        assert!((z - 10.1875).abs() < 1e-5, "{z}");
+        let kps = &d.objects[0].keypoints;
+        // 11.5 m is 1.3 m off the track: inside its 2 m gate, so it places the object there.
+        assert_eq!(kps[4].camera.unwrap()[2], 11.5);
+        // Matched keypoints place the object: the unmatched one is not put at the tracked depth.
+        assert_eq!(kps[3].camera, None);
+        assert_eq!(kps[0].camera.unwrap()[2], 10.0);
+    }
 }
