@@ -6,7 +6,7 @@ use parallax_render::{Backend, Renderer};
 use parallax_scene::Scene;
 use parallax_sim::{RunOptions, SegmenterChoice};
 use parallax_types::Segmenter;
-use parallax_types::{Rig, StereoFrame};
+use parallax_types::{Rig, RigModel, StereoFrame};
 use std::path::Path;
 use std::time::Instant;
 
@@ -88,8 +88,9 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         rig.intrinsics.height,
         frames
     );
-    let (render, render_cpu) =
-        time_cpu(frames, || renderer.render(&rig, &scene.light, robot.position, robot.rotation, &items, &mut frame));
+    let (render, render_cpu) = time_cpu(frames, || {
+        renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame)
+    });
     println!(
         "render + readback per stereo pair   {:8.3} ms   (target <= 8 ms); CPU {:.1} ms",
         render * 1e3,

@@ -194,6 +194,14 @@ enum Command {
         /// Match this many times and print the median time (a benchmark on your own pair).
         #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
         repeat: u32,
+        /// Clip of the horizontal-Sobel prefilter (StereoBM's `XSOBEL`, cap 31); 0 matches the
+        /// grey levels themselves.
+        #[arg(long, default_value_t = 31, value_parser = clap::value_parser!(u8).range(0..=127))]
+        prefilter_cap: u8,
+        /// Ground-truth disparity (PFM, e.g. Middlebury's disp0.pfm): print bad-1.0 / 2.0 / 4.0
+        /// over its valid pixels, missing counted as bad.
+        #[arg(long)]
+        gt: Option<PathBuf>,
     },
     /// The object-level detector (the paper's method) on any rectified pair, e.g.
     /// Middlebury's, with a given segmentation or a segmentation model; writes the obstacle mask.
@@ -446,8 +454,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 )
             })
         }
-        Command::Stereo { pair, out, window, max_disparity, mask, threshold, repeat } => {
-            stereo(&pair, &out, window, max_disparity, mask.as_deref(), threshold, repeat)
+        Command::Stereo { pair, out, window, max_disparity, mask, threshold, repeat, prefilter_cap, gt } => {
+            let matcher = (window, max_disparity, prefilter_cap);
+            stereo(&pair, &out, matcher, mask.as_deref(), threshold, repeat, gt.as_deref())
         }
         Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
@@ -606,11 +615,11 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> Result<parallax_ev
 fn stereo(
     pair: &PairArgs,
     out: &Path,
-    window: usize,
-    max_disparity: Option<usize>,
+    (window, max_disparity, prefilter_cap): (usize, Option<usize>, u8),
     mask: Option<&Path>,
     threshold: f64,
     repeat: u32,
+    gt: Option<&Path>,
 ) -> Result<(), Failure> {
     use parallax_detect::dense::{DenseConfig, MAX_WINDOW, disparity_map, obstacle_mask};
     use parallax_detect::stereo::Grey;
@@ -620,8 +629,21 @@ fn stereo(
     })?;
     let parallax_eval::middlebury::Pair { left: l, right: r, width: w, height: h, calib: c } = pair.read()?;
     let (l, r) = (l.grey, r.grey);
-    let cfg = DenseConfig { window, max_disparity: max_disparity.or(c.ndisp).unwrap_or(64), ..Default::default() };
+    let max_disparity = max_disparity.or(c.ndisp).unwrap_or(64);
+    let prefilter_cap = (prefilter_cap > 0).then_some(prefilter_cap);
+    let cfg = DenseConfig { window, max_disparity, prefilter_cap, ..Default::default() };
     let (w, h) = (w as usize, h as usize);
+    // The ground truth is read (and its size checked) before the matching, not after.
+    let truth = gt
+        .map(|p| {
+            let (gw, gh, d) = middlebury::read_pfm(p)?;
+            match (gw, gh) == (w, h) {
+                true => Ok(d),
+                false => Err(format!("{}: the ground truth is {gw}×{gh}, the pair {w}×{h}", p.display())),
+            }
+        })
+        .transpose()
+        .bad_input()?;
     let mut times = Vec::new();
     let mut disp = Vec::new();
     for _ in 0..repeat {
@@ -642,6 +664,19 @@ fn stereo(
         rayon::current_num_threads()
     );
     println!("wrote      {}", out.display());
+    if let Some(truth) = truth {
+        let score = |t| middlebury::bad_pixels(&disp, &truth, t);
+        let pct = |v: Option<f64>| v.map_or("n/a".into(), |v| format!("{v:.1} %"));
+        let s2 = score(2.0);
+        println!(
+            "vs truth   bad-1.0 {}, bad-2.0 {}, bad-4.0 {} of the {} pixels with ground truth (missing counted as bad); {} of them matched",
+            pct(score(1.0).bad_percent()),
+            pct(s2.bad_percent()),
+            pct(score(4.0).bad_percent()),
+            s2.scored,
+            pct(s2.density_percent())
+        );
+    }
     if let Some(p) = mask {
         let m = obstacle_mask(&disp, c.focal_px as f32, c.baseline_m as f32, c.doffs as f32, threshold as f32);
         image::save_buffer(p, &m, w as u32, h as u32, image::ColorType::L8)
@@ -965,7 +1000,7 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend).runtime()?;
     let mut frame = StereoFrame::new(&rig);
-    parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
+    parallax_sim::render_initial(scene, &mut renderer, &mut frame);
     let seg = GtSegmenter.segment(&frame).runtime()?;
     let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;

@@ -19,10 +19,10 @@ fn wall_depth(renderer: &mut Renderer, baseline_error_m: f64) -> (f32, f32, f32,
     let scene = Scene::from_str_named(&text, Path::new("calibration.toml")).unwrap();
     let (calibrated, physical) = (Rig::from_scene(&scene), Rig::physical(&scene));
     let mut frame = StereoFrame::new(&calibrated);
-    parallax_sim::render_initial(&scene, renderer, &physical, &mut frame);
+    parallax_sim::render_initial(&scene, renderer, &mut frame);
     // What the loop hands the detector: the images of the true rig, the calibrated numbers.
-    frame.intrinsics = calibrated.intrinsics;
-    frame.baseline = calibrated.baseline;
+    assert_eq!((frame.intrinsics, frame.baseline), (calibrated.intrinsics, calibrated.baseline));
+    assert_eq!(physical.baseline != calibrated.baseline, baseline_error_m != 0.0);
     let seg = GtSegmenter.segment(&frame).unwrap();
     assert_eq!(scene.detector.keypoints, KeypointMode::Inset);
     let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);

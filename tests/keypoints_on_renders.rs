@@ -58,7 +58,7 @@ fn inset_keypoints_corrupt_depth_less_than_the_papers() {
     let (mut paper_ext, mut inset_ext, mut centroid) = (Tally::default(), Tally::default(), Tally::default());
     let (mut paper_obj_bad, mut inset_obj_bad, mut objects) = (0, 0, 0);
     for scene in &scenes {
-        parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
+        parallax_sim::render_initial(scene, &mut renderer, &mut frame);
         let seg = GtSegmenter.segment(&frame).unwrap();
         let w = rig.intrinsics.width as usize;
         for (mode, ext, obj_bad) in [
@@ -134,7 +134,7 @@ fn textureless_object_is_seen_only_by_its_border_points() {
     let rig = Rig::from_scene(&scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
     let mut frame = StereoFrame::new(&rig);
-    parallax_sim::render_initial(&scene, &mut renderer, &rig, &mut frame);
+    parallax_sim::render_initial(&scene, &mut renderer, &mut frame);
     let seg = GtSegmenter.segment(&frame).unwrap();
     for mode in [KeypointMode::Paper, KeypointMode::Inset] {
         let dets = Detector::new(parallax_scene::DetectorSettings { keypoints: mode, ..scene.detector.clone() })

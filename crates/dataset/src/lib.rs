@@ -306,7 +306,7 @@ pub fn export(
     let mut renderer = Renderer::new(w, h, backend)?;
     let mut frame = StereoFrame::new(&rig);
     for i in 0..count {
-        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &rig, &mut frame);
+        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &mut frame);
         let (ids, segments) = panoptic_truth(&frame);
         out.add(i, w, h, &ids, segments, Some(&frame.left.rgb))?;
         progress(i + 1);
@@ -358,7 +358,7 @@ pub fn evaluate(
     };
     let mut times = Vec::new();
     for i in 0..count {
-        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &rig, &mut frame);
+        parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &mut frame);
         let (truth_ids, truth_segments) = panoptic_truth(&frame);
         let truth_cats: HashMap<u32, u8> = truth_segments.iter().map(|s| (s.id, s.category_id)).collect();
         let t = std::time::Instant::now();

@@ -19,6 +19,10 @@ use rayon::prelude::*;
 /// Parameters of the dense matcher.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DenseConfig {
+    /// Match the images' horizontal Sobel response clipped to ±cap (StereoBM's `XSOBEL`
+    /// prefilter, cap 31 there) instead of their grey levels: insensitive to a brightness
+    /// offset between the eyes. `None` matches the grey levels.
+    pub prefilter_cap: Option<u8>,
     /// Window side (odd, at most [`MAX_WINDOW`]).
     pub window: usize,
     /// Disparities searched: `0..max_disparity`.
@@ -35,7 +39,7 @@ pub const MAX_WINDOW: usize = parallax_scene::MAX_WINDOW as usize;
 impl Default for DenseConfig {
     /// The benchmark setting: 15 × 15 windows, 64 disparities.
     fn default() -> Self {
-        DenseConfig { window: 15, max_disparity: 64, uniqueness: 0.9, min_texture: 2.0 }
+        DenseConfig { prefilter_cap: Some(31), window: 15, max_disparity: 64, uniqueness: 0.9, min_texture: 2.0 }
     }
 }
 
@@ -47,6 +51,11 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     assert_eq!((left.width, left.height), (right.width, right.height), "stereo pair sizes differ");
     assert!(cfg.window % 2 == 1 && cfg.window <= MAX_WINDOW, "window {} is not odd and <= {MAX_WINDOW}", cfg.window);
     let (w, h) = (left.width, left.height);
+    if let Some(cap) = cfg.prefilter_cap {
+        let (l, r) = (xsobel(left, cap), xsobel(right, cap));
+        let grey = |data| Grey { data, width: w, height: h };
+        return disparity_map(grey(&l), grey(&r), &DenseConfig { prefilter_cap: None, ..*cfg });
+    }
     let mut out = vec![f32::NAN; w * h];
     let r = cfg.window / 2;
     if w < cfg.window || h < cfg.window || cfg.max_disparity < 2 {
@@ -58,6 +67,33 @@ pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
         let y0 = band * rows_per_band;
         let rows = chunk.len() / w;
         match_band(left, right, cfg, y0, rows, r, chunk);
+    });
+    out
+}
+
+/// StereoBM's `XSOBEL` prefilter: the horizontal Sobel response (rows reflected at the top
+/// and bottom) clipped to `-cap..=cap` and offset by `cap`, so `cap` means no gradient, as in
+/// the first and last columns.
+pub fn xsobel<'a>(img: Grey<'a>, cap: u8) -> Vec<u8> {
+    let (w, h) = (img.width, img.height);
+    let row = |y: usize| &img.data[y * w..(y + 1) * w];
+    let mut out = vec![cap; w * h];
+    if w < 3 {
+        return out;
+    }
+    let (lo, hi) = (-(cap as i32), cap as i32);
+    out.par_chunks_mut(w).enumerate().for_each(|(y, o)| {
+        let above = row(if y == 0 { 1.min(h - 1) } else { y - 1 });
+        let below = row(if y + 1 == h { h.saturating_sub(2) } else { y + 1 });
+        let at = row(y);
+        // Written as zipped slices (x − 1 and x + 1 of each row) so that the loop vectorises.
+        let ends = |r: &'a [u8]| (&r[..w - 2], &r[2..]);
+        let ((a0, a2), (m0, m2), (b0, b2)) = (ends(above), ends(at), ends(below));
+        let vals = a0.iter().zip(a2).zip(m0.iter().zip(m2)).zip(b0.iter().zip(b2));
+        for (o, ((a, m), b)) in o[1..w - 1].iter_mut().zip(vals) {
+            let dx = |(l, r): (&u8, &u8)| *r as i32 - *l as i32;
+            *o = ((dx(a) + 2 * dx(m) + dx(b)).clamp(lo, hi) + hi) as u8;
+        }
     });
     out
 }
@@ -548,7 +584,7 @@ mod tests {
         for (window, nd, uniqueness, min_texture) in
             [(5, 16, 0.9, 2.0), (7, 23, 0.95, 4.0), (3, 18, 1.0, 0.5), (9, 17, 0.8, 2.0)]
         {
-            let cfg = DenseConfig { window, max_disparity: nd, uniqueness, min_texture };
+            let cfg = DenseConfig { prefilter_cap: None, window, max_disparity: nd, uniqueness, min_texture };
             let want = reference(&l, &r, w, h, &cfg);
             let valid = want.iter().filter(|d| !d.is_nan()).count();
             assert!(valid > w * h / 4, "{cfg:?}: the reference finds {valid} matches");
@@ -582,7 +618,8 @@ mod tests {
             (w, h, 5, 2),
             (w, h, 5, 3),
         ] {
-            let cfg = DenseConfig { window, max_disparity: nd, uniqueness: 0.95, min_texture: 2.0 };
+            let cfg =
+                DenseConfig { prefilter_cap: None, window, max_disparity: nd, uniqueness: 0.95, min_texture: 2.0 };
             let (cl, cr) = (crop(&l, cw, ch), crop(&r, cw, ch));
             let want = reference(&cl, &cr, cw, ch, &cfg);
             let got = disparity_map(
@@ -621,5 +658,60 @@ mod tests {
         // d = 12 read 2.73 m (not); doffs = −10 makes d = 30 read 3 m (not).
         assert_eq!(obstacle_mask(&[20.0, 12.0], 500.0, 0.12, 10.0, 2.5), [255, 0]);
         assert_eq!(obstacle_mask(&[30.0, 35.0], 500.0, 0.12, -10.0, 2.5), [0, 255]);
+    }
+
+    #[test]
+    fn xsobel_is_the_clipped_horizontal_sobel() {
+        #[rustfmt::skip]
+        let img = [0, 1, 2, 3,
+                   0, 0, 5, 5,
+                   0, 4, 4, 4u8];
+        let g = Grey { data: &img, width: 4, height: 3 };
+        // Responses (row above + 2 × the row + row below, of x + 1 minus x − 1; the rows beyond
+        // the top and bottom are reflected): 14 14 / 16 12 / 18 10; the side columns none.
+        #[rustfmt::skip]
+        assert_eq!(xsobel(g, 127), [127, 141, 141, 127,
+                                    127, 143, 139, 127,
+                                    127, 145, 137, 127]);
+        // Clipped to ±12, offset by 12.
+        assert_eq!(xsobel(g, 12), [12, 24, 24, 12, 12, 24, 24, 12, 12, 24, 22, 12]);
+        // Mirrored, the responses change sign.
+        let flipped: Vec<u8> = img.chunks(4).flat_map(|r| r.iter().rev().copied()).collect();
+        let f = xsobel(Grey { data: &flipped, width: 4, height: 3 }, 127);
+        assert_eq!(f, [127, 113, 113, 127, 127, 115, 111, 127, 127, 117, 109, 127]);
+        // Too narrow for a gradient: no response anywhere.
+        assert_eq!(xsobel(Grey { data: &[9, 200], width: 2, height: 1 }, 31), [31, 31]);
+        assert_eq!(xsobel(Grey { data: &[0, 9, 200], width: 3, height: 1 }, 127), [127, 127 + 127, 127]);
+    }
+
+    #[test]
+    fn the_prefilter_ignores_a_brightness_offset_between_the_eyes() {
+        // The right eye 40 grey levels brighter (another exposure): the prefiltered images are
+        // the same as without the offset, so is the disparity.
+        let (w, h) = (120, 60);
+        let (l, r) = pair(w, h, 9);
+        let dim =
+            |v: &Vec<u8>, offset: u8| v.iter().map(|&x| (x as u32 * 200 / 255) as u8 + offset).collect::<Vec<u8>>();
+        let (l, r, bright) = (dim(&l, 0), dim(&r, 0), dim(&r, 40));
+        fn g(data: &[u8]) -> Grey<'_> {
+            Grey { data, width: 120, height: 60 }
+        }
+        let cfg = DenseConfig { window: 7, max_disparity: 32, ..Default::default() };
+        let disp = disparity_map(g(&l), g(&bright), &cfg);
+        assert_eq!(
+            disp.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+            disparity_map(g(&l), g(&r), &cfg).iter().map(|d| d.to_bits()).collect::<Vec<_>>()
+        );
+        let valid: Vec<f32> = disp.iter().copied().filter(|d| !d.is_nan()).collect();
+        assert!(valid.len() > (w - 40) * (h - 8) * 9 / 10, "{} valid", valid.len());
+        assert!(valid.iter().all(|d| (d - 9.0).abs() < 0.1));
+        // It is the grey-level matcher run on the prefiltered images.
+        let cap = cfg.prefilter_cap.unwrap();
+        let raw = DenseConfig { prefilter_cap: None, ..cfg };
+        let direct = disparity_map(g(&xsobel(g(&l), cap)), g(&xsobel(g(&bright), cap)), &raw);
+        assert_eq!(
+            disp.iter().map(|d| d.to_bits()).collect::<Vec<_>>(),
+            direct.iter().map(|d| d.to_bits()).collect::<Vec<_>>()
+        );
     }
 }

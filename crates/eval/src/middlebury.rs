@@ -1,5 +1,6 @@
 //! Real stereo data in and out, in the Middlebury formats the paper evaluated on:
-//! `calib.txt` (camera matrices, `doffs`, `baseline` in mm, `ndisp`) and PFM disparity maps.
+//! `calib.txt` (camera matrices, `doffs`, `baseline` in mm, `ndisp`) and PFM disparity maps,
+//! and Middlebury's bad-pixel score of a disparity map against the ground truth.
 
 use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use std::io::Write;
@@ -154,6 +155,46 @@ pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), String> {
     Ok((w, h, data))
 }
 
+/// Middlebury's bad-pixel score: over the pixels with a finite ground truth, those whose
+/// estimate is missing (NaN or infinite) or off by more than the threshold.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BadPixels {
+    /// Pixels with a finite ground truth.
+    pub scored: usize,
+    /// Of those, the ones with an estimate.
+    pub estimated: usize,
+    /// Of those, missing or off by more than the threshold.
+    pub bad: usize,
+}
+
+impl BadPixels {
+    /// Bad pixels in % of the scored ones (missing counted as bad), `None` with nothing to score.
+    pub fn bad_percent(&self) -> Option<f64> {
+        (self.scored > 0).then(|| 100.0 * self.bad as f64 / self.scored as f64)
+    }
+
+    /// Estimated pixels in % of the scored ones.
+    pub fn density_percent(&self) -> Option<f64> {
+        (self.scored > 0).then(|| 100.0 * self.estimated as f64 / self.scored as f64)
+    }
+}
+
+/// Scores `estimate` against `truth` (same size, row-major): bad-`threshold` in Middlebury's
+/// sense, e.g. bad-2.0 for `threshold` = 2 px.
+///
+/// # Panics
+/// If the maps' lengths differ.
+pub fn bad_pixels(estimate: &[f32], truth: &[f32], threshold: f32) -> BadPixels {
+    assert_eq!(estimate.len(), truth.len(), "disparity maps of different sizes");
+    let mut score = BadPixels { scored: 0, estimated: 0, bad: 0 };
+    for (&e, &t) in estimate.iter().zip(truth).filter(|(_, t)| t.is_finite()) {
+        score.scored += 1;
+        score.estimated += e.is_finite() as usize;
+        score.bad += !(e.is_finite() && (e - t).abs() <= threshold) as usize;
+    }
+    score
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -189,5 +230,22 @@ mod tests {
         assert!(d[2].is_infinite());
         assert_eq!(&d[3..], &[4.0, 5.0, 6.0]);
         let _ = std::fs::remove_file(p);
+    }
+
+    #[test]
+    fn bad_pixels_count_missing_as_bad_and_skip_pixels_without_truth() {
+        let inf = f32::INFINITY;
+        // Truth: 4 scored pixels (one has none). Estimates: exact, 2.0 off (not bad: "more
+        // than"), 2.5 off, missing (NaN), and one where the truth has none.
+        let truth = [10.0, 10.0, 10.0, 10.0, inf];
+        let estimate = [10.0, 12.0, 7.5, f32::NAN, 3.0];
+        let s = bad_pixels(&estimate, &truth, 2.0);
+        assert_eq!(s, BadPixels { scored: 4, estimated: 3, bad: 2 });
+        assert_eq!(s.bad_percent(), Some(50.0));
+        assert_eq!(s.density_percent(), Some(75.0));
+        // An infinite estimate is missing too; a tighter threshold makes the 2 px one bad.
+        assert_eq!(bad_pixels(&[inf, 12.0], &[10.0, 10.0], 1.0), BadPixels { scored: 2, estimated: 1, bad: 2 });
+        let none = bad_pixels(&[1.0], &[inf], 2.0);
+        assert_eq!((none.bad_percent(), none.density_percent()), (None, None));
     }
 }

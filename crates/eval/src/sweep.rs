@@ -735,7 +735,7 @@ pub fn sample_frame(
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend).map_err(|e| e.to_string())?;
     let mut frame = StereoFrame::new(&rig);
-    parallax_sim::render_initial(scene, &mut renderer, &rig, &mut frame);
+    parallax_sim::render_initial(scene, &mut renderer, &mut frame);
     let seg = segmenter.build().map_err(|e| e.to_string())?.segment(&frame).map_err(|e| e.to_string())?;
     let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
     overlay_png(&frame, &detections)

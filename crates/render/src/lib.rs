@@ -1,7 +1,8 @@
 //! # parallax-render — the sensor: offscreen wgpu rendering of the stereo rig
 //!
-//! Owns the stereo rig model ([`Rig`]: intrinsics, baseline, mount on the robot) and a
-//! headless wgpu renderer that draws both eyes and reads back, per eye, an RGB8 image and
+//! Owns the stereo rig's imaging (a [`RigModel`]: the rig as it physically is, which it
+//! images through, and as calibrated, whose intrinsics and baseline it stamps on the frame)
+//! and a headless wgpu renderer that draws both eyes and reads back, per eye, an RGB8 image and
 //! exact ground truth: linear depth along the optical axis, instance id and semantic class
 //! per pixel. Output: [`StereoFrame`].
 //!
@@ -22,7 +23,7 @@ mod mesh;
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
 use parallax_scene::{Light, Obstacle, Scene, Sensor, Shape, Texture, class};
-use parallax_types::{Intrinsics, Rig, StereoFrame, luma};
+use parallax_types::{Intrinsics, RigModel, StereoFrame, luma};
 use std::fmt;
 
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
@@ -478,17 +479,20 @@ impl Renderer {
         &self.adapter_info
     }
 
-    /// Draws `items` under `light` from both eyes of `rig` on a robot at
-    /// `position`/`rotation` and reads everything back into `frame` (whose buffers are reused).
+    /// Draws `items` under `light` from both eyes of the physical rig on a robot at
+    /// `position`/`rotation` and reads everything back into `frame` (whose buffers are
+    /// reused), stamped with the calibrated rig's intrinsics and baseline: the images are
+    /// what the real cameras see, the numbers what the detector believes about them.
     pub fn render(
         &mut self,
-        rig: &Rig,
+        rigs: &RigModel,
         light: &Light,
         position: Vec3,
         rotation: Quat,
         items: &[DrawItem],
         frame: &mut StereoFrame,
     ) {
+        let rig = &rigs.physical;
         assert_eq!(
             (rig.intrinsics.width, rig.intrinsics.height),
             (self.width, self.height),
@@ -622,8 +626,9 @@ impl Renderer {
             }
         }
         self.readback.unmap();
-        frame.intrinsics = rig.intrinsics;
-        frame.baseline = rig.baseline;
+        // The images are the physical rig's; the numbers on them are the calibration's.
+        frame.intrinsics = rigs.calibrated.intrinsics;
+        frame.baseline = rigs.calibrated.baseline;
         frame.left_pose = poses[0];
     }
 }

@@ -3,7 +3,7 @@
 use glam::{Quat, Vec3};
 use parallax_render::{Backend, DrawItem, Renderer};
 use parallax_scene::{Scene, class};
-use parallax_types::{Rig, StereoFrame};
+use parallax_types::{Rig, RigModel, StereoFrame};
 use std::path::Path;
 
 fn render(scene_text: &str) -> (Scene, Rig, StereoFrame) {
@@ -23,7 +23,7 @@ fn render_with(scene_text: &str, right_truth: bool) -> (Scene, Rig, StereoFrame)
     let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
     let mut frame = StereoFrame::new(&rig);
     r.read_right_truth(right_truth);
-    r.render(&rig, &scene.light, robot, Quat::IDENTITY, &items, &mut frame);
+    r.render(&RigModel::exact(rig), &scene.light, robot, Quat::IDENTITY, &items, &mut frame);
     (scene, rig, frame)
 }
 
@@ -173,7 +173,7 @@ fn mesh_obstacle_renders_with_its_class_and_depth() {
     let items =
         vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(4.0, 0.0, 0.25), Quat::IDENTITY)];
     let mut f = StereoFrame::new(&rig);
-    r.render(&rig, &scene.light, Vec3::new(0.0, 0.0, 0.15), Quat::IDENTITY, &items, &mut f);
+    r.render(&RigModel::exact(rig), &scene.light, Vec3::new(0.0, 0.0, 0.15), Quat::IDENTITY, &items, &mut f);
     let k = rig.intrinsics;
     let centre = k.cy as usize * k.width as usize + k.cx as usize;
     let expect = 4.0 - 0.25 - scene.rig.mount_forward as f32;
@@ -195,7 +195,7 @@ fn vertical_misalignment_moves_the_right_image_down() {
     let mut foot = vec![];
     for rig in [&nominal, &physical] {
         let mut f = StereoFrame::new(rig);
-        r.render(rig, &scene.light, robot, Quat::IDENTITY, &items, &mut f);
+        r.render(&RigModel::exact(*rig), &scene.light, robot, Quat::IDENTITY, &items, &mut f);
         // The wall's foot (its lowest row) in the middle column, left and right.
         foot.push([&f.left.class, &f.right.class].map(|c| top_row(c, w, w / 2, class::GROUND).unwrap()));
     }
@@ -224,4 +224,25 @@ fn a_box_nearer_than_the_near_plane_fills_the_view_at_the_near_plane() {
     // From outside, nothing changes: the same box 3 m ahead is at its face's depth.
     let (_, _, far) = render("[[obstacle]]\nshape = \"box\"\nsize = [1, 3, 3]\nat = [3.8, 0]\n");
     assert!((far.left.depth[centre] - 3.0).abs() < 0.01, "{}", far.left.depth[centre]);
+}
+
+#[test]
+fn the_frame_carries_the_calibrated_rig_and_the_images_the_physical_one() {
+    let text = format!("{WALL}[sensor]\nbaseline_error_m = 0.01\nfocal_error = 0.02\n");
+    let scene = Scene::from_str_named(&text, Path::new("t.toml")).unwrap();
+    let rigs = RigModel::of(&scene);
+    assert_eq!((rigs.physical, rigs.calibrated), (Rig::physical(&scene), Rig::from_scene(&scene)));
+    assert_ne!(rigs.physical.intrinsics, rigs.calibrated.intrinsics);
+    let (w, h) = (rigs.calibrated.intrinsics.width, rigs.calibrated.intrinsics.height);
+    let mut r = Renderer::new(w, h, Backend::Auto).unwrap();
+    let items = vec![DrawItem::ground(&scene), DrawItem::obstacle(&scene, 0, Vec3::new(5.0, 0.0, 1.5), Quat::IDENTITY)];
+    let robot = Vec3::new(0.0, 0.0, 0.15);
+    let mut stamped = StereoFrame::new(&rigs.calibrated);
+    r.render(&rigs, &scene.light, robot, Quat::IDENTITY, &items, &mut stamped);
+    assert_eq!((stamped.intrinsics, stamped.baseline), (rigs.calibrated.intrinsics, rigs.calibrated.baseline));
+    // The pixels are the physical rig's.
+    let mut physical = StereoFrame::new(&rigs.physical);
+    r.render(&RigModel::exact(rigs.physical), &scene.light, robot, Quat::IDENTITY, &items, &mut physical);
+    assert_eq!((stamped.left.rgb == physical.left.rgb, stamped.right.rgb == physical.right.rgb), (true, true));
+    assert_eq!((physical.intrinsics, physical.baseline), (rigs.physical.intrinsics, rigs.physical.baseline));
 }

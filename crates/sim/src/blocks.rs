@@ -19,8 +19,8 @@ use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::Renderer;
 use parallax_scene::{BrakePolicy, Scene};
 use parallax_types::{
-    Clearance, Collision, Decision, Detections, ObstaclePose, Rig, RobotState, SegmentError, Segmentation, Segmenter,
-    StereoFrame,
+    Clearance, Collision, Decision, Detections, ObstaclePose, Rig, RigModel, RobotState, SegmentError, Segmentation,
+    Segmenter, StereoFrame,
 };
 use parallax_world::World;
 use rand::{Rng, SeedableRng};
@@ -53,13 +53,12 @@ pub(crate) struct Done {
     pub perceived: Perceived,
 }
 
-/// The sensor: renders the world through the physical rig, applies the sensor's effects
-/// (noise, drops: each its own seeded stream) and stamps the frame with the calibrated rig
-/// that the detector believes.
+/// The sensor: has the renderer image the world through the physical rig (stamped with the
+/// calibrated one, that the detector believes) and applies the sensor's effects (noise,
+/// drops: each its own seeded stream).
 pub(crate) struct Camera<'r> {
     renderer: &'r mut Renderer,
-    rig: Rig,
-    physical: Rig,
+    rigs: RigModel,
     noise: ChaCha8Rng,
     drops: ChaCha8Rng,
 }
@@ -73,12 +72,12 @@ impl<'r> Camera<'r> {
         drops.set_stream(2);
         // Nothing downstream reads the right eye's truth (the recording holds the left's).
         renderer.read_right_truth(false);
-        Camera { renderer, rig: Rig::from_scene(scene), physical: Rig::physical(scene), noise, drops }
+        Camera { renderer, rigs: RigModel::of(scene), noise, drops }
     }
 
     /// The calibrated rig.
     pub fn rig(&self) -> &Rig {
-        &self.rig
+        &self.rigs.calibrated
     }
 
     pub fn adapter(&self) -> &str {
@@ -95,11 +94,9 @@ impl<'r> Camera<'r> {
         let poses = world.obstacles();
         let items = crate::draw_items(scene, world);
         let t0 = Instant::now();
-        self.renderer.render(&self.physical, &scene.light, robot.position, robot.rotation, &items, &mut frame);
+        self.renderer.render(&self.rigs, &scene.light, robot.position, robot.rotation, &items, &mut frame);
         parallax_render::expose(&mut frame, &scene.sensor, &mut self.noise);
         frame.time = world.time();
-        frame.intrinsics = self.rig.intrinsics;
-        frame.baseline = self.rig.baseline;
         Ok(Captured { frame, robot, poses, clearance: world.clearance(), render_s: t0.elapsed().as_secs_f64() })
     }
 }

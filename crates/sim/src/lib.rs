@@ -30,7 +30,7 @@ use parallax_render::{Backend, DrawItem, RenderError, Renderer};
 use parallax_scene::Scene;
 use parallax_types::Collision;
 use parallax_types::Segmenter;
-use parallax_types::{Rig, StereoFrame};
+use parallax_types::{Rig, RigModel, StereoFrame};
 use parallax_world::World;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -339,11 +339,19 @@ pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
     items
 }
 
-/// Renders `scene` as it stands at t = 0 (the robot at its start) into `frame`.
-pub fn render_initial(scene: &Scene, renderer: &mut Renderer, rig: &Rig, frame: &mut StereoFrame) {
+/// Renders `scene` as it stands at t = 0 (the robot at its start) into `frame`: through the
+/// physical rig, stamped with the calibrated one, as the loop's camera does.
+pub fn render_initial(scene: &Scene, renderer: &mut Renderer, frame: &mut StereoFrame) {
     let world = World::new(scene);
     let robot = world.robot();
-    renderer.render(rig, &scene.light, robot.position, robot.rotation, &draw_items(scene, &world), frame);
+    renderer.render(
+        &RigModel::of(scene),
+        &scene.light,
+        robot.position,
+        robot.rotation,
+        &draw_items(scene, &world),
+        frame,
+    );
     frame.time = 0.0;
 }
 

@@ -99,6 +99,26 @@ impl Rig {
     }
 }
 
+/// A rig twice: as it physically is (what the renderer images through) and as calibrated
+/// (the intrinsics and baseline stamped on the frame: what the detector believes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RigModel {
+    pub physical: Rig,
+    pub calibrated: Rig,
+}
+
+impl RigModel {
+    /// `scene`'s rig with its `[sensor]` calibration errors.
+    pub fn of(scene: &Scene) -> RigModel {
+        RigModel { physical: Rig::physical(scene), calibrated: Rig::from_scene(scene) }
+    }
+
+    /// A rig that is exactly as calibrated.
+    pub fn exact(rig: Rig) -> RigModel {
+        RigModel { physical: rig, calibrated: rig }
+    }
+}
+
 /// One camera's image and ground truth, row-major, `width × height` pixels.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct CameraImage {
