@@ -33,7 +33,7 @@ struct PairArgs {
 
 impl PairArgs {
     fn read(&self) -> Result<parallax_eval::middlebury::Pair, Failure> {
-        parallax_eval::middlebury::read_pair(&self.left, &self.right, &self.calib).bad_input()
+        Ok(parallax_eval::middlebury::read_pair(&self.left, &self.right, &self.calib)?)
     }
 }
 
@@ -310,6 +310,14 @@ impl From<anyhow::Error> for Failure {
     }
 }
 
+/// An evaluation error says itself whose it is.
+impl From<parallax_eval::EvalError> for Failure {
+    fn from(e: parallax_eval::EvalError) -> Self {
+        let exit = if e.is_bad_input() { Exit::BadInput } else { Exit::Runtime };
+        Failure { exit, error: e.into() }
+    }
+}
+
 /// A simulation error is the user's to fix when it names a model or a setting.
 impl From<parallax_sim::SimError> for Failure {
     fn from(e: parallax_sim::SimError) -> Self {
@@ -543,7 +551,7 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
         ensure(dir.is_dir(), Exit::BadInput, || format!("--junit: folder {} does not exist", dir.display()))?;
     }
     let clock = parallax_eval::SuiteClock::start();
-    let files = parallax_eval::discover(paths).bad_input()?;
+    let files = parallax_eval::discover(paths)?;
     ensure(!files.is_empty(), Exit::BadInput, || {
         format!(
             "no scene with [expect] under {}",
@@ -570,8 +578,7 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
             let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             eprintln!("test       [{n}/{}] {label} {} ({:.1} s)", files.len(), r.path.display(), r.wall.as_secs_f64());
         }
-    })
-    .runtime()?;
+    })?;
     bar.finish_and_clear();
     print!("{}", parallax_eval::table(&results));
     if interrupt.caught() {
@@ -594,7 +601,7 @@ fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> Result<parallax_ev
         Some(s) => s,
         None => rec.scene.detector.segmenter.parse().bad_input()?,
     };
-    let r = parallax_eval::replay(&rec, &segmenter).runtime()?;
+    let r = parallax_eval::replay(&rec, &segmenter)?;
     let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
         println!("{label:28} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
     };
@@ -639,11 +646,13 @@ fn stereo(
             let (gw, gh, d) = middlebury::read_pfm(p)?;
             match (gw, gh) == (w, h) {
                 true => Ok(d),
-                false => Err(format!("{}: the ground truth is {gw}×{gh}, the pair {w}×{h}", p.display())),
+                false => Err(parallax_eval::EvalError::Input(format!(
+                    "{}: the ground truth is {gw}×{gh}, the pair {w}×{h}",
+                    p.display()
+                ))),
             }
         })
-        .transpose()
-        .bad_input()?;
+        .transpose()?;
     let mut times = Vec::new();
     let mut disp = Vec::new();
     for _ in 0..repeat {
@@ -768,11 +777,11 @@ fn eval(
     backend: Backend,
 ) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
-    let plan = Plan::from_file(plan_path).bad_input()?;
-    claim_output(&plan, out, force).bad_input()?;
+    let plan = Plan::from_file(plan_path)?;
+    claim_output(&plan, out, force)?;
     let shard = match shard {
-        Some(s) => Shard::parse(s).bad_input()?,
-        None => Shard::from_env(|k| std::env::var(k).ok(), shards).bad_input()?.unwrap_or(Shard::ALL),
+        Some(s) => Shard::parse(s)?,
+        None => Shard::from_env(|k| std::env::var(k).ok(), shards)?.unwrap_or(Shard::ALL),
     };
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or(cores);
@@ -797,8 +806,7 @@ fn eval(
             *last = std::time::Instant::now();
             eprintln!("eval       {done}/{of} runs of shard {}/{} done", shard.k, shard.n);
         }
-    })
-    .runtime()?;
+    })?;
     bar.finish_and_clear();
     if interrupt.caught() {
         let have = parallax_eval::sweep::read_records(&shard.results_file(out)).map_or(0, |r| r.len());
@@ -850,8 +858,8 @@ fn eval_merge(
     allow_partial: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
-    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose().bad_input()?;
-    let merged = parallax_eval::sweep::merge(dirs, out).bad_input()?;
+    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
+    let merged = parallax_eval::sweep::merge(dirs, out)?;
     println!(
         "merged     {} runs from {} folders into {}",
         merged.len(),

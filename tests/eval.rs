@@ -170,6 +170,34 @@ fn a_bad_plan_is_one_clear_error() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// The exit code comes from the error: a model the plan names that is not there is the
+/// user's to fix (2), an output that cannot be written is a failure while running (3).
+#[test]
+fn an_eval_error_carries_its_own_exit_code() {
+    let dir = std::env::temp_dir().join(format!("parallax-evalexit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/box_ahead_2ms.toml");
+    let plan = |sweep: &str| {
+        format!("name = \"x\"\nseeds = 1\nduration_s = 0.2\n[[family]]\nname = \"f\"\nscene = {scene:?}\n{sweep}")
+    };
+    std::fs::write(dir.join("model.toml"), plan("[sweep]\nsegmenter = [\"no-such-model.onnx\"]\n")).unwrap();
+    let o = parallax().args(["eval"]).arg(dir.join("model.toml")).arg("--out").arg(dir.join("a")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("no-such-model.onnx"), "{stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert_eq!(stderr.matches("not found").count(), 1, "said once: {stderr}");
+    // The output folder is a file: it cannot be made.
+    std::fs::write(dir.join("plain.toml"), plan("")).unwrap();
+    std::fs::write(dir.join("taken"), "a file").unwrap();
+    let o = parallax().args(["eval"]).arg(dir.join("plain.toml")).arg("--out").arg(dir.join("taken")).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{stderr}");
+    assert!(stderr.contains("taken"), "{stderr}");
+    assert_eq!(stderr.matches("File exists").count(), 1, "said once: {stderr}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
 /// The report's sweep-cell table against results.jsonl read as raw JSON, cell by cell: runs,
 /// collisions and nuisance stops.
 fn report_agrees_with_results(md: &str, results: &Path) {

@@ -8,9 +8,12 @@
 //! Must not: simulate, render or detect itself (it calls `parallax-sim`), or change a scene
 //! to make it pass.
 
+mod error;
 pub mod middlebury;
 pub mod report;
 pub mod sweep;
+
+pub use error::EvalError;
 
 use parallax_detect::{Detector, PrecisionRecall};
 use parallax_record::read::Recording;
@@ -36,9 +39,10 @@ pub struct Replay {
 
 /// Re-runs the detector open-loop on every frame of `recording` with `segmenter` and the
 /// recorded detector settings: a detector regression check without re-simulating.
-pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Replay, String> {
+pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Replay, EvalError> {
     let scene = &recording.scene;
-    let mut seg = segmenter.build().map_err(|e| e.to_string())?;
+    let context = || "replaying the recording";
+    let mut seg = segmenter.build().map_err(EvalError::sim(context()))?;
     let mut detector = Detector::new(scene.detector.clone());
     let mut out = Replay {
         frames: 0,
@@ -55,7 +59,7 @@ pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Repl
             }
             let segmentation = match seg.segment(&r.frame) {
                 Ok(s) => s,
-                Err(e) => return failure = Some(e.to_string()),
+                Err(e) => return failure = Some(e),
             };
             let mask = detector.detect(&r.frame, &segmentation).mask.data;
             let truth = r.frame.left.obstacle_truth(scene.detector.threshold_m as f32);
@@ -66,9 +70,9 @@ pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Repl
             out.identical_frames += (differ == 0) as u64;
             out.frames += 1;
         })
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| EvalError::Input(e.to_string()))?;
     match failure {
-        Some(e) => Err(e),
+        Some(e) => Err(EvalError::sim(context())(e.into())),
         None => Ok(out),
     }
 }
@@ -233,15 +237,15 @@ impl SceneResult {
 
 /// The scene files under `paths` (files as given, folders searched recursively for
 /// `*.toml`), sorted, that carry `[expect]` — or fail to load, which is reported, not skipped.
-pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, String> {
+pub fn discover(paths: &[PathBuf]) -> Result<Vec<PathBuf>, EvalError> {
     let mut files = vec![];
     for p in paths {
         if p.is_dir() {
-            walk(p, &mut files).map_err(|e| format!("{}: {e}", p.display()))?;
+            walk(p, &mut files).map_err(|e| EvalError::Input(format!("{}: {e}", p.display())))?;
         } else if p.exists() {
             files.push(p.clone());
         } else {
-            return Err(format!("{}: no such file or folder", p.display()));
+            return Err(EvalError::Input(format!("{}: no such file or folder", p.display())));
         }
     }
     files.sort();
@@ -270,7 +274,7 @@ fn walk(dir: &Path, out: &mut Vec<PathBuf>) -> std::io::Result<()> {
 /// `main` has returned by then, libEGL's exit-time destructor frees the same state: heap
 /// corruption or SIGSEGV at exit in about 1 process in 50–100 (`tests/exit_stress.rs`).
 /// `JoinHandle::join` is `pthread_join`, which returns only once the thread is gone.
-pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> Result<R, String> {
+pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> Result<R, EvalError> {
     let handles = std::sync::Mutex::new(Vec::new());
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(jobs.max(1))
@@ -280,7 +284,7 @@ pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> 
             Ok(())
         })
         .build()
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| EvalError::Runtime(format!("starting {jobs} worker threads: {e}")))?;
     let out = pool.install(work);
     drop(pool);
     for handle in handles.into_inner().expect("handles lock") {
@@ -312,7 +316,7 @@ pub fn run_suite(
     jobs: usize,
     opts: &RunOptions,
     done: impl Fn(&SceneResult) + Sync,
-) -> Result<Vec<SceneResult>, String> {
+) -> Result<Vec<SceneResult>, EvalError> {
     on_joined_pool(jobs, || {
         let stages = StagePool::default();
         files
@@ -525,7 +529,7 @@ mod tests {
         let twice = discover(&[dir.join("b.toml"), dir.clone(), dir.join("b.toml")]).unwrap();
         assert_eq!(twice.len(), 3);
         let e = discover(&[dir.join("missing")]).unwrap_err();
-        assert!(e.ends_with("missing: no such file or folder"), "{e}");
+        assert!(e.is_bad_input() && e.to_string().ends_with("missing: no such file or folder"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

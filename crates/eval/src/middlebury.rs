@@ -2,6 +2,7 @@
 //! `calib.txt` (camera matrices, `doffs`, `baseline` in mm, `ndisp`) and PFM disparity maps,
 //! and Middlebury's bad-pixel score of a disparity map against the ground truth.
 
+use crate::EvalError;
 use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use std::io::Write;
 use std::path::Path;
@@ -74,7 +75,11 @@ pub struct Pair {
 
 /// Reads a rectified pair (any format the `image` crate reads; colour or grey) and its
 /// Middlebury `calib.txt`. Errors are one line naming the file.
-pub fn read_pair(left: &Path, right: &Path, calib: &Path) -> Result<Pair, String> {
+pub fn read_pair(left: &Path, right: &Path, calib: &Path) -> Result<Pair, EvalError> {
+    pair(left, right, calib).map_err(EvalError::Input)
+}
+
+fn pair(left: &Path, right: &Path, calib: &Path) -> Result<Pair, String> {
     let text = std::fs::read_to_string(calib).map_err(|e| format!("{}: cannot read: {e}", calib.display()))?;
     let calib = parse_calib(&text, calib)?;
     let camera = |p: &Path| -> Result<(CameraImage, u32, u32), String> {
@@ -123,7 +128,11 @@ pub fn write_pfm(path: &Path, width: usize, height: usize, data: &[f32]) -> std:
 }
 
 /// Reads a single-channel PFM written by [`write_pfm`] or Middlebury (either byte order).
-pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), String> {
+pub fn read_pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), EvalError> {
+    pfm(path).map_err(EvalError::Input)
+}
+
+fn pfm(path: &Path) -> Result<(usize, usize, Vec<f32>), String> {
     let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
     let bad = || format!("{}: not a single-channel PFM file", path.display());
     let mut fields = vec![];

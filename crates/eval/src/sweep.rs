@@ -32,6 +32,7 @@
 //! number of machines split the same plan without talking to each other, and merging the
 //! shards' JSON lines gives exactly the unsharded result.
 
+use crate::EvalError;
 use image::ImageEncoder;
 use parallax_scene::{BrakePolicy, DepthAggregate, Scene, Unmeasured};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
@@ -182,8 +183,8 @@ impl Shard {
     pub const ALL: Shard = Shard { k: 0, n: 1 };
 
     /// `K/N` as given on the command line.
-    pub fn parse(s: &str) -> Result<Shard, String> {
-        let bad = || format!("--shard `{s}`: expected K/N with 0 <= K < N, e.g. 0/4");
+    pub fn parse(s: &str) -> Result<Shard, EvalError> {
+        let bad = || EvalError::Input(format!("--shard `{s}`: expected K/N with 0 <= K < N, e.g. 0/4"));
         let (k, n) = s.split_once('/').ok_or_else(bad)?;
         let (k, n) = (k.trim().parse().map_err(|_| bad())?, n.trim().parse().map_err(|_| bad())?);
         if n == 0 || k >= n {
@@ -201,37 +202,43 @@ impl Shard {
     ///   submission, not of the split: a stepped (`--array=0-6:2`), listed (`1,3,7`) or
     ///   resubmitted (`--array=3`) array runs exactly the shards it names, so N must be
     ///   declared and an index beyond it is an error.
-    pub fn from_env(get: impl Fn(&str) -> Option<String>, shards: Option<u64>) -> Result<Option<Shard>, String> {
-        let num = |k: &str| -> Result<Option<u64>, String> {
-            get(k).map(|v| v.trim().parse().map_err(|_| format!("{k}={v} is not a number"))).transpose()
+    pub fn from_env(get: impl Fn(&str) -> Option<String>, shards: Option<u64>) -> Result<Option<Shard>, EvalError> {
+        let input = |m: &str| EvalError::Input(m.into());
+        let num = |k: &str| -> Result<Option<u64>, EvalError> {
+            get(k).map(|v| v.trim().parse().map_err(|_| input(&format!("{k}={v} is not a number")))).transpose()
         };
         let declared = match shards {
             Some(n) => Some(n),
             None => num("PARALLAX_SHARDS")?,
         };
-        let shard = |k: u64, n: u64, from: &str| -> Result<Option<Shard>, String> {
+        let shard = |k: u64, n: u64, from: &str| -> Result<Option<Shard>, EvalError> {
             if k >= n {
-                return Err(format!("{from}={k} is not a shard of {n} (shards are 0 to {})", n.saturating_sub(1)));
+                return Err(input(&format!(
+                    "{from}={k} is not a shard of {n} (shards are 0 to {})",
+                    n.saturating_sub(1)
+                )));
             }
             Shard::parse(&format!("{k}/{n}")).map(Some)
         };
         if let Some(k) = num("JOB_COMPLETION_INDEX")? {
             let n = match declared {
                 Some(n) => n,
-                None => num("JOB_COMPLETIONS")?.ok_or(
-                    "JOB_COMPLETION_INDEX is set but JOB_COMPLETIONS is not: set it to the Job's completions (or pass --shards N)",
-                )?,
+                None => num("JOB_COMPLETIONS")?.ok_or_else(|| {
+                    input("JOB_COMPLETION_INDEX is set but JOB_COMPLETIONS is not: set it to the Job's completions (or pass --shards N)")
+                })?,
             };
             return shard(k, n, "JOB_COMPLETION_INDEX");
         }
         if let Some(k) = num("SLURM_ARRAY_TASK_ID")? {
-            let n = declared.ok_or(
-                "SLURM_ARRAY_TASK_ID is set: pass --shards N (or set PARALLAX_SHARDS), the number of shards the plan is split into; the task id is the shard index",
-            )?;
+            let n = declared.ok_or_else(|| {
+                input("SLURM_ARRAY_TASK_ID is set: pass --shards N (or set PARALLAX_SHARDS), the number of shards the plan is split into; the task id is the shard index")
+            })?;
             return shard(k, n, "SLURM_ARRAY_TASK_ID");
         }
         if declared.is_some() {
-            return Err("--shards (or PARALLAX_SHARDS) needs a job array's index (SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX); outside one, use --shard K/N".into());
+            return Err(input(
+                "--shards (or PARALLAX_SHARDS) needs a job array's index (SLURM_ARRAY_TASK_ID or JOB_COMPLETION_INDEX); outside one, use --shard K/N",
+            ));
         }
         Ok(None)
     }
@@ -247,7 +254,13 @@ impl Shard {
 }
 
 impl Plan {
-    pub fn from_file(path: &Path) -> Result<Plan, String> {
+    /// Reads and checks a plan file (its families' scenes too): every error is the user's,
+    /// one line with the file (and line:column where the TOML says).
+    pub fn from_file(path: &Path) -> Result<Plan, EvalError> {
+        Plan::read(path).map_err(EvalError::Input)
+    }
+
+    fn read(path: &Path) -> Result<Plan, String> {
         let text = std::fs::read_to_string(path).map_err(|e| format!("{}: cannot read plan: {e}", path.display()))?;
         let mut plan: Plan = toml::from_str(&text).map_err(|e| {
             let at = e.span().map(|s| {
@@ -395,9 +408,9 @@ pub fn policy_name(p: BrakePolicy) -> &'static str {
 }
 
 /// The scene of one run: the family's file drawn with the run's seed, the cell applied.
-pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
+pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, EvalError> {
     let fam = &plan.families[run.family];
-    let mut s = Scene::from_file_seeded(&fam.scene, run.seed).map_err(|e| e.to_string())?;
+    let mut s = Scene::from_file_seeded(&fam.scene, run.seed).map_err(|e| EvalError::Input(e.to_string()))?;
     let c = &run.cell;
     if let Some(v) = c.speed {
         s.robot.speed = v;
@@ -439,8 +452,14 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, String> {
     Ok(s)
 }
 
+/// The segmenter a run's cell names, if it names one (checked when the plan was read).
+fn segmenter_of(run: &RunSpec) -> Result<Option<SegmenterChoice>, EvalError> {
+    let parse = |s: &str| s.parse::<SegmenterChoice>().map_err(|e| EvalError::Input(format!("run {}: {e}", run.id)));
+    run.cell.segmenter.as_deref().map(parse).transpose()
+}
+
 /// Runs of `dir`'s result files already finished (any shard), by id.
-pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, String> {
+pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, EvalError> {
     let mut out = vec![];
     let Ok(entries) = std::fs::read_dir(dir) else { return Ok(out) };
     let mut files: Vec<PathBuf> =
@@ -453,11 +472,12 @@ pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, String> {
 }
 
 /// The complete lines of a results file (a torn last line, from a killed run, is skipped).
-pub fn read_records(path: &Path) -> Result<Vec<RunRecord>, String> {
-    let file = std::fs::File::open(path).map_err(|e| format!("{}: {e}", path.display()))?;
+pub fn read_records(path: &Path) -> Result<Vec<RunRecord>, EvalError> {
+    let unreadable = |e: std::io::Error| EvalError::Input(format!("{}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(unreadable)?;
     let mut out = vec![];
     for line in std::io::BufReader::new(file).lines() {
-        let line = line.map_err(|e| format!("{}: {e}", path.display()))?;
+        let line = line.map_err(unreadable)?;
         if let Ok(r) = serde_json::from_str::<RunRecord>(&line) {
             out.push(r);
         }
@@ -517,28 +537,23 @@ pub fn run_plan(
     backend: parallax_render::Backend,
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     done: impl Fn(u64, u64) + Sync,
-) -> Result<SweepStats, String> {
+) -> Result<SweepStats, EvalError> {
     let t0 = std::time::Instant::now();
     let rss_start_kb = rss_kb();
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     let file = shard.results_file(out);
-    repair(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    repair(&file).map_err(EvalError::write(&file))?;
     let have: std::collections::HashSet<String> = finished(out)?.into_iter().map(|r| r.id).collect();
     let mine: Vec<RunSpec> = plan.runs().into_iter().filter(|r| r.index % shard.n == shard.k).collect();
     let todo: Vec<&RunSpec> = mine.iter().filter(|r| !have.contains(&r.id)).collect();
     let skipped = (mine.len() - todo.len()) as u64;
-    let writer = Mutex::new(
-        std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&file)
-            .map_err(|e| format!("{}: {e}", file.display()))?,
-    );
+    let writer =
+        Mutex::new(std::fs::OpenOptions::new().create(true).append(true).open(&file).map_err(EvalError::write(&file))?);
     let count = std::sync::atomic::AtomicU64::new(skipped);
     let warm_at = skipped + WARM_RUNS.min(todo.len() as u64);
     let rss_warm = Mutex::new(None);
     let failed = std::sync::atomic::AtomicU64::new(0);
-    let result: Result<(), String> = crate::on_joined_pool(jobs, || {
+    let result: Result<(), EvalError> = crate::on_joined_pool(jobs, || {
         let stages = crate::StagePool::default();
         todo.par_iter().try_for_each(|run| {
             let stopped = || stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
@@ -551,11 +566,11 @@ pub fn run_plan(
                 Ok(r) => serde_json::to_string(&r).expect("records serialise"),
                 Err(e) => {
                     failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-                    return Err(format!("run {} ({}): {e}", run.index, run.id));
+                    return Err(e);
                 }
             };
             let mut w = writer.lock().expect("writer lock");
-            writeln!(w, "{line}").and_then(|_| w.flush()).map_err(|e| format!("{}: {e}", file.display()))?;
+            writeln!(w, "{line}").and_then(|_| w.flush()).map_err(EvalError::write(&file))?;
             drop(w);
             let n = count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
             if n == warm_at {
@@ -586,18 +601,19 @@ fn one_run(
     backend: parallax_render::Backend,
     stages: &crate::StagePool,
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
-) -> Result<RunRecord, String> {
+) -> Result<RunRecord, EvalError> {
     let scene = scene_of(plan, run)?;
+    let context = format!("run {} ({})", run.index, run.id);
     let o = RunOptions {
         record: plan.record.then(|| out.join("recordings").join(format!("run-{:06}.mcap", run.index))),
         backend,
-        segmenter: run.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?,
+        segmenter: segmenter_of(run)?,
         threads: Some(threads),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
         stop,
         ..Default::default()
     };
-    let summary: RunSummary = stages.run(&scene, &o).map_err(|e| e.to_string())?;
+    let summary: RunSummary = stages.run(&scene, &o).map_err(EvalError::sim(context))?;
     Ok(RunRecord {
         index: run.index,
         id: run.id.clone(),
@@ -623,30 +639,30 @@ fn one_run(
 
 /// Merges the results files of `dirs` (shards) into `out/results.jsonl`: one record per run
 /// id, in plan order. Returns the merged records.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, String> {
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, EvalError> {
     let mut all = vec![];
     for d in dirs {
         if !d.is_dir() {
-            return Err(format!("{}: not a folder of eval results", d.display()));
+            return Err(EvalError::Input(format!("{}: not a folder of eval results", d.display())));
         }
         all.extend(finished(d)?);
     }
     all.sort_by_key(|r| r.index);
     all.dedup_by(|a, b| a.id == b.id);
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     let mut text = String::new();
     for r in &all {
         text += &serde_json::to_string(r).expect("records serialise");
         text.push('\n');
     }
     let path = out.join("results.jsonl");
-    std::fs::write(&path, text).map_err(|e| format!("{}: {e}", path.display()))?;
+    std::fs::write(&path, text).map_err(EvalError::write(&path))?;
     Ok(all)
 }
 
 /// A digest of what `plan`'s runs are: every run's id, the plan's run settings, and each
 /// family's resolved scene (includes and defaults filled in).
-pub fn fingerprint(plan: &Plan) -> Result<String, String> {
+pub fn fingerprint(plan: &Plan) -> Result<String, EvalError> {
     use sha2::{Digest, Sha256};
     let mut h = Sha256::new();
     h.update(format!("{:?}|{}|{}\n", plan.duration_s, plan.baseline_every, plan.record));
@@ -655,7 +671,7 @@ pub fn fingerprint(plan: &Plan) -> Result<String, String> {
         h.update(b"\n");
     }
     for f in &plan.families {
-        let scene = Scene::from_file(&f.scene).map_err(|e| e.to_string())?;
+        let scene = Scene::from_file(&f.scene).map_err(|e| EvalError::Input(e.to_string()))?;
         h.update(serde_json::to_vec(&scene).expect("scenes serialise"));
     }
     Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
@@ -666,20 +682,20 @@ pub const FINGERPRINT_FILE: &str = "plan.sha256";
 
 /// Makes `out` the folder of `plan`'s results: a new folder gets the plan's fingerprint; one
 /// that holds another plan's results is refused, unless `force`, which discards them.
-pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> {
+pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), EvalError> {
     let mine = fingerprint(plan)?;
     let path = out.join(FINGERPRINT_FILE);
-    std::fs::create_dir_all(out).map_err(|e| format!("{}: {e}", out.display()))?;
+    std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     match std::fs::read_to_string(&path) {
         Ok(theirs) if theirs.trim() == mine => return Ok(()),
         Ok(theirs) if !force => {
-            return Err(format!(
+            return Err(EvalError::Input(format!(
                 "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): use another --out folder, or --force to discard them",
                 out.display(),
                 &theirs.trim()[..12.min(theirs.trim().len())],
                 plan.name,
                 &mine[..12]
-            ));
+            )));
         }
         Ok(_) => discard_results(out)?,
         Err(_) if force => discard_results(out)?,
@@ -688,17 +704,17 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), String> 
             if std::fs::read_to_string(&path).is_ok_and(|theirs| theirs.trim() == mine) {
                 return Ok(());
             }
-            return Err(format!(
+            return Err(EvalError::Input(format!(
                 "{} holds results without a plan fingerprint: use another --out folder, or --force to discard them",
                 out.display()
-            ));
+            )));
         }
         Err(_) => {}
     }
     // Shards may claim the folder at once: write whole, then rename.
     let tmp = out.join(format!("{FINGERPRINT_FILE}.{}", std::process::id()));
-    std::fs::write(&tmp, format!("{mine}\n")).map_err(|e| format!("{}: {e}", tmp.display()))?;
-    std::fs::rename(&tmp, &path).map_err(|e| format!("{}: {e}", path.display()))
+    std::fs::write(&tmp, format!("{mine}\n")).map_err(EvalError::write(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(EvalError::write(&path))
 }
 
 /// `results.jsonl` or a shard's `results-K-of-N.jsonl`.
@@ -707,11 +723,11 @@ fn is_results_file(p: &Path) -> bool {
 }
 
 /// Removes the results files in `out` (for `--force`).
-fn discard_results(out: &Path) -> Result<(), String> {
-    for entry in std::fs::read_dir(out).map_err(|e| format!("{}: {e}", out.display()))? {
-        let p = entry.map_err(|e| e.to_string())?.path();
+fn discard_results(out: &Path) -> Result<(), EvalError> {
+    for entry in std::fs::read_dir(out).map_err(EvalError::write(out))? {
+        let p = entry.map_err(EvalError::write(out))?.path();
         if is_results_file(&p) {
-            std::fs::remove_file(&p).map_err(|e| format!("{}: {e}", p.display()))?;
+            std::fs::remove_file(&p).map_err(EvalError::write(&p))?;
         }
     }
     Ok(())
@@ -728,15 +744,17 @@ pub fn sample_frame(
     scene: &Scene,
     segmenter: &SegmenterChoice,
     backend: parallax_render::Backend,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, EvalError> {
     use parallax_render::Renderer;
+    use parallax_sim::SimError;
     use parallax_types::{Rig, StereoFrame};
     let rig = Rig::from_scene(scene);
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
-    let mut renderer = Renderer::new(w, h, backend).map_err(|e| e.to_string())?;
+    let in_sample = || EvalError::sim(format!("{}: the sample frame", scene.name));
+    let mut renderer = Renderer::new(w, h, backend).map_err(|e| in_sample()(SimError::from(e)))?;
     let mut frame = StereoFrame::new(&rig);
     parallax_sim::render_initial(scene, &mut renderer, &mut frame);
-    let seg = segmenter.build().map_err(|e| e.to_string())?.segment(&frame).map_err(|e| e.to_string())?;
+    let seg = segmenter.build().map_err(in_sample())?.segment(&frame).map_err(|e| in_sample()(SimError::from(e)))?;
     let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
     overlay_png(&frame, &detections)
 }
@@ -746,7 +764,7 @@ pub fn sample_frame(
 fn overlay_png(
     frame: &parallax_types::StereoFrame,
     detections: &parallax_types::Detections,
-) -> Result<Vec<u8>, String> {
+) -> Result<Vec<u8>, EvalError> {
     let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     let mut rgb = frame.left.rgb.clone();
     for (px, &m) in rgb.chunks_exact_mut(3).zip(&detections.mask.data) {
@@ -771,7 +789,7 @@ fn overlay_png(
     let mut png = vec![];
     image::codecs::png::PngEncoder::new(&mut png)
         .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| e.to_string())?;
+        .map_err(|e| EvalError::Runtime(format!("encoding a frame as PNG: {e}")))?;
     Ok(png)
 }
 
@@ -784,7 +802,7 @@ pub fn failure_gallery(
     plan: &Plan,
     records: &[RunRecord],
     backend: parallax_render::Backend,
-) -> Result<Vec<(String, Vec<u8>)>, String> {
+) -> Result<Vec<(String, Vec<u8>)>, EvalError> {
     let mut failed: Vec<(usize, &RunRecord)> = vec![];
     let mut seen = std::collections::BTreeMap::new();
     for r in records {
@@ -802,9 +820,8 @@ pub fn failure_gallery(
         let d = r.summary.cause.as_ref().expect("failed runs have a cause");
         let Some(spec) = runs.iter().find(|s| s.id == r.id) else { continue };
         let scene = scene_of(plan, spec)?;
-        let segmenter = spec.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?;
-        let opts = RunOptions { segmenter, backend, threads: Some(1), ..Default::default() };
-        let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(|e| format!("{}: {e}", r.id))? else {
+        let opts = RunOptions { segmenter: segmenter_of(spec)?, backend, threads: Some(1), ..Default::default() };
+        let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(EvalError::sim(&r.id))? else {
             continue;
         };
         let decision = if shot.decision.brake { "brake" } else { "no brake" };
@@ -829,13 +846,13 @@ pub fn write_report(
     out: &Path,
     backend: parallax_render::Backend,
     notes: &str,
-) -> Result<[PathBuf; 2], String> {
+) -> Result<[PathBuf; 2], EvalError> {
     use crate::report;
     let mut records = finished(out)?;
     records.sort_by_key(|r| r.index);
     records.dedup_by(|a, b| a.id == b.id);
     let (md, html) = (out.join("report.md"), out.join("report.html"));
-    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(|e| format!("{}: {e}", path.display()));
+    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(EvalError::write(path));
     write(&md, report::markdown(&plan.name, plan.target_rate, &records, notes))?;
     let mut samples: Vec<(usize, (String, Vec<u8>))> = vec![];
     for run in plan.runs().iter().filter(|r| r.seed == 0) {
@@ -843,8 +860,10 @@ pub fn write_report(
             continue;
         }
         let scene = scene_of(plan, run)?;
-        let segmenter = run.cell.segmenter.as_deref().map(str::parse::<SegmenterChoice>).transpose()?;
-        let seg = RunOptions { segmenter, ..Default::default() }.segmenter_for(&scene).map_err(|e| e.to_string())?;
+        let segmenter = segmenter_of(run)?;
+        let seg = RunOptions { segmenter, ..Default::default() }
+            .segmenter_for(&scene)
+            .map_err(EvalError::sim(format!("{}: the sample frame", scene.name)))?;
         let png = sample_frame(&scene, &seg, backend)?;
         samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
     }
@@ -860,35 +879,35 @@ mod tests {
 
     #[test]
     fn shards_come_from_the_flag_or_a_job_array() {
-        assert_eq!(Shard::parse("2/4"), Ok(Shard { k: 2, n: 4 }));
+        assert_eq!(Shard::parse("2/4").ok(), Some(Shard { k: 2, n: 4 }));
         assert!(Shard::parse("4/4").is_err() && Shard::parse("x").is_err());
         let env = |pairs: &'static [(&'static str, &'static str)]| {
             move |k: &str| pairs.iter().find(|(n, _)| *n == k).map(|(_, v)| v.to_string())
         };
-        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]), None);
-        assert_eq!(k8s, Ok(Some(Shard { k: 3, n: 8 })));
+        let k8s = Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "3"), ("JOB_COMPLETIONS", "8")]), None).ok();
+        assert_eq!(k8s, Some(Some(Shard { k: 3, n: 8 })));
         assert!(Shard::from_env(env(&[("JOB_COMPLETION_INDEX", "1")]), None).is_err());
-        assert_eq!(Shard::from_env(env(&[]), None), Ok(None));
+        assert_eq!(Shard::from_env(env(&[]), None).ok(), Some(None));
         // Slurm: the task id is the shard, of the declared count, whatever the array's shape.
         // `--array=0-6:2` of 8 shards: task 6 (min 0, count 4) is shard 6/8, not 6/4.
         let stepped: &[_] =
             &[("SLURM_ARRAY_TASK_ID", "6"), ("SLURM_ARRAY_TASK_MIN", "0"), ("SLURM_ARRAY_TASK_COUNT", "4")];
-        assert_eq!(Shard::from_env(env(stepped), Some(8)), Ok(Some(Shard { k: 6, n: 8 })));
+        assert_eq!(Shard::from_env(env(stepped), Some(8)).ok(), Some(Some(Shard { k: 6, n: 8 })));
         // `--array=1,3,7`: task 7 (min 1, count 3) is shard 7/8.
         let listed: &[_] =
             &[("SLURM_ARRAY_TASK_ID", "7"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "3")];
-        assert_eq!(Shard::from_env(env(listed), Some(8)), Ok(Some(Shard { k: 7, n: 8 })));
+        assert_eq!(Shard::from_env(env(listed), Some(8)).ok(), Some(Some(Shard { k: 7, n: 8 })));
         // A resubmitted failed task, `--array=1`, is shard 1/8 again, not the whole plan.
         let again: &[_] =
             &[("SLURM_ARRAY_TASK_ID", "1"), ("SLURM_ARRAY_TASK_MIN", "1"), ("SLURM_ARRAY_TASK_COUNT", "1")];
-        assert_eq!(Shard::from_env(env(again), Some(8)), Ok(Some(Shard { k: 1, n: 8 })));
+        assert_eq!(Shard::from_env(env(again), Some(8)).ok(), Some(Some(Shard { k: 1, n: 8 })));
         let declared: &[_] = &[("SLURM_ARRAY_TASK_ID", "1"), ("PARALLAX_SHARDS", "8")];
-        assert_eq!(Shard::from_env(env(declared), None), Ok(Some(Shard { k: 1, n: 8 })));
+        assert_eq!(Shard::from_env(env(declared), None).ok(), Some(Some(Shard { k: 1, n: 8 })));
         // Undeclared, or an index beyond the split: refused, saying what to do.
         let e = Shard::from_env(env(again), None).unwrap_err();
-        assert!(e.contains("pass --shards N"), "{e}");
-        let e = Shard::from_env(env(listed), Some(4)).unwrap_err();
+        assert!(e.is_bad_input() && e.to_string().contains("pass --shards N"), "{e}");
+        let e = Shard::from_env(env(listed), Some(4)).unwrap_err().to_string();
         assert_eq!(e, "SLURM_ARRAY_TASK_ID=7 is not a shard of 4 (shards are 0 to 3)");
-        assert!(Shard::from_env(env(&[]), Some(4)).unwrap_err().contains("--shard K/N"));
+        assert!(Shard::from_env(env(&[]), Some(4)).unwrap_err().to_string().contains("--shard K/N"));
     }
 }
