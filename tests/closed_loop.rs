@@ -95,6 +95,61 @@ fn an_obstacle_that_enters_the_path_inside_the_stopping_distance_is_unavoidable(
     assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Unavoidable, false), "{cause:?}");
 }
 
+/// A curb across the path, coloured and textured like the ground, `height` m tall, 16 m
+/// ahead of a robot at 10 m/s (stopping-distance policy: it needs 9.37 m), seen by `segmenter`.
+/// Seed 1 draws the textures: the learned segmenter's misses depend on them (seed 0's 8 cm
+/// curb is read at 8.06 m: late rather than not segmented).
+fn curb(height: f64, segmenter: &str) -> parallax_sim::RunSummary {
+    let s = Scene::from_str_named(
+        &format!(
+            "seed = 1\nduration_s = 3\n[robot]\nspeed = 10\nbrake_friction = 0.8\n[controller]\npolicy = \"stopping-distance\"\n\
+             [detector]\nsegmenter = \"{segmenter}\"\n[[obstacle]]\nname = \"curb\"\nshape = \"box\"\nsize = [0.3, 1.5, {height}]\nat = [16.0, 0.0]\n\
+             material = {{ color = [0.45, 0.42, 0.38], texture = \"noise\", scale = 0.08, contrast = 0.6 }}\n"
+        ),
+        std::path::Path::new("curb.toml"),
+    )
+    .unwrap();
+    go(&s)
+}
+
+#[test]
+fn a_low_curb_the_learned_segmenter_misses_is_not_segmented_and_a_taller_one_is_late() {
+    use parallax_sim::cause::Cause;
+    // 8 cm: the shipped model never gives it a segment before the impact (measured: none at
+    // 9.57 m, the last frame that could still stop).
+    let r = curb(0.08, "learned");
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (Cause::NotSegmented, true), "{cause:?}");
+    // 12 cm: segmented and read right, but only from 8.07 m (measured), inside the 9.37 m.
+    let r = curb(0.12, "learned");
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (Cause::Late, true), "{cause:?}");
+    // Both were avoidable: the ground-truth segmenter stops for the lower one.
+    let r = curb(0.08, "gt");
+    assert!(matches!(r.outcome, Outcome::Stopped { .. }) && r.cause.is_none(), "{:?}", r.outcome);
+}
+
+#[test]
+fn an_overhead_beam_is_a_nuisance_stop_of_cause_segmentation() {
+    // A beam across the path 1.6 m up, above the robot and its camera: nothing to brake for,
+    // but the detector has no notion of height. Its depths are right, so the segment (an
+    // object that is not in the path) is the cause, not a false match.
+    let s = Scene::from_str_named(
+        "duration_s = 3\n[robot]\nspeed = 10\n[controller]\npolicy = \"stopping-distance\"\n[detector]\nsegmenter = \"gt\"\n\
+         [[obstacle]]\nname = \"beam\"\nshape = \"box\"\nsize = [0.3, 3.0, 0.3]\nat = [14.0, 0.0]\nelevation = 1.6\n\
+         material = { color = [0.75, 0.35, 0.2], texture = \"noise\", scale = 0.04, contrast = 0.8 }\n",
+        std::path::Path::new("beam.toml"),
+    )
+    .unwrap();
+    let r = go(&s);
+    assert!(r.nuisance_brake, "{:?}", r.outcome);
+    assert!(!matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Segmentation, true), "{cause:?}");
+}
+
 #[test]
 fn a_rig_that_reads_depth_too_far_collides_with_cause_depth_error() {
     // The true baseline 4 cm shorter than calibrated: every depth reads 1.5× too far, so at

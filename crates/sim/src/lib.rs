@@ -462,7 +462,7 @@ pub(crate) fn nuisance(
         }
         None => (
             cause::Cause::Segmentation,
-            "braked for a segment whose depths agree with the truth, beside the path".into(),
+            "braked for a segment whose depths agree with the truth, on something not in the path (beside it, or above the robot)".into(),
         ),
     };
     Diagnosis { cause, avoidable: true, time: frame.time, obstacle: None, detail }
