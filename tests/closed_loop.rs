@@ -132,6 +132,28 @@ fn a_low_curb_the_learned_segmenter_misses_is_not_segmented_and_a_taller_one_is_
 }
 
 #[test]
+fn an_arm_the_learned_segmenter_leaves_out_is_a_lateral_error() {
+    // A block beside the path with a thin arm (5 × 6 cm, 0.3 m up) reaching into it, 16 m
+    // ahead at 10 m/s. The shipped model segments the block but not the arm: the keypoints
+    // sit on the block, outside the corridor, with the depth right — the robot drives into
+    // the arm. The ground-truth segment includes the arm, whose tip is in the corridor: it stops.
+    let text = |segmenter: &str| {
+        format!(
+            "seed = 1\nduration_s = 3\n[robot]\nspeed = 10\nbrake_friction = 0.8\n[controller]\npolicy = \"stopping-distance\"\n\
+             [detector]\nsegmenter = \"{segmenter}\"\n[[obstacle]]\nname = \"block\"\nshape = \"mesh\"\nmesh = \"meshes/block_with_arm.obj\"\n\
+             at = [16.0, 0.65]\nmaterial = {{ color = [0.75, 0.35, 0.2], texture = \"noise\", scale = 0.04, contrast = 0.8 }}\n"
+        )
+    };
+    let scene = |segmenter| Scene::from_str_named(&text(segmenter), std::path::Path::new("tests/arm.toml")).unwrap();
+    let r = go(&scene("learned"));
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::LateralError, true), "{cause:?}");
+    let r = go(&scene("gt"));
+    assert!(matches!(r.outcome, Outcome::Stopped { .. }) && r.cause.is_none(), "{:?}", r.outcome);
+}
+
+#[test]
 fn an_overhead_beam_is_a_nuisance_stop_of_cause_segmentation() {
     // A beam across the path 1.6 m up, above the robot and its camera: nothing to brake for,
     // but the detector has no notion of height. Its depths are right, so the segment (an
