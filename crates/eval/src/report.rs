@@ -1130,6 +1130,26 @@ mod tests {
     }
 
     #[test]
+    fn the_rig_is_adequate_where_the_error_at_the_stopping_distance_is_within_the_margin() {
+        use parallax_sim::DepthReading;
+        let reading = |true_m: f32, depth_m: Option<f32>| DepthReading { true_m, depth_m };
+        let mut r = record(0, 5.0, BrakePolicy::StoppingDistance, 2.5, 0, End::Stopped);
+        // 5 m/s needs 3.09 m: the 2–4 m bin's errors are 0.1 and 0.2 m, inside the 0.5 m margin.
+        r.summary.depth_readings = vec![reading(3.0, Some(3.1)), reading(3.5, Some(3.3)), reading(25.0, Some(26.0))];
+        let records = [r];
+        let bins = depth_fidelity(&records);
+        let a = adequacy(&records, &bins);
+        assert!(a[0].adequate(), "{:?}", a[0]);
+        // The open last bin (from 20 m) has its theory at 1.25 × its near edge.
+        assert!((bins[8].theory.unwrap() - resolution(25.0, 554.0 * 0.12)).abs() < 1e-9, "{:?}", bins[8]);
+        // Records without a rig (f·B = 0) do not count towards the rig's f·B.
+        let mut unknown = records[0].clone();
+        unknown.focal_px = 0.0;
+        let fb = rig_fb(&[unknown.clone(), unknown, records[0].clone()]).unwrap();
+        assert!((fb - 554.0 * 0.12).abs() < 1e-9, "{fb}");
+    }
+
+    #[test]
     fn runs_needed_puts_the_upper_bound_below_the_target() {
         for target in [0.05, 0.01, 0.2] {
             let n = runs_needed(target);
