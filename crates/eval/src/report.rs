@@ -1208,6 +1208,21 @@ mod tests {
     }
 
     #[test]
+    fn the_verdict_heads_each_family_once() {
+        use BrakePolicy::StoppingDistance as Sd;
+        let mut rs = cell(0, 5.0, Sd, 2.5, &[End::Stopped], 3);
+        rs.extend(cell(10, 10.0, Sd, 2.5, &[End::Stopped], 3));
+        let mut beside = cell(20, 5.0, Sd, 2.5, &[End::DroveOn], 3);
+        beside.iter_mut().for_each(|r| r.family = "beside".into());
+        rs.extend(beside);
+        let md = verdict(&rs, 0.05);
+        // Two speeds of `fam` under one heading, then `beside`'s, after a blank line.
+        assert!(md.starts_with("### Family `fam`\n\n- **5 m/s**"), "{md}");
+        assert_eq!((md.matches("### Family `fam`").count(), md.matches("### Family `beside`").count()), (1, 1), "{md}");
+        assert!(md.contains("clean runs\n\n### Family `beside`\n\n- **5 m/s**"), "{md}");
+    }
+
+    #[test]
     fn smallest_safe_threshold_is_the_smallest_swept_one_without_collisions() {
         use BrakePolicy::Threshold as Th;
         let mut rs = vec![];
