@@ -1223,6 +1223,32 @@ mod tests {
     }
 
     #[test]
+    fn failures_list_each_failed_run_with_its_cause_and_the_html_escapes_names() {
+        use BrakePolicy::StoppingDistance as Sd;
+        use parallax_sim::cause::{Cause, Diagnosis};
+        let mut rs = cell(0, 10.0, Sd, 2.5, &[End::Collided, End::Stopped], 2);
+        rs[0].summary.cause = Some(Diagnosis {
+            cause: Cause::Late,
+            avoidable: true,
+            time: 0.65,
+            obstacle: Some(0),
+            detail: "first read within reach at 9.19 m | late".into(),
+        });
+        let md = failures(&rs);
+        assert!(md.contains("## Failures: 1 runs, each with its cause"), "{md}");
+        let row = format!(
+            "| {} | collided at 3.00 m/s | late | yes | 0.65 s | first read within reach at 9.19 m / late |",
+            rs[0].id
+        );
+        assert!(md.contains(&row), "{md}");
+        assert!(!md.contains(&rs[1].id), "the run that stopped is no failure: {md}");
+        // A family name is the user's text: escaped in the HTML verdict.
+        rs.iter_mut().for_each(|r| r.family = "a<b>&c".into());
+        let html = verdict_html(&rs, 0.05);
+        assert!(html.contains("a&lt;b&gt;&amp;c") && !html.contains("a<b>"), "{html}");
+    }
+
+    #[test]
     fn smallest_safe_threshold_is_the_smallest_swept_one_without_collisions() {
         use BrakePolicy::Threshold as Th;
         let mut rs = vec![];
