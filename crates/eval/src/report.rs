@@ -715,8 +715,13 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
         verdict(records, target_rate)
     );
     md += "## Table 1: object-level (the paper's method) vs pixel-level baseline, same frames\n\n";
-    md += "| segmenter | method | frames | pixel recall | pixel precision | without ground: recall / precision | object recall | objects touched | object precision | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
-    for t in table1(records) {
+    let rows = table1(records);
+    if rows.is_empty() {
+        md += "No run scored the pixel-level baseline: set `baseline_every = N` in the plan to run it on every Nth frame.\n\n";
+    } else {
+        md += "| segmenter | method | frames | pixel recall | pixel precision | without ground: recall / precision | object recall | objects touched | object precision | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    }
+    for t in rows {
         for (name, m) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
             let touched = ObjectRecall { found: m.objects.touched, ..m.objects };
             let _ = writeln!(
@@ -1242,6 +1247,10 @@ mod tests {
         );
         assert!(md.contains(&row), "{md}");
         assert!(!md.contains(&rs[1].id), "the run that stopped is no failure: {md}");
+        // Without baseline frames, Table 1 says how to get them instead of an empty table.
+        let md = markdown("p", 0.05, &rs, "");
+        assert!(md.contains("No run scored the pixel-level baseline: set `baseline_every"), "{md}");
+        assert!(!md.contains("| segmenter | method |"), "{md}");
         // A family name is the user's text: escaped in the HTML verdict.
         rs.iter_mut().for_each(|r| r.family = "a<b>&c".into());
         let html = verdict_html(&rs, 0.05);
