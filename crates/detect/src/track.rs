@@ -550,4 +550,25 @@ mod tests {
         assert_eq!(kps[3].camera, None);
         assert_eq!(kps[0].camera.unwrap()[2], 10.0);
     }
+
+    #[test]
+    fn only_a_segment_touching_the_image_side_counts_as_cut() {
+        // Coasting, the object's rightmost keypoint at column 50 of 64: inside the image (the
+        // last column is 63), so its keypoints are placed at the tracked depth.
+        let shifted = |depth| {
+            let (seg, mut d) = frame(depth);
+            d.objects[0].keypoints.iter_mut().for_each(|k| k.x += 10.0);
+            (seg, d)
+        };
+        let mut t = Tracker::new(TrackConfig::default());
+        let (seg, mut d) = shifted(Some(4.0));
+        t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        let (seg, mut d) = shifted(None);
+        t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert!(
+            d.objects[0].keypoints.iter().all(|kp| kp.camera.is_some_and(|p| p[2] == 4.0)),
+            "{:?}",
+            d.objects[0].keypoints
+        );
+    }
 }
