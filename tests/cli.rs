@@ -95,6 +95,15 @@ fn run_prints_the_outcome_and_writes_the_recording() {
     let _ = std::fs::remove_dir_all(dir);
 }
 
+/// Sends `signal` to a running child and waits for it: its exit code, stdout and stderr.
+fn signal_and_wait(child: std::process::Child, signal: i32) -> (Option<i32>, String, String) {
+    // SAFETY: sending a signal to our own child process, which is still running.
+    assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
+    let out = child.wait_with_output().unwrap();
+    let text = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+    (out.status.code(), text(&out.stdout), text(&out.stderr))
+}
+
 /// Starts `parallax run` on a long slow scene recording into `dir`, and waits until its
 /// partial recording holds a few flushed batches of frames.
 fn start_long_run(dir: &std::path::Path) -> (std::process::Child, std::path::PathBuf) {
@@ -148,14 +157,11 @@ fn ctrl_c_and_sigterm_finish_the_recording_and_exit_128_plus_the_signal() {
     for (signal, code, name) in [(libc::SIGINT, 130, "SIGINT"), (libc::SIGTERM, 143, "SIGTERM")] {
         let dir = std::env::temp_dir().join(format!("parallax-{name}-{}", std::process::id()));
         let (child, rec) = start_long_run(&dir);
-        // SAFETY: sending a signal to our own child process, which is still running.
-        assert_eq!(unsafe { libc::kill(child.id() as i32, signal) }, 0);
-        let out = child.wait_with_output().unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert_eq!(out.status.code(), Some(code), "{name}: {stderr}");
+        let (status, stdout, stderr) = signal_and_wait(child, signal);
+        assert_eq!(status, Some(code), "{name}: {stderr}");
         assert!(stderr.trim_end().ends_with(&format!("{} holds the run up to there", rec.display())), "{stderr}");
         assert!(stderr.contains(&format!("error: interrupted by {name} at t = ")), "{stderr}");
-        assert!(String::from_utf8_lossy(&out.stdout).contains("outcome    INTERRUPTED at t = "));
+        assert!(stdout.contains("outcome    INTERRUPTED at t = "));
         // A finished file under its final name, its summary saying how the run ended.
         assert!(rec.exists() && !dir.join("long.partial.mcap").exists());
         let r = parallax_record::read::Recording::open(&rec).unwrap();
@@ -197,11 +203,8 @@ fn ctrl_c_stops_an_eval_between_runs_and_the_same_command_resumes() {
         assert!(start.elapsed() < Duration::from_secs(120), "no run finished");
         std::thread::sleep(Duration::from_millis(20));
     }
-    // SAFETY: sending a signal to our own child process, which is still running.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGINT) }, 0);
-    let stopped = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&stopped.stderr);
-    assert_eq!(stopped.status.code(), Some(130), "{stderr}");
+    let (status, _, stderr) = signal_and_wait(child, libc::SIGINT);
+    assert_eq!(status, Some(130), "{stderr}");
     let line = stderr.lines().last().unwrap_or_default();
     assert!(
         line.starts_with("error: interrupted by SIGINT with ") && line.ends_with("(no report written)"),
@@ -237,11 +240,8 @@ fn ctrl_c_stops_a_suite_without_writing_its_junit() {
         .unwrap();
     // The suite takes far longer than this on any machine: it is stopped part-way.
     std::thread::sleep(Duration::from_secs(3));
-    // SAFETY: sending a signal to our own child process, which is still running.
-    assert_eq!(unsafe { libc::kill(child.id() as i32, libc::SIGTERM) }, 0);
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(143), "{stderr}");
+    let (status, _, stderr) = signal_and_wait(child, libc::SIGTERM);
+    assert_eq!(status, Some(143), "{stderr}");
     let last = stderr.lines().last().unwrap_or_default();
     assert!(
         last.starts_with("error: interrupted by SIGTERM after ") && last.ends_with("suite.xml not written"),
