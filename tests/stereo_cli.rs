@@ -48,6 +48,35 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     assert!(wall.len() > 20_000, "{} valid wall pixels", wall.len());
     let good = wall.iter().filter(|d| (*d - expect).abs() <= 0.5).count();
     assert!(good as f64 > 0.95 * wall.len() as f64, "{good} of {} within 0.5 px of {expect}", wall.len());
+    // `--gt`: scored against itself, nothing is bad and every pixel with a truth is matched;
+    // a truth of another size is one line and exit 2, before any matching.
+    let scored = |gt: &std::path::Path| {
+        parallax()
+            .arg("stereo")
+            .args(pair(&dir))
+            .arg("--out")
+            .arg(dir.join("again.pfm"))
+            .arg("--gt")
+            .arg(gt)
+            .output()
+            .unwrap()
+    };
+    let o = scored(&dir.join("disp.pfm"));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        stdout.contains("bad-1.0 0.0 %, bad-2.0 0.0 %, bad-4.0 0.0 %") && stdout.contains("100.0 % of them matched"),
+        "{stdout}"
+    );
+    std::fs::remove_file(dir.join("again.pfm")).unwrap();
+    parallax_eval::middlebury::write_pfm(&dir.join("small.pfm"), 2, 2, &[1.0; 4]).unwrap();
+    let o = scored(&dir.join("small.pfm"));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.trim().ends_with("the ground truth is 2×2, the pair 640×480") && stderr.trim().lines().count() == 1,
+        "{stderr}"
+    );
+    assert!(!dir.join("again.pfm").exists(), "nothing matched or written for a bad truth");
     // Middlebury's doffs enters the depth as Z = f·B/(d + doffs): with doffs = 18 px the wall's
     // 8.75 px read 66.48/26.75 = 2.49 m, inside a 3 m threshold (without it: 7.6 m, outside).
     let with_doffs = |doffs: f64, name: &str| {
