@@ -7,10 +7,15 @@
 //! quality ([`pq`]); and obtaining ONNX Runtime itself ([`runtime`]).
 //!
 //! Model contract (any Panoptic-DeepLab ONNX that keeps it drops in by path): input `image`
-//! `[1, 3, H, W]` float RGB in `[0, 1]`; outputs `semantic [1, C, H, W]` logits over the
+//! `[1, 3, H, W]` float RGB in `[0, 1]`; outputs `semantic [1, C, h, w]` logits over the
 //! renderer's classes (0 none, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere), `center
-//! [1, 1, H, W]` heatmap, `offset [1, 2, H, W]` (dy, dx) in input pixels. The left image is
-//! area-averaged to `W × H`; labels are mapped back to full resolution by nearest neighbour.
+//! [1, 1, h, w]` heatmap (or `center_logits`, the same before its sigmoid), `offset
+//! [1, 2, h, w]` (dy, dx) in input pixels. Heads at a lower resolution than the input
+//! (`h × w`, e.g. Panoptic-DeepLab's 1/4) are upsampled bilinearly to `H × W` here
+//! ([`post::resize_bilinear`]): the shipped models leave that step to us, which is cheaper
+//! than ONNX Runtime's Resize and sigmoid at full resolution (`tools/quarter_heads.py`).
+//! The left image is area-averaged to `W × H`; labels are mapped back to full resolution by
+//! nearest neighbour.
 //!
 //! Must not: see ground truth; it only reads the left image.
 
@@ -69,6 +74,10 @@ pub struct LearnedSegmenter {
     height: usize,
     input: Array4<f32>,
     post: PostConfig,
+    /// The centre head's output: `center` (a heatmap) or `center_logits`.
+    center: &'static str,
+    /// Heads upsampled to the input size when the model gives them smaller (reused).
+    upsampled: [Vec<f32>; 3],
 }
 
 impl LearnedSegmenter {
@@ -110,11 +119,19 @@ impl LearnedSegmenter {
         let [1, 3, h, w] = dims[..] else {
             return Err(model_err(format!("input `{}` has shape {dims:?}, expected [1, 3, H, W]", input.name())));
         };
-        for name in ["semantic", "center", "offset"] {
-            if !session.outputs().iter().any(|o| o.name() == name) {
+        let has = |name: &str| session.outputs().iter().any(|o| o.name() == name);
+        for name in ["semantic", "offset"] {
+            if !has(name) {
                 return Err(model_err(format!("has no output `{name}` (the contract: semantic, center, offset)")));
             }
         }
+        let center = match (has("center"), has("center_logits")) {
+            (true, _) => "center",
+            (false, true) => "center_logits",
+            (false, false) => {
+                return Err(model_err("has no output `center` (the contract: semantic, center, offset)".into()));
+            }
+        };
         let (width, height) = (w as usize, h as usize);
         let name = format!(
             "learned:{}",
@@ -127,6 +144,8 @@ impl LearnedSegmenter {
             height,
             input: Array4::zeros((1, 3, height, width)),
             post: PostConfig::default(),
+            center,
+            upsampled: Default::default(),
         })
     }
 
@@ -135,10 +154,14 @@ impl LearnedSegmenter {
         (self.width, self.height)
     }
 
-    /// Runs the network on the left image and returns the raw heads (planar copies).
+    /// Runs the network on the left image and returns its heads at the input size (planar
+    /// copies; the centre head as a heatmap in [0, 1]).
     pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
         self.prepare(frame);
-        self.with_heads(|h| (h.semantic.to_vec(), h.center.to_vec(), h.offset.to_vec()))
+        self.with_heads(|h| {
+            let sigmoid = |v: &f32| if h.center_logits { 1.0 / (1.0 + (-v).exp()) } else { *v };
+            (h.semantic.to_vec(), h.center.iter().map(sigmoid).collect(), h.offset.to_vec())
+        })
     }
 
     /// Area-averages the left image into the input tensor.
@@ -147,25 +170,44 @@ impl LearnedSegmenter {
         area_average(&frame.left.rgb, fw, fh, &mut self.input);
     }
 
-    /// Runs the network on the prepared input and hands `then` its heads, borrowed from ONNX
-    /// Runtime's output buffers (no copy).
+    /// Runs the network on the prepared input and hands `then` its heads at the input size:
+    /// borrowed from ONNX Runtime's output buffers when the model gives them at that size,
+    /// else upsampled into reused buffers.
     fn with_heads<T>(&mut self, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
-        let tensor = TensorRef::from_array_view(&self.input).map_err(|e| SegmentError(e.to_string()))?;
-        let outputs = self.session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
-        let take = |name: &str| -> Result<&[f32], SegmentError> {
-            let (_, data) =
-                outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
-            Ok(data)
-        };
+        let LearnedSegmenter { session, input, width, height, center, upsampled, .. } = self;
+        let (w, h) = (*width, *height);
+        let tensor = TensorRef::from_array_view(&*input).map_err(|e| SegmentError(e.to_string()))?;
+        let outputs = session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
+        let [sem, ctr, off] = upsampled;
         let heads = Heads {
-            width: self.width,
-            height: self.height,
-            semantic: take("semantic")?,
-            center: take("center")?,
-            offset: take("offset")?,
+            width: w,
+            height: h,
+            semantic: head(&outputs, "semantic", (w, h), sem)?,
+            center: head(&outputs, center, (w, h), ctr)?,
+            center_logits: *center == "center_logits",
+            offset: head(&outputs, "offset", (w, h), off)?,
         };
         Ok(then(&heads))
     }
+}
+
+/// Output `name` at the input size `(w, h)`: ONNX Runtime's own buffer when it is that size,
+/// else upsampled into `buffer`.
+fn head<'a>(
+    outputs: &'a ort::session::SessionOutputs,
+    name: &str,
+    (w, h): (usize, usize),
+    buffer: &'a mut Vec<f32>,
+) -> Result<&'a [f32], SegmentError> {
+    let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
+    let [1, c, sh, sw] = shape[..] else {
+        return Err(SegmentError(format!("output `{name}` has shape {:?}, expected [1, C, h, w]", &shape[..])));
+    };
+    if (sw as usize, sh as usize) == (w, h) {
+        return Ok(data);
+    }
+    post::resize_bilinear(data, c as usize, (sw as usize, sh as usize), (w, h), buffer);
+    Ok(buffer)
 }
 
 /// Where one segmentation's time goes (wall-clock seconds).
@@ -215,8 +257,29 @@ impl Segmenter for LearnedSegmenter {
 pub fn area_average(rgb: &[u8], fw: usize, fh: usize, input: &mut Array4<f32>) {
     let (h, w) = (input.shape()[2], input.shape()[3]);
     let span = |i: usize, full: usize, n: usize| (i * full / n, ((i + 1) * full / n).max(i * full / n + 1));
-    let columns: Vec<(usize, usize)> = (0..w).map(|x| span(x, fw, w)).collect();
     let planes = input.as_slice_mut().expect("the input tensor is contiguous");
+    if fw == 2 * w && fh == 2 * h {
+        // The camera's 640 × 480 into 320 × 240: 2 × 2 blocks, no spans to look up.
+        let (r, g) = planes.split_at_mut(h * w);
+        let (g, b) = g.split_at_mut(h * w);
+        let out = r.chunks_exact_mut(w).zip(g.chunks_exact_mut(w)).zip(b.chunks_exact_mut(w));
+        for (((r, g), b), rows) in out.zip(rgb.chunks_exact(2 * fw * 3)) {
+            let (top, bottom) = rows.split_at(fw * 3);
+            for ((((r, g), b), t), d) in
+                r.iter_mut().zip(g.iter_mut()).zip(b.iter_mut()).zip(top.chunks_exact(6)).zip(bottom.chunks_exact(6))
+            {
+                // The mean of four, rounded half to even, in integers: `q + 1` when the
+                // remainder is 3, or 2 with `q` odd.
+                let mean = |c: usize| {
+                    let sum = t[c] as u32 + t[c + 3] as u32 + d[c] as u32 + d[c + 3] as u32;
+                    ((sum + 1 + ((sum >> 2) & 1)) >> 2) as f32 / 255.0
+                };
+                (*r, *g, *b) = (mean(0), mean(1), mean(2));
+            }
+        }
+        return;
+    }
+    let columns: Vec<(usize, usize)> = (0..w).map(|x| span(x, fw, w)).collect();
     let mut sums = vec![[0u32; 3]; w];
     for y in 0..h {
         let (y0, y1) = span(y, fh, h);
@@ -242,17 +305,35 @@ pub fn area_average(rgb: &[u8], fw: usize, fh: usize, input: &mut Array4<f32>) {
 /// Nearest-neighbour resize of a segmentation to `width × height` (areas recounted).
 pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     let (sw, sh) = (s.width as usize, s.height as usize);
-    let columns: Vec<usize> = (0..width).map(|x| x * sw / width).collect();
     let mut labels = Vec::with_capacity(width * height);
-    for y in 0..height {
-        let row = &s.labels[y * sh / height * sw..][..sw];
-        labels.extend(columns.iter().map(|&x| row[x]));
-    }
     let top = s.segments.iter().map(|g| g.label as usize).max().unwrap_or(0);
     let mut area = vec![0u32; top + 1];
-    for &l in &labels {
-        if let Some(a) = area.get_mut(l as usize) {
-            *a += 1;
+    if width % sw == 0 && height % sh == 0 {
+        // An integer factor (the camera is twice the network's size): each label becomes a
+        // block, and each segment's area grows by the block's.
+        let (fx, fy) = (width / sw, height / sh);
+        for row in s.labels.chunks_exact(sw) {
+            let start = labels.len();
+            labels.extend(row.iter().flat_map(|&l| std::iter::repeat_n(l, fx)));
+            for _ in 1..fy {
+                labels.extend_from_within(start..start + width);
+            }
+        }
+        for &l in &s.labels {
+            if let Some(a) = area.get_mut(l as usize) {
+                *a += (fx * fy) as u32;
+            }
+        }
+    } else {
+        let columns: Vec<usize> = (0..width).map(|x| x * sw / width).collect();
+        for y in 0..height {
+            let row = &s.labels[y * sh / height * sw..][..sw];
+            labels.extend(columns.iter().map(|&x| row[x]));
+        }
+        for &l in &labels {
+            if let Some(a) = area.get_mut(l as usize) {
+                *a += 1;
+            }
         }
     }
     let segments = s.segments.iter().map(|g| parallax_types::Segment { area: area[g.label as usize], ..*g }).collect();
@@ -262,6 +343,44 @@ pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_two_by_two_average_rounds_half_to_even_like_the_general_one() {
+        // 8 × 4 into 4 × 2 (the fast path) against the mean computed in floats.
+        let rgb: Vec<u8> = (0..8 * 4 * 3).map(|i: u32| ((i * 37 + i / 5) % 256) as u8).collect();
+        let mut input = Array4::zeros((1, 3, 2, 4));
+        area_average(&rgb, 8, 4, &mut input);
+        for (c, y, x) in (0..3).flat_map(|c| (0..2).flat_map(move |y| (0..4).map(move |x| (c, y, x)))) {
+            let at = |dy: usize, dx: usize| rgb[((2 * y + dy) * 8 + 2 * x + dx) * 3 + c] as f32;
+            let mean = (at(0, 0) + at(0, 1) + at(1, 0) + at(1, 1)) / 4.0;
+            assert_eq!(input[[0, c, y, x]], mean.round_ties_even() / 255.0, "channel {c} at ({x}, {y})");
+        }
+        // Ties: 1.5 rounds to 2, 2.5 to 2 (the pixels of each block are 1, 2, 1, 2 and 2, 3, 2, 3).
+        let px = |v: u8| [v, v, v];
+        let rgb: Vec<u8> = [1, 2, 2, 3, 1, 2, 2, 3].into_iter().flat_map(px).collect();
+        let mut input = Array4::zeros((1, 3, 1, 2));
+        area_average(&rgb, 4, 2, &mut input);
+        assert_eq!((input[[0, 1, 0, 0]], input[[0, 1, 0, 1]]), (2.0 / 255.0, 2.0 / 255.0));
+    }
+
+    #[test]
+    fn upsampling_by_an_integer_factor_repeats_each_label_as_a_block() {
+        use parallax_types::Segment;
+        let small = Segmentation {
+            width: 3,
+            height: 2,
+            labels: vec![1, 0, 2, 1, 1, 2],
+            segments: vec![Segment { label: 1, class: 3, area: 3 }, Segment { label: 2, class: 4, area: 2 }],
+        };
+        let big = upsample(&small, 6, 4);
+        let rows: Vec<&[u16]> = big.labels.chunks_exact(6).collect();
+        assert_eq!(rows, [[1, 1, 0, 0, 2, 2], [1, 1, 0, 0, 2, 2], [1, 1, 1, 1, 2, 2], [1, 1, 1, 1, 2, 2]]);
+        assert_eq!(big.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [12, 8]);
+        // Not a multiple: nearest neighbour, areas counted.
+        let odd = upsample(&small, 4, 3);
+        assert_eq!(odd.labels, [1, 1, 0, 2, 1, 1, 0, 2, 1, 1, 1, 2]);
+        assert_eq!(odd.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [7, 3]);
+    }
 
     #[test]
     fn area_average_matches_the_training_preprocessing() {

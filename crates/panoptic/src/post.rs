@@ -43,34 +43,72 @@ pub struct Heads<'a> {
     pub height: usize,
     /// `classes × height × width` logits.
     pub semantic: &'a [f32],
-    /// `height × width` centre heatmap.
+    /// `height × width` centre heatmap: probabilities, or their logits when `center_logits`.
     pub center: &'a [f32],
+    /// `center` holds logits (the heatmap before its sigmoid): thresholds apply as logits.
+    pub center_logits: bool,
     /// `2 × height × width`: dy then dx, pixels from a pixel to its centre.
     pub offset: &'a [f32],
+}
+
+/// Bilinear resize of `channels` planes from `from = (w, h)` to `to = (w, h)` with half-pixel
+/// centres (ONNX Resize `half_pixel`, PyTorch `align_corners=False`): output pixel `x` reads
+/// the source at `(x + 0.5)·w_from/w_to − 0.5`, clamped to the image; rows likewise.
+/// Panoptic-DeepLab predicts its heads at 1/4 of the input and upsamples them so; a model
+/// that leaves that step to us ([`crate::LearnedSegmenter`]) gets it here, into `dst`.
+pub fn resize_bilinear(src: &[f32], channels: usize, from: (usize, usize), to: (usize, usize), dst: &mut Vec<f32>) {
+    let ((sw, sh), (w, h)) = (from, to);
+    assert_eq!(src.len(), channels * sw * sh, "planes of {sw} x {sh}");
+    // Per output index: the two source indices and the weight of the second.
+    let taps = |n_out: usize, n_in: usize| -> Vec<(usize, usize, f32)> {
+        (0..n_out)
+            .map(|i| {
+                let s = ((i as f32 + 0.5) * n_in as f32 / n_out as f32 - 0.5).max(0.0);
+                let i0 = (s as usize).min(n_in - 1);
+                (i0, (i0 + 1).min(n_in - 1), s - i0 as f32)
+            })
+            .collect()
+    };
+    let (xs, ys) = (taps(w, sw), taps(h, sh));
+    // Rows first (on the few source rows), then columns: two contiguous rows blended.
+    let mut wide = vec![0f32; channels * sh * w];
+    for (src, out) in src.chunks_exact(sw).zip(wide.chunks_exact_mut(w)) {
+        for (o, &(x0, x1, fx)) in out.iter_mut().zip(&xs) {
+            *o = src[x0] + fx * (src[x1] - src[x0]);
+        }
+    }
+    dst.clear();
+    dst.resize(channels * w * h, 0.0);
+    for (plane, out) in wide.chunks_exact(sh * w).zip(dst.chunks_exact_mut(w * h)) {
+        for (&(y0, y1, fy), out) in ys.iter().zip(out.chunks_exact_mut(w)) {
+            let (a, b) = (&plane[y0 * w..][..w], &plane[y1 * w..][..w]);
+            for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
+                *o = a + fy * (b - a);
+            }
+        }
+    }
 }
 
 /// Instance centres: local maxima of the heatmap over `kernel × kernel`, above the threshold,
 /// strongest first, at most `top_k`. Returns `(x, y, score)`.
 pub fn centers(h: &Heads, cfg: &PostConfig) -> Vec<(usize, usize, f32)> {
     let (w, ht, r) = (h.width, h.height, cfg.nms_kernel / 2);
-    // Separable max filter: rows, then columns.
-    let mut rows = vec![0f32; w * ht];
-    for y in 0..ht {
-        for x in 0..w {
-            let (a, b) = (x.saturating_sub(r), (x + r).min(w - 1));
-            rows[y * w + x] = h.center[y * w + a..=y * w + b].iter().copied().fold(f32::MIN, f32::max);
-        }
-    }
+    // The sigmoid is monotonic: a logit is a local maximum, or above logit(t), exactly when
+    // its probability is.
+    let t = cfg.center_threshold;
+    let threshold = if h.center_logits { (t / (1.0 - t)).ln() } else { t };
+    // Few pixels pass the threshold (the heatmap is a Gaussian bump per instance): each
+    // candidate scans its own window, stopping at the first larger value.
     let mut found = Vec::new();
-    for y in 0..ht {
-        for x in 0..w {
-            let v = h.center[y * w + x];
-            if v < cfg.center_threshold {
+    for (y, row) in h.center.chunks_exact(w).enumerate().take(ht) {
+        for (x, &v) in row.iter().enumerate() {
+            if v < threshold {
                 continue;
             }
-            let (a, b) = (y.saturating_sub(r), (y + r).min(ht - 1));
-            let max = (a..=b).map(|yy| rows[yy * w + x]).fold(f32::MIN, f32::max);
-            if v >= max {
+            let (x0, x1) = (x.saturating_sub(r), (x + r).min(w - 1));
+            let peak = (y.saturating_sub(r)..=(y + r).min(ht - 1))
+                .all(|yy| h.center[yy * w + x0..=yy * w + x1].iter().all(|&u| u <= v));
+            if peak {
                 found.push((x, y, v));
             }
         }
@@ -83,19 +121,17 @@ pub fn centers(h: &Heads, cfg: &PostConfig) -> Vec<(usize, usize, f32)> {
 /// The panoptic segmentation from the three heads.
 pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
     let n = h.width * h.height;
-    let classes = h.semantic.len() / n;
-    let semantic: Vec<u8> = (0..n)
-        .map(|p| {
-            let mut best = (0u8, f32::MIN);
-            for c in 0..classes {
-                let v = h.semantic[c * n + p];
-                if v > best.1 {
-                    best = (c as u8, v);
-                }
+    // Argmax over the class planes, a plane at a time (the first of equal logits wins).
+    let mut semantic = vec![0u8; n];
+    let mut best = h.semantic[..n].to_vec();
+    for (c, plane) in h.semantic.chunks_exact(n).enumerate().skip(1) {
+        for ((b, s), &v) in best.iter_mut().zip(semantic.iter_mut()).zip(plane) {
+            if v > *b {
+                *b = v;
+                *s = c as u8;
             }
-            best.0
-        })
-        .collect();
+        }
+    }
     let centres = centers(h, cfg);
     let mut labels = vec![0u16; n];
     // Thing pixels vote, through their offsets, for the nearest centre.
@@ -187,9 +223,45 @@ mod tests {
     }
 
     #[test]
+    fn bilinear_resize_uses_half_pixel_centres_and_clamps_at_the_border() {
+        // One row [0, 8] to four pixels: sources at -0.25 (clamped to 0), 0.25, 0.75, 1.25 (clamped to 1).
+        let mut out = Vec::new();
+        resize_bilinear(&[0.0, 8.0], 1, (2, 1), (4, 1), &mut out);
+        assert_eq!(out, [0.0, 2.0, 6.0, 8.0]);
+        // Two planes of 2 × 2 to 4 × 4: rows like columns, each plane on its own.
+        resize_bilinear(&[0.0, 0.0, 4.0, 4.0, 1.0, 1.0, 1.0, 1.0], 2, (2, 2), (4, 4), &mut out);
+        let column: Vec<f32> = out[..16].chunks_exact(4).map(|r| r[3]).collect();
+        assert_eq!(column, [0.0, 1.0, 3.0, 4.0]);
+        assert!(out[..16].chunks_exact(4).all(|r| r.iter().all(|&v| v == r[0])), "constant along rows");
+        assert!(out[16..].iter().all(|&v| v == 1.0));
+        // Same size: the identity.
+        resize_bilinear(&[1.0, 2.0, 3.0], 1, (3, 1), (3, 1), &mut out);
+        assert_eq!(out, [1.0, 2.0, 3.0]);
+    }
+
+    #[test]
+    fn centre_logits_give_the_centres_their_probabilities_give() {
+        let (sem, ctr, off) = heads();
+        let logits: Vec<f32> = ctr.iter().map(|&p| (p / (1.0 - p)).ln()).collect();
+        let probabilities =
+            Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let logit = Heads { center: &logits, center_logits: true, ..probabilities };
+        let at = |c: Vec<(usize, usize, f32)>| c.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
+        let cfg = PostConfig::default();
+        assert_eq!(at(centers(&logit, &cfg)), at(centers(&probabilities, &cfg)));
+        // The threshold applies as a logit: a peak of probability 0.29 is not a centre, 0.31 is.
+        for (p, found) in [(0.29f32, 0), (0.31, 1)] {
+            let mut one = vec![f32::NEG_INFINITY; 1200];
+            one[10 * 40 + 10] = (p / (1.0 - p)).ln();
+            let h = Heads { center: &one, center_logits: true, ..probabilities };
+            assert_eq!(centers(&h, &cfg).len(), found, "peak {p}");
+        }
+    }
+
+    #[test]
     fn centres_are_the_heatmap_peaks() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
         let c = centers(&h, &PostConfig::default());
         assert_eq!(c.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(), [(10, 10), (30, 10)]);
         let one = centers(&h, &PostConfig { top_k: 1, ..Default::default() });
@@ -199,7 +271,7 @@ mod tests {
     #[test]
     fn offsets_group_pixels_into_instances_and_stuff_merges() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&h, &PostConfig::default());
         let at = |x: usize, y: usize| s.labels[y * 40 + x];
         assert_eq!(at(10, 10), 1);
@@ -215,7 +287,7 @@ mod tests {
     fn thing_pixels_without_centres_are_dropped() {
         let (sem, _, off) = heads();
         let ctr = vec![0f32; 1200];
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&h, &PostConfig::default());
         assert_eq!(s.segments.len(), 1);
         assert_eq!(s.labels[10 * 40 + 10], 0);
