@@ -7,6 +7,10 @@ Takes one rendered left image, area-averages it to the network input size (as th
 preprocessing does), runs it through Python's onnxruntime, and stores the input PNG plus
 sampled outputs and output sums as JSON. The Rust test runs the same input through `ort`
 and must agree.
+
+Run it on the full-resolution export (before tools/quarter_heads.py): the fixture then holds
+the heads as the trained graph upsampled them, which the Rust side's own upsampling of the
+shipped 1/4-resolution heads must reproduce.
 """
 import argparse
 import json

@@ -70,18 +70,19 @@ pub fn resize_bilinear(src: &[f32], channels: usize, from: (usize, usize), to: (
             .collect()
     };
     let (xs, ys) = (taps(w, sw), taps(h, sh));
-    // Rows first (on the few source rows), then columns: two contiguous rows blended.
-    let mut wide = vec![0f32; channels * sh * w];
-    for (src, out) in src.chunks_exact(sw).zip(wide.chunks_exact_mut(w)) {
-        for (o, &(x0, x1, fx)) in out.iter_mut().zip(&xs) {
-            *o = src[x0] + fx * (src[x1] - src[x0]);
-        }
-    }
-    dst.clear();
+    // Every value is written below: a reused `dst` of the right length is not cleared first.
+    dst.truncate(channels * w * h);
     dst.resize(channels * w * h, 0.0);
-    for (plane, out) in wide.chunks_exact(sh * w).zip(dst.chunks_exact_mut(w * h)) {
+    // Per plane, rows first (on the few source rows), then columns: two contiguous rows blended.
+    let mut wide = vec![0f32; sh * w];
+    for (plane, out) in src.chunks_exact(sw * sh).zip(dst.chunks_exact_mut(w * h)) {
+        for (src, wide) in plane.chunks_exact(sw).zip(wide.chunks_exact_mut(w)) {
+            for (o, &(x0, x1, fx)) in wide.iter_mut().zip(&xs) {
+                *o = src[x0] + fx * (src[x1] - src[x0]);
+            }
+        }
         for (&(y0, y1, fy), out) in ys.iter().zip(out.chunks_exact_mut(w)) {
-            let (a, b) = (&plane[y0 * w..][..w], &plane[y1 * w..][..w]);
+            let (a, b) = (&wide[y0 * w..][..w], &wide[y1 * w..][..w]);
             for ((o, &a), &b) in out.iter_mut().zip(a).zip(b) {
                 *o = a + fy * (b - a);
             }

@@ -210,6 +210,44 @@ fn json_schema(topic: &str) -> Vec<u8> {
     serde_json::to_vec(&schema).expect("schemas serialise")
 }
 
+/// Multi-byte pixels little-endian (what readers of RawImage assume): the buffer as it is on
+/// a little-endian machine, else swapped pixel by pixel.
+fn le_bytes(words: &[u8], size: usize) -> std::borrow::Cow<'_, [u8]> {
+    if cfg!(target_endian = "little") {
+        words.into()
+    } else {
+        words.chunks_exact(size).flat_map(|w| w.iter().rev().copied()).collect::<Vec<u8>>().into()
+    }
+}
+
+/// Encodes into `buf` (cleared) the `foxglove.RawImage` that is `header` with `data` as its
+/// pixels, straight from the caller's buffer: the bytes prost gives the whole message
+/// (tested). Prost writes fields in tag order, and the last two are `data` (6) and
+/// `frame_id` (7): `header` without them as prost encodes it, then both by hand.
+fn encode_raw_image(header: &fg::RawImage, data: &[u8], buf: &mut Vec<u8>) {
+    debug_assert!(header.data.is_empty(), "the pixels come from `data`");
+    buf.clear();
+    fg::RawImage { frame_id: String::new(), data: Default::default(), ..header.clone() }
+        .encode(buf)
+        .expect("Vec<u8> grows as needed");
+    // A length-delimited field (proto3 leaves empty ones out).
+    let mut field = |tag: u8, bytes: &[u8]| {
+        if bytes.is_empty() {
+            return;
+        }
+        buf.push(tag << 3 | 2);
+        let mut n = bytes.len() as u64;
+        while n >= 0x80 {
+            buf.push((n as u8 & 0x7f) | 0x80);
+            n >>= 7;
+        }
+        buf.push(n as u8);
+        buf.extend_from_slice(bytes);
+    };
+    field(6, data);
+    field(7, header.frame_id.as_bytes());
+}
+
 fn stamp(t: f64) -> fg::Timestamp {
     let ns = (t * 1e9).round() as u64;
     fg::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
@@ -252,6 +290,7 @@ impl Recorder {
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
+            .compression_threads(0)
             .chunk_size(Some(4 << 20))
             .profile("")
             .create(BufWriter::new(file))
@@ -346,6 +385,16 @@ impl Recorder {
         r
     }
 
+    /// A `foxglove.RawImage` whose pixels are `data` ([`encode_raw_image`]: no copy of the
+    /// pixels into the message first).
+    fn put_raw_image(&mut self, topic: &str, t: f64, header: &fg::RawImage, data: &[u8]) -> Result<(), RecordError> {
+        let mut buf = std::mem::take(&mut self.buf);
+        encode_raw_image(header, data, &mut buf);
+        let r = self.put(topic, t, &buf);
+        self.buf = buf;
+        r
+    }
+
     fn put_json(&mut self, topic: &str, t: f64, value: &impl serde::Serialize) -> Result<(), RecordError> {
         let bytes = serde_json::to_vec(value).expect("messages serialise");
         self.put(topic, t, &bytes)
@@ -357,32 +406,24 @@ impl Recorder {
         let f = r.frame;
         let t = f.time;
         let (w, h) = (f.intrinsics.width, f.intrinsics.height);
-        let image = |frame_id: &str, encoding: &str, bpp: u32, data: Vec<u8>| fg::RawImage {
-            timestamp: Some(stamp(t)),
-            frame_id: frame_id.into(),
-            width: w,
-            height: h,
-            encoding: encoding.into(),
-            step: w * bpp,
-            data: data.into(),
+        let mut image = |topic: &str, frame_id: &str, encoding: &str, bpp: u32, data: &[u8]| {
+            let header = fg::RawImage {
+                timestamp: Some(stamp(t)),
+                frame_id: frame_id.into(),
+                width: w,
+                height: h,
+                encoding: encoding.into(),
+                step: w * bpp,
+                data: Default::default(),
+            };
+            self.put_raw_image(topic, t, &header, data)
         };
-        self.put_proto(topics::LEFT_IMAGE, t, &image(LEFT_FRAME, "rgb8", 3, f.left.rgb.clone()))?;
-        self.put_proto(topics::RIGHT_IMAGE, t, &image(RIGHT_FRAME, "rgb8", 3, f.right.rgb.clone()))?;
-        // Multi-byte pixels little-endian (what readers of RawImage assume): the buffers as
-        // they are on a little-endian machine, else swapped pixel by pixel.
-        let le_bytes = |words: &[u8], size: usize| -> Vec<u8> {
-            if cfg!(target_endian = "little") {
-                words.to_vec()
-            } else {
-                words.chunks_exact(size).flat_map(|w| w.iter().rev().copied()).collect()
-            }
-        };
-        let depth = le_bytes(bytemuck::cast_slice(&f.left.depth), 4);
-        self.put_proto(topics::LEFT_DEPTH, t, &image(LEFT_FRAME, "32FC1", 4, depth))?;
-        let inst = le_bytes(bytemuck::cast_slice(&f.left.instance), 2);
-        self.put_proto(topics::LEFT_INSTANCE, t, &image(LEFT_FRAME, "16UC1", 2, inst))?;
-        self.put_proto(topics::LEFT_CLASS, t, &image(LEFT_FRAME, "mono8", 1, f.left.class.clone()))?;
-        self.put_proto(topics::OBSTACLE_MASK, t, &image(LEFT_FRAME, "mono8", 1, r.detections.mask.data.clone()))?;
+        image(topics::LEFT_IMAGE, LEFT_FRAME, "rgb8", 3, &f.left.rgb)?;
+        image(topics::RIGHT_IMAGE, RIGHT_FRAME, "rgb8", 3, &f.right.rgb)?;
+        image(topics::LEFT_DEPTH, LEFT_FRAME, "32FC1", 4, &le_bytes(bytemuck::cast_slice(&f.left.depth), 4))?;
+        image(topics::LEFT_INSTANCE, LEFT_FRAME, "16UC1", 2, &le_bytes(bytemuck::cast_slice(&f.left.instance), 2))?;
+        image(topics::LEFT_CLASS, LEFT_FRAME, "mono8", 1, &f.left.class)?;
+        image(topics::OBSTACLE_MASK, LEFT_FRAME, "mono8", 1, &r.detections.mask.data)?;
 
         let k = f.intrinsics;
         let (fx, fy, cx, cy) = (k.fx as f64, k.fy as f64, k.cx as f64, k.cy as f64);
@@ -540,5 +581,33 @@ impl Recorder {
         std::fs::rename(&self.partial, &self.path)
             .map_err(|source| RecordError::Rename { path: self.path.clone(), source })?;
         Ok(self.path)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_raw_image_encoded_from_its_buffer_is_what_prost_writes() {
+        for (len, frame_id) in
+            [0usize, 1, 127, 128, 300, 16_384, 640 * 480 * 3].into_iter().zip([LEFT_FRAME, ""].into_iter().cycle())
+        {
+            let data: Vec<u8> = (0..len).map(|i| (i * 7 % 251) as u8).collect();
+            let header = fg::RawImage {
+                timestamp: Some(stamp(1.25)),
+                frame_id: frame_id.into(),
+                width: 640,
+                height: 480,
+                encoding: "rgb8".into(),
+                step: 1920,
+                data: Default::default(),
+            };
+            let mut ours = Vec::new();
+            encode_raw_image(&header, &data, &mut ours);
+            let mut prost = Vec::new();
+            fg::RawImage { data: data.clone().into(), ..header }.encode(&mut prost).unwrap();
+            assert_eq!(ours, prost, "{len} bytes of pixels");
+        }
     }
 }

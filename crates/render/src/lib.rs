@@ -211,7 +211,9 @@ struct EyeTargets {
 pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
-    pipeline: wgpu::RenderPipeline,
+    /// Colour, depth and ids (`fs_main`), and colour alone (`fs_color`) for an eye whose
+    /// truth is not read back.
+    pipelines: [wgpu::RenderPipeline; 2],
     meshes: Vec<mesh::MeshData>,
     /// Flat-shaded scene meshes, built once per mesh (the Arc keeps the key alive).
     scene_meshes: Vec<(std::sync::Arc<parallax_scene::TriMesh>, mesh::MeshData)>,
@@ -301,37 +303,43 @@ impl Renderer {
             0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32, 4 => Float32x4, 5 => Uint32x4
         ];
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
-            label: Some("parallax"),
-            layout: Some(&layout),
-            vertex: wgpu::VertexState {
-                module: &shader,
-                entry_point: Some("vs_main"),
-                compilation_options: Default::default(),
-                buffers: &[Some(wgpu::VertexBufferLayout {
-                    array_stride: std::mem::size_of::<WorldVertex>() as u64,
-                    step_mode: wgpu::VertexStepMode::Vertex,
-                    attributes: &vertex_attrs,
-                })],
-            },
-            primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
-            depth_stencil: Some(wgpu::DepthStencilState {
-                format: wgpu::TextureFormat::Depth32Float,
-                depth_write_enabled: Some(true),
-                depth_compare: Some(wgpu::CompareFunction::Less),
-                stencil: Default::default(),
-                bias: Default::default(),
-            }),
-            multisample: Default::default(),
-            fragment: Some(wgpu::FragmentState {
-                module: &shader,
-                entry_point: Some("fs_main"),
-                compilation_options: Default::default(),
-                targets: &[target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)],
-            }),
-            multiview_mask: None,
-            cache: None,
-        });
+        let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+            device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+                label: Some(entry_point),
+                layout: Some(&layout),
+                vertex: wgpu::VertexState {
+                    module: &shader,
+                    entry_point: Some("vs_main"),
+                    compilation_options: Default::default(),
+                    buffers: &[Some(wgpu::VertexBufferLayout {
+                        array_stride: std::mem::size_of::<WorldVertex>() as u64,
+                        step_mode: wgpu::VertexStepMode::Vertex,
+                        attributes: &vertex_attrs,
+                    })],
+                },
+                primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
+                depth_stencil: Some(wgpu::DepthStencilState {
+                    format: wgpu::TextureFormat::Depth32Float,
+                    depth_write_enabled: Some(true),
+                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    stencil: Default::default(),
+                    bias: Default::default(),
+                }),
+                multisample: Default::default(),
+                fragment: Some(wgpu::FragmentState {
+                    module: &shader,
+                    entry_point: Some(entry_point),
+                    compilation_options: Default::default(),
+                    targets,
+                }),
+                multiview_mask: None,
+                cache: None,
+            })
+        };
+        let pipelines = [
+            pipeline("fs_main", &[target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)]),
+            pipeline("fs_color", &[target(COLOR_FORMAT)]),
+        ];
 
         let meshes = vec![mesh::plane(), mesh::cube(), mesh::cylinder(32), mesh::sphere(16, 32), mesh::capsule(16, 32)];
 
@@ -383,7 +391,7 @@ impl Renderer {
         Ok(Renderer {
             device,
             queue,
-            pipeline,
+            pipelines,
             meshes,
             scene_meshes: Vec::new(),
             eyes,
@@ -467,8 +475,8 @@ impl Renderer {
 
     /// Whether [`Renderer::render`] reads back the right eye's ground truth (depth, ids,
     /// classes) as well as its image; on by default. The closed loop needs only the left
-    /// eye's truth, and leaves the right's out (two of six planes, a sixth of the readback
-    /// cost). Off, `render` leaves the right image's truth buffers as they are: all zero in
+    /// eye's truth, and leaves the right's out: its pass draws the image alone and two of
+    /// the six planes are not read back. Off, `render` leaves the right image's truth buffers as they are: all zero in
     /// a frame from [`StereoFrame::new`].
     pub fn read_right_truth(&mut self, on: bool) {
         self.right_truth = on;
@@ -523,16 +531,20 @@ impl Renderer {
         let index_count = self.index_data.len() as u32;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        for eye in &self.eyes {
+        let plane = self.padded_row as u64 * self.height as u64;
+        let planes = |e: usize| if e == 0 || self.right_truth { 3 } else { 1 };
+        for (e, eye) in self.eyes.iter().enumerate() {
             let views = [&eye.color, &eye.depth, &eye.id].map(|t| t.create_view(&Default::default()));
             let clears = [
                 wgpu::Color { r: 0.55, g: 0.7, b: 0.9, a: 1.0 },
                 wgpu::Color { r: f32::INFINITY.to_bits() as f64, g: 0.0, b: 0.0, a: 0.0 },
                 wgpu::Color::TRANSPARENT,
             ];
+            // Only the targets that are read back are drawn.
             let attachments: Vec<_> = views
                 .iter()
                 .zip(clears)
+                .take(planes(e))
                 .map(|(view, clear)| {
                     Some(wgpu::RenderPassColorAttachment {
                         view,
@@ -554,7 +566,7 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.pipeline);
+            pass.set_pipeline(&self.pipelines[(planes(e) == 1) as usize]);
             pass.set_bind_group(0, &eye.bind_group, &[]);
             if index_count > 0 {
                 pass.set_vertex_buffer(0, self.vertices.slice(..));
@@ -562,8 +574,6 @@ impl Renderer {
                 pass.draw_indexed(0..index_count, 0, 0..1);
             }
         }
-        let plane = self.padded_row as u64 * self.height as u64;
-        let planes = |e: usize| if e == 0 || self.right_truth { 3 } else { 1 };
         for (e, eye) in self.eyes.iter().enumerate() {
             for (k, tex) in [&eye.color, &eye.depth, &eye.id].into_iter().enumerate().take(planes(e)) {
                 encoder.copy_texture_to_buffer(
@@ -609,11 +619,9 @@ impl Renderer {
                 if planes(e) == 1 {
                     continue;
                 }
+                // The depth target holds each f32's bits: a plain copy.
                 for (src, depth) in plane_at(1).chunks_exact(row).zip(image.depth.chunks_exact_mut(w)) {
-                    let d: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
-                    for (dst, bits) in depth.iter_mut().zip(d) {
-                        *dst = f32::from_bits(*bits);
-                    }
+                    bytemuck::cast_slice_mut::<f32, u8>(depth).copy_from_slice(&src[..w * 4]);
                 }
                 let rows = image.instance.chunks_exact_mut(w).zip(image.class.chunks_exact_mut(w));
                 for (src, (instance, class)) in plane_at(2).chunks_exact(row).zip(rows) {

@@ -1,6 +1,6 @@
 // Parallax stereo renderer: colour, linear depth and ids in one pass per eye.
 //
-// Outputs (per pixel):
+// Outputs (per pixel; `fs_color` writes only the first):
 //   0: Rgba8Unorm  lit, procedurally textured colour (rgb; the CPU derives grey from the 8-bit rgb)
 //   1: R32Uint     bitcast<u32>(depth along the optical axis, metres)
 //   2: R32Uint     (class << 16) | instance
@@ -110,8 +110,8 @@ struct FragOut {
     @location(2) id: u32,
 };
 
-@fragment
-fn fs_main(in: VertexOut) -> FragOut {
+// Colour, depth and ids of one fragment.
+fn shade(in: VertexOut) -> FragOut {
     let q = in.tex / in.feature;
     let footprint = length(fwidth(q));
     var pattern = 0.5;
@@ -135,4 +135,19 @@ fn fs_main(in: VertexOut) -> FragOut {
         out.depth = bitcast<u32>(eye.light.z);
     }
     return out;
+}
+
+@fragment
+fn fs_main(in: VertexOut) -> FragOut {
+    return shade(in);
+}
+
+// The right eye when its ground truth is not read back: the image alone, one target.
+struct ColorOut {
+    @location(0) color: vec4<f32>,
+};
+
+@fragment
+fn fs_color(in: VertexOut) -> ColorOut {
+    return ColorOut(shade(in).color);
 }
