@@ -135,24 +135,35 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
     }
     let centres = centers(h, cfg);
     let mut labels = vec![0u16; n];
-    // Thing pixels vote, through their offsets, for the nearest centre.
+    // Thing pixels vote, through their offsets, for the nearest centre (the first of equals).
     let mut votes = vec![[0u32; 6]; centres.len()];
-    for p in 0..n {
-        let c = semantic[p];
-        if is_thing(c) && !centres.is_empty() {
-            let (x, y) = ((p % h.width) as f32, (p / h.width) as f32);
-            let (vy, vx) = (y + h.offset[p], x + h.offset[n + p]);
-            let k = centres
-                .iter()
-                .enumerate()
-                .map(|(k, &(cx, cy, _))| (k, (cx as f32 - vx).powi(2) + (cy as f32 - vy).powi(2)))
-                .min_by(|a, b| a.1.total_cmp(&b.1))
-                .expect("non-empty")
-                .0;
-            labels[p] = k as u16 + 1;
-            votes[k][c as usize] += 1;
-        } else if c != class::NONE && !is_thing(c) {
-            labels[p] = stuff_label(c);
+    let at: Vec<(f32, f32)> = centres.iter().map(|&(cx, cy, _)| (cx as f32, cy as f32)).collect();
+    let (dy, dx) = h.offset.split_at(n);
+    for (y, (((labels, semantic), dy), dx)) in labels
+        .chunks_exact_mut(h.width)
+        .zip(semantic.chunks_exact(h.width))
+        .zip(dy.chunks_exact(h.width))
+        .zip(dx.chunks_exact(h.width))
+        .enumerate()
+    {
+        for (x, (((label, &c), &dy), &dx)) in labels.iter_mut().zip(semantic).zip(dy).zip(dx).enumerate() {
+            if is_thing(c) {
+                if at.is_empty() {
+                    continue;
+                }
+                let (vx, vy) = (x as f32 + dx, y as f32 + dy);
+                let (mut k, mut best) = (0, f32::INFINITY);
+                for (i, &(cx, cy)) in at.iter().enumerate() {
+                    let d = (cx - vx).powi(2) + (cy - vy).powi(2);
+                    if d < best {
+                        (k, best) = (i, d);
+                    }
+                }
+                *label = k as u16 + 1;
+                votes[k][c as usize] += 1;
+            } else if c != class::NONE {
+                *label = stuff_label(c);
+            }
         }
     }
     // Each instance takes the majority class of its pixels. Labels are thing numbers

@@ -614,21 +614,26 @@ fn closed_loop(
                     outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
                     break;
                 }
-                // The frame in flight is decided before any step its decision could reach.
-                if let Some(done) = detect.finish()? {
+                // This frame renders while the one in flight is still being detected: the world
+                // it images was stepped before that frame's decision could reach any step.
+                let captured = camera.capture(scene, &world, sink.spare_frame());
+                // The frame in flight is decided before any step its decision could reach; the
+                // worker, free again, starts on this frame meanwhile (inline, it is done here).
+                let previous = detect.finish()?;
+                let (this, dropped) = match captured {
+                    Ok(captured) => (detect.start(captured)?, None),
+                    Err(unused) => (None, Some(unused)),
+                };
+                if let Some(done) = previous {
                     decide(done, &mut sink, &mut controller, &mut evidence)?;
                 }
                 sink.flush_events()?;
-                match camera.capture(scene, &world, sink.spare_frame()) {
-                    Ok(captured) => {
-                        if let Some(done) = detect.start(captured)? {
-                            decide(done, &mut sink, &mut controller, &mut evidence)?;
-                        }
-                    }
-                    Err(unused) => {
-                        evidence.dropped();
-                        sink.return_frame(unused);
-                    }
+                if let Some(done) = this {
+                    decide(done, &mut sink, &mut controller, &mut evidence)?;
+                }
+                if let Some(unused) = dropped {
+                    evidence.dropped();
+                    sink.return_frame(unused);
                 }
             }
 
