@@ -64,14 +64,14 @@ pub fn resize_bilinear(src: &[f32], channels: usize, from: (usize, usize), to: (
         (0..n_out)
             .map(|i| {
                 let s = ((i as f32 + 0.5) * n_in as f32 / n_out as f32 - 0.5).max(0.0);
-                let i0 = (s as usize).min(n_in - 1);
+                // s < n_in − 0.5 at the last output index: floor(s) is a source index.
+                let i0 = s as usize;
                 (i0, (i0 + 1).min(n_in - 1), s - i0 as f32)
             })
             .collect()
     };
     let (xs, ys) = (taps(w, sw), taps(h, sh));
-    // Every value is written below: a reused `dst` of the right length is not cleared first.
-    dst.truncate(channels * w * h);
+    // Every value is written below: a reused `dst` is resized, not cleared first.
     dst.resize(channels * w * h, 0.0);
     // Per plane, rows first (on the few source rows), then columns: two contiguous rows blended.
     let mut wide = vec![0f32; sh * w];
@@ -268,6 +268,116 @@ mod tests {
             let h = Heads { center: &one, center_logits: true, ..probabilities };
             assert_eq!(centers(&h, &cfg).len(), found, "peak {p}");
         }
+    }
+
+    /// A `w × h` heatmap of zeros with `spikes` `(x, y, value)` (probabilities).
+    fn heatmap(w: usize, h: usize, spikes: &[(usize, usize, f32)]) -> Vec<f32> {
+        let mut c = vec![0f32; w * h];
+        for &(x, y, v) in spikes {
+            c[y * w + x] = v;
+        }
+        c
+    }
+
+    /// The centres `centers` finds in `center` (40 × 30, probabilities), as `(x, y)`.
+    fn peaks(center: &[f32]) -> Vec<(usize, usize)> {
+        let h = Heads { width: 40, height: 30, semantic: &[], center, center_logits: false, offset: &[] };
+        centers(&h, &PostConfig::default()).into_iter().map(|(x, y, _)| (x, y)).collect()
+    }
+
+    #[test]
+    fn the_nms_window_is_the_kernel_wide_and_clipped_at_the_image_sides() {
+        // 11 × 11: a larger value 4 px away suppresses a peak, 6 px away does not.
+        assert_eq!(peaks(&heatmap(40, 30, &[(10, 10, 0.8), (14, 10, 0.9)])), [(14, 10)]);
+        assert_eq!(peaks(&heatmap(40, 30, &[(10, 10, 0.8), (16, 10, 0.9)])), [(16, 10), (10, 10)]);
+        // The same down the columns, and from the image's top-left corner.
+        assert_eq!(peaks(&heatmap(40, 30, &[(10, 0, 0.8), (10, 3, 0.9)])), [(10, 3)]);
+        assert_eq!(peaks(&heatmap(40, 30, &[(0, 10, 0.8), (3, 10, 0.9)])), [(3, 10)]);
+        // The window stops at the row's end and the image's bottom: a larger value at the start
+        // of the next row, or on a row's far side, is not a neighbour.
+        assert_eq!(peaks(&heatmap(40, 30, &[(39, 10, 0.9), (0, 11, 0.95)])), [(0, 11), (39, 10)]);
+        assert_eq!(peaks(&heatmap(40, 30, &[(10, 10, 0.8), (38, 9, 0.9)])), [(38, 9), (10, 10)]);
+        assert_eq!(peaks(&heatmap(40, 30, &[(20, 29, 0.8), (39, 28, 0.9)])), [(39, 28), (20, 29)]);
+        // The threshold is inclusive.
+        assert_eq!(peaks(&heatmap(40, 30, &[(5, 5, 0.3)])), [(5, 5)]);
+    }
+
+    /// Heads of a 40 × 30 image whose pixels are all `class` (logit 5), with centres at
+    /// `centres` and every pixel's offset from `offset(x, y)`.
+    fn grouped(class: u8, centres: &[(usize, usize)], offset: impl Fn(usize, usize) -> (f32, f32)) -> Segmentation {
+        let (w, h) = (40usize, 30usize);
+        let n = w * h;
+        let mut sem = vec![0f32; 6 * n];
+        sem[class as usize * n..][..n].fill(5.0);
+        let spikes: Vec<_> = centres.iter().enumerate().map(|(k, &(x, y))| (x, y, 0.9 - 0.1 * k as f32)).collect();
+        let ctr = heatmap(w, h, &spikes);
+        let mut off = vec![0f32; 2 * n];
+        for (p, o) in off[..n].iter_mut().enumerate() {
+            *o = offset(p % w, p / w).0;
+        }
+        for (p, o) in off[n..].iter_mut().enumerate() {
+            *o = offset(p % w, p / w).1;
+        }
+        let heads = Heads { width: w, height: h, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        panoptic(&heads, &PostConfig { min_thing_area: 1, ..Default::default() })
+    }
+
+    #[test]
+    fn each_pixel_joins_the_centre_nearest_to_where_its_offset_points() {
+        // Centres (10, 5) and (30, 5). Pixel (5, 5) points 5 px right, to the first; every
+        // pixel at x ≥ 20 points to the second, across the first's side of the image too.
+        let s = grouped(class::BOX, &[(10, 5), (30, 5)], |x, y| {
+            let to = if x >= 20 || (x < 5 && y == 20) { 30.0 } else { 10.0 };
+            (5.0 - y as f32, to - x as f32)
+        });
+        let at = |x: usize, y: usize| s.labels[y * 40 + x];
+        assert_eq!((at(5, 5), at(25, 5), at(21, 25)), (1, 2, 2));
+        assert_eq!(at(2, 20), 2, "the offset, not the pixel's own place, decides");
+        // Centres one above the other: the vertical distance decides.
+        let s = grouped(class::BOX, &[(10, 5), (10, 25)], |x, y| {
+            let to = if y >= 15 { 25.0 } else { 5.0 };
+            (to - y as f32, 10.0 - x as f32)
+        });
+        assert_eq!((s.labels[3 * 40 + 10], s.labels[27 * 40 + 10], s.labels[16 * 40 + 30]), (1, 2, 2));
+        // Halfway between two centres: the first.
+        let s = grouped(class::BOX, &[(10, 5), (30, 5)], |x, y| (5.0 - y as f32, 20.0 - x as f32));
+        assert!(s.labels.iter().all(|&l| l == 1), "ties go to the stronger centre");
+    }
+
+    #[test]
+    fn an_instance_takes_the_majority_class_and_stuff_its_own_class() {
+        // One instance: 30 sphere pixels in a box of 1,120; the last two rows a wall (stuff).
+        let (w, h) = (40usize, 30usize);
+        let n = w * h;
+        let mut sem = vec![0f32; 6 * n];
+        for p in 0..n {
+            let c = if p < 30 {
+                class::SPHERE
+            } else if p >= n - 80 {
+                class::WALL
+            } else {
+                class::BOX
+            };
+            sem[c as usize * n + p] = 5.0;
+        }
+        let ctr = heatmap(w, h, &[(20, 15, 0.9)]);
+        let off = vec![0f32; 2 * n];
+        let heads = Heads { width: w, height: h, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let s = panoptic(&heads, &PostConfig::default());
+        let classes: Vec<_> = s.segments.iter().map(|g| (g.label, g.class, g.area)).collect();
+        assert_eq!(classes, [(1, class::BOX, 1120), (stuff_label(class::WALL), class::WALL, 80)]);
+    }
+
+    #[test]
+    fn equal_logits_give_the_first_class() {
+        let n = 40 * 30;
+        let mut sem = vec![0f32; 6 * n];
+        sem[class::GROUND as usize * n..][..n].fill(2.0);
+        sem[class::WALL as usize * n..][..n].fill(2.0);
+        let (ctr, off) = (vec![0f32; n], vec![0f32; 2 * n]);
+        let heads = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let s = panoptic(&heads, &PostConfig::default());
+        assert_eq!(s.segments.iter().map(|g| g.class).collect::<Vec<_>>(), [class::GROUND]);
     }
 
     #[test]
