@@ -364,6 +364,33 @@ mod tests {
     }
 
     #[test]
+    fn other_sizes_average_each_output_pixels_own_span() {
+        // 5 × 3 into 2 × 1 (not a multiple: columns 0–1 and 2–4, all three rows), and 4 × 3
+        // into 2 × 1 (twice as wide but three times as tall): the mean of each span, rounded
+        // half to even.
+        let image = |w: usize, h: usize| -> Vec<u8> { (0..w * h * 3).map(|i| (i * 11 % 97) as u8).collect() };
+        for (w, h, spans) in [(5, 3, [(0, 2), (2, 5)]), (4, 3, [(0, 2), (2, 4)])] {
+            let rgb = image(w, h);
+            let mut input = Array4::zeros((1, 3, 1, 2));
+            area_average(&rgb, w, h, &mut input);
+            for (x, &(x0, x1)) in spans.iter().enumerate() {
+                for c in 0..3 {
+                    let values: Vec<f32> = (0..h)
+                        .flat_map(|y| (x0..x1).map(move |px| (y, px)))
+                        .map(|(y, px)| rgb[(y * w + px) * 3 + c] as f32)
+                        .collect();
+                    let mean = values.iter().sum::<f32>() / values.len() as f32;
+                    assert_eq!(
+                        input[[0, c, 0, x]],
+                        mean.round_ties_even() / 255.0,
+                        "{w} x {h}: channel {c}, pixel {x}"
+                    );
+                }
+            }
+        }
+    }
+
+    #[test]
     fn upsampling_by_an_integer_factor_repeats_each_label_as_a_block() {
         use parallax_types::Segment;
         let small = Segmentation {
@@ -376,6 +403,17 @@ mod tests {
         let rows: Vec<&[u16]> = big.labels.chunks_exact(6).collect();
         assert_eq!(rows, [[1, 1, 0, 0, 2, 2], [1, 1, 0, 0, 2, 2], [1, 1, 1, 1, 2, 2], [1, 1, 1, 1, 2, 2]]);
         assert_eq!(big.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [12, 8]);
+        // Three times as wide, twice as tall: blocks of 3 × 2, areas × 6.
+        let wide = upsample(&small, 9, 4);
+        assert_eq!(wide.labels[..9], [1, 1, 1, 0, 0, 0, 2, 2, 2]);
+        assert_eq!(wide.labels[18..27], [1, 1, 1, 1, 1, 1, 2, 2, 2]);
+        assert_eq!(wide.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [18, 12]);
+        // A multiple in one direction only, and smaller than the source: nearest neighbour.
+        let mixed = upsample(&small, 6, 3);
+        assert_eq!(mixed.labels, [1, 1, 0, 0, 2, 2, 1, 1, 0, 0, 2, 2, 1, 1, 1, 1, 2, 2]);
+        assert_eq!(mixed.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [8, 6]);
+        let down = upsample(&small, 2, 1);
+        assert_eq!((down.labels, down.segments.iter().map(|s| s.area).collect::<Vec<_>>()), (vec![1, 0], vec![1, 0]));
         // Not a multiple: nearest neighbour, areas counted.
         let odd = upsample(&small, 4, 3);
         assert_eq!(odd.labels, [1, 1, 0, 2, 1, 1, 0, 2, 1, 1, 1, 2]);
