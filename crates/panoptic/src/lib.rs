@@ -365,27 +365,34 @@ mod tests {
 
     #[test]
     fn other_sizes_average_each_output_pixels_own_span() {
-        // 5 × 3 into 2 × 1 (not a multiple: columns 0–1 and 2–4, all three rows), and 4 × 3
-        // into 2 × 1 (twice as wide but three times as tall): the mean of each span, rounded
-        // half to even.
-        let image = |w: usize, h: usize| -> Vec<u8> { (0..w * h * 3).map(|i| (i * 11 % 97) as u8).collect() };
-        for (w, h, spans) in [(5, 3, [(0, 2), (2, 5)]), (4, 3, [(0, 2), (2, 4)])] {
-            let rgb = image(w, h);
-            let mut input = Array4::zeros((1, 3, 1, 2));
-            area_average(&rgb, w, h, &mut input);
-            for (x, &(x0, x1)) in spans.iter().enumerate() {
-                for c in 0..3 {
-                    let values: Vec<f32> = (0..h)
-                        .flat_map(|y| (x0..x1).map(move |px| (y, px)))
-                        .map(|(y, px)| rgb[(y * w + px) * 3 + c] as f32)
-                        .collect();
-                    let mean = values.iter().sum::<f32>() / values.len() as f32;
-                    assert_eq!(
-                        input[[0, c, 0, x]],
-                        mean.round_ties_even() / 255.0,
-                        "{w} x {h}: channel {c}, pixel {x}"
-                    );
-                }
+        // Output pixel i of n over `full` source pixels covers [i·full/n, (i+1)·full/n), and at
+        // least one pixel when the source is the smaller.
+        let span = |i: usize, full: usize, n: usize| (i * full / n, ((i + 1) * full / n).max(i * full / n + 1));
+        let sizes = [
+            ((5, 3), (2, 1)), // not a multiple
+            ((4, 3), (2, 1)), // twice as wide, three times as tall
+            ((6, 2), (2, 1)), // three times as wide, twice as tall
+            ((5, 5), (2, 2)), // not a multiple, two rows
+            ((5, 4), (3, 2)), // twice as tall only
+            ((1, 2), (2, 1)), // narrower than the input
+            ((4, 1), (2, 2)), // shorter than the input
+        ];
+        for ((fw, fh), (w, h)) in sizes {
+            let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| (i * 11 % 97 + 1) as u8).collect();
+            let mut input = Array4::zeros((1, 3, h, w));
+            area_average(&rgb, fw, fh, &mut input);
+            for (c, y, x) in (0..3).flat_map(|c| (0..h).flat_map(move |y| (0..w).map(move |x| (c, y, x)))) {
+                let ((x0, x1), (y0, y1)) = (span(x, fw, w), span(y, fh, h));
+                let values: Vec<f32> = (y0..y1)
+                    .flat_map(|py| (x0..x1).map(move |px| (py, px)))
+                    .map(|(py, px)| rgb[(py * fw + px) * 3 + c] as f32)
+                    .collect();
+                let mean = values.iter().sum::<f32>() / values.len() as f32;
+                assert_eq!(
+                    input[[0, c, y, x]],
+                    mean.round_ties_even() / 255.0,
+                    "{fw} x {fh}: channel {c} at ({x}, {y})"
+                );
             }
         }
     }
@@ -412,6 +419,10 @@ mod tests {
         let mixed = upsample(&small, 6, 3);
         assert_eq!(mixed.labels, [1, 1, 0, 0, 2, 2, 1, 1, 0, 0, 2, 2, 1, 1, 1, 1, 2, 2]);
         assert_eq!(mixed.segments.iter().map(|s| s.area).collect::<Vec<_>>(), [8, 6]);
+        // A multiple one way, smaller or not a multiple the other: nearest neighbour.
+        assert_eq!(upsample(&small, 2, 2).labels, [1, 0, 1, 1]);
+        assert_eq!(upsample(&small, 4, 2).labels, [1, 1, 0, 2, 1, 1, 1, 2]);
+        assert_eq!(upsample(&small, 6, 1).labels, [1, 1, 0, 0, 2, 2]);
         let down = upsample(&small, 2, 1);
         assert_eq!((down.labels, down.segments.iter().map(|s| s.area).collect::<Vec<_>>()), (vec![1, 0], vec![1, 0]));
         // Not a multiple: nearest neighbour, areas counted.
