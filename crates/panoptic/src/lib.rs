@@ -376,6 +376,7 @@ mod tests {
             ((5, 4), (3, 2)), // twice as tall only
             ((1, 2), (2, 1)), // narrower than the input
             ((4, 1), (2, 2)), // shorter than the input
+            ((2, 1), (5, 1)), // 2.5 times as wide: some output pixels share a source pixel
         ];
         for ((fw, fh), (w, h)) in sizes {
             let rgb: Vec<u8> = (0..fw * fh * 3).map(|i| (i * 11 % 97 + 1) as u8).collect();
