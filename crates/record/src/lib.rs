@@ -223,29 +223,20 @@ fn le_bytes(words: &[u8], size: usize) -> std::borrow::Cow<'_, [u8]> {
 /// Encodes into `buf` (cleared) the `foxglove.RawImage` that is `header` with `data` as its
 /// pixels, straight from the caller's buffer: the bytes prost gives the whole message
 /// (tested). Prost writes fields in tag order, and the last two are `data` (6) and
-/// `frame_id` (7): `header` without them as prost encodes it, then both by hand.
+/// `frame_id` (7): `header` without them as prost encodes it, then both with prost's field encoders.
 fn encode_raw_image(header: &fg::RawImage, data: &[u8], buf: &mut Vec<u8>) {
+    use prost::encoding::{WireType, encode_key, encode_varint};
     debug_assert!(header.data.is_empty(), "the pixels come from `data`");
     buf.clear();
-    fg::RawImage { frame_id: String::new(), data: Default::default(), ..header.clone() }
-        .encode(buf)
-        .expect("Vec<u8> grows as needed");
-    // A length-delimited field (proto3 leaves empty ones out).
-    let mut field = |tag: u8, bytes: &[u8]| {
-        if bytes.is_empty() {
-            return;
+    fg::RawImage { frame_id: String::new(), ..header.clone() }.encode(buf).expect("Vec<u8> grows as needed");
+    // Length-delimited fields; proto3 leaves empty ones out.
+    for (tag, bytes) in [(6, data), (7, header.frame_id.as_bytes())] {
+        if !bytes.is_empty() {
+            encode_key(tag, WireType::LengthDelimited, buf);
+            encode_varint(bytes.len() as u64, buf);
+            buf.extend_from_slice(bytes);
         }
-        buf.push(tag << 3 | 2);
-        let mut n = bytes.len() as u64;
-        while n >= 0x80 {
-            buf.push((n as u8 & 0x7f) | 0x80);
-            n >>= 7;
-        }
-        buf.push(n as u8);
-        buf.extend_from_slice(bytes);
-    };
-    field(6, data);
-    field(7, header.frame_id.as_bytes());
+    }
 }
 
 fn stamp(t: f64) -> fg::Timestamp {
