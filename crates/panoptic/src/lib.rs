@@ -74,8 +74,8 @@ pub struct LearnedSegmenter {
     height: usize,
     input: Array4<f32>,
     post: PostConfig,
-    /// The centre head's output: `center` (a heatmap) or `center_logits`.
-    center: &'static str,
+    /// The model gives the centre head as `center_logits` (before its sigmoid), not `center`.
+    center_logits: bool,
     /// Heads upsampled to the input size when the model gives them smaller (reused).
     upsampled: [Vec<f32>; 3],
 }
@@ -125,13 +125,10 @@ impl LearnedSegmenter {
                 return Err(model_err(format!("has no output `{name}` (the contract: semantic, center, offset)")));
             }
         }
-        let center = match (has("center"), has("center_logits")) {
-            (true, _) => "center",
-            (false, true) => "center_logits",
-            (false, false) => {
-                return Err(model_err("has no output `center` (the contract: semantic, center, offset)".into()));
-            }
-        };
+        let center_logits = !has("center") && has("center_logits");
+        if !has("center") && !center_logits {
+            return Err(model_err("has no output `center` (the contract: semantic, center, offset)".into()));
+        }
         let (width, height) = (w as usize, h as usize);
         let name = format!(
             "learned:{}",
@@ -144,7 +141,7 @@ impl LearnedSegmenter {
             height,
             input: Array4::zeros((1, 3, height, width)),
             post: PostConfig::default(),
-            center,
+            center_logits,
             upsampled: Default::default(),
         })
     }
@@ -174,7 +171,7 @@ impl LearnedSegmenter {
     /// borrowed from ONNX Runtime's output buffers when the model gives them at that size,
     /// else upsampled into reused buffers.
     fn with_heads<T>(&mut self, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
-        let LearnedSegmenter { session, input, width, height, center, upsampled, .. } = self;
+        let LearnedSegmenter { session, input, width, height, center_logits, upsampled, .. } = self;
         let (w, h) = (*width, *height);
         let tensor = TensorRef::from_array_view(&*input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
@@ -183,8 +180,8 @@ impl LearnedSegmenter {
             width: w,
             height: h,
             semantic: head(&outputs, "semantic", (w, h), sem)?,
-            center: head(&outputs, center, (w, h), ctr)?,
-            center_logits: *center == "center_logits",
+            center: head(&outputs, if *center_logits { "center_logits" } else { "center" }, (w, h), ctr)?,
+            center_logits: *center_logits,
             offset: head(&outputs, "offset", (w, h), off)?,
         };
         Ok(then(&heads))

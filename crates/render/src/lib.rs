@@ -476,8 +476,8 @@ impl Renderer {
     /// Whether [`Renderer::render`] reads back the right eye's ground truth (depth, ids,
     /// classes) as well as its image; on by default. The closed loop needs only the left
     /// eye's truth, and leaves the right's out: its pass draws the image alone and two of
-    /// the six planes are not read back. Off, `render` leaves the right image's truth buffers as they are: all zero in
-    /// a frame from [`StereoFrame::new`].
+    /// the six planes are not read back. Off, `render` leaves the right image's truth
+    /// buffers as they are: all zero in a frame from [`StereoFrame::new`].
     pub fn read_right_truth(&mut self, on: bool) {
         self.right_truth = on;
     }
