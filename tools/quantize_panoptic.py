@@ -9,7 +9,7 @@
 
 Weights int8 per output channel, activations uint8 per tensor from min/max over the
 calibration images (preprocessed exactly as `parallax-panoptic` does: 2×2 area average,
-rounded to 8 bits, scaled to [0, 1]). The six head convolutions (semantic, centre, offset)
+rounded to 8 bits, scaled to [0, 1]). The head convolutions (semantic, centre, offset)
 stay float: quantising them cost the most PQ. Calibration families 4 and 7 are neither the
 training seeds (1, 3, 5) nor the held-out seed 2 the model card reports on.
 """
@@ -22,10 +22,12 @@ from onnxruntime.quantization import (CalibrationDataReader, CalibrationMethod, 
 from onnxruntime.quantization.shape_inference import quant_pre_process
 from PIL import Image
 
+# The heads' convolutions: as exported (six), or as tools/merge_heads.py computes them (two).
 FLOAT_NODES = [
     "/semantic/semantic.0/semantic.0.0/Conv", "/semantic/semantic.1/Conv",
     "/center/center.0/center.0.0/Conv", "/center/center.1/Conv",
     "/offset/offset.0/offset.0.0/Conv", "/offset/offset.1/Conv",
+    "/heads/heads.0/Conv", "/heads/heads.1/Conv",
 ]
 
 

@@ -13,7 +13,8 @@
 //! [1, 2, h, w]` (dy, dx) in input pixels. Heads at a lower resolution than the input
 //! (`h × w`, e.g. Panoptic-DeepLab's 1/4) are upsampled bilinearly to `H × W` here
 //! ([`post::resize_bilinear`]): the shipped models leave that step to us, which is cheaper
-//! than ONNX Runtime's Resize and sigmoid at full resolution (`tools/quarter_heads.py`).
+//! than ONNX Runtime's Resize and sigmoid at full resolution (`tools/quarter_heads.py`;
+//! `tools/merge_heads.py` computes their three heads as one convolution, bit-identically).
 //! The left image is area-averaged to `W × H`; labels are mapped back to full resolution by
 //! nearest neighbour.
 //!
