@@ -384,3 +384,30 @@ fn the_shipped_model_is_found_from_any_directory() {
     assert_eq!(out.status.code(), Some(2), "bad input: {stderr}");
     assert!(stderr.contains("model /no/such/model.onnx not found") && stderr.trim().lines().count() == 1, "{stderr}");
 }
+
+#[test]
+fn a_model_that_breaks_the_contract_is_bad_input_before_anything_runs() {
+    let dir = std::env::temp_dir().join(format!("parallax-bad-model-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out_file = dir.join("r.mcap");
+    let out = parallax()
+        .args([
+            "run",
+            "scenes/box_ahead_2ms.toml",
+            "--segmenter",
+            "crates/panoptic/tests/fixtures/offset_of_rank_3.onnx",
+        ])
+        .arg("--out")
+        .arg(&out_file)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "bad input: {stderr}");
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    assert!(
+        stderr.starts_with("error: model ") && stderr.contains("output `offset` has shape [2, 240, 320]"),
+        "{stderr}"
+    );
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -131,6 +131,13 @@ impl LearnedSegmenter {
             return Err(model_err("has no output `center` (the contract: semantic, center, offset)".into()));
         }
         let (width, height) = (w as usize, h as usize);
+        // Shapes the model declares are checked now; dimensions it leaves dynamic, when it runs.
+        for (name, channels) in contract(center_logits) {
+            let output = session.outputs().iter().find(|o| o.name() == name).expect("checked above");
+            if let Some(dims) = output.dtype().tensor_shape() {
+                check_head(name, channels, &dims[..], (width, height)).map_err(model_err)?;
+            }
+        }
         let name = format!(
             "learned:{}",
             path.file_name().map_or_else(|| path.display().to_string(), |n| n.to_string_lossy().into_owned())
@@ -180,31 +187,50 @@ impl LearnedSegmenter {
         let heads = Heads {
             width: w,
             height: h,
-            semantic: head(&outputs, "semantic", (w, h), sem)?,
-            center: head(&outputs, if *center_logits { "center_logits" } else { "center" }, (w, h), ctr)?,
+            semantic: head(&outputs, contract(*center_logits)[0], (w, h), sem)?,
+            center: head(&outputs, contract(*center_logits)[1], (w, h), ctr)?,
             center_logits: *center_logits,
-            offset: head(&outputs, "offset", (w, h), off)?,
+            offset: head(&outputs, contract(*center_logits)[2], (w, h), off)?,
         };
         Ok(then(&heads))
     }
 }
 
-/// Output `name` at the input size `(w, h)`: ONNX Runtime's own buffer when it is that size,
-/// else upsampled into `buffer`.
+/// The three heads the model contract names, with their channel counts: the renderer's six
+/// classes, one centre heatmap (or its logits), the offsets' (dy, dx).
+fn contract(center_logits: bool) -> [(&'static str, i64); 3] {
+    [("semantic", 6), (if center_logits { "center_logits" } else { "center" }, 1), ("offset", 2)]
+}
+
+/// Whether a head of shape `dims` fits the contract for an input of `(w, h)`: `[1, channels,
+/// h', w']` with the heads no larger than the input. Negative dimensions (dynamic, as a model
+/// declares them before it runs) pass.
+fn check_head(name: &str, channels: i64, dims: &[i64], (w, h): (usize, usize)) -> Result<(), String> {
+    let fits = |d: i64, want: i64| d < 0 || d == want;
+    let within = |d: i64, most: usize| d < 0 || (d > 0 && d as usize <= most);
+    match *dims {
+        [n, c, sh, sw] if fits(n, 1) && fits(c, channels) && within(sh, h) && within(sw, w) => Ok(()),
+        _ => Err(format!(
+            "output `{name}` has shape {dims:?}, expected [1, {channels}, h, w] with h <= {h} and w <= {w} (the contract: models/README.md)"
+        )),
+    }
+}
+
+/// Output `name` (with `channels` planes) at the input size `(w, h)`: ONNX Runtime's own
+/// buffer when it is that size, else upsampled into `buffer`.
 fn head<'a>(
     outputs: &'a ort::session::SessionOutputs,
-    name: &str,
+    (name, channels): (&str, i64),
     (w, h): (usize, usize),
     buffer: &'a mut Vec<f32>,
 ) -> Result<&'a [f32], SegmentError> {
     let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
-    let [1, c, sh, sw] = shape[..] else {
-        return Err(SegmentError(format!("output `{name}` has shape {:?}, expected [1, C, h, w]", &shape[..])));
-    };
-    if (sw as usize, sh as usize) == (w, h) {
+    check_head(name, channels, &shape[..], (w, h)).map_err(SegmentError)?;
+    let (sw, sh) = (shape[3] as usize, shape[2] as usize);
+    if (sw, sh) == (w, h) {
         return Ok(data);
     }
-    post::resize_bilinear(data, c as usize, (sw as usize, sh as usize), (w, h), buffer);
+    post::resize_bilinear(data, channels as usize, (sw, sh), (w, h), buffer);
     Ok(buffer)
 }
 
@@ -341,6 +367,39 @@ pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_head_fits_the_contract_only_as_one_batch_of_its_channels_no_larger_than_the_input() {
+        let input = (320, 240);
+        for ok in [[1, 2, 60, 80], [1, 2, 240, 320], [1, 2, 1, 1], [-1, 2, -1, -1], [-1, -1, -1, -1]] {
+            assert_eq!(check_head("offset", 2, &ok, input), Ok(()), "{ok:?}");
+        }
+        for bad in [
+            &[2, 240, 320][..],
+            &[1, 2, 60, 80, 1],
+            &[2, 2, 60, 80],
+            &[1, 1, 60, 80],
+            &[1, 3, 60, 80],
+            &[1, 2, 241, 320],
+            &[1, 2, 240, 321],
+            &[1, 2, 0, 80],
+        ] {
+            let e = check_head("offset", 2, bad, input).expect_err("breaks the contract");
+            assert_eq!(
+                e,
+                format!(
+                    "output `offset` has shape {bad:?}, expected [1, 2, h, w] with h <= 240 and w <= 320 \
+                     (the contract: models/README.md)"
+                )
+            );
+        }
+    }
+
+    #[test]
+    fn the_contract_names_six_classes_one_centre_plane_and_two_offsets() {
+        assert_eq!(contract(false), [("semantic", 6), ("center", 1), ("offset", 2)]);
+        assert_eq!(contract(true), [("semantic", 6), ("center_logits", 1), ("offset", 2)]);
+    }
 
     #[test]
     fn the_two_by_two_average_rounds_half_to_even_like_the_general_one() {

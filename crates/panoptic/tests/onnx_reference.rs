@@ -71,3 +71,19 @@ fn a_file_that_is_not_a_model_is_a_clear_error() {
     assert!(e.starts_with(&format!("model {}: ", bad.display())), "{e}");
     let _ = std::fs::remove_file(bad);
 }
+
+#[test]
+fn a_model_whose_head_breaks_the_contract_is_refused_when_loaded() {
+    // tools/make_bad_model_fixture.py: `offset` declared [2, 240, 320], rank 3.
+    let bad = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/offset_of_rank_3.onnx");
+    let e = LearnedSegmenter::from_file(&bad, 1).err().expect("refused at load, not at the first frame");
+    assert!(matches!(e, PanopticError::Model { .. }), "{e:?}");
+    assert_eq!(
+        e.to_string(),
+        format!(
+            "model {}: output `offset` has shape [2, 240, 320], expected [1, 2, h, w] with h <= 240 and w <= 320 \
+             (the contract: models/README.md)",
+            bad.display()
+        )
+    );
+}
