@@ -383,6 +383,8 @@ mod tests {
             &[1, 2, 241, 320],
             &[1, 2, 240, 321],
             &[1, 2, 0, 80],
+            &[0, 2, 60, 80],
+            &[1, 0, 60, 80],
         ] {
             let e = check_head("offset", 2, bad, input).expect_err("breaks the contract");
             assert_eq!(

@@ -239,6 +239,81 @@ fn encode_raw_image(header: &fg::RawImage, data: &[u8], buf: &mut Vec<u8>) {
     }
 }
 
+/// The 3-D scene at `t`: the robot's body locked to `base_link`, each obstacle as its
+/// Foxglove primitive in the world frame (a mesh as its triangles; a capsule as its bounding
+/// cylinder), in the obstacle's own colour.
+fn scene_update(scene: &Scene, t: f64, poses: &[ObstaclePose]) -> fg::SceneUpdate {
+    // The robot's body, locked to base_link.
+    let [l, w, h] = scene.robot.size;
+    let robot = fg::SceneEntity {
+        timestamp: Some(stamp(t)),
+        frame_id: ROBOT_FRAME.into(),
+        id: "robot".into(),
+        frame_locked: true,
+        cubes: vec![fg::CubePrimitive {
+            pose: Some(pose(Vec3::ZERO, Quat::IDENTITY)),
+            size: Some(fg::Vector3 { x: l, y: w, z: h }),
+            color: Some(fg::Color { r: 0.2, g: 0.4, b: 0.9, a: 0.9 }),
+        }],
+        ..Default::default()
+    };
+    let entities = std::iter::once(robot)
+        .chain(poses.iter().map(|p| {
+            let o = &scene.obstacles[p.index];
+            let m = o.material.color;
+            let color = Some(fg::Color { r: m[0], g: m[1], b: m[2], a: 0.8 });
+            let pz = Some(pose(p.position, p.rotation));
+            let mut e = fg::SceneEntity {
+                timestamp: Some(stamp(t)),
+                frame_id: WORLD.into(),
+                id: scene.obstacle_name(p.index),
+                frame_locked: false,
+                ..Default::default()
+            };
+            match o.geometry() {
+                Shape::Box { size } | Shape::Wall { size } => e.cubes.push(fg::CubePrimitive {
+                    pose: pz,
+                    size: Some(fg::Vector3 { x: size[0], y: size[1], z: size[2] }),
+                    color,
+                }),
+                Shape::Mesh { .. } => e.triangles.push(fg::TriangleListPrimitive {
+                    pose: pz,
+                    points: o.trimesh.as_ref().map_or_else(Vec::new, |m| {
+                        m.triangles
+                            .iter()
+                            .flatten()
+                            .map(|&k| {
+                                let v = m.vertices[k as usize];
+                                fg::Point3 { x: v[0] as f64, y: v[1] as f64, z: v[2] as f64 }
+                            })
+                            .collect()
+                    }),
+                    color,
+                    colors: vec![],
+                    indices: vec![],
+                }),
+                // Foxglove has no capsule primitive: its bounding cylinder stands in.
+                Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => {
+                    e.cylinders.push(fg::CylinderPrimitive {
+                        pose: pz,
+                        size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: height }),
+                        bottom_scale: 1.0,
+                        top_scale: 1.0,
+                        color,
+                    })
+                }
+                Shape::Sphere { radius } => e.spheres.push(fg::SpherePrimitive {
+                    pose: pz,
+                    size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: 2.0 * radius }),
+                    color,
+                }),
+            }
+            e
+        }))
+        .collect();
+    fg::SceneUpdate { deletions: vec![], entities }
+}
+
 fn stamp(t: f64) -> fg::Timestamp {
     let ns = (t * 1e9).round() as u64;
     fg::Timestamp::new((ns / 1_000_000_000) as u32, (ns % 1_000_000_000) as u32)
@@ -441,7 +516,7 @@ impl Recorder {
             pose: Some(pose(r.robot.position, r.robot.rotation)),
         };
         self.put_proto(topics::ROBOT_POSE, t, &robot_pose)?;
-        let scene = self.scene_update(t, r.obstacles);
+        let scene = scene_update(&self.scene, t, r.obstacles);
         self.put_proto(topics::SCENE, t, &scene)?;
 
         let dets = messages::Detector {
@@ -470,78 +545,6 @@ impl Recorder {
             self.writer.flush().map_err(|e| self.err(e))?;
         }
         Ok(())
-    }
-
-    fn scene_update(&self, t: f64, poses: &[ObstaclePose]) -> fg::SceneUpdate {
-        // The robot's body, locked to base_link.
-        let [l, w, h] = self.scene.robot.size;
-        let robot = fg::SceneEntity {
-            timestamp: Some(stamp(t)),
-            frame_id: ROBOT_FRAME.into(),
-            id: "robot".into(),
-            frame_locked: true,
-            cubes: vec![fg::CubePrimitive {
-                pose: Some(pose(Vec3::ZERO, Quat::IDENTITY)),
-                size: Some(fg::Vector3 { x: l, y: w, z: h }),
-                color: Some(fg::Color { r: 0.2, g: 0.4, b: 0.9, a: 0.9 }),
-            }],
-            ..Default::default()
-        };
-        let entities = std::iter::once(robot)
-            .chain(poses.iter().map(|p| {
-                let o = &self.scene.obstacles[p.index];
-                let m = o.material.color;
-                let color = Some(fg::Color { r: m[0], g: m[1], b: m[2], a: 0.8 });
-                let pz = Some(pose(p.position, p.rotation));
-                let mut e = fg::SceneEntity {
-                    timestamp: Some(stamp(t)),
-                    frame_id: WORLD.into(),
-                    id: self.scene.obstacle_name(p.index),
-                    frame_locked: false,
-                    ..Default::default()
-                };
-                match o.geometry() {
-                    Shape::Box { size } | Shape::Wall { size } => e.cubes.push(fg::CubePrimitive {
-                        pose: pz,
-                        size: Some(fg::Vector3 { x: size[0], y: size[1], z: size[2] }),
-                        color,
-                    }),
-                    Shape::Mesh { .. } => e.triangles.push(fg::TriangleListPrimitive {
-                        pose: pz,
-                        points: o.trimesh.as_ref().map_or_else(Vec::new, |m| {
-                            m.triangles
-                                .iter()
-                                .flatten()
-                                .map(|&k| {
-                                    let v = m.vertices[k as usize];
-                                    fg::Point3 { x: v[0] as f64, y: v[1] as f64, z: v[2] as f64 }
-                                })
-                                .collect()
-                        }),
-                        color,
-                        colors: vec![],
-                        indices: vec![],
-                    }),
-                    // Foxglove has no capsule primitive: its bounding cylinder stands in.
-                    Shape::Cylinder { radius, height } | Shape::Capsule { radius, height } => {
-                        e.cylinders.push(fg::CylinderPrimitive {
-                            pose: pz,
-                            size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: height }),
-                            bottom_scale: 1.0,
-                            top_scale: 1.0,
-                            color,
-                        })
-                    }
-                    Shape::Sphere { radius } => e.spheres.push(fg::SpherePrimitive {
-                        pose: pz,
-                        size: Some(fg::Vector3 { x: 2.0 * radius, y: 2.0 * radius, z: 2.0 * radius }),
-                        color,
-                    }),
-                }
-                e
-            }))
-            .collect();
-        fg::SceneUpdate { deletions: vec![], entities }
     }
 
     /// Writes a collision event.
@@ -578,6 +581,117 @@ impl Recorder {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_scene_shows_each_obstacle_as_its_primitive_where_it_is() {
+        let text = r#"
+            name = "shapes"
+            [robot]
+            size = [0.6, 0.4, 0.3]
+            [[obstacle]]
+            name = "crate"
+            shape = "box"
+            size = [0.6, 0.8, 1.0]
+            at = [5.0, 1.0]
+            material = { color = [0.1, 0.2, 0.3] }
+            [[obstacle]]
+            shape = "wall"
+            size = [4.0, 0.2, 1.5]
+            at = [9.0, -2.0]
+            material = { color = [0.4, 0.5, 0.6] }
+            [[obstacle]]
+            name = "pole"
+            shape = "cylinder"
+            radius = 0.1
+            height = 2.0
+            at = [6.0, 0.0]
+            [[obstacle]]
+            name = "walker"
+            shape = "capsule"
+            radius = 0.25
+            height = 1.7
+            at = [7.0, 0.5]
+            [[obstacle]]
+            name = "ball"
+            shape = "sphere"
+            radius = 0.3
+            at = [8.0, -0.5]
+        "#;
+        let scene = Scene::from_str_named(text, std::path::Path::new("shapes.toml")).unwrap();
+        let at = |index: usize, x: f32, y: f32, z: f32, yaw: f32| ObstaclePose {
+            index,
+            position: Vec3::new(x, y, z),
+            rotation: Quat::from_rotation_z(yaw),
+        };
+        let poses = [at(0, 5.0, 1.0, 0.5, 0.3), at(1, 9.0, -2.0, 0.75, 0.0), at(2, 6.0, 0.0, 1.0, 0.0)]
+            .into_iter()
+            .chain([at(3, 7.0, 0.5, 0.85, 0.0), at(4, 8.0, -0.5, 0.3, 0.0)])
+            .collect::<Vec<_>>();
+        let update = scene_update(&scene, 1.25, &poses);
+        assert!(update.deletions.is_empty());
+        let ids: Vec<_> = update.entities.iter().map(|e| e.id.as_str()).collect();
+        assert_eq!(ids, ["robot", "crate", "wall#1", "pole", "walker", "ball"]);
+        for e in &update.entities {
+            assert_eq!(e.timestamp, Some(stamp(1.25)), "{}", e.id);
+            let shapes = e.cubes.len() + e.cylinders.len() + e.spheres.len() + e.triangles.len();
+            assert_eq!(shapes, 1, "{}: one primitive", e.id);
+        }
+        let v = |x: f64, y: f64, z: f64| Some(fg::Vector3 { x, y, z });
+        let colour = |r: f64, g: f64, b: f64, a: f64| Some(fg::Color { r, g, b, a });
+
+        // The robot rides with base_link, at its origin, in its own blue.
+        let robot = &update.entities[0];
+        assert_eq!((robot.frame_id.as_str(), robot.frame_locked), (ROBOT_FRAME, true));
+        let body = &robot.cubes[0];
+        assert_eq!(body.size, v(0.6, 0.4, 0.3));
+        assert_eq!(body.pose, Some(pose(Vec3::ZERO, Quat::IDENTITY)));
+        assert_eq!(body.color, colour(0.2, 0.4, 0.9, 0.9));
+
+        // Obstacles stand in the world where their poses say, in their material's colour.
+        for e in &update.entities[1..] {
+            assert_eq!((e.frame_id.as_str(), e.frame_locked), (WORLD, false), "{}", e.id);
+        }
+        let crate_ = &update.entities[1].cubes[0];
+        assert_eq!(crate_.size, v(0.6, 0.8, 1.0));
+        assert_eq!(crate_.pose, Some(pose(Vec3::new(5.0, 1.0, 0.5), Quat::from_rotation_z(0.3))));
+        assert_eq!(crate_.color, colour(0.1, 0.2, 0.3, 0.8));
+        let wall = &update.entities[2].cubes[0];
+        assert_eq!((wall.size, wall.color), (v(4.0, 0.2, 1.5), colour(0.4, 0.5, 0.6, 0.8)));
+        let pole = &update.entities[3].cylinders[0];
+        assert_eq!(pole.size, v(0.2, 0.2, 2.0));
+        assert_eq!((pole.bottom_scale, pole.top_scale), (1.0, 1.0), "straight, not a cone");
+        assert_eq!(pole.pose, Some(pose(Vec3::new(6.0, 0.0, 1.0), Quat::IDENTITY)));
+        let walker = &update.entities[4].cylinders[0];
+        assert_eq!(walker.size, v(0.5, 0.5, 1.7), "a capsule as its bounding cylinder");
+        let ball = &update.entities[5].spheres[0];
+        assert_eq!(ball.size, v(0.6, 0.6, 0.6));
+        assert_eq!(ball.pose, Some(pose(Vec3::new(8.0, -0.5, 0.3), Quat::IDENTITY)));
+    }
+
+    #[test]
+    fn a_mesh_obstacle_is_shown_as_its_own_triangles() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+        let scene = Scene::from_file(dir.join("traffic_cone.toml")).unwrap();
+        let mesh = scene.obstacles[0].trimesh.as_ref().expect("the cone's mesh");
+        let update = scene_update(
+            &scene,
+            0.0,
+            &[ObstaclePose { index: 0, position: Vec3::new(7.0, 0.0, 0.35), rotation: Quat::IDENTITY }],
+        );
+        let cone = &update.entities[1];
+        assert_eq!(cone.id, "cone");
+        let tris = &cone.triangles[0];
+        assert_eq!(tris.points.len(), 3 * mesh.triangles.len(), "a point per corner, no index buffer");
+        assert!(tris.indices.is_empty() && tris.colors.is_empty());
+        let corner = |k: u32| {
+            let p = mesh.vertices[k as usize];
+            fg::Point3 { x: p[0] as f64, y: p[1] as f64, z: p[2] as f64 }
+        };
+        let expected: Vec<_> = mesh.triangles.iter().flatten().map(|&k| corner(k)).collect();
+        assert_eq!(tris.points, expected);
+        assert_eq!(tris.color, Some(fg::Color { r: 0.9, g: 0.4, b: 0.1, a: 0.8 }));
+        assert_eq!(tris.pose, Some(pose(Vec3::new(7.0, 0.0, 0.35), Quat::IDENTITY)));
+    }
 
     #[test]
     fn a_raw_image_encoded_from_its_buffer_is_what_prost_writes() {
