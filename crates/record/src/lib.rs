@@ -267,7 +267,7 @@ fn scene_update(scene: &Scene, t: f64, poses: &[ObstaclePose]) -> fg::SceneUpdat
                 timestamp: Some(stamp(t)),
                 frame_id: WORLD.into(),
                 id: scene.obstacle_name(p.index),
-                frame_locked: false,
+                // Not frame-locked (the default): an obstacle stays where it is in the world.
                 ..Default::default()
             };
             match o.geometry() {
