@@ -43,7 +43,7 @@ fn line_bound_exclusions_still_point_at_their_operator() {
         let owner = lines[..line].iter().rev().find_map(|l| {
             let l = l.trim_start();
             let l = l.strip_prefix("pub ").or_else(|| l.strip_prefix("pub(crate) ")).unwrap_or(l);
-            l.strip_prefix("fn ").map(|f| f.split(|c: char| c == '(' || c == '<').next().unwrap())
+            l.strip_prefix("fn ").map(|f| f.split(['(', '<']).next().unwrap())
         });
         assert_eq!(owner, Some(name), "`{e}`: line {line} of {file} is not in fn {name}");
         checked += 1;

@@ -331,6 +331,10 @@ pub struct Evaluation {
 /// `segmenter`, and measures panoptic quality against the renderer's truth and the whole
 /// detector's obstacle mask (with this segmenter and with the oracle). With `export`, the
 /// predictions are also written there in the COCO panoptic format (for an independent PQ).
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the held-out set, the segmenter and detector under test, the renderer, the export folder and progress: each its own input"
+)]
 pub fn evaluate(
     family: &Family,
     seed: u64,

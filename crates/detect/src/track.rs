@@ -309,8 +309,8 @@ mod tests {
         let out = run(|i, z| Some(if i >= 4 { z + 3.0 } else { z }));
         assert!((out[4].1.unwrap() - out[4].0).abs() < 0.05, "frame 4 still follows the old track");
         // All five keypoints agree on the new depth: the second such frame restarts the track.
-        for i in 5..16 {
-            assert!((out[i].1.unwrap() - (out[i].0 + 3.0)).abs() < 0.05, "frame {i}: {:?}", out[i]);
+        for (i, o) in out.iter().enumerate().skip(5) {
+            assert!((o.1.unwrap() - (o.0 + 3.0)).abs() < 0.05, "frame {i}: {o:?}");
         }
     }
 

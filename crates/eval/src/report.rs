@@ -872,7 +872,7 @@ fn plot_depth(records: &[RunRecord]) -> String {
     let bins: Vec<DepthBin> = depth_fidelity(records).into_iter().filter(|b| b.p50.is_some()).collect();
     let fb = rig_fb(records);
     let centre = |b: &DepthBin| if b.hi.is_finite() { (b.lo + b.hi) / 2.0 } else { b.lo * 1.125 };
-    let x_max = bins.iter().map(|b| centre(b)).fold(20.0, f64::max) * 1.05;
+    let x_max = bins.iter().map(&centre).fold(20.0, f64::max) * 1.05;
     let y_max = bins.iter().filter_map(|b| b.p90).fold(0.5, f64::max) * 1.1;
     let mut svg = String::new();
     {

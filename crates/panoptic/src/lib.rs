@@ -161,11 +161,15 @@ impl LearnedSegmenter {
 
     /// Runs the network on the left image and returns its heads at the input size (planar
     /// copies; the centre head as a heatmap in [0, 1]).
-    pub fn infer(&mut self, frame: &StereoFrame) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>), SegmentError> {
+    pub fn infer(&mut self, frame: &StereoFrame) -> Result<HeadOutputs, SegmentError> {
         self.prepare(frame);
         self.with_heads(|h| {
             let sigmoid = |v: &f32| if h.center_logits { 1.0 / (1.0 + (-v).exp()) } else { *v };
-            (h.semantic.to_vec(), h.center.iter().map(sigmoid).collect(), h.offset.to_vec())
+            HeadOutputs {
+                semantic: h.semantic.to_vec(),
+                center: h.center.iter().map(sigmoid).collect(),
+                offset: h.offset.to_vec(),
+            }
         })
     }
 
@@ -232,6 +236,17 @@ fn head<'a>(
     }
     post::resize_bilinear(data, channels as usize, (sw, sh), (w, h), buffer);
     Ok(buffer)
+}
+
+/// The network's three heads at its input size, planar (`channel * w * h + y * w + x`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct HeadOutputs {
+    /// One logit per class, the renderer's six.
+    pub semantic: Vec<f32>,
+    /// The centre heatmap in [0, 1] (logits are passed through the sigmoid).
+    pub center: Vec<f32>,
+    /// Each pixel's offset to its centre, (dy, dx) in pixels of the input.
+    pub offset: Vec<f32>,
 }
 
 /// Where one segmentation's time goes (wall-clock seconds).
@@ -332,7 +347,7 @@ pub fn upsample(s: &Segmentation, width: usize, height: usize) -> Segmentation {
     let mut labels = Vec::with_capacity(width * height);
     let top = s.segments.iter().map(|g| g.label as usize).max().unwrap_or(0);
     let mut area = vec![0u32; top + 1];
-    if width % sw == 0 && height % sh == 0 {
+    if width.is_multiple_of(sw) && height.is_multiple_of(sh) {
         // An integer factor (the camera is twice the network's size): each label becomes a
         // block, and each segment's area grows by the block's.
         let (fx, fy) = (width / sw, height / sh);

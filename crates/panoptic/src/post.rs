@@ -210,7 +210,7 @@ mod tests {
         for y in 0..h {
             for x in 0..w {
                 let p = y * w + x;
-                let in_box = |cx: usize| y >= 5 && y <= 15 && x + 5 >= cx && x <= cx + 5;
+                let in_box = |cx: usize| (5..=15).contains(&y) && x + 5 >= cx && x <= cx + 5;
                 let (c, centre) = if in_box(10) {
                     (class::BOX, Some((10.0, 10.0)))
                 } else if in_box(30) {

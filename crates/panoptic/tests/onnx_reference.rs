@@ -1,7 +1,7 @@
 //! The shipped ONNX model through `ort` gives what Python's onnxruntime gave on the same
 //! input (fixture written by tools/make_panoptic_fixture.py).
 
-use parallax_panoptic::{LearnedSegmenter, PanopticError};
+use parallax_panoptic::{HeadOutputs, LearnedSegmenter, PanopticError};
 use parallax_types::{CameraImage, Intrinsics, StereoFrame};
 use std::path::Path;
 
@@ -34,7 +34,7 @@ fn ort_matches_the_python_reference() {
     let mut seg = LearnedSegmenter::from_file(&model(), 1).unwrap();
     let frame = fixture_frame();
     assert_eq!(seg.input_size(), (frame.intrinsics.width as usize, frame.intrinsics.height as usize));
-    let (sem, ctr, off) = seg.infer(&frame).unwrap();
+    let HeadOutputs { semantic: sem, center: ctr, offset: off } = seg.infer(&frame).unwrap();
     let (w, _) = seg.input_size();
     let n = w * frame.intrinsics.height as usize;
     let close =

@@ -109,7 +109,7 @@ fn leaving_out_the_right_truth_changes_nothing_else() {
     let (_, _, part) = render_with(scene, false);
     assert!(all.left == part.left, "the left eye, truth and all, is the same");
     assert!(all.right.rgb == part.right.rgb && all.right.grey == part.right.grey);
-    assert!(all.right.instance.iter().any(|&i| i == 1), "with it on, the right eye sees the box's ids");
+    assert!(all.right.instance.contains(&1), "with it on, the right eye sees the box's ids");
     assert!(part.right.depth.iter().all(|&d| d == 0.0) && part.right.instance.iter().all(|&i| i == 0));
     assert!(part.right.class.iter().all(|&c| c == 0));
 }

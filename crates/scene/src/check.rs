@@ -67,7 +67,7 @@ impl Scene {
         if !(16..=4096).contains(&g.height) {
             return bad(vec![Key("rig"), Key("height")], "must be between 16 and 4096 pixels");
         }
-        if g.rate_hz == 0 || self.physics.rate_hz % g.rate_hz != 0 {
+        if g.rate_hz == 0 || !self.physics.rate_hz.is_multiple_of(g.rate_hz) {
             return bad(
                 vec![Key("rig"), Key("rate_hz")],
                 &format!("must divide physics.rate_hz ({}) so frames fall on physics steps", self.physics.rate_hz),
@@ -76,7 +76,7 @@ impl Scene {
 
         let d = &self.detector;
         positive(vec![Key("detector"), Key("threshold_m")], d.threshold_m)?;
-        if d.window < 3 || d.window % 2 == 0 || d.window > crate::MAX_WINDOW {
+        if d.window < 3 || d.window.is_multiple_of(2) || d.window > crate::MAX_WINDOW {
             let msg = format!("must be an odd number between 3 and {} (the costs are 16-bit)", crate::MAX_WINDOW);
             return bad(vec![Key("detector"), Key("window")], &msg);
         }
@@ -233,14 +233,12 @@ impl Scene {
                         }
                     }
                 }
-                Some(Motion::Velocity { velocity }) => {
-                    if velocity.iter().any(|v| !v.is_finite()) {
-                        let mut p = at("motion");
-                        p.push(Key("velocity"));
-                        return bad(p, "must hold finite numbers");
-                    }
+                Some(Motion::Velocity { velocity }) if velocity.iter().any(|v| !v.is_finite()) => {
+                    let mut p = at("motion");
+                    p.push(Key("velocity"));
+                    return bad(p, "must hold finite numbers");
                 }
-                None => {}
+                Some(Motion::Velocity { .. }) | None => {}
             }
         }
         if let Some(e) = &self.expect {

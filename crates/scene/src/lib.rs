@@ -809,8 +809,8 @@ mod tests {
                     [rig]\nwidth = { uniform = [320, 330] }\n\
                     [[obstacle]]\nshape = \"sphere\"\nradius = 0.5\nat = [{ normal = [5.0, 0.1] }, 0]\n\
                     material = { texture = { choice = [\"noise\", \"checker\", \"none\"] } }\n";
-        let a = parse(&text).unwrap();
-        let b = parse(&text).unwrap();
+        let a = parse(text).unwrap();
+        let b = parse(text).unwrap();
         assert_eq!(a, b, "same seed, same scene");
         assert!((2.0..=4.0).contains(&a.robot.speed));
         assert!([10.0, 20.0, 30.0].contains(&a.robot.mass));

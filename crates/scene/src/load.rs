@@ -392,12 +392,12 @@ fn locate(sources: &[Source], inv: &Invalid) -> SceneError {
     let name = path_name(&inv.path);
     let message = format!("{name}: {}", inv.message);
     // An obstacle lives in exactly one file; translate the merged index to that file's.
-    if let [Seg::Key("obstacle"), Seg::Index(i), rest @ ..] = inv.path.as_slice() {
-        if let Some((s, local)) = source_of(sources, *i) {
-            let mut path = vec![Seg::Key("obstacle"), Seg::Index(local)];
-            path.extend_from_slice(rest);
-            return s.error(span_of(&s.sampled, &path).map(|(span, _)| span), message);
-        }
+    if let [Seg::Key("obstacle"), Seg::Index(i), rest @ ..] = inv.path.as_slice()
+        && let Some((s, local)) = source_of(sources, *i)
+    {
+        let mut path = vec![Seg::Key("obstacle"), Seg::Index(local)];
+        path.extend_from_slice(rest);
+        return s.error(span_of(&s.sampled, &path).map(|(span, _)| span), message);
     }
     // Otherwise: the most-derived file that sets the value itself, else the deepest
     // ancestor in the file being loaded.

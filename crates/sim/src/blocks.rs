@@ -86,6 +86,7 @@ impl<'r> Camera<'r> {
 
     /// Takes the world as it stands into `frame`; gives the frame back unused when the
     /// sensor drops it.
+    #[expect(clippy::result_large_err, reason = "the frame is handed back for reuse, not propagated as an error")]
     pub fn capture(&mut self, scene: &Scene, world: &World, mut frame: StereoFrame) -> Result<Captured, StereoFrame> {
         if self.drops.random::<f64>() < scene.sensor.frame_drop_rate {
             return Err(frame);
@@ -463,7 +464,7 @@ pub(crate) struct Sink<'scope> {
 
 enum Writer<'scope> {
     None,
-    Inline(Recorder),
+    Inline(Box<Recorder>), // boxed: the recorder's buffers dwarf the other variants
     Thread {
         to: SyncSender<Entry>,
         back: Receiver<StereoFrame>,
@@ -494,7 +495,7 @@ impl<'scope> Sink<'scope> {
     ) -> Sink<'scope> {
         let writer = match (recorder, threads) {
             (None, _) => Writer::None,
-            (Some(rec), None) => Writer::Inline(rec),
+            (Some(rec), None) => Writer::Inline(Box::new(rec)),
             (Some(mut rec), Some(threads)) => {
                 let (to, entries) = sync_channel::<Entry>(2);
                 let (give_back, back) = sync_channel(4);
@@ -515,7 +516,7 @@ impl<'scope> Sink<'scope> {
                 Writer::Thread { to, back, handle }
             }
         };
-        Sink { writer, segmenter: segmenter.to_owned(), spare: vec![], events: vec![], rig: rig.clone() }
+        Sink { writer, segmenter: segmenter.to_owned(), spare: vec![], events: vec![], rig: *rig }
     }
 
     /// Whether there is a recording.
@@ -594,7 +595,7 @@ impl<'scope> Sink<'scope> {
     pub fn finish(self, mut summary: RunSummary) -> Result<RunSummary, SimError> {
         let mut rec = match self.writer {
             Writer::None => return Ok(summary),
-            Writer::Inline(rec) => rec,
+            Writer::Inline(rec) => *rec,
             Writer::Thread { to, handle, .. } => {
                 drop(to);
                 match handle.join() {
