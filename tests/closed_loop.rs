@@ -190,6 +190,27 @@ fn a_rig_that_reads_depth_too_far_collides_with_cause_depth_error() {
 }
 
 #[test]
+fn a_dropped_frame_at_the_one_chance_to_brake_is_the_cause() {
+    // The stopping-distance scene: its 0.5 m margin is one frame's travel at 10 m/s and
+    // 20 Hz, so one frame (t = 0.20 s, the box 9.4 m away) has it within reach and beyond
+    // the 9.37 m stopping needs. Through a sensor that drops 30 % of frames, seed 3 drops
+    // 0.10–0.20 s: the next frame sees the box too near, and the robot hits it slowed.
+    let mut s = Scene::from_file("scenes/box_ahead_10ms_stopping_policy.toml").unwrap();
+    s.seed = 3;
+    s.detector.segmenter = "gt".into();
+    s.sensor.frame_drop_rate = 0.3;
+    let r = go(&s);
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    assert!(r.dropped_frames > 0);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::DroppedFrame, true), "{cause:?}");
+    assert!((cause.time - 0.20).abs() < 1e-6, "{cause:?}");
+    // The same seed without drops stops: the dropped frame is why.
+    s.sensor.frame_drop_rate = 0.0;
+    assert!(matches!(go(&s).outcome, Outcome::Stopped { .. }));
+}
+
+#[test]
 fn a_false_match_beside_the_path_is_a_nuisance_stop_with_its_cause() {
     // The learned segmenter's segment of an object beside the path takes in background; one
     // extreme keypoint matches it and reads 2.4 m where the truth is 9 m: the robot brakes

@@ -825,12 +825,19 @@ pub fn failure_gallery(
             continue;
         };
         let decision = if shot.decision.brake { "brake" } else { "no brake" };
+        // A decisive frame the sensor dropped (cause `dropped-frame`) has no picture: the
+        // next frame it did not drop is shown, and said so.
+        let shown = if (shot.frame.time - d.time).abs() > 1e-6 {
+            format!(" (dropped by the sensor; shown: the next frame, t = {:.2} s)", shot.frame.time)
+        } else {
+            String::new()
+        };
         let caption = format!(
-            "{}: {} ({}) at t = {:.2} s, decision: {decision}. {}",
+            "{}: {} ({}) at t = {:.2} s{shown}, decision: {decision}. {}",
             r.id,
             d.cause.name(),
             if d.avoidable { "avoidable" } else { "unavoidable" },
-            shot.frame.time,
+            d.time,
             d.detail
         );
         gallery.push((caption, overlay_png(&shot.frame, &shot.detections)?));

@@ -241,7 +241,8 @@ pub(crate) struct Evidence {
     latency_s: f64,
     truth: Vec<bool>,
     frames: u64,
-    dropped: u64,
+    /// Capture times of the frames the sensor dropped.
+    dropped: Vec<f64>,
     mask: PrecisionRecall,
     objects: ObjectRecall,
     baseline: Option<BaselineScore>,
@@ -271,7 +272,7 @@ impl Evidence {
             latency_s: scene.controller.latency_s,
             truth: Vec::new(),
             frames: 0,
-            dropped: 0,
+            dropped: vec![],
             mask: PrecisionRecall::default(),
             objects: ObjectRecall::default(),
             baseline: baseline_every.map(|_| BaselineScore::default()),
@@ -297,8 +298,9 @@ impl Evidence {
         self.t_record.push(seconds);
     }
 
-    pub fn dropped(&mut self) {
-        self.dropped += 1;
+    /// The sensor dropped the frame captured at `time`.
+    pub fn dropped(&mut self, time: f64) {
+        self.dropped.push(time);
     }
 
     /// A detected frame and the controller's decision on it.
@@ -407,7 +409,7 @@ impl Evidence {
             brake_onset_speed: brake_onset.map(|b| b.1),
             first_detection_s: self.first_detection,
             max_deceleration: self.max_deceleration,
-            dropped_frames: self.dropped,
+            dropped_frames: self.dropped.len() as u64,
             mask: self.mask,
             objects: self.objects,
             stopping_distance_m: onset
@@ -415,7 +417,9 @@ impl Evidence {
                 .map(|(p, _)| (end - p).truncate().length()),
             ttc_at_brake_s: self.ttc_at_brake,
             cause: match outcome {
-                Outcome::Collided { time, obstacle, .. } => Some(cause::collision(&self.facts, obstacle, time)),
+                Outcome::Collided { time, obstacle, .. } => {
+                    Some(cause::collision(&self.facts, &self.dropped, obstacle, time))
+                }
                 _ if onset.is_some_and(|(_, blocked)| !blocked) => {
                     Some(self.nuisance_at.unwrap_or_else(|| Diagnosis {
                         cause: cause::Cause::Segmentation,

@@ -2,8 +2,9 @@
 //! a fixed vocabulary ([`Cause`]), with the decisive frame.
 //!
 //! The loop records, per processed frame, what ground truth says about every obstacle and
-//! what the detector and controller made of it ([`FrameFacts`]); [`collision`] reads that
-//! history backwards from an impact. Pure logic: no rendering, no physics.
+//! what the detector and controller made of it ([`FrameFacts`]), and the capture times of the
+//! frames the sensor dropped; [`collision`] reads that history backwards from an impact.
+//! Pure logic: no rendering, no physics.
 
 use serde::{Deserialize, Serialize};
 
@@ -29,6 +30,10 @@ pub enum Cause {
     /// The brakes had been decided for the obstacle, then released while it still lay in
     /// the path.
     BrakeReleased,
+    /// The sensor dropped the frame that would have had the obstacle within the policy's
+    /// reach and still beyond the stopping distance; the frames around it saw it too far
+    /// out and then too near.
+    DroppedFrame,
     /// Detected correctly and in time, but the policy's rule does not brake that far out
     /// (the paper's 2.5 m at 10 m/s).
     Policy,
@@ -42,7 +47,7 @@ pub enum Cause {
 
 impl Cause {
     /// Every cause, in documentation order.
-    pub const ALL: [Cause; 10] = [
+    pub const ALL: [Cause; 11] = [
         Cause::Unavoidable,
         Cause::NotSegmented,
         Cause::NoDepth,
@@ -50,6 +55,7 @@ impl Cause {
         Cause::LateralError,
         Cause::Late,
         Cause::BrakeReleased,
+        Cause::DroppedFrame,
         Cause::Policy,
         Cause::FalseMatch,
         Cause::Segmentation,
@@ -65,6 +71,7 @@ impl Cause {
             Cause::LateralError => "lateral-error",
             Cause::Late => "late",
             Cause::BrakeReleased => "brake-released",
+            Cause::DroppedFrame => "dropped-frame",
             Cause::Policy => "policy",
             Cause::FalseMatch => "false-match",
             Cause::Segmentation => "segmentation",
@@ -120,8 +127,9 @@ pub struct FrameFacts {
     pub sightings: Vec<Sighting>,
 }
 
-/// Why the run collided with `obstacle` at `impact_time`, from the frames before it.
-pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Diagnosis {
+/// Why the run collided with `obstacle` at `impact_time`, from the frames before it and the
+/// capture times of the frames the sensor dropped (`dropped`, in order).
+pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact_time: f64) -> Diagnosis {
     let sighted: Vec<(&FrameFacts, Sighting)> = frames
         .iter()
         .filter(|f| f.time < impact_time)
@@ -172,6 +180,18 @@ pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Di
             && s.depth.is_some_and(|d| d as f64 <= f.reach && (d - s.true_depth).abs() <= (0.1 * s.true_depth).max(0.3))
     };
     let Some((last, sl)) = window.last().copied() else {
+        if let Some(d) = dropped_in_window(frames, dropped, &sighted) {
+            return diag(
+                Cause::DroppedFrame,
+                d.time,
+                format!(
+                    "the sensor dropped the frame at t = {:.3} s, when it was about {:.2} m away (within the {:.2} m \
+                     reach, beyond the {:.2} m stopping needs); the frames around the gap had it at {:.2} m (t = \
+                     {:.3} s) and {:.2} m (t = {:.3} s)",
+                    d.time, d.depth, d.reach, d.need, d.before.1, d.before.0, d.after.1, d.after.0
+                ),
+            );
+        }
         let (f, s) =
             sighted.iter().find(|(f, s)| s.true_depth as f64 <= f.reach).map_or((*first, *s0), |(f, s)| (*f, *s));
         return diag(
@@ -228,6 +248,49 @@ pub fn collision(frames: &[FrameFacts], obstacle: usize, impact_time: f64) -> Di
     diag(cause, last.time, detail)
 }
 
+/// A frame the sensor dropped where the policy would have braked in time.
+struct DroppedChance {
+    time: f64,
+    /// The obstacle's true depth, the need and the reach then, interpolated (m).
+    depth: f64,
+    need: f64,
+    reach: f64,
+    /// (time, true depth) on the processed frames before and after the gap.
+    before: (f64, f32),
+    after: (f64, f32),
+}
+
+/// A dropped frame between two consecutive processed frames that saw the obstacle in the
+/// path, the first beyond the policy's reach and the second inside the stopping distance,
+/// at which the obstacle — its depth, the need and the reach interpolated in time between
+/// the two — lay within the reach and beyond the need: the frame that would have braked in
+/// time.
+fn dropped_in_window(
+    frames: &[FrameFacts],
+    dropped: &[f64],
+    sighted: &[(&FrameFacts, Sighting)],
+) -> Option<DroppedChance> {
+    sighted.windows(2).find_map(|pair| {
+        let [(fa, sa), (fb, sb)] = pair else { unreachable!("windows of two") };
+        let (za, zb) = (sa.true_depth as f64, sb.true_depth as f64);
+        if za <= fa.reach || zb >= fb.need || frames.iter().any(|f| f.time > fa.time && f.time < fb.time) {
+            return None;
+        }
+        dropped.iter().filter(|&&t| t > fa.time && t < fb.time).find_map(|&t| {
+            let at = |a: f64, b: f64| a + (b - a) * (t - fa.time) / (fb.time - fa.time);
+            let (depth, need, reach) = (at(za, zb), at(fa.need, fb.need), at(fa.reach, fb.reach));
+            (depth >= need && depth <= reach).then_some(DroppedChance {
+                time: t,
+                depth,
+                need,
+                reach,
+                before: (fa.time, sa.true_depth),
+                after: (fb.time, sb.true_depth),
+            })
+        })
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -263,7 +326,7 @@ mod tests {
     #[test]
     fn the_papers_threshold_at_10_ms_is_the_policy() {
         let f = approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5));
-        let d = collision(&f, 0, 2.0);
+        let d = collision(&f, &[], 0, 2.0);
         assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
         // Decisive: the first frame within the 2.5 m reach (15 − 0.5·25 m, at 1.25 s).
         assert!((d.time - 1.25).abs() < 1e-9, "{d:?}");
@@ -286,14 +349,14 @@ mod tests {
         for fr in &mut f {
             fr.sightings[0].in_path = fr.sightings[0].true_depth < 6.0;
         }
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Unavoidable);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Unavoidable);
     }
 
     #[test]
     fn late_needs_a_reading_that_is_right() {
         // Unseen while stopping was possible; then read 0.5 m long (within 10 %): late.
         let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z + 0.5), true) } else { (false, None, false) });
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Late);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Late);
         // Read at half the distance (within reach, but wrong): not a correct detection.
         let f =
             approach(
@@ -301,13 +364,13 @@ mod tests {
                 9.87,
                 |_, z| if z < 9.0 && z > 2.0 { (true, Some(0.5 * z), true) } else { (false, None, false) },
             );
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NotSegmented);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NotSegmented);
     }
 
     #[test]
     fn a_depth_that_reads_too_far_is_a_depth_error() {
         let f = approach(15.0, 9.87, |_, z| (true, Some(z + 5.0), false));
-        let d = collision(&f, 0, 1.5);
+        let d = collision(&f, &[], 0, 1.5);
         assert_eq!(d.cause, Cause::DepthError, "{d:?}");
         // The last frame that could still stop the robot: true depth within [9.37, 9.87].
         assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
@@ -319,7 +382,7 @@ mod tests {
             let depth = if i == 13 { z + 30.0 } else { z };
             (true, Some(depth), depth <= 9.87)
         });
-        let d = collision(&f, 0, 1.5);
+        let d = collision(&f, &[], 0, 1.5);
         assert_eq!(d.cause, Cause::BrakeReleased, "{d:?}");
         assert!((d.time - 0.65).abs() < 1e-9);
     }
@@ -329,28 +392,73 @@ mod tests {
         // Decided at 2.5 m (inside the 9.37 m needed), then a frame without depth: the
         // policy's reach is why, not the release.
         let f = approach(15.0, 2.5, |_, z| if z < 1.0 { (true, None, false) } else { (true, Some(z), z <= 2.5) });
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Policy);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Policy);
     }
 
     #[test]
     fn segmentation_and_matching_failures() {
         let f = approach(15.0, 9.87, |_, _| (false, None, false));
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NotSegmented);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NotSegmented);
         let f = approach(15.0, 9.87, |_, _| (true, None, false));
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::NoDepth);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NoDepth);
         // Unseen while it could still stop, then read right: late.
         let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z), true) } else { (false, None, false) });
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::Late);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Late);
         // Read right and within reach, yet the controller did not brake: beside the corridor.
         let f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
-        assert_eq!(collision(&f, 0, 1.5).cause, Cause::LateralError);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::LateralError);
     }
 
     #[test]
     fn an_obstacle_that_appears_inside_the_stopping_distance_is_unavoidable() {
         let f = approach(6.0, 9.87, |_, z| (true, Some(z), true));
-        let d = collision(&f, 0, 1.5);
+        let d = collision(&f, &[], 0, 1.5);
         assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
-        assert_eq!(collision(&[], 0, 1.0).cause, Cause::Unavoidable);
+        assert_eq!(collision(&[], &[], 0, 1.0).cause, Cause::Unavoidable);
+    }
+
+    /// `approach` with the frames at `drop` (indices) left out, and their capture times.
+    fn dropping(frames: Vec<FrameFacts>, drop: &[usize]) -> (Vec<FrameFacts>, Vec<f64>) {
+        let times: Vec<f64> = drop.iter().map(|&i| 0.05 * i as f64).collect();
+        (frames.into_iter().filter(|f| !times.iter().any(|t| (f.time - t).abs() < 1e-9)).collect(), times)
+    }
+
+    #[test]
+    fn a_dropped_frame_that_would_have_braked_in_time_is_the_cause() {
+        // Only frame 11 (9.5 m) lies in [need 9.37, reach 9.87]; frames 10 and 12 read 10.0
+        // and 9.0 m. The sensor drops 11: nothing brakes in time.
+        let (f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
+        let d = collision(&f, &dropped, 0, 1.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::DroppedFrame, true), "{d:?}");
+        assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
+        assert!(d.detail.contains("about 9.50 m") && d.detail.contains("10.00 m (t = 0.500 s)"), "{}", d.detail);
+        // Three dropped in a row: the first of them inside the band is the decisive one.
+        let (f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[9, 10, 11, 12]);
+        let d = collision(&f, &dropped, 0, 1.5);
+        assert_eq!(d.cause, Cause::DroppedFrame);
+        assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
+        assert!(d.detail.contains("11.00 m (t = 0.400 s) and 8.50 m (t = 0.650 s)"), "{}", d.detail);
+    }
+
+    #[test]
+    fn dropped_frames_outside_the_window_are_not_the_cause() {
+        // The paper's 2.5 m threshold never reaches past the 9.37 m needed: dropped or not,
+        // the policy is why.
+        let (f, dropped) = dropping(approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5)), &[11, 25]);
+        assert_eq!(collision(&f, &dropped, 0, 2.0).cause, Cause::Policy);
+        // Frames dropped before the window, with frame 11 in it processed: its reading decides.
+        let (f, dropped) = dropping(approach(15.0, 9.87, |_, _| (false, None, false)), &[9, 10]);
+        assert_eq!(collision(&f, &dropped, 0, 1.5).cause, Cause::NotSegmented);
+        // A frame missing from the facts that the sensor did not drop is no dropped frame.
+        let (f, _) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
+        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Policy);
+        // A processed frame inside the gap (the obstacle out of the path then): no gap of
+        // dropped frames alone, so no interpolation across it.
+        let (mut f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
+        let mut beside = f.iter().find(|fr| (fr.time - 0.5).abs() < 1e-9).unwrap().clone();
+        beside.time = 0.53;
+        beside.sightings[0].in_path = false;
+        f.insert(f.iter().position(|fr| fr.time > 0.53).unwrap(), beside);
+        assert_eq!(collision(&f, &dropped, 0, 1.5).cause, Cause::Policy);
     }
 }

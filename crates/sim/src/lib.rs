@@ -508,10 +508,10 @@ impl Stages {
         Ok(RunSummary { startup_s, ..summary })
     }
 
-    /// Runs `scene` again up to the processed frame taken at simulation time `time` (a
-    /// failure's decisive frame, say) and gives it back as the detector saw it; None when no
-    /// frame was processed then (a dropped frame, or the run ended before). The run is the
-    /// same run, frame for frame, as any other of the same scene and options.
+    /// Runs `scene` again up to the first processed frame taken at or after simulation time
+    /// `time` (a failure's decisive frame, say; for a frame the sensor dropped, the next one it
+    /// did not) and gives it back as the detector saw it; None when the run ended before. The
+    /// run is the same run, frame for frame, as any other of the same scene and options.
     pub fn frame_at(&mut self, scene: &Scene, opts: &RunOptions, time: f64) -> Result<Option<Snapshot>, SimError> {
         let (renderer, segmenter) = self.for_run(scene, opts)?;
         let opts = RunOptions { record: None, ..opts.clone() };
@@ -574,7 +574,8 @@ fn closed_loop(
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
     let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
     let dt = 1.0 / scene.physics.rate_hz as f32;
-    // The frame to keep (`Stages::frame_at`); once kept, the run ends at the next frame.
+    // The frame to keep (`Stages::frame_at`): the first processed at or after the time asked
+    // for. Once kept, the run ends at the next frame.
     let kept = std::cell::RefCell::new(None);
     let half_frame = 0.5 / scene.rig.rate_hz as f64;
 
@@ -590,7 +591,7 @@ fn closed_loop(
             let (t, speed) = (done.captured.frame.time, done.captured.robot.speed);
             let decision = controller.observe(t, speed, &done.perceived.detections);
             evidence.frame(scene, &done, &decision, controller);
-            if keep_at.is_some_and(|k| (k - t).abs() < half_frame) {
+            if keep_at.is_some_and(|k| t > k - half_frame) && kept.borrow().is_none() {
                 *kept.borrow_mut() = Some(Snapshot {
                     frame: done.captured.frame.clone(),
                     segmentation: done.perceived.segmentation.clone(),
@@ -632,7 +633,7 @@ fn closed_loop(
                     decide(done, &mut sink, &mut controller, &mut evidence)?;
                 }
                 if let Some(unused) = dropped {
-                    evidence.dropped();
+                    evidence.dropped(world.time());
                     sink.return_frame(unused);
                 }
             }
