@@ -150,7 +150,7 @@ fn band<K: Kernel>(left: Grey, right: Grey, cfg: &DenseConfig, y0: usize, rows: 
     for y in y0..y0 + rows {
         // The window's rows become y − r ..= y + r: one row in, the one above out, in one pass.
         if y + r < h {
-            let out = (y > y0 && y > r).then_some(y - r - 1);
+            let out = (y > y0 && y > r).then(|| y - r - 1);
             update_columns::<K>(&mut col, left, right, nd, (y + r, &mut rev_add), out.map(|y| (y, &mut rev_sub[..])));
             texture.update(image_row(y + r), out.map(image_row));
         }
