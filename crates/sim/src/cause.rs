@@ -272,8 +272,11 @@ fn dropped_in_window(
 ) -> Option<DroppedChance> {
     sighted.windows(2).find_map(|pair| {
         let [(fa, sa), (fb, sb)] = pair else { unreachable!("windows of two") };
+        // With no processed frame in the window, a crossing of it lies between a frame beyond
+        // the reach and one inside the need, or (going away) the other way round, which is
+        // no chance missed: the second frame must be the nearer.
         let (za, zb) = (sa.true_depth as f64, sb.true_depth as f64);
-        if za <= fa.reach || zb >= fb.need || frames.iter().any(|f| f.time > fa.time && f.time < fb.time) {
+        if zb >= fb.need || frames.iter().any(|f| f.time > fa.time && f.time < fb.time) {
             return None;
         }
         dropped.iter().filter(|&&t| t > fa.time && t < fb.time).find_map(|&t| {
@@ -460,5 +463,15 @@ mod tests {
         beside.sightings[0].in_path = false;
         f.insert(f.iter().position(|fr| fr.time > 0.53).unwrap(), beside);
         assert_eq!(collision(&f, &dropped, 0, 1.5).cause, Cause::Policy);
+        // Going away across the window while a frame drops (9.0 m, dropped, 10.2 m), then
+        // back across it between two processed frames: the drop missed no chance.
+        let mut f = approach(15.0, 9.87, |_, _| (true, None, false));
+        let depths = [12.0, 10.5, 9.0, 0.0, 10.2];
+        for (i, fr) in f.iter_mut().enumerate() {
+            fr.sightings[0].true_depth = depths.get(i).copied().unwrap_or((9.0 - 0.3 * (i - 5) as f32).max(0.1));
+        }
+        f.remove(3);
+        let d = collision(&f, &[0.15], 0, 1.5);
+        assert_eq!(d.cause, Cause::Policy, "{d:?}");
     }
 }
