@@ -188,13 +188,14 @@ impl LearnedSegmenter {
         let tensor = TensorRef::from_array_view(&*input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
         let [sem, ctr, off] = upsampled;
+        let [semantic, center, offset] = contract(*center_logits);
         let heads = Heads {
             width: w,
             height: h,
-            semantic: head(&outputs, contract(*center_logits)[0], (w, h), sem)?,
-            center: head(&outputs, contract(*center_logits)[1], (w, h), ctr)?,
+            semantic: head(&outputs, semantic, (w, h), sem)?,
+            center: head(&outputs, center, (w, h), ctr)?,
             center_logits: *center_logits,
-            offset: head(&outputs, contract(*center_logits)[2], (w, h), off)?,
+            offset: head(&outputs, offset, (w, h), off)?,
         };
         Ok(then(&heads))
     }
