@@ -234,6 +234,8 @@ fn recording(
         held: false,
         cause: None,
         cause_depth: None,
+        reach: None,
+        closing_speed: None,
     };
     let robot = world.robot();
     let poses = world.obstacles();

@@ -937,7 +937,12 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             println!("outcome    STOPPED at t = {time:.3} s, {clearance:.3} m short of the nearest obstacle")
         }
         Outcome::TimedOut { time, clearance } => {
-            println!("outcome    no collision, still moving at t = {time:.3} s (clearance {clearance:.3} m)")
+            let drove_on = match s.brake_events.last() {
+                Some(e) if !e.brake => format!(", after braking and releasing at t = {:.3} s", e.decided_s),
+                Some(_) => ", braking".into(),
+                None => String::new(),
+            };
+            println!("outcome    no collision, still moving at t = {time:.3} s{drove_on} (clearance {clearance:.3} m)")
         }
         Outcome::Interrupted { time, clearance } => {
             println!(
@@ -945,12 +950,51 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             )
         }
     }
-    match (s.first_detection_s, s.brake_onset_s, s.brake_onset_speed) {
-        (Some(d), Some(b), Some(v)) => {
-            println!("braking    obstacle decided at t = {d:.3} s, brakes on at t = {b:.3} s at {v:.2} m/s")
+    // The policy, and what it reaches at cruise for an obstacle that stands.
+    let v = scene.robot.speed;
+    let decel = parallax_world::World::braking_deceleration(scene);
+    let frame_period = 1.0 / scene.rig.rate_hz as f64;
+    let need = parallax_control::stopping_distance(v, scene.controller.latency_s, frame_period, decel);
+    let hold = match scene.controller.hold_s {
+        0.0 => String::new(),
+        h => format!("; brakes held {h:.2} s after the path clears"),
+    };
+    match scene.controller.policy {
+        parallax_scene::BrakePolicy::Threshold => println!(
+            "policy     threshold: brakes for an in-path object the detector flags within {:.2} m{hold}",
+            scene.detector.threshold_m
+        ),
+        parallax_scene::BrakePolicy::StoppingDistance => println!(
+            "policy     stopping-distance: brakes for an in-path object within the stopping distance, what it closes \
+             meanwhile and {:.2} m (reach {:.2} m at {v:.1} m/s for a standing one){hold}",
+            scene.controller.margin_m,
+            need.total() + scene.controller.margin_m
+        ),
+    }
+    // Every change of the decision: what braked, read how far, against what reach.
+    let end = s.sim_time_s;
+    for (i, e) in s.brake_events.iter().enumerate() {
+        let head = if i == 0 { "braking   " } else { "          " };
+        let takes = if e.effective_s <= end + 1e-9 {
+            format!("{} at t = {:.3} s", if e.brake { "on" } else { "off" }, e.effective_s)
+        } else {
+            "never reached the brakes (the run ended first)".into()
+        };
+        if e.brake {
+            let what = e.obstacle.map_or("a segment no obstacle covers".into(), |o| scene.obstacle_name(o));
+            let read = e.depth_m.map_or(", its depth unknown".into(), |d| format!(" read at {d:.2} m"));
+            let reach = match (e.reach_m, e.closing_speed) {
+                (Some(r), Some(u)) if u > 0.0 => format!(" (reach {r:.2} m, closing at {u:.1} m/s)"),
+                (Some(r), _) => format!(" (reach {r:.2} m)"),
+                (None, _) => format!(" (threshold {:.2} m)", scene.detector.threshold_m),
+            };
+            println!("{head} t = {:.3} s at {:.2} m/s: brake for {what}{read}{reach}; {takes}", e.decided_s, e.speed);
+        } else {
+            println!("{head} t = {:.3} s at {:.2} m/s: release, nothing in the path on this frame; {takes}", e.decided_s, e.speed);
         }
-        (Some(d), None, _) => println!("braking    obstacle decided at t = {d:.3} s, brakes never engaged (latency)"),
-        _ => println!("braking    never"),
+    }
+    if s.brake_events.is_empty() {
+        println!("braking    never");
     }
     if let Some(d) = &s.cause {
         println!(
@@ -962,17 +1006,12 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
         );
     }
     // The physics the paper's threshold ignores: what stopping from cruise actually needs.
-    let v = scene.robot.speed;
-    let decel = parallax_world::World::braking_deceleration(scene);
-    let need =
-        parallax_control::stopping_distance(v, scene.controller.latency_s, 1.0 / scene.rig.rate_hz as f64, decel);
     println!(
-        "physics    stopping from {v:.1} m/s needs {:.2} m ({:.2} m over latency + one frame, {:.2} m braking at {:.2} g); threshold is {:.2} m",
+        "physics    stopping from {v:.1} m/s needs {:.2} m ({:.2} m over latency + one frame, {:.2} m braking at {:.2} g) for a standing obstacle",
         need.total(),
         need.response_m,
         need.braking_m,
         decel / scene.physics.gravity,
-        scene.detector.threshold_m
     );
     println!(
         "frames     {} in {:.2} s simulated, {:.2} s wall: {:.1}x real time ({:.1} frames/s; start-up {:.2} s more: renderer, segmenter)",

@@ -261,3 +261,98 @@ fn same_scene_same_run() {
     assert_eq!(a.first_detection_s, b.first_detection_s);
     assert_eq!(a.min_clearance_m, b.min_clearance_m);
 }
+
+/// A scene from its text (named `name.toml`).
+fn inline(name: &str, text: &str) -> Scene {
+    Scene::from_str_named(text, std::path::Path::new(&format!("{name}.toml"))).unwrap()
+}
+
+/// A pedestrian (r = 0.25 m) crossing at 1.5 m/s toward −y at x = 20.2 m, in front of a robot
+/// at 6 m/s under `policy`, GT segmenter: `elevation` lifts it off the ground (an overhead
+/// sign moving across, say).
+fn crossing(policy: &str, elevation: f64) -> Scene {
+    inline(
+        "crossing",
+        &format!(
+            "duration_s = 5\n[robot]\nspeed = 6\n[controller]\npolicy = \"{policy}\"\n[detector]\nsegmenter = \"gt\"\n\
+             [[obstacle]]\nname = \"pedestrian\"\n\
+             shape = \"cylinder\"\nradius = 0.25\nheight = 1.7\nat = [20.2, 4.0]\nelevation = {elevation}\n\
+             motion = {{ velocity = [0.0, -1.5] }}\n\
+             material = {{ color = [0.25, 0.35, 0.6], texture = \"noise\", scale = 0.04, contrast = 0.8 }}\n"
+        ),
+    )
+}
+
+#[test]
+fn a_brake_decided_while_a_pedestrian_crosses_the_path_is_no_nuisance_stop() {
+    // Decided with the pedestrian in the path; by the time the brakes engage, after the
+    // 250 ms latency, it has left it. Judged at the decision, the brake was needed.
+    let s = crossing("threshold", 0.0);
+    let r = go(&s);
+    let first = r.brake_events.first().expect("it brakes for the pedestrian");
+    let y = |t: f64| 4.0 - 1.5 * t;
+    let reach = s.corridor_half_width() + 0.25;
+    assert!(first.brake && first.obstacle == Some(0), "{first:?}");
+    assert!(y(first.decided_s).abs() < reach, "in the path at the decision: y = {}", y(first.decided_s));
+    let onset = r.brake_onset_s.unwrap();
+    assert!(y(onset).abs() >= reach, "out of the path when the brakes engage: y = {}", y(onset));
+    assert!(!r.nuisance_brake && r.cause.is_none(), "{:?}", r.cause);
+    // Released once it had gone, and drove on.
+    assert!(r.brake_events.iter().any(|e| !e.brake), "{:?}", r.brake_events);
+    assert!(matches!(r.outcome, Outcome::TimedOut { .. }), "{:?}", r.outcome);
+}
+
+#[test]
+fn a_brake_for_something_that_never_enters_the_path_is_still_a_nuisance_stop() {
+    // The same crossing 1.6 m up, above the robot and its camera: the detector, which has no
+    // notion of height, brakes for it (the stopping-distance policy: 4.6 m out, where it is
+    // still in view); it never was in the path.
+    let r = go(&crossing("stopping-distance", 1.6));
+    assert!(r.brake_onset_s.is_some() && r.nuisance_brake, "{:?}", r.brake_events);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Segmentation, true), "{cause:?}");
+    assert!((cause.time - r.brake_events[0].decided_s).abs() < 1e-9, "the decisive frame is the decision's: {cause:?}");
+}
+
+/// A cart 0.8 m long coming head-on at `speed` from `x` m, halting at `halt_s` (None: never),
+/// toward a robot at `robot` m/s under the stopping-distance policy with a 1 s hold, GT
+/// segmenter, tracking on or off.
+fn head_on(robot: f64, x: f64, speed: f64, halt_s: Option<f64>, tracking: bool) -> Scene {
+    let motion = match halt_s {
+        Some(t) => format!("{{ waypoints = [[0.0, {x}, 0.0], [{t}, {}, 0.0]] }}", x - speed * t),
+        None => format!("{{ velocity = [{}, 0.0] }}", -speed),
+    };
+    inline(
+        "head_on",
+        &format!(
+            "duration_s = 5\n[robot]\nspeed = {robot}\n[controller]\npolicy = \"stopping-distance\"\nhold_s = 1.0\n\
+             [detector]\nsegmenter = \"gt\"\ntracking = {tracking}\n[[obstacle]]\nname = \"cart\"\nshape = \"box\"\n\
+             size = [0.8, 0.6, 0.7]\nat = [{x}, 0.0]\nmotion = {motion}\n\
+             material = {{ color = [0.3, 0.4, 0.7], texture = \"noise\", scale = 0.04, contrast = 0.8 }}\n"
+        ),
+    )
+}
+
+#[test]
+fn a_head_on_cart_is_braked_for_with_its_closing_speed_and_the_robot_stops_short() {
+    // The issue's case: 6 m/s from 40 m, halting after 2.2 s; the robot at 10 m/s. A standing
+    // box's reach (9.87 m) would brake at 1.90 s and hit the cart at 5.3 m/s.
+    let r = go(&head_on(10.0, 40.0, 6.0, Some(2.2), true));
+    let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?} {:?}", r.outcome, r.cause) };
+    assert!(clearance > 0.5, "{clearance}");
+    let first = r.brake_events[0];
+    let (reach, closing) = (first.reach_m.unwrap(), first.closing_speed.unwrap());
+    assert!(closing > 3.0 && reach > 15.0, "braked for it closing at {closing} m/s, reach {reach} m");
+    assert!(first.decided_s < 1.7, "{first:?}");
+}
+
+#[test]
+fn an_obstacle_that_keeps_coming_after_the_robot_stopped_is_unavoidable() {
+    // A robot at 2 m/s stops for a cart rolling at 1.5 m/s toward it, which rolls on into it.
+    let r = go(&head_on(2.0, 12.0, 1.5, None, false));
+    let Outcome::Collided { impact_speed, time, .. } = r.outcome else { panic!("{:?}", r.outcome) };
+    assert!((impact_speed - 1.5).abs() < 0.1, "hit by the cart alone: {impact_speed} m/s");
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Unavoidable, false), "{cause:?}");
+    assert!(cause.detail.starts_with("hit while standing") && cause.time < time, "{cause:?}");
+}

@@ -7,7 +7,10 @@
 //! * [`Policy::Threshold`] (the paper's): the detector flagged it, i.e. its depth is within
 //!   the fixed threshold (2.5 m);
 //! * [`Policy::StoppingDistance`]: its depth is within what stopping from the current speed
-//!   needs, `v·(latency + frame period) + v²/(2·a_max) + margin`.
+//!   needs with the object's own closing speed u, `(v + u)·(latency + frame period) +
+//!   v²/(2·a_max) + u·v/a_max + margin` ([`stopping_distance`]): u from the tracker's range
+//!   rate (`tracking = true`), else from the object's depths over the last frames
+//!   ([`ClosingEstimator`]); an object going away counts as standing.
 //!
 //! An object of unknown depth (the detector's `unmeasured`) is braked for when its keypoint
 //! rays, taken at the farthest distance that matters (the policy's reach, or the
@@ -24,7 +27,7 @@
 //! robot — the latency alone eats the whole 2.5 m and braking needs `v²/(2μg)` more.
 
 use glam::{Affine3A, Vec3};
-use parallax_types::{BrakeCommand, Decision, Detections};
+use parallax_types::{BrakeCommand, Decision, Detections, ObjectDetection};
 use std::collections::VecDeque;
 
 /// When an in-path object is near enough to brake for.
@@ -44,37 +47,65 @@ pub enum Policy {
 }
 
 /// The distance a robot at `speed` (m/s) needs to stop for an obstacle that appears just
-/// after a frame: it travels `v·(latency + frame period)` before the brakes engage, then
-/// `v²/(2·decel)` braking. The one stopping-distance formula of Parallax: the policy's reach,
-/// `parallax run`'s printout and the evaluation's verdict all use it.
+/// after a frame and stands still: it travels `v·(latency + frame period)` before the brakes
+/// engage, then `v²/(2·decel)` braking. [`stopping_distance_closing`] with no closing speed.
 pub fn stopping_distance(speed: f64, latency_s: f64, frame_period_s: f64, decel: f64) -> StoppingDistance {
-    let v = speed.max(0.0);
-    StoppingDistance { response_m: v * (latency_s + frame_period_s), braking_m: v * v / (2.0 * decel) }
+    stopping_distance_closing(speed, 0.0, latency_s, frame_period_s, decel)
 }
 
-/// [`stopping_distance`], in its two parts (m).
+/// The gap a robot at `speed` (m/s) needs to stop short of an obstacle that comes toward it at
+/// `closing` m/s (its own speed along the robot's heading; ≤ 0 counts as standing): the robot
+/// travels `v·(latency + frame period)` before the brakes engage and `v²/(2·decel)` braking,
+/// and the obstacle `u·(latency + frame period + v/decel)` meanwhile. The one
+/// stopping-distance formula of Parallax: the policy's reach, `parallax run`'s printout, the
+/// failure causes and the evaluation's verdict all use it.
+pub fn stopping_distance_closing(
+    speed: f64,
+    closing: f64,
+    latency_s: f64,
+    frame_period_s: f64,
+    decel: f64,
+) -> StoppingDistance {
+    let (v, u) = (speed.max(0.0), closing.max(0.0));
+    let response = latency_s + frame_period_s;
+    StoppingDistance {
+        response_m: v * response,
+        braking_m: v * v / (2.0 * decel),
+        closing_m: u * (response + v / decel),
+    }
+}
+
+/// [`stopping_distance_closing`], in its three parts (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StoppingDistance {
     /// Driven at speed before the brakes engage: latency and up to one frame period.
     pub response_m: f64,
     /// Driven while braking.
     pub braking_m: f64,
+    /// Closed by the obstacle itself meanwhile (0 for a standing one).
+    pub closing_m: f64,
 }
 
 impl StoppingDistance {
     pub fn total(&self) -> f64 {
-        self.response_m + self.braking_m
+        self.response_m + self.braking_m + self.closing_m
     }
 }
 
 impl Policy {
-    /// The distance within which an in-path object triggers braking at `speed` (m), or None
-    /// for the detector's own verdict.
-    pub fn reach(&self, speed: f32, latency_s: f64) -> Option<f32> {
+    /// The distance within which an in-path object closing at `closing` m/s triggers braking
+    /// at `speed` (m), or None for the detector's own verdict.
+    pub fn reach(&self, speed: f32, closing: f32, latency_s: f64) -> Option<f32> {
         match *self {
             Policy::Threshold { .. } => None,
             Policy::StoppingDistance { decel, frame_period, margin } => {
-                let d = stopping_distance(speed as f64, latency_s, frame_period as f64, decel as f64);
+                let d = stopping_distance_closing(
+                    speed as f64,
+                    closing as f64,
+                    latency_s,
+                    frame_period as f64,
+                    decel as f64,
+                );
                 Some(d.total() as f32 + margin)
             }
         }
@@ -108,46 +139,98 @@ pub struct Controller {
     latched: Option<f32>,
     /// Capture time of the last frame with an in-path obstacle to brake for.
     last_seen: Option<f64>,
+    closing: ClosingEstimator,
+    /// What it made of each object on the last frame.
+    judged: Vec<Judgement>,
     pending: VecDeque<Decision>,
     active: BrakeCommand,
 }
 
+/// What the controller made of one detected object on a frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Judgement {
+    /// The object's segment label.
+    pub label: u16,
+    /// Its closing speed as the controller took it (m/s).
+    pub closing: f32,
+    /// The reach it was judged against (m; None under the threshold policy).
+    pub reach: Option<f32>,
+}
+
+/// One detected object as the controller judges it.
+struct Judged<'a> {
+    object: &'a ObjectDetection,
+    /// Lateral extent in the robot frame (m), None without a 3-D point.
+    lateral: Option<(f32, f32)>,
+    closing: f32,
+    reach: Option<f32>,
+}
+
 impl Controller {
     pub fn new(config: ControllerConfig) -> Controller {
-        Controller { config, latched: None, last_seen: None, pending: VecDeque::new(), active: BrakeCommand::default() }
+        Controller {
+            config,
+            latched: None,
+            last_seen: None,
+            closing: ClosingEstimator::default(),
+            judged: vec![],
+            pending: VecDeque::new(),
+            active: BrakeCommand::default(),
+        }
     }
 
     /// Decides on the detections of a frame captured at `time` while the robot drives at
     /// `speed` (its own odometry, m/s).
     pub fn observe(&mut self, time: f64, speed: f32, detections: &Detections) -> Decision {
         let hw = self.config.corridor_half_width;
-        let reach = self.reach(speed);
         // An object of unknown depth is in the path when it would be at the farthest distance
-        // that matters (the reach, or the threshold): nearer, its rays are nearer the axis.
-        let horizon = match (reach, self.config.policy) {
+        // that matters (the reach for a standing object, or the threshold): nearer, its rays
+        // are nearer the axis.
+        let horizon = match (self.reach(speed, 0.0), self.config.policy) {
             (Some(r), _) => r,
             (None, Policy::Threshold { threshold_m }) => threshold_m,
             (None, Policy::StoppingDistance { .. }) => unreachable!("the stopping-distance policy has a reach"),
         };
-        let nearest = detections
+        self.closing.advance(time, speed);
+        let judged: Vec<Judged> = detections
             .objects
             .iter()
-            .filter(|o| match reach {
-                None => o.obstacle,
-                Some(r) => o.unmeasured || o.depth.is_some_and(|d| d <= r),
-            })
-            .filter(|o| {
+            .map(|o| {
                 let points = o.keypoints.iter().filter_map(|k| match (k.camera, o.unmeasured) {
                     (_, true) => Some(k.ray.map(|r| r * horizon)),
                     (camera, false) => camera,
                 });
-                let lateral: Vec<f32> =
-                    points.map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y).collect();
-                let lo = lateral.iter().copied().fold(f32::INFINITY, f32::min);
-                let hi = lateral.iter().copied().fold(f32::NEG_INFINITY, f32::max);
-                lo <= hw && hi >= -hw
+                let lateral = points
+                    .map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y)
+                    .fold(None, |acc: Option<(f32, f32)>, y| Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y)))));
+                let closing = match (o.closing_speed, Extent::of(o, lateral)) {
+                    (Some(u), _) => u,
+                    (None, Some(now)) => self.closing.estimate(time, now),
+                    _ => 0.0,
+                };
+                Judged { object: o, lateral, closing, reach: self.reach(speed, closing) }
             })
-            .min_by(|a, b| a.depth.unwrap_or(f32::INFINITY).total_cmp(&b.depth.unwrap_or(f32::INFINITY)));
+            .collect();
+        self.closing.remember(
+            time,
+            judged
+                .iter()
+                .filter_map(|j| Extent::of(j.object, j.lateral)).collect(),
+        );
+        self.judged = judged
+            .iter()
+            .map(|j| Judgement { label: j.object.label, closing: j.closing, reach: j.reach })
+            .collect();
+        let nearest = judged
+            .iter()
+            .filter(|j| match j.reach {
+                None => j.object.obstacle,
+                Some(r) => j.object.unmeasured || j.object.depth.is_some_and(|d| d <= r),
+            })
+            .filter(|j| j.lateral.is_some_and(|(lo, hi)| lo <= hw && hi >= -hw))
+            .min_by(|a, b| {
+                a.object.depth.unwrap_or(f32::INFINITY).total_cmp(&b.object.depth.unwrap_or(f32::INFINITY))
+            });
         if nearest.is_some() {
             self.last_seen = Some(time);
         }
@@ -159,23 +242,34 @@ impl Controller {
         if nearest.is_none() && !held {
             self.last_seen = None;
         }
-        self.latched = if nearest.is_some() || held { reach.or(self.latched) } else { None };
+        self.latched = match (nearest, held) {
+            (Some(j), _) => j.reach.or(self.latched),
+            (None, true) => self.reach(speed, 0.0).or(self.latched),
+            (None, false) => None,
+        };
         let d = Decision {
             time,
             effective: time + self.config.latency_s,
             brake: nearest.is_some() || held,
             held,
-            cause: nearest.map(|o| o.label),
-            cause_depth: nearest.and_then(|o| o.depth),
+            cause: nearest.map(|j| j.object.label),
+            cause_depth: nearest.and_then(|j| j.object.depth),
+            reach: nearest.and_then(|j| j.reach),
+            closing_speed: nearest.map(|j| j.closing.max(0.0)),
         };
         self.pending.push_back(d);
         d
     }
 
-    /// How far out the policy brakes at `speed` right now (m; None: the detector's own
-    /// threshold), the latch included.
-    pub fn reach(&self, speed: f32) -> Option<f32> {
-        self.config.policy.reach(speed, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)))
+    /// What the last [`Controller::observe`] made of each object, in detection order.
+    pub fn judged(&self) -> &[Judgement] {
+        &self.judged
+    }
+
+    /// How far out the policy brakes at `speed` right now for an object closing at `closing`
+    /// m/s (m; None: the detector's own threshold), the latch included.
+    pub fn reach(&self, speed: f32, closing: f32) -> Option<f32> {
+        self.config.policy.reach(speed, closing, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)))
     }
 
     /// The brake command in force at simulation time `time`.
@@ -191,6 +285,134 @@ impl Controller {
     }
 }
 
+/// Closing speeds from per-frame depths, for detections that carry none (tracking off): an
+/// object is followed back through the frames of the last [`ClosingEstimator::WINDOW_S`] by
+/// its lateral extent in the robot frame and a range that a closing speed of at most
+/// [`ClosingEstimator::MAX_CLOSING`] explains (within three standard deviations of the
+/// depths), and its closing speed is the weighted least-squares slope of its range corrected
+/// for the robot's own travel (odometry), each depth weighted by its resolution
+/// `σ_Z = Z·σ_d/d` ([`DISPARITY_SD_PX`]). A slope within twice its standard error of 0 is
+/// not resolved and counts as 0, as do fewer than three frames: the prior of a static world.
+/// (Far away a depth moves in whole-pixel steps of disparity: at 30 m, 2 px, a frame-to-frame
+/// difference says nothing about speed.)
+#[derive(Debug, Clone, Default)]
+pub struct ClosingEstimator {
+    frames: VecDeque<PastFrame>,
+    /// Distance the robot has driven (m), integrated from its odometry speed.
+    odometer: f64,
+    last: Option<(f64, f32)>,
+}
+
+/// The standard deviation of a matched disparity (px) the per-frame closing speed assumes:
+/// a whole pixel, as measured — a box 31 m ahead (2.15 px) read at 3 px and at 1.84 px on
+/// successive frames, the block matcher's whole-pixel steps with their sub-pixel fit.
+pub const DISPARITY_SD_PX: f32 = 1.0;
+
+#[derive(Debug, Clone)]
+struct PastFrame {
+    time: f64,
+    odometer: f64,
+    objects: Vec<Extent>,
+}
+
+/// Where an object was seen: lateral extent in the robot frame, depth and the depth's
+/// standard deviation (m).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Extent {
+    pub lo: f32,
+    pub hi: f32,
+    pub depth: f32,
+    pub sigma: f32,
+}
+
+impl Extent {
+    /// A measured object's extent (`lateral`: in the robot frame), its depth's resolution
+    /// from its keypoints' disparities; None for an unmeasured object or one without a
+    /// valid disparity.
+    fn of(o: &ObjectDetection, lateral: Option<(f32, f32)>) -> Option<Extent> {
+        let ((lo, hi), depth) = (lateral?, o.depth?);
+        let relative: Vec<f32> = o
+            .keypoints
+            .iter()
+            .filter_map(|k| k.disparity.ok().filter(|&d| d > 0.0 && k.depth.is_some()))
+            .map(|d| DISPARITY_SD_PX / d)
+            .collect();
+        (!o.unmeasured && !relative.is_empty()).then(|| Extent {
+            lo,
+            hi,
+            depth,
+            sigma: depth * relative.iter().sum::<f32>() / relative.len() as f32,
+        })
+    }
+}
+
+impl ClosingEstimator {
+    /// How far back an object is followed (s).
+    pub const WINDOW_S: f64 = 0.5;
+    /// The fastest closing speed an association may imply (m/s).
+    pub const MAX_CLOSING: f32 = 20.0;
+    /// Lateral slack of an association (m).
+    const LATERAL_SLACK: f32 = 0.3;
+
+    /// The robot is at `time`, driving at `speed`: the odometer moves on and frames older
+    /// than the window are forgotten.
+    pub fn advance(&mut self, time: f64, speed: f32) {
+        if let Some((t0, v0)) = self.last {
+            self.odometer += 0.5 * (v0 + speed) as f64 * (time - t0);
+        }
+        self.last = Some((time, speed));
+        while self.frames.front().is_some_and(|f| time - f.time > Self::WINDOW_S + 1e-9) {
+            self.frames.pop_front();
+        }
+    }
+
+    /// The closing speed of an object seen as `now` on the frame at `time` (m/s; negative
+    /// going away; 0 when the depths do not resolve it).
+    pub fn estimate(&self, time: f64, now: Extent) -> f32 {
+        // (time, range from where the robot is now, its standard deviation)
+        let mut points = vec![(time, now.depth as f64, now.sigma as f64)];
+        let (mut t, mut range, mut sigma) = points[0];
+        for f in self.frames.iter().rev() {
+            let driven = self.odometer - f.odometer;
+            let best = f
+                .objects
+                .iter()
+                .filter(|o| o.lo <= now.hi + Self::LATERAL_SLACK && o.hi >= now.lo - Self::LATERAL_SLACK)
+                .map(|o| (o.depth as f64 - driven, o.sigma as f64))
+                .filter(|&(r, s)| {
+                    (r - range).abs() <= Self::MAX_CLOSING as f64 * (t - f.time) + 3.0 * sigma.hypot(s)
+                })
+                .min_by(|a, b| (a.0 - range).abs().total_cmp(&(b.0 - range).abs()));
+            if let Some((r, s)) = best {
+                points.push((f.time, r, s));
+                (t, range, sigma) = (f.time, r, s);
+            }
+        }
+        if points.len() < 3 {
+            return 0.0;
+        }
+        let w = |p: &(f64, f64, f64)| 1.0 / (p.2 * p.2).max(1e-12);
+        let sw: f64 = points.iter().map(w).sum();
+        let mt = points.iter().map(|p| w(p) * p.0).sum::<f64>() / sw;
+        let mr = points.iter().map(|p| w(p) * p.1).sum::<f64>() / sw;
+        let sxx: f64 = points.iter().map(|p| w(p) * (p.0 - mt).powi(2)).sum();
+        if sxx <= 0.0 {
+            return 0.0;
+        }
+        let slope = points.iter().map(|p| w(p) * (p.0 - mt) * (p.1 - mr)).sum::<f64>() / sxx;
+        let standard_error = 1.0 / sxx.sqrt();
+        if slope.abs() <= 2.0 * standard_error {
+            return 0.0;
+        }
+        (-slope as f32).clamp(-Self::MAX_CLOSING, Self::MAX_CLOSING)
+    }
+
+    /// The objects seen on the frame at `time`.
+    pub fn remember(&mut self, time: f64, objects: Vec<Extent>) {
+        self.frames.push_back(PastFrame { time, odometer: self.odometer, objects });
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,12 +423,16 @@ mod tests {
         Affine3A::from_mat3(glam::Mat3::from_cols(Vec3::NEG_Y, Vec3::NEG_Z, Vec3::X))
     }
 
+    /// f·B of the rig the test objects are seen with (px·m): a fine one, 1 px of disparity
+    /// 0.4 m at 20 m.
+    const FOCAL_BASELINE: f32 = 1000.0;
+
     fn object(lateral_x: [f32; 2], depth: f32, threshold: f32) -> ObjectDetection {
         let kp = |i: usize, x: f32| Keypoint {
             kind: KINDS[i],
             x: 0.0,
             y: 0.0,
-            disparity: Ok(1.0),
+            disparity: Ok(FOCAL_BASELINE / depth),
             depth: Some(depth),
             nearer_than: None,
             ray: [x / depth, 0.0, 1.0],
@@ -228,6 +454,7 @@ mod tests {
             depth: Some(depth),
             unmeasured: false,
             obstacle: depth <= threshold,
+            closing_speed: None,
         }
     }
 
@@ -290,7 +517,7 @@ mod tests {
         // the reach) are beside the path, 0.02 m/m (0.2 m) in it.
         let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
         let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
-        assert!(c.reach(10.0).unwrap() > 9.0);
+        assert!(c.reach(10.0, 0.0).unwrap() > 9.0);
         assert!(!c.observe(0.0, 10.0, &dets(vec![unmeasured([0.05, 0.08])])).brake);
         assert!(c.observe(0.05, 10.0, &dets(vec![unmeasured([0.02, 0.08])])).brake);
         // A measured in-path obstacle is the cause when both are there.
@@ -333,7 +560,7 @@ mod tests {
     fn stopping_distance_policy_reaches_as_far_as_stopping_needs() {
         let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
         // 10 m/s, 250 ms: 3.0 m of latency and frame period + 6.37 m braking + 0.5 m.
-        let reach = policy.reach(10.0, 0.25).unwrap();
+        let reach = policy.reach(10.0, 0.0, 0.25).unwrap();
         assert!((reach - 9.871).abs() < 1e-3, "{reach}");
         let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
         // A box 8 m ahead, beyond the paper's 2.5 m: the threshold policy ignores it, this one brakes.
@@ -343,5 +570,102 @@ mod tests {
         // ...but a clear path does, and at walking pace the box 8 m away is far enough.
         assert!(!c.observe(1.0, 1.0, &dets(vec![])).brake);
         assert!(!c.observe(1.05, 1.0, &dets(vec![object([-0.2, 0.2], 8.0, 2.5)])).brake);
+    }
+    #[test]
+    fn the_stopping_distance_counts_what_the_obstacle_closes_meanwhile() {
+        // 10 m/s, 250 ms + 50 ms, 7.848 m/s²: 3.0 + 6.37 m; a cart coming at 6 m/s closes
+        // 6·(0.3 + 10/7.848) = 9.45 m more.
+        let still = stopping_distance(10.0, 0.25, 0.05, 7.848);
+        let coming = stopping_distance_closing(10.0, 6.0, 0.25, 0.05, 7.848);
+        assert_eq!((still.closing_m, still.total()), (0.0, still.response_m + still.braking_m));
+        assert!((coming.closing_m - 6.0 * (0.3 + 10.0 / 7.848)).abs() < 1e-9, "{coming:?}");
+        assert_eq!((coming.response_m, coming.braking_m), (still.response_m, still.braking_m));
+        // Going away counts as standing; a standing robot still needs what the obstacle closes.
+        assert_eq!(stopping_distance_closing(10.0, -3.0, 0.25, 0.05, 7.848), still);
+        let standing = stopping_distance_closing(0.0, 2.0, 0.25, 0.05, 7.848);
+        assert!((standing.total() - 0.6).abs() < 1e-9, "{standing:?}");
+    }
+
+    #[test]
+    fn a_tracked_closing_speed_widens_the_reach_for_that_object_only() {
+        let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        let coming = |depth: f32, u: f32| ObjectDetection { closing_speed: Some(u), ..object([-0.2, 0.2], depth, 2.5) };
+        // 15 m ahead: beyond the 9.87 m a standing box needs, within the 19.3 m a cart coming
+        // at 6 m/s needs.
+        assert!(!c.observe(0.0, 10.0, &dets(vec![coming(15.0, 0.0)])).brake);
+        let d = c.observe(0.05, 10.0, &dets(vec![coming(15.0, 6.0)]));
+        assert!(d.brake && d.closing_speed == Some(6.0), "{d:?}");
+        assert!((d.reach.unwrap() - (9.871 + 9.452)).abs() < 1e-2, "{d:?}");
+        // Going away: the standing reach.
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        let d = c.observe(0.0, 10.0, &dets(vec![coming(9.5, -4.0)]));
+        assert!(d.brake && (d.reach.unwrap() - 9.871).abs() < 1e-3 && d.closing_speed == Some(0.0), "{d:?}");
+        assert!(!c.observe(0.05, 10.0, &dets(vec![])).brake);
+        assert!(!c.observe(0.1, 10.0, &dets(vec![coming(10.5, -4.0)])).brake);
+    }
+
+    #[test]
+    fn without_tracking_the_closing_speed_comes_from_the_last_frames_depths() {
+        let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        // The robot at 10 m/s, a cart at 6 m/s from 30 m: the gap closes 0.8 m a frame.
+        let mut first = None;
+        for i in 0..20 {
+            let depth = 30.0 - 0.8 * i as f32;
+            let d = c.observe(0.05 * i as f64, 10.0, &dets(vec![object([-0.2, 0.2], depth, 2.5)]));
+            if d.brake {
+                assert!((d.closing_speed.unwrap() - 6.0).abs() < 0.05, "frame {i}: {d:?}");
+            }
+            if d.brake && first.is_none() {
+                first = Some(depth);
+            }
+        }
+        // Braked once within the 19.3 m it needs (a frame's 0.8 m of slack), not at 9.87 m.
+        let first = first.expect("brakes");
+        assert!(first > 18.5 && first <= 19.4, "first braked at {first} m");
+        // Through the shipped rig (f·B = 66.5 px·m) the depths at 20–30 m move in steps a
+        // 6 m/s closing speed is lost in: not resolved, 0, and the standing box's reach.
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        for i in 0..12 {
+            let depth = 30.0 - 0.8 * i as f32;
+            let mut cart = object([-0.2, 0.2], depth, 2.5);
+            let d = 66.5 / depth;
+            for k in cart.keypoints.iter_mut().filter(|k| k.depth.is_some()) {
+                k.disparity = Ok(d);
+            }
+            let d = c.observe(0.05 * i as f64, 10.0, &dets(vec![cart]));
+            assert!(!d.brake, "frame {i}: {d:?}");
+        }
+        // A standing box beside it, seen as well, stays standing; the cart at 20 m (0.4 m of
+        // depth resolution) is resolved from its fifth frame on (2σ of the slope: 5.1 m/s),
+        // not before (four frames: 7.2 m/s).
+        let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+        for i in 0..8 {
+            let depth = 12.0 - 0.5 * i as f32;
+            let box_beside = object([1.0, 1.4], depth + 1.0, 2.5);
+            let cart = object([-0.2, 0.2], 20.0 - 0.8 * i as f32, 2.5);
+            let d = c.observe(0.05 * i as f64, 10.0, &dets(vec![box_beside, cart]));
+            assert_eq!(d.brake, i >= 4, "frame {i}: {d:?}");
+        }
+    }
+
+    #[test]
+    fn per_frame_closing_ignores_a_reading_no_closing_speed_explains() {
+        let mut e = ClosingEstimator::default();
+        let at = |depth: f32| Extent { lo: -0.2, hi: 0.2, depth, sigma: 0.1 };
+        // A standing box from 12 m, the robot at 10 m/s; frame 2 reads 44.8 m.
+        for i in 0..6 {
+            let t = 0.05 * i as f64;
+            e.advance(t, 10.0);
+            let depth = if i == 2 { 44.8 } else { 12.0 - 0.5 * i as f32 };
+            let u = e.estimate(t, at(depth));
+            if i >= 3 {
+                assert!(u.abs() < 1e-3, "frame {i}: {u}");
+            }
+            e.remember(t, vec![at(depth)]);
+        }
+        // Laterally elsewhere: no association, no estimate.
+        assert_eq!(e.estimate(0.3, Extent { lo: 2.0, hi: 2.4, depth: 9.0, sigma: 0.1 }), 0.0);
     }
 }

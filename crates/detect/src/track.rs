@@ -14,7 +14,8 @@
 //! frame keeps its track's predicted depth: a segment the tracker knows is never free space.
 //!
 //! Input: the frame's [`Detections`], its capture time and the robot's odometry speed.
-//! Output: the same detections with tracked depths, obstacle verdicts, keypoint camera
+//! Output: the same detections with tracked depths, closing speeds (the object's own speed
+//! toward the robot: the negated range rate less the robot's speed), obstacle verdicts, keypoint camera
 //! points only where they agree with the track (at the tracked depth when coasting), and the
 //! obstacle mask redrawn.
 
@@ -187,18 +188,19 @@ impl Tracker {
                     }
                     t.bbox = b;
                     t.time = time;
-                    Some(t.depth)
+                    Some((t.depth, t.rate))
                 }
                 None => {
                     let m = median_depth(o);
                     if let Some(m) = m {
                         born.push(Track { bbox: b, depth: m, rate: -ego_speed, time, rejected: vec![] });
                     }
-                    m
+                    m.map(|m| (m, -ego_speed))
                 }
             };
-            if let Some(z) = depth {
+            if let Some((z, rate)) = depth {
                 o.depth = Some(z);
+                o.closing_speed = Some(-rate - ego_speed);
                 o.unmeasured = false;
                 o.obstacle = z as f64 <= threshold_m;
                 // Where the object is laterally: keypoints whose own depth agrees with the track
@@ -263,6 +265,7 @@ mod tests {
             depth,
             unmeasured: false,
             obstacle: false,
+            closing_speed: None,
         };
         (seg, Detections { objects: vec![o], mask: Default::default() })
     }

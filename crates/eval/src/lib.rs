@@ -487,6 +487,7 @@ pub(crate) mod testing {
             first_detection_s: Some(0.25),
             max_deceleration: 7.8,
             dropped_frames: 0,
+            brake_events: vec![],
             mask: PrecisionRecall { tp: 90, fp: 10, fn_: 30 },
             objects: Default::default(),
             stopping_distance_m: Some(0.3),

@@ -12,7 +12,7 @@
 //! Nothing here reads wall-clock time into the loop: stage times are measured, never used.
 
 use crate::cause::{self, Diagnosis, FrameFacts};
-use crate::{BaselineScore, DepthReading, Outcome, RunSummary, SimError, StageTimes, median};
+use crate::{BaselineScore, BrakeEvent, DepthReading, Outcome, RunSummary, SimError, StageTimes, median};
 use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, track::Tracker};
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
@@ -254,11 +254,20 @@ pub(crate) struct Evidence {
     t_detector_on_baseline: Vec<f64>,
     first_detection: Option<f64>,
     facts: Vec<FrameFacts>,
-    nuisance_at: Option<Diagnosis>,
+    /// The previous frame's decision braked.
+    was_braking: bool,
+    events: Vec<BrakeEvent>,
+    /// The first brake decided with nothing in the path or entering it, and when it reached
+    /// the brakes.
+    nuisance_at: Option<(Diagnosis, f64)>,
+    /// The last physics step the brakes were on (s).
+    last_braking: Option<f64>,
+    /// When the robot came to a standstill.
+    standing_since: Option<f64>,
     min_clearance: f32,
     max_deceleration: f32,
     brake_onset: Option<(f64, f32)>,
-    onset: Option<(glam::Vec3, bool)>,
+    onset: Option<glam::Vec3>,
     ttc_at_brake: Option<f32>,
 }
 
@@ -284,7 +293,11 @@ impl Evidence {
             t_detector_on_baseline: vec![],
             first_detection: None,
             facts: vec![],
+            was_braking: false,
+            events: vec![],
             nuisance_at: None,
+            last_braking: None,
+            standing_since: None,
             min_clearance: world.clearance().distance,
             max_deceleration: 0.0,
             brake_onset: None,
@@ -336,32 +349,62 @@ impl Evidence {
         if decision.brake && self.first_detection.is_none() {
             self.first_detection = Some(frame.time);
         }
-        let seen =
-            crate::sightings(scene, frame, &p.segmentation, &p.detections, decision, robot, &done.captured.poses);
-        if decision.brake && !decision.held && self.nuisance_at.is_none() && !seen.iter().any(|s| s.in_path) {
-            self.nuisance_at = Some(crate::nuisance(frame, &p.detections, decision));
+        let need = parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
+            .total();
+        let mut seen = crate::sightings(
+            scene,
+            frame,
+            &p.segmentation,
+            &p.detections,
+            decision,
+            robot,
+            &done.captured.poses,
+            self.decel,
+            controller.judged(),
+        );
+        for s in &mut seen {
+            s.need = need + s.approach_m;
+            s.reach = controller.reach(robot.speed, s.closing_speed).map_or(scene.detector.threshold_m, f64::from);
         }
-        let need =
-            parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel);
-        self.facts.push(FrameFacts {
-            time: frame.time,
-            speed: robot.speed,
-            need: need.total(),
-            reach: controller.reach(robot.speed).map_or(scene.detector.threshold_m, f64::from),
-            brake: decision.brake,
-            sightings: seen,
-        });
+        // A brake is judged on the world of the frame that decided it: needed when an obstacle
+        // lies in the path then, or enters it while the robot would drive through the latency
+        // and stop — not on the world when the brakes engage, after the latency.
+        let starts_braking = decision.brake && !self.was_braking;
+        if starts_braking && self.nuisance_at.is_none() && !seen.iter().any(|s| s.in_path_soon) {
+            self.nuisance_at = Some((crate::nuisance(frame, &p.detections, decision), decision.effective));
+        }
+        if decision.brake != self.was_braking {
+            let braked_for = seen.iter().find(|s| s.braked_for);
+            self.events.push(BrakeEvent {
+                decided_s: decision.time,
+                effective_s: decision.effective,
+                brake: decision.brake,
+                speed: robot.speed,
+                obstacle: braked_for.map(|s| s.obstacle),
+                depth_m: decision.cause_depth,
+                reach_m: decision.reach,
+                closing_speed: decision.closing_speed,
+            });
+        }
+        self.was_braking = decision.brake;
+        self.facts.push(FrameFacts { time: frame.time, speed: robot.speed, brake: decision.brake, sightings: seen });
         self.frames += 1;
     }
 
     /// The brakes are commanded on for the step at `t`.
-    pub fn braking(&mut self, scene: &Scene, world: &World, t: f64) {
+    pub fn braking(&mut self, world: &World, t: f64) {
+        self.last_braking = Some(t);
         if self.brake_onset.is_none() {
             let r = world.robot();
             self.brake_onset = Some((t, r.speed));
-            self.onset = Some((r.position, crate::path_blocked(scene, world, &r)));
+            self.onset = Some(r.position);
             self.ttc_at_brake = Some(world.clearance().distance / r.speed.max(1e-3));
         }
+    }
+
+    /// The robot came to a standstill at `t`.
+    pub fn standing(&mut self, t: f64) {
+        self.standing_since.get_or_insert(t);
     }
 
     /// A physics step was taken from `speed_before`; `collided` if it ended in contact.
@@ -395,6 +438,12 @@ impl Evidence {
         };
         let end = world.robot().position;
         let (onset, brake_onset) = (self.onset, self.brake_onset);
+        // A nuisance stop: the brakes engaged on a decision that nothing needed.
+        let nuisance = self
+            .nuisance_at
+            .as_ref()
+            .filter(|(_, effective)| self.last_braking.is_some_and(|t| t >= effective - 1e-9))
+            .map(|(d, _)| d);
         RunSummary {
             scene: scene.name.clone(),
             segmenter,
@@ -410,35 +459,28 @@ impl Evidence {
             first_detection_s: self.first_detection,
             max_deceleration: self.max_deceleration,
             dropped_frames: self.dropped.len() as u64,
+            brake_events: self.events,
             mask: self.mask,
             objects: self.objects,
             stopping_distance_m: onset
                 .filter(|_| matches!(outcome, Outcome::Stopped { .. }))
-                .map(|(p, _)| (end - p).truncate().length()),
+                .map(|p| (end - p).truncate().length()),
             ttc_at_brake_s: self.ttc_at_brake,
-            cause: match outcome {
-                Outcome::Collided { time, obstacle, .. } => {
-                    Some(cause::collision(&self.facts, &self.dropped, obstacle, time))
+            cause: match (outcome, nuisance) {
+                (Outcome::Collided { time, obstacle, .. }, _) => {
+                    Some(cause::collision(&self.facts, &self.dropped, self.standing_since, obstacle, time))
                 }
-                _ if onset.is_some_and(|(_, blocked)| !blocked) => {
-                    Some(self.nuisance_at.unwrap_or_else(|| Diagnosis {
-                        cause: cause::Cause::Segmentation,
-                        avoidable: true,
-                        time: brake_onset.map_or(0.0, |b| b.0),
-                        obstacle: None,
-                        detail: "the brakes engaged with nothing in the path".into(),
-                    }))
-                }
+                (_, Some(d)) => Some(d.clone()),
                 _ => None,
             },
-            nuisance_brake: onset.is_some_and(|(_, blocked)| !blocked),
+            nuisance_brake: nuisance.is_some(),
             obstacle_ahead_at_end: crate::path_blocked(scene, world, &world.robot()),
             baseline: self.baseline,
             depth_readings: self
                 .facts
                 .iter()
                 .flat_map(|f| &f.sightings)
-                .filter(|s| s.visible && s.segmented && s.true_depth.is_finite())
+                .filter(|s| s.visible && s.segmented && s.in_path_soon && s.true_depth.is_finite())
                 .map(|s| DepthReading { true_m: s.true_depth, depth_m: s.depth })
                 .collect(),
             median,

@@ -24,6 +24,9 @@ pub enum Cause {
     DepthError,
     /// Depth right, but the keypoints put the obstacle beside the corridor.
     LateralError,
+    /// Depth right and the obstacle coming toward the robot, but the controller took it as
+    /// slower than it was: its reach for it fell short of the depth it read.
+    ClosingSpeed,
     /// The first correct detection came when the robot was already inside the stopping
     /// distance.
     Late,
@@ -47,12 +50,13 @@ pub enum Cause {
 
 impl Cause {
     /// Every cause, in documentation order.
-    pub const ALL: [Cause; 11] = [
+    pub const ALL: [Cause; 12] = [
         Cause::Unavoidable,
         Cause::NotSegmented,
         Cause::NoDepth,
         Cause::DepthError,
         Cause::LateralError,
+        Cause::ClosingSpeed,
         Cause::Late,
         Cause::BrakeReleased,
         Cause::DroppedFrame,
@@ -69,6 +73,7 @@ impl Cause {
             Cause::NoDepth => "no-depth",
             Cause::DepthError => "depth-error",
             Cause::LateralError => "lateral-error",
+            Cause::ClosingSpeed => "closing-speed",
             Cause::Late => "late",
             Cause::BrakeReleased => "brake-released",
             Cause::DroppedFrame => "dropped-frame",
@@ -100,6 +105,25 @@ pub struct Sighting {
     pub obstacle: usize,
     /// Ground truth: in the robot's path ahead.
     pub in_path: bool,
+    /// Ground truth: in the path now, or entering it while a robot that brakes on this frame
+    /// drives through the latency and stops (moving obstacles on their own paths): braking
+    /// for it is no nuisance stop.
+    pub in_path_soon: bool,
+    /// Ground truth: how far the obstacle itself closes on the robot until a robot braking on
+    /// this frame would have stopped (m; 0 for a standing one).
+    pub approach_m: f64,
+    /// Ground truth: its speed toward the robot (m/s; negative going away).
+    pub closing_speed: f32,
+    /// What stopping short of it needs (m): the frame's need for a standing obstacle plus
+    /// `approach_m`.
+    pub need: f64,
+    /// How far out the policy, fed its true closing speed, brakes for it (m).
+    pub reach: f64,
+    /// The reach the controller judged its segment against, its own closing-speed estimate
+    /// included (m; the threshold under the threshold policy); None when not segmented.
+    pub policy_reach: Option<f64>,
+    /// The closing speed the controller took for its segment (m/s).
+    pub closing_read: Option<f32>,
     /// Ground truth: at least `detector.min_area_px` of its pixels in the left image.
     pub visible: bool,
     /// Ground truth: mean depth of its pixels (m).
@@ -118,18 +142,22 @@ pub struct FrameFacts {
     pub time: f64,
     /// Robot speed (m/s).
     pub speed: f32,
-    /// What stopping from `speed` needs (m): [`parallax_control::stopping_distance`].
-    pub need: f64,
-    /// How far out the policy brakes at `speed` (m): the threshold, or the stopping-distance reach.
-    pub reach: f64,
     /// The controller's decision on this frame.
     pub brake: bool,
     pub sightings: Vec<Sighting>,
 }
 
-/// Why the run collided with `obstacle` at `impact_time`, from the frames before it and the
-/// capture times of the frames the sensor dropped (`dropped`, in order).
-pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact_time: f64) -> Diagnosis {
+/// Why the run collided with `obstacle` at `impact_time`, from the frames before it, the
+/// capture times of the frames the sensor dropped (`dropped`, in order) and when the robot
+/// had come to a standstill, if it had (`standing_since`): an obstacle that runs into a
+/// standing robot is no failure of its detector or policy.
+pub fn collision(
+    frames: &[FrameFacts],
+    dropped: &[f64],
+    standing_since: Option<f64>,
+    obstacle: usize,
+    impact_time: f64,
+) -> Diagnosis {
     let sighted: Vec<(&FrameFacts, Sighting)> = frames
         .iter()
         .filter(|f| f.time < impact_time)
@@ -143,23 +171,30 @@ pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact
         obstacle: Some(obstacle),
         detail,
     };
+    if let Some(t) = standing_since.filter(|&t| t <= impact_time) {
+        return diag(
+            Cause::Unavoidable,
+            t,
+            format!("hit while standing: the robot had stopped at t = {t:.3} s, and the obstacle kept coming"),
+        );
+    }
     let Some((first, s0)) = sighted.first() else {
         return diag(Cause::Unavoidable, impact_time, "never in view and in the path before the impact".into());
     };
-    if (s0.true_depth as f64) < first.need {
+    if (s0.true_depth as f64) < s0.need {
         return diag(
             Cause::Unavoidable,
             first.time,
             format!(
                 "first in view and in the path at {:.2} m, inside the {:.2} m stopping from {:.1} m/s needs",
-                s0.true_depth, first.need, first.speed
+                s0.true_depth, s0.need, first.speed
             ),
         );
     }
     // Brakes decided for the obstacle in time, then released while it still lay in the path.
     let mut braking = false;
     for (f, s) in &sighted {
-        if f.brake && s.braked_for && (braking || s.true_depth as f64 >= f.need) {
+        if f.brake && s.braked_for && (braking || s.true_depth as f64 >= s.need) {
             braking = true;
         } else if braking && !f.brake {
             let seen = s.depth.map_or("no depth".into(), |d| format!("read {d:.2} m"));
@@ -173,11 +208,11 @@ pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact
     // Frames on which braking could still stop the robot, and the policy fed the true depth
     // would have braked.
     let window: Vec<&(&FrameFacts, Sighting)> =
-        sighted.iter().filter(|(f, s)| s.true_depth as f64 >= f.need && s.true_depth as f64 <= f.reach).collect();
+        sighted.iter().filter(|(_, s)| s.true_depth as f64 >= s.need && s.true_depth as f64 <= s.reach).collect();
     // Read right: within the policy's reach, and within 10 % (at least 0.3 m) of the truth.
-    let correct = |f: &FrameFacts, s: &Sighting| {
+    let correct = |s: &Sighting| {
         s.segmented
-            && s.depth.is_some_and(|d| d as f64 <= f.reach && (d - s.true_depth).abs() <= (0.1 * s.true_depth).max(0.3))
+            && s.depth.is_some_and(|d| d as f64 <= s.reach && (d - s.true_depth).abs() <= (0.1 * s.true_depth).max(0.3))
     };
     let Some((last, sl)) = window.last().copied() else {
         if let Some(d) = dropped_in_window(frames, dropped, &sighted) {
@@ -193,19 +228,37 @@ pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact
             );
         }
         let (f, s) =
-            sighted.iter().find(|(f, s)| s.true_depth as f64 <= f.reach).map_or((*first, *s0), |(f, s)| (*f, *s));
+            sighted.iter().find(|(_, s)| s.true_depth as f64 <= s.reach).map_or((*first, *s0), |(f, s)| (*f, *s));
         return diag(
             Cause::Policy,
             f.time,
             format!(
                 "in the policy's {:.2} m reach only at {:.2} m true depth; stopping from {:.1} m/s needs {:.2} m",
-                f.reach, s.true_depth, f.speed, f.need
+                s.reach, s.true_depth, f.speed, s.need
             ),
         );
     };
-    if window.iter().any(|(f, s)| correct(f, s)) {
-        // Read right, in reach, and yet no brake: the keypoints put it beside the corridor.
-        let (f, s) = window.iter().find(|(f, s)| correct(f, s)).expect("one is correct");
+    if window.iter().any(|(_, s)| correct(s)) {
+        // Read right, in reach, and yet no brake: the controller's reach for it, with its own
+        // closing-speed estimate, fell short of the reading — or else the keypoints put it
+        // beside the corridor.
+        let (f, s) = window.iter().find(|(_, s)| correct(s)).expect("one is correct");
+        let read = s.depth.unwrap_or(0.0) as f64;
+        if let Some(r) = s.policy_reach.filter(|&r| r < read) {
+            return diag(
+                Cause::ClosingSpeed,
+                f.time,
+                format!(
+                    "read {read:.2} m (true {:.2} m) closing at {:.1} m/s; the controller took {:.1} m/s: a {r:.2} m \
+                     reach where the true closing speed gives {:.2} m (stopping needs {:.2} m)",
+                    s.true_depth,
+                    s.closing_speed,
+                    s.closing_read.unwrap_or(0.0),
+                    s.reach,
+                    s.need
+                ),
+            );
+        }
         return diag(
             Cause::LateralError,
             f.time,
@@ -219,21 +272,21 @@ pub fn collision(frames: &[FrameFacts], dropped: &[f64], obstacle: usize, impact
     // A depth read on the last chance, beyond reach while the truth was within: however
     // small the error, it was more than the policy's margin.
     if let (true, Some(d)) = (sl.segmented, sl.depth)
-        && d as f64 > last.reach
+        && d as f64 > sl.reach
     {
         return diag(
             Cause::DepthError,
             last.time,
-            format!("read {d:.2} m, truly {:.2} m: beyond the policy's {:.2} m reach", sl.true_depth, last.reach),
+            format!("read {d:.2} m, truly {:.2} m: beyond the policy's {:.2} m reach", sl.true_depth, sl.reach),
         );
     }
-    if let Some((f, s)) = sighted.iter().find(|(f, s)| f.time > last.time && correct(f, s)) {
+    if let Some((f, s)) = sighted.iter().find(|(f, s)| f.time > last.time && correct(s)) {
         return diag(
             Cause::Late,
             f.time,
             format!(
                 "first read within reach at {:.2} m true depth, inside the {:.2} m stopping needs",
-                s.true_depth, f.need
+                s.true_depth, s.need
             ),
         );
     }
@@ -276,12 +329,12 @@ fn dropped_in_window(
         // the reach and one inside the need, or (going away) the other way round, which is
         // no chance missed: the second frame must be the nearer.
         let (za, zb) = (sa.true_depth as f64, sb.true_depth as f64);
-        if zb >= fb.need || frames.iter().any(|f| f.time > fa.time && f.time < fb.time) {
+        if zb >= sb.need || frames.iter().any(|f| f.time > fa.time && f.time < fb.time) {
             return None;
         }
         dropped.iter().filter(|&&t| t > fa.time && t < fb.time).find_map(|&t| {
             let at = |a: f64, b: f64| a + (b - a) * (t - fa.time) / (fb.time - fa.time);
-            let (depth, need, reach) = (at(za, zb), at(fa.need, fb.need), at(fa.reach, fb.reach));
+            let (depth, need, reach) = (at(za, zb), at(sa.need, sb.need), at(sa.reach, sb.reach));
             (depth >= need && depth <= reach).then_some(DroppedChance {
                 time: t,
                 depth,
@@ -308,12 +361,17 @@ mod tests {
                 FrameFacts {
                     time: 0.05 * i as f64,
                     speed: 10.0,
-                    need: 9.37,
-                    reach,
                     brake,
                     sightings: vec![Sighting {
                         obstacle: 0,
                         in_path: true,
+                        in_path_soon: true,
+                        approach_m: 0.0,
+                        closing_speed: 0.0,
+                        need: 9.37,
+                        reach,
+                        policy_reach: Some(reach),
+                        closing_read: Some(0.0),
                         visible: true,
                         true_depth: z,
                         segmented,
@@ -329,7 +387,7 @@ mod tests {
     #[test]
     fn the_papers_threshold_at_10_ms_is_the_policy() {
         let f = approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5));
-        let d = collision(&f, &[], 0, 2.0);
+        let d = collision(&f, &[], None, 0, 2.0);
         assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
         // Decisive: the first frame within the 2.5 m reach (15 − 0.5·25 m, at 1.25 s).
         assert!((d.time - 1.25).abs() < 1e-9, "{d:?}");
@@ -352,14 +410,14 @@ mod tests {
         for fr in &mut f {
             fr.sightings[0].in_path = fr.sightings[0].true_depth < 6.0;
         }
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Unavoidable);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
     }
 
     #[test]
     fn late_needs_a_reading_that_is_right() {
         // Unseen while stopping was possible; then read 0.5 m long (within 10 %): late.
         let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z + 0.5), true) } else { (false, None, false) });
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Late);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Late);
         // Read at half the distance (within reach, but wrong): not a correct detection.
         let f =
             approach(
@@ -367,13 +425,13 @@ mod tests {
                 9.87,
                 |_, z| if z < 9.0 && z > 2.0 { (true, Some(0.5 * z), true) } else { (false, None, false) },
             );
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NotSegmented);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::NotSegmented);
     }
 
     #[test]
     fn a_depth_that_reads_too_far_is_a_depth_error() {
         let f = approach(15.0, 9.87, |_, z| (true, Some(z + 5.0), false));
-        let d = collision(&f, &[], 0, 1.5);
+        let d = collision(&f, &[], None, 0, 1.5);
         assert_eq!(d.cause, Cause::DepthError, "{d:?}");
         // The last frame that could still stop the robot: true depth within [9.37, 9.87].
         assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
@@ -385,7 +443,7 @@ mod tests {
             let depth = if i == 13 { z + 30.0 } else { z };
             (true, Some(depth), depth <= 9.87)
         });
-        let d = collision(&f, &[], 0, 1.5);
+        let d = collision(&f, &[], None, 0, 1.5);
         assert_eq!(d.cause, Cause::BrakeReleased, "{d:?}");
         assert!((d.time - 0.65).abs() < 1e-9);
     }
@@ -395,29 +453,29 @@ mod tests {
         // Decided at 2.5 m (inside the 9.37 m needed), then a frame without depth: the
         // policy's reach is why, not the release.
         let f = approach(15.0, 2.5, |_, z| if z < 1.0 { (true, None, false) } else { (true, Some(z), z <= 2.5) });
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Policy);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Policy);
     }
 
     #[test]
     fn segmentation_and_matching_failures() {
         let f = approach(15.0, 9.87, |_, _| (false, None, false));
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NotSegmented);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::NotSegmented);
         let f = approach(15.0, 9.87, |_, _| (true, None, false));
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::NoDepth);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::NoDepth);
         // Unseen while it could still stop, then read right: late.
         let f = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z), true) } else { (false, None, false) });
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Late);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Late);
         // Read right and within reach, yet the controller did not brake: beside the corridor.
         let f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::LateralError);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::LateralError);
     }
 
     #[test]
     fn an_obstacle_that_appears_inside_the_stopping_distance_is_unavoidable() {
         let f = approach(6.0, 9.87, |_, z| (true, Some(z), true));
-        let d = collision(&f, &[], 0, 1.5);
+        let d = collision(&f, &[], None, 0, 1.5);
         assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
-        assert_eq!(collision(&[], &[], 0, 1.0).cause, Cause::Unavoidable);
+        assert_eq!(collision(&[], &[], None, 0, 1.0).cause, Cause::Unavoidable);
     }
 
     /// `approach` with the frames at `drop` (indices) left out, and their capture times.
@@ -431,13 +489,13 @@ mod tests {
         // Only frame 11 (9.5 m) lies in [need 9.37, reach 9.87]; frames 10 and 12 read 10.0
         // and 9.0 m. The sensor drops 11: nothing brakes in time.
         let (f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
-        let d = collision(&f, &dropped, 0, 1.5);
+        let d = collision(&f, &dropped, None, 0, 1.5);
         assert_eq!((d.cause, d.avoidable), (Cause::DroppedFrame, true), "{d:?}");
         assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
         assert!(d.detail.contains("about 9.50 m") && d.detail.contains("10.00 m (t = 0.500 s)"), "{}", d.detail);
         // Three dropped in a row: the first of them inside the band is the decisive one.
         let (f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[9, 10, 11, 12]);
-        let d = collision(&f, &dropped, 0, 1.5);
+        let d = collision(&f, &dropped, None, 0, 1.5);
         assert_eq!(d.cause, Cause::DroppedFrame);
         assert!((d.time - 0.55).abs() < 1e-9, "{d:?}");
         assert!(d.detail.contains("11.00 m (t = 0.400 s) and 8.50 m (t = 0.650 s)"), "{}", d.detail);
@@ -448,13 +506,13 @@ mod tests {
         // The paper's 2.5 m threshold never reaches past the 9.37 m needed: dropped or not,
         // the policy is why.
         let (f, dropped) = dropping(approach(15.0, 2.5, |_, z| (true, Some(z), z <= 2.5)), &[11, 25]);
-        assert_eq!(collision(&f, &dropped, 0, 2.0).cause, Cause::Policy);
+        assert_eq!(collision(&f, &dropped, None, 0, 2.0).cause, Cause::Policy);
         // Frames dropped before the window, with frame 11 in it processed: its reading decides.
         let (f, dropped) = dropping(approach(15.0, 9.87, |_, _| (false, None, false)), &[9, 10]);
-        assert_eq!(collision(&f, &dropped, 0, 1.5).cause, Cause::NotSegmented);
+        assert_eq!(collision(&f, &dropped, None, 0, 1.5).cause, Cause::NotSegmented);
         // A frame missing from the facts that the sensor did not drop is no dropped frame.
         let (f, _) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
-        assert_eq!(collision(&f, &[], 0, 1.5).cause, Cause::Policy);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Policy);
         // A processed frame inside the gap (the obstacle out of the path then): no gap of
         // dropped frames alone, so no interpolation across it.
         let (mut f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[11]);
@@ -462,7 +520,7 @@ mod tests {
         beside.time = 0.53;
         beside.sightings[0].in_path = false;
         f.insert(f.iter().position(|fr| fr.time > 0.53).unwrap(), beside);
-        assert_eq!(collision(&f, &dropped, 0, 1.5).cause, Cause::Policy);
+        assert_eq!(collision(&f, &dropped, None, 0, 1.5).cause, Cause::Policy);
         // Going away across the window while a frame drops (9.0 m, dropped, 10.2 m), then
         // back across it between two processed frames: the drop missed no chance.
         let mut f = approach(15.0, 9.87, |_, _| (true, None, false));
@@ -471,7 +529,42 @@ mod tests {
             fr.sightings[0].true_depth = depths.get(i).copied().unwrap_or((9.0 - 0.3 * (i - 5) as f32).max(0.1));
         }
         f.remove(3);
-        let d = collision(&f, &[0.15], 0, 1.5);
+        let d = collision(&f, &[0.15], None, 0, 1.5);
         assert_eq!(d.cause, Cause::Policy, "{d:?}");
+    }
+    #[test]
+    fn an_obstacle_that_runs_into_a_standing_robot_is_unavoidable() {
+        // Read right and braked for in time: the robot stood at 1.2 s; the obstacle came on.
+        let f = approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87));
+        let d = collision(&f, &[], Some(1.2), 0, 2.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
+        assert!(d.detail.starts_with("hit while standing") && (d.time - 1.2).abs() < 1e-9, "{d:?}");
+        // Standing only after the impact: the frames decide (here unseen while stopping was
+        // possible, then read right: late).
+        let late = approach(15.0, 9.87, |_, z| if z < 9.0 { (true, Some(z), true) } else { (false, None, false) });
+        assert_eq!(collision(&late, &[], Some(2.6), 0, 2.5).cause, Cause::Late);
+    }
+
+    #[test]
+    fn the_need_and_reach_are_each_obstacles_own() {
+        // A cart closing 0.8 m a frame from 30 m with the robot at 10 m/s: stopping short of
+        // it needs 18.82 m, the policy fed its closing speed reaches 19.32 m. First in view at
+        // 14.8 m: inside the need, unavoidable — with a standing box's 9.37 m need the same
+        // frames would blame the policy that never braked.
+        let closing = |need: f64, reach: f64| {
+            let mut f = approach(30.0, reach, |_, _| (false, None, false));
+            for fr in &mut f {
+                let s = &mut fr.sightings[0];
+                (s.true_depth, s.need) = (30.0 - 0.8 * (fr.time / 0.05).round() as f32, need);
+                s.visible = s.true_depth < 15.5;
+                (s.segmented, s.depth) = (s.visible, s.visible.then_some(s.true_depth));
+            }
+            f
+        };
+        let d = collision(&closing(18.82, 19.32), &[], None, 0, 1.9);
+        assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
+        assert!(d.detail.contains("18.82 m"), "{}", d.detail);
+        let d = collision(&closing(9.37, 9.87), &[], None, 0, 1.9);
+        assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
     }
 }

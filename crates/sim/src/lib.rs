@@ -235,6 +235,29 @@ pub struct BaselineScore {
     pub detector_time_s: f64,
 }
 
+/// The controller's decision changed: the brakes go on, or off.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BrakeEvent {
+    /// Capture time of the frame whose decision changed (s).
+    pub decided_s: f64,
+    /// When the change reaches the brakes, after the response latency (s); later than the
+    /// run's end when it never did.
+    pub effective_s: f64,
+    /// On (true) or released (false).
+    pub brake: bool,
+    /// The robot's speed on that frame (m/s).
+    pub speed: f32,
+    /// Braking for: the obstacle its segment covers (scene index, ground truth), if one does.
+    pub obstacle: Option<usize>,
+    /// Braking for: the depth the detector gave that segment (m).
+    pub depth_m: Option<f32>,
+    /// Braking for: the stopping-distance policy's reach for it, its closing speed and the
+    /// latch included (m; None under the threshold policy).
+    pub reach_m: Option<f32>,
+    /// Braking for: the closing speed the controller took for it (m/s).
+    pub closing_speed: Option<f32>,
+}
+
 /// The result of one run.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunSummary {
@@ -260,6 +283,9 @@ pub struct RunSummary {
     pub max_deceleration: f32,
     /// Frames the sensor dropped (`sensor.frame_drop_rate`): never seen by the detector.
     pub dropped_frames: u64,
+    /// Every change of the controller's decision, in order: each brake and each release.
+    #[serde(default)]
+    pub brake_events: Vec<BrakeEvent>,
     /// The obstacle masks of every processed frame against the true obstacle masks.
     pub mask: PrecisionRecall,
     /// Object-level recall of those masks (true obstacle objects touched by the mask).
@@ -379,13 +405,65 @@ pub(crate) fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types:
 
 /// Ground truth: does obstacle `p` lie in the robot's path ahead?
 fn in_path(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose) -> bool {
+    let (r, o) = (robot.position, p.position);
+    in_path_at(scene, [r.x as f64, r.y as f64], p.index, [o.x as f64, o.y as f64])
+}
+
+/// Ground truth: does obstacle `index`, its centre at `at`, lie in the path ahead of a robot
+/// whose centre is at `robot`?
+fn in_path_at(scene: &Scene, robot: [f64; 2], index: usize, at: [f64; 2]) -> bool {
     let hw = scene.corridor_half_width();
-    let front = robot.position.x as f64 + scene.robot.size[0] / 2.0;
-    let o = &scene.obstacles[p.index];
+    let front = robot[0] + scene.robot.size[0] / 2.0;
+    let o = &scene.obstacles[index];
     let he = o.geometry().half_extents();
     let radius = he[0].hypot(he[1]);
-    let (x, y) = (p.position.x as f64, p.position.y as f64 - robot.position.y as f64);
+    let (x, y) = (at[0], at[1] - robot[1]);
     x + radius > front && y.abs() < hw + radius && o.elevation < scene.robot.size[2] + scene.rig.mount_height
+}
+
+/// Ground truth about the time a decision on this frame governs: the robot drives on at its
+/// speed through the response latency, then brakes to a stop at `decel`, while each obstacle
+/// follows its own motion.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Prospect {
+    /// The obstacle lies in the robot's path now, or enters it before the robot has stopped:
+    /// a brake for it is no nuisance.
+    pub in_path: bool,
+    /// How far the obstacle itself closes on the robot, along the robot's heading, from now
+    /// until a robot braking after the latency and a frame has stopped (m; 0 if it stands
+    /// or goes away).
+    pub approach_m: f64,
+    /// Its speed toward the robot now (m/s; negative going away).
+    pub closing_speed: f64,
+}
+
+/// [`Prospect`] of obstacle `p` for the robot as it stands at this frame.
+fn prospect(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose, decel: f64) -> Prospect {
+    let now = in_path(scene, robot, p);
+    let o = &scene.obstacles[p.index];
+    if !o.is_moving() {
+        // A standing obstacle beside the path stays beside it; one ahead stays ahead until reached.
+        return Prospect { in_path: now, approach_m: 0.0, closing_speed: 0.0 };
+    }
+    let (t, v) = (robot.time, robot.speed.max(0.0) as f64);
+    let latency = scene.controller.latency_s;
+    let stop_s = v / decel;
+    let travel = |tau: f64| {
+        let b = (tau - latency).clamp(0.0, stop_s);
+        v * tau.min(latency) + v * b - 0.5 * decel * b * b
+    };
+    let dt = 1.0 / scene.physics.rate_hz as f64;
+    let (rx, ry) = (robot.position.x as f64, robot.position.y as f64);
+    let steps = ((latency + stop_s) / dt).ceil() as u64;
+    let in_path = now
+        || (1..=steps).any(|k| {
+            let tau = k as f64 * dt;
+            in_path_at(scene, [rx + travel(tau), ry], p.index, o.position_at(t + tau))
+        });
+    // The robot heads along +X: an obstacle closes on it by moving toward −X.
+    let x = |tau: f64| o.position_at(t + tau)[0];
+    let horizon = latency + 1.0 / scene.rig.rate_hz as f64 + stop_s;
+    Prospect { in_path, approach_m: (x(0.0) - x(horizon)).max(0.0), closing_speed: (x(0.0) - x(dt)) / dt }
 }
 
 /// Ground truth about every obstacle on this frame, and what the detector and controller
@@ -398,6 +476,8 @@ pub(crate) fn sightings(
     decision: &parallax_types::Decision,
     robot: &parallax_types::RobotState,
     poses: &[parallax_types::ObstaclePose],
+    decel: f64,
+    judged: &[parallax_control::Judgement],
 ) -> Vec<Sighting> {
     let n = scene.obstacles.len();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
@@ -427,9 +507,23 @@ pub(crate) fn sightings(
                 .filter(|&(_, k)| k > 0 && 3 * k >= count)
                 .max_by_key(|&(_, k)| k)
                 .map(|(o, _)| o);
+            let prospect = prospect(scene, robot, p, decel);
             Sighting {
                 obstacle: p.index,
                 in_path: in_path(scene, robot, p),
+                in_path_soon: prospect.in_path,
+                approach_m: prospect.approach_m,
+                closing_speed: prospect.closing_speed as f32,
+                need: 0.0,
+                reach: 0.0,
+                policy_reach: object.map(|o| {
+                    judged
+                        .iter()
+                        .find(|j| j.label == o.label)
+                        .and_then(|j| j.reach)
+                        .map_or(scene.detector.threshold_m, f64::from)
+                }),
+                closing_read: object.and_then(|o| judged.iter().find(|j| j.label == o.label)).map(|j| j.closing),
                 visible: count > 0 && count >= scene.detector.min_area_px,
                 true_depth: if count > 0 { (depth_sum[id] / count as f64) as f32 } else { f32::INFINITY },
                 segmented: object.is_some(),
@@ -641,7 +735,7 @@ fn closed_loop(
             let t = world.time();
             let cmd = controller.command(t);
             if cmd.brake {
-                evidence.braking(scene, &world, t);
+                evidence.braking(&world, t);
             }
             let speed_before = world.robot().speed;
             let hits: Vec<Collision> = world.step(cmd);
@@ -655,7 +749,9 @@ fn closed_loop(
             }
             let r = world.robot();
             if r.braking && r.speed.abs() < STOPPED_SPEED {
-                outcome = Some(Outcome::Stopped { time: world.time(), clearance: world.clearance().distance });
+                let stopped = Outcome::Stopped { time: world.time(), clearance: world.clearance().distance };
+                evidence.standing(world.time());
+                outcome = Some(watch_standing(scene, &mut world, &mut evidence, &mut sink, total_steps).unwrap_or(stopped));
                 break;
             }
         }
@@ -671,6 +767,51 @@ fn closed_loop(
         sink.finish(summary)
     })?;
     Ok((summary, kept.into_inner()))
+}
+
+/// After a standstill the run's question is answered, unless a moving obstacle is still on
+/// its way into the standing robot: then the world steps on, the robot braked, no frames
+/// taken, until that obstacle hits (the collision, which the causes call `unavoidable`: hit
+/// while standing) or the scene's duration ends (None: the run stopped).
+fn watch_standing(
+    scene: &Scene,
+    world: &mut World,
+    evidence: &mut blocks::Evidence,
+    sink: &mut blocks::Sink,
+    total_steps: u64,
+) -> Option<Outcome> {
+    let dt = 1.0 / scene.physics.rate_hz as f64;
+    let robot = world.robot();
+    let end = total_steps as f64 * dt;
+    let reaches = |o: &parallax_scene::Obstacle| {
+        let he = o.geometry().half_extents();
+        let radius = he[0].hypot(he[1]);
+        let (hx, hy) = (scene.robot.size[0] / 2.0 + radius, scene.robot.size[1] / 2.0 + radius);
+        let (rx, ry) = (robot.position.x as f64, robot.position.y as f64);
+        o.is_moving()
+            && o.elevation < scene.robot.size[2]
+            && (0..=((end - world.time()) / dt).ceil() as u64).any(|k| {
+                let [x, y] = o.position_at(world.time() + k as f64 * dt);
+                (x - rx).abs() < hx && (y - ry).abs() < hy
+            })
+    };
+    if !scene.obstacles.iter().any(reaches) {
+        return None;
+    }
+    let brake = parallax_types::BrakeCommand { brake: true };
+    while world.steps() < total_steps {
+        let speed_before = world.robot().speed;
+        let hits = world.step(brake);
+        evidence.braking(world, world.time());
+        evidence.stepped(world, speed_before, dt as f32, !hits.is_empty());
+        for c in &hits {
+            sink.collision(*c);
+        }
+        if let Some(c) = hits.first() {
+            return Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
+        }
+    }
+    None
 }
 
 /// The summary as MCAP metadata (string → string; nested values as JSON).

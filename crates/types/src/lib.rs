@@ -353,6 +353,9 @@ pub struct ObjectDetection {
     pub unmeasured: bool,
     /// Depth within the threshold, or unmeasured.
     pub obstacle: bool,
+    /// The object's own speed toward the robot (m/s; negative going away), as the tracker
+    /// estimates it from its range rate and the robot's speed; `None` without tracking.
+    pub closing_speed: Option<f32>,
 }
 
 /// Binary obstacle image: 255 where a pixel belongs to an obstacle, else 0.
@@ -441,6 +444,12 @@ pub struct Decision {
     pub cause: Option<u16>,
     /// Its depth (m).
     pub cause_depth: Option<f32>,
+    /// The distance it was judged against (m): the stopping-distance policy's reach for it,
+    /// its closing speed and the latch included; `None` under the threshold policy (the
+    /// detector's own verdict) and on a frame without an in-path obstacle.
+    pub reach: Option<f32>,
+    /// Its speed toward the robot as the controller estimated it (m/s, 0 for a standing one).
+    pub closing_speed: Option<f32>,
 }
 
 #[cfg(test)]
