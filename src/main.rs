@@ -52,6 +52,9 @@ enum EvalAction {
         /// Write the report even when runs of the plan are missing.
         #[arg(long)]
         allow_partial: bool,
+        /// Exit 1 unless every cell is safe (with --plan, every run present).
+        #[arg(long)]
+        fail_unless_safe: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -252,6 +255,11 @@ enum Command {
         /// Discard results in --out that another plan wrote (otherwise refused).
         #[arg(long)]
         force: bool,
+        /// Exit 1 unless every cell is safe: its collision rate's 95 % upper bound below the
+        /// plan's `target_rate`, with no nuisance stop (a CI gate). Not with a shard: decide
+        /// on the merge.
+        #[arg(long)]
+        fail_unless_safe: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -469,12 +477,21 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
-        Command::Eval { action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, backend }), .. } => {
-            eval_merge(&dirs, &out, plan.as_deref(), allow_partial, backend)
-        }
-        Command::Eval { action: None, plan: Some(plan), out: Some(out), shard, shards, jobs, force, backend } => {
-            eval(&plan, &out, shard.as_deref(), shards, jobs, force, backend)
-        }
+        Command::Eval {
+            action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, fail_unless_safe, backend }),
+            ..
+        } => eval_merge(&dirs, &out, plan.as_deref(), allow_partial, fail_unless_safe, backend),
+        Command::Eval {
+            action: None,
+            plan: Some(plan),
+            out: Some(out),
+            shard,
+            shards,
+            jobs,
+            force,
+            fail_unless_safe,
+            backend,
+        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, backend),
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
             error: anyhow::anyhow!("usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR"),
@@ -767,6 +784,7 @@ fn detect(
 }
 
 /// `parallax eval PLAN --out DIR`.
+#[expect(clippy::too_many_arguments, reason = "the command's flags, one each")]
 fn eval(
     plan_path: &Path,
     out: &Path,
@@ -774,15 +792,24 @@ fn eval(
     shards: Option<u64>,
     jobs: Option<usize>,
     force: bool,
+    fail_unless_safe: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
     let plan = Plan::from_file(plan_path)?;
-    claim_output(&plan, out, force)?;
     let shard = match shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env(|k| std::env::var(k).ok(), shards)?.unwrap_or(Shard::ALL),
     };
+    ensure(!fail_unless_safe || shard == Shard::ALL, Exit::BadInput, || {
+        format!(
+            "--fail-unless-safe needs every run, shard {}/{} has a share: pass it to `parallax eval merge DIR... --out DIR --plan {}`",
+            shard.k,
+            shard.n,
+            plan_path.display()
+        )
+    })?;
+    claim_output(&plan, out, force)?;
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = jobs.unwrap_or(cores);
     let threads = (cores / jobs).max(1);
@@ -844,6 +871,7 @@ fn eval(
             backend,
             &format!("{ran} runs in {:.0} s on {jobs} jobs ({} were already done).", stats.wall_s, stats.skipped),
         )?;
+        print_verdicts(&plan, out, fail_unless_safe)?;
     } else {
         println!("report     after all shards: parallax eval merge DIR... --out DIR --plan {}", plan_path.display());
     }
@@ -856,8 +884,15 @@ fn eval_merge(
     out: &Path,
     plan: Option<&Path>,
     allow_partial: bool,
+    fail_unless_safe: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
+    ensure(plan.is_some() || !fail_unless_safe, Exit::BadInput, || {
+        "--fail-unless-safe needs the plan (--plan PLAN.toml): its target_rate and its runs".to_owned()
+    })?;
+    ensure(!(fail_unless_safe && allow_partial), Exit::BadInput, || {
+        "--fail-unless-safe cannot decide on a partial set: drop --allow-partial".to_owned()
+    })?;
     let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
     let merged = parallax_eval::sweep::merge(dirs, out)?;
     println!(
@@ -888,7 +923,29 @@ fn eval_merge(
     } else {
         format!(" PARTIAL: {} of {total} runs missing.", missing.len())
     };
-    Ok(write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))?)
+    write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))?;
+    print_verdicts(&plan, out, fail_unless_safe)
+}
+
+/// One line per cell of the safety verdict; with `fail_unless_safe`, exit 1 unless each is safe.
+fn print_verdicts(plan: &parallax_eval::sweep::Plan, out: &Path, fail_unless_safe: bool) -> Result<(), Failure> {
+    use parallax_eval::report::Finding;
+    let verdicts = parallax_eval::sweep::verdicts(plan, out)?;
+    let (mut cells, mut safe) = (0, 0);
+    for v in &verdicts {
+        for (p, line) in v.policies.iter().zip(v.lines(plan.target_rate)) {
+            cells += 1;
+            safe += (p.finding == Finding::Safe) as usize;
+            println!("verdict    {line}");
+        }
+    }
+    println!(
+        "safe       {safe} of {cells} cells keep the collision rate below {:.0} % (95 % upper bound) with no nuisance stop",
+        100.0 * plan.target_rate
+    );
+    ensure(!fail_unless_safe || safe == cells, Exit::CheckFailed, || {
+        format!("--fail-unless-safe: {} of {cells} cells are not shown safe (see the verdict lines above)", cells - safe)
+    })
 }
 
 /// report.md and report.html of the results in `out`.

@@ -248,3 +248,33 @@ fn a_folder_of_another_plan_is_refused_unless_forced() {
     assert!(runs.iter().all(|r| r["family"] == "tiny" && r["id"].as_str().unwrap().contains(",policy=")));
     let _ = std::fs::remove_dir_all(dir);
 }
+
+#[test]
+fn fail_unless_safe_gates_on_every_cell_and_prints_one_verdict_line_each() {
+    let dir = std::env::temp_dir().join(format!("parallax-eval-gate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |plan: &str, out: &str, extra: &[&str]| {
+        parallax().args(["eval", plan, "--out"]).arg(dir.join(out)).args(extra).output().unwrap()
+    };
+    // The tiny plan collides at 6 m/s under the paper's threshold: exit 1, and why.
+    let o = run(PLAN, "tiny", &["--fail-unless-safe"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(stdout.lines().filter(|l| l.starts_with("verdict    tiny ")).count(), 4, "{stdout}");
+    assert!(stdout.contains("verdict    tiny 6 m/s, threshold 2.5 m (gt): 2/2 collided (100 %"), "{stdout}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--fail-unless-safe: 4 of 4 cells are not shown safe"));
+    // Without the flag the same verdict prints and the command succeeds (resuming: no run redone).
+    let o = run(PLAN, "tiny", &[]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("(8 already done)"));
+    // A plan that meets its target passes the gate.
+    let o = run("tests/plans/safe.toml", "safe", &["--fail-unless-safe"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
+    assert!(stdout.contains("safe       1 of 1 cells keep the collision rate below 50 %"), "{stdout}");
+    // A shard cannot decide: bad input, nothing run.
+    let o = run(PLAN, "shard", &["--fail-unless-safe", "--shard", "0/2"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("pass it to `parallax eval merge"));
+    assert!(!dir.join("shard").exists(), "nothing written");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -409,6 +409,45 @@ impl PolicyVerdict {
     pub fn conclusive(&self) -> u64 {
         self.runs - self.inconclusive
     }
+
+    /// The collision rate with its 95 % interval, in words (`no rate` without a conclusive run).
+    pub fn rate(&self) -> String {
+        match self.conclusive() {
+            0 => "no rate".into(),
+            n => format!(
+                "{:.0} %, 95 % CI {:.0}–{:.0} %",
+                100.0 * self.collisions as f64 / n as f64,
+                100.0 * self.interval.0,
+                100.0 * self.interval.1
+            ),
+        }
+    }
+}
+
+impl SpeedVerdict {
+    /// One line per policy (and segmenter) at this speed, for a terminal or a CI log:
+    /// `box-ahead 10 m/s, threshold 2.5 m (gt): 3/3 collided (100 %, 95 % CI 44–100 %), 0 nuisance stops — collides`.
+    pub fn lines(&self, target: f64) -> Vec<String> {
+        self.policies
+            .iter()
+            .map(|p| {
+                let inconclusive =
+                    if p.inconclusive > 0 { format!(", {} inconclusive", p.inconclusive) } else { String::new() };
+                format!(
+                    "{} {} m/s, {} ({}): {}/{} collided ({}){inconclusive}, {} nuisance stops — {}",
+                    self.family,
+                    self.speed,
+                    p.policy,
+                    p.segmenter,
+                    p.collisions,
+                    p.conclusive(),
+                    p.rate(),
+                    p.nuisance,
+                    p.finding.words(target)
+                )
+            })
+            .collect()
+    }
 }
 
 /// The verdicts of one family at one speed.
@@ -561,16 +600,7 @@ pub fn verdict(records: &[RunRecord], target: f64) -> String {
         for p in &s.policies {
             let inconclusive =
                 if p.inconclusive > 0 { format!(", {} inconclusive", p.inconclusive) } else { String::new() };
-            let rate = if p.conclusive() > 0 {
-                format!(
-                    "{:.0} %, 95 % CI {:.0}–{:.0} %",
-                    100.0 * p.collisions as f64 / p.conclusive() as f64,
-                    100.0 * p.interval.0,
-                    100.0 * p.interval.1
-                )
-            } else {
-                "no rate".into()
-            };
+            let rate = p.rate();
             let words = p.finding.words(target);
             let words = if p.finding == Finding::Safe { format!("**{words}**") } else { words };
             let _ = writeln!(

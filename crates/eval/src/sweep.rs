@@ -848,6 +848,19 @@ pub fn failure_gallery(
 /// Writes `report.md` and `report.html` (with one sample frame per family: its seed-0 scene
 /// as the plan's first run of it drew it, with the detector's mask) for the finished runs in
 /// `out`; returns their paths.
+/// The finished runs in `out`, each once, in plan order: what a report is over.
+fn report_records(out: &Path) -> Result<Vec<RunRecord>, EvalError> {
+    let mut records = finished(out)?;
+    records.sort_by_key(|r| r.index);
+    records.dedup_by(|a, b| a.id == b.id);
+    Ok(records)
+}
+
+/// The safety verdicts of the finished runs in `out` against the plan's `target_rate`.
+pub fn verdicts(plan: &Plan, out: &Path) -> Result<Vec<crate::report::SpeedVerdict>, EvalError> {
+    Ok(crate::report::verdicts(&report_records(out)?, plan.target_rate))
+}
+
 pub fn write_report(
     plan: &Plan,
     out: &Path,
@@ -855,9 +868,7 @@ pub fn write_report(
     notes: &str,
 ) -> Result<[PathBuf; 2], EvalError> {
     use crate::report;
-    let mut records = finished(out)?;
-    records.sort_by_key(|r| r.index);
-    records.dedup_by(|a, b| a.id == b.id);
+    let records = report_records(out)?;
     let (md, html) = (out.join("report.md"), out.join("report.html"));
     let write = |path: &Path, text: String| std::fs::write(path, text).map_err(EvalError::write(path));
     write(&md, report::markdown(&plan.name, plan.target_rate, &records, notes))?;

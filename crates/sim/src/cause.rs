@@ -15,6 +15,10 @@ pub enum Cause {
     /// The obstacle entered view or the path when the robot was already inside the
     /// analytic stopping distance: no detector could have stopped it.
     Unavoidable,
+    /// The obstacle was in view beyond the stopping distance on its way into the path, but
+    /// in the path only inside it: a policy that brakes for what is in the path now cannot
+    /// stop; one that extrapolated the obstacle's motion could have.
+    PathEntry,
     /// On the last frame the robot could still have stopped, no segment covered the obstacle.
     NotSegmented,
     /// Segmented, but none of its keypoints matched: no depth.
@@ -50,8 +54,9 @@ pub enum Cause {
 
 impl Cause {
     /// Every cause, in documentation order.
-    pub const ALL: [Cause; 12] = [
+    pub const ALL: [Cause; 13] = [
         Cause::Unavoidable,
+        Cause::PathEntry,
         Cause::NotSegmented,
         Cause::NoDepth,
         Cause::DepthError,
@@ -69,6 +74,7 @@ impl Cause {
     pub fn name(self) -> &'static str {
         match self {
             Cause::Unavoidable => "unavoidable",
+            Cause::PathEntry => "path-entry",
             Cause::NotSegmented => "not-segmented",
             Cause::NoDepth => "no-depth",
             Cause::DepthError => "depth-error",
@@ -182,6 +188,24 @@ pub fn collision(
         return diag(Cause::Unavoidable, impact_time, "never in view and in the path before the impact".into());
     };
     if (s0.true_depth as f64) < s0.need {
+        // Before it was in the path: in view on its way in, while stopping was still possible?
+        let entering = frames
+            .iter()
+            .filter(|f| f.time < first.time)
+            .filter_map(|f| f.sightings.iter().find(|s| s.obstacle == obstacle).map(|s| (f, s)))
+            .filter(|(_, s)| s.visible && s.in_path_soon && s.true_depth as f64 >= s.need)
+            .last();
+        if let Some((f, s)) = entering {
+            return diag(
+                Cause::PathEntry,
+                f.time,
+                format!(
+                    "in view at {:.2} m on its way into the path, beyond the {:.2} m stopping needs; in the path only \
+                     at {:.2} m: the policy brakes for what is in the path, not for what is entering it",
+                    s.true_depth, s.need, s0.true_depth
+                ),
+            );
+        }
         return diag(
             Cause::Unavoidable,
             first.time,
@@ -408,7 +432,8 @@ mod tests {
         // Beside the path (visible) until it steps in at 6 m, inside the 9.37 m needed.
         let mut f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
         for fr in &mut f {
-            fr.sightings[0].in_path = fr.sightings[0].true_depth < 6.0;
+            let s = &mut fr.sightings[0];
+            (s.in_path, s.in_path_soon) = (s.true_depth < 6.0, s.true_depth < 6.0);
         }
         assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
     }
@@ -566,5 +591,30 @@ mod tests {
         assert!(d.detail.contains("18.82 m"), "{}", d.detail);
         let d = collision(&closing(9.37, 9.87), &[], None, 0, 1.9);
         assert_eq!((d.cause, d.avoidable), (Cause::Policy, true), "{d:?}");
+    }
+    #[test]
+    fn an_obstacle_seen_on_its_way_into_the_path_in_time_is_a_path_entry() {
+        // Beside the path until 6 m (inside the 9.37 m needed), but from 12 m on its course
+        // takes it in before the robot could stop: a predicting policy could have.
+        let mut f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
+        for fr in &mut f {
+            let s = &mut fr.sightings[0];
+            (s.in_path, s.in_path_soon) = (s.true_depth < 6.0, s.true_depth < 12.0);
+        }
+        let d = collision(&f, &[], None, 0, 1.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::PathEntry, true), "{d:?}");
+        // The last frame it could still have been stopped for: 9.5 m, at 0.55 s.
+        assert!((d.time - 0.55).abs() < 1e-9 && d.detail.contains("in view at 9.50 m"), "{d:?}");
+        // Never on a course into the path before it was in it: unavoidable.
+        for fr in &mut f {
+            fr.sightings[0].in_path_soon = fr.sightings[0].in_path;
+        }
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
+        // On its course in, but out of view then (hidden): unavoidable too.
+        for fr in &mut f {
+            let s = &mut fr.sightings[0];
+            (s.in_path_soon, s.visible) = (s.true_depth < 12.0, s.true_depth < 6.0);
+        }
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
     }
 }
