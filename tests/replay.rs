@@ -49,3 +49,49 @@ fn a_bad_recording_is_one_clear_error() {
     assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }
+
+/// Runs `scene` (the box-ahead family's seed 1 at 8 m/s, stopping-distance policy, 2 s) with
+/// `setting` applied and `segmenter` chosen on the command line's way (an override, not the
+/// scene's key), records it, and replays it as `parallax replay` does: with the segmenter
+/// the recording names.
+fn record_and_replay(name: &str, segmenter: &str, setting: impl Fn(&mut parallax_scene::Scene)) {
+    let mut scene = parallax_scene::Scene::from_file_seeded("plans/families/box_ahead.toml", 1).unwrap();
+    (scene.robot.speed, scene.duration_s) = (8.0, 2.0);
+    scene.controller.policy = parallax_scene::BrakePolicy::StoppingDistance;
+    setting(&mut scene);
+    let dir = std::env::temp_dir().join(format!("parallax-replay-{name}-{}", std::process::id()));
+    let path = dir.join("run.mcap");
+    let opts = parallax_sim::RunOptions {
+        record: Some(path.clone()),
+        segmenter: Some(segmenter.parse().unwrap()),
+        ..Default::default()
+    };
+    let run = parallax_sim::run(&scene, &opts, |_| {}).unwrap();
+    let rec = Recording::open(&path).unwrap();
+    let choice: SegmenterChoice = rec.scene.detector.segmenter.parse().unwrap();
+    assert_eq!(choice, segmenter.parse().unwrap(), "{name}: the recording names the segmenter the run used");
+    let r = parallax_eval::replay(&rec, &choice).unwrap();
+    assert_eq!(r.frames, run.frames, "{name}");
+    assert_eq!((r.identical_frames, r.differing_pixels), (r.frames, 0), "{name}: {r:?}");
+    let _ = std::fs::remove_dir_all(dir);
+}
+
+#[test]
+fn replay_reproduces_a_tracked_run_frame_for_frame() {
+    record_and_replay("tracking", "gt", |s| s.detector.tracking = true);
+    record_and_replay("tracking-learned", "learned", |s| s.detector.tracking = true);
+}
+
+#[test]
+fn replay_reproduces_runs_with_a_hold_and_with_dropped_frames() {
+    record_and_replay("hold", "learned", |s| (s.controller.hold_s, s.detector.tracking) = (1.0, true));
+    record_and_replay("drops", "learned", |s| (s.sensor.frame_drop_rate, s.detector.tracking) = (0.3, true));
+}
+
+#[test]
+fn replay_uses_the_segmenter_the_run_used() {
+    // The scene says `learned`; the run was told gt, int8 or float: each replays as run.
+    for segmenter in ["gt", "learned-int8", "learned-float"] {
+        record_and_replay(segmenter, segmenter, |s| s.detector.segmenter = "learned".into());
+    }
+}

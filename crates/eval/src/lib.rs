@@ -15,7 +15,7 @@ pub mod sweep;
 
 pub use error::EvalError;
 
-use parallax_detect::{Detector, PrecisionRecall};
+use parallax_detect::PrecisionRecall;
 use parallax_record::read::Recording;
 use parallax_scene::{Expect, Scene};
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
@@ -37,13 +37,14 @@ pub struct Replay {
     pub differing_pixels: u64,
 }
 
-/// Re-runs the detector open-loop on every frame of `recording` with `segmenter` and the
-/// recorded detector settings: a detector regression check without re-simulating.
+/// Re-runs perception open-loop on every frame of `recording`, in order, with `segmenter` and
+/// the recorded detector settings — the tracker too (`tracking = true`), fed the recorded
+/// odometry: a detector regression check without re-simulating.
 pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Replay, EvalError> {
     let scene = &recording.scene;
     let context = || "replaying the recording";
     let mut seg = segmenter.build().map_err(EvalError::sim(context()))?;
-    let mut detector = Detector::new(scene.detector.clone());
+    let mut perception = parallax_sim::Perception::new(scene, seg.as_mut());
     let mut out = Replay {
         frames: 0,
         replayed: PrecisionRecall::default(),
@@ -57,11 +58,10 @@ pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Repl
             if failure.is_some() {
                 return;
             }
-            let segmentation = match seg.segment(&r.frame) {
-                Ok(s) => s,
+            let mask = match perception.perceive_frame(&r.frame, r.speed) {
+                Ok((_, detections)) => detections.mask.data,
                 Err(e) => return failure = Some(e),
             };
-            let mask = detector.detect(&r.frame, &segmentation).mask.data;
             let truth = r.frame.left.obstacle_truth(scene.detector.threshold_m as f32);
             out.replayed.add(&mask, &truth);
             out.recorded.add(&r.mask, &truth);

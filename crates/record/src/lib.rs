@@ -91,7 +91,7 @@ pub mod messages {
     }
 
     /// `/robot/state`: odometry and ground-truth clearance.
-    #[derive(Debug, Serialize, JsonSchema)]
+    #[derive(Debug, Serialize, serde::Deserialize, JsonSchema)]
     pub struct Robot {
         /// Simulation time (s).
         pub time: f64,

@@ -29,6 +29,8 @@ pub struct RecordedFrame {
     pub frame: StereoFrame,
     /// The obstacle mask the detector published for this frame.
     pub mask: Vec<u8>,
+    /// The robot's odometry speed when it was taken (m/s): what a tracker is fed.
+    pub speed: f32,
 }
 
 /// Reading options for a file without its end: the torn tail is expected.
@@ -37,7 +39,8 @@ fn tolerant() -> enumset::EnumSet<mcap::read::Options> {
 }
 
 /// Topics that make up one frame for replay.
-const REPLAY_TOPICS: [&str; 7] = [
+const REPLAY_TOPICS: [&str; 8] = [
+    topics::ROBOT,
     topics::LEFT_IMAGE,
     topics::RIGHT_IMAGE,
     topics::RIGHT_CALIBRATION,
@@ -147,15 +150,18 @@ impl Recording {
         if [left.rgb.len(), right.rgb.len()] != [3 * n; 2] || left.depth.len() != n || left.class.len() != n {
             return Err(format!("frame at {log_time} ns: image sizes do not match the {w}×{h} calibration"));
         }
+        let robot: crate::messages::Robot = serde_json::from_slice(&parts[topics::ROBOT])
+            .map_err(|e| format!("{} at {log_time} ns: {e}", topics::ROBOT))?;
         let frame = StereoFrame {
-            time: log_time as f64 * 1e-9,
+            // The simulation clock's own value (the log time is it rounded to nanoseconds).
+            time: robot.time,
             intrinsics,
             baseline: (-calib.p[3] / calib.p[0]) as f32,
             left_pose: glam::Affine3A::IDENTITY,
             left,
             right,
         };
-        Ok(RecordedFrame { frame, mask: image(topics::OBSTACLE_MASK)?.data.to_vec() })
+        Ok(RecordedFrame { frame, mask: image(topics::OBSTACLE_MASK)?.data.to_vec(), speed: robot.speed })
     }
 
     /// SHA-256 over every message's topic, log time and data, in file order — except the

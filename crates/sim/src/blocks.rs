@@ -102,8 +102,9 @@ impl<'r> Camera<'r> {
     }
 }
 
-/// Segmentation, the object-level detector and (if on) the tracker.
-pub(crate) struct Perception<'s> {
+/// Segmentation, the object-level detector and (if on) the tracker: frame by frame, in
+/// order, as the loop runs them and as a replay of a recording runs them again.
+pub struct Perception<'s> {
     segmenter: &'s mut dyn Segmenter,
     detector: Detector,
     tracker: Option<Tracker>,
@@ -111,6 +112,7 @@ pub(crate) struct Perception<'s> {
 }
 
 impl<'s> Perception<'s> {
+    /// The perception of `scene`'s detector settings over `segmenter`.
     pub fn new(scene: &Scene, segmenter: &'s mut dyn Segmenter) -> Perception<'s> {
         Perception {
             segmenter,
@@ -120,15 +122,11 @@ impl<'s> Perception<'s> {
         }
     }
 
-    pub fn perceive(&mut self, c: &Captured) -> Result<Perceived, SegmentError> {
+    pub(crate) fn perceive(&mut self, c: &Captured) -> Result<Perceived, SegmentError> {
         let t1 = Instant::now();
         let segmentation = self.segmenter.segment(&c.frame)?;
         let t2 = Instant::now();
-        let mut detections = self.detector.detect(&c.frame, &segmentation);
-        if let Some(tr) = self.tracker.as_mut() {
-            let f = &c.frame;
-            tr.update(f.time, c.robot.speed, &f.intrinsics, self.threshold_m, &segmentation, &mut detections);
-        }
+        let detections = self.detect(&c.frame, c.robot.speed, &segmentation);
         let t3 = Instant::now();
         Ok(Perceived {
             segmentation,
@@ -136,6 +134,26 @@ impl<'s> Perception<'s> {
             segment_s: (t2 - t1).as_secs_f64(),
             stereo_s: (t3 - t2).as_secs_f64(),
         })
+    }
+
+    /// The next frame in order, taken with the robot at `speed` (odometry, m/s): its
+    /// segmentation and detections (tracked, with tracking on).
+    pub fn perceive_frame(
+        &mut self,
+        frame: &StereoFrame,
+        speed: f32,
+    ) -> Result<(Segmentation, Detections), SegmentError> {
+        let segmentation = self.segmenter.segment(frame)?;
+        let detections = self.detect(frame, speed, &segmentation);
+        Ok((segmentation, detections))
+    }
+
+    fn detect(&mut self, f: &StereoFrame, speed: f32, segmentation: &Segmentation) -> Detections {
+        let mut detections = self.detector.detect(f, segmentation);
+        if let Some(tr) = self.tracker.as_mut() {
+            tr.update(f.time, speed, &f.intrinsics, self.threshold_m, segmentation, &mut detections);
+        }
+        detections
     }
 }
 

@@ -21,6 +21,8 @@
 mod blocks;
 pub mod cause;
 
+pub use blocks::Perception;
+
 use cause::{Diagnosis, Sighting};
 use parallax_control::STOPPED_SPEED;
 use parallax_detect::{GtSegmenter, ObjectPrecision, ObjectRecall, PrecisionRecall};
@@ -78,6 +80,18 @@ impl std::str::FromStr for SegmenterChoice {
 }
 
 impl SegmenterChoice {
+    /// The choice as `detector.segmenter` spells it (what [`SegmenterChoice::from_str`]
+    /// reads back): `gt`, `learned-float`, `learned-int8` or the model's path.
+    pub fn spec(&self) -> String {
+        use parallax_panoptic::Shipped;
+        match self {
+            SegmenterChoice::Gt => "gt".into(),
+            SegmenterChoice::Learned { model: Model::Shipped(Shipped::Float), .. } => "learned-float".into(),
+            SegmenterChoice::Learned { model: Model::Shipped(Shipped::Int8), .. } => "learned-int8".into(),
+            SegmenterChoice::Learned { model: Model::File(path), .. } => path.display().to_string(),
+        }
+    }
+
     /// The same choice with `threads` ONNX Runtime threads (if learned).
     pub fn with_threads(self, threads: usize) -> SegmenterChoice {
         match self {
@@ -661,7 +675,11 @@ fn closed_loop(
     let mut perception = Perception::new(scene, segmenter);
     let mut controller = blocks::controller(scene, camera.rig());
     let mut evidence = Evidence::new(scene, &world, opts.baseline_every);
-    let recorder = opts.record.as_deref().map(|p| Recorder::create(p, scene, camera.rig())).transpose()?;
+    // The recording's scene names the segmenter the run used, whoever chose it, so that a
+    // replay uses it too.
+    let mut as_run = scene.clone();
+    as_run.detector.segmenter = opts.segmenter_for(scene)?.spec();
+    let recorder = opts.record.as_deref().map(|p| Recorder::create(p, &as_run, camera.rig())).transpose()?;
     let pipelined = !opts.sequential && can_pipeline(scene);
 
     let steps_per_frame = scene.steps_per_frame() as u64;
@@ -828,6 +846,16 @@ pub(crate) fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_segmenter_choice_reads_back_from_its_spec() {
+        for spec in ["gt", "learned-float", "learned-int8", "models/mine.onnx"] {
+            let choice: SegmenterChoice = spec.parse().unwrap();
+            assert_eq!(choice.spec(), spec);
+            assert_eq!(choice.spec().parse::<SegmenterChoice>().unwrap(), choice);
+        }
+        assert_eq!("learned".parse::<SegmenterChoice>().unwrap().spec(), "learned-float");
+    }
 
     #[test]
     fn an_infinite_clearance_survives_json() {
