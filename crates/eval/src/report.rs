@@ -271,13 +271,18 @@ pub struct Adequacy {
     pub margin_m: f64,
     /// The range bin holding `need_m`, if it has readings with depth.
     pub at_need: Option<DepthBin>,
-    /// Every bin with depths up to this range (m) has its 90th percentile within the margin.
+    /// Every bin with depths up to this range (m) has its 90th percentile within the margin
+    /// (0: not even the nearest).
     pub good_to_m: f64,
 }
 
 impl Adequacy {
+    /// The rig is adequate at this speed when its depth is within the margin (90th
+    /// percentile) at every range from the robot out to the stopping distance: where braking
+    /// must begin, and nearer, where it must be kept up. One definition: adequate exactly
+    /// when `good_to_m` reaches past the need.
     pub fn adequate(&self) -> bool {
-        self.at_need.as_ref().and_then(|b| b.p90).is_some_and(|p| p <= self.margin_m)
+        self.at_need.is_some() && self.good_to_m > self.need_m
     }
 }
 
@@ -325,7 +330,7 @@ pub fn depth_section(records: &[RunRecord]) -> String {
     let fb = rig_fb(records).map_or("unknown".into(), |fb| format!("{fb:.1} px·m"));
     let _ = writeln!(
         md,
-        "Every visible, segmented obstacle on every processed frame ({n} readings): |object depth − true depth|, the object depth being the detector's aggregate of its keypoints and the true depth the mean over its pixels, per range bin; beside it the rig's theoretical resolution ΔZ = Z²·δd/(f·B) at the bin's far edge for δd = {DISPARITY_ERROR_PX} px (f·B = {fb}).
+        "Every visible, segmented obstacle in the robot's path, or entering it before a robot braking then would stop, on every processed frame ({n} readings; obstacles beside the path, which no decision rests on, are left out): |object depth − true depth|, the object depth being the detector's aggregate of its keypoints and the true depth the mean over its pixels, per range bin; beside it the rig's theoretical resolution ΔZ = Z²·δd/(f·B) at the bin's far edge for δd = {DISPARITY_ERROR_PX} px (f·B = {fb}).
 "
     );
     md += "| true range | readings | no depth | median error | 90th percentile | theory (0.25 px) |
@@ -778,7 +783,7 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
     );
     md += "\nPaper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.\n\n";
     md += &depth_section(records);
-    md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | stopping distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
+    md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | braking distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
     let opt = |v: Option<f64>, unit: &str| v.map_or("–".into(), |v| format!("{v:.2} {unit}"));
     for c in cells(records) {
         let _ = writeln!(
@@ -805,6 +810,7 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
             causes(&c.causes)
         );
     }
+    md += "\n*Stopping distance* (the verdict, the depth section, the causes): what stopping from a speed needs for a standing obstacle, v·(latency + frame period) + v²/2a ([`parallax_control::stopping_distance`]); an obstacle closing on the robot adds what it closes meanwhile. *Braking distance* (this table): the distance a run drove from brake onset to standstill, measured, mean over the runs that stopped.\n";
     md += &failures(records);
     md
 }
@@ -1174,7 +1180,15 @@ mod tests {
         let records = [r];
         let bins = depth_fidelity(&records);
         let a = adequacy(&records, &bins);
-        assert!(a[0].adequate(), "{:?}", a[0]);
+        assert!(a[0].adequate() && a[0].good_to_m == 4.0, "{:?}", a[0]);
+        // A bad reading nearer than the need (1.5 m read at 2.5 m): not adequate, and the
+        // sentence's range says why — the two never contradict each other.
+        let mut near = records[0].clone();
+        near.summary.depth_readings.push(reading(1.5, Some(2.5)));
+        let near_bins = depth_fidelity(std::slice::from_ref(&near));
+        let b = adequacy(std::slice::from_ref(&near), &near_bins);
+        assert!(b[0].at_need.as_ref().is_some_and(|bin| bin.p90.unwrap() <= 0.5), "{:?}", b[0]);
+        assert!(!b[0].adequate() && b[0].good_to_m == 0.0, "{:?}", b[0]);
         // The open last bin (from 20 m) has its theory at 1.25 × its near edge.
         assert!((bins[8].theory.unwrap() - resolution(25.0, 554.0 * 0.12)).abs() < 1e-9, "{:?}", bins[8]);
         // Records without a rig (f·B = 0) do not count towards the rig's f·B.

@@ -318,8 +318,9 @@ pub struct RunSummary {
     pub obstacle_ahead_at_end: bool,
     /// The pixel-level baseline on the same frames, when asked for.
     pub baseline: Option<BaselineScore>,
-    /// Depth fidelity: every visible, segmented obstacle on every processed frame, its true
-    /// depth against the detector's object depth.
+    /// Depth fidelity: every visible, segmented obstacle in the path or entering it (the ones
+    /// a decision rests on) on every processed frame, its true depth against the detector's
+    /// object depth.
     #[serde(default)]
     pub depth_readings: Vec<DepthReading>,
     pub median: StageTimes,
