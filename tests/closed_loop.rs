@@ -356,3 +356,31 @@ fn an_obstacle_that_keeps_coming_after_the_robot_stopped_is_unavoidable() {
     assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Unavoidable, false), "{cause:?}");
     assert!(cause.detail.starts_with("hit while standing") && cause.time < time, "{cause:?}");
 }
+
+#[test]
+fn a_box_beyond_a_curve_is_stopped_for_along_the_route() {
+    let mut s = Scene::from_file("scenes/box_beyond_curve.toml").unwrap();
+    s.detector.segmenter = "gt".into();
+    let r = go(&s);
+    let Outcome::Stopped { clearance, .. } = r.outcome else { panic!("{:?}", r.outcome) };
+    assert!(clearance > 0.9 && r.cause.is_none(), "{clearance} {:?}", r.cause);
+    // Braked for the box once round the curve, on the last leg (x = 14, heading +Y).
+    let first = r.brake_events[0];
+    assert!(first.obstacle == Some(0) && first.decided_s > 6.0, "{first:?}");
+    // Without the route the robot drives straight on past it: nothing in its path.
+    s.robot.route.clear();
+    let r = go(&s);
+    assert!(matches!(r.outcome, Outcome::TimedOut { .. }) && r.brake_events.is_empty(), "{:?}", r.outcome);
+}
+
+#[test]
+fn a_closing_speed_the_per_frame_depths_do_not_resolve_is_the_cause() {
+    // The head-on cart without tracking: at 15–30 m the shipped rig's depths move in
+    // whole-pixel steps a 6 m/s closing speed is lost in, so the controller takes the cart as
+    // standing until it is inside the 18.8 m it needs; it reads it right all along.
+    let r = go(&head_on(10.0, 40.0, 6.0, Some(2.2), false));
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::ClosingSpeed, true), "{cause:?}");
+    assert!(cause.detail.contains("closing at 6.0 m/s"), "{}", cause.detail);
+}

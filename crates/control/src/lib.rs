@@ -2,7 +2,8 @@
 //!
 //! Owns the braking policy and the response latency. Both policies brake while an object the
 //! detector reported lies in the robot's path — its keypoints overlap a corridor of the
-//! robot's width plus a margin on each side — and is near enough:
+//! robot's width plus a margin on each side, along the robot's route (its own plan, with its
+//! localisation: [`Controller::observe_at`]) — and is near enough:
 //!
 //! * [`Policy::Threshold`] (the paper's): the detector flagged it, i.e. its depth is within
 //!   the fixed threshold (2.5 m);
@@ -27,6 +28,7 @@
 //! robot — the latency alone eats the whole 2.5 m and braking needs `v²/(2μg)` more.
 
 use glam::{Affine3A, Vec3};
+use parallax_scene::route::Route;
 use parallax_types::{BrakeCommand, Decision, Detections, ObjectDetection};
 use std::collections::VecDeque;
 
@@ -113,7 +115,7 @@ impl Policy {
 }
 
 /// Controller settings.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct ControllerConfig {
     pub policy: Policy,
     /// Capture-to-brake latency (s).
@@ -123,6 +125,8 @@ pub struct ControllerConfig {
     pub hold_s: f64,
     /// Half-width of the path corridor (m): robot half-width + margin.
     pub corridor_half_width: f32,
+    /// The route the corridor follows (the robot's own plan).
+    pub route: Route,
     /// robot ← left optical frame (where the detector's camera points live).
     pub left_camera: Affine3A,
 }
@@ -180,9 +184,22 @@ impl Controller {
     }
 
     /// Decides on the detections of a frame captured at `time` while the robot drives at
-    /// `speed` (its own odometry, m/s).
+    /// `speed` (its own odometry, m/s), standing at the route's start facing along it.
     pub fn observe(&mut self, time: f64, speed: f32, detections: &Detections) -> Decision {
+        let [x, y] = self.config.route.points()[0];
+        let [hx, hy] = self.config.route.start_heading();
+        let pose = Affine3A::from_rotation_translation(
+            glam::Quat::from_rotation_z(hy.atan2(hx) as f32),
+            Vec3::new(x as f32, y as f32, 0.0),
+        );
+        self.observe_at(time, speed, pose, detections)
+    }
+
+    /// [`Controller::observe`] with the robot at `pose` (world ← robot, its localisation):
+    /// the corridor is the route's, in the world.
+    pub fn observe_at(&mut self, time: f64, speed: f32, pose: Affine3A, detections: &Detections) -> Decision {
         let hw = self.config.corridor_half_width;
+        let to_world = pose * self.config.left_camera;
         // An object of unknown depth is in the path when it would be at the farthest distance
         // that matters (the reach for a standing object, or the threshold): nearer, its rays
         // are nearer the axis.
@@ -200,8 +217,12 @@ impl Controller {
                     (_, true) => Some(k.ray.map(|r| r * horizon)),
                     (camera, false) => camera,
                 });
+                // Beside the route, left positive: for the straight route from the robot, its y.
                 let lateral = points
-                    .map(|p| self.config.left_camera.transform_point3(Vec3::from(p)).y)
+                    .map(|p| {
+                        let w = to_world.transform_point3(Vec3::from(p));
+                        self.config.route.project([w.x as f64, w.y as f64]).1 as f32
+                    })
                     .fold(None, |acc: Option<(f32, f32)>, y| Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y)))));
                 let closing = match (o.closing_speed, Extent::of(o, lateral)) {
                     (Some(u), _) => u,
@@ -464,6 +485,7 @@ mod tests {
             latency_s: 0.25,
             hold_s: 0.0,
             corridor_half_width: 0.35,
+            route: Route::new([0.0, 0.0], &[]),
             left_camera: forward_camera(),
         })
     }

@@ -622,6 +622,7 @@ mod tests {
             index,
             position: Vec3::new(x, y, z),
             rotation: Quat::from_rotation_z(yaw),
+            schedule: Default::default(),
         };
         let poses = [at(0, 5.0, 1.0, 0.5, 0.3), at(1, 9.0, -2.0, 0.75, 0.0), at(2, 6.0, 0.0, 1.0, 0.0)]
             .into_iter()
@@ -676,7 +677,7 @@ mod tests {
         let update = scene_update(
             &scene,
             0.0,
-            &[ObstaclePose { index: 0, position: Vec3::new(7.0, 0.0, 0.35), rotation: Quat::IDENTITY }],
+            &[ObstaclePose { index: 0, position: Vec3::new(7.0, 0.0, 0.35), rotation: Quat::IDENTITY, schedule: Default::default() }],
         );
         let cone = &update.entities[1];
         assert_eq!(cone.id, "cone");

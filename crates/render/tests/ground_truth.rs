@@ -16,7 +16,7 @@ fn render_with(scene_text: &str, right_truth: bool) -> (Scene, Rig, StereoFrame)
     let mut r = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, Backend::Auto).unwrap();
     let mut items = vec![DrawItem::ground(&scene)];
     for (i, o) in scene.obstacles.iter().enumerate() {
-        let p = o.position_at(0.0);
+        let p = o.start_position();
         let centre = Vec3::new(p[0] as f32, p[1] as f32, (o.elevation + o.geometry().height() / 2.0) as f32);
         items.push(DrawItem::obstacle(&scene, i, centre, Quat::from_rotation_z((o.yaw_deg as f32).to_radians())));
     }

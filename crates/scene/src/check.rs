@@ -1,7 +1,7 @@
 //! Semantic checks of a parsed scene: each failure names the path of the offending value
 //! (`obstacle[2].size[1]`), which [`crate::load`] turns into `file:line:col`.
 
-use crate::{Expect, Material, Motion, Obstacle, Scene, ShapeKind};
+use crate::{Expect, Material, Motion, Obstacle, Scene, ShapeKind, Trigger};
 
 /// Fastest a scripted actor may move between waypoints (m/s); faster legs are typos.
 const MAX_ACTOR_SPEED: f64 = 30.0;
@@ -37,7 +37,7 @@ impl Scene {
         let r = &self.robot;
         finite(vec![Key("robot"), Key("speed")], r.speed)?;
         if r.speed < 0.0 {
-            return bad(vec![Key("robot"), Key("speed")], "must be >= 0 (the robot drives forward, +X)");
+            return bad(vec![Key("robot"), Key("speed")], "must be >= 0 (the robot drives forward, along its route)");
         }
         for (i, v) in r.size.iter().enumerate() {
             positive(vec![Key("robot"), Key("size"), Index(i)], *v)?;
@@ -47,6 +47,12 @@ impl Scene {
         }
         positive(vec![Key("robot"), Key("mass")], r.mass)?;
         positive(vec![Key("robot"), Key("brake_friction")], r.brake_friction)?;
+        positive(vec![Key("robot"), Key("lookahead_m")], r.lookahead_m)?;
+        for (i, p) in r.route.iter().enumerate() {
+            for (j, v) in p.iter().enumerate() {
+                finite(vec![Key("robot"), Key("route"), Index(i), Index(j)], *v)?;
+            }
+        }
 
         let g = &self.rig;
         positive(vec![Key("rig"), Key("baseline")], g.baseline)?;
@@ -214,7 +220,15 @@ impl Scene {
                     if waypoints.windows(2).any(|w| w[1][0] < w[0][0]) {
                         return bad(p, "times must not decrease");
                     }
-                    if let Some(k) = waypoints.iter().position(|w| w[0] > self.duration_s) {
+                    // Waypoint times run from the start trigger; known in advance only for a time.
+                    let offset = match o.start {
+                        None => Some(0.0),
+                        Some(Trigger::TimeS(t)) => Some(t),
+                        Some(_) => None,
+                    };
+                    if let Some(k) =
+                        offset.and_then(|t0| waypoints.iter().position(|w| t0 + w[0] > self.duration_s))
+                    {
                         let msg = format!(
                             "point {k} (t = {} s) is never reached: the run ends at duration_s = {} s",
                             waypoints[k][0], self.duration_s
@@ -240,6 +254,20 @@ impl Scene {
                 }
                 Some(Motion::Velocity { .. }) | None => {}
             }
+            for (key, trigger) in [("start", o.start), ("stop", o.stop)] {
+                let Some(trigger) = trigger else { continue };
+                if o.motion.is_none() {
+                    return bad(at(key), &format!("`{key}` triggers a motion: give the obstacle a `motion` too"));
+                }
+                let v = trigger.value();
+                let ok = match trigger {
+                    Trigger::TimeS(_) => v.is_finite() && v >= 0.0,
+                    Trigger::RobotWithinM(_) | Trigger::TtcBelowS(_) => v.is_finite() && v > 0.0,
+                };
+                if !ok {
+                    return bad(at(key), "the trigger's value must be a finite number > 0 (a time may be 0)");
+                }
+            }
         }
         if let Some(e) = &self.expect {
             check_expect(e)?;
@@ -251,15 +279,12 @@ impl Scene {
     /// robot's start pose and an obstacle's start pose.
     fn robot_overlaps(&self, o: &Obstacle) -> bool {
         let r = &self.robot;
-        let he = o.geometry().half_extents();
         if o.elevation >= r.size[2] {
             return false;
         }
         // Obstacle footprint as its yawed box; robot as its axis-aligned box.
-        let p = o.position_at(0.0);
-        let (s, c) = o.yaw_deg.to_radians().sin_cos();
-        let ex = (he[0] * c).abs() + (he[1] * s).abs();
-        let ey = (he[0] * s).abs() + (he[1] * c).abs();
+        let p = o.start_position();
+        let [ex, ey] = o.footprint_half_extents();
         (p[0] - r.start[0]).abs() < ex + r.size[0] / 2.0 && (p[1] - r.start[1]).abs() < ey + r.size[1] / 2.0
     }
 }

@@ -10,12 +10,13 @@
 //! stage reads a [`Scene`]; none of them reads TOML.
 //!
 //! Coordinates: world frame is right-handed, Z up, ground plane `z = 0`; the robot starts at
-//! `robot.start` facing +X. Units are SI (metres, seconds, kilograms) unless a name says
+//! `robot.start` facing along its route (+X without one). Units are SI (metres, seconds, kilograms) unless a name says
 //! otherwise (`_deg`, `_px`, `_hz`).
 
 mod check;
 pub mod load;
 pub mod map;
+pub mod route;
 
 pub use load::SceneError;
 use schemars::JsonSchema;
@@ -132,8 +133,15 @@ impl Light {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Robot {
-    /// Start position `[x, y]` of the robot's centre on the ground (m). It faces +X.
+    /// Start position `[x, y]` of the robot's centre on the ground (m). It faces along its
+    /// route: +X without one.
     pub start: [f64; 2],
+    /// The route the robot steers along: `[x, y]` points (m) after `start`, joined by
+    /// straight legs and continued straight beyond the last [default: none, +X].
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub route: Vec<[f64; 2]>,
+    /// Pure-pursuit look-ahead along the route (m).
+    pub lookahead_m: f64,
     /// Cruise speed (m/s).
     pub speed: f64,
     /// Body size `[length, width, height]` (m).
@@ -146,7 +154,15 @@ pub struct Robot {
 }
 impl Default for Robot {
     fn default() -> Self {
-        Self { start: [0.0, 0.0], speed: 10.0, size: [0.6, 0.4, 0.3], mass: 20.0, brake_friction: 0.8 }
+        Self {
+            start: [0.0, 0.0],
+            route: vec![],
+            lookahead_m: 3.0,
+            speed: 10.0,
+            size: [0.6, 0.4, 0.3],
+            mass: 20.0,
+            brake_friction: 0.8,
+        }
     }
 }
 
@@ -566,6 +582,61 @@ pub enum Motion {
     Waypoints { waypoints: Vec<[f64; 3]> },
 }
 
+/// A condition on the run, checked at every physics step (ScenarioRunner's triggers): one
+/// key, e.g. `{ robot_within_m = 8.0 }`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum Trigger {
+    /// Simulation time has reached this (s).
+    TimeS(f64),
+    /// The robot's front centre is within this horizontal distance of the obstacle's centre (m).
+    RobotWithinM(f64),
+    /// At its current speed the robot's front would reach the obstacle, along its heading,
+    /// within this time (s): `(distance ahead) / speed < T`, for an obstacle ahead.
+    TtcBelowS(f64),
+}
+
+/// The robot as a trigger sees it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotView {
+    /// Centre of its front face on the ground (m).
+    pub front: [f64; 2],
+    /// Unit vector it drives along.
+    pub heading: [f64; 2],
+    /// Forward speed (m/s).
+    pub speed: f64,
+}
+
+impl Trigger {
+    /// Whether the condition holds at time `t` for a robot `robot` and an obstacle whose
+    /// centre is at `obstacle`.
+    pub fn holds(&self, t: f64, robot: &RobotView, obstacle: [f64; 2]) -> bool {
+        let (dx, dy) = (obstacle[0] - robot.front[0], obstacle[1] - robot.front[1]);
+        match *self {
+            Trigger::TimeS(at) => t >= at - 1e-9,
+            Trigger::RobotWithinM(d) => dx.hypot(dy) <= d,
+            Trigger::TtcBelowS(ttc) => {
+                let ahead = dx * robot.heading[0] + dy * robot.heading[1];
+                ahead > 0.0 && robot.speed > 0.0 && ahead / robot.speed < ttc
+            }
+        }
+    }
+
+    /// The trigger's number, for validation.
+    pub fn value(&self) -> f64 {
+        match *self {
+            Trigger::TimeS(v) | Trigger::RobotWithinM(v) | Trigger::TtcBelowS(v) => v,
+        }
+    }
+}
+
+/// When an obstacle's motion started and stopped (s), as far as the run has gone.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct Schedule {
+    pub started: Option<f64>,
+    pub stopped: Option<f64>,
+}
+
 /// One obstacle.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields)]
@@ -608,6 +679,14 @@ pub struct Obstacle {
     pub material: Material,
     #[serde(default)]
     pub motion: Option<Motion>,
+    /// The motion starts when this first holds [default: at once]; its clock (a velocity's,
+    /// the waypoints' times) runs from then, and until then the obstacle stands at the
+    /// motion's start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub start: Option<Trigger>,
+    /// Once started, the obstacle halts where it is when this first holds [default: never].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stop: Option<Trigger>,
 }
 
 impl Obstacle {
@@ -633,20 +712,66 @@ impl Obstacle {
         }
     }
 
-    /// Position of the obstacle's ground point at time `t` (s).
-    pub fn position_at(&self, t: f64) -> [f64; 2] {
+    /// Half extents of its footprint's axis-aligned bounding box on the ground, yaw
+    /// included, `[along x, along y]` (m): a round shape's radius; a box's rotated rectangle.
+    pub fn footprint_half_extents(&self) -> [f64; 2] {
+        let he = self.geometry().half_extents();
+        match self.geometry() {
+            Shape::Sphere { .. } | Shape::Cylinder { .. } | Shape::Capsule { .. } => [he[0], he[1]],
+            Shape::Box { .. } | Shape::Wall { .. } | Shape::Mesh { .. } => {
+                let (s, c) = self.yaw_deg.to_radians().sin_cos();
+                [c.abs() * he[0] + s.abs() * he[1], s.abs() * he[0] + c.abs() * he[1]]
+            }
+        }
+    }
+
+    /// The schedule at t = 0: a motion without a start trigger has started.
+    pub fn initial_schedule(&self) -> Schedule {
+        Schedule { started: (self.motion.is_some() && self.start.is_none()).then_some(0.0), stopped: None }
+    }
+
+    /// Where the obstacle's ground point starts (m).
+    pub fn start_position(&self) -> [f64; 2] {
+        self.motion_position(0.0)
+    }
+
+    /// Position of the obstacle's ground point at time `t` (s) under `schedule`: at the
+    /// motion's start until it started, held from when it stopped.
+    pub fn position_on(&self, schedule: Schedule, t: f64) -> [f64; 2] {
+        match schedule.started {
+            None => self.start_position(),
+            Some(t0) => self.motion_position(schedule.stopped.map_or(t, |t1| t.min(t1)) - t0),
+        }
+    }
+
+    /// `schedule` moved on to time `t`: a start or stop trigger that holds now for `robot`
+    /// fires.
+    pub fn advance_schedule(&self, mut schedule: Schedule, t: f64, robot: &RobotView) -> Schedule {
+        let here = self.position_on(schedule, t);
+        match (schedule.started, schedule.stopped) {
+            (None, _) if self.motion.is_some() && self.start.is_none_or(|c| c.holds(t, robot, here)) => {
+                schedule.started = Some(t);
+            }
+            (Some(_), None) if self.stop.is_some_and(|c| c.holds(t, robot, here)) => schedule.stopped = Some(t),
+            _ => {}
+        }
+        schedule
+    }
+
+    /// Position of the obstacle's ground point `tau` seconds into its motion.
+    fn motion_position(&self, tau: f64) -> [f64; 2] {
         match &self.motion {
             None => self.at,
-            Some(Motion::Velocity { velocity }) => [self.at[0] + velocity[0] * t, self.at[1] + velocity[1] * t],
+            Some(Motion::Velocity { velocity }) => [self.at[0] + velocity[0] * tau, self.at[1] + velocity[1] * tau],
             Some(Motion::Waypoints { waypoints }) => {
                 let first = waypoints[0];
-                if t <= first[0] {
+                if tau <= first[0] {
                     return [first[1], first[2]];
                 }
                 for w in waypoints.windows(2) {
                     let (a, b) = (w[0], w[1]);
-                    if t <= b[0] {
-                        let s = if b[0] > a[0] { (t - a[0]) / (b[0] - a[0]) } else { 1.0 };
+                    if tau <= b[0] {
+                        let s = if b[0] > a[0] { (tau - a[0]) / (b[0] - a[0]) } else { 1.0 };
                         return [a[1] + s * (b[1] - a[1]), a[2] + s * (b[2] - a[2])];
                     }
                 }
@@ -705,6 +830,11 @@ impl Scene {
         self.robot.size[1] / 2.0 + self.controller.corridor_margin
     }
 
+    /// The robot's route ([`route::Route`]).
+    pub fn route(&self) -> route::Route {
+        route::Route::new(self.robot.start, &self.robot.route)
+    }
+
     /// Display name of obstacle `index` (its `name`, or `"<shape>#<index>"`).
     pub fn obstacle_name(&self, index: usize) -> String {
         let o = &self.obstacles[index];
@@ -746,16 +876,50 @@ mod tests {
         .unwrap();
         assert_eq!(s.obstacles.len(), 2);
         assert_eq!(s.obstacles[0].geometry(), Shape::Box { size: [1.0, 2.0, 3.0] });
-        assert_eq!(s.obstacles[1].position_at(2.0), [3.0, -1.0]);
+        assert_eq!(s.obstacles[1].position_on(s.obstacles[1].initial_schedule(), 2.0), [3.0, -1.0]);
     }
 
     #[test]
     fn waypoints_interpolate_and_hold() {
         let s = parse("[[obstacle]]\nshape = \"sphere\"\nradius = 0.3\nat = [5, 0]\nmotion = { waypoints = [[1, 5, 2], [3, 5, -2]] }\n").unwrap();
         let o = &s.obstacles[0];
-        assert_eq!(o.position_at(0.0), [5.0, 2.0]);
-        assert_eq!(o.position_at(2.0), [5.0, 0.0]);
-        assert_eq!(o.position_at(9.0), [5.0, -2.0]);
+        assert_eq!(o.position_on(o.initial_schedule(), 0.0), [5.0, 2.0]);
+        assert_eq!(o.position_on(o.initial_schedule(), 2.0), [5.0, 0.0]);
+        assert_eq!(o.position_on(o.initial_schedule(), 9.0), [5.0, -2.0]);
+    }
+
+    #[test]
+    fn a_triggered_motion_waits_runs_on_its_own_clock_and_stops() {
+        let s = parse(
+            "duration_s = 9\n[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [20, 4]\nmotion = { velocity = [0, -2] }\n\
+             start = { robot_within_m = 8.0 }\nstop = { time_s = 6.0 }\n",
+        )
+        .unwrap();
+        let o = &s.obstacles[0];
+        assert_eq!((o.start, o.stop), (Some(Trigger::RobotWithinM(8.0)), Some(Trigger::TimeS(6.0))));
+        let robot = |x: f64| RobotView { front: [x, 0.0], heading: [1.0, 0.0], speed: 5.0 };
+        let mut sch = o.initial_schedule();
+        assert_eq!(sch, Schedule::default(), "waits for its trigger");
+        // 8.94 m away at x = 12: not yet; 7.2 m at x = 14 (t = 3): it starts.
+        sch = o.advance_schedule(sch, 2.5, &robot(12.0));
+        assert_eq!(sch.started, None);
+        assert_eq!(o.position_on(sch, 2.5), [20.0, 4.0]);
+        sch = o.advance_schedule(sch, 3.0, &robot(14.0));
+        assert_eq!(sch.started, Some(3.0));
+        assert_eq!(o.position_on(sch, 4.0), [20.0, 2.0], "one second into its motion");
+        // Stops at t = 6, held there.
+        sch = o.advance_schedule(sch, 6.0, &robot(30.0));
+        assert_eq!(sch.stopped, Some(6.0));
+        assert_eq!(o.position_on(sch, 8.0), [20.0, -2.0]);
+        // A time-to-collision trigger: 10 m ahead at 5 m/s is 2 s; beside or behind, never.
+        let ttc = Trigger::TtcBelowS(2.5);
+        assert!(ttc.holds(0.0, &robot(10.0), [20.0, 3.0]));
+        assert!(!ttc.holds(0.0, &robot(5.0), [20.0, 3.0]), "3 s away");
+        assert!(!ttc.holds(0.0, &robot(21.0), [20.0, 3.0]), "behind the robot");
+        assert!(!ttc.holds(0.0, &RobotView { speed: 0.0, ..robot(19.0) }, [20.0, 3.0]), "standing");
+        // Without triggers a motion runs from t = 0.
+        let plain = parse("[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\nmotion = { velocity = [1, 0] }\n").unwrap();
+        assert_eq!(plain.obstacles[0].initial_schedule().started, Some(0.0));
     }
 
     #[test]

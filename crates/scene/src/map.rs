@@ -1,15 +1,35 @@
 //! A top-down map of a scene, for authoring: the robot at its start and the corridor it
-//! drives, every obstacle's footprint at t = 0 with its name and its motion over the run,
+//! drives, every obstacle's footprint at t = 0 with its name and its motion over the run
+//! (with its triggers fired as planned, a tick every second and the robot's front then),
 //! and the spread of the scene's distributions drawn as the faint footprints of further
 //! draws of the same file.
 
-use crate::{Scene, Shape};
+use crate::{RobotView, Scene, Shape};
 use plotters::prelude::*;
 
-/// Footprint outline (ground plane, m) of obstacle `i` of `scene` at time `t`.
-fn footprint(scene: &Scene, i: usize, t: f64) -> Vec<(f64, f64)> {
+/// Sampling step of the planned motion (s).
+const STEP_S: f64 = 0.05;
+
+/// Where obstacle `i` of `scene` will be every [`STEP_S`] over the run, as planned: its
+/// triggers fired for a robot that drives on at its cruise speed along +X and never brakes.
+/// (A run's robot slows down, so its triggers may fire later than drawn.)
+pub fn planned(scene: &Scene, i: usize) -> Vec<(f64, [f64; 2])> {
+    let (o, r) = (&scene.obstacles[i], &scene.robot);
+    let mut schedule = o.initial_schedule();
+    let steps = (scene.duration_s / STEP_S).round() as usize;
+    (0..=steps)
+        .map(|k| {
+            let t = k as f64 * STEP_S;
+            let front = [r.start[0] + r.size[0] / 2.0 + r.speed * t, r.start[1]];
+            schedule = o.advance_schedule(schedule, t, &RobotView { front, heading: [1.0, 0.0], speed: r.speed });
+            (t, o.position_on(schedule, t))
+        })
+        .collect()
+}
+
+/// Footprint outline (ground plane, m) of obstacle `i` of `scene` with its centre at `[x, y]`.
+fn footprint(scene: &Scene, i: usize, [x, y]: [f64; 2]) -> Vec<(f64, f64)> {
     let o = &scene.obstacles[i];
-    let [x, y] = o.position_at(t);
     let he = o.geometry().half_extents();
     match o.geometry() {
         Shape::Sphere { .. } | Shape::Cylinder { .. } | Shape::Capsule { .. } => (0..24)
@@ -27,19 +47,42 @@ fn footprint(scene: &Scene, i: usize, t: f64) -> Vec<(f64, f64)> {
     }
 }
 
+/// Points along the route every 0.25 m over the distance the robot drives at cruise speed,
+/// with the direction to their left: `(x, y, [left x, left y])`.
+fn route_line(scene: &Scene) -> Vec<(f64, f64, [f64; 2])> {
+    let route = scene.route();
+    let drive = scene.robot.speed * scene.duration_s;
+    let n = (drive / 0.25).ceil().max(1.0) as usize;
+    (0..=n)
+        .map(|k| {
+            let ([x, y], [ux, uy]) = route.at(drive * k as f64 / n as f64);
+            (x, y, [-uy, ux])
+        })
+        .collect()
+}
+
+/// The corridor's outline along the route: its left edge out, its right edge back.
+fn corridor(scene: &Scene) -> Vec<(f64, f64)> {
+    let hw = scene.corridor_half_width();
+    let line = route_line(scene);
+    let left = line.iter().map(|&(x, y, [lx, ly])| (x + hw * lx, y + hw * ly));
+    let right = line.iter().rev().map(|&(x, y, [lx, ly])| (x - hw * lx, y - hw * ly));
+    left.chain(right).collect()
+}
+
 /// The map as an SVG document. `draws` are further draws of the same file (other seeds):
 /// their footprints are drawn faintly, so a distribution shows as the area it covers.
 pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
     let r = &scene.robot;
-    let drive = r.speed * scene.duration_s;
     let hw = scene.corridor_half_width();
     // The drawn area: the corridor and every footprint of every draw, with a margin.
-    let mut pts: Vec<(f64, f64)> =
-        vec![(r.start[0] - r.size[0], r.start[1] - hw), (r.start[0] + drive, r.start[1] + hw)];
+    let mut pts: Vec<(f64, f64)> = corridor(scene);
+    pts.push((r.start[0] - r.size[0], r.start[1]));
     for s in std::iter::once(scene).chain(draws) {
         for i in 0..s.obstacles.len() {
-            for t in [0.0, s.duration_s] {
-                pts.extend(footprint(s, i, t));
+            let plan = planned(s, i);
+            for (_, at) in [plan[0], plan[plan.len() - 1]] {
+                pts.extend(footprint(s, i, at));
             }
         }
     }
@@ -68,9 +111,12 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
             .build_cartesian_2d(x0..x1, y0..y1)
             .expect("a non-empty area");
         let _ = chart.configure_mesh().x_desc("x (m)").y_desc("y (m), left of the robot").draw();
-        // The corridor the robot sweeps at cruise speed over the whole run.
-        let corridor = [(r.start[0], r.start[1] - hw), (r.start[0] + drive, r.start[1] + hw)];
-        let _ = chart.draw_series([Rectangle::new(corridor, RGBColor(230, 236, 245).filled())]);
+        // The corridor the robot sweeps along its route at cruise speed over the whole run.
+        let _ = chart.draw_series([Polygon::new(corridor(scene), RGBColor(230, 236, 245).filled())]);
+        if !r.route.is_empty() {
+            let line: Vec<(f64, f64)> = route_line(scene).into_iter().map(|(x, y, _)| (x, y)).collect();
+            let _ = chart.draw_series([PathElement::new(line, BLUE.mix(0.5).stroke_width(1))]);
+        }
         let body = [
             (r.start[0] - r.size[0] / 2.0, r.start[1] - r.size[1] / 2.0),
             (r.start[0] + r.size[0] / 2.0, r.start[1] + r.size[1] / 2.0),
@@ -79,19 +125,26 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
         let _ = chart.draw_series([Text::new("robot", (r.start[0], r.start[1] + hw + 0.2), ("sans-serif", 12))]);
         for s in draws {
             for i in 0..s.obstacles.len() {
-                let _ = chart.draw_series([Polygon::new(footprint(s, i, 0.0), RED.mix(0.08))]);
+                let _ = chart.draw_series([Polygon::new(footprint(s, i, s.obstacles[i].start_position()), RED.mix(0.08))]);
             }
         }
         for (i, o) in scene.obstacles.iter().enumerate() {
             if o.is_moving() {
-                let steps = (scene.duration_s / 0.1).ceil() as usize;
-                let path: Vec<(f64, f64)> =
-                    (0..=steps).map(|k| o.position_at(k as f64 * 0.1)).map(|[x, y]| (x, y)).collect();
+                let plan = planned(scene, i);
+                let path: Vec<(f64, f64)> = plan.iter().map(|&(_, [x, y])| (x, y)).collect();
                 let _ = chart.draw_series([PathElement::new(path, RED.mix(0.6).stroke_width(2))]);
-                let end = footprint(scene, i, scene.duration_s);
+                // Time ticks: where it is each whole second (and the robot's front then).
+                let per_second = (1.0 / STEP_S).round() as usize;
+                for &(t, [x, y]) in plan.iter().step_by(per_second).skip(1) {
+                    let _ = chart.draw_series([Circle::new((x, y), 3, RED.filled())]);
+                    let _ = chart.draw_series([Text::new(format!("{t:.0} s"), (x + 0.15, y + 0.15), ("sans-serif", 10))]);
+                    let front = r.start[0] + r.size[0] / 2.0 + r.speed * t;
+                    let _ = chart.draw_series([Circle::new((front, r.start[1]), 2, BLUE.filled())]);
+                }
+                let end = footprint(scene, i, plan[plan.len() - 1].1);
                 let _ = chart.draw_series([Polygon::new(end, RED.mix(0.25))]);
             }
-            let _ = chart.draw_series([Polygon::new(footprint(scene, i, 0.0), RED.mix(0.7))]);
+            let _ = chart.draw_series([Polygon::new(footprint(scene, i, o.start_position()), RED.mix(0.7))]);
             let [x, y] = o.at;
             let _ = chart.draw_series([Text::new(
                 scene.obstacle_name(i),
@@ -108,6 +161,23 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
 mod tests {
     use super::*;
     use std::path::Path;
+
+    #[test]
+    fn the_planned_motion_fires_its_triggers_for_a_robot_at_cruise() {
+        // The robot's front starts at 0.3 m and drives 5 m/s: 8 m from the car's centre at
+        // x = 20 once it has reached 12 m, at t = 2.34 s; the car moves from then on.
+        let scene = Scene::from_str_named(
+            "duration_s = 4\n[robot]\nspeed = 5\n[[obstacle]]\nshape = \"box\"\nsize = [4, 2, 1.5]\nat = [20, 0]\n\
+             motion = { velocity = [2, 0] }\nstart = { robot_within_m = 8 }\n",
+            Path::new("m.toml"),
+        )
+        .unwrap();
+        let plan = planned(&scene, 0);
+        let moved = plan.iter().find(|(_, [x, _])| *x > 20.0).unwrap().0;
+        assert!((moved - 2.4).abs() < 1e-9, "starts at 2.35 s, first moved at the next step: {moved}");
+        let (t_end, [x_end, _]) = plan[plan.len() - 1];
+        assert!((t_end - 4.0).abs() < 1e-9 && (x_end - (20.0 + 2.0 * (4.0 - 2.35))).abs() < 1e-9, "{x_end}");
+    }
 
     #[test]
     fn the_map_draws_the_robot_corridor_obstacles_paths_and_draws() {
@@ -127,11 +197,14 @@ mod tests {
         for label in ["robot", "crate", "walker", "m: top view at t = 0 (3 m/s for 2 s; 8 further draws shown faint)"] {
             assert!(svg.contains(label), "{label}");
         }
-        // 1 corridor + 1 robot body (rectangles); 2 obstacles, 8 draws of both, 1 end footprint
-        // (polygons); 1 path.
-        assert_eq!(svg.matches("<rect").count() - 1, 2, "the background is a rect too");
-        assert_eq!(svg.matches("<polygon").count(), 2 + 8 * 2 + 1);
+        // 1 robot body (a rectangle); the corridor, 2 obstacles, 8 draws of both, 1 end
+        // footprint (polygons); 1 path.
+        assert_eq!(svg.matches("<rect").count() - 1, 1, "the background is a rect too");
+        assert_eq!(svg.matches("<polygon").count(), 1 + 2 + 8 * 2 + 1);
         assert!(svg.matches("<polyline").count() >= 1);
+        // A tick a second along the path, the robot's front beside each (2 s: two of each).
+        assert_eq!(svg.matches("<circle").count(), 4, "{svg}");
+        assert!(svg.contains("\n1 s\n") && svg.contains("\n2 s\n"), "{svg}");
         // The drawn x range covers the farthest draw of the box (up to 9 m + its half diagonal).
         let far = draws.iter().map(|s| s.obstacles[0].at[0]).fold(0.0, f64::max);
         assert!(far > 5.0 && far <= 9.0);

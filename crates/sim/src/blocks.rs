@@ -246,6 +246,7 @@ pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
         latency_s: c.latency_s,
         hold_s: c.hold_s,
         corridor_half_width: scene.corridor_half_width() as f32,
+        route: scene.route(),
         left_camera,
     })
 }

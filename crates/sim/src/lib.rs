@@ -12,8 +12,9 @@
 //! sequential loop's ([`RunOptions::sequential`]; `tests/determinism.rs` compares recordings).
 //! [`Stages`] keeps the costly stages (renderer, segmenter) for a worker's next run.
 //!
-//! Owns the run's outcome ([`RunSummary`]): collided, stopped, timed out or interrupted, clearances and
-//! timings. Wall-clock time is read only to *report* stage timings; it never feeds back
+//! Owns the run's outcome ([`RunSummary`]): collided, stopped, timed out or interrupted, clearances,
+//! brake/release events and timings. After a standstill the world steps on (no frames) only
+//! while a moving obstacle is still on its way into the standing robot: hit while standing. Wall-clock time is read only to *report* stage timings; it never feeds back
 //! into the loop, so the same scene gives the same run.
 //!
 //! Must not: implement any stage itself.
@@ -30,6 +31,7 @@ use parallax_panoptic::LearnedSegmenter;
 use parallax_record::{RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer};
 use parallax_scene::Scene;
+use parallax_scene::route::Route;
 use parallax_types::Collision;
 use parallax_types::Segmenter;
 use parallax_types::{Rig, RigModel, StereoFrame};
@@ -412,49 +414,56 @@ pub fn pixel_baseline(frame: &StereoFrame, scene: &Scene) -> Vec<u8> {
     obstacle_mask(&disp, frame.intrinsics.fx, frame.baseline, 0.0, scene.detector.threshold_m as f32)
 }
 
-/// Ground truth: does any obstacle lie in the robot's path ahead (its bounding circle
-/// overlapping the corridor, in front of the robot)?
+/// Ground truth: does any obstacle lie in the robot's path ahead?
 pub(crate) fn path_blocked(scene: &Scene, world: &World, robot: &parallax_types::RobotState) -> bool {
-    world.obstacles().iter().any(|p| in_path(scene, robot, p))
+    let route = scene.route();
+    world.obstacles().iter().any(|p| in_path(scene, &route, robot, p))
 }
 
 /// Ground truth: does obstacle `p` lie in the robot's path ahead?
-fn in_path(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose) -> bool {
+fn in_path(scene: &Scene, route: &Route, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose) -> bool {
     let (r, o) = (robot.position, p.position);
-    in_path_at(scene, [r.x as f64, r.y as f64], p.index, [o.x as f64, o.y as f64])
+    in_path_at(scene, route, route.project([r.x as f64, r.y as f64]).0, p.index, [o.x as f64, o.y as f64])
 }
 
 /// Ground truth: does obstacle `index`, its centre at `at`, lie in the path ahead of a robot
-/// whose centre is at `robot`?
-fn in_path_at(scene: &Scene, robot: [f64; 2], index: usize, at: [f64; 2]) -> bool {
+/// whose centre is `along` m along the route: its footprint (the bounding rectangle of its
+/// rotated outline) overlapping the corridor along the route ahead of the robot's front,
+/// below the robot's top and camera?
+fn in_path_at(scene: &Scene, route: &Route, along: f64, index: usize, at: [f64; 2]) -> bool {
     let hw = scene.corridor_half_width();
-    let front = robot[0] + scene.robot.size[0] / 2.0;
+    let front = along + scene.robot.size[0] / 2.0;
     let o = &scene.obstacles[index];
-    let he = o.geometry().half_extents();
-    let radius = he[0].hypot(he[1]);
-    let (x, y) = (at[0], at[1] - robot[1]);
-    x + radius > front && y.abs() < hw + radius && o.elevation < scene.robot.size[2] + scene.rig.mount_height
+    let [ex, ey] = o.footprint_half_extents();
+    let (s, lateral) = route.project(at);
+    s + ex > front && lateral.abs() < hw + ey && o.elevation < scene.robot.size[2] + scene.rig.mount_height
 }
 
-/// Ground truth about the time a decision on this frame governs: the robot drives on at its
-/// speed through the response latency, then brakes to a stop at `decel`, while each obstacle
-/// follows its own motion.
+/// Ground truth about the time a decision on this frame governs: the robot drives on along
+/// its route at its speed through the response latency, then brakes to a stop at `decel`,
+/// while each obstacle follows its own motion.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct Prospect {
     /// The obstacle lies in the robot's path now, or enters it before the robot has stopped:
     /// a brake for it is no nuisance.
     pub in_path: bool,
-    /// How far the obstacle itself closes on the robot, along the robot's heading, from now
-    /// until a robot braking after the latency and a frame has stopped (m; 0 if it stands
-    /// or goes away).
+    /// How far the obstacle itself closes on the robot, along the route, from now until a
+    /// robot braking after the latency and a frame has stopped (m; 0 if it stands or goes
+    /// away).
     pub approach_m: f64,
-    /// Its speed toward the robot now (m/s; negative going away).
+    /// Its speed toward the robot along the route now (m/s; negative going away).
     pub closing_speed: f64,
 }
 
 /// [`Prospect`] of obstacle `p` for the robot as it stands at this frame.
-fn prospect(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_types::ObstaclePose, decel: f64) -> Prospect {
-    let now = in_path(scene, robot, p);
+fn prospect(
+    scene: &Scene,
+    route: &Route,
+    robot: &parallax_types::RobotState,
+    p: &parallax_types::ObstaclePose,
+    decel: f64,
+) -> Prospect {
+    let now = in_path(scene, route, robot, p);
     let o = &scene.obstacles[p.index];
     if !o.is_moving() {
         // A standing obstacle beside the path stays beside it; one ahead stays ahead until reached.
@@ -468,17 +477,17 @@ fn prospect(scene: &Scene, robot: &parallax_types::RobotState, p: &parallax_type
         v * tau.min(latency) + v * b - 0.5 * decel * b * b
     };
     let dt = 1.0 / scene.physics.rate_hz as f64;
-    let (rx, ry) = (robot.position.x as f64, robot.position.y as f64);
+    let along = route.project([robot.position.x as f64, robot.position.y as f64]).0;
     let steps = ((latency + stop_s) / dt).ceil() as u64;
     let in_path = now
         || (1..=steps).any(|k| {
             let tau = k as f64 * dt;
-            in_path_at(scene, [rx + travel(tau), ry], p.index, o.position_at(t + tau))
+            in_path_at(scene, route, along + travel(tau), p.index, o.position_on(p.schedule, t + tau))
         });
-    // The robot heads along +X: an obstacle closes on it by moving toward −X.
-    let x = |tau: f64| o.position_at(t + tau)[0];
+    // An obstacle closes on the robot by moving back along the route.
+    let s = |tau: f64| route.project(o.position_on(p.schedule, t + tau)).0;
     let horizon = latency + 1.0 / scene.rig.rate_hz as f64 + stop_s;
-    Prospect { in_path, approach_m: (x(0.0) - x(horizon)).max(0.0), closing_speed: (x(0.0) - x(dt)) / dt }
+    Prospect { in_path, approach_m: (s(0.0) - s(horizon)).max(0.0), closing_speed: (s(0.0) - s(dt)) / dt }
 }
 
 /// Ground truth about every obstacle on this frame, and what the detector and controller
@@ -495,6 +504,7 @@ pub(crate) fn sightings(
     judged: &[parallax_control::Judgement],
 ) -> Vec<Sighting> {
     let n = scene.obstacles.len();
+    let route = scene.route();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
     // Per obstacle, the segment labels on its pixels and how many: a few labels each, so a
     // short list beats a map on this per-frame pass over every obstacle pixel.
@@ -522,10 +532,10 @@ pub(crate) fn sightings(
                 .filter(|&(_, k)| k > 0 && 3 * k >= count)
                 .max_by_key(|&(_, k)| k)
                 .map(|(o, _)| o);
-            let prospect = prospect(scene, robot, p, decel);
+            let prospect = prospect(scene, &route, robot, p, decel);
             Sighting {
                 obstacle: p.index,
-                in_path: in_path(scene, robot, p),
+                in_path: in_path(scene, &route, robot, p),
                 in_path_soon: prospect.in_path,
                 approach_m: prospect.approach_m,
                 closing_speed: prospect.closing_speed as f32,
@@ -701,8 +711,9 @@ fn closed_loop(
                           sink: &mut Sink,
                           controller: &mut parallax_control::Controller,
                           evidence: &mut Evidence| {
-            let (t, speed) = (done.captured.frame.time, done.captured.robot.speed);
-            let decision = controller.observe(t, speed, &done.perceived.detections);
+            let (t, robot) = (done.captured.frame.time, &done.captured.robot);
+            let pose = glam::Affine3A::from_rotation_translation(robot.rotation, robot.position);
+            let decision = controller.observe_at(t, robot.speed, pose, &done.perceived.detections);
             evidence.frame(scene, &done, &decision, controller);
             if keep_at.is_some_and(|k| t > k - half_frame) && kept.borrow().is_none() {
                 *kept.borrow_mut() = Some(Snapshot {
@@ -802,19 +813,25 @@ fn watch_standing(
     let dt = 1.0 / scene.physics.rate_hz as f64;
     let robot = world.robot();
     let end = total_steps as f64 * dt;
-    let reaches = |o: &parallax_scene::Obstacle| {
+    // The robot stands where it is: the triggers still to fire fire for it as it stands.
+    let view = world.robot_view();
+    let reaches = |p: &parallax_types::ObstaclePose| {
+        let o = &scene.obstacles[p.index];
         let he = o.geometry().half_extents();
         let radius = he[0].hypot(he[1]);
         let (hx, hy) = (scene.robot.size[0] / 2.0 + radius, scene.robot.size[1] / 2.0 + radius);
         let (rx, ry) = (robot.position.x as f64, robot.position.y as f64);
+        let mut schedule = p.schedule;
         o.is_moving()
             && o.elevation < scene.robot.size[2]
             && (0..=((end - world.time()) / dt).ceil() as u64).any(|k| {
-                let [x, y] = o.position_at(world.time() + k as f64 * dt);
+                let t = world.time() + k as f64 * dt;
+                schedule = o.advance_schedule(schedule, t, &view);
+                let [x, y] = o.position_on(schedule, t);
                 (x - rx).abs() < hx && (y - ry).abs() < hy
             })
     };
-    if !scene.obstacles.iter().any(reaches) {
+    if !world.obstacles().iter().any(reaches) {
         return None;
     }
     let brake = parallax_types::BrakeCommand { brake: true };

@@ -407,6 +407,8 @@ pub struct ObstaclePose {
     pub position: Vec3,
     /// Rotation about Z (world ← obstacle).
     pub rotation: Quat,
+    /// When its motion started and stopped so far (its triggers).
+    pub schedule: parallax_scene::Schedule,
 }
 
 /// The robot touched an obstacle.

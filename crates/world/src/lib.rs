@@ -12,9 +12,16 @@
 //! The robot is never teleported after construction: only forces and friction move it.
 //!
 //! Drive model: while cruising the wheels roll, so the body slides on a frictionless contact
-//! and a speed controller pushes it (bounded by the same tyre friction). Braking locks the
-//! wheels: the contact gets the robot's `brake_friction`, and rapier's Coulomb friction
-//! decelerates it by at most `μ·g`, so the stopping distance is the physical `v²/(2μg)`.
+//! and a speed controller pushes it along its heading (bounded by the same tyre friction); a
+//! lateral force, bounded by that grip too, holds it to its heading, and steering sets its
+//! yaw rate to `v·κ`, κ the pure-pursuit curvature toward its route (`robot.route`; the
+//! straight +X line without one). Braking locks the wheels: no steering, the contact gets
+//! the robot's `brake_friction`, and rapier's Coulomb friction decelerates it by at most
+//! `μ·g`, so the stopping distance is the physical `v²/(2μg)`.
+//!
+//! Moving obstacles are kinematic bodies on their scene motion; their `start`/`stop`
+//! triggers are checked on the world as it stands at every step, and the schedule that
+//! results travels with each [`ObstaclePose`].
 
 use glam::Vec3;
 use parallax_scene::{Scene, Shape};
@@ -26,6 +33,8 @@ struct ObstacleBody {
     body: RigidBodyHandle,
     collider: ColliderHandle,
     moving: bool,
+    /// When its motion started and stopped (its triggers), so far.
+    schedule: parallax_scene::Schedule,
 }
 
 /// The physics world of one run.
@@ -37,6 +46,8 @@ pub struct World {
     events: Receiver<CollisionEvent>,
     collector: ChannelEventCollector,
     scene: Scene,
+    /// The path the robot steers along.
+    route: parallax_scene::route::Route,
     step: u64,
     dt: f64,
     braking: bool,
@@ -72,11 +83,15 @@ impl World {
 
         let r = &scene.robot;
         let half = vec(r.size) / 2.0;
+        let route = scene.route();
+        let [hx, hy] = route.start_heading();
         let (robot, robot_collider) = physics.insert(
             RigidBodyBuilder::dynamic()
                 .translation(Vector::new(r.start[0] as f32, r.start[1] as f32, half.z))
-                .linvel(Vector::new(r.speed as f32, 0.0, 0.0))
-                .lock_rotations()
+                .rotation(Vector::new(0.0, 0.0, hy.atan2(hx) as f32))
+                .linvel(Vector::new((r.speed * hx) as f32, (r.speed * hy) as f32, 0.0))
+                // It turns about Z only: steered, never tipped.
+                .enabled_rotations(false, false, true)
                 .ccd_enabled(true)
                 .can_sleep(false),
             ColliderBuilder::cuboid(half.x, half.y, half.z)
@@ -92,7 +107,7 @@ impl World {
             .iter()
             .map(|o| {
                 let geom = o.geometry();
-                let p = o.position_at(0.0);
+                let p = o.start_position();
                 let centre = Vector::new(p[0] as f32, p[1] as f32, (o.elevation + geom.height() / 2.0) as f32);
                 let body = if o.is_moving() {
                     RigidBodyBuilder::kinematic_position_based()
@@ -115,7 +130,7 @@ impl World {
                     Shape::Mesh { half_extents, .. } => mesh_collider(o, half_extents),
                 };
                 let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
-                ObstacleBody { body, collider, moving: o.is_moving() }
+                ObstacleBody { body, collider, moving: o.is_moving(), schedule: o.initial_schedule() }
             })
             .collect();
 
@@ -130,6 +145,7 @@ impl World {
             events,
             collector: ChannelEventCollector::new(tx, force_tx, tear_tx),
             scene: scene.clone(),
+            route,
             step: 0,
             dt: 1.0 / scene.physics.rate_hz as f64,
             braking: false,
@@ -149,9 +165,12 @@ impl World {
     /// Advances one fixed physics step under `cmd`. Returns the collisions that began in it.
     pub fn step(&mut self, cmd: BrakeCommand) -> Vec<Collision> {
         let t_next = (self.step + 1) as f64 * self.dt;
-        for (o, ob) in self.scene.obstacles.iter().zip(&self.obstacles) {
+        // Triggers are checked on the world as it stands, then the obstacles move on.
+        let (t, robot) = (self.time(), self.robot_view());
+        for (o, ob) in self.scene.obstacles.iter().zip(self.obstacles.iter_mut()) {
             if ob.moving {
-                let p = o.position_at(t_next);
+                ob.schedule = o.advance_schedule(ob.schedule, t, &robot);
+                let p = o.position_on(ob.schedule, t_next);
                 let z = o.elevation + o.geometry().height() / 2.0;
                 self.physics.bodies[ob.body].set_next_kinematic_translation(Vector::new(
                     p[0] as f32,
@@ -168,10 +187,29 @@ impl World {
         let robot = &mut self.physics.bodies[self.robot];
         let mass = robot.mass();
         let v_before = robot.linvel();
+        let heading = robot.rotation() * Vec3::X;
         robot.reset_forces(true);
         if !cmd.brake {
-            let force = (mass * CRUISE_GAIN * (target - v_before.x)).clamp(-mass * mu * g, mass * mu * g);
-            robot.add_force(Vector::new(force, 0.0, 0.0), true);
+            // Cruise: a force along the heading toward the set speed, bounded by the tyres' grip.
+            let forward = v_before.dot(heading);
+            let force = (mass * CRUISE_GAIN * (target - forward)).clamp(-mass * mu * g, mass * mu * g);
+            // The tyres hold it to its heading: a lateral force against any sideways speed,
+            // bounded by their grip as well.
+            let sideways = v_before - heading * forward;
+            let sideways = Vec3::new(sideways.x, sideways.y, 0.0);
+            let grip = (-sideways * mass / self.dt as f32).clamp_length_max(mass * mu * g);
+            robot.add_force(heading * force + grip, true);
+            // Steering: pure pursuit along the route sets the yaw rate v·κ.
+            let p = robot.translation();
+            let curvature = self.route.pursuit_curvature(
+                [p.x as f64, p.y as f64],
+                [heading.x as f64, heading.y as f64],
+                self.scene.robot.lookahead_m,
+            );
+            robot.set_angvel(Vector::new(0.0, 0.0, forward * curvature as f32), true);
+        } else {
+            // Wheels locked: it slides on as it heads, without turning.
+            robot.set_angvel(Vector::ZERO, true);
         }
         self.physics.colliders[self.robot_collider].set_friction(if cmd.brake { mu } else { 0.0 });
 
@@ -208,6 +246,18 @@ impl World {
         }
     }
 
+    /// The robot as the scene's triggers see it: its front centre, heading and speed.
+    pub fn robot_view(&self) -> parallax_scene::RobotView {
+        let r = self.robot();
+        let heading = r.rotation * Vec3::X;
+        let front = r.position + heading * (self.scene.robot.size[0] / 2.0) as f32;
+        parallax_scene::RobotView {
+            front: [front.x as f64, front.y as f64],
+            heading: [heading.x as f64, heading.y as f64],
+            speed: r.speed as f64,
+        }
+    }
+
     /// Every obstacle's pose now, in scene order.
     pub fn obstacles(&self) -> Vec<ObstaclePose> {
         self.obstacles
@@ -215,7 +265,7 @@ impl World {
             .enumerate()
             .map(|(index, o)| {
                 let b = &self.physics.bodies[o.body];
-                ObstaclePose { index, position: b.translation(), rotation: *b.rotation() }
+                ObstaclePose { index, position: b.translation(), rotation: *b.rotation(), schedule: o.schedule }
             })
             .collect()
     }
@@ -346,6 +396,37 @@ mod tests {
         let hit = (0..1000).find_map(|_| w.step(BrakeCommand::default()).first().copied()).expect("hits the cone");
         assert_eq!(hit.obstacle, 0);
         assert!((hit.time - 3.24).abs() < 0.02, "{}", hit.time);
+    }
+
+    #[test]
+    fn the_robot_steers_along_a_curved_route() {
+        // A quarter circle of 15 m radius to the left, as points every 5°, at 5 m/s.
+        let points: Vec<String> = (1..=18)
+            .map(|k| {
+                let a = (5.0 * k as f64).to_radians();
+                format!("[{:.4}, {:.4}]", 15.0 * a.sin(), 15.0 * (1.0 - a.cos()))
+            })
+            .collect();
+        let s = scene(&format!("[robot]\nspeed = 5.0\nroute = [{}]\n", points.join(", ")));
+        let route = s.route();
+        let mut w = World::new(&s);
+        let mut worst: f64 = 0.0;
+        for _ in 0..(4.0 * 200.0) as usize {
+            w.step(BrakeCommand { brake: false });
+            let r = w.robot();
+            let (_, off) = route.project([r.position.x as f64, r.position.y as f64]);
+            worst = worst.max(off.abs());
+        }
+        let r = w.robot();
+        // 20 m driven: past the quarter circle (23.6 m long) by 4 m less; on it, heading along it.
+        let (along, _) = route.project([r.position.x as f64, r.position.y as f64]);
+        let (_, tangent) = route.at(along);
+        let heading = r.rotation * Vec3::X;
+        let angle = (heading.x as f64 * tangent[1] - heading.y as f64 * tangent[0]).asin().to_degrees();
+        assert!(worst < 0.15, "strayed {worst} m from the route");
+        assert!(angle.abs() < 3.0, "heading {angle}° off the route's");
+        assert!((along - 20.0).abs() < 0.5 && (r.speed - 5.0).abs() < 0.05, "{along} m at {} m/s", r.speed);
+        assert!(r.velocity.truncate().perp_dot(heading.truncate()).abs() < 0.05, "no sideways slip: {:?}", r.velocity);
     }
 
     #[test]
