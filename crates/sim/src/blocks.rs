@@ -370,17 +370,7 @@ impl Evidence {
         }
         let need = parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
             .total();
-        let mut seen = crate::sightings(
-            scene,
-            frame,
-            &p.segmentation,
-            &p.detections,
-            decision,
-            robot,
-            &done.captured.poses,
-            self.decel,
-            controller.judged(),
-        );
+        let mut seen = crate::sightings(scene, &done.captured, p, decision, self.decel, controller.judged());
         for s in &mut seen {
             s.need = need + s.approach_m;
             s.reach = controller.reach(robot.speed, s.closing_speed).map_or(scene.detector.threshold_m, f64::from);

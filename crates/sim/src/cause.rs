@@ -193,8 +193,7 @@ pub fn collision(
             .iter()
             .filter(|f| f.time < first.time)
             .filter_map(|f| f.sightings.iter().find(|s| s.obstacle == obstacle).map(|s| (f, s)))
-            .filter(|(_, s)| s.visible && s.in_path_soon && s.true_depth as f64 >= s.need)
-            .last();
+            .rfind(|(_, s)| s.visible && s.in_path_soon && s.true_depth as f64 >= s.need);
         if let Some((f, s)) = entering {
             return diag(
                 Cause::PathEntry,

@@ -494,15 +494,14 @@ fn prospect(
 /// made of it: the evidence [`cause::collision`] reads.
 pub(crate) fn sightings(
     scene: &Scene,
-    frame: &StereoFrame,
-    segmentation: &parallax_types::Segmentation,
-    detections: &parallax_types::Detections,
+    captured: &blocks::Captured,
+    perceived: &blocks::Perceived,
     decision: &parallax_types::Decision,
-    robot: &parallax_types::RobotState,
-    poses: &[parallax_types::ObstaclePose],
     decel: f64,
     judged: &[parallax_control::Judgement],
 ) -> Vec<Sighting> {
+    let (frame, robot, poses) = (&captured.frame, &captured.robot, &captured.poses);
+    let (segmentation, detections) = (&perceived.segmentation, &perceived.detections);
     let n = scene.obstacles.len();
     let route = scene.route();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
