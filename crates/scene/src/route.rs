@@ -67,7 +67,8 @@ impl Route {
     /// signed lateral offset (left positive).
     pub fn project(&self, p: [f64; 2]) -> (f64, f64) {
         let last = self.points.len() - 2;
-        let mut best = (f64::INFINITY, 0.0, 0.0);
+        // (distance, arc length, how far beside its leg, signed offset)
+        let mut best = (f64::INFINITY, 0.0, 0.0, 0.0);
         for i in 0..=last {
             let (a, u) = (self.points[i], self.direction(i));
             let len = self.cum[i + 1] - self.cum[i];
@@ -77,11 +78,16 @@ impl Route {
             let foot = [a[0] + u[0] * t, a[1] + u[1] * t];
             let off = sub(p, foot);
             let dist = off[0].hypot(off[1]);
-            if dist < best.0 - 1e-12 {
-                best = (dist, self.cum[i] + t, cross(u, off));
+            // Nearest to a corner (two legs as near): the leg it lies beside, not the one it
+            // lies straight beyond, says which side it is on.
+            let side = cross(u, off);
+            let nearer = dist < best.0 - 1e-12;
+            let as_near_more_beside = (dist - best.0).abs() <= 1e-12 && side.abs() > best.2;
+            if nearer || as_near_more_beside {
+                best = (dist, self.cum[i] + t, side.abs(), side.signum() * dist);
             }
         }
-        (best.1, best.2)
+        (best.1, best.3)
     }
 
     /// The unit heading the robot starts with: along the route's first segment.
@@ -133,6 +139,11 @@ mod tests {
         assert!((s - 14.0).abs() < 1e-12 && (d + 1.0).abs() < 1e-12, "right of the second leg: {s} {d}");
         let (s, d) = r.project([9.0, 30.0]);
         assert!((s - 40.0).abs() < 1e-12 && (d - 1.0).abs() < 1e-12, "beyond the end, left of it: {s} {d}");
+        // Straight on beyond the corner: right of the second leg, 6 m from the corner.
+        assert_eq!(r.project([16.0, 0.0]), (10.0, -6.0));
+        // Off the outside of the corner diagonally: as far from it as it is.
+        let (s, d) = r.project([13.0, -4.0]);
+        assert!((s - 10.0).abs() < 1e-12 && (d + 5.0).abs() < 1e-12, "{s} {d}");
         let (p, u) = r.at(25.0);
         assert_eq!((p, u), ([10.0, 15.0], [0.0, 1.0]));
         // Approaching the corner, the pursuit target lies to the left: a left turn.

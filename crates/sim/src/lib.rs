@@ -864,6 +864,75 @@ pub(crate) fn summary_metadata(s: &RunSummary) -> BTreeMap<String, String> {
 mod tests {
     use super::*;
 
+    /// A robot at `speed` m/s at the origin heading +X (250 ms latency, 0.8 g), one
+    /// pedestrian (r = 0.25 m) at `at` with `motion`, and the pose of it at t = 0.
+    fn walker(speed: f64, at: [f64; 2], motion: &str) -> (Scene, parallax_types::RobotState, parallax_types::ObstaclePose) {
+        let scene = Scene::from_str_named(
+            &format!(
+                "[robot]\nspeed = {speed}\n[[obstacle]]\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\n\
+                 at = [{}, {}]\n{motion}\n",
+                at[0], at[1]
+            ),
+            std::path::Path::new("walker.toml"),
+        )
+        .unwrap();
+        let world = World::new(&scene);
+        (scene.clone(), world.robot(), world.obstacles()[0])
+    }
+
+    #[test]
+    fn a_prospect_sees_an_obstacle_entering_the_path_before_the_robot_could_stop() {
+        let decel = 0.8 * 9.81;
+        // 6 m/s: 0.25 s of latency, then 0.76 s braking. The corridor's edge is 0.3 m out, so a
+        // pedestrian (r = 0.25) is in the path once its centre is within 0.55 m.
+        let route = Route::new([0.0, 0.0], &[]);
+        let p = |at, motion| {
+            let (s, r, o) = walker(6.0, at, motion);
+            prospect(&s, &route, &r, &o, decel)
+        };
+        // 1.2 m beside, walking in at 1.5 m/s: in 0.43 s, before the robot stops (1.01 s).
+        let entering = p([12.0, 1.2], "motion = { velocity = [0.0, -1.5] }");
+        assert!(entering.in_path && entering.approach_m == 0.0 && entering.closing_speed == 0.0, "{entering:?}");
+        // 2.2 m beside: 1.1 s to enter, after the robot would have stopped — no need to brake.
+        assert!(!p([12.0, 2.2], "motion = { velocity = [0.0, -1.5] }").in_path);
+        // Walking away, or standing beside: never.
+        assert!(!p([12.0, 1.2], "motion = { velocity = [0.0, 1.5] }").in_path);
+        assert!(!p([12.0, 1.2], "").in_path);
+        // Inside the latency alone (0.25 s: 0.375 m) it need not wait for the stop; 0.9 m
+        // beside (0.23 s to the edge) is in, 1.5 m (0.63 s) only thanks to the stop.
+        assert!(p([12.0, 0.9], "motion = { velocity = [0.0, -1.5] }").in_path);
+        assert!(p([12.0, 1.5], "motion = { velocity = [0.0, -1.5] }").in_path);
+        // Behind the robot's front, crossing: not in its path ahead.
+        assert!(!p([-2.0, 1.2], "motion = { velocity = [0.0, -1.5] }").in_path);
+        // Coming head-on at 2 m/s: it closes 2·(0.25 + 0.05 + 6/7.85) = 2.13 m meanwhile.
+        let coming = p([20.0, 0.0], "motion = { velocity = [-2.0, 0.0] }");
+        assert!(coming.in_path && (coming.closing_speed - 2.0).abs() < 1e-9, "{coming:?}");
+        assert!((coming.approach_m - 2.0 * (0.3 + 6.0 / decel)).abs() < 1e-9, "{coming:?}");
+        // Going away at 2 m/s: closes nothing, closing speed negative.
+        let going = p([20.0, 0.0], "motion = { velocity = [2.0, 0.0] }");
+        assert!(going.approach_m == 0.0 && (going.closing_speed + 2.0).abs() < 1e-9, "{going:?}");
+    }
+
+    #[test]
+    fn the_path_follows_the_route() {
+        // A left turn at x = 10 onto +Y: a box at (10, 6) is in the path, one at (16, 0) —
+        // straight ahead of the start — is not.
+        let text = "[robot]\nspeed = 3\nroute = [[10.0, 0.0], [10.0, 20.0]]\n\
+                    [[obstacle]]\nshape = \"box\"\nsize = [0.6, 0.6, 0.6]\nat = [10.0, 6.0]\n\
+                    [[obstacle]]\nshape = \"box\"\nsize = [0.6, 0.6, 0.6]\nat = [16.0, 0.0]\n";
+        let scene = Scene::from_str_named(text, std::path::Path::new("turn.toml")).unwrap();
+        let world = World::new(&scene);
+        let (robot, poses) = (world.robot(), world.obstacles());
+        let route = scene.route();
+        assert!(in_path(&scene, &route, &robot, &poses[0]));
+        assert!(!in_path(&scene, &route, &robot, &poses[1]));
+        // Without the route, the other way round.
+        let mut straight = scene.clone();
+        straight.robot.route.clear();
+        let route = straight.route();
+        assert!(!in_path(&straight, &route, &robot, &poses[0]) && in_path(&straight, &route, &robot, &poses[1]));
+    }
+
     #[test]
     fn a_segmenter_choice_reads_back_from_its_spec() {
         for spec in ["gt", "learned-float", "learned-int8", "models/mine.onnx"] {
