@@ -384,3 +384,15 @@ fn a_closing_speed_the_per_frame_depths_do_not_resolve_is_the_cause() {
     assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::ClosingSpeed, true), "{cause:?}");
     assert!(cause.detail.contains("closing at 6.0 m/s"), "{}", cause.detail);
 }
+
+#[test]
+fn a_cart_coming_faster_than_the_robot_can_stop_for_is_unavoidable() {
+    // 8 m/s head-on from 14 m at a robot at 10 m/s: first seen 13.4 m out, beyond the 9.37 m a
+    // standing box needs but well inside the 21.8 m that stopping short of this one needs
+    // (it closes 8·(0.3 + 10/7.85) m meanwhile).
+    let r = go(&head_on(10.0, 14.0, 8.0, None, true));
+    assert!(matches!(r.outcome, Outcome::Collided { .. }), "{:?}", r.outcome);
+    let cause = r.cause.unwrap();
+    assert_eq!((cause.cause, cause.avoidable), (parallax_sim::cause::Cause::Unavoidable, false), "{cause:?}");
+    assert!(cause.detail.contains("inside the 21."), "{}", cause.detail);
+}

@@ -153,6 +153,13 @@ pub struct FrameFacts {
     pub sightings: Vec<Sighting>,
 }
 
+/// Whether a brake decided on a frame with these sightings was needed: an obstacle lay in the
+/// path then, or was on its way into it (`in_path_soon`). Judged at the decision, never at
+/// brake onset; a brake that starts with this false is a nuisance stop.
+pub fn brake_needed(sightings: &[Sighting]) -> bool {
+    sightings.iter().any(|s| s.in_path_soon)
+}
+
 /// Why the run collided with `obstacle` at `impact_time`, from the frames before it, the
 /// capture times of the frames the sensor dropped (`dropped`, in order) and when the robot
 /// had come to a standstill, if it had (`standing_since`): an obstacle that runs into a
@@ -615,5 +622,15 @@ mod tests {
             (s.in_path_soon, s.visible) = (s.true_depth < 12.0, s.true_depth < 6.0);
         }
         assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
+    }
+    #[test]
+    fn a_brake_is_needed_for_what_is_in_the_path_or_entering_it() {
+        let base = approach(15.0, 9.87, |_, z| (true, Some(z), true))[0].sightings[0];
+        let with = |in_path: bool, in_path_soon: bool| Sighting { in_path, in_path_soon, ..base };
+        assert!(brake_needed(&[with(true, true)]));
+        assert!(brake_needed(&[with(false, true)]), "entering the path: needed, though not in it yet");
+        assert!(!brake_needed(&[with(false, false)]), "beside the path and staying there");
+        assert!(brake_needed(&[with(false, false), with(false, true)]), "any one obstacle");
+        assert!(!brake_needed(&[]), "nothing at all");
     }
 }
