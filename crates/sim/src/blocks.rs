@@ -379,7 +379,7 @@ impl Evidence {
         // lies in the path then, or enters it while the robot would drive through the latency
         // and stop — not on the world when the brakes engage, after the latency.
         let starts_braking = decision.brake && !self.was_braking;
-        if starts_braking && self.nuisance_at.is_none() && !seen.iter().any(|s| s.in_path_soon) {
+        if starts_braking && self.nuisance_at.is_none() && !cause::brake_needed(&seen) {
             self.nuisance_at = Some((crate::nuisance(frame, &p.detections, decision), decision.effective));
         }
         if decision.brake != self.was_braking {
