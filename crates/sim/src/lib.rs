@@ -926,6 +926,17 @@ mod tests {
         let route = scene.route();
         assert!(in_path(&scene, &route, &robot, &poses[0]));
         assert!(!in_path(&scene, &route, &robot, &poses[1]));
+        // A footprint's own extent: a long, thin wall along the path 0.6 m beside its axis is
+        // beside the 0.3 m corridor (0.1 m half-width); turned across it (yaw 90°), it is in.
+        let wall = |yaw: f64| {
+            let text = format!(
+                "[[obstacle]]\nshape = \"wall\"\nsize = [4.0, 0.2, 1.0]\nat = [6.0, 0.6]\nyaw_deg = {yaw}\n"
+            );
+            let s = Scene::from_str_named(&text, std::path::Path::new("wall.toml")).unwrap();
+            let w = World::new(&s);
+            in_path(&s, &s.route(), &w.robot(), &w.obstacles()[0])
+        };
+        assert!(!wall(0.0) && wall(90.0));
         // Without the route, the other way round.
         let mut straight = scene.clone();
         straight.robot.route.clear();
