@@ -288,6 +288,27 @@ mod tests {
     }
 
     #[test]
+    fn a_track_gives_the_objects_own_closing_speed() {
+        // The robot at 10 m/s, the object coming at 4 m/s: the range closes 0.7 m a frame.
+        let mut t = Tracker::new(TrackConfig::default());
+        let mut last = None;
+        for i in 0..40 {
+            let (seg, mut d) = frame(Some(30.0 - 0.7 * i as f32));
+            t.update(0.05 * i as f64, 10.0, &intrinsics(), 5.0, &seg, &mut d);
+            last = d.objects[0].closing_speed;
+            if i == 0 {
+                assert_eq!(last, Some(0.0), "a new track: standing, the static world's prior");
+            }
+        }
+        let u = last.unwrap();
+        assert!((u - 4.0).abs() < 0.05, "converged to {u} m/s");
+        // Without a depth, no track and no closing speed.
+        let (seg, mut d) = frame(None);
+        Tracker::new(TrackConfig::default()).update(0.0, 10.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].closing_speed, None);
+    }
+
+    #[test]
     fn one_bad_frame_does_not_move_the_track() {
         // Frame 6 (true 9 m) reads 44.8 m, as one corrupted keypoint in a mean of five does.
         for (i, (truth, depth, _)) in run(|i, z| Some(if i == 6 { 44.8 } else { z })).into_iter().enumerate() {
