@@ -271,6 +271,11 @@ fn fail_unless_safe_gates_on_every_cell_and_prints_one_verdict_line_each() {
     let stdout = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{stdout}{}", String::from_utf8_lossy(&o.stderr));
     assert!(stdout.contains("safe       1 of 1 cells keep the collision rate below 50 %"), "{stdout}");
+    // One safe cell of two is not enough.
+    let o = run("tests/plans/mixed.toml", "mixed", &["--fail-unless-safe"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(o.status.code(), Some(1), "{stdout}");
+    assert!(stdout.contains("safe       1 of 2 cells"), "{stdout}");
     // A shard cannot decide: bad input, nothing run.
     let o = run(PLAN, "shard", &["--fail-unless-safe", "--shard", "0/2"]);
     assert_eq!(o.status.code(), Some(2));
