@@ -944,7 +944,10 @@ fn print_verdicts(plan: &parallax_eval::sweep::Plan, out: &Path, fail_unless_saf
         100.0 * plan.target_rate
     );
     ensure(!fail_unless_safe || safe == cells, Exit::CheckFailed, || {
-        format!("--fail-unless-safe: {} of {cells} cells are not shown safe (see the verdict lines above)", cells - safe)
+        format!(
+            "--fail-unless-safe: {} of {cells} cells are not shown safe (see the verdict lines above)",
+            cells - safe
+        )
     })
 }
 
@@ -1047,7 +1050,10 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             };
             println!("{head} t = {:.3} s at {:.2} m/s: brake for {what}{read}{reach}; {takes}", e.decided_s, e.speed);
         } else {
-            println!("{head} t = {:.3} s at {:.2} m/s: release, nothing in the path on this frame; {takes}", e.decided_s, e.speed);
+            println!(
+                "{head} t = {:.3} s at {:.2} m/s: release, nothing in the path on this frame; {takes}",
+                e.decided_s, e.speed
+            );
         }
     }
     if s.brake_events.is_empty() {

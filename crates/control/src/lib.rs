@@ -223,7 +223,9 @@ impl Controller {
                         let w = to_world.transform_point3(Vec3::from(p));
                         self.config.route.project([w.x as f64, w.y as f64]).1 as f32
                     })
-                    .fold(None, |acc: Option<(f32, f32)>, y| Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y)))));
+                    .fold(None, |acc: Option<(f32, f32)>, y| {
+                        Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y))))
+                    });
                 let closing = match (o.closing_speed, Extent::of(o, lateral)) {
                     (Some(u), _) => u,
                     (None, Some(now)) => self.closing.estimate(time, now),
@@ -232,16 +234,9 @@ impl Controller {
                 Judged { object: o, lateral, closing, reach: self.reach(speed, closing) }
             })
             .collect();
-        self.closing.remember(
-            time,
-            judged
-                .iter()
-                .filter_map(|j| Extent::of(j.object, j.lateral)).collect(),
-        );
-        self.judged = judged
-            .iter()
-            .map(|j| Judgement { label: j.object.label, closing: j.closing, reach: j.reach })
-            .collect();
+        self.closing.remember(time, judged.iter().filter_map(|j| Extent::of(j.object, j.lateral)).collect());
+        self.judged =
+            judged.iter().map(|j| Judgement { label: j.object.label, closing: j.closing, reach: j.reach }).collect();
         let nearest = judged
             .iter()
             .filter(|j| match j.reach {
@@ -249,9 +244,7 @@ impl Controller {
                 Some(r) => j.object.unmeasured || j.object.depth.is_some_and(|d| d <= r),
             })
             .filter(|j| j.lateral.is_some_and(|(lo, hi)| lo <= hw && hi >= -hw))
-            .min_by(|a, b| {
-                a.object.depth.unwrap_or(f32::INFINITY).total_cmp(&b.object.depth.unwrap_or(f32::INFINITY))
-            });
+            .min_by(|a, b| a.object.depth.unwrap_or(f32::INFINITY).total_cmp(&b.object.depth.unwrap_or(f32::INFINITY)));
         if nearest.is_some() {
             self.last_seen = Some(time);
         }
@@ -400,9 +393,7 @@ impl ClosingEstimator {
                 .iter()
                 .filter(|o| o.lo <= now.hi + Self::LATERAL_SLACK && o.hi >= now.lo - Self::LATERAL_SLACK)
                 .map(|o| (o.depth as f64 - driven, o.sigma as f64))
-                .filter(|&(r, s)| {
-                    (r - range).abs() <= Self::MAX_CLOSING as f64 * (t - f.time) + 3.0 * sigma.hypot(s)
-                })
+                .filter(|&(r, s)| (r - range).abs() <= Self::MAX_CLOSING as f64 * (t - f.time) + 3.0 * sigma.hypot(s))
                 .min_by(|a, b| (a.0 - range).abs().total_cmp(&(b.0 - range).abs()));
             if let Some((r, s)) = best {
                 points.push((f.time, r, s));

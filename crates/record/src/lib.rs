@@ -677,7 +677,12 @@ mod tests {
         let update = scene_update(
             &scene,
             0.0,
-            &[ObstaclePose { index: 0, position: Vec3::new(7.0, 0.0, 0.35), rotation: Quat::IDENTITY, schedule: Default::default() }],
+            &[ObstaclePose {
+                index: 0,
+                position: Vec3::new(7.0, 0.0, 0.35),
+                rotation: Quat::IDENTITY,
+                schedule: Default::default(),
+            }],
         );
         let cone = &update.entities[1];
         assert_eq!(cone.id, "cone");

@@ -226,9 +226,7 @@ impl Scene {
                         Some(Trigger::TimeS(t)) => Some(t),
                         Some(_) => None,
                     };
-                    if let Some(k) =
-                        offset.and_then(|t0| waypoints.iter().position(|w| t0 + w[0] > self.duration_s))
-                    {
+                    if let Some(k) = offset.and_then(|t0| waypoints.iter().position(|w| t0 + w[0] > self.duration_s)) {
                         let msg = format!(
                             "point {k} (t = {} s) is never reached: the run ends at duration_s = {} s",
                             waypoints[k][0], self.duration_s

@@ -918,7 +918,9 @@ mod tests {
         assert!(!ttc.holds(0.0, &robot(21.0), [20.0, 3.0]), "behind the robot");
         assert!(!ttc.holds(0.0, &RobotView { speed: 0.0, ..robot(19.0) }, [20.0, 3.0]), "standing");
         // Without triggers a motion runs from t = 0.
-        let plain = parse("[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\nmotion = { velocity = [1, 0] }\n").unwrap();
+        let plain =
+            parse("[[obstacle]]\nshape = \"box\"\nsize = [1, 1, 1]\nat = [5, 0]\nmotion = { velocity = [1, 0] }\n")
+                .unwrap();
         assert_eq!(plain.obstacles[0].initial_schedule().started, Some(0.0));
     }
 

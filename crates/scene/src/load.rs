@@ -460,7 +460,8 @@ fn suggest(message: &str) -> String {
     let message = message.trim();
     // toml's words for a table given to a one-of-several choice (a trigger) with two keys.
     if message.starts_with("wanted exactly 1 element") {
-        return "takes exactly one condition: `{ time_s = T }`, `{ robot_within_m = D }` or `{ ttc_below_s = T }`".into();
+        return "takes exactly one condition: `{ time_s = T }`, `{ robot_within_m = D }` or `{ ttc_below_s = T }`"
+            .into();
     }
     let Some(kind) = ["unknown field", "unknown variant"].into_iter().find(|k| message.starts_with(k)) else {
         return message.to_owned();

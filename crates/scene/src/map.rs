@@ -11,20 +11,28 @@ use plotters::prelude::*;
 const STEP_S: f64 = 0.05;
 
 /// Where obstacle `i` of `scene` will be every [`STEP_S`] over the run, as planned: its
-/// triggers fired for a robot that drives on at its cruise speed along +X and never brakes.
-/// (A run's robot slows down, so its triggers may fire later than drawn.)
+/// triggers fired for a robot that drives on along its route at its cruise speed and never
+/// brakes. (A run's robot slows down, so its triggers may fire later than drawn.)
 pub fn planned(scene: &Scene, i: usize) -> Vec<(f64, [f64; 2])> {
-    let (o, r) = (&scene.obstacles[i], &scene.robot);
+    let o = &scene.obstacles[i];
     let mut schedule = o.initial_schedule();
     let steps = (scene.duration_s / STEP_S).round() as usize;
     (0..=steps)
         .map(|k| {
             let t = k as f64 * STEP_S;
-            let front = [r.start[0] + r.size[0] / 2.0 + r.speed * t, r.start[1]];
-            schedule = o.advance_schedule(schedule, t, &RobotView { front, heading: [1.0, 0.0], speed: r.speed });
+            schedule = o.advance_schedule(schedule, t, &planned_robot(scene, t));
             (t, o.position_on(schedule, t))
         })
         .collect()
+}
+
+/// The robot at time `t` as planned: on its route, `speed · t` along, at cruise speed.
+fn planned_robot(scene: &Scene, t: f64) -> RobotView {
+    let r = &scene.robot;
+    let (centre, heading) = scene.route().at(r.speed * t);
+    let half = r.size[0] / 2.0;
+    let front = [centre[0] + heading[0] * half, centre[1] + heading[1] * half];
+    RobotView { front, heading, speed: r.speed }
 }
 
 /// Footprint outline (ground plane, m) of obstacle `i` of `scene` with its centre at `[x, y]`.
@@ -125,7 +133,8 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
         let _ = chart.draw_series([Text::new("robot", (r.start[0], r.start[1] + hw + 0.2), ("sans-serif", 12))]);
         for s in draws {
             for i in 0..s.obstacles.len() {
-                let _ = chart.draw_series([Polygon::new(footprint(s, i, s.obstacles[i].start_position()), RED.mix(0.08))]);
+                let _ =
+                    chart.draw_series([Polygon::new(footprint(s, i, s.obstacles[i].start_position()), RED.mix(0.08))]);
             }
         }
         for (i, o) in scene.obstacles.iter().enumerate() {
@@ -137,9 +146,10 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
                 let per_second = (1.0 / STEP_S).round() as usize;
                 for &(t, [x, y]) in plan.iter().step_by(per_second).skip(1) {
                     let _ = chart.draw_series([Circle::new((x, y), 3, RED.filled())]);
-                    let _ = chart.draw_series([Text::new(format!("{t:.0} s"), (x + 0.15, y + 0.15), ("sans-serif", 10))]);
-                    let front = r.start[0] + r.size[0] / 2.0 + r.speed * t;
-                    let _ = chart.draw_series([Circle::new((front, r.start[1]), 2, BLUE.filled())]);
+                    let _ =
+                        chart.draw_series([Text::new(format!("{t:.0} s"), (x + 0.15, y + 0.15), ("sans-serif", 10))]);
+                    let [fx, fy] = planned_robot(scene, t).front;
+                    let _ = chart.draw_series([Circle::new((fx, fy), 2, BLUE.filled())]);
                 }
                 let end = footprint(scene, i, plan[plan.len() - 1].1);
                 let _ = chart.draw_series([Polygon::new(end, RED.mix(0.25))]);

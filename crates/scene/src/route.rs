@@ -74,7 +74,8 @@ impl Route {
             let len = self.cum[i + 1] - self.cum[i];
             let along = dot(sub(p, a), u);
             // The first segment reaches back behind the start, the last on beyond its end.
-            let t = along.clamp(if i == 0 { f64::NEG_INFINITY } else { 0.0 }, if i == last { f64::INFINITY } else { len });
+            let t =
+                along.clamp(if i == 0 { f64::NEG_INFINITY } else { 0.0 }, if i == last { f64::INFINITY } else { len });
             let foot = [a[0] + u[0] * t, a[1] + u[1] * t];
             let off = sub(p, foot);
             let dist = off[0].hypot(off[1]);

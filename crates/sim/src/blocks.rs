@@ -368,8 +368,9 @@ impl Evidence {
         if decision.brake && self.first_detection.is_none() {
             self.first_detection = Some(frame.time);
         }
-        let need = parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
-            .total();
+        let need =
+            parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
+                .total();
         let mut seen = crate::sightings(scene, &done.captured, p, decision, self.decel, controller.judged());
         for s in &mut seen {
             s.need = need + s.approach_m;

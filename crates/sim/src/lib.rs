@@ -780,7 +780,8 @@ fn closed_loop(
             if r.braking && r.speed.abs() < STOPPED_SPEED {
                 let stopped = Outcome::Stopped { time: world.time(), clearance: world.clearance().distance };
                 evidence.standing(world.time());
-                outcome = Some(watch_standing(scene, &mut world, &mut evidence, &mut sink, total_steps).unwrap_or(stopped));
+                outcome =
+                    Some(watch_standing(scene, &mut world, &mut evidence, &mut sink, total_steps).unwrap_or(stopped));
                 break;
             }
         }
@@ -866,7 +867,11 @@ mod tests {
 
     /// A robot at `speed` m/s at the origin heading +X (250 ms latency, 0.8 g), one
     /// pedestrian (r = 0.25 m) at `at` with `motion`, and the pose of it at t = 0.
-    fn walker(speed: f64, at: [f64; 2], motion: &str) -> (Scene, parallax_types::RobotState, parallax_types::ObstaclePose) {
+    fn walker(
+        speed: f64,
+        at: [f64; 2],
+        motion: &str,
+    ) -> (Scene, parallax_types::RobotState, parallax_types::ObstaclePose) {
         let scene = Scene::from_str_named(
             &format!(
                 "[robot]\nspeed = {speed}\n[[obstacle]]\nshape = \"cylinder\"\nradius = 0.25\nheight = 1.7\n\
@@ -929,9 +934,8 @@ mod tests {
         // A footprint's own extent: a long, thin wall along the path 0.6 m beside its axis is
         // beside the 0.3 m corridor (0.1 m half-width); turned across it (yaw 90°), it is in.
         let wall = |yaw: f64| {
-            let text = format!(
-                "[[obstacle]]\nshape = \"wall\"\nsize = [4.0, 0.2, 1.0]\nat = [6.0, 0.6]\nyaw_deg = {yaw}\n"
-            );
+            let text =
+                format!("[[obstacle]]\nshape = \"wall\"\nsize = [4.0, 0.2, 1.0]\nat = [6.0, 0.6]\nyaw_deg = {yaw}\n");
             let s = Scene::from_str_named(&text, std::path::Path::new("wall.toml")).unwrap();
             let w = World::new(&s);
             in_path(&s, &s.route(), &w.robot(), &w.obstacles()[0])
