@@ -151,6 +151,20 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
                     let [fx, fy] = planned_robot(scene, t).front;
                     let _ = chart.draw_series([Circle::new((fx, fy), 2, BLUE.filled())]);
                 }
+                // A start trigger: when it fires as planned, where the robot's front is then.
+                if o.start.is_some() {
+                    let label = match plan.windows(2).find(|w| w[1].1 != w[0].1) {
+                        Some(w) => {
+                            let [fx, fy] = planned_robot(scene, w[0].0).front;
+                            let _ = chart.draw_series([Cross::new((fx, fy), 4, BLUE.stroke_width(2))]);
+                            format!("starts at {:.2} s (planned)", w[0].0)
+                        }
+                        None => "its start trigger does not fire as planned".into(),
+                    };
+                    let [x, y] = o.start_position();
+                    let he = o.geometry().half_extents();
+                    let _ = chart.draw_series([Text::new(label, (x, y - he[1] - 0.3), ("sans-serif", 11))]);
+                }
                 let end = footprint(scene, i, plan[plan.len() - 1].1);
                 let _ = chart.draw_series([Polygon::new(end, RED.mix(0.25))]);
             }
@@ -182,6 +196,7 @@ mod tests {
             Path::new("m.toml"),
         )
         .unwrap();
+        assert!(map_svg(&scene, &[]).contains("starts at 2.35 s (planned)"));
         let plan = planned(&scene, 0);
         let moved = plan.iter().find(|(_, [x, _])| *x > 20.0).unwrap().0;
         assert!((moved - 2.4).abs() < 1e-9, "starts at 2.35 s, first moved at the next step: {moved}");
