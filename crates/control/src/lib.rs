@@ -681,4 +681,43 @@ mod tests {
         // Laterally elsewhere: no association, no estimate.
         assert_eq!(e.estimate(0.3, Extent { lo: 2.0, hi: 2.4, depth: 9.0, sigma: 0.1 }), 0.0);
     }
+    proptest::proptest! {
+        #[test]
+        fn the_stopping_need_grows_with_speed_latency_and_closing_speed(
+            v in 0.0f64..30.0, dv in 0.0f64..5.0,
+            latency in 0.0f64..1.0, dl in 0.0f64..0.5,
+            u in -10.0f64..20.0, du in 0.0f64..5.0,
+            decel in 1.0f64..12.0,
+        ) {
+            let need = |v, u, l| stopping_distance_closing(v, u, l, 0.05, decel).total();
+            let base = need(v, u, latency);
+            proptest::prop_assert!(need(v + dv, u, latency) >= base);
+            proptest::prop_assert!(need(v, u, latency + dl) >= base);
+            proptest::prop_assert!(need(v, u + du, latency) >= base);
+            proptest::prop_assert!(base >= 0.0);
+            proptest::prop_assert_eq!(stopping_distance(v, latency, 0.05, decel).total(), need(v, 0.0, latency));
+        }
+
+        #[test]
+        fn the_hold_never_shortens_the_reach_nor_releases_sooner(
+            frames in proptest::collection::vec((proptest::option::of(2.0f32..30.0), 0.0f32..1.0), 1..40),
+            hold in 0.05f64..2.0,
+        ) {
+            // The same frames (an in-path box at a depth, or nothing; the robot slowing from 10 m/s)
+            // to two controllers, one holding the brakes for `hold` s: it brakes on every frame
+            // the other does, and its reach is never shorter.
+            let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+            let mut plain = Controller::new(ControllerConfig { policy, ..controller().config });
+            let mut held = Controller::new(ControllerConfig { policy, hold_s: hold, ..controller().config });
+            let mut speed = 10.0f32;
+            for (i, (depth, slow)) in frames.iter().enumerate() {
+                let t = 0.05 * i as f64;
+                let objects = depth.map(|d| vec![object([-0.2, 0.2], d, 2.5)]).unwrap_or_default();
+                let (a, b) = (plain.observe(t, speed, &dets(objects.clone())), held.observe(t, speed, &dets(objects)));
+                proptest::prop_assert!(!a.brake || b.brake, "frame {}: {:?} / {:?}", i, a, b);
+                proptest::prop_assert!(held.reach(speed, 0.0) >= plain.reach(speed, 0.0));
+                speed = (speed - slow).max(0.0);
+            }
+        }
+    }
 }

@@ -1446,4 +1446,62 @@ mod tests {
         assert!((lo - 0.2366).abs() < 1e-3 && (hi - 0.7634).abs() < 1e-3, "{lo} {hi}");
         assert_eq!(wilson(0, 0), (0.0, 1.0));
     }
+    /// A run of one cell (`fam`, 10 m/s, stopping-distance) from a code: 0 collided, 1
+    /// stopped, 2 nuisance, 3 never reached (inconclusive), 4 drove on.
+    fn coded(index: u64, code: u8) -> RunRecord {
+        let end = [End::Collided, End::Stopped, End::Nuisance, End::NeverReached, End::DroveOn][code as usize % 5];
+        record(index, 10.0, BrakePolicy::StoppingDistance, 2.5, index, end)
+    }
+
+    fn the_verdict(codes: &[u8], target: f64) -> PolicyVerdict {
+        let records: Vec<RunRecord> = codes.iter().enumerate().map(|(i, &c)| coded(i as u64, c)).collect();
+        verdicts(&records, target)[0].policies[0].clone()
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn the_interval_is_over_the_conclusive_runs_only(codes in proptest::collection::vec(0u8..5, 1..60)) {
+            let v = the_verdict(&codes, 0.05);
+            let inconclusive = codes.iter().filter(|&&c| c == 3).count() as u64;
+            let collisions = codes.iter().filter(|&&c| c == 0).count() as u64;
+            proptest::prop_assert_eq!(v.inconclusive, inconclusive);
+            proptest::prop_assert_eq!(v.conclusive(), codes.len() as u64 - inconclusive);
+            proptest::prop_assert_eq!(v.interval, wilson(collisions, codes.len() as u64 - inconclusive));
+        }
+
+        #[test]
+        fn one_more_clean_conclusive_run_never_raises_the_upper_bound(k in 0u64..50, n in 0u64..200) {
+            let n = n.max(k);
+            proptest::prop_assert!(wilson(k, n + 1).1 <= wilson(k, n).1 + 1e-12);
+        }
+
+        #[test]
+        fn an_inconclusive_run_never_moves_a_verdict_toward_safe(
+            codes in proptest::collection::vec(0u8..5, 0..90),
+            at in 0usize..90,
+            target in 0.01f64..0.5,
+        ) {
+            let mut more = codes.clone();
+            more.insert(at.min(codes.len()), 3);
+            let after = the_verdict(&more, target);
+            if codes.is_empty() {
+                proptest::prop_assert_eq!(after.finding, Finding::Inconclusive);
+            } else {
+                let before = the_verdict(&codes, target);
+                proptest::prop_assert_eq!(after.finding, before.finding);
+                proptest::prop_assert_eq!(after.interval, before.interval);
+            }
+        }
+
+        #[test]
+        fn safe_only_with_no_collision_no_nuisance_and_enough_clean_conclusive_runs(
+            codes in proptest::collection::vec(0u8..5, 1..120),
+            target in 0.02f64..0.5,
+        ) {
+            let v = the_verdict(&codes, target);
+            let clean = codes.iter().filter(|&&c| c == 1 || c == 4).count() as u64;
+            let safe = !codes.contains(&0) && !codes.contains(&2) && clean >= runs_needed(target);
+            proptest::prop_assert_eq!(v.finding == Finding::Safe, safe, "{:?}", v);
+        }
+    }
 }

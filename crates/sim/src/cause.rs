@@ -191,26 +191,34 @@ pub fn collision(
             format!("hit while standing: the robot had stopped at t = {t:.3} s, and the obstacle kept coming"),
         );
     }
+    // The last frame before it was in view in the path (or before the impact, if it never
+    // was) on which it was in view on its way into the path, while stopping was still possible.
+    let in_path_from = sighted.first().map_or(impact_time, |(f, _)| f.time);
+    let entering = frames
+        .iter()
+        .filter(|f| f.time < in_path_from)
+        .filter_map(|f| f.sightings.iter().find(|s| s.obstacle == obstacle).map(|s| (f, s)))
+        .rfind(|(_, s)| s.visible && s.in_path_soon && s.true_depth as f64 >= s.need);
+    let path_entry = |(f, s): (&FrameFacts, &Sighting), then: String| {
+        diag(
+            Cause::PathEntry,
+            f.time,
+            format!(
+                "in view at {:.2} m on its way into the path, beyond the {:.2} m stopping needs; {then}: the policy \
+                 brakes for what is in the path, not for what is entering it",
+                s.true_depth, s.need
+            ),
+        )
+    };
     let Some((first, s0)) = sighted.first() else {
+        if let Some(e) = entering {
+            return path_entry(e, "never in view in the path itself".into());
+        }
         return diag(Cause::Unavoidable, impact_time, "never in view and in the path before the impact".into());
     };
     if (s0.true_depth as f64) < s0.need {
-        // Before it was in the path: in view on its way in, while stopping was still possible?
-        let entering = frames
-            .iter()
-            .filter(|f| f.time < first.time)
-            .filter_map(|f| f.sightings.iter().find(|s| s.obstacle == obstacle).map(|s| (f, s)))
-            .rfind(|(_, s)| s.visible && s.in_path_soon && s.true_depth as f64 >= s.need);
-        if let Some((f, s)) = entering {
-            return diag(
-                Cause::PathEntry,
-                f.time,
-                format!(
-                    "in view at {:.2} m on its way into the path, beyond the {:.2} m stopping needs; in the path only \
-                     at {:.2} m: the policy brakes for what is in the path, not for what is entering it",
-                    s.true_depth, s.need, s0.true_depth
-                ),
-            );
+        if let Some(e) = entering {
+            return path_entry(e, format!("in the path only at {:.2} m", s0.true_depth));
         }
         return diag(
             Cause::Unavoidable,
@@ -632,5 +640,49 @@ mod tests {
         assert!(!brake_needed(&[with(false, false)]), "beside the path and staying there");
         assert!(brake_needed(&[with(false, false), with(false, true)]), "any one obstacle");
         assert!(!brake_needed(&[]), "nothing at all");
+    }
+    proptest::proptest! {
+        #[test]
+        fn a_collision_is_avoidable_exactly_when_first_seen_beyond_the_need(
+            start in 3.0f32..30.0,
+            need in 2.0f64..15.0,
+            frames in proptest::collection::vec(
+                (proptest::bool::ANY, 0u8..3, proptest::bool::ANY, proptest::option::of(0.5f32..40.0), proptest::bool::ANY),
+                1..60,
+            ),
+            standing in proptest::option::of(0.0f64..3.0),
+        ) {
+            // Frames every 50 ms of an obstacle nearing 0.4 m a frame, seen or not (`visible`),
+            // beside / entering / in the path (`where_`: 0, 1, 2), read anyhow, braked or not.
+            let facts: Vec<FrameFacts> = frames
+                .iter()
+                .enumerate()
+                .map(|(i, &(visible, where_, segmented, depth, brake))| {
+                    let base = approach(start, need + 0.5, |_, _| (segmented, depth, brake))[0].sightings[0];
+                    FrameFacts {
+                        time: 0.05 * i as f64,
+                        speed: 10.0,
+                        brake,
+                        sightings: vec![Sighting {
+                            true_depth: start - 0.4 * i as f32,
+                            visible,
+                            in_path: where_ == 2,
+                            in_path_soon: where_ >= 1,
+                            need,
+                            braked_for: brake,
+                            ..base
+                        }],
+                    }
+                })
+                .collect();
+            let impact = 0.05 * frames.len() as f64;
+            let d = collision(&facts, &[], standing, 0, impact);
+            let first_sight = facts.iter().map(|f| f.sightings[0]).find(|s| s.visible && s.in_path_soon);
+            // Standing only counts when the robot stood before the impact.
+            let stood = standing.is_some_and(|t| t <= impact);
+            let avoidable = !stood && first_sight.is_some_and(|s| s.true_depth as f64 >= need);
+            proptest::prop_assert_eq!(d.avoidable, avoidable, "{:?}", d);
+            proptest::prop_assert_eq!(d.avoidable, d.cause != Cause::Unavoidable);
+        }
     }
 }
