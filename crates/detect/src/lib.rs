@@ -554,6 +554,32 @@ mod tests {
     }
 
     #[test]
+    fn unmeasured_means_no_depth_at_all_and_at_least_the_documented_share() {
+        // A large, textured rectangle 5 m away (10 px) under `unmeasured = "obstacle"`: it
+        // has a depth, beyond the 2.5 m threshold: neither unmeasured nor an obstacle.
+        let config = DetectorSettings { unmeasured: Unmeasured::Obstacle, ..Default::default() };
+        let (frame, seg) = synthetic(10.0, (100, 220, 60, 180));
+        let o = &Detector::new(config.clone()).detect(&frame, &seg).objects[0];
+        assert!(o.depth.is_some_and(|d| d > 2.5) && !o.unmeasured && !o.obstacle, "{:?}", o.depth);
+        // A flat 40 × 30 rectangle (1200 px, no depth) against a share of exactly 1200 px
+        // (1/64 of 320 × 240): unmeasured; against a share one pixel more: not.
+        let (mut frame, seg) = synthetic(25.0, (140, 179, 100, 129));
+        for (i, &l) in seg.labels.iter().enumerate() {
+            if l == 7 {
+                (frame.left.grey[i], frame.right.grey[i]) = (90, 90);
+            }
+        }
+        let at = |share: f64| {
+            let c = DetectorSettings { keypoints: KeypointMode::Inset, unmeasured_area: share, ..config.clone() };
+            let o = Detector::new(c).detect(&frame, &seg).objects[0].clone();
+            assert!(o.area == 1200 && o.depth.is_none(), "{} px, {:?}", o.area, o.depth);
+            o.unmeasured
+        };
+        assert!(at(1.0 / 64.0), "exactly the share");
+        assert!(!at(1201.0 / 76800.0), "one pixel short of it");
+    }
+
+    #[test]
     fn pixel_scores_count_merge_and_divide() {
         let mut a = PrecisionRecall::default();
         // mask: flagged, flagged, clear, clear, flagged; truth: yes, no, yes, no, yes.

@@ -461,6 +461,54 @@ mod tests {
     }
 
     #[test]
+    fn association_needs_an_overlap_of_a_fifth() {
+        // The keypoint box is 21 × 21 px. Shifted 13 px it overlaps by IoU 8/34 = 0.235: the
+        // same object, so a reading 4 m off is gated and the track coasts. Shifted 15 px
+        // (6/36 = 0.167) it is another object and keeps its own reading.
+        let shifted = |dx: f32| {
+            let mut t = Tracker::new(TrackConfig::default());
+            let (seg, mut d) = frame(Some(10.0));
+            t.update(0.0, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+            let (seg, mut d) = frame(Some(14.0));
+            for k in d.objects[0].keypoints.iter_mut() {
+                k.x += dx;
+            }
+            t.update(0.05, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+            d.objects[0].depth.unwrap()
+        };
+        assert!((shifted(13.0) - 10.0).abs() < 1e-3, "associated: {}", shifted(13.0));
+        assert_eq!(shifted(15.0), 14.0, "a track of its own");
+    }
+
+    #[test]
+    fn two_rejected_frames_restart_a_track_only_when_both_are_majorities() {
+        // A track at 10 m (standing robot). Then it reads 20 m twice: first with all five
+        // keypoints, then with only two (no majority). Not yet a restart — two in a row must
+        // both be majorities; a third agreeing reading of any kind is (`restart_after`).
+        let mut t = Tracker::new(TrackConfig::default());
+        for i in 0..3 {
+            let (seg, mut d) = frame(Some(10.0));
+            t.update(0.05 * i as f64, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        }
+        let two_only = || {
+            let (seg, mut d) = frame(Some(20.0));
+            for k in d.objects[0].keypoints[2..].iter_mut() {
+                (k.depth, k.disparity) = (None, Err(MatchFailure::LowTexture));
+            }
+            (seg, d)
+        };
+        let (seg, mut d) = frame(Some(20.0));
+        t.update(0.15, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert!((d.objects[0].depth.unwrap() - 10.0).abs() < 1e-3, "one majority: coasting");
+        let (seg, mut d) = two_only();
+        t.update(0.2, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert!((d.objects[0].depth.unwrap() - 10.0).abs() < 1e-3, "majority then two keypoints: still coasting");
+        let (seg, mut d) = two_only();
+        t.update(0.25, 0.0, &intrinsics(), 5.0, &seg, &mut d);
+        assert_eq!(d.objects[0].depth, Some(20.0), "three agreeing readings restart it");
+    }
+
+    #[test]
     fn camera_points_sit_at_the_tracked_depth() {
         let mut t = Tracker::new(TrackConfig::default());
         let (seg, mut d) = frame(Some(4.0));
