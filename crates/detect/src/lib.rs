@@ -580,6 +580,18 @@ mod tests {
     }
 
     #[test]
+    fn an_object_at_the_threshold_itself_is_an_obstacle() {
+        // "Within the threshold" includes it: the same object with the threshold set to its
+        // own depth is an obstacle, with the threshold a micrometre nearer it is not.
+        let (frame, seg) = synthetic(20.0, (100, 220, 60, 180));
+        let depth = Detector::new(DetectorSettings::default()).detect(&frame, &seg).objects[0].depth.unwrap() as f64;
+        let at = |threshold_m: f64| {
+            Detector::new(DetectorSettings { threshold_m, ..Default::default() }).detect(&frame, &seg).objects[0].obstacle
+        };
+        assert!(at(depth) && !at(depth - 1e-6), "{depth}");
+    }
+
+    #[test]
     fn pixel_scores_count_merge_and_divide() {
         let mut a = PrecisionRecall::default();
         // mask: flagged, flagged, clear, clear, flagged; truth: yes, no, yes, no, yes.
