@@ -1458,6 +1458,18 @@ mod tests {
         verdicts(&records, target)[0].policies[0].clone()
     }
 
+    #[test]
+    fn one_nuisance_stop_is_enough_and_a_bound_at_the_target_is_not_below_it() {
+        // 80 clean runs and a single nuisance stop: not safe to deploy.
+        let mut codes = vec![1u8; 80];
+        codes[40] = 2;
+        assert_eq!(the_verdict(&codes, 0.05).finding, Finding::NuisanceStops);
+        // Five clean runs against a target equal to their upper bound: not below it.
+        let bound = wilson(0, 5).1;
+        assert_eq!(the_verdict(&[1; 5], bound).finding, Finding::TooFewRuns { more: runs_needed(bound) - 5 });
+        assert_eq!(the_verdict(&[1; 5], bound + 1e-9).finding, Finding::Safe);
+    }
+
     proptest::proptest! {
         #[test]
         fn the_interval_is_over_the_conclusive_runs_only(codes in proptest::collection::vec(0u8..5, 1..60)) {

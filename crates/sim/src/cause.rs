@@ -632,6 +632,44 @@ mod tests {
         assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::Unavoidable);
     }
     #[test]
+    fn braking_for_another_obstacle_then_releasing_is_no_brake_release_for_this_one() {
+        // The brakes are on (for something else) while this box is read right but never
+        // braked for, then off: the release is not this collision's cause.
+        let f = approach(15.0, 9.87, |i, z| (true, Some(z), i < 14));
+        let mut f = f;
+        for fr in &mut f {
+            fr.sightings[0].braked_for = false;
+        }
+        let d = collision(&f, &[], None, 0, 1.5);
+        assert_ne!(d.cause, Cause::BrakeReleased, "{d:?}");
+        // The same frames braking for it: the release is the cause.
+        let f = approach(15.0, 9.87, |i, z| (true, Some(z), i < 14));
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::BrakeReleased);
+    }
+
+    #[test]
+    fn near_the_robot_a_reading_within_0_3_m_is_right() {
+        // 3 m/s: need 1.47 m, the paper's 2.5 m reach; the box from 4 m, 0.15 m a frame.
+        // Unseen in the window, then read 0.25 m long at 1.1–1.4 m (over 10 %, within
+        // 0.3 m): a right reading, late — not an unsegmented box.
+        let f: Vec<FrameFacts> = approach(30.0, 2.5, |_, _| (false, None, false))
+            .into_iter()
+            .enumerate()
+            .map(|(i, mut fr)| {
+                let s = &mut fr.sightings[0];
+                (s.true_depth, s.need) = (4.0 - 0.15 * i as f32, 1.47);
+                if s.true_depth < 1.45 {
+                    (s.segmented, s.depth) = (true, Some(s.true_depth + 0.25));
+                }
+                fr
+            })
+            .filter(|fr| fr.sightings[0].true_depth > 0.5)
+            .collect();
+        let d = collision(&f, &[], None, 0, 1.5);
+        assert_eq!(d.cause, Cause::Late, "{d:?}");
+    }
+
+    #[test]
     fn a_brake_is_needed_for_what_is_in_the_path_or_entering_it() {
         let base = approach(15.0, 9.87, |_, z| (true, Some(z), true))[0].sightings[0];
         let with = |in_path: bool, in_path_soon: bool| Sighting { in_path, in_path_soon, ..base };
