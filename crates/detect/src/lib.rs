@@ -586,7 +586,8 @@ mod tests {
         let (frame, seg) = synthetic(20.0, (100, 220, 60, 180));
         let depth = Detector::new(DetectorSettings::default()).detect(&frame, &seg).objects[0].depth.unwrap() as f64;
         let at = |threshold_m: f64| {
-            Detector::new(DetectorSettings { threshold_m, ..Default::default() }).detect(&frame, &seg).objects[0].obstacle
+            Detector::new(DetectorSettings { threshold_m, ..Default::default() }).detect(&frame, &seg).objects[0]
+                .obstacle
         };
         assert!(at(depth) && !at(depth - 1e-6), "{depth}");
     }
