@@ -11,6 +11,7 @@
 mod error;
 pub mod middlebury;
 pub mod report;
+pub mod results;
 pub mod sweep;
 
 pub use error::EvalError;

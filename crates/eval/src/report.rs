@@ -2,12 +2,15 @@
 //! cell, the paper's Table 1 (object-level vs pixel-level, per segmenter), the safety
 //! verdict per speed, written as Markdown and as a self-contained HTML page with SVG plots.
 
-use crate::sweep::{RunRecord, policy_name};
+use crate::results::{RunRecord, policy_name};
 use parallax_detect::{OBJECT_OVERLAP, ObjectPrecision, ObjectRecall, PrecisionRecall, percent};
 use parallax_sim::Outcome;
 use parallax_sim::cause::Cause;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
+
+/// At most this many failed runs get their decisive frame drawn in the HTML report.
+pub const GALLERY: usize = 12;
 
 /// 95 % Wilson score interval of `k` successes in `n` trials.
 pub fn wilson(k: u64, n: u64) -> (f64, f64) {
@@ -1065,7 +1068,7 @@ pub fn html(
     images(
         &format!(
             "Failure gallery: the decisive frame of failed runs, re-created (every cause once before any twice, at most {}; mask red, keypoints green with a depth, yellow without)",
-            crate::sweep::GALLERY
+            GALLERY
         ),
         gallery,
     );
@@ -1077,7 +1080,7 @@ pub fn html(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sweep::Cell;
+    use crate::results::Cell;
     use crate::testing::summary;
     use parallax_scene::BrakePolicy;
 

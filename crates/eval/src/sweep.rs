@@ -33,11 +33,13 @@
 //! shards' JSON lines gives exactly the unsharded result.
 
 use crate::EvalError;
+use crate::report::GALLERY;
+pub use crate::results::{Cell, RunRecord, policy_name, unmeasured_name};
 use image::ImageEncoder;
 use parallax_scene::{BrakePolicy, DepthAggregate, Scene, Unmeasured};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
 use rayon::prelude::*;
-use serde::{Deserialize, Serialize};
+use serde::Deserialize;
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
@@ -99,28 +101,6 @@ pub struct Sweep {
     pub unmeasured: Option<Vec<Unmeasured>>,
 }
 
-/// One cell of the sweep: the parameters a run uses (None: the scene's).
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Cell {
-    pub speed: Option<f64>,
-    pub policy: Option<BrakePolicy>,
-    pub threshold_m: Option<f64>,
-    pub latency_s: Option<f64>,
-    pub segmenter: Option<String>,
-    pub noise_sd: Option<f64>,
-    pub baseline_error_m: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub tracking: Option<bool>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub aggregate: Option<DepthAggregate>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub hold_s: Option<f64>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lr_check: Option<bool>,
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub unmeasured: Option<Unmeasured>,
-}
-
 /// One run of the plan.
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunSpec {
@@ -131,45 +111,6 @@ pub struct RunSpec {
     pub family: usize,
     pub cell: Cell,
     pub seed: u64,
-}
-
-/// One finished run, as stored (one JSON line).
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct RunRecord {
-    pub index: u64,
-    pub id: String,
-    pub family: String,
-    pub seed: u64,
-    pub cell: Cell,
-    /// The parameters the run actually had (the cell applied to the scene).
-    pub speed: f64,
-    pub policy: BrakePolicy,
-    pub threshold_m: f64,
-    pub latency_s: f64,
-    pub tracking: bool,
-    pub hold_s: f64,
-    #[serde(default)]
-    pub lr_check: bool,
-    #[serde(default = "paper_unmeasured")]
-    pub unmeasured: Unmeasured,
-    /// The calibrated rig: focal length (px) and baseline (m), for the depth resolution
-    /// `Z²·δd/(f·B)`; 0 in records written before they were stored.
-    #[serde(default)]
-    pub focal_px: f64,
-    #[serde(default)]
-    pub baseline_m: f64,
-    /// The stopping-distance policy's margin (m).
-    #[serde(default)]
-    pub margin_m: f64,
-    /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
-    pub decel: f64,
-    pub frame_period_s: f64,
-    pub summary: RunSummary,
-}
-
-/// Records written before `unmeasured` existed ran the paper's rule.
-fn paper_unmeasured() -> Unmeasured {
-    Unmeasured::Free
 }
 
 /// Which share of the runs this process does: runs with `index % n == k`.
@@ -390,20 +331,6 @@ pub fn aggregate_name(a: DepthAggregate) -> &'static str {
     match a {
         DepthAggregate::Mean => "mean",
         DepthAggregate::Median => "median",
-    }
-}
-
-pub fn unmeasured_name(u: Unmeasured) -> &'static str {
-    match u {
-        Unmeasured::Free => "free",
-        Unmeasured::Obstacle => "obstacle",
-    }
-}
-
-pub fn policy_name(p: BrakePolicy) -> &'static str {
-    match p {
-        BrakePolicy::Threshold => "threshold",
-        BrakePolicy::StoppingDistance => "stopping-distance",
     }
 }
 
@@ -792,9 +719,6 @@ fn overlay_png(
         .map_err(|e| EvalError::Runtime(format!("encoding a frame as PNG: {e}")))?;
     Ok(png)
 }
-
-/// At most this many failed runs get their decisive frame drawn in the HTML report.
-pub const GALLERY: usize = 12;
 
 /// The decisive frames of failed runs, re-created by re-running each (the same run, frame for
 /// frame): every cause once before any twice, at most [`GALLERY`]. Caption and PNG each.
