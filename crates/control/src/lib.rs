@@ -208,7 +208,12 @@ impl Controller {
             (None, Policy::Threshold { threshold_m }) => threshold_m,
             (None, Policy::StoppingDistance { .. }) => unreachable!("the stopping-distance policy has a reach"),
         };
-        self.closing.advance(time, speed);
+        // Only the stopping-distance policy reads a closing speed; under the threshold the
+        // per-frame estimate is not kept.
+        let estimates = matches!(self.config.policy, Policy::StoppingDistance { .. });
+        if estimates {
+            self.closing.advance(time, speed);
+        }
         let judged: Vec<Judged> = detections
             .objects
             .iter()
@@ -228,13 +233,15 @@ impl Controller {
                     });
                 let closing = match (o.closing_speed, Extent::of(o, lateral)) {
                     (Some(u), _) => u,
-                    (None, Some(now)) => self.closing.estimate(time, now),
+                    (None, Some(now)) if estimates => self.closing.estimate(time, now),
                     _ => 0.0,
                 };
                 Judged { object: o, lateral, closing, reach: self.reach(speed, closing) }
             })
             .collect();
-        self.closing.remember(time, judged.iter().filter_map(|j| Extent::of(j.object, j.lateral)).collect());
+        if estimates {
+            self.closing.remember(time, judged.iter().filter_map(|j| Extent::of(j.object, j.lateral)).collect());
+        }
         self.judged =
             judged.iter().map(|j| Judgement { label: j.object.label, closing: j.closing, reach: j.reach }).collect();
         let nearest = judged
@@ -301,7 +308,7 @@ impl Controller {
 
 /// Closing speeds from per-frame depths, for detections that carry none (tracking off): an
 /// object is followed back through the frames of the last [`ClosingEstimator::WINDOW_S`] by
-/// its lateral extent in the robot frame and a range that a closing speed of at most
+/// its lateral extent beside the route and a range that a closing speed of at most
 /// [`ClosingEstimator::MAX_CLOSING`] explains (within three standard deviations of the
 /// depths), and its closing speed is the weighted least-squares slope of its range corrected
 /// for the robot's own travel (odometry), each depth weighted by its resolution
@@ -329,8 +336,8 @@ struct PastFrame {
     objects: Vec<Extent>,
 }
 
-/// Where an object was seen: lateral extent in the robot frame, depth and the depth's
-/// standard deviation (m).
+/// Where an object was seen: its lateral extent beside the route (left positive), depth and
+/// the depth's standard deviation (m).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Extent {
     pub lo: f32,
@@ -340,7 +347,7 @@ pub struct Extent {
 }
 
 impl Extent {
-    /// A measured object's extent (`lateral`: in the robot frame), its depth's resolution
+    /// A measured object's extent (`lateral`: beside the route), its depth's resolution
     /// from its keypoints' disparities; None for an unmeasured object or one without a
     /// valid disparity.
     fn of(o: &ObjectDetection, lateral: Option<(f32, f32)>) -> Option<Extent> {

@@ -4,6 +4,7 @@
 //! and the spread of the scene's distributions drawn as the faint footprints of further
 //! draws of the same file.
 
+use crate::route::Route;
 use crate::{RobotView, Scene, Shape};
 use plotters::prelude::*;
 
@@ -14,22 +15,22 @@ const STEP_S: f64 = 0.05;
 /// triggers fired for a robot that drives on along its route at its cruise speed and never
 /// brakes. (A run's robot slows down, so its triggers may fire later than drawn.)
 pub fn planned(scene: &Scene, i: usize) -> Vec<(f64, [f64; 2])> {
-    let o = &scene.obstacles[i];
+    let (o, route) = (&scene.obstacles[i], scene.route());
     let mut schedule = o.initial_schedule();
     let steps = (scene.duration_s / STEP_S).round() as usize;
     (0..=steps)
         .map(|k| {
             let t = k as f64 * STEP_S;
-            schedule = o.advance_schedule(schedule, t, &planned_robot(scene, t));
+            schedule = o.advance_schedule(schedule, t, &planned_robot(scene, &route, t));
             (t, o.position_on(schedule, t))
         })
         .collect()
 }
 
 /// The robot at time `t` as planned: on its route, `speed · t` along, at cruise speed.
-fn planned_robot(scene: &Scene, t: f64) -> RobotView {
+fn planned_robot(scene: &Scene, route: &Route, t: f64) -> RobotView {
     let r = &scene.robot;
-    let (centre, heading) = scene.route().at(r.speed * t);
+    let (centre, heading) = route.at(r.speed * t);
     let half = r.size[0] / 2.0;
     let front = [centre[0] + heading[0] * half, centre[1] + heading[1] * half];
     RobotView { front, heading, speed: r.speed }
@@ -81,7 +82,7 @@ fn corridor(scene: &Scene) -> Vec<(f64, f64)> {
 /// The map as an SVG document. `draws` are further draws of the same file (other seeds):
 /// their footprints are drawn faintly, so a distribution shows as the area it covers.
 pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
-    let r = &scene.robot;
+    let (r, route) = (&scene.robot, scene.route());
     let hw = scene.corridor_half_width();
     // The drawn area: the corridor and every footprint of every draw, with a margin.
     let mut pts: Vec<(f64, f64)> = corridor(scene);
@@ -148,14 +149,14 @@ pub fn map_svg(scene: &Scene, draws: &[Scene]) -> String {
                     let _ = chart.draw_series([Circle::new((x, y), 3, RED.filled())]);
                     let _ =
                         chart.draw_series([Text::new(format!("{t:.0} s"), (x + 0.15, y + 0.15), ("sans-serif", 10))]);
-                    let [fx, fy] = planned_robot(scene, t).front;
+                    let [fx, fy] = planned_robot(scene, &route, t).front;
                     let _ = chart.draw_series([Circle::new((fx, fy), 2, BLUE.filled())]);
                 }
                 // A start trigger: when it fires as planned, where the robot's front is then.
                 if o.start.is_some() {
                     let label = match plan.windows(2).find(|w| w[1].1 != w[0].1) {
                         Some(w) => {
-                            let [fx, fy] = planned_robot(scene, w[0].0).front;
+                            let [fx, fy] = planned_robot(scene, &route, w[0].0).front;
                             let _ = chart.draw_series([Cross::new((fx, fy), 4, BLUE.stroke_width(2))]);
                             format!("starts at {:.2} s (planned)", w[0].0)
                         }

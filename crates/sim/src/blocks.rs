@@ -256,6 +256,8 @@ pub(crate) struct Evidence {
     baseline_every: Option<u32>,
     threshold: f32,
     decel: f64,
+    /// The robot's route: what "in the path" follows.
+    route: parallax_scene::route::Route,
     frame_period: f64,
     latency_s: f64,
     truth: Vec<bool>,
@@ -296,6 +298,7 @@ impl Evidence {
             baseline_every,
             threshold: scene.detector.threshold_m as f32,
             decel: World::braking_deceleration(scene),
+            route: scene.route(),
             frame_period: 1.0 / scene.rig.rate_hz as f64,
             latency_s: scene.controller.latency_s,
             truth: Vec::new(),
@@ -371,7 +374,8 @@ impl Evidence {
         let need =
             parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
                 .total();
-        let mut seen = crate::sightings(scene, &done.captured, p, decision, self.decel, controller.judged());
+        let mut seen =
+            crate::sightings(scene, &done.captured, p, decision, &self.route, self.decel, controller.judged());
         for s in &mut seen {
             s.need = need + s.approach_m;
             s.reach = controller.reach(robot.speed, s.closing_speed).map_or(scene.detector.threshold_m, f64::from);

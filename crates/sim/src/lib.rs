@@ -497,13 +497,13 @@ pub(crate) fn sightings(
     captured: &blocks::Captured,
     perceived: &blocks::Perceived,
     decision: &parallax_types::Decision,
+    route: &Route,
     decel: f64,
     judged: &[parallax_control::Judgement],
 ) -> Vec<Sighting> {
     let (frame, robot, poses) = (&captured.frame, &captured.robot, &captured.poses);
     let (segmentation, detections) = (&perceived.segmentation, &perceived.detections);
     let n = scene.obstacles.len();
-    let route = scene.route();
     let (mut px, mut depth_sum) = (vec![0u32; n + 1], vec![0f64; n + 1]);
     // Per obstacle, the segment labels on its pixels and how many: a few labels each, so a
     // short list beats a map on this per-frame pass over every obstacle pixel.
@@ -531,10 +531,10 @@ pub(crate) fn sightings(
                 .filter(|&(_, k)| k > 0 && 3 * k >= count)
                 .max_by_key(|&(_, k)| k)
                 .map(|(o, _)| o);
-            let prospect = prospect(scene, &route, robot, p, decel);
+            let prospect = prospect(scene, route, robot, p, decel);
             Sighting {
                 obstacle: p.index,
-                in_path: in_path(scene, &route, robot, p),
+                in_path: in_path(scene, route, robot, p),
                 in_path_soon: prospect.in_path,
                 approach_m: prospect.approach_m,
                 closing_speed: prospect.closing_speed as f32,
