@@ -18,11 +18,10 @@
 //! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
 //! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.
 
-mod mesh;
-
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
-use parallax_scene::{Light, Obstacle, Scene, Sensor, Shape, Texture, class};
+use parallax_scene::surface::{Form, MeshData, Unit, Vertex};
+use parallax_scene::{Light, Scene, Sensor, Texture, class};
 use parallax_types::{Intrinsics, RigModel, StereoFrame, luma};
 use std::fmt;
 
@@ -45,21 +44,14 @@ pub fn expose(frame: &mut StereoFrame, sensor: &Sensor, rng: &mut impl rand::Rng
     }
 }
 
-/// Which mesh a [`DrawItem`] draws: a unit mesh the renderer instances, or a scene's own
-/// triangles.
+/// Which mesh a [`DrawItem`] draws: a unit mesh of [`parallax_scene::surface`] stretched to
+/// `scale` (a capsule's `scale.z` is its total height, `scale.x` its diameter), or a scene's
+/// own triangles (already in metres; `scale` is 1), flat-shaded.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Mesh {
-    Plane,
-    Cube,
-    Cylinder,
-    Sphere,
-    /// Stretched so that `scale.z` is the total height and `scale.x` the diameter.
-    Capsule,
-    /// A mesh obstacle's triangles (already in metres; `scale` is 1), flat-shaded.
+    Unit(Unit),
     Triangles(std::sync::Arc<parallax_scene::TriMesh>),
 }
-/// The unit meshes, in the order the renderer builds them.
-const MESHES: [Mesh; 5] = [Mesh::Plane, Mesh::Cube, Mesh::Cylinder, Mesh::Sphere, Mesh::Capsule];
 
 /// One object to draw: a scaled mesh with a material and ids.
 #[derive(Debug, Clone, PartialEq)]
@@ -80,7 +72,7 @@ impl DrawItem {
     /// The ground plane of `scene` (a 2 km square around the origin).
     pub fn ground(scene: &Scene) -> DrawItem {
         DrawItem {
-            mesh: Mesh::Plane,
+            mesh: Mesh::Unit(Unit::Plane),
             position: Vec3::ZERO,
             rotation: Quat::IDENTITY,
             scale: Vec3::new(2000.0, 2000.0, 1.0),
@@ -93,17 +85,10 @@ impl DrawItem {
 
     /// Obstacle `index` of `scene`, centred at `position` with `rotation`.
     pub fn obstacle(scene: &Scene, index: usize, position: Vec3, rotation: Quat) -> DrawItem {
-        let o: &Obstacle = &scene.obstacles[index];
-        let geom = o.geometry();
-        let (mesh, scale) = match geom {
-            Shape::Box { size } | Shape::Wall { size } => (Mesh::Cube, size),
-            Shape::Cylinder { radius, height } => (Mesh::Cylinder, [2.0 * radius, 2.0 * radius, height]),
-            Shape::Sphere { radius } => (Mesh::Sphere, [2.0 * radius; 3]),
-            Shape::Capsule { radius, height } => (Mesh::Capsule, [2.0 * radius, 2.0 * radius, height]),
-            Shape::Mesh { .. } => match &o.trimesh {
-                Some(m) => (Mesh::Triangles(m.clone()), [1.0; 3]),
-                None => (Mesh::Cube, geom.half_extents().map(|h| 2.0 * h)),
-            },
+        let o = &scene.obstacles[index];
+        let (mesh, scale) = match o.form() {
+            Form::Unit { unit, size } => (Mesh::Unit(unit), size),
+            Form::Triangles(m) => (Mesh::Triangles(m), [1.0; 3]),
         };
         DrawItem {
             mesh,
@@ -113,26 +98,48 @@ impl DrawItem {
             material: o.material,
             seed: (scene.seed as u32).wrapping_mul(2654435761) ^ (index as u32 + 1).wrapping_mul(40503),
             instance: index as u16 + 1,
-            class: geom.class(),
+            class: o.geometry().class(),
         }
     }
 }
 
 impl DrawItem {
-    /// A unit-mesh vertex in the item's own frame (m), and its (unnormalised) normal.
-    fn local(&self, v: &mesh::Vertex) -> (Vec3, Vec3) {
-        let (p, n) = (Vec3::from(v.position), Vec3::from(v.normal));
+    /// A vertex of the item's mesh in its own frame (m), and its (unnormalised) normal.
+    fn local(&self, v: &Vertex) -> (Vec3, Vec3) {
         match self.mesh {
-            Mesh::Capsule => {
-                // Caps scale uniformly by the diameter; the band takes up the rest of the height.
-                let d = self.scale.x;
-                let half_band = (self.scale.z - d).max(0.0) / 2.0;
-                let side = p.z.signum();
-                let z = side * half_band + (p.z - side * 0.5) * d;
-                (Vec3::new(p.x * d, p.y * d, z), n)
+            Mesh::Unit(unit) => {
+                let (p, n) = unit.place(self.scale.to_array(), v);
+                (Vec3::from(p), Vec3::from(n))
             }
-            _ => (p * self.scale, n / self.scale),
+            Mesh::Triangles(_) => (Vec3::from(v.position), Vec3::from(v.normal)),
         }
+    }
+
+    /// Whether the item is drawn with both faces: a scene mesh (it may be open), or a closed
+    /// solid within `reach` of one of the `eyes`, whose near plane may cut it (its inside
+    /// faces then show, and report the solid at the near plane). Every other solid is drawn
+    /// with its back faces culled, so no sliver of its far side shows past its silhouette.
+    fn two_sided(&self, eyes: &[Vec3], reach: f32) -> bool {
+        match self.mesh {
+            Mesh::Triangles(_) => true,
+            Mesh::Unit(unit) => {
+                unit.closed()
+                    && eyes.iter().any(|&e| {
+                        let local = self.rotation.inverse() * (e - self.position);
+                        (local.abs() - self.scale / 2.0).max_element() <= reach
+                    })
+            }
+        }
+    }
+
+    /// The item's surface as drawn: its triangles in the world frame (m).
+    pub fn triangles(&self) -> Vec<[Vec3; 3]> {
+        let m = match &self.mesh {
+            Mesh::Unit(unit) => unit.mesh(),
+            Mesh::Triangles(t) => MeshData::flat_shaded(t),
+        };
+        let world = |i: &u32| self.rotation * self.local(&m.vertices[*i as usize]).0 + self.position;
+        m.indices.chunks_exact(3).map(|t| [world(&t[0]), world(&t[1]), world(&t[2])]).collect()
     }
 }
 
@@ -213,15 +220,19 @@ pub struct Renderer {
     queue: wgpu::Queue,
     /// Colour, depth and ids (`fs_main`), and colour alone (`fs_color`) for an eye whose
     /// truth is not read back.
-    pipelines: [wgpu::RenderPipeline; 2],
-    meshes: Vec<mesh::MeshData>,
+    /// `[back faces culled, two-sided][all targets, colour alone]`.
+    pipelines: [[wgpu::RenderPipeline; 2]; 2],
+    /// The unit meshes, in [`Unit::ALL`]'s order.
+    meshes: Vec<MeshData>,
     /// Flat-shaded scene meshes, built once per mesh (the Arc keeps the key alive).
-    scene_meshes: Vec<(std::sync::Arc<parallax_scene::TriMesh>, mesh::MeshData)>,
+    scene_meshes: Vec<(std::sync::Arc<parallax_scene::TriMesh>, MeshData)>,
     eyes: [EyeTargets; 2],
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     vertex_data: Vec<WorldVertex>,
     index_data: Vec<u32>,
+    /// Indices of the items drawn with back faces culled (the first ones in `index_data`).
+    culled_indices: u32,
     readback: wgpu::Buffer,
     /// Read back the right eye's depth and ids too ([`Renderer::read_right_truth`]).
     right_truth: bool,
@@ -303,7 +314,7 @@ impl Renderer {
             0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32, 4 => Float32x4, 5 => Uint32x4
         ];
         let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>]| {
+        let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>], cull_mode| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(entry_point),
                 layout: Some(&layout),
@@ -317,7 +328,7 @@ impl Renderer {
                         attributes: &vertex_attrs,
                     })],
                 },
-                primitive: wgpu::PrimitiveState { cull_mode: None, ..Default::default() },
+                primitive: wgpu::PrimitiveState { cull_mode, ..Default::default() },
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: wgpu::TextureFormat::Depth32Float,
                     depth_write_enabled: Some(true),
@@ -336,12 +347,11 @@ impl Renderer {
                 cache: None,
             })
         };
-        let pipelines = [
-            pipeline("fs_main", &[target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)]),
-            pipeline("fs_color", &[target(COLOR_FORMAT)]),
-        ];
+        let all = [target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)];
+        let pipelines = [Some(wgpu::Face::Back), None]
+            .map(|cull| [pipeline("fs_main", &all, cull), pipeline("fs_color", &[target(COLOR_FORMAT)], cull)]);
 
-        let meshes = vec![mesh::plane(), mesh::cube(), mesh::cylinder(32), mesh::sphere(16, 32), mesh::capsule(16, 32)];
+        let meshes = Unit::ALL.map(Unit::mesh).to_vec();
 
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let texture = |format, usage| {
@@ -399,6 +409,7 @@ impl Renderer {
             indices,
             vertex_data: Vec::new(),
             index_data: Vec::new(),
+            culled_indices: 0,
             readback,
             right_truth: true,
             padded_row,
@@ -417,23 +428,30 @@ impl Renderer {
         })
     }
 
-    /// Merges every item into the world-frame vertex and index buffers.
-    fn upload(&mut self, items: &[&DrawItem]) {
+    /// Merges every item into the world-frame vertex and index buffers; the first `culled`
+    /// items are the ones drawn with back faces culled.
+    fn upload(&mut self, items: &[&DrawItem], culled: usize) {
         self.vertex_data.clear();
         self.index_data.clear();
         // Meshes no item holds any more (an earlier scene's) are forgotten.
         self.scene_meshes.retain(|(k, _)| std::sync::Arc::strong_count(k) > 1);
-        for item in items {
+        self.culled_indices = 0;
+        for (k, item) in items.iter().enumerate() {
+            if k == culled {
+                self.culled_indices = self.index_data.len() as u32;
+            }
             if let Mesh::Triangles(t) = &item.mesh
                 && !self.scene_meshes.iter().any(|(k, _)| std::sync::Arc::ptr_eq(k, t))
             {
-                self.scene_meshes.push((t.clone(), mesh::flat_shaded(t)));
+                self.scene_meshes.push((t.clone(), MeshData::flat_shaded(t)));
             }
             let m = match &item.mesh {
                 Mesh::Triangles(t) => {
                     &self.scene_meshes.iter().find(|(k, _)| std::sync::Arc::ptr_eq(k, t)).expect("just built").1
                 }
-                unit => &self.meshes[MESHES.iter().position(|k| k == unit).expect("every unit mesh is built")],
+                Mesh::Unit(unit) => {
+                    &self.meshes[Unit::ALL.iter().position(|k| k == unit).expect("every unit mesh is built")]
+                }
             };
             let base = self.vertex_data.len() as u32;
             let mat = &item.material;
@@ -444,7 +462,7 @@ impl Renderer {
             };
             let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
             // Closed solids are drawn from outside unless the near plane cuts them (shader).
-            let closed = matches!(item.mesh, Mesh::Cube | Mesh::Cylinder | Mesh::Sphere | Mesh::Capsule) as u32;
+            let closed = matches!(item.mesh, Mesh::Unit(unit) if unit.closed()) as u32;
             let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, closed];
             self.vertex_data.extend(m.vertices.iter().map(|v| {
                 let (local, normal) = item.local(v);
@@ -458,6 +476,9 @@ impl Renderer {
                 }
             }));
             self.index_data.extend(m.indices.iter().map(|i| i + base));
+        }
+        if culled >= items.len() {
+            self.culled_indices = self.index_data.len() as u32;
         }
         let (vbytes, ibytes): (&[u8], &[u8]) =
             (bytemuck::cast_slice(&self.vertex_data), bytemuck::cast_slice(&self.index_data));
@@ -520,14 +541,22 @@ impl Renderer {
             self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
         }
 
-        // Front to back, ground last: llvmpipe's early depth test then skips hidden fragments.
-        let eye = Vec3::from(poses[0].translation);
-        let mut order: Vec<&DrawItem> = items.iter().collect();
-        order.sort_by(|a, b| {
-            let key = |i: &DrawItem| (i.mesh == Mesh::Plane, (i.position - eye).length_squared());
-            key(a).partial_cmp(&key(b)).expect("finite positions")
+        // Culled first, then two-sided; each front to back, ground last: llvmpipe's early
+        // depth test then skips hidden fragments. An eye's near plane reaches out to the
+        // corners of its view.
+        let eyes = poses.map(|p| Vec3::from(p.translation));
+        let k = &rig.intrinsics;
+        let corner = Vec3::new(k.cx.max(k.width as f32 - k.cx) / k.fx, k.cy.max(k.height as f32 - k.cy) / k.fy, 1.0);
+        let reach = NEAR * corner.length();
+        let mut order: Vec<(bool, &DrawItem)> = items.iter().map(|i| (i.two_sided(&eyes, reach), i)).collect();
+        order.sort_by(|(a2, a), (b2, b)| {
+            let key = |two: bool, i: &DrawItem| {
+                (two, i.mesh == Mesh::Unit(Unit::Plane), (i.position - eyes[0]).length_squared())
+            };
+            key(*a2, a).partial_cmp(&key(*b2, b)).expect("finite positions")
         });
-        self.upload(&order);
+        let culled = order.iter().filter(|(two, _)| !two).count();
+        self.upload(&order.iter().map(|&(_, i)| i).collect::<Vec<_>>(), culled);
         let index_count = self.index_data.len() as u32;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
@@ -566,12 +595,17 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
-            pass.set_pipeline(&self.pipelines[(planes(e) == 1) as usize]);
             pass.set_bind_group(0, &eye.bind_group, &[]);
-            if index_count > 0 {
-                pass.set_vertex_buffer(0, self.vertices.slice(..));
-                pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
-                pass.draw_indexed(0..index_count, 0, 0..1);
+            pass.set_vertex_buffer(0, self.vertices.slice(..));
+            pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
+            let targets = (planes(e) == 1) as usize;
+            for (pipelines, range) in
+                self.pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count])
+            {
+                if !range.is_empty() {
+                    pass.set_pipeline(&pipelines[targets]);
+                    pass.draw_indexed(range, 0, 0..1);
+                }
             }
         }
         for (e, eye) in self.eyes.iter().enumerate() {

@@ -29,7 +29,7 @@ struct VertexIn {
     @location(3) feature: f32,
     // albedo (rgb), contrast (a)
     @location(4) color: vec4<f32>,
-    // texture kind, seed, packed id, unused
+    // texture kind, seed, packed id, closed solid (1) or not (0)
     @location(5) info: vec4<u32>,
 };
 
@@ -43,9 +43,6 @@ struct VertexOut {
     @location(3) @interpolate(flat) feature: f32,
     @location(4) @interpolate(flat) color: vec4<f32>,
     @location(5) @interpolate(flat) info: vec4<u32>,
-    // world-frame normal and position, for telling an inside face from an outside one
-    @location(6) normal: vec3<f32>,
-    @location(7) world: vec3<f32>,
 };
 
 @vertex
@@ -58,8 +55,6 @@ fn vs_main(v: VertexIn) -> VertexOut {
     out.feature = v.feature;
     out.color = v.color;
     out.info = v.info;
-    out.normal = v.normal;
-    out.world = v.position;
     return out;
 }
 
@@ -111,7 +106,7 @@ struct FragOut {
 };
 
 // Colour, depth and ids of one fragment.
-fn shade(in: VertexOut) -> FragOut {
+fn shade(in: VertexOut, front: bool) -> FragOut {
     let q = in.tex / in.feature;
     let footprint = length(fwidth(q));
     var pattern = 0.5;
@@ -129,8 +124,9 @@ fn shade(in: VertexOut) -> FragOut {
     out.id = in.info.z;
     // A closed solid (info.w = 1) seen from inside: the near plane has cut away the face in
     // front of the eye, so the solid is nearer than the near plane. Report it so (depth at
-    // the near plane, the solid's ids) in a dark unlit colour, not as its far side.
-    if (in.info.w == 1u && dot(in.normal, in.world - eye.position.xyz) > 0.0) {
+    // the near plane, the solid's ids) in a dark unlit colour, not as its far side. (Only
+    // solids the near plane may cut are drawn two-sided; the others never show a back face.)
+    if (in.info.w == 1u && !front) {
         out.color = vec4<f32>(albedo * 0.05, 1.0);
         out.depth = bitcast<u32>(eye.light.z);
     }
@@ -138,8 +134,8 @@ fn shade(in: VertexOut) -> FragOut {
 }
 
 @fragment
-fn fs_main(in: VertexOut) -> FragOut {
-    return shade(in);
+fn fs_main(in: VertexOut, @builtin(front_facing) front: bool) -> FragOut {
+    return shade(in, front);
 }
 
 // The right eye when its ground truth is not read back: the image alone, one target.
@@ -148,6 +144,6 @@ struct ColorOut {
 };
 
 @fragment
-fn fs_color(in: VertexOut) -> ColorOut {
-    return ColorOut(shade(in).color);
+fn fs_color(in: VertexOut, @builtin(front_facing) front: bool) -> ColorOut {
+    return ColorOut(shade(in, front).color);
 }

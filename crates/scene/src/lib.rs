@@ -17,6 +17,7 @@ mod check;
 pub mod load;
 pub mod map;
 pub mod route;
+pub mod surface;
 
 pub use load::SceneError;
 use schemars::JsonSchema;

@@ -3,7 +3,11 @@
 //! Owns the rigid-body world built from a [`Scene`]: the ground, static and moving obstacles,
 //! and the robot, a dynamic box driven by forces and stopped by tyre friction. It steps at
 //! the scene's fixed physics rate, reports collisions from rapier contact events, and
-//! measures ground-truth clearance robot ↔ nearest obstacle with parry3d distance queries.
+//! measures ground-truth clearance robot ↔ nearest obstacle with parry3d distance queries
+//! and what a ray meets ([`World::cast_ray`]). Every obstacle's collider is the surface the
+//! renderer draws ([`parallax_scene::surface`]): a cuboid for a box or wall, the drawn facets
+//! of a cylinder, sphere or capsule, a mesh's own triangles — standing or moving, physics and
+//! pixels see one geometry.
 //!
 //! Input port: [`BrakeCommand`] (once per physics step). Output ports: [`RobotState`],
 //! [`ObstaclePose`]s, [`Collision`]s, [`Clearance`].
@@ -24,8 +28,10 @@
 //! results travels with each [`ObstaclePose`].
 
 use glam::Vec3;
-use parallax_scene::{Scene, Shape};
+use parallax_scene::Scene;
+use parallax_scene::surface::{Form, Unit};
 use parallax_types::{BrakeCommand, Clearance, Collision, ObstaclePose, RobotState};
+use rapier3d::parry;
 use rapier3d::prelude::*;
 use std::sync::mpsc::{Receiver, channel};
 
@@ -35,6 +41,15 @@ struct ObstacleBody {
     moving: bool,
     /// When its motion started and stopped (its triggers), so far.
     schedule: parallax_scene::Schedule,
+}
+
+/// What a ray met: obstacle `obstacle` (scene order), or the ground when `None`, `distance`
+/// metres along it, where the surface has the unit `normal` (world frame).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RayHit {
+    pub obstacle: Option<usize>,
+    pub distance: f32,
+    pub normal: Vec3,
 }
 
 /// The physics world of one run.
@@ -115,19 +130,19 @@ impl World {
                     RigidBodyBuilder::fixed()
                 };
                 let body = body.translation(centre).rotation(Vector::new(0.0, 0.0, o.yaw_deg.to_radians() as f32));
-                let collider = match geom {
-                    Shape::Box { size } | Shape::Wall { size } => {
+                let collider = match o.form() {
+                    Form::Unit { unit: Unit::Cube, size } => {
                         let h = vec(size) / 2.0;
                         ColliderBuilder::cuboid(h.x, h.y, h.z)
                     }
-                    // parry's cylinder axis is Y; ours is Z.
-                    Shape::Cylinder { radius, height } => ColliderBuilder::cylinder(height as f32 / 2.0, radius as f32)
-                        .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
-                    Shape::Sphere { radius } => ColliderBuilder::ball(radius as f32),
-                    Shape::Capsule { radius, height } => {
-                        ColliderBuilder::capsule_z((height / 2.0 - radius).max(0.0) as f32, radius as f32)
+                    // A round shape is the facets the renderer draws (not parry's exact shape,
+                    // which they lie inside of, nor their convex hull, whose parry queries are
+                    // off by up to 2 cm on hulls under half a metre).
+                    Form::Unit { unit, size } => {
+                        let (points, triangles) = unit.triangles(vec(size).to_array());
+                        triangles_collider(points, triangles)
                     }
-                    Shape::Mesh { half_extents, .. } => mesh_collider(o, half_extents),
+                    Form::Triangles(m) => triangles_collider(m.vertices.clone(), m.triangles.clone()),
                 };
                 let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
                 ObstacleBody { body, collider, moving: o.is_moving(), schedule: o.initial_schedule() }
@@ -270,34 +285,52 @@ impl World {
             .collect()
     }
 
+    /// What a ray from `origin` along the unit vector `direction` meets first within `max_m`
+    /// (the robot's own body left out): the ground or an obstacle, how far along the ray, and
+    /// the surface's normal there.
+    /// The ground truth a range sensor would see, and what the renderer's pixels are checked
+    /// against.
+    pub fn cast_ray(&self, origin: Vec3, direction: Vec3, max_m: f32) -> Option<RayHit> {
+        let filter = QueryFilter::default().exclude_collider(self.robot_collider);
+        let (collider, hit) =
+            self.physics.cast_ray_and_get_normal(&Ray::new(origin, direction), max_m, true, filter)?;
+        let obstacle = self.obstacles.iter().position(|o| o.collider == collider);
+        Some(RayHit { obstacle, distance: hit.time_of_impact, normal: hit.normal })
+    }
+
     /// Ground-truth clearance between the robot's body and the nearest obstacle.
     pub fn clearance(&self) -> Clearance {
         let rc = &self.physics.colliders[self.robot_collider];
         let mut best = Clearance { distance: f32::INFINITY, obstacle: None };
         for (index, o) in self.obstacles.iter().enumerate() {
             let c = &self.physics.colliders[o.collider];
-            if let Ok(d) = rapier3d::parry::query::distance(rc.position(), rc.shape(), c.position(), c.shape())
-                && d.distance < best.distance
+            let distance = match (rc.shape().as_support_map(), c.shape().as_support_map()) {
+                // GJK for two convex shapes: parry's cuboid–cuboid closest points are wrong in
+                // some poses (0.113 m too far for a yawed box 0.96 m away, measured).
+                (Some(robot), Some(obstacle)) => Some(parry::query::details::distance_support_map_support_map(
+                    &rc.position().inv_mul(c.position()),
+                    robot,
+                    obstacle,
+                )),
+                _ => {
+                    parry::query::distance(rc.position(), rc.shape(), c.position(), c.shape()).ok().map(|d| d.distance)
+                }
+            };
+            if let Some(distance) = distance
+                && distance < best.distance
             {
-                best = Clearance { distance: d.distance, obstacle: Some(index) };
+                best = Clearance { distance, obstacle: Some(index) };
             }
         }
         best
     }
 }
 
-/// A mesh obstacle's collider: its triangles when it stands still, their convex hull when it
-/// moves (kinematic triangle meshes do not collide robustly), its box if either fails.
-fn mesh_collider(o: &parallax_scene::Obstacle, half_extents: [f64; 3]) -> ColliderBuilder {
-    let bounding = || ColliderBuilder::cuboid(half_extents[0] as f32, half_extents[1] as f32, half_extents[2] as f32);
-    let Some(m) = o.trimesh.as_ref() else { return bounding() };
-    let points: Vec<Vector> = m.vertices.iter().map(|v| Vector::new(v[0], v[1], v[2])).collect();
-    let built = if o.is_moving() {
-        ColliderBuilder::convex_hull(&points)
-    } else {
-        ColliderBuilder::trimesh(points, m.triangles.clone()).ok()
-    };
-    built.unwrap_or_else(bounding)
+/// A collider of drawn triangles (obstacle frame, m). The robot's box meets them whether
+/// they stand or move, and a run ends at the first contact, so a shell is solid enough.
+fn triangles_collider(points: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>) -> ColliderBuilder {
+    ColliderBuilder::trimesh(points.into_iter().map(Vector::from).collect(), triangles)
+        .expect("the scene loader keeps only meshes with triangles")
 }
 
 #[cfg(test)]
@@ -493,10 +526,12 @@ mod tests {
         w.step(BrakeCommand::default());
         let c = w.clearance();
         // Box: 5 - 0.5 - 0.3 = 4.2 m. Sphere beside (centre z = 0.5): nearest robot point is
-        // its top edge (0, 0.2, 0.3), so √(2.8² + 0.2²) − 0.5 = 2.3071 m.
+        // its top edge (0, 0.2, 0.3), so √(2.8² + 0.2²) − 0.5 = 2.3071 m to the true sphere;
+        // its drawn facets lie inside that by at most the sag.
         assert_eq!(c.obstacle, Some(1));
         let expect = (2.8f32 * 2.8 + 0.2 * 0.2).sqrt() - 0.5;
-        assert!((c.distance - expect).abs() < 1e-3, "{} vs {expect}", c.distance);
+        let sag = parallax_scene::surface::max_sag(0.5) as f32;
+        assert!(c.distance >= expect - 1e-4 && c.distance <= expect + sag, "{} vs {expect} + {sag}", c.distance);
     }
 
     #[test]
