@@ -73,3 +73,49 @@ fn a_latency_shorter_than_a_frame_runs_sequentially() {
         "a latency of exactly one frame is after the last step before the next"
     );
 }
+
+/// The run's content: its summary less the clock (wall time, the real-time factor, the
+/// stage medians, the start-up time).
+fn content(s: parallax_sim::RunSummary) -> parallax_sim::RunSummary {
+    parallax_sim::RunSummary {
+        wall_time_s: 0.0,
+        realtime_factor: 0.0,
+        median: Default::default(),
+        startup_s: 0.0,
+        ..s
+    }
+}
+
+proptest::proptest! {
+    #![proptest_config(proptest::test_runner::Config { cases: 24, failure_persistence: None, ..Default::default() })]
+
+    /// The same scene and seed give the same summary, whatever the scene: random robot
+    /// speed, obstacle (shape, place, motion), sensor noise and frame drops, tracking, hold,
+    /// policy and seed; each run twice (the second on the stages the first built).
+    #[test]
+    fn the_same_scene_and_seed_give_the_same_summary(
+        seed in 0u64..1000,
+        speed in 2.0f64..10.0,
+        shape in proptest::sample::select(vec!["size = [0.5, 1.0, 1.0]\nshape = \"box\"", "shape = \"cylinder\"\nradius = 0.3\nheight = 1.7", "shape = \"sphere\"\nradius = 0.4"]),
+        at in (6.0f64..20.0, -1.5f64..1.5),
+        moving in proptest::option::of(-2.0f64..2.0),
+        noise in 0.0f64..6.0,
+        drops in 0.0f64..0.3,
+        tracking: bool,
+        hold in proptest::sample::select(vec![0.0, 0.5]),
+        policy in proptest::sample::select(vec!["threshold", "stopping-distance"]),
+    ) {
+        let motion = moving.map_or(String::new(), |vy| format!("motion = {{ velocity = [0, {vy}] }}\n"));
+        let text = format!(
+            "seed = {seed}\nduration_s = 1.5\n[robot]\nspeed = {speed}\n[rig]\nwidth = 160\nheight = 120\nfocal_px = 140\n\
+             [sensor]\nnoise_sd = {noise}\nframe_drop_rate = {drops}\n[detector]\nsegmenter = \"gt\"\ntracking = {tracking}\n\
+             [controller]\npolicy = \"{policy}\"\nhold_s = {hold}\n[[obstacle]]\n{shape}\nat = [{}, {}]\n{motion}",
+            at.0, at.1
+        );
+        let scene = Scene::from_str_named(&text, std::path::Path::new("case.toml")).unwrap();
+        let mut stages = parallax_sim::Stages::default();
+        let first = stages.run(&scene, &RunOptions::default(), |_| {}).unwrap();
+        let second = stages.run(&scene, &RunOptions::default(), |_| {}).unwrap();
+        proptest::prop_assert_eq!(content(first), content(second), "{}", text);
+    }
+}

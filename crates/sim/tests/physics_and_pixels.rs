@@ -5,17 +5,19 @@
 //! clearance the world reports is the distance between the robot's body and the triangles
 //! the renderer draws.
 //!
-//! The scene is the real one: the world the loop steps, `parallax_sim::draw_items` of that
-//! world, the renderer the loop uses. Each case has one obstacle of the shape under test and,
-//! half the time, a second one of any shape (ids and occlusion); half of them move.
+//! The two sides are worked out apart: the physics is the world the loop steps; the pixels
+//! are the renderer the loop uses, drawing the scene as the scene file places it (and the
+//! loop's own drawing of the world, `parallax_sim::draw_items`, must place it the same). Each
+//! case has one obstacle of the shape under test and, half the time, a second one of any
+//! shape (ids and occlusion); half of them move.
 //!
 //! One tolerance is the rasterizer's, not ours: it snaps vertices to 1/256 px, so a pixel
 //! whose centre lies within that of a silhouette may show either side. Such a pixel is
 //! recognised by rays 1/128 px either side of its centre meeting different things, and it
 //! must then show one of them.
 
-use glam::{Affine3A, Vec3};
-use parallax_render::{Backend, Renderer};
+use glam::{Affine3A, Quat, Vec3};
+use parallax_render::{Backend, DrawItem, Renderer};
 use parallax_scene::{Scene, class};
 use parallax_types::{BrakeCommand, Rig, RigModel, StereoFrame};
 use parallax_world::{RayHit, World};
@@ -88,15 +90,40 @@ fn load(text: &str) -> Scene {
     Scene::from_str_named(text, &file).unwrap_or_else(|e| panic!("{e}\n{text}"))
 }
 
-/// The world one braking step in (its query structures built), with what is drawn of it
-/// rendered from the robot's rig.
+/// What the scene puts where at `time`, worked out from the scene alone (not from the world's
+/// bodies): the ground, and each obstacle on its motion from t = 0, at its elevation and yaw.
+fn scene_items(scene: &Scene, time: f64) -> Vec<DrawItem> {
+    let mut items = vec![DrawItem::ground(scene)];
+    for (i, o) in scene.obstacles.iter().enumerate() {
+        let p = o.position_on(o.initial_schedule(), time);
+        let centre = Vec3::new(p[0] as f32, p[1] as f32, (o.elevation + o.geometry().height() / 2.0) as f32);
+        items.push(DrawItem::obstacle(scene, i, centre, Quat::from_rotation_z((o.yaw_deg as f32).to_radians())));
+    }
+    items
+}
+
+/// The world one braking step in (its query structures built), and the scene as it stands
+/// then rendered from the robot's rig. The loop's own drawing of the world
+/// (`parallax_sim::draw_items`) must be that same scene.
 fn world_and_frame(renderer: &mut Renderer, scene: &Scene) -> (World, StereoFrame, Affine3A) {
     let mut world = World::new(scene);
     world.step(BrakeCommand { brake: true });
     let rig = Rig::from_scene(scene);
     let robot = world.robot();
     let mut frame = StereoFrame::new(&rig);
-    let items = parallax_sim::draw_items(scene, &world);
+    let items = scene_items(scene, world.time());
+    for (drawn, placed) in parallax_sim::draw_items(scene, &world).iter().zip(&items) {
+        assert!(
+            drawn.position.distance(placed.position) < 1e-4
+                && [Vec3::X, Vec3::Z].iter().all(|&a| (drawn.rotation * a).distance(placed.rotation * a) < 1e-5),
+            "the loop draws obstacle {} at {} {:?}, the scene puts it at {} {:?}",
+            drawn.instance,
+            drawn.position,
+            drawn.rotation,
+            placed.position,
+            placed.rotation
+        );
+    }
     renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame);
     let [left, _] = rig.eye_poses(robot.position, robot.rotation);
     (world, frame, left)
@@ -297,7 +324,7 @@ fn the_clearance_is_the_distance_to_the_drawn_geometry() {
             let half = scene.robot.size.map(|s| s as f32 / 2.0);
             let body = Cuboid::new(Vector::new(half[0], half[1], half[2]));
             let pose = Pose::from_parts(robot.position, robot.rotation);
-            let item = &parallax_sim::draw_items(&scene, &world)[1];
+            let item = &scene_items(&scene, world.time())[1];
             let triangles = item.triangles();
             let vertices: Vec<Vector> = triangles.iter().flatten().copied().collect();
             let indices: Vec<[u32; 3]> = (0..triangles.len() as u32).map(|t| [3 * t, 3 * t + 1, 3 * t + 2]).collect();
