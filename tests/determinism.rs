@@ -77,13 +77,7 @@ fn a_latency_shorter_than_a_frame_runs_sequentially() {
 /// The run's content: its summary less the clock (wall time, the real-time factor, the
 /// stage medians, the start-up time).
 fn content(s: parallax_sim::RunSummary) -> parallax_sim::RunSummary {
-    parallax_sim::RunSummary {
-        wall_time_s: 0.0,
-        realtime_factor: 0.0,
-        median: Default::default(),
-        startup_s: 0.0,
-        ..s
-    }
+    parallax_sim::RunSummary { wall_time_s: 0.0, realtime_factor: 0.0, median: Default::default(), startup_s: 0.0, ..s }
 }
 
 proptest::proptest! {

@@ -65,3 +65,39 @@ fn reference_page_documents_exactly_the_schema() {
     let unknown: Vec<_> = documented.iter().filter(|k| !keys.contains(*k) && !k.ends_with("material")).collect();
     assert!(unknown.is_empty(), "documented keys the schema does not have: {unknown:?}");
 }
+
+/// Every test `docs/rules.md` names exists: `crate::module::name`, `file::name` or
+/// `…name` (the module of the name before it), each a `fn name` somewhere in the sources.
+#[test]
+fn every_test_the_rules_name_exists() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let rules = std::fs::read_to_string(root.join("docs/rules.md")).unwrap();
+    let mut sources = String::new();
+    let mut stack = vec![root.join("crates"), root.join("tests"), root.join("src")];
+    while let Some(dir) = stack.pop() {
+        for entry in std::fs::read_dir(&dir).unwrap().flatten() {
+            let path = entry.path();
+            if path.is_dir() {
+                stack.push(path);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                sources += &std::fs::read_to_string(&path).unwrap();
+            }
+        }
+    }
+    let mut named = 0;
+    for quoted in rules.split('`').skip(1).step_by(2) {
+        let name = quoted.rsplit("::").next().unwrap().trim_start_matches('…');
+        // Module paths (`parallax_sim::cause`) are not tests.
+        let is_test = (quoted.contains("::") || quoted.starts_with('…')) && !quoted.starts_with("parallax");
+        if !is_test || !name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
+            continue;
+        }
+        // `…walls_…`: an elided family, named in full beside it.
+        if name.ends_with('_') {
+            continue;
+        }
+        named += 1;
+        assert!(sources.contains(&format!("fn {name}(")), "docs/rules.md names `{quoted}`, and no `fn {name}` exists");
+    }
+    assert!(named > 80, "only {named} test names found in docs/rules.md");
+}

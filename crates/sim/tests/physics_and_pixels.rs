@@ -40,8 +40,8 @@ const DRAWN_M: f32 = 990.0;
 const CASES: u32 = 256;
 
 /// An obstacle of `shape`'s kind, random in size, place, elevation and yaw, as scene TOML:
-/// its footprint's bounding circle `gap` (m) in front of the robot's front and the cameras
-/// (x = 0.3), within the view's width at its distance.
+/// its footprint's bounding circle `gap` (m) in front of the robot's front (x = 0.3), within
+/// the view's width at its distance.
 fn obstacle(shape: &'static str, gap: std::ops::Range<f64>) -> impl Strategy<Value = String> {
     let size = match shape {
         "box" => (0.05..3.0f64, 0.05..3.0f64, 0.05..3.0f64)
@@ -77,11 +77,19 @@ fn any_obstacle(gap: std::ops::Range<f64>) -> impl Strategy<Value = String> {
     proptest::sample::select(&SHAPES[..]).prop_flat_map(move |shape| obstacle(shape, gap.clone()))
 }
 
-/// The shape under test, and half the time a second obstacle of any shape.
+/// The shape under test, and half the time a second obstacle of any shape, seen by a rig
+/// mounted anywhere from the robot's front back to over its middle, level or pitched down
+/// (then the cameras look over the robot's own body, which is not drawn and no ray meets).
 fn scene(shape: &'static str) -> impl Strategy<Value = String> {
-    (obstacle(shape, 0.5..14.0), proptest::option::of(any_obstacle(0.5..14.0))).prop_map(|(first, second)| {
-        format!("[rig]\nwidth = {WIDTH}\nheight = {HEIGHT}\nfocal_px = 80\n\n{first}\n{}", second.unwrap_or_default())
-    })
+    let rig = (0.0..0.3f64, prop_oneof![Just(0.0), 0.0..30.0f64]);
+    (obstacle(shape, 0.5..14.0), proptest::option::of(any_obstacle(0.5..14.0)), rig).prop_map(
+        |(first, second, (forward, pitch))| {
+            format!(
+                "[rig]\nwidth = {WIDTH}\nheight = {HEIGHT}\nfocal_px = 80\nmount_forward = {forward}\npitch_deg = {pitch}\n\n{first}\n{}",
+                second.unwrap_or_default()
+            )
+        },
+    )
 }
 
 fn load(text: &str) -> Scene {

@@ -197,7 +197,8 @@ impl World {
 
         self.braking = cmd.brake;
         let mu = self.scene.robot.brake_friction as f32;
-        let g = self.scene.physics.gravity as f32;
+        // What the tyres can take on this ground: the same μg braking gets.
+        let grip_accel = Self::braking_deceleration(&self.scene) as f32;
         let target = self.scene.robot.speed as f32;
         let robot = &mut self.physics.bodies[self.robot];
         let mass = robot.mass();
@@ -207,12 +208,12 @@ impl World {
         if !cmd.brake {
             // Cruise: a force along the heading toward the set speed, bounded by the tyres' grip.
             let forward = v_before.dot(heading);
-            let force = (mass * CRUISE_GAIN * (target - forward)).clamp(-mass * mu * g, mass * mu * g);
+            let force = (mass * CRUISE_GAIN * (target - forward)).clamp(-mass * grip_accel, mass * grip_accel);
             // The tyres hold it to its heading: a lateral force against any sideways speed,
             // bounded by their grip as well.
             let sideways = v_before - heading * forward;
             let sideways = Vec3::new(sideways.x, sideways.y, 0.0);
-            let grip = (-sideways * mass / self.dt as f32).clamp_length_max(mass * mu * g);
+            let grip = (-sideways * mass / self.dt as f32).clamp_length_max(mass * grip_accel);
             robot.add_force(heading * force + grip, true);
             // Steering: pure pursuit along the route sets the yaw rate v·κ.
             let p = robot.translation();
@@ -429,6 +430,50 @@ mod tests {
         let hit = (0..1000).find_map(|_| w.step(BrakeCommand::default()).first().copied()).expect("hits the cone");
         assert_eq!(hit.obstacle, 0);
         assert!((hit.time - 3.24).abs() < 0.02, "{}", hit.time);
+    }
+
+    /// Taking a bend faster than the tyres allow, the robot runs wide: they hold it to its
+    /// heading with at most the μg braking gets (the slipperier of tyre and ground).
+    #[test]
+    fn the_tyres_hold_the_robot_to_its_heading_no_harder_than_their_grip() {
+        // A right angle at 20 m, at 8 m/s: on grippy ground it follows; on ice (μ = 0.1) the
+        // sideways acceleration is capped at 0.98 m/s² and it slides wide.
+        let text = |mu: f64| format!("[robot]\nspeed = 8.0\nroute = [[20, 0], [20, 40]]\n[ground]\nfriction = {mu}\n");
+        let run = |mu: f64| {
+            let s = scene(&text(mu));
+            let mut w = World::new(&s);
+            let (mut v_prev, mut worst_side) = (w.robot().velocity, 0.0f32);
+            for _ in 0..(4.0 * 200.0) as usize {
+                w.step(BrakeCommand { brake: false });
+                let r = w.robot();
+                let heading = r.rotation * Vec3::X;
+                let side = heading.truncate().perp();
+                worst_side = worst_side.max(((r.velocity - v_prev).truncate().dot(side) * 200.0).abs());
+                v_prev = r.velocity;
+            }
+            (worst_side, w.robot().position)
+        };
+        let (ice, wide) = run(0.1);
+        let (_, tight) = run(1.0);
+        assert!(ice <= 0.1 * 9.81 * 1.05, "sideways {ice} m/s² on ice");
+        assert!(wide.x > tight.x + 2.0, "on ice it runs wide: x {} against {}", wide.x, tight.x);
+    }
+
+    /// A distance trigger counts from the robot's front: `robot.size[0] / 2` ahead of its
+    /// centre.
+    #[test]
+    fn a_distance_trigger_counts_from_the_robots_front() {
+        // A 2 m long robot at 5 m/s: its front starts 1 m ahead of its centre, 9 m from the
+        // obstacle's centre at 10 m; within 4 m of it after 1 s (its width would say 1.16 s).
+        let s = scene(
+            "[robot]\nspeed = 5.0\nsize = [2.0, 0.4, 0.3]\n[[obstacle]]\nshape = \"box\"\nsize = [0.5, 0.5, 0.5]\nat = [10, 0]\nmotion = { velocity = [0, 1] }\nstart = { robot_within_m = 4 }\n",
+        );
+        let mut w = World::new(&s);
+        while w.obstacles()[0].schedule.started.is_none() && w.time() < 3.0 {
+            w.step(BrakeCommand { brake: false });
+        }
+        let started = w.obstacles()[0].schedule.started.expect("the trigger fired");
+        assert!((started - 1.0).abs() <= 0.03, "started at {started} s");
     }
 
     #[test]
