@@ -92,8 +92,9 @@ fn every_test_the_rules_name_exists() {
         if !is_test || !name.chars().all(|c| c.is_ascii_lowercase() || c.is_ascii_digit() || c == '_') {
             continue;
         }
-        // `…walls_…`: an elided family, named in full beside it.
-        if name.ends_with('_') {
+        // `…walls_…`: an elided family, named in full beside it; `crate::module::test`: the
+        // page's own example.
+        if name.ends_with('_') || !name.contains('_') {
             continue;
         }
         named += 1;

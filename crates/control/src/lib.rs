@@ -263,9 +263,11 @@ impl Controller {
         if nearest.is_none() && !held {
             self.last_seen = None;
         }
+        // The latch: braking keeps at least the reach it began with (`reach` takes the max),
+        // and a hold keeps the latched reach.
         self.latched = match (nearest, held) {
-            (Some(j), _) => j.reach.or(self.latched),
-            (None, true) => self.reach(speed, 0.0).or(self.latched),
+            (Some(j), _) => j.reach,
+            (None, true) => self.latched,
             (None, false) => None,
         };
         let d = Decision {
@@ -574,6 +576,18 @@ mod tests {
         // At the stopped speed itself the robot still moves; below it, a hold ends at once.
         assert!(c.observe(1.86, STOPPED_SPEED, &dets(vec![])).held);
         assert!(!c.observe(1.87, STOPPED_SPEED * 0.99, &dets(vec![])).brake);
+    }
+
+    #[test]
+    fn an_object_at_the_reach_itself_brakes_and_one_beyond_it_does_not() {
+        let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
+        let reach = policy.reach(10.0, 0.0, 0.25).unwrap();
+        let at = |depth: f32| {
+            let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
+            c.observe(0.0, 10.0, &dets(vec![object([-0.2, 0.2], depth, 2.5)])).brake
+        };
+        assert!(at(reach), "at the reach, {reach} m");
+        assert!(!at(reach + 0.01), "1 cm beyond it");
     }
 
     #[test]

@@ -21,7 +21,8 @@ pub fn wilson(k: u64, n: u64) -> (f64, f64) {
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
     let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
-    ((centre - half).max(0.0), (centre + half).min(1.0))
+    // Rounding aside, the interval holds the observed rate (at k = n the upper bound is 1).
+    ((centre - half).clamp(0.0, p), (centre + half).clamp(p, 1.0))
 }
 
 /// What the report reads of one stored run.
@@ -1319,6 +1320,19 @@ mod tests {
         let md = verdict(&rs, 0.05);
         assert!(md.contains("9 m is the smallest swept threshold without collisions"), "{md}");
         assert!(md.contains("no swept threshold avoided collisions"), "{md}");
+        // A threshold whose runs all ended before reaching the obstacle avoided nothing.
+        let mut rs = cell(0, 10.0, Th, 2.5, &[End::NeverReached], 3);
+        rs.extend(cell(10, 10.0, Th, 9.0, &[End::Stopped], 3));
+        let v = verdicts(&rs, 0.05);
+        assert_eq!(v[0].smallest_safe_threshold, Some(Some(9.0)));
+    }
+
+    #[test]
+    fn a_run_that_stopped_for_nothing_and_then_collided_counts_as_both() {
+        let mut rs = cell(0, 10.0, BrakePolicy::StoppingDistance, 2.5, &[End::Collided], 3);
+        rs[0].summary.nuisance_brake = true;
+        let p = &verdicts(&rs, 0.05)[0].policies[0];
+        assert_eq!((p.collisions, p.nuisance, p.finding), (3, 1, Finding::Collides));
     }
 
     #[test]
@@ -1448,6 +1462,14 @@ mod tests {
         let (lo, hi) = wilson(5, 10);
         assert!((lo - 0.2366).abs() < 1e-3 && (hi - 0.7634).abs() < 1e-3, "{lo} {hi}");
         assert_eq!(wilson(0, 0), (0.0, 1.0));
+        // A bound, never past 0 or 1, around the observed rate.
+        for n in 1..=400 {
+            for k in [0, 1, n / 2, n - 1, n] {
+                let (lo, hi) = wilson(k, n);
+                let p = k as f64 / n as f64;
+                assert!((0.0..=p).contains(&lo) && (p..=1.0).contains(&hi), "{k}/{n}: {lo} {hi}");
+            }
+        }
     }
     /// A run of one cell (`fam`, 10 m/s, stopping-distance) from a code: 0 collided, 1
     /// stopped, 2 nuisance, 3 never reached (inconclusive), 4 drove on.

@@ -524,6 +524,50 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_at_the_need_itself_was_still_a_chance_to_stop() {
+        // Need 9.5 m exactly: frame 11 (9.5 m) is the last chance, read right, no brake.
+        let mut f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
+        f.iter_mut().for_each(|f| f.sightings[0].need = 9.5);
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::LateralError);
+    }
+
+    #[test]
+    fn a_controller_reach_short_of_the_reading_is_the_closing_speed() {
+        // Frame 11: truly 9.5 m, read 9.8 m (right), the controller's own reach 9.6 m — short
+        // of what it read, though beyond the truth.
+        let mut f = approach(15.0, 9.87, |_, z| (true, Some(z + 0.3), false));
+        f.iter_mut().for_each(|f| f.sightings[0].policy_reach = Some(f.sightings[0].true_depth as f64 + 0.1));
+        let d = collision(&f, &[], None, 0, 1.5);
+        assert_eq!(d.cause, Cause::ClosingSpeed, "{d:?}");
+    }
+
+    #[test]
+    fn a_wrong_depth_within_the_reach_is_no_depth_error() {
+        // A far-reaching policy (20 m): every reading 4 m long, wrong, but within the reach —
+        // the policy would have braked for it; the corridor is why it did not.
+        let f = approach(15.0, 20.0, |_, z| (true, Some(z + 4.0), false));
+        assert_eq!(collision(&f, &[], None, 0, 1.5).cause, Cause::LateralError);
+    }
+
+    #[test]
+    fn a_dropped_frame_inside_the_need_is_not_the_cause() {
+        // Frame 11 (9.5 m, the only one in [need, reach]) missing without a drop; the sensor
+        // dropped 12, at 9.0 m — inside the 9.37 m needed: too late either way.
+        let (mut f, dropped) = dropping(approach(15.0, 9.87, |_, z| (true, Some(z), z <= 9.87)), &[12]);
+        f.retain(|f| (f.time - 0.55).abs() > 1e-9);
+        assert_eq!(collision(&f, &dropped, None, 0, 1.5).cause, Cause::Policy);
+    }
+
+    #[test]
+    fn frames_after_the_impact_say_nothing_about_it() {
+        // Out of view until the impact at 0.5 s, in view after it: never seen in time.
+        let mut f = approach(15.0, 9.87, |_, z| (true, Some(z), false));
+        f.iter_mut().for_each(|f| f.sightings[0].visible = f.time > 0.5);
+        let d = collision(&f, &[], None, 0, 0.5);
+        assert_eq!((d.cause, d.avoidable), (Cause::Unavoidable, false), "{d:?}");
+    }
+
+    #[test]
     fn a_dropped_frame_that_would_have_braked_in_time_is_the_cause() {
         // Only frame 11 (9.5 m) lies in [need 9.37, reach 9.87]; frames 10 and 12 read 10.0
         // and 9.0 m. The sensor drops 11: nothing brakes in time.
