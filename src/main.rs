@@ -894,18 +894,17 @@ fn eval_merge(
         "--fail-unless-safe cannot decide on a partial set: drop --allow-partial".to_owned()
     })?;
     let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
-    let merged = parallax_eval::sweep::merge(dirs, out)?;
-    println!(
-        "merged     {} runs from {} folders into {}",
-        merged.len(),
-        dirs.len(),
-        out.join("results.jsonl").display()
-    );
-    let Some(plan) = plan else { return Ok(()) };
+    let merged = parallax_eval::sweep::merged(dirs, plan.as_ref())?;
+    let write = |records: &[parallax_eval::sweep::RunRecord]| -> Result<(), Failure> {
+        let path = parallax_eval::sweep::write_results(out, records)?;
+        println!("merged     {} runs from {} folders into {}", records.len(), dirs.len(), path.display());
+        Ok(())
+    };
+    let Some(plan) = plan else { return write(&merged) };
     let missing = parallax_eval::sweep::missing(&plan, &merged);
     let total = plan.runs().len();
     if !missing.is_empty() {
-        let shown: Vec<&str> = missing.iter().take(5).map(String::as_str).collect();
+        let shown: Vec<&str> = missing.iter().take(5).map(|r| r.id.as_str()).collect();
         let more = if missing.len() > 5 { format!(" and {} more", missing.len() - 5) } else { String::new() };
         let what = format!(
             "{} of {total} runs of plan `{}` are missing: {}{more}",
@@ -913,11 +912,22 @@ fn eval_merge(
             plan.name,
             shown.join(", ")
         );
-        ensure(allow_partial, Exit::CheckFailed, || {
-            format!("{what}; rerun the shards that hold them, or pass --allow-partial")
-        })?;
+        // Which shards to run again, when the folders say how the plan was split.
+        let rerun = match parallax_eval::sweep::shard_count(dirs) {
+            Some(n) => {
+                let mut shards: Vec<u64> = missing.iter().map(|r| r.index % n).collect();
+                shards.dedup();
+                shards.sort_unstable();
+                shards.dedup();
+                let list: Vec<String> = shards.iter().map(|k| format!("--shard {k}/{n}")).collect();
+                format!("rerun {} of plan `{}`", list.join(", "), plan.name)
+            }
+            None => "rerun the shards that hold them".to_owned(),
+        };
+        ensure(allow_partial, Exit::CheckFailed, || format!("{what}; {rerun}, or pass --allow-partial"))?;
         eprintln!("warning: {what}; the report covers the rest");
     }
+    write(&merged)?;
     let partial = if missing.is_empty() {
         String::new()
     } else {

@@ -75,8 +75,9 @@ fn four_shards_merged_equal_one_unsharded_run() {
     let only3: Vec<std::path::PathBuf> = (0..3).map(|k| dir.join(format!("shard-{k}"))).collect();
     for (k, d) in only3.iter().enumerate() {
         std::fs::create_dir_all(d).unwrap();
-        let f = format!("results-{k}-of-4.jsonl");
-        std::fs::copy(shards.join(&f), d.join(&f)).unwrap();
+        for f in [format!("results-{k}-of-4.jsonl"), "plan.sha256".into()] {
+            std::fs::copy(shards.join(&f), d.join(&f)).unwrap();
+        }
     }
     let m = parallax()
         .args(["eval", "merge"])
@@ -90,10 +91,33 @@ fn four_shards_merged_equal_one_unsharded_run() {
     assert_eq!(m.status.code(), Some(1), "{stderr}");
     assert!(
         stderr.starts_with("error: 2 of 8 runs of plan `tiny` are missing: tiny/")
+            && stderr.contains("rerun --shard 3/4 of plan `tiny`")
             && stderr.contains("--allow-partial"),
         "{stderr}"
     );
     assert!(!partial.join("report.md").exists(), "no report presented as whole");
+    assert!(!partial.join("results.jsonl").exists(), "no partial results presented as whole");
+    // Another plan's results under the same run ids (a longer duration) are refused.
+    let other = dir.join("other.toml");
+    let text = std::fs::read_to_string(PLAN).unwrap().replace("seeds = 2", "seeds = 2\nduration_s = 9.0");
+    std::fs::write(
+        &other,
+        text.replace("tiny_family.toml", &format!("{}/tests/plans/tiny_family.toml", env!("CARGO_MANIFEST_DIR"))),
+    )
+    .unwrap();
+    let m = parallax()
+        .args(["eval", "merge"])
+        .arg(&shards)
+        .arg("--out")
+        .arg(dir.join("wrong"))
+        .arg("--plan")
+        .arg(&other)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&m.stderr);
+    assert_eq!(m.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("holds results of a different plan") && stderr.contains("shards"), "{stderr}");
+    assert!(!dir.join("wrong").join("results.jsonl").exists());
     let m = parallax()
         .args(["eval", "merge"])
         .args(&only3)
@@ -209,7 +233,11 @@ fn report_agrees_with_results(md: &str, results: &Path) {
         let key = (
             r["family"].as_str().unwrap().to_owned(),
             format!("{} m/s", r["speed"].as_f64().unwrap()),
-            r["policy"].as_str().unwrap().to_owned(),
+            // The report names a threshold policy with its threshold.
+            match r["policy"].as_str().unwrap() {
+                "threshold" => format!("threshold {} m", r["threshold_m"].as_f64().unwrap()),
+                p => p.to_owned(),
+            },
             r["summary"]["segmenter"].as_str().unwrap().to_owned(),
         );
         let e = truth.entry(key).or_default();

@@ -429,8 +429,10 @@ impl SuiteRun {
 pub fn junit(results: &[SceneResult], run: &SuiteRun) -> String {
     use quick_junit::{NonSuccessKind, Report, TestCase, TestCaseStatus, TestSuite};
     let mut suite = TestSuite::new("parallax scenes");
-    // The attributes the strict (Ant) JUnit schema requires of a testsuite.
-    suite.set_timestamp(run.started);
+    // The attributes the strict (Ant) JUnit schema requires of a testsuite; its timestamp is
+    // `YYYY-MM-DDThh:mm:ss`, no fraction and no zone (quick-junit's own has both): UTC.
+    let utc = run.started.with_timezone(&chrono::Utc);
+    suite.extra.insert("timestamp".into(), utc.format("%Y-%m-%dT%H:%M:%S").to_string().as_str().into());
     suite.set_time(run.elapsed);
     suite.extra.insert("hostname".into(), run.hostname.as_str().into());
     for r in results {
@@ -702,7 +704,7 @@ mod tests {
         let xml = junit(&[ok, bad], &run());
         assert!(xml.contains(r#"tests="2""#) && xml.contains(r#"errors="1""#), "{xml}");
         let suite = xml.lines().find(|l| l.contains("<testsuite ")).expect("a testsuite");
-        for attr in [r#"time="12.500""#, r#"timestamp="2026-12-14T10:00:00.000+00:00""#, r#"hostname="ci-1""#] {
+        for attr in [r#"time="12.500""#, r#"timestamp="2026-12-14T10:00:00""#, r#"hostname="ci-1""#] {
             assert!(suite.contains(attr), "{attr} in {suite}");
         }
         assert!(xml.contains(r#"type="ERROR""#), "errors and failures carry a type: {xml}");

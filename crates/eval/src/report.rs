@@ -54,7 +54,10 @@ pub struct CellStats {
     pub threshold_m: f64,
     pub segmenter: String,
     pub runs: u64,
+    /// Runs that never reached the obstacle (timed out with it still ahead, or interrupted).
+    pub inconclusive: u64,
     pub collisions: u64,
+    /// 95 % Wilson interval of the collision rate over the conclusive runs.
     pub interval: (f64, f64),
     pub mean_impact_speed: Option<f64>,
     pub min_clearance: f64,
@@ -87,6 +90,16 @@ pub fn stack_suffix(r: &RunRecord) -> String {
     s
 }
 
+/// The one name of what a run braked by — `threshold 2.5 m` or `stopping-distance` — with
+/// what it used beyond it ([`stack_suffix`]): the label of cells, verdicts and plot series.
+pub fn policy_label(r: &RunRecord) -> String {
+    let base = match r.policy {
+        parallax_scene::BrakePolicy::Threshold => format!("threshold {} m", r.threshold_m),
+        p => policy_name(p).to_owned(),
+    };
+    base + &stack_suffix(r)
+}
+
 fn mean(v: &[f64]) -> Option<f64> {
     (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
 }
@@ -108,15 +121,17 @@ pub fn cells(records: &[RunRecord]) -> Vec<CellStats> {
             let runs = &groups[k];
             let first = runs[0].r;
             let collisions = runs.iter().filter(|r| r.collided).count() as u64;
+            let inconclusive = runs.iter().filter(|r| r.inconclusive).count() as u64;
             let mut c = CellStats {
                 family: first.family.clone(),
                 speed: first.speed,
-                policy: format!("{}{}", policy_name(first.policy), stack_suffix(first)),
+                policy: policy_label(first),
                 threshold_m: first.threshold_m,
                 segmenter: first.summary.segmenter.clone(),
                 runs: runs.len() as u64,
+                inconclusive,
                 collisions,
-                interval: wilson(collisions, runs.len() as u64),
+                interval: wilson(collisions, runs.len() as u64 - inconclusive),
                 mean_impact_speed: mean(&runs.iter().filter_map(|r| r.impact_speed).collect::<Vec<_>>()),
                 min_clearance: runs.iter().map(|r| r.r.summary.min_clearance_m as f64).fold(f64::INFINITY, f64::min),
                 mean_stopping: mean(
@@ -503,12 +518,7 @@ pub fn verdicts(records: &[RunRecord], target: f64) -> Vec<SpeedVerdict> {
             let r0 = here[0];
             let mut by_policy: BTreeMap<(String, String), Vec<&RunRecord>> = BTreeMap::new();
             for r in &here {
-                let mut label = match r.policy {
-                    parallax_scene::BrakePolicy::Threshold => format!("threshold {} m", r.threshold_m),
-                    p => policy_name(p).to_owned(),
-                };
-                label += &stack_suffix(r);
-                by_policy.entry((label, r.summary.segmenter.clone())).or_default().push(r);
+                by_policy.entry((policy_label(r), r.summary.segmenter.clone())).or_default().push(r);
             }
             let policies = by_policy
                 .into_iter()
@@ -800,7 +810,7 @@ pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str
             c.segmenter,
             c.runs,
             c.collisions,
-            100.0 * c.collisions as f64 / c.runs as f64,
+            100.0 * c.collisions as f64 / (c.runs - c.inconclusive).max(1) as f64,
             100.0 * c.interval.0,
             100.0 * c.interval.1,
             opt(c.mean_impact_speed, "m/s"),
@@ -825,11 +835,10 @@ fn plot_collisions(records: &[RunRecord]) -> String {
     let cs = cells(records);
     let mut series: BTreeMap<String, BTreeMap<u64, (u64, u64)>> = BTreeMap::new();
     for c in &cs {
-        let policy = if c.policy == "threshold" { format!("threshold {} m", c.threshold_m) } else { c.policy.clone() };
-        let label = format!("{}: {policy}", c.family);
+        let label = format!("{}: {}", c.family, c.policy);
         let e = series.entry(label).or_default().entry((c.speed * 1000.0) as u64).or_default();
         e.0 += c.collisions;
-        e.1 += c.runs;
+        e.1 += c.runs - c.inconclusive;
     }
     let vmax = cs.iter().map(|c| c.speed).fold(1.0, f64::max) * 1.1;
     let mut svg = String::new();
@@ -1426,6 +1435,26 @@ mod tests {
         assert_eq!((v[0].policies[0].collisions, v[0].policies[1].collisions), (0, 2));
         assert_eq!(cells(&rs)[1].policy, "stopping-distance + tracking + hold 1 s");
         assert_eq!(stack_suffix(&rs[0]), "");
+        // Thresholds with tracking: one series per threshold in the plot, as in the cells.
+        let mut th = cell(20, 5.0, BrakePolicy::Threshold, 2.5, &[End::Stopped], 2);
+        th.extend(cell(30, 5.0, BrakePolicy::Threshold, 6.0, &[End::Collided], 2));
+        for r in &mut th {
+            r.tracking = true;
+            r.id = r.id.replace("/seed=", ",tracking=true/seed=");
+        }
+        let labels: Vec<String> = cells(&th).iter().map(|c| c.policy.clone()).collect();
+        assert_eq!(labels, ["threshold 2.5 m + tracking", "threshold 6 m + tracking"]);
+        let svg = plot_collisions(&th);
+        assert!(svg.contains("threshold 2.5 m + tracking") && svg.contains("threshold 6 m + tracking"), "two series");
+    }
+
+    #[test]
+    fn a_cell_s_rate_is_over_its_conclusive_runs() {
+        let mut rs = cell(0, 5.0, BrakePolicy::StoppingDistance, 2.5, &[End::Collided, End::NeverReached], 4);
+        rs.extend(cell(4, 5.0, BrakePolicy::StoppingDistance, 2.5, &[End::Stopped], 2));
+        let c = &cells(&rs)[0];
+        assert_eq!((c.runs, c.inconclusive, c.collisions), (6, 2, 2));
+        assert_eq!(c.interval, wilson(2, 4));
     }
 
     #[test]

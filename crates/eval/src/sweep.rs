@@ -564,27 +564,72 @@ fn one_run(
     })
 }
 
-/// Merges the results files of `dirs` (shards) into `out/results.jsonl`: one record per run
-/// id, in plan order. Returns the merged records.
-pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Vec<RunRecord>, EvalError> {
+/// The records of the results files of `dirs` (shards): one per run id, in plan order.
+/// With `plan`, every folder must hold that plan's results (its fingerprint, which
+/// `parallax eval` leaves beside them): a folder of another plan — other runs, settings or
+/// scenes under the same run ids — is refused, naming it.
+pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, EvalError> {
+    let mine = plan.map(fingerprint).transpose()?;
     let mut all = vec![];
     for d in dirs {
         if !d.is_dir() {
             return Err(EvalError::Input(format!("{}: not a folder of eval results", d.display())));
         }
+        if let (Some(mine), Some(plan)) = (&mine, plan) {
+            match std::fs::read_to_string(d.join(FINGERPRINT_FILE)) {
+                Ok(theirs) if theirs.trim() == mine => {}
+                Ok(theirs) => {
+                    return Err(EvalError::Input(format!(
+                        "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): merge only the folders of this plan's shards",
+                        d.display(),
+                        &theirs.trim()[..12.min(theirs.trim().len())],
+                        plan.name,
+                        &mine[..12]
+                    )));
+                }
+                Err(_) => {
+                    return Err(EvalError::Input(format!(
+                        "{}: no {FINGERPRINT_FILE}, so nothing says these results are plan `{}`'s: merge the folders `parallax eval` wrote",
+                        d.display(),
+                        plan.name
+                    )));
+                }
+            }
+        }
         all.extend(finished(d)?);
     }
     all.sort_by_key(|r| r.index);
     all.dedup_by(|a, b| a.id == b.id);
+    Ok(all)
+}
+
+/// Writes `records` as `out/results.jsonl`, whole or not at all (written aside, then renamed).
+pub fn write_results(out: &Path, records: &[RunRecord]) -> Result<PathBuf, EvalError> {
     std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     let mut text = String::new();
-    for r in &all {
+    for r in records {
         text += &serde_json::to_string(r).expect("records serialise");
         text.push('\n');
     }
     let path = out.join("results.jsonl");
-    std::fs::write(&path, text).map_err(EvalError::write(&path))?;
-    Ok(all)
+    let tmp = out.join(format!("results.jsonl.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, text).map_err(EvalError::write(&tmp))?;
+    std::fs::rename(&tmp, &path).map_err(EvalError::write(&path))?;
+    Ok(path)
+}
+
+/// The shard count `N` of the `results-K-of-N.jsonl` files in `dirs`, when they all agree.
+pub fn shard_count(dirs: &[PathBuf]) -> Option<u64> {
+    let counts: std::collections::BTreeSet<u64> = dirs
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .filter_map(|e| {
+            let name = e.ok()?.file_name().into_string().ok()?;
+            name.strip_prefix("results-")?.strip_suffix(".jsonl")?.split_once("-of-")?.1.parse().ok()
+        })
+        .collect();
+    (counts.len() == 1).then(|| *counts.first().expect("one"))
 }
 
 /// A digest of what `plan`'s runs are: every run's id, the plan's run settings, and each
@@ -660,10 +705,10 @@ fn discard_results(out: &Path) -> Result<(), EvalError> {
     Ok(())
 }
 
-/// The ids of `plan`'s runs that `records` lack, in plan order.
-pub fn missing(plan: &Plan, records: &[RunRecord]) -> Vec<String> {
+/// The runs of `plan` that `records` lack, in plan order.
+pub fn missing(plan: &Plan, records: &[RunRecord]) -> Vec<RunSpec> {
     let have: std::collections::HashSet<&str> = records.iter().map(|r| r.id.as_str()).collect();
-    plan.runs().into_iter().filter(|r| !have.contains(r.id.as_str())).map(|r| r.id).collect()
+    plan.runs().into_iter().filter(|r| !have.contains(r.id.as_str())).collect()
 }
 
 /// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
