@@ -1,5 +1,5 @@
 # A Parallax evaluation sharded over a Kubernetes Indexed Job: each pod runs
-# `parallax eval` on its share (index % completions) and writes its own
+# `parallax eval` on its share (shard index of completions) and writes its own
 # results-K-of-N.jsonl to the shared volume; afterwards, merge once:
 #   parallax eval merge /results --out /results/merged --plan plans/example.toml
 # The image is deploy/Dockerfile's (the binary with the model built in, ONNX Runtime in its

@@ -241,8 +241,9 @@ enum Command {
         /// Output folder (results are appended; finished runs are not redone).
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Run only runs with index % N == K [default: in a job array, shard K = the array
-        /// index (JOB_COMPLETION_INDEX or SLURM_ARRAY_TASK_ID) of --shards; else all].
+        /// Run only shard K of N (the plan's runs dealt out by a hash of their ids) [default:
+        /// in a job array, shard K = the array index (JOB_COMPLETION_INDEX or
+        /// SLURM_ARRAY_TASK_ID) of --shards; else all].
         #[arg(long, conflicts_with = "shards")]
         shard: Option<String>,
         /// In a job array: the number of shards the plan is split into; the array index is the
@@ -915,8 +916,8 @@ fn eval_merge(
         // Which shards to run again, when the folders say how the plan was split.
         let rerun = match parallax_eval::sweep::shard_count(dirs) {
             Some(n) => {
-                let mut shards: Vec<u64> = missing.iter().map(|r| r.index % n).collect();
-                shards.dedup();
+                let dealt = parallax_eval::sweep::deal(&plan.runs(), n);
+                let mut shards: Vec<u64> = missing.iter().map(|r| dealt[r.index as usize]).collect();
                 shards.sort_unstable();
                 shards.dedup();
                 let list: Vec<String> = shards.iter().map(|k| format!("--shard {k}/{n}")).collect();
@@ -1023,7 +1024,7 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
     // The policy, and what it reaches at cruise for an obstacle that stands.
     let v = scene.robot.speed;
     let decel = parallax_world::World::braking_deceleration(scene);
-    let frame_period = 1.0 / scene.rig.rate_hz as f64;
+    let frame_period = scene.rig.frame_period_s();
     let need = parallax_control::stopping_distance(v, scene.controller.latency_s, frame_period, decel);
     let hold = match scene.controller.hold_s {
         0.0 => String::new(),

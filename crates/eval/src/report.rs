@@ -12,12 +12,15 @@ use std::fmt::Write as _;
 /// At most this many failed runs get their decisive frame drawn in the HTML report.
 pub const GALLERY: usize = 12;
 
+/// The two-sided 95 % normal quantile, of every interval and count of runs here.
+const Z95: f64 = 1.959964;
+
 /// 95 % Wilson score interval of `k` successes in `n` trials.
 pub fn wilson(k: u64, n: u64) -> (f64, f64) {
     if n == 0 {
         return (0.0, 1.0);
     }
-    let (n, p, z) = (n as f64, k as f64 / n as f64, 1.959964);
+    let (n, p, z) = (n as f64, k as f64 / n as f64, Z95);
     let denom = 1.0 + z * z / n;
     let centre = (p + z * z / (2.0 * n)) / denom;
     let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt() / denom;
@@ -499,7 +502,7 @@ fn first_seen<'a>(items: impl Iterator<Item = &'a str>) -> Vec<&'a str> {
 /// Clean runs needed in all for the 95 % upper bound of 0 collisions to fall below `target`.
 pub fn runs_needed(target: f64) -> u64 {
     // Wilson's upper bound for k = 0 is z²/(n + z²): below `target` once n > z²(1 − t)/t.
-    let z2 = 1.959964f64 * 1.959964;
+    let z2 = Z95 * Z95;
     (z2 * (1.0 - target) / target).floor() as u64 + 1
 }
 

@@ -28,9 +28,11 @@
 //! unmeasured = ["free", "obstacle"]  # [detector] unmeasured
 //! ```
 //!
-//! A run's place in the plan (its index) decides its shard (`index % N == K`), so any
-//! number of machines split the same plan without talking to each other, and merging the
-//! shards' JSON lines gives exactly the unsharded result.
+//! The plan alone decides each run's shard ([`deal`]: the runs dealt out to the N shards in
+//! the order of a hash of their ids, so each shard gets a mix of the plan's axes and their
+//! counts differ by at most one), so any number of machines split the same plan without
+//! talking to each other, and merging the shards' JSON lines gives exactly the unsharded
+//! result.
 
 use crate::EvalError;
 use crate::report::GALLERY;
@@ -113,7 +115,7 @@ pub struct RunSpec {
     pub seed: u64,
 }
 
-/// Which share of the runs this process does: runs with `index % n == k`.
+/// Which share of the runs this process does: the runs [`deal`] gives shard `k` of `n`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Shard {
     pub k: u64,
@@ -471,7 +473,9 @@ pub fn run_plan(
     let file = shard.results_file(out);
     repair(&file).map_err(EvalError::write(&file))?;
     let have: std::collections::HashSet<String> = finished(out)?.into_iter().map(|r| r.id).collect();
-    let mine: Vec<RunSpec> = plan.runs().into_iter().filter(|r| r.index % shard.n == shard.k).collect();
+    let runs = plan.runs();
+    let mine: Vec<RunSpec> =
+        deal(&runs, shard.n).into_iter().zip(runs).filter(|&(k, _)| k == shard.k).map(|(_, r)| r).collect();
     let todo: Vec<&RunSpec> = mine.iter().filter(|r| !have.contains(&r.id)).collect();
     let skipped = (mine.len() - todo.len()) as u64;
     let writer =
@@ -559,7 +563,7 @@ fn one_run(
         baseline_m: scene.rig.baseline,
         margin_m: scene.controller.margin_m,
         decel: parallax_world::World::braking_deceleration(&scene),
-        frame_period_s: 1.0 / scene.rig.rate_hz as f64,
+        frame_period_s: scene.rig.frame_period_s(),
         summary,
     })
 }
@@ -703,6 +707,26 @@ fn discard_results(out: &Path) -> Result<(), EvalError> {
         }
     }
     Ok(())
+}
+
+/// The shard of `n` each of `runs` (a plan's, in plan order) falls in: the runs dealt out
+/// round-robin in the order of a hash of their ids. Dealt in plan order, the shards lined up
+/// with the plan's inner axes (4 shards of a 64-run plan: all the ground-truth runs in some,
+/// all the learned ones in others — 36 s against 97–99 s); dealt this way each shard gets a
+/// mix, and the counts differ by at most one.
+pub fn deal(runs: &[RunSpec], n: u64) -> Vec<u64> {
+    use sha2::{Digest, Sha256};
+    let key = |r: &RunSpec| {
+        let h = Sha256::digest(r.id.as_bytes());
+        u64::from_le_bytes(h[..8].try_into().expect("eight bytes"))
+    };
+    let mut order: Vec<(u64, usize)> = runs.iter().enumerate().map(|(i, r)| (key(r), i)).collect();
+    order.sort_unstable();
+    let mut shard = vec![0; runs.len()];
+    for (rank, &(_, i)) in order.iter().enumerate() {
+        shard[i] = rank as u64 % n.max(1);
+    }
+    shard
 }
 
 /// The runs of `plan` that `records` lack, in plan order.
@@ -896,5 +920,31 @@ mod tests {
         let e = Shard::from_env(env(listed), Some(4)).unwrap_err().to_string();
         assert_eq!(e, "SLURM_ARRAY_TASK_ID=7 is not a shard of 4 (shards are 0 to 3)");
         assert!(Shard::from_env(env(&[]), Some(4)).unwrap_err().to_string().contains("--shard K/N"));
+    }
+
+    #[test]
+    fn shards_get_even_counts_and_a_mix_of_the_plan() {
+        let plan = Plan::from_file(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../plans/example.toml")).unwrap();
+        let runs = plan.runs();
+        for n in [2, 3, 4, 7] {
+            let dealt = deal(&runs, n);
+            for k in 0..n {
+                let mine: Vec<&RunSpec> = runs.iter().zip(&dealt).filter(|&(_, &s)| s == k).map(|(r, _)| r).collect();
+                let (lo, hi) = (runs.len() as u64 / n, runs.len() as u64 / n + 1);
+                assert!((lo..=hi).contains(&(mine.len() as u64)), "shard {k}/{n}: {} runs", mine.len());
+                // Both segmenters, both families, every speed: a mix, not a slice of the plan.
+                let has = |f: &dyn Fn(&RunSpec) -> bool| mine.iter().any(|r| f(r));
+                assert!(
+                    has(&|r| r.id.contains("segmenter=gt")) && has(&|r| r.id.contains("segmenter=learned")),
+                    "{k}/{n}"
+                );
+                assert!(has(&|r| r.family == 0) && has(&|r| r.family == 1), "{k}/{n}");
+                for v in [2.0, 5.0, 10.0] {
+                    assert!(has(&|r| r.cell.speed == Some(v)), "{k}/{n} at {v} m/s");
+                }
+            }
+        }
+        // The plan alone decides: the same plan deals the same way.
+        assert_eq!(deal(&runs, 4), deal(&plan.runs(), 4));
     }
 }

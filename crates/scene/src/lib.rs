@@ -85,6 +85,12 @@ impl Default for Physics {
         Self { rate_hz: 200, gravity: 9.81 }
     }
 }
+impl Physics {
+    /// The length of one physics step (s).
+    pub fn step_s(&self) -> f64 {
+        1.0 / self.rate_hz as f64
+    }
+}
 
 /// The drivable ground plane.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
@@ -208,6 +214,11 @@ impl Default for RigSettings {
 }
 
 impl RigSettings {
+    /// The time between camera frames (s).
+    pub fn frame_period_s(&self) -> f64 {
+        1.0 / self.rate_hz as f64
+    }
+
     /// The focal length in pixels: `focal_px`, else from `fov_deg`, else 554.
     pub fn focal(&self) -> f64 {
         match (self.focal_px, self.fov_deg) {

@@ -237,7 +237,7 @@ pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
         BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
         BrakePolicy::StoppingDistance => Policy::StoppingDistance {
             decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
-            frame_period: 1.0 / scene.rig.rate_hz as f32,
+            frame_period: scene.rig.frame_period_s() as f32,
             margin: c.margin_m as f32,
         },
     };
@@ -299,7 +299,7 @@ impl Evidence {
             threshold: scene.detector.threshold_m as f32,
             decel: World::braking_deceleration(scene),
             route: scene.route(),
-            frame_period: 1.0 / scene.rig.rate_hz as f64,
+            frame_period: scene.rig.frame_period_s(),
             latency_s: scene.controller.latency_s,
             truth: Vec::new(),
             frames: 0,

@@ -248,10 +248,8 @@ pub fn collision(
     let window: Vec<&(&FrameFacts, Sighting)> =
         sighted.iter().filter(|(_, s)| s.true_depth as f64 >= s.need && s.true_depth as f64 <= s.reach).collect();
     // Read right: within the policy's reach, and within 10 % (at least 0.3 m) of the truth.
-    let correct = |s: &Sighting| {
-        s.segmented
-            && s.depth.is_some_and(|d| d as f64 <= s.reach && (d - s.true_depth).abs() <= (0.1 * s.true_depth).max(0.3))
-    };
+    let correct =
+        |s: &Sighting| s.segmented && s.depth.is_some_and(|d| d as f64 <= s.reach && reads_right(d, s.true_depth));
     let Some((last, sl)) = window.last().copied() else {
         if let Some(d) = dropped_in_window(frames, dropped, &sighted) {
             return diag(
@@ -356,6 +354,12 @@ struct DroppedChance {
 /// at which the obstacle — its depth, the need and the reach interpolated in time between
 /// the two — lay within the reach and beyond the need: the frame that would have braked in
 /// time.
+/// A depth reads the truth right: within 10 % of it, and at least 0.3 m near the robot (the
+/// one tolerance of the collision causes and of a nuisance stop's false match).
+pub fn reads_right(depth: f32, truth: f32) -> bool {
+    (depth - truth).abs() <= (0.1 * truth).max(0.3)
+}
+
 fn dropped_in_window(
     frames: &[FrameFacts],
     dropped: &[f64],

@@ -476,7 +476,7 @@ fn prospect(
         let b = (tau - latency).clamp(0.0, stop_s);
         v * tau.min(latency) + v * b - 0.5 * decel * b * b
     };
-    let dt = 1.0 / scene.physics.rate_hz as f64;
+    let dt = scene.physics.step_s();
     let along = route.project([robot.position.x as f64, robot.position.y as f64]).0;
     let steps = ((latency + stop_s) / dt).ceil() as u64;
     let in_path = now
@@ -486,7 +486,7 @@ fn prospect(
         });
     // An obstacle closes on the robot by moving back along the route.
     let s = |tau: f64| route.project(o.position_on(p.schedule, t + tau)).0;
-    let horizon = latency + 1.0 / scene.rig.rate_hz as f64 + stop_s;
+    let horizon = latency + scene.rig.frame_period_s() + stop_s;
     Prospect { in_path, approach_m: (s(0.0) - s(horizon)).max(0.0), closing_speed: (s(0.0) - s(dt)) / dt }
 }
 
@@ -571,7 +571,7 @@ pub(crate) fn nuisance(
         o.keypoints.iter().find_map(|k| {
             let d = k.depth?;
             let truth = frame.left.depth[k.y.round() as usize * w + k.x.round() as usize];
-            ((d - truth).abs() > (0.1 * truth).max(0.3)).then_some((k.kind, d, truth))
+            (!cause::reads_right(d, truth)).then_some((k.kind, d, truth))
         })
     });
     let (cause, detail) = match wrong {
@@ -659,8 +659,8 @@ pub fn run(scene: &Scene, opts: &RunOptions, progress: impl FnMut(f64)) -> Resul
 /// is later than the last physics step before frame k + 1, no step before frame k + 1 can
 /// depend on it, and running both at once gives exactly the sequential run.
 pub fn can_pipeline(scene: &Scene) -> bool {
-    let frame_period = 1.0 / scene.rig.rate_hz as f64;
-    let step = 1.0 / scene.physics.rate_hz as f64;
+    let frame_period = scene.rig.frame_period_s();
+    let step = scene.physics.step_s();
     scene.controller.latency_s >= frame_period - step / 2.0
 }
 
@@ -695,7 +695,7 @@ fn closed_loop(
     let steps_per_frame = scene.steps_per_frame() as u64;
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
     let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
-    let dt = 1.0 / scene.physics.rate_hz as f32;
+    let dt = scene.physics.step_s() as f32;
     // The frame to keep (`Stages::frame_at`): the first processed at or after the time asked
     // for. Once kept, the run ends at the next frame.
     let kept = std::cell::RefCell::new(None);
@@ -810,7 +810,7 @@ fn watch_standing(
     sink: &mut blocks::Sink,
     total_steps: u64,
 ) -> Option<Outcome> {
-    let dt = 1.0 / scene.physics.rate_hz as f64;
+    let dt = scene.physics.step_s();
     let robot = world.robot();
     let end = total_steps as f64 * dt;
     // The robot stands where it is: the triggers still to fire fire for it as it stands.

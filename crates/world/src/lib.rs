@@ -88,7 +88,7 @@ impl World {
         let mut physics = PhysicsWorld::new();
         let g = scene.physics.gravity as f32;
         physics.gravity = Vector::new(0.0, 0.0, -g);
-        physics.integration_parameters.dt = 1.0 / scene.physics.rate_hz as f32;
+        physics.integration_parameters.dt = scene.physics.step_s() as f32;
 
         // Ground: a thick slab whose top face is z = 0.
         physics.insert(
@@ -162,7 +162,7 @@ impl World {
             scene: scene.clone(),
             route,
             step: 0,
-            dt: 1.0 / scene.physics.rate_hz as f64,
+            dt: scene.physics.step_s(),
             braking: false,
         }
     }
