@@ -1,7 +1,7 @@
 # A Parallax evaluation sharded over a Kubernetes Indexed Job: each pod runs
 # `parallax eval` on its share (shard index of completions) and writes its own
-# results-K-of-N.jsonl to the shared volume; afterwards, merge once:
-#   parallax eval merge /results --out /results/merged --plan plans/example.toml
+# results-K-of-N.jsonl to the shared volume; afterwards, merge once with
+# deploy/kubernetes-merge.yaml (parallax eval merge /results --out /results/merged --plan …).
 # The image is deploy/Dockerfile's (the binary with the model built in, ONNX Runtime in its
 # cache, the plans and scenes): pods need no network. The results volume is the
 # ReadWriteMany claim defined below; adjust its storage class to the cluster's.
@@ -11,6 +11,8 @@ kind: PersistentVolumeClaim
 metadata:
   name: parallax-results
 spec:
+  # A ReadWriteMany class of the cluster's (nfs-client: the NFS subdir provisioner's).
+  storageClassName: nfs-client
   accessModes: ["ReadWriteMany"]
   resources:
     requests:

@@ -18,6 +18,15 @@ fn the_kubernetes_job_passes_its_shard_count_and_defines_its_volume() {
     assert!(pvc.contains("ReadWriteMany"), "every pod writes to it");
     let image = value_after(&job, "image:").unwrap();
     assert!(!image.contains(":latest"), "a pinned image tag: {image}");
+    assert!(value_after(pvc, "storageClassName:").is_some(), "the claim names its storage class");
+    // The merge runs the same image on the same claim, with the plan.
+    let merge = std::fs::read_to_string("deploy/kubernetes-merge.yaml").unwrap();
+    assert_eq!(
+        value_after(&merge, "image:").map(|i| i.split_whitespace().next().unwrap()),
+        image.split_whitespace().next()
+    );
+    assert_eq!(value_after(&merge, "claimName:"), Some(claim));
+    assert!(merge.contains(r#"args: ["eval", "merge", "/results", "--out", "/results/merged", "--plan""#), "{merge}");
 }
 
 #[test]
