@@ -646,11 +646,11 @@ fn stereo(
     repeat: u32,
     gt: Option<&Path>,
 ) -> Result<(), Failure> {
-    use parallax_detect::dense::{DenseConfig, MAX_WINDOW, disparity_map, obstacle_mask};
+    use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
     use parallax_detect::stereo::Grey;
     use parallax_eval::middlebury;
-    ensure(window % 2 == 1 && (3..=MAX_WINDOW).contains(&window), Exit::BadInput, || {
-        format!("--window must be odd, 3 to {MAX_WINDOW} (the costs are 16-bit; got {window})")
+    ensure(parallax_scene::valid_window(window as u32), Exit::BadInput, || {
+        format!("--window must be {} (got {window})", parallax_scene::window_rule())
     })?;
     let parallax_eval::middlebury::Pair { left: l, right: r, width: w, height: h, calib: c } = pair.read()?;
     let (l, r) = (l.grey, r.grey);
@@ -729,9 +729,8 @@ fn detect(
 ) -> Result<(), Failure> {
     use parallax_detect::Detector;
     use parallax_types::Segmentation;
-    let max = parallax_scene::MAX_WINDOW;
-    ensure(window % 2 == 1 && (3..=max).contains(&window), Exit::BadInput, || {
-        format!("--window must be odd, 3 to {max} (the costs are 16-bit; got {window})")
+    ensure(parallax_scene::valid_window(window), Exit::BadInput, || {
+        format!("--window must be {} (got {window})", parallax_scene::window_rule())
     })?;
     let pair = pair.read()?;
     let (w, h, c) = (pair.width, pair.height, pair.calib);

@@ -119,7 +119,7 @@ fn dense_disparity_of_a_rendered_wall_is_analytic() {
     assert_eq!(big.status.code(), Some(2));
     assert_eq!(
         String::from_utf8_lossy(&big.stderr).trim(),
-        "error: --window must be odd, 3 to 15 (the costs are 16-bit; got 17)"
+        "error: --window must be an odd number between 3 and 15 (the costs are 16-bit) (got 17)"
     );
     assert!(!dir.join("big.pfm").exists());
     let _ = std::fs::remove_dir_all(dir);
@@ -181,7 +181,7 @@ fn object_level_detector_on_image_files() {
     assert_eq!(big.status.code(), Some(2));
     assert_eq!(
         String::from_utf8_lossy(&big.stderr).trim(),
-        "error: --window must be odd, 3 to 15 (the costs are 16-bit; got 17)"
+        "error: --window must be an odd number between 3 and 15 (the costs are 16-bit) (got 17)"
     );
     assert!(!dir.join("big.png").exists());
     // The GT segmenter needs the renderer's ground truth: refused in one line, no panic.

@@ -49,7 +49,12 @@ impl Default for DenseConfig {
 /// If the images' sizes differ or the window is even or larger than [`MAX_WINDOW`].
 pub fn disparity_map(left: Grey, right: Grey, cfg: &DenseConfig) -> Vec<f32> {
     assert_eq!((left.width, left.height), (right.width, right.height), "stereo pair sizes differ");
-    assert!(cfg.window % 2 == 1 && cfg.window <= MAX_WINDOW, "window {} is not odd and <= {MAX_WINDOW}", cfg.window);
+    assert!(
+        parallax_scene::valid_window(cfg.window as u32),
+        "window {}: must be {}",
+        cfg.window,
+        parallax_scene::window_rule()
+    );
     let (w, h) = (left.width, left.height);
     if let Some(cap) = cfg.prefilter_cap {
         let (l, r) = (xsobel(left, cap), xsobel(right, cap));

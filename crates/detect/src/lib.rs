@@ -1,6 +1,7 @@
 //! # parallax-detect — the paper's object-level stereo obstacle detector
 //!
-//! Owns the method of Badrloo (see `../shared/seeds/`): a panoptic [`Segmentation`] of the
+//! Owns the method of S. Badrloo, *Fast and accurate obstacle detection based on stereo vision
+//! and deep learning*: a panoptic [`Segmentation`] of the
 //! left image → per object its convex hull, centroid and four extreme points → block
 //! matching at those five points against the rectified right image → `Z = f·B/d` → object
 //! depth (mean of the valid points; median as an option) → obstacle iff depth ≤ threshold

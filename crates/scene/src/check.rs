@@ -82,8 +82,8 @@ impl Scene {
 
         let d = &self.detector;
         positive(vec![Key("detector"), Key("threshold_m")], d.threshold_m)?;
-        if d.window < 3 || d.window.is_multiple_of(2) || d.window > crate::MAX_WINDOW {
-            let msg = format!("must be an odd number between 3 and {} (the costs are 16-bit)", crate::MAX_WINDOW);
+        if !crate::valid_window(d.window) {
+            let msg = format!("must be {}", crate::window_rule());
             return bad(vec![Key("detector"), Key("window")], &msg);
         }
         if d.max_disparity < 2 || d.max_disparity > 1024 {

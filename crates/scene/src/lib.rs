@@ -347,6 +347,17 @@ impl Expect {
 /// where 17² · 255 = 73,695 would wrap (and read a 2 m plane as 4.5 m).
 pub const MAX_WINDOW: u32 = 15;
 
+/// Whether `window` is a block-matching window side the matchers take: odd (it has a centre
+/// pixel), 3 to [`MAX_WINDOW`]. The one rule the scene check, the matchers and the CLI apply.
+pub fn valid_window(window: u32) -> bool {
+    window % 2 == 1 && (3..=MAX_WINDOW).contains(&window)
+}
+
+/// What a window outside [`valid_window`] is told.
+pub fn window_rule() -> String {
+    format!("an odd number between 3 and {MAX_WINDOW} (the costs are 16-bit)")
+}
+
 /// Which pixels the 4 extreme keypoints sit on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]

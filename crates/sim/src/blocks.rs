@@ -231,7 +231,7 @@ fn worker_gone() -> SimError {
 
 /// The controller of `scene`, for the left camera of `rig`.
 pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
-    let left_camera = rig.mount * glam::Affine3A::from_translation(glam::Vec3::new(-rig.baseline / 2.0, 0.0, 0.0));
+    let [left_camera, _] = rig.eye_mounts();
     let c = &scene.controller;
     let policy = match c.policy {
         BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
