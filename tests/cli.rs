@@ -411,3 +411,25 @@ fn a_model_that_breaks_the_contract_is_bad_input_before_anything_runs() {
     assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "nothing written");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `run`'s policy line gives the reach the controller brakes at: with the deceleration the
+/// scene has it assume (`controller.decel`), not the one braking really gives.
+#[test]
+fn run_prints_the_reach_the_controller_brakes_at() {
+    let dir = std::env::temp_dir().join(format!("parallax-reach-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = dir.join("sd.toml");
+    std::fs::write(
+        &scene,
+        "duration_s = 0.2\n[robot]\nspeed = 10.0\n[controller]\npolicy = \"stopping-distance\"\ndecel = 4.0\n[detector]\nsegmenter = \"gt\"\n",
+    )
+    .unwrap();
+    let o = parallax().arg("run").arg(&scene).output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}{}", String::from_utf8_lossy(&o.stderr));
+    // 10 m/s: 3.0 m over latency and a frame + 100/8 = 12.5 m braking at 4 m/s² + 0.5 m.
+    assert!(out.contains("(reach 16.00 m at 10.0 m/s for a standing one)"), "{out}");
+    // The physics line stays the physical need (0.8 g).
+    assert!(out.contains("stopping from 10.0 m/s needs 9.37 m"), "{out}");
+    let _ = std::fs::remove_dir_all(dir);
+}

@@ -229,20 +229,27 @@ fn worker_gone() -> SimError {
     SimError::Stopped("the detector's thread stopped".into())
 }
 
-/// The controller of `scene`, for the left camera of `rig`.
-pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
-    let [left_camera, _] = rig.eye_mounts();
+/// The braking policy `scene` configures: the detector's threshold, or the stopping distance
+/// with the deceleration the controller assumes (`controller.decel`, else the one braking
+/// really gives), the frame period and the margin.
+pub fn policy(scene: &Scene) -> Policy {
     let c = &scene.controller;
-    let policy = match c.policy {
+    match c.policy {
         BrakePolicy::Threshold => Policy::Threshold { threshold_m: scene.detector.threshold_m as f32 },
         BrakePolicy::StoppingDistance => Policy::StoppingDistance {
             decel: c.decel.unwrap_or_else(|| World::braking_deceleration(scene)) as f32,
             frame_period: scene.rig.frame_period_s() as f32,
             margin: c.margin_m as f32,
         },
-    };
+    }
+}
+
+/// The controller of `scene`, for the left camera of `rig`.
+pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
+    let [left_camera, _] = rig.eye_mounts();
+    let c = &scene.controller;
     Controller::new(ControllerConfig {
-        policy,
+        policy: policy(scene),
         latency_s: c.latency_s,
         hold_s: c.hold_s,
         corridor_half_width: scene.corridor_half_width() as f32,

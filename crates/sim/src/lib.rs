@@ -22,7 +22,7 @@
 mod blocks;
 pub mod cause;
 
-pub use blocks::Perception;
+pub use blocks::{Perception, policy};
 
 use cause::{Diagnosis, Sighting};
 use parallax_control::STOPPED_SPEED;
