@@ -1038,7 +1038,9 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             "policy     stopping-distance: brakes for an in-path object within the stopping distance, what it closes \
              meanwhile and {:.2} m (reach {:.2} m at {v:.1} m/s for a standing one){hold}",
             scene.controller.margin_m,
-            parallax_sim::policy(scene).reach(v as f32, 0.0, scene.controller.latency_s).expect("a stopping-distance reach")
+            parallax_sim::policy(scene)
+                .reach(v as f32, 0.0, scene.controller.latency_s)
+                .expect("a stopping-distance reach")
         ),
     }
     // Every change of the decision: what braked, read how far, against what reach.

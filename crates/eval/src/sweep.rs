@@ -583,13 +583,7 @@ pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, E
             match std::fs::read_to_string(d.join(FINGERPRINT_FILE)) {
                 Ok(theirs) if theirs.trim() == mine => {}
                 Ok(theirs) => {
-                    return Err(EvalError::Input(format!(
-                        "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): merge only the folders of this plan's shards",
-                        d.display(),
-                        &theirs.trim()[..12.min(theirs.trim().len())],
-                        plan.name,
-                        &mine[..12]
-                    )));
+                    return Err(other_plan(d, &theirs, plan, mine, "merge only the folders of this plan's shards"));
                 }
                 Err(_) => {
                     return Err(EvalError::Input(format!(
@@ -653,6 +647,18 @@ pub fn fingerprint(plan: &Plan) -> Result<String, EvalError> {
     Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// `folder` holds results of another plan than `plan` (fingerprints `theirs` and `mine`).
+fn other_plan(folder: &Path, theirs: &str, plan: &Plan, mine: &str, what_to_do: &str) -> EvalError {
+    let theirs = theirs.trim();
+    EvalError::Input(format!(
+        "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): {what_to_do}",
+        folder.display(),
+        &theirs[..12.min(theirs.len())],
+        plan.name,
+        &mine[..12]
+    ))
+}
+
 /// The file in an output folder that names the plan its results belong to.
 pub const FINGERPRINT_FILE: &str = "plan.sha256";
 
@@ -665,13 +671,7 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), EvalErro
     match std::fs::read_to_string(&path) {
         Ok(theirs) if theirs.trim() == mine => return Ok(()),
         Ok(theirs) if !force => {
-            return Err(EvalError::Input(format!(
-                "{} holds results of a different plan (fingerprint {}…, `{}` is {}…): use another --out folder, or --force to discard them",
-                out.display(),
-                &theirs.trim()[..12.min(theirs.trim().len())],
-                plan.name,
-                &mine[..12]
-            )));
+            return Err(other_plan(out, &theirs, plan, &mine, "use another --out folder, or --force to discard them"));
         }
         Ok(_) => discard_results(out)?,
         Err(_) if force => discard_results(out)?,
