@@ -381,8 +381,15 @@ impl Evidence {
         let need =
             parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
                 .total();
+        let seen_frame = crate::truth::Seen {
+            frame,
+            robot,
+            poses: &done.captured.poses,
+            segmentation: &p.segmentation,
+            detections: &p.detections,
+        };
         let mut seen =
-            crate::sightings(scene, &done.captured, p, decision, &self.route, self.decel, controller.judged());
+            crate::truth::sightings(scene, &seen_frame, decision, &self.route, self.decel, controller.judged());
         for s in &mut seen {
             s.need = need + s.approach_m;
             s.reach = controller.reach(robot.speed, s.closing_speed).map_or(scene.detector.threshold_m, f64::from);
@@ -392,7 +399,7 @@ impl Evidence {
         // and stop — not on the world when the brakes engage, after the latency.
         let starts_braking = decision.brake && !self.was_braking;
         if starts_braking && self.nuisance_at.is_none() && !cause::brake_needed(&seen) {
-            self.nuisance_at = Some((crate::nuisance(frame, &p.detections, decision), decision.effective));
+            self.nuisance_at = Some((crate::truth::nuisance(frame, &p.detections, decision), decision.effective));
         }
         if decision.brake != self.was_braking {
             let braked_for = seen.iter().find(|s| s.braked_for);
@@ -495,7 +502,7 @@ impl Evidence {
                 _ => None,
             },
             nuisance_brake: nuisance.is_some(),
-            obstacle_ahead_at_end: crate::path_blocked(scene, world, &world.robot()),
+            obstacle_ahead_at_end: crate::truth::path_blocked(scene, world, &world.robot()),
             baseline: self.baseline,
             depth_readings: self
                 .facts

@@ -1,0 +1,132 @@
+//! What a run is asked to do beyond its scene: the segmenter that feeds the detector (the
+//! one place that decides it, [`RunOptions::segmenter_for`]) and the run's options.
+
+use crate::SimError;
+use parallax_detect::GtSegmenter;
+use parallax_panoptic::LearnedSegmenter;
+use parallax_render::Backend;
+use parallax_scene::Scene;
+use parallax_types::Segmenter;
+use std::path::PathBuf;
+
+/// Which segmenter feeds the detector.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub enum SegmenterChoice {
+    /// The oracle: segments from the renderer's ground-truth ids.
+    #[default]
+    Gt,
+    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime with `threads` intra-op threads.
+    Learned { model: Model, threads: usize },
+}
+
+/// The learned segmenter's model.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Model {
+    /// Built into the binary (`PARALLAX_MODEL` replaces it).
+    Shipped(parallax_panoptic::Shipped),
+    File(PathBuf),
+}
+
+impl std::str::FromStr for SegmenterChoice {
+    type Err = String;
+    /// `gt`, `learned` (the shipped model, built in, 2 threads), `learned-float` /
+    /// `learned-int8` (either shipped variant) or a path to an `.onnx` file.
+    fn from_str(s: &str) -> Result<Self, String> {
+        use parallax_panoptic::Shipped;
+        let learned = |model| SegmenterChoice::Learned { model, threads: 2 };
+        Ok(match s {
+            "gt" => SegmenterChoice::Gt,
+            "learned" => learned(Model::Shipped(Shipped::default())),
+            "learned-float" => learned(Model::Shipped(Shipped::Float)),
+            "learned-int8" => learned(Model::Shipped(Shipped::Int8)),
+            path if path.ends_with(".onnx") => learned(Model::File(path.into())),
+            other => {
+                return Err(format!(
+                    "unknown segmenter `{other}`: use gt, learned, learned-float, learned-int8 or a path to a .onnx model"
+                ));
+            }
+        })
+    }
+}
+
+impl SegmenterChoice {
+    /// The choice as `detector.segmenter` spells it (what [`SegmenterChoice::from_str`]
+    /// reads back): `gt`, `learned-float`, `learned-int8` or the model's path.
+    pub fn spec(&self) -> String {
+        use parallax_panoptic::Shipped;
+        match self {
+            SegmenterChoice::Gt => "gt".into(),
+            SegmenterChoice::Learned { model: Model::Shipped(Shipped::Float), .. } => "learned-float".into(),
+            SegmenterChoice::Learned { model: Model::Shipped(Shipped::Int8), .. } => "learned-int8".into(),
+            SegmenterChoice::Learned { model: Model::File(path), .. } => path.display().to_string(),
+        }
+    }
+
+    /// The same choice with `threads` ONNX Runtime threads (if learned).
+    pub fn with_threads(self, threads: usize) -> SegmenterChoice {
+        match self {
+            SegmenterChoice::Learned { model, .. } => SegmenterChoice::Learned { model, threads },
+            gt => gt,
+        }
+    }
+
+    /// Gt or learned, for expectations that differ between them.
+    pub fn kind(&self) -> parallax_scene::SegmenterKind {
+        match self {
+            SegmenterChoice::Gt => parallax_scene::SegmenterKind::Gt,
+            SegmenterChoice::Learned { .. } => parallax_scene::SegmenterKind::Learned,
+        }
+    }
+
+    /// Builds the segmenter.
+    pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
+        Ok(match self {
+            SegmenterChoice::Gt => Box::new(GtSegmenter),
+            SegmenterChoice::Learned { model: Model::File(path), threads } => {
+                Box::new(LearnedSegmenter::from_file(path, *threads)?)
+            }
+            SegmenterChoice::Learned { model: Model::Shipped(which), threads } => {
+                Box::new(LearnedSegmenter::shipped(*which, *threads)?)
+            }
+        })
+    }
+}
+
+/// How to run a scene.
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Write the MCAP recording here.
+    pub record: Option<PathBuf>,
+    pub backend: Backend,
+    /// Overrides the scene's `detector.segmenter`.
+    pub segmenter: Option<SegmenterChoice>,
+    /// Also run the pixel-level baseline (dense block matching) on every n-th processed
+    /// frame, scored like the detector: the paper's Table 1 comparison on the same frames.
+    pub baseline_every: Option<u32>,
+    /// Set from outside (Ctrl-C, SIGTERM) to end the run at the next frame: the outcome is
+    /// [`Outcome::Interrupted`] and the recording is finished properly up to there.
+    pub stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
+    /// Run every block on this thread, one after the other, even where the loop could detect
+    /// a frame while it renders the next ([`can_pipeline`]): the reference the pipelined loop
+    /// is tested against (same run, same recording content).
+    pub sequential: bool,
+    /// ONNX Runtime intra-op threads for a learned segmenter, whichever chose it (None: 2).
+    pub threads: Option<usize>,
+}
+
+impl RunOptions {
+    /// The segmenter a run of `scene` uses: the override, else the scene's
+    /// `detector.segmenter`; with [`RunOptions::threads`]. The one place that decides it.
+    pub fn segmenter_for(&self, scene: &Scene) -> Result<SegmenterChoice, SimError> {
+        let choice = match &self.segmenter {
+            Some(s) => s.clone(),
+            None => {
+                scene.detector.segmenter.parse().map_err(|e| SimError::Config(format!("detector.segmenter: {e}")))?
+            }
+        };
+        Ok(match self.threads {
+            Some(t) => choice.with_threads(t),
+            None => choice,
+        })
+    }
+}
