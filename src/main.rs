@@ -52,6 +52,10 @@ enum EvalAction {
         /// Write the report even when runs of the plan are missing.
         #[arg(long)]
         allow_partial: bool,
+        /// Merge folders whose results another plan wrote (its fingerprint differs): the
+        /// plan's run ids are still what is merged (otherwise refused).
+        #[arg(long, requires = "plan")]
+        any_plan: bool,
         /// Exit 1 unless every cell is safe (with --plan, every run present).
         #[arg(long)]
         fail_unless_safe: bool,
@@ -479,9 +483,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
         Command::Eval {
-            action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, fail_unless_safe, backend }),
+            action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, any_plan, fail_unless_safe, backend }),
             ..
-        } => eval_merge(&dirs, &out, plan.as_deref(), allow_partial, fail_unless_safe, backend),
+        } => eval_merge(&dirs, &out, plan.as_deref(), allow_partial, any_plan, fail_unless_safe, backend),
         Command::Eval {
             action: None,
             plan: Some(plan),
@@ -884,6 +888,7 @@ fn eval_merge(
     out: &Path,
     plan: Option<&Path>,
     allow_partial: bool,
+    any_plan: bool,
     fail_unless_safe: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
@@ -894,7 +899,7 @@ fn eval_merge(
         "--fail-unless-safe cannot decide on a partial set: drop --allow-partial".to_owned()
     })?;
     let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
-    let merged = parallax_eval::sweep::merged(dirs, plan.as_ref())?;
+    let merged = parallax_eval::sweep::merged(dirs, plan.as_ref().filter(|_| !any_plan))?;
     let write = |records: &[parallax_eval::sweep::RunRecord]| -> Result<(), Failure> {
         let path = parallax_eval::sweep::write_results(out, records)?;
         println!("merged     {} runs from {} folders into {}", records.len(), dirs.len(), path.display());

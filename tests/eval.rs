@@ -116,8 +116,22 @@ fn four_shards_merged_equal_one_unsharded_run() {
         .unwrap();
     let stderr = String::from_utf8_lossy(&m.stderr);
     assert_eq!(m.status.code(), Some(2), "{stderr}");
-    assert!(stderr.contains("holds results of a different plan") && stderr.contains("shards"), "{stderr}");
+    assert!(stderr.contains("holds results of a different plan") && stderr.contains("--any-plan"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "one line: {stderr}");
     assert!(!dir.join("wrong").join("results.jsonl").exists());
+    // Told to, it merges them: the plan's run ids are all there.
+    let m = parallax()
+        .args(["eval", "merge"])
+        .arg(&shards)
+        .arg("--out")
+        .arg(dir.join("told"))
+        .arg("--plan")
+        .arg(&other)
+        .arg("--any-plan")
+        .output()
+        .unwrap();
+    assert!(m.status.success(), "{}", String::from_utf8_lossy(&m.stderr));
+    assert_eq!(content(&dir.join("told").join("results.jsonl")).len(), 8);
     let m = parallax()
         .args(["eval", "merge"])
         .args(&only3)

@@ -571,7 +571,7 @@ fn one_run(
 /// The records of the results files of `dirs` (shards): one per run id, in plan order.
 /// With `plan`, every folder must hold that plan's results (its fingerprint, which
 /// `parallax eval` leaves beside them): a folder of another plan — other runs, settings or
-/// scenes under the same run ids — is refused, naming it.
+/// scenes under the same run ids — is refused, naming it (`None` merges whatever is there).
 pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, EvalError> {
     let mine = plan.map(fingerprint).transpose()?;
     let mut all = vec![];
@@ -583,11 +583,17 @@ pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, E
             match std::fs::read_to_string(d.join(FINGERPRINT_FILE)) {
                 Ok(theirs) if theirs.trim() == mine => {}
                 Ok(theirs) => {
-                    return Err(other_plan(d, &theirs, plan, mine, "merge only the folders of this plan's shards"));
+                    return Err(other_plan(
+                        d,
+                        &theirs,
+                        plan,
+                        mine,
+                        "merge only this plan's shards, or pass --any-plan",
+                    ));
                 }
                 Err(_) => {
                     return Err(EvalError::Input(format!(
-                        "{}: no {FINGERPRINT_FILE}, so nothing says these results are plan `{}`'s: merge the folders `parallax eval` wrote",
+                        "{}: no {FINGERPRINT_FILE}, so nothing says these results are plan `{}`'s: merge the folders `parallax eval` wrote, or pass --any-plan",
                         d.display(),
                         plan.name
                     )));
