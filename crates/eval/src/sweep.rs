@@ -607,7 +607,7 @@ pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, E
     Ok(all)
 }
 
-/// Writes `records` as `out/results.jsonl`, whole or not at all (written aside, then renamed).
+/// Writes `records` as `out/results.jsonl`, whole or not at all.
 pub fn write_results(out: &Path, records: &[RunRecord]) -> Result<PathBuf, EvalError> {
     std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     let mut text = String::new();
@@ -616,10 +616,17 @@ pub fn write_results(out: &Path, records: &[RunRecord]) -> Result<PathBuf, EvalE
         text.push('\n');
     }
     let path = out.join("results.jsonl");
-    let tmp = out.join(format!("results.jsonl.{}.tmp", std::process::id()));
-    std::fs::write(&tmp, text).map_err(EvalError::write(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(EvalError::write(&path))?;
+    write_whole(&path, &text)?;
     Ok(path)
+}
+
+/// Writes `text` to `path` whole or not at all: aside first (a name no reader takes), then
+/// renamed over it, so a reader — another shard, a merge — never sees it half-written.
+fn write_whole(path: &Path, text: &str) -> Result<(), EvalError> {
+    let name = path.file_name().and_then(|n| n.to_str()).expect("a file name");
+    let tmp = path.with_file_name(format!("{name}.{}.tmp", std::process::id()));
+    std::fs::write(&tmp, text).map_err(EvalError::write(&tmp))?;
+    std::fs::rename(&tmp, path).map_err(EvalError::write(path))
 }
 
 /// The shard count `N` of the `results-K-of-N.jsonl` files in `dirs`, when they all agree.
@@ -693,10 +700,8 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), EvalErro
         }
         Err(_) => {}
     }
-    // Shards may claim the folder at once: write whole, then rename.
-    let tmp = out.join(format!("{FINGERPRINT_FILE}.{}", std::process::id()));
-    std::fs::write(&tmp, format!("{mine}\n")).map_err(EvalError::write(&tmp))?;
-    std::fs::rename(&tmp, &path).map_err(EvalError::write(&path))
+    // Shards may claim the folder at once.
+    write_whole(&path, &format!("{mine}\n"))
 }
 
 /// `results.jsonl` or a shard's `results-K-of-N.jsonl`.
