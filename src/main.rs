@@ -19,6 +19,47 @@ struct Cli {
     command: Command,
 }
 
+/// Who is tested: an external detector or controller in place of the built-in ones
+/// (`docs/protocol.md`), and whether a scene or plan may start the programs it names.
+#[derive(clap::Args, Clone, Default)]
+struct SystemArgs {
+    /// An external detector in place of the paper's: a command line (program and arguments,
+    /// quoted as a shell would), started once per run, e.g. "python3 examples/opencv_detector.py".
+    #[arg(long, value_parser = command_line)]
+    detector_cmd: Option<CommandLine>,
+    /// An external braking controller in place of the built-in policy, as --detector-cmd.
+    #[arg(long, value_parser = command_line)]
+    controller_cmd: Option<CommandLine>,
+    /// Let scenes and plans start the programs their `command` keys name (a scene file is data:
+    /// without this, such a scene is refused).
+    #[arg(long)]
+    allow_commands: bool,
+}
+
+impl SystemArgs {
+    fn apply(self, opts: RunOptions) -> RunOptions {
+        RunOptions {
+            detector_cmd: self.detector_cmd.map(|c| c.0),
+            controller_cmd: self.controller_cmd.map(|c| c.0),
+            allow_commands: self.allow_commands,
+            ..opts
+        }
+    }
+}
+
+/// A program and its arguments.
+#[derive(Clone)]
+struct CommandLine(Vec<String>);
+
+/// A command line split as a POSIX shell splits it (quotes, backslashes; nothing expanded).
+fn command_line(s: &str) -> Result<CommandLine, String> {
+    match shlex::split(s) {
+        Some(words) if !words.is_empty() => Ok(CommandLine(words)),
+        Some(_) => Err("is empty: give a program and its arguments".into()),
+        None => Err("has an unbalanced quote".into()),
+    }
+}
+
 /// A rectified stereo pair on disk.
 #[derive(clap::Args)]
 struct PairArgs {
@@ -91,6 +132,8 @@ enum Command {
         /// content; slower).
         #[arg(long)]
         sequential: bool,
+        #[command(flatten)]
+        system: SystemArgs,
     },
     /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
     Snapshot {
@@ -166,6 +209,8 @@ enum Command {
         segmenter: Option<SegmenterChoice>,
         #[arg(long, default_value = "auto")]
         backend: Backend,
+        #[command(flatten)]
+        system: SystemArgs,
     },
     /// Re-run the detector on a recording's frames and compare its obstacle masks with the
     /// recorded ground truth and the recorded detections.
@@ -293,6 +338,9 @@ enum Exit {
     /// The command failed while running: no renderer, an inference error, an output that
     /// cannot be written.
     Runtime,
+    /// An external detector or controller failed: it could not be started, exited, crashed,
+    /// hung past its `timeout_s`, answered garbage or spoke another protocol version.
+    External,
     /// `run` was stopped by this signal (SIGINT, SIGTERM): 128 + its number, as shells report it.
     Interrupted(i32),
 }
@@ -303,6 +351,7 @@ impl Exit {
             Exit::CheckFailed => 1,
             Exit::BadInput => 2,
             Exit::Runtime => 3,
+            Exit::External => 4,
             Exit::Interrupted(signal) => (128 + signal) as u8,
         }
     }
@@ -334,7 +383,11 @@ impl From<parallax_eval::EvalError> for Failure {
 /// A simulation error is the user's to fix when it names a model or a setting.
 impl From<parallax_sim::SimError> for Failure {
     fn from(e: parallax_sim::SimError) -> Self {
-        let exit = if e.is_bad_input() { Exit::BadInput } else { Exit::Runtime };
+        let exit = match &e {
+            parallax_sim::SimError::External(_) => Exit::External,
+            e if e.is_bad_input() => Exit::BadInput,
+            _ => Exit::Runtime,
+        };
         Failure { exit, error: e.into() }
     }
 }
@@ -407,18 +460,19 @@ impl Interrupt {
 fn dispatch(command: Command) -> Result<(), Failure> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match command {
-        Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential } => {
+        Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential, system } => {
             let scene = Scene::from_file(&path).bad_input()?;
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
-            let opts = RunOptions {
+            let opts = system.apply(RunOptions {
                 record: out,
                 backend,
                 segmenter,
                 threads: Some(threads),
                 sequential,
                 ..Default::default()
-            };
+            });
             opts.segmenter_for(&scene).map_err(|e| format!("{}: {e}", path.display())).bad_input()?;
+            opts.clients_for(&scene).map_err(|e| format!("{}: {e}", path.display())).bad_input()?;
             // Ctrl-C or SIGTERM end the run at the next frame and finish its recording.
             let interrupt = Interrupt::catch()?;
             let record = opts.record.clone();
@@ -457,12 +511,12 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 }),
             }
         }
-        Command::Test { paths, junit, jobs, segmenter, backend } => {
+        Command::Test { paths, junit, jobs, segmenter, backend, system } => {
             let paths = if paths.is_empty() { vec![PathBuf::from("scenes")] } else { paths };
             let jobs = jobs.unwrap_or(cores);
             // Share the cores between parallel runs rather than oversubscribing them.
             let threads = Some((cores / jobs).max(1));
-            let opts = RunOptions { record: None, backend, segmenter, threads, ..Default::default() };
+            let opts = system.apply(RunOptions { record: None, backend, segmenter, threads, ..Default::default() });
             let passed = suite(&paths, junit.as_deref(), jobs, opts)?;
             ensure(passed, Exit::CheckFailed, || "the suite did not pass (see the table above)".into())
         }

@@ -29,7 +29,8 @@
 
 use glam::{Affine3A, Vec3};
 use parallax_scene::route::Route;
-use parallax_types::{BrakeCommand, Decision, Detections, ObjectDetection};
+pub use parallax_types::Judgement;
+use parallax_types::{BlockError, BrakeCommand, BrakeControl, ControlInput, Decision, Detections, ObjectDetection};
 use std::collections::VecDeque;
 
 /// When an in-path object is near enough to brake for.
@@ -146,19 +147,37 @@ pub struct Controller {
     closing: ClosingEstimator,
     /// What it made of each object on the last frame.
     judged: Vec<Judgement>,
+    brakes: Latency,
+    /// Charge each decision the perception time measured on its frame instead of the fixed
+    /// latency ([`Controller::measured_latency`]).
+    measured: bool,
+}
+
+/// The response latency: decisions wait here until they reach the brakes. One queue, whoever
+/// decides (the built-in policies, an external controller).
+#[derive(Debug, Clone, Default)]
+pub struct Latency {
     pending: VecDeque<Decision>,
     active: BrakeCommand,
 }
 
-/// What the controller made of one detected object on a frame.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Judgement {
-    /// The object's segment label.
-    pub label: u16,
-    /// Its closing speed as the controller took it (m/s).
-    pub closing: f32,
-    /// The reach it was judged against (m; None under the threshold policy).
-    pub reach: Option<f32>,
+impl Latency {
+    /// A decision, to reach the brakes at its `effective` time.
+    pub fn push(&mut self, d: Decision) {
+        self.pending.push_back(d);
+    }
+
+    /// The brake command in force at simulation time `time`.
+    pub fn command(&mut self, time: f64) -> BrakeCommand {
+        while let Some(d) = self.pending.front() {
+            if d.effective > time + 1e-9 {
+                break;
+            }
+            self.active = BrakeCommand { brake: d.brake };
+            self.pending.pop_front();
+        }
+        self.active
+    }
 }
 
 /// One detected object as the controller judges it.
@@ -178,9 +197,16 @@ impl Controller {
             last_seen: None,
             closing: ClosingEstimator::default(),
             judged: vec![],
-            pending: VecDeque::new(),
-            active: BrakeCommand::default(),
+            brakes: Latency::default(),
+            measured: false,
         }
+    }
+
+    /// The controller charging each decision the perception time measured on its frame
+    /// (`[controller] latency = "measured"`: a slow detector brakes late) instead of the fixed
+    /// latency, which the stopping-distance policy still assumes.
+    pub fn measured_latency(self) -> Controller {
+        Controller { measured: true, ..self }
     }
 
     /// Decides on the detections of a frame captured at `time` while the robot drives at
@@ -198,6 +224,18 @@ impl Controller {
     /// [`Controller::observe`] with the robot at `pose` (world ← robot, its localisation):
     /// the corridor is the route's, in the world.
     pub fn observe_at(&mut self, time: f64, speed: f32, pose: Affine3A, detections: &Detections) -> Decision {
+        self.observe_with(time, speed, pose, detections, self.config.latency_s)
+    }
+
+    /// [`Controller::observe_at`], the decision reaching the brakes `latency_s` after capture.
+    fn observe_with(
+        &mut self,
+        time: f64,
+        speed: f32,
+        pose: Affine3A,
+        detections: &Detections,
+        latency_s: f64,
+    ) -> Decision {
         let hw = self.config.corridor_half_width;
         let to_world = pose * self.config.left_camera;
         // An object of unknown depth is in the path when it would be at the farthest distance
@@ -272,7 +310,7 @@ impl Controller {
         };
         let d = Decision {
             time,
-            effective: time + self.config.latency_s,
+            effective: time + latency_s,
             brake: nearest.is_some() || held,
             held,
             cause: nearest.map(|j| j.object.label),
@@ -280,7 +318,7 @@ impl Controller {
             reach: nearest.and_then(|j| j.reach),
             closing_speed: nearest.map(|j| j.closing.max(0.0)),
         };
-        self.pending.push_back(d);
+        self.brakes.push(d);
         d
     }
 
@@ -297,14 +335,34 @@ impl Controller {
 
     /// The brake command in force at simulation time `time`.
     pub fn command(&mut self, time: f64) -> BrakeCommand {
-        while let Some(d) = self.pending.front() {
-            if d.effective > time + 1e-9 {
-                break;
-            }
-            self.active = BrakeCommand { brake: d.brake };
-            self.pending.pop_front();
+        self.brakes.command(time)
+    }
+}
+
+/// The built-in policies as the loop's controller block.
+impl BrakeControl for Controller {
+    fn name(&self) -> &str {
+        match self.config.policy {
+            Policy::Threshold { .. } => "threshold",
+            Policy::StoppingDistance { .. } => "stopping-distance",
         }
-        self.active
+    }
+
+    fn decide(&mut self, input: &ControlInput) -> Result<Decision, BlockError> {
+        let latency = if self.measured { input.perception_s } else { self.config.latency_s };
+        Ok(self.observe_with(input.time, input.speed, input.pose, input.detections, latency))
+    }
+
+    fn command(&mut self, time: f64) -> BrakeCommand {
+        Controller::command(self, time)
+    }
+
+    fn judged(&self) -> &[Judgement] {
+        Controller::judged(self)
+    }
+
+    fn reach(&self, speed: f32, closing: f32) -> Option<f32> {
+        Controller::reach(self, speed, closing)
     }
 }
 
@@ -476,6 +534,7 @@ mod tests {
             unmeasured: false,
             obstacle: depth <= threshold,
             closing_speed: None,
+            keypoints_placed: false,
         }
     }
 

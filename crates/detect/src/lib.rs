@@ -118,7 +118,17 @@ impl Detector {
                 let unmeasured = counts_unmeasured && depth.is_none() && g.segment.area >= large;
                 let obstacle = unmeasured || depth.is_some_and(|d| d as f64 <= self.config.threshold_m);
                 let (class, area) = (g.segment.class, g.segment.area);
-                ObjectDetection { label, class, area, keypoints: kps, depth, unmeasured, obstacle, closing_speed: None }
+                ObjectDetection {
+                    label,
+                    class,
+                    area,
+                    keypoints: kps,
+                    depth,
+                    unmeasured,
+                    obstacle,
+                    closing_speed: None,
+                    keypoints_placed: false,
+                }
             })
             .collect()
     }
@@ -698,6 +708,7 @@ mod tests {
             unmeasured: false,
             obstacle,
             closing_speed: None,
+            keypoints_placed: false,
         };
         // Label 3 has no pixels in this segmentation (a detector out of step with it): flagged,
         // never correct.

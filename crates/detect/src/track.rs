@@ -266,6 +266,7 @@ mod tests {
             unmeasured: false,
             obstacle: false,
             closing_speed: None,
+            keypoints_placed: false,
         };
         (seg, Detections { objects: vec![o], mask: Default::default() })
     }

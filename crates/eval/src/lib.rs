@@ -42,6 +42,7 @@ pub struct Replay {
 /// the recorded detector settings — the tracker too (`tracking = true`), fed the recorded
 /// odometry: a detector regression check without re-simulating.
 pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Replay, EvalError> {
+    use parallax_types::Perceiver;
     let scene = &recording.scene;
     let context = || "replaying the recording";
     let mut seg = segmenter.build().map_err(EvalError::sim(context()))?;
@@ -59,8 +60,8 @@ pub fn replay(recording: &Recording, segmenter: &SegmenterChoice) -> Result<Repl
             if failure.is_some() {
                 return;
             }
-            let mask = match perception.perceive_frame(&r.frame, r.speed) {
-                Ok((_, detections)) => detections.mask.data,
+            let mask = match perception.perceive(&r.frame, r.speed) {
+                Ok(p) => p.detections.mask.data,
                 Err(e) => return failure = Some(e),
             };
             let truth = r.frame.left.obstacle_truth(scene.detector.threshold_m as f32);

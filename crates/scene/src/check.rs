@@ -131,6 +131,9 @@ impl Scene {
         if let Some(a) = c.decel {
             positive(vec![Key("controller"), Key("decel")], a)?;
         }
+        for (table, timeout) in [("detector", d.timeout_s), ("controller", c.timeout_s)] {
+            positive(vec![Key(table), Key("timeout_s")], timeout)?;
+        }
         if !(c.margin_m.is_finite() && c.margin_m >= 0.0) {
             return bad(vec![Key("controller"), Key("margin_m")], "must be a finite number >= 0");
         }

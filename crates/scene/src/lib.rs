@@ -425,6 +425,14 @@ pub struct DetectorSettings {
     /// Segmenter of runs of this scene unless the command line picks one: `learned` (the
     /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
     pub segmenter: String,
+    /// An external detector in place of the paper's: program and arguments, started once per
+    /// run and spoken to in `docs/protocol.md`'s protocol. Started only when the command line
+    /// says `--allow-commands` (a scene file is data). Empty: the paper's detector.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub command: Vec<String>,
+    /// The longest an external detector may take to answer one message, the handshake
+    /// included (s); past it, the run ends with an error naming the frame.
+    pub timeout_s: f64,
 }
 impl Default for DetectorSettings {
     fn default() -> Self {
@@ -442,6 +450,8 @@ impl Default for DetectorSettings {
             unmeasured: Unmeasured::Free,
             unmeasured_area: 0.02,
             segmenter: "learned".into(),
+            command: vec![],
+            timeout_s: 10.0,
         }
     }
 }
@@ -477,6 +487,28 @@ pub struct ControllerSettings {
     /// been clear for this long (s), as emergency-braking systems do; 0 = the paper's
     /// per-frame rule (one frame without the obstacle releases the brakes).
     pub hold_s: f64,
+    /// `fixed` (each decision reaches the brakes `latency_s` after its frame's capture: runs
+    /// are deterministic) or `measured` (after the wall-clock time perception and control
+    /// really took on the frame, recorded with each decision: a slow detector brakes late, as
+    /// on a robot; runs are no longer reproducible). The stopping-distance policy still
+    /// assumes `latency_s`.
+    pub latency: LatencyMode,
+    /// An external controller in place of the built-in policy: program and arguments, as for
+    /// `detector.command` (started only with `--allow-commands`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub command: Vec<String>,
+    /// The longest an external controller may take to answer one message (s).
+    pub timeout_s: f64,
+}
+
+/// When a decision reaches the brakes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum LatencyMode {
+    /// `latency_s` after the frame's capture.
+    Fixed,
+    /// After the measured wall-clock time of the frame's perception and control.
+    Measured,
 }
 impl Default for ControllerSettings {
     fn default() -> Self {
@@ -487,6 +519,9 @@ impl Default for ControllerSettings {
             latency_s: 0.25,
             corridor_margin: 0.15,
             hold_s: 0.0,
+            latency: LatencyMode::Fixed,
+            command: vec![],
+            timeout_s: 10.0,
         }
     }
 }

@@ -19,8 +19,8 @@ use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::Renderer;
 use parallax_scene::{BrakePolicy, Scene};
 use parallax_types::{
-    Clearance, Collision, Decision, Detections, ObstaclePose, Rig, RigModel, RobotState, SegmentError, Segmentation,
-    Segmenter, StereoFrame,
+    BlockError, BrakeControl, Clearance, Collision, Decision, Detections, ObstaclePose, Perceiver, Percept, Rig,
+    RigModel, RobotState, Segmentation, Segmenter, StereoFrame,
 };
 use parallax_world::World;
 use rand::{Rng, SeedableRng};
@@ -102,8 +102,9 @@ impl<'r> Camera<'r> {
     }
 }
 
-/// Segmentation, the object-level detector and (if on) the tracker: frame by frame, in
-/// order, as the loop runs them and as a replay of a recording runs them again.
+/// The paper's detector as the loop's perception block: segmentation, the object-level
+/// detector and (if on) the tracker, frame by frame, in order, as the loop runs them and as a
+/// replay of a recording runs them again.
 pub struct Perception<'s> {
     segmenter: &'s mut dyn Segmenter,
     detector: Detector,
@@ -121,54 +122,50 @@ impl<'s> Perception<'s> {
             threshold_m: scene.detector.threshold_m,
         }
     }
+}
 
-    pub(crate) fn perceive(&mut self, c: &Captured) -> Result<Perceived, SegmentError> {
-        let t1 = Instant::now();
-        let segmentation = self.segmenter.segment(&c.frame)?;
-        let t2 = Instant::now();
-        let detections = self.detect(&c.frame, c.robot.speed, &segmentation);
-        let t3 = Instant::now();
-        Ok(Perceived {
-            segmentation,
-            detections,
-            segment_s: (t2 - t1).as_secs_f64(),
-            stereo_s: (t3 - t2).as_secs_f64(),
-        })
+impl Perceiver for Perception<'_> {
+    fn name(&self) -> &str {
+        self.segmenter.name()
     }
 
-    /// The next frame in order, taken with the robot at `speed` (odometry, m/s): its
-    /// segmentation and detections (tracked, with tracking on).
-    pub fn perceive_frame(
-        &mut self,
-        frame: &StereoFrame,
-        speed: f32,
-    ) -> Result<(Segmentation, Detections), SegmentError> {
-        let segmentation = self.segmenter.segment(frame)?;
-        let detections = self.detect(frame, speed, &segmentation);
-        Ok((segmentation, detections))
-    }
-
-    fn detect(&mut self, f: &StereoFrame, speed: f32, segmentation: &Segmentation) -> Detections {
-        let mut detections = self.detector.detect(f, segmentation);
+    fn perceive(&mut self, f: &StereoFrame, speed: f32) -> Result<Percept, BlockError> {
+        let t0 = Instant::now();
+        let segmentation = self.segmenter.segment(f)?;
+        let segment_s = t0.elapsed().as_secs_f64();
+        let mut detections = self.detector.detect(f, &segmentation);
         if let Some(tr) = self.tracker.as_mut() {
-            tr.update(f.time, speed, &f.intrinsics, self.threshold_m, segmentation, &mut detections);
+            tr.update(f.time, speed, &f.intrinsics, self.threshold_m, &segmentation, &mut detections);
         }
-        detections
+        Ok(Percept { segmentation, detections, segment_s })
     }
+}
+
+/// `perceiver` on a captured frame, timed.
+fn perceive(perceiver: &mut dyn Perceiver, c: &Captured) -> Result<Perceived, BlockError> {
+    let t0 = Instant::now();
+    let p = perceiver.perceive(&c.frame, c.robot.speed)?;
+    let total = t0.elapsed().as_secs_f64();
+    Ok(Perceived {
+        segmentation: p.segmentation,
+        detections: p.detections,
+        segment_s: p.segment_s,
+        stereo_s: (total - p.segment_s).max(0.0),
+    })
 }
 
 /// Perception driven frame by frame: inline (each frame is done when it is started), or on
 /// its own thread, one frame behind (a frame is done when the next one starts, or at the end).
-pub(crate) enum Detect<'a, 's> {
-    Inline(&'a mut Perception<'s>),
-    Worker { to: Option<SyncSender<Captured>>, from: Receiver<Result<Done, SegmentError>>, in_flight: bool },
+pub(crate) enum Detect<'a> {
+    Inline(&'a mut dyn Perceiver),
+    Worker { to: Option<SyncSender<Captured>>, from: Receiver<Result<Done, BlockError>>, in_flight: bool },
 }
 
-impl<'a, 's: 'a> Detect<'a, 's> {
+impl<'a> Detect<'a> {
     pub fn new<'scope, 'env>(
-        perception: &'a mut Perception<'s>,
+        perception: &'a mut dyn Perceiver,
         threads: Option<&'scope Scope<'scope, 'env>>,
-    ) -> Detect<'a, 's>
+    ) -> Detect<'a>
     where
         'a: 'scope,
     {
@@ -177,7 +174,7 @@ impl<'a, 's: 'a> Detect<'a, 's> {
         let (results, from) = sync_channel(1);
         threads.spawn(move || {
             for captured in frames {
-                let done = perception.perceive(&captured).map(|perceived| Done { captured, perceived });
+                let done = perceive(perception, &captured).map(|perceived| Done { captured, perceived });
                 let failed = done.is_err();
                 if results.send(done).is_err() || failed {
                     break;
@@ -191,7 +188,7 @@ impl<'a, 's: 'a> Detect<'a, 's> {
     pub fn start(&mut self, captured: Captured) -> Result<Option<Done>, SimError> {
         match self {
             Detect::Inline(p) => {
-                let perceived = p.perceive(&captured)?;
+                let perceived = perceive(*p, &captured)?;
                 Ok(Some(Done { captured, perceived }))
             }
             Detect::Worker { to, in_flight, .. } => {
@@ -216,7 +213,7 @@ impl<'a, 's: 'a> Detect<'a, 's> {
     }
 }
 
-impl Drop for Detect<'_, '_> {
+impl Drop for Detect<'_> {
     fn drop(&mut self) {
         // Closing the channel ends the worker's loop, so the scope can join it.
         if let Detect::Worker { to, .. } = self {
@@ -248,14 +245,34 @@ pub fn policy(scene: &Scene) -> Policy {
 pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
     let [left_camera, _] = rig.eye_mounts();
     let c = &scene.controller;
-    Controller::new(ControllerConfig {
+    let controller = Controller::new(ControllerConfig {
         policy: policy(scene),
         latency_s: c.latency_s,
         hold_s: c.hold_s,
         corridor_half_width: scene.corridor_half_width() as f32,
         route: scene.route(),
         left_camera,
-    })
+    });
+    match c.latency {
+        parallax_scene::LatencyMode::Fixed => controller,
+        parallax_scene::LatencyMode::Measured => controller.measured_latency(),
+    }
+}
+
+/// What an external client is told of the run of `scene` through `rig` (calibrated).
+pub(crate) fn run_info(scene: &Scene, rig: &Rig) -> parallax_external::RunInfo {
+    parallax_external::RunInfo {
+        seed: scene.seed,
+        rig: *rig,
+        frame_period_s: scene.rig.frame_period_s(),
+        latency_s: scene.controller.latency_s,
+        threshold_m: scene.detector.threshold_m as f32,
+        corridor_half_width: scene.corridor_half_width() as f32,
+        decel: World::braking_deceleration(scene) as f32,
+        camera_height_m: scene.rig.mount_height as f32,
+        pitch_rad: (scene.rig.pitch_deg as f32).to_radians(),
+        scene: scene.name.clone(),
+    }
 }
 
 /// Everything the summary is made of, collected frame by frame and step by step.
@@ -346,7 +363,7 @@ impl Evidence {
     }
 
     /// A detected frame and the controller's decision on it.
-    pub fn frame(&mut self, scene: &Scene, done: &Done, decision: &Decision, controller: &Controller) {
+    pub fn frame(&mut self, scene: &Scene, done: &Done, decision: &Decision, controller: &dyn BrakeControl) {
         let (frame, robot) = (&done.captured.frame, &done.captured.robot);
         let p = &done.perceived;
         self.t_render.push(done.captured.render_s);
@@ -515,6 +532,8 @@ impl Evidence {
             startup_s: 0.0,
             recording: None,
             recording_bytes: None,
+            controller: String::new(),
+            error: None,
         }
     }
 }

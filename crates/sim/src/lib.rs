@@ -39,7 +39,7 @@ use parallax_record::{RecordError, Recorder};
 use parallax_render::{Backend, DrawItem, RenderError, Renderer};
 use parallax_scene::Scene;
 use parallax_types::Collision;
-use parallax_types::Segmenter;
+use parallax_types::{BrakeControl, Segmenter};
 use parallax_types::{Rig, RigModel, StereoFrame};
 use parallax_world::World;
 use std::time::Instant;
@@ -54,11 +54,25 @@ pub enum SimError {
     Panoptic(#[from] parallax_panoptic::PanopticError),
     #[error(transparent)]
     Segment(#[from] parallax_types::SegmentError),
+    /// An external detector or controller failed (exited, crashed, hung past its timeout,
+    /// answered garbage or another protocol version): one line naming the frame; the
+    /// recording, if any, holds the run up to there.
+    #[error("{0}")]
+    External(String),
     #[error("{0}")]
     Config(String),
     /// One of the loop's own threads stopped early (a failure while running, not bad input).
     #[error("{0}")]
     Stopped(String),
+}
+
+impl From<parallax_types::BlockError> for SimError {
+    fn from(e: parallax_types::BlockError) -> Self {
+        match e {
+            parallax_types::BlockError::Segment(e) => SimError::Segment(e),
+            parallax_types::BlockError::External(why) => SimError::External(why),
+        }
+    }
 }
 
 impl SimError {
@@ -132,15 +146,24 @@ pub struct Stages {
 }
 
 impl Stages {
-    /// A renderer for the scene's image size on the run's backend, and the run's segmenter:
-    /// reused when they were built before.
-    fn for_run(&mut self, scene: &Scene, opts: &RunOptions) -> Result<(&mut Renderer, &mut dyn Segmenter), SimError> {
-        let (rig, backend, choice) = (Rig::from_scene(scene), opts.backend, &opts.segmenter_for(scene)?);
+    /// A renderer for the scene's image size on the run's backend, and the run's segmenter
+    /// (none when an external detector replaces the paper's): reused when they were built before.
+    fn for_run(
+        &mut self,
+        scene: &Scene,
+        opts: &RunOptions,
+    ) -> Result<(&mut Renderer, Option<&mut dyn Segmenter>), SimError> {
+        let (rig, backend) = (Rig::from_scene(scene), opts.backend);
         let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
         if !matches!(&self.renderer, Some((b, rw, rh, _)) if (*b, *rw, *rh) == (backend, w, h)) {
             self.renderer = None; // one device at a time
             self.renderer = Some((backend, w, h, Renderer::new(w, h, backend)?));
         }
+        let renderer = &mut self.renderer.as_mut().expect("just built").3;
+        if opts.clients_for(scene)?.detector.is_some() {
+            return Ok((renderer, None));
+        }
+        let choice = &opts.segmenter_for(scene)?;
         let k = match self.segmenters.iter().position(|(c, _)| c == choice) {
             Some(k) => k,
             None => {
@@ -148,8 +171,7 @@ impl Stages {
                 self.segmenters.len() - 1
             }
         };
-        let renderer = &mut self.renderer.as_mut().expect("just built").3;
-        Ok((renderer, self.segmenters[k].1.as_mut()))
+        Ok((renderer, Some(self.segmenters[k].1.as_mut())))
     }
 
     /// Runs `scene` in closed loop until collision, standstill or `duration_s`, on these
@@ -208,7 +230,7 @@ fn closed_loop(
     scene: &Scene,
     opts: &RunOptions,
     renderer: &mut Renderer,
-    segmenter: &mut dyn Segmenter,
+    segmenter: Option<&mut dyn Segmenter>,
     keep_at: Option<f64>,
     mut progress: impl FnMut(f64),
 ) -> Result<(RunSummary, Option<Snapshot>), SimError> {
@@ -217,16 +239,35 @@ fn closed_loop(
     let mut world = World::new(scene);
     let mut camera = Camera::new(scene, renderer);
     let adapter = camera.adapter().to_owned();
-    let segmenter_name = segmenter.name().to_owned();
-    let mut perception = Perception::new(scene, segmenter);
-    let mut controller = blocks::controller(scene, camera.rig());
+    let clients = opts.clients_for(scene)?;
+    let info = blocks::run_info(scene, camera.rig());
+    // The system under test: the paper's detector or an external one, the built-in policy or
+    // an external controller (each started once per run, before anything is written).
+    let mut perception: Box<dyn parallax_types::Perceiver + '_> = match (&clients.detector, segmenter) {
+        (Some(spec), _) => Box::new(parallax_external::ExternalDetector::start(spec, &info)?),
+        (None, Some(segmenter)) => Box::new(Perception::new(scene, segmenter)),
+        (None, None) => unreachable!("Stages::for_run builds a segmenter unless the detector is external"),
+    };
+    let mut controller: Box<dyn BrakeControl> = match &clients.controller {
+        Some(spec) => Box::new(parallax_external::ExternalController::start(spec, &info)?),
+        None => Box::new(blocks::controller(scene, camera.rig())),
+    };
+    let segmenter_name = perception.name().to_owned();
     let mut evidence = Evidence::new(scene, &world, opts.baseline_every);
-    // The recording's scene names the segmenter the run used, whoever chose it, so that a
-    // replay uses it too.
+    // The recording's scene names the segmenter (or external programs) the run used, whoever
+    // chose them, so that a replay uses them too.
     let mut as_run = scene.clone();
-    as_run.detector.segmenter = opts.segmenter_for(scene)?.spec();
+    match &clients.detector {
+        Some(spec) => as_run.detector.command = spec.command.clone(),
+        None => as_run.detector.segmenter = opts.segmenter_for(scene)?.spec(),
+    }
+    if let Some(spec) = &clients.controller {
+        as_run.controller.command = spec.command.clone();
+    }
     let recorder = opts.record.as_deref().map(|p| Recorder::create(p, &as_run, camera.rig())).transpose()?;
-    let pipelined = !opts.sequential && can_pipeline(scene);
+    // Measured latency may be shorter than a frame: then nothing may overlap.
+    let measured = scene.controller.latency == parallax_scene::LatencyMode::Measured;
+    let pipelined = !opts.sequential && !measured && can_pipeline(scene);
 
     let steps_per_frame = scene.steps_per_frame() as u64;
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
@@ -240,97 +281,127 @@ fn closed_loop(
     let summary = std::thread::scope(|threads| {
         let threads = pipelined.then_some(threads);
         let mut sink = Sink::new(recorder, threads, &segmenter_name, camera.rig());
-        let mut detect = Detect::new(&mut perception, threads);
+        let mut detect = Detect::new(perception.as_mut(), threads);
         // A detected frame: the controller's decision, the evidence, the recording.
-        let mut decide = |done: blocks::Done,
-                          sink: &mut Sink,
-                          controller: &mut parallax_control::Controller,
-                          evidence: &mut Evidence| {
-            let (t, robot) = (done.captured.frame.time, &done.captured.robot);
-            let pose = glam::Affine3A::from_rotation_translation(robot.rotation, robot.position);
-            let decision = controller.observe_at(t, robot.speed, pose, &done.perceived.detections);
-            evidence.frame(scene, &done, &decision, controller);
-            if keep_at.is_some_and(|k| t > k - half_frame) && kept.borrow().is_none() {
-                *kept.borrow_mut() = Some(Snapshot {
-                    frame: done.captured.frame.clone(),
-                    segmentation: done.perceived.segmentation.clone(),
-                    detections: done.perceived.detections.clone(),
-                    decision,
-                });
-            }
-            progress(t);
-            let t0 = Instant::now();
-            let recording = sink.records();
-            sink.frame(done, decision)?;
-            if recording {
-                evidence.recorded(t0.elapsed().as_secs_f64());
-            }
-            Ok::<(), SimError>(())
-        };
+        let mut decide =
+            |done: blocks::Done, sink: &mut Sink, controller: &mut dyn BrakeControl, evidence: &mut Evidence| {
+                let (t, robot) = (done.captured.frame.time, &done.captured.robot);
+                let pose = glam::Affine3A::from_rotation_translation(robot.rotation, robot.position);
+                let decision = controller.decide(&parallax_types::ControlInput {
+                    time: t,
+                    speed: robot.speed,
+                    pose,
+                    detections: &done.perceived.detections,
+                    perception_s: done.perceived.segment_s + done.perceived.stereo_s,
+                })?;
+                evidence.frame(scene, &done, &decision, &*controller);
+                if keep_at.is_some_and(|k| t > k - half_frame) && kept.borrow().is_none() {
+                    *kept.borrow_mut() = Some(Snapshot {
+                        frame: done.captured.frame.clone(),
+                        segmentation: done.perceived.segmentation.clone(),
+                        detections: done.perceived.detections.clone(),
+                        decision,
+                    });
+                }
+                progress(t);
+                let t0 = Instant::now();
+                let recording = sink.records();
+                sink.frame(done, decision)?;
+                if recording {
+                    evidence.recorded(t0.elapsed().as_secs_f64());
+                }
+                Ok::<(), SimError>(())
+            };
         let mut outcome = None;
-        while world.steps() < total_steps {
-            if world.steps().is_multiple_of(steps_per_frame) {
-                if stop_requested() || kept.borrow().is_some() {
-                    outcome = Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
+        // The frames, until the run ends or a block fails (an external process: then the
+        // recording is finished up to there and says why).
+        let mut frames = || -> Result<(), SimError> {
+            while world.steps() < total_steps {
+                if world.steps().is_multiple_of(steps_per_frame) {
+                    if stop_requested() || kept.borrow().is_some() {
+                        outcome =
+                            Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
+                        break;
+                    }
+                    // This frame renders while the one in flight is still being detected: the world
+                    // it images was stepped before that frame's decision could reach any step.
+                    let captured = camera.capture(scene, &world, sink.spare_frame());
+                    // The frame in flight is decided before any step its decision could reach; the
+                    // worker, free again, starts on this frame meanwhile (inline, it is done here).
+                    let previous = detect.finish()?;
+                    let (this, dropped) = match captured {
+                        Ok(captured) => (detect.start(captured)?, None),
+                        Err(unused) => (None, Some(unused)),
+                    };
+                    if let Some(done) = previous {
+                        decide(done, &mut sink, controller.as_mut(), &mut evidence)?;
+                    }
+                    sink.flush_events()?;
+                    if let Some(done) = this {
+                        decide(done, &mut sink, controller.as_mut(), &mut evidence)?;
+                    }
+                    if let Some(unused) = dropped {
+                        evidence.dropped(world.time());
+                        sink.return_frame(unused);
+                    }
+                }
+
+                let t = world.time();
+                let cmd = controller.command(t);
+                if cmd.brake {
+                    evidence.braking(&world, t);
+                }
+                let speed_before = world.robot().speed;
+                let hits: Vec<Collision> = world.step(cmd);
+                evidence.stepped(&world, speed_before, dt, !hits.is_empty());
+                for c in &hits {
+                    sink.collision(*c);
+                }
+                if let Some(c) = hits.first() {
+                    outcome =
+                        Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
                     break;
                 }
-                // This frame renders while the one in flight is still being detected: the world
-                // it images was stepped before that frame's decision could reach any step.
-                let captured = camera.capture(scene, &world, sink.spare_frame());
-                // The frame in flight is decided before any step its decision could reach; the
-                // worker, free again, starts on this frame meanwhile (inline, it is done here).
-                let previous = detect.finish()?;
-                let (this, dropped) = match captured {
-                    Ok(captured) => (detect.start(captured)?, None),
-                    Err(unused) => (None, Some(unused)),
-                };
-                if let Some(done) = previous {
-                    decide(done, &mut sink, &mut controller, &mut evidence)?;
-                }
-                sink.flush_events()?;
-                if let Some(done) = this {
-                    decide(done, &mut sink, &mut controller, &mut evidence)?;
-                }
-                if let Some(unused) = dropped {
-                    evidence.dropped(world.time());
-                    sink.return_frame(unused);
+                let r = world.robot();
+                if r.braking && r.speed.abs() < STOPPED_SPEED {
+                    let stopped = Outcome::Stopped { time: world.time(), clearance: world.clearance().distance };
+                    evidence.standing(world.time());
+                    outcome = Some(
+                        watch_standing(scene, &mut world, &mut evidence, &mut sink, total_steps).unwrap_or(stopped),
+                    );
+                    break;
                 }
             }
-
-            let t = world.time();
-            let cmd = controller.command(t);
-            if cmd.brake {
-                evidence.braking(&world, t);
+            if let Some(done) = detect.finish()? {
+                decide(done, &mut sink, controller.as_mut(), &mut evidence)?;
             }
-            let speed_before = world.robot().speed;
-            let hits: Vec<Collision> = world.step(cmd);
-            evidence.stepped(&world, speed_before, dt, !hits.is_empty());
-            for c in &hits {
-                sink.collision(*c);
+            Ok(())
+        };
+        let failed = match frames() {
+            Ok(()) => None,
+            Err(SimError::External(why)) => {
+                outcome
+                    .get_or_insert(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
+                Some(why)
             }
-            if let Some(c) = hits.first() {
-                outcome = Some(Outcome::Collided { time: c.time, impact_speed: c.impact_speed, obstacle: c.obstacle });
-                break;
-            }
-            let r = world.robot();
-            if r.braking && r.speed.abs() < STOPPED_SPEED {
-                let stopped = Outcome::Stopped { time: world.time(), clearance: world.clearance().distance };
-                evidence.standing(world.time());
-                outcome =
-                    Some(watch_standing(scene, &mut world, &mut evidence, &mut sink, total_steps).unwrap_or(stopped));
-                break;
-            }
-        }
-        if let Some(done) = detect.finish()? {
-            decide(done, &mut sink, &mut controller, &mut evidence)?;
-        }
+            Err(e) => return Err(e),
+        };
         drop(detect);
         sink.flush_events()?;
         let outcome =
             outcome.unwrap_or(Outcome::TimedOut { time: world.time(), clearance: world.clearance().distance });
         let wall_time_s = wall.elapsed().as_secs_f64();
-        let summary = evidence.summary(scene, &world, outcome, segmenter_name.clone(), adapter, wall_time_s);
-        sink.finish(summary)
+        let mut summary = evidence.summary(scene, &world, outcome, segmenter_name.clone(), adapter, wall_time_s);
+        summary.controller = controller.name().to_owned();
+        summary.error = failed.clone();
+        let summary = sink.finish(summary)?;
+        match failed {
+            None => Ok(summary),
+            Some(why) => Err(SimError::External(match &summary.recording {
+                Some(path) => format!("{why} ({} holds the run up to there)", path.display()),
+                None => why,
+            })),
+        }
     })?;
     Ok((summary, kept.into_inner()))
 }

@@ -112,9 +112,59 @@ pub struct RunOptions {
     pub sequential: bool,
     /// ONNX Runtime intra-op threads for a learned segmenter, whichever chose it (None: 2).
     pub threads: Option<usize>,
+    /// An external detector in place of the scene's (`--detector-cmd`): program and arguments.
+    pub detector_cmd: Option<Vec<String>>,
+    /// An external controller in place of the scene's (`--controller-cmd`).
+    pub controller_cmd: Option<Vec<String>>,
+    /// Start the programs a scene's `[detector] command` / `[controller] command` names
+    /// (`--allow-commands`); without it such a scene is refused. A command given here, on
+    /// the command line, is the user's own and needs no allowing.
+    pub allow_commands: bool,
+}
+
+/// The external processes a run wires in, where the system under test is not built in.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Clients {
+    pub detector: Option<parallax_external::ClientSpec>,
+    pub controller: Option<parallax_external::ClientSpec>,
 }
 
 impl RunOptions {
+    /// The external detector and controller a run of `scene` starts: the command line's, else
+    /// the scene's when [`RunOptions::allow_commands`] allows it (else a bad-input error that
+    /// says how to allow it). The one place that decides it.
+    pub fn clients_for(&self, scene: &Scene) -> Result<Clients, SimError> {
+        let measured = scene.controller.latency == parallax_scene::LatencyMode::Measured;
+        let pick = |given: &Option<Vec<String>>, table: &str, command: &[String], timeout_s: f64| {
+            let command = match given {
+                Some(c) => c.clone(),
+                None if command.is_empty() => return Ok(None),
+                None if !self.allow_commands => {
+                    return Err(SimError::Config(format!(
+                        "scene `{}` asks to start `{}` ([{table}] command); a scene file is data and starts no \
+                         program unless the command line says --allow-commands",
+                        scene.name,
+                        command.join(" ")
+                    )));
+                }
+                None => command.to_vec(),
+            };
+            if command.is_empty() {
+                return Err(SimError::Config(format!("the {table} command is empty")));
+            }
+            Ok(Some(parallax_external::ClientSpec { command, timeout_s, measured_latency: measured }))
+        };
+        Ok(Clients {
+            detector: pick(&self.detector_cmd, "detector", &scene.detector.command, scene.detector.timeout_s)?,
+            controller: pick(
+                &self.controller_cmd,
+                "controller",
+                &scene.controller.command,
+                scene.controller.timeout_s,
+            )?,
+        })
+    }
+
     /// The segmenter a run of `scene` uses: the override, else the scene's
     /// `detector.segmenter`; with [`RunOptions::threads`]. The one place that decides it.
     pub fn segmenter_for(&self, scene: &Scene) -> Result<SegmenterChoice, SimError> {

@@ -179,6 +179,14 @@ pub struct RunSummary {
     /// Size of the finished recording (bytes).
     #[serde(default)]
     pub recording_bytes: Option<u64>,
+    /// The controller that ran: `threshold`, `stopping-distance` or `external:NAME` (the
+    /// detector is `segmenter`: a segmenter's name, or `external:NAME`).
+    #[serde(default)]
+    pub controller: String,
+    /// Why the run ended before its outcome: an external process failed (one line naming
+    /// the frame). None: it did not.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
 }
 
 /// The summary as MCAP metadata (string → string; nested values as JSON).

@@ -296,6 +296,9 @@ pub enum MatchFailure {
     /// 1 px away from where it started (left–right check; `parallax_detect::stereo::LR_TOLERANCE_PX`): an occlusion or a
     /// false match.
     Inconsistent,
+    /// An external detector gave this point, or the object it belongs to, no depth (its
+    /// matching is its own; no disparity is known).
+    Unreported,
 }
 
 /// How a keypoint's disparity is written: the number (px), or why there is none.
@@ -356,6 +359,12 @@ pub struct ObjectDetection {
     /// The object's own speed toward the robot (m/s; negative going away), as the tracker
     /// estimates it from its range rate and the robot's speed; `None` without tracking.
     pub closing_speed: Option<f32>,
+    /// The keypoints were placed by Parallax, not measured: an external detector gave the
+    /// object's region and depth but no points, so the paper's five points of the region
+    /// carry the object's depth (for the corridor test). A cause that judges keypoints says
+    /// it cannot. Not written when false.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub keypoints_placed: bool,
 }
 
 /// Binary obstacle image: 255 where a pixel belongs to an obstacle, else 0.
@@ -371,6 +380,102 @@ pub struct ObstacleMask {
 pub struct Detections {
     pub objects: Vec<ObjectDetection>,
     pub mask: ObstacleMask,
+}
+
+// ---- The perception and control blocks (the system under test) ----
+
+/// What a perception block made of one frame: the detections, and the segmentation whose
+/// labels they name (an external detector's regions, as a label image).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Percept {
+    pub segmentation: Segmentation,
+    pub detections: Detections,
+    /// Wall-clock seconds of its segmentation step, where the block has one of its own (0
+    /// otherwise): the rest of its time is the stereo stage's.
+    pub segment_s: f64,
+}
+
+/// A perception or control block failed: its segmenter, or an external process (which
+/// exited, crashed, hung or answered what the protocol does not allow).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum BlockError {
+    Segment(SegmentError),
+    /// An external process broke the protocol or the run's timing: one line that names the
+    /// frame, what was expected and what came.
+    External(String),
+}
+impl std::fmt::Display for BlockError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            BlockError::Segment(e) => e.fmt(f),
+            BlockError::External(why) => f.write_str(why),
+        }
+    }
+}
+impl std::error::Error for BlockError {}
+impl From<SegmentError> for BlockError {
+    fn from(e: SegmentError) -> Self {
+        BlockError::Segment(e)
+    }
+}
+
+/// Perception, the first half of the system under test: a stereo frame in (rectified pair,
+/// calibration, time), what is in it out. Implementations: the paper's detector over a
+/// segmenter, per frame or tracked (`parallax_sim::Perception`), and an external process
+/// (`parallax_external`). Frames come in capture order; `Send`: the loop may run it on a
+/// thread of its own.
+pub trait Perceiver: Send {
+    /// Short name recorded with each run (`gt`, `learned:panoptic.onnx`, `external:prog`).
+    fn name(&self) -> &str;
+    /// The next frame, taken with the robot at `speed` (its odometry, m/s).
+    fn perceive(&mut self, frame: &StereoFrame, speed: f32) -> Result<Percept, BlockError>;
+}
+
+/// What a controller is told on each processed frame.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlInput<'a> {
+    /// Capture time of the frame (s).
+    pub time: f64,
+    /// The robot's odometry speed (m/s).
+    pub speed: f32,
+    /// world ← robot: its localisation.
+    pub pose: Affine3A,
+    pub detections: &'a Detections,
+    /// The wall-clock seconds perception took on the frame (measured, never fed back unless
+    /// the controller charges it as latency: `[controller] latency = "measured"`).
+    pub perception_s: f64,
+}
+
+/// What a controller made of one detected object on a frame (for the causes).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Judgement {
+    /// The object's segment label.
+    pub label: u16,
+    /// Its closing speed as the controller took it (m/s).
+    pub closing: f32,
+    /// The reach it was judged against (m; None under the threshold policy).
+    pub reach: Option<f32>,
+}
+
+/// Control, the second half of the system under test: detections and the robot's state in,
+/// a brake decision out, which reaches the brakes at [`Decision::effective`]. The built-in
+/// policies (`parallax_control::Controller`) and an external process implement it.
+pub trait BrakeControl: Send {
+    /// Short name recorded with each run (`threshold`, `external:prog`).
+    fn name(&self) -> &str;
+    /// Decides on a frame.
+    fn decide(&mut self, input: &ControlInput) -> Result<Decision, BlockError>;
+    /// The brake command in force at simulation time `time`: the latest decision effective by then.
+    fn command(&mut self, time: f64) -> BrakeCommand;
+    /// What the last decision made of each object (empty when the controller does not say).
+    fn judged(&self) -> &[Judgement] {
+        &[]
+    }
+    /// How far out it brakes at `speed` for an object closing at `closing` (m); None: the
+    /// detector's threshold, or a controller that does not say.
+    fn reach(&self, _speed: f32, _closing: f32) -> Option<f32> {
+        None
+    }
 }
 
 // ---- The plant (world) ----

@@ -1,0 +1,203 @@
+//! One external process, spoken to over its stdin and stdout: started once per run, each
+//! answer awaited at most the run's timeout, ended with BYE. Its stderr is the user's
+//! terminal.
+
+use crate::wire::{self, HEADER, Header, Kind, WireError};
+use std::io::{Read, Write};
+use std::process::{Child, ChildStdin, Command, Stdio};
+use std::sync::mpsc::{Receiver, RecvTimeoutError, sync_channel};
+use std::time::{Duration, Instant};
+
+/// What the reader thread hands over: a message, the end of the process's stdout, or bytes
+/// that are not a message.
+enum Incoming {
+    Message(Header, Vec<u8>),
+    Closed,
+    Garbage(WireError),
+}
+
+/// A running client.
+pub struct Process {
+    child: Child,
+    stdin: Option<ChildStdin>,
+    replies: Receiver<Incoming>,
+    /// `detector` or `controller`.
+    pub role: &'static str,
+    /// The command as the user wrote it (for messages).
+    pub program: String,
+    pub timeout: Duration,
+}
+
+impl Process {
+    /// Starts `command` (program, then arguments).
+    pub fn spawn(command: &[String], role: &'static str, timeout: Duration) -> Result<Process, String> {
+        let program = command.join(" ");
+        let (exe, args) = command.split_first().ok_or_else(|| format!("the {role} command is empty"))?;
+        let mut child = Command::new(exe)
+            .args(args)
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .map_err(|e| format!("could not start the {role} `{program}`: {e}"))?;
+        let mut stdout = child.stdout.take().expect("piped");
+        let (to, replies) = sync_channel(1);
+        std::thread::spawn(move || {
+            loop {
+                let mut h = [0u8; HEADER];
+                let read = match read_full(&mut stdout, &mut h) {
+                    Ok(0) => Incoming::Closed,
+                    Ok(n) if n < HEADER => Incoming::Garbage(WireError::Short {
+                        kind: "header",
+                        len: n,
+                        field: "header",
+                        at: 0,
+                        end: HEADER,
+                    }),
+                    Ok(_) => match wire::header(h) {
+                        Err(e) => Incoming::Garbage(e),
+                        Ok(header) => {
+                            let mut body = vec![0u8; header.len as usize];
+                            match read_full(&mut stdout, &mut body) {
+                                Ok(n) if n == body.len() => Incoming::Message(header, body),
+                                _ => Incoming::Garbage(WireError::Short {
+                                    kind: header.kind.name(),
+                                    len: 0,
+                                    field: "body (the process's output ended)",
+                                    at: 0,
+                                    end: header.len as usize,
+                                }),
+                            }
+                        }
+                    },
+                    Err(_) => Incoming::Closed,
+                };
+                let last = !matches!(read, Incoming::Message(..));
+                if to.send(read).is_err() || last {
+                    return;
+                }
+            }
+        });
+        let stdin = child.stdin.take();
+        Ok(Process { child, stdin, replies, role, program, timeout })
+    }
+
+    /// Sends one message; `at` says where in the run (for the error).
+    pub fn send(&mut self, bytes: &[u8], at: &str) -> Result<(), String> {
+        let stdin = self.stdin.as_mut().expect("open until the end");
+        if stdin.write_all(bytes).and_then(|_| stdin.flush()).is_err() {
+            let ended = self.ended();
+            return Err(format!("{at}: the {} `{}` {ended} before it was sent its message", self.role, self.program));
+        }
+        Ok(())
+    }
+
+    /// The next message, expected to be `expected` (an ERROR is the client giving up);
+    /// with the wall-clock seconds it took.
+    pub fn receive(&mut self, expected: Kind, at: &str) -> Result<(Vec<u8>, f64), String> {
+        let t0 = Instant::now();
+        let who = format!("the {} `{}`", self.role, self.program);
+        let want = expected.name();
+        match self.replies.recv_timeout(self.timeout) {
+            Ok(Incoming::Message(h, body)) if h.kind == expected => Ok((body, t0.elapsed().as_secs_f64())),
+            Ok(Incoming::Message(h, body)) if h.kind == Kind::Error => {
+                let why = wire::decode_error(&body).unwrap_or_else(|e| format!("(an unreadable ERROR: {e})"));
+                Err(format!("{at}: {who} reported an error instead of {want}: {why}"))
+            }
+            Ok(Incoming::Message(h, _)) => Err(format!("{at}: {who} sent {} where {want} was expected", h.kind.name())),
+            Ok(Incoming::Garbage(e)) => {
+                self.kill();
+                Err(format!("{at}: {who} answered garbage where {want} was expected: {e}"))
+            }
+            Ok(Incoming::Closed) | Err(RecvTimeoutError::Disconnected) => {
+                Err(format!("{at}: {who} {} where {want} was expected", self.ended()))
+            }
+            Err(RecvTimeoutError::Timeout) => {
+                self.kill();
+                Err(format!(
+                    "{at}: {who} gave no {want} within {:.3} s (its timeout_s); it was stopped",
+                    self.timeout.as_secs_f64()
+                ))
+            }
+        }
+    }
+
+    /// How the process ended (it closed its output or its input): its exit, waited for a
+    /// moment.
+    fn ended(&mut self) -> String {
+        let deadline = Instant::now() + Duration::from_millis(500);
+        loop {
+            match self.child.try_wait() {
+                Ok(Some(status)) => return describe(status),
+                Ok(None) if Instant::now() < deadline => std::thread::sleep(Duration::from_millis(5)),
+                _ => {
+                    self.kill();
+                    return "closed its output, still running (it was stopped)".into();
+                }
+            }
+        }
+    }
+
+    fn kill(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
+    /// The end of the run: BYE, then its input closed; a process that has not exited within
+    /// its timeout is stopped.
+    pub fn finish(&mut self) {
+        if let Some(mut stdin) = self.stdin.take() {
+            let _ = stdin.write_all(&wire::message(Kind::Bye, &[])).and_then(|_| stdin.flush());
+        }
+        let deadline = Instant::now() + self.timeout;
+        while Instant::now() < deadline {
+            if let Ok(Some(_)) = self.child.try_wait() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        self.kill();
+    }
+}
+
+impl Drop for Process {
+    fn drop(&mut self) {
+        self.finish();
+    }
+}
+
+/// Reads until `buf` is full or the stream ends: the bytes read.
+fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut n = 0;
+    while n < buf.len() {
+        match r.read(&mut buf[n..]) {
+            Ok(0) => break,
+            Ok(k) => n += k,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(n)
+}
+
+/// "exited with code 1", "was killed by signal 11 (SIGSEGV)".
+fn describe(status: std::process::ExitStatus) -> String {
+    #[cfg(unix)]
+    {
+        use std::os::unix::process::ExitStatusExt;
+        if let Some(sig) = status.signal() {
+            let name = match sig {
+                6 => " (SIGABRT)",
+                9 => " (SIGKILL)",
+                11 => " (SIGSEGV)",
+                15 => " (SIGTERM)",
+                _ => "",
+            };
+            return format!("was killed by signal {sig}{name}");
+        }
+    }
+    match status.code() {
+        Some(c) => format!("exited with code {c}"),
+        None => "exited".into(),
+    }
+}
