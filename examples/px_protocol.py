@@ -38,13 +38,14 @@ class Hello:
     decel: float
     camera_height_m: float
     pitch_rad: float
+    front_m: float
     scene: str
 
     @staticmethod
     def parse(body: bytes) -> "Hello":
-        head = struct.unpack_from("<IB3xQII6f2d5f", body, 0)
-        (n,) = struct.unpack_from("<H", body, 84)
-        return Hello(*head, body[86 : 86 + n].decode())
+        head = struct.unpack_from("<IB3xQII6f2d6f", body, 0)
+        (n,) = struct.unpack_from("<H", body, 88)
+        return Hello(*head, body[90 : 90 + n].decode())
 
 
 @dataclass

@@ -1056,7 +1056,8 @@ fn run(scene: &Scene, opts: RunOptions) -> Result<RunSummary, Failure> {
 }
 
 fn print_summary(scene: &Scene, s: &RunSummary) {
-    println!("scene      {} (segmenter {}, renderer {})", s.scene, s.segmenter, s.adapter);
+    let perception = if s.segmenter.starts_with("external:") { "detector" } else { "segmenter" };
+    println!("scene      {} ({perception} {}, renderer {})", s.scene, s.segmenter, s.adapter);
     match s.outcome {
         Outcome::Collided { time, impact_speed, obstacle } => println!(
             "outcome    COLLIDED at t = {time:.3} s with {} at {impact_speed:.2} m/s",
@@ -1089,6 +1090,9 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
         h => format!("; brakes held {h:.2} s after the path clears"),
     };
     match scene.controller.policy {
+        _ if s.controller.starts_with("external:") => {
+            println!("policy     {}: an external controller (docs/protocol.md)", s.controller)
+        }
         parallax_scene::BrakePolicy::Threshold => println!(
             "policy     threshold: brakes for an in-path object the detector flags within {:.2} m{hold}",
             scene.detector.threshold_m

@@ -13,7 +13,8 @@ fuzz_target!(|data: &[u8]| {
         Ok(scene) => {
             // A loaded scene is fully usable: every obstacle has a geometry and a position.
             for o in &scene.obstacles {
-                let _ = (o.geometry().half_extents(), o.position_at(scene.duration_s));
+                let started = parallax_scene::Schedule { started: Some(0.0), ..Default::default() };
+                let _ = (o.geometry().half_extents(), o.position_on(started, scene.duration_s));
             }
         }
         Err(e) => {

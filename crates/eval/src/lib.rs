@@ -505,6 +505,8 @@ pub(crate) mod testing {
             startup_s: 0.0,
             recording: None,
             recording_bytes: None,
+            controller: "threshold".into(),
+            error: None,
         }
     }
 }

@@ -43,6 +43,7 @@ pub struct RunInfo {
     pub decel: f32,
     pub camera_height_m: f32,
     pub pitch_rad: f32,
+    pub front_m: f32,
     pub scene: String,
 }
 
@@ -78,6 +79,7 @@ fn hello(role: Role, info: &RunInfo) -> Vec<u8> {
         decel: info.decel,
         camera_height_m: info.camera_height_m,
         pitch_rad: info.pitch_rad,
+        front_m: info.front_m,
         scene: info.scene.clone(),
     }
     .encode()

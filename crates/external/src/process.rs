@@ -1,10 +1,16 @@
 //! One external process, spoken to over its stdin and stdout: started once per run, each
 //! answer awaited at most the run's timeout, ended with BYE. Its stderr is the user's
 //! terminal.
+//!
+//! Its stdin and stdout are one end of a Unix socket pair, not pipes: writing to a client
+//! that has died then fails with an error (`send` with `MSG_NOSIGNAL`) instead of raising
+//! SIGPIPE, which would end Parallax itself.
 
 use crate::wire::{self, HEADER, Header, Kind, WireError};
 use std::io::{Read, Write};
-use std::process::{Child, ChildStdin, Command, Stdio};
+use std::os::fd::OwnedFd;
+use std::os::unix::net::UnixStream;
+use std::process::{Child, Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError, sync_channel};
 use std::time::{Duration, Instant};
 
@@ -19,7 +25,8 @@ enum Incoming {
 /// A running client.
 pub struct Process {
     child: Child,
-    stdin: Option<ChildStdin>,
+    /// Our end of the socket its stdin and stdout are; None once shut for writing.
+    stdin: Option<UnixStream>,
     replies: Receiver<Incoming>,
     /// `detector` or `controller`.
     pub role: &'static str,
@@ -33,14 +40,18 @@ impl Process {
     pub fn spawn(command: &[String], role: &'static str, timeout: Duration) -> Result<Process, String> {
         let program = command.join(" ");
         let (exe, args) = command.split_first().ok_or_else(|| format!("the {role} command is empty"))?;
-        let mut child = Command::new(exe)
+        let socket = |e: std::io::Error| format!("could not start the {role} `{program}`: a socket: {e}");
+        let (ours, theirs) = UnixStream::pair().map_err(socket)?;
+        let theirs_out = theirs.try_clone().map_err(socket)?;
+        let mut stdout = ours.try_clone().map_err(socket)?;
+        // The command (holding the child's end) is dropped here: only the child keeps it open.
+        let child = Command::new(exe)
             .args(args)
-            .stdin(Stdio::piped())
-            .stdout(Stdio::piped())
+            .stdin(Stdio::from(OwnedFd::from(theirs)))
+            .stdout(Stdio::from(OwnedFd::from(theirs_out)))
             .stderr(Stdio::inherit())
             .spawn()
             .map_err(|e| format!("could not start the {role} `{program}`: {e}"))?;
-        let mut stdout = child.stdout.take().expect("piped");
         let (to, replies) = sync_channel(1);
         std::thread::spawn(move || {
             loop {
@@ -78,8 +89,7 @@ impl Process {
                 }
             }
         });
-        let stdin = child.stdin.take();
-        Ok(Process { child, stdin, replies, role, program, timeout })
+        Ok(Process { child, stdin: Some(ours), replies, role, program, timeout })
     }
 
     /// Sends one message; `at` says where in the run (for the error).
@@ -148,6 +158,7 @@ impl Process {
     pub fn finish(&mut self) {
         if let Some(mut stdin) = self.stdin.take() {
             let _ = stdin.write_all(&wire::message(Kind::Bye, &[])).and_then(|_| stdin.flush());
+            let _ = stdin.shutdown(std::net::Shutdown::Write);
         }
         let deadline = Instant::now() + self.timeout;
         while Instant::now() < deadline {

@@ -58,7 +58,7 @@ impl Kind {
 /// Bytes that are not the message expected.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum WireError {
-    #[error("bytes {0:02x?} where a message header (\"PX\", type, length) was expected")]
+    #[error("bytes \"{}\" where a message header (\"PX\", type, length) was expected", .0.escape_ascii())]
     Magic([u8; 2]),
     #[error("message type 0x{0:04x}, which protocol {VERSION} does not have")]
     UnknownKind(u16),
@@ -153,6 +153,8 @@ pub struct Hello {
     pub camera_height_m: f32,
     /// How far the rig is pitched down (rad).
     pub pitch_rad: f32,
+    /// From the robot's body centre forward to its front (m): where a collision happens.
+    pub front_m: f32,
     pub scene: String,
 }
 
@@ -338,7 +340,7 @@ impl Hello {
         w.f32(self.fx).f32(self.fy).f32(self.cx).f32(self.cy).f32(self.baseline).f32(self.doffs);
         w.f64(self.frame_period_s).f64(self.latency_s);
         w.f32(self.threshold_m).f32(self.corridor_half_width).f32(self.decel);
-        w.f32(self.camera_height_m).f32(self.pitch_rad).str(&self.scene);
+        w.f32(self.camera_height_m).f32(self.pitch_rad).f32(self.front_m).str(&self.scene);
         message(Kind::Hello, &w.0)
     }
 
@@ -371,6 +373,7 @@ impl Hello {
             decel: r.f32("decel")?,
             camera_height_m: r.f32("camera_height_m")?,
             pitch_rad: r.f32("pitch_rad")?,
+            front_m: r.f32("front_m")?,
             scene: r.str("scene")?,
         };
         r.end()?;
@@ -655,6 +658,11 @@ mod tests {
         #[test]
         fn any_bytes_decode_or_fail_cleanly(bytes in proptest::collection::vec(any::<u8>(), 0..200), pixels in 0usize..64) {
             let _ = decode_reply(&bytes, pixels);
+            // What decodes is made into the loop's types without a panic too.
+            if let Ok(d) = WireDetections::decode(&bytes, pixels) {
+                let k = parallax_types::Intrinsics { width: pixels as u32, height: 1, fx: 50.0, fy: 50.0, cx: 0.0, cy: 0.0, doffs: 0.0 };
+                let _ = crate::percept(d, &k, 0.1);
+            }
             let mut framed = message(Kind::Detections, &bytes);
             let _ = decode_reply(&framed, pixels);
             framed[2] = 0x21;

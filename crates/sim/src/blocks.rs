@@ -271,6 +271,7 @@ pub(crate) fn run_info(scene: &Scene, rig: &Rig) -> parallax_external::RunInfo {
         decel: World::braking_deceleration(scene) as f32,
         camera_height_m: scene.rig.mount_height as f32,
         pitch_rad: (scene.rig.pitch_deg as f32).to_radians(),
+        front_m: (scene.robot.size[0] / 2.0) as f32,
         scene: scene.name.clone(),
     }
 }
