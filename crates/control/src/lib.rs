@@ -256,19 +256,7 @@ impl Controller {
             .objects
             .iter()
             .map(|o| {
-                let points = o.keypoints.iter().filter_map(|k| match (k.camera, o.unmeasured) {
-                    (_, true) => Some(k.ray.map(|r| r * horizon)),
-                    (camera, false) => camera,
-                });
-                // Beside the route, left positive: for the straight route from the robot, its y.
-                let lateral = points
-                    .map(|p| {
-                        let w = to_world.transform_point3(Vec3::from(p));
-                        self.config.route.project([w.x as f64, w.y as f64]).1 as f32
-                    })
-                    .fold(None, |acc: Option<(f32, f32)>, y| {
-                        Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y))))
-                    });
+                let lateral = self.lateral(to_world, o, horizon);
                 let closing = match (o.closing_speed, Extent::of(o, lateral)) {
                     (Some(u), _) => u,
                     (None, Some(now)) if estimates => self.closing.estimate(time, now),
@@ -320,6 +308,37 @@ impl Controller {
         };
         self.brakes.push(d);
         d
+    }
+
+    /// An object's extent beside the route (m, left positive; for the straight route from
+    /// the robot, its y) from its keypoints' points (`to_world`: world ← left optical frame);
+    /// an object of unknown depth at `horizon`. None without a point.
+    fn lateral(&self, to_world: Affine3A, o: &ObjectDetection, horizon: f32) -> Option<(f32, f32)> {
+        let points = o.keypoints.iter().filter_map(|k| match (k.camera, o.unmeasured) {
+            (_, true) => Some(k.ray.map(|r| r * horizon)),
+            (camera, false) => camera,
+        });
+        points
+            .map(|p| {
+                let w = to_world.transform_point3(Vec3::from(p));
+                self.config.route.project([w.x as f64, w.y as f64]).1 as f32
+            })
+            .fold(None, |acc: Option<(f32, f32)>, y| Some(acc.map_or((y, y), |(lo, hi)| (lo.min(y), hi.max(y)))))
+    }
+
+    /// The depth of the nearest detected object whose points lie in the path corridor, with
+    /// the robot at `pose` (the corridor test the policies brake by; objects of unknown
+    /// depth left out): what a policy of one's own (a Gymnasium agent's) can brake on.
+    pub fn nearest_in_path(&self, pose: Affine3A, detections: &Detections) -> Option<f32> {
+        let hw = self.config.corridor_half_width;
+        let to_world = pose * self.config.left_camera;
+        detections
+            .objects
+            .iter()
+            .filter(|o| !o.unmeasured)
+            .filter(|o| self.lateral(to_world, o, 0.0).is_some_and(|(lo, hi)| lo <= hw && hi >= -hw))
+            .filter_map(|o| o.depth)
+            .min_by(f32::total_cmp)
     }
 
     /// What the last [`Controller::observe`] made of each object, in detection order.

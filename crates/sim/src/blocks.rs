@@ -241,9 +241,10 @@ pub fn policy(scene: &Scene) -> Policy {
     }
 }
 
-/// The controller of `scene`, for the left camera of `rig`.
-pub(crate) fn controller(scene: &Scene, rig: &Rig) -> Controller {
-    let [left_camera, _] = rig.eye_mounts();
+/// The built-in controller `scene` configures (its policy, latency, hold, corridor and
+/// route), for the left camera of its calibrated rig.
+pub fn builtin_controller(scene: &Scene) -> Controller {
+    let [left_camera, _] = Rig::from_scene(scene).eye_mounts();
     let c = &scene.controller;
     let controller = Controller::new(ControllerConfig {
         policy: policy(scene),

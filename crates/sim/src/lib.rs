@@ -30,7 +30,7 @@ mod options;
 mod summary;
 mod truth;
 
-pub use blocks::{Perception, policy};
+pub use blocks::{Perception, builtin_controller, policy};
 pub use options::{Model, RunOptions, SegmenterChoice};
 pub use summary::*;
 
@@ -180,7 +180,23 @@ impl Stages {
         let t0 = Instant::now();
         let (renderer, segmenter) = self.for_run(scene, opts)?;
         let startup_s = t0.elapsed().as_secs_f64();
-        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, progress)?;
+        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, None, progress)?;
+        Ok(RunSummary { startup_s, ..summary })
+    }
+
+    /// [`Stages::run`] with `controller` deciding every processed frame in place of the
+    /// scene's (a program driving the loop frame by frame: the Python `parallax.Sim`).
+    pub fn run_controlled(
+        &mut self,
+        scene: &Scene,
+        opts: &RunOptions,
+        controller: Box<dyn BrakeControl>,
+        progress: impl FnMut(f64),
+    ) -> Result<RunSummary, SimError> {
+        let t0 = Instant::now();
+        let (renderer, segmenter) = self.for_run(scene, opts)?;
+        let startup_s = t0.elapsed().as_secs_f64();
+        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, Some(controller), None, progress)?;
         Ok(RunSummary { startup_s, ..summary })
     }
 
@@ -191,7 +207,7 @@ impl Stages {
     pub fn frame_at(&mut self, scene: &Scene, opts: &RunOptions, time: f64) -> Result<Option<Snapshot>, SimError> {
         let (renderer, segmenter) = self.for_run(scene, opts)?;
         let opts = RunOptions { record: None, ..opts.clone() };
-        Ok(closed_loop(scene, &opts, renderer, segmenter, Some(time), |_| {})?.1)
+        Ok(closed_loop(scene, &opts, renderer, segmenter, None, Some(time), |_| {})?.1)
     }
 }
 
@@ -231,6 +247,7 @@ fn closed_loop(
     opts: &RunOptions,
     renderer: &mut Renderer,
     segmenter: Option<&mut dyn Segmenter>,
+    controller: Option<Box<dyn BrakeControl>>,
     keep_at: Option<f64>,
     mut progress: impl FnMut(f64),
 ) -> Result<(RunSummary, Option<Snapshot>), SimError> {
@@ -248,9 +265,13 @@ fn closed_loop(
         (None, Some(segmenter)) => Box::new(Perception::new(scene, segmenter)),
         (None, None) => unreachable!("Stages::for_run builds a segmenter unless the detector is external"),
     };
-    let mut controller: Box<dyn BrakeControl> = match &clients.controller {
-        Some(spec) => Box::new(parallax_external::ExternalController::start(spec, &info)?),
-        None => Box::new(blocks::controller(scene, camera.rig())),
+    let mut controller: Box<dyn BrakeControl> = match (controller, &clients.controller) {
+        (Some(c), None) => c,
+        (Some(_), Some(_)) => {
+            return Err(SimError::Config("a run driven frame by frame takes no external controller".into()));
+        }
+        (None, Some(spec)) => Box::new(parallax_external::ExternalController::start(spec, &info)?),
+        (None, None) => Box::new(blocks::builtin_controller(scene)),
     };
     let segmenter_name = perception.name().to_owned();
     let mut evidence = Evidence::new(scene, &world, opts.baseline_every);
@@ -292,6 +313,7 @@ fn closed_loop(
                     speed: robot.speed,
                     pose,
                     detections: &done.perceived.detections,
+                    frame: &done.captured.frame,
                     perception_s: done.perceived.segment_s + done.perceived.stereo_s,
                 })?;
                 evidence.frame(scene, &done, &decision, &*controller);

@@ -441,6 +441,10 @@ pub struct ControlInput<'a> {
     /// world ← robot: its localisation.
     pub pose: Affine3A,
     pub detections: &'a Detections,
+    /// The frame the detections are of. The built-in policies and external controllers see
+    /// none of it (the protocol sends none); a simulation client stepping the loop (the
+    /// Python `parallax.Sim`) shows it, ground truth and all, to its user.
+    pub frame: &'a StereoFrame,
     /// The wall-clock seconds perception took on the frame (measured, never fed back unless
     /// the controller charges it as latency: `[controller] latency = "measured"`).
     pub perception_s: f64,
