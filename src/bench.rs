@@ -169,6 +169,7 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
 
     segmentation(&frame, &mut detector, frames)?;
     recording(&scene, &rig, &frame, &seg, &mut detector, frames)?;
+    protocol(&scene, &frame, frames)?;
     closed_loop(frames, backend)?;
     throughput(backend)
 }
@@ -313,6 +314,43 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
         );
         let _ = std::fs::remove_file(&tmp);
     }
+    Ok(())
+}
+
+/// What the external-process protocol (`docs/protocol.md`) costs a frame: the frame's pair out
+/// (grey, as the client asks) and its answer back, with the smallest client there is
+/// (`examples/clients/null_detector.c`, compiled here with `cc`; it answers "nothing seen").
+fn protocol(scene: &Scene, frame: &StereoFrame, frames: usize) -> anyhow::Result<()> {
+    use parallax_types::Perceiver;
+    let dir = std::env::temp_dir().join(format!("parallax-bench-client-{}", std::process::id()));
+    std::fs::create_dir_all(&dir)?;
+    let (src, exe) = (dir.join("null_detector.c"), dir.join("null_detector"));
+    std::fs::write(&src, include_str!("../examples/clients/null_detector.c"))?;
+    let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
+    let built = std::process::Command::new(&cc).arg("-O2").arg("-o").arg(&exe).arg(&src).status();
+    if !built.is_ok_and(|s| s.success()) {
+        println!("external detector protocol: skipped ({cc} could not compile the C client)");
+        return Ok(());
+    }
+    let spec = parallax_external::ClientSpec {
+        command: vec![exe.display().to_string()],
+        timeout_s: 10.0,
+        measured_latency: false,
+    };
+    let info = parallax_sim::client_info(scene, &Rig::from_scene(scene));
+    let mut client = parallax_external::ExternalDetector::start(&spec, &info).map_err(anyhow::Error::msg)?;
+    let round_trip = time(frames * 5, || {
+        std::hint::black_box(client.perceive(frame, 0.0).expect("the null client answers"));
+    });
+    drop(client);
+    let _ = std::fs::remove_dir_all(&dir);
+    let k = frame.intrinsics;
+    println!(
+        "external detector protocol, {}x{} grey pair out, answer back (C client) {:8.3} ms   (target <= 1 ms)",
+        k.width,
+        k.height,
+        round_trip * 1e3
+    );
     Ok(())
 }
 

@@ -32,6 +32,7 @@ int main(void) {
     uint8_t h[8];
     uint8_t *body = NULL;
     size_t cap = 0;
+    unsigned sum = 0;
     while (read_all(h, 8)) {
         if (h[0] != 'P' || h[1] != 'X') { fprintf(stderr, "null_detector: bad magic\n"); return 1; }
         uint16_t type = h[2] | h[3] << 8;
@@ -45,12 +46,13 @@ int main(void) {
             put_u16(ready + 8, 0); /* empty name */
             send(0x0002, ready, sizeof ready);
         } else if (type == 0x0010) { /* FRAME: answer DETECTIONS, nothing seen */
+            for (uint32_t i = 24; i < len; i += 4096) sum += body[i]; /* touch the pair */
             uint8_t det[16] = {0};
             memcpy(det, body, 8); /* the frame index */
             put_u32(det + 12, 0);  /* no objects */
             send(0x0011, det, sizeof det);
         } else if (type == 0x007E) { /* BYE */
-            return 0;
+            return sum == 0xFFFFFFFFu; /* keeps the reads */
         }
     }
     return 0;

@@ -147,9 +147,12 @@ impl Perceiver for ExternalDetector {
         let (index, where_) = (self.frames, at(self.frames, frame.time));
         self.frames += 1;
         let mut w = wire::frame_head(index, frame.time, speed, self.format);
-        wire::images(&mut w, self.format, (&frame.left.grey, &frame.left.rgb), (&frame.right.grey, &frame.right.rgb));
+        match self.format {
+            Format::Rgb => w.bytes(&frame.left.rgb).bytes(&frame.right.rgb),
+            _ => w.bytes(&frame.left.grey).bytes(&frame.right.grey),
+        };
         let p = &mut self.process;
-        p.send(&wire::message(Kind::Frame, &w.0), &where_).map_err(BlockError::External)?;
+        p.send(&w.finish(Kind::Frame), &where_).map_err(BlockError::External)?;
         let (body, _) = p.receive(Kind::Detections, &where_).map_err(BlockError::External)?;
         let k = frame.intrinsics;
         let garbage = |e: String| {
@@ -187,6 +190,13 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
             ));
         }
     }
+    // Nothing seen: no pass over the image at all.
+    if objects.is_empty() && d.labels.is_none() && d.mask.as_ref().is_none_or(|m| m.iter().all(|&v| v == 0)) {
+        let n = w * h;
+        let segmentation = Segmentation { width: k.width, height: k.height, labels: vec![0; n], segments: vec![] };
+        let mask = ObstacleMask { width: k.width, height: k.height, data: vec![0; n] };
+        return Ok(Percept { segmentation, detections: Detections { objects: vec![], mask }, segment_s: 0.0 });
+    }
     let labels = match d.labels {
         Some(l) => l,
         None => {
@@ -221,11 +231,21 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
             l
         }
     };
+    // Pixels per label, and a label no object names, in one pass.
+    let mut named = vec![false; u16::MAX as usize + 1];
+    named[0] = true;
+    for o in &objects {
+        named[o.label as usize] = true;
+    }
     let mut area = vec![0u32; u16::MAX as usize + 1];
+    let mut stray = None;
     for &l in &labels {
         area[l as usize] += 1;
+        if !named[l as usize] {
+            stray = Some(l);
+        }
     }
-    if let Some(stray) = labels.iter().find(|&&l| l != 0 && !seen.contains(&l) && !(objects.len() == 1 && l == 1)) {
+    if let Some(stray) = stray {
         return Err(format!("the label image holds label {stray}, which no object names"));
     }
     let fb = k.fx * baseline;
@@ -240,7 +260,10 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
         ray: ray(x, y),
         camera: depth.map(|z| ray(x, y).map(|r| r * z)),
     };
-    let spans = spans(&labels, w, h, &objects);
+    let spans = match objects.iter().any(|o| o.keypoints.is_none()) {
+        true => spans(&labels, w, h, &objects),
+        false => vec![parallax_detect::keypoints::RowSpans { y0: 0, spans: vec![] }; objects.len()],
+    };
     let detected: Vec<ObjectDetection> = objects
         .iter()
         .zip(spans)

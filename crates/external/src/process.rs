@@ -11,15 +11,15 @@ use std::io::{Read, Write};
 use std::os::fd::OwnedFd;
 use std::os::unix::net::UnixStream;
 use std::process::{Child, Command, Stdio};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, sync_channel};
 use std::time::{Duration, Instant};
 
-/// What the reader thread hands over: a message, the end of the process's stdout, or bytes
-/// that are not a message.
+/// What one read gives: a message, the end of the process's output, bytes that are not a
+/// message, or nothing before the deadline.
 enum Incoming {
     Message(Header, Vec<u8>),
     Closed,
     Garbage(WireError),
+    Late,
 }
 
 /// A running client.
@@ -27,7 +27,8 @@ pub struct Process {
     child: Child,
     /// Our end of the socket its stdin and stdout are; None once shut for writing.
     stdin: Option<UnixStream>,
-    replies: Receiver<Incoming>,
+    /// The same socket, read (with a timeout per read: no thread between us and the client).
+    stdout: UnixStream,
     /// `detector` or `controller`.
     pub role: &'static str,
     /// The command as the user wrote it (for messages).
@@ -42,8 +43,12 @@ impl Process {
         let (exe, args) = command.split_first().ok_or_else(|| format!("the {role} command is empty"))?;
         let socket = |e: std::io::Error| format!("could not start the {role} `{program}`: a socket: {e}");
         let (ours, theirs) = UnixStream::pair().map_err(socket)?;
+        // A whole 640×480 RGB pair fits in flight: one write, no wait on the client's reads.
+        for s in [&ours, &theirs] {
+            grow_buffers(s);
+        }
         let theirs_out = theirs.try_clone().map_err(socket)?;
-        let mut stdout = ours.try_clone().map_err(socket)?;
+        let stdout = ours.try_clone().map_err(socket)?;
         // The command (holding the child's end) is dropped here: only the child keeps it open.
         let child = Command::new(exe)
             .args(args)
@@ -52,44 +57,7 @@ impl Process {
             .stderr(Stdio::inherit())
             .spawn()
             .map_err(|e| format!("could not start the {role} `{program}`: {e}"))?;
-        let (to, replies) = sync_channel(1);
-        std::thread::spawn(move || {
-            loop {
-                let mut h = [0u8; HEADER];
-                let read = match read_full(&mut stdout, &mut h) {
-                    Ok(0) => Incoming::Closed,
-                    Ok(n) if n < HEADER => Incoming::Garbage(WireError::Short {
-                        kind: "header",
-                        len: n,
-                        field: "header",
-                        at: 0,
-                        end: HEADER,
-                    }),
-                    Ok(_) => match wire::header(h) {
-                        Err(e) => Incoming::Garbage(e),
-                        Ok(header) => {
-                            let mut body = vec![0u8; header.len as usize];
-                            match read_full(&mut stdout, &mut body) {
-                                Ok(n) if n == body.len() => Incoming::Message(header, body),
-                                _ => Incoming::Garbage(WireError::Short {
-                                    kind: header.kind.name(),
-                                    len: 0,
-                                    field: "body (the process's output ended)",
-                                    at: 0,
-                                    end: header.len as usize,
-                                }),
-                            }
-                        }
-                    },
-                    Err(_) => Incoming::Closed,
-                };
-                let last = !matches!(read, Incoming::Message(..));
-                if to.send(read).is_err() || last {
-                    return;
-                }
-            }
-        });
-        Ok(Process { child, stdin: Some(ours), replies, role, program, timeout })
+        Ok(Process { child, stdin: Some(ours), stdout, role, program, timeout })
     }
 
     /// Sends one message; `at` says where in the run (for the error).
@@ -108,27 +76,60 @@ impl Process {
         let t0 = Instant::now();
         let who = format!("the {} `{}`", self.role, self.program);
         let want = expected.name();
-        match self.replies.recv_timeout(self.timeout) {
-            Ok(Incoming::Message(h, body)) if h.kind == expected => Ok((body, t0.elapsed().as_secs_f64())),
-            Ok(Incoming::Message(h, body)) if h.kind == Kind::Error => {
+        match self.read(t0 + self.timeout) {
+            Incoming::Message(h, body) if h.kind == expected => Ok((body, t0.elapsed().as_secs_f64())),
+            Incoming::Message(h, body) if h.kind == Kind::Error => {
                 let why = wire::decode_error(&body).unwrap_or_else(|e| format!("(an unreadable ERROR: {e})"));
                 Err(format!("{at}: {who} reported an error instead of {want}: {why}"))
             }
-            Ok(Incoming::Message(h, _)) => Err(format!("{at}: {who} sent {} where {want} was expected", h.kind.name())),
-            Ok(Incoming::Garbage(e)) => {
+            Incoming::Message(h, _) => Err(format!("{at}: {who} sent {} where {want} was expected", h.kind.name())),
+            Incoming::Garbage(e) => {
                 self.kill();
                 Err(format!("{at}: {who} answered garbage where {want} was expected: {e}"))
             }
-            Ok(Incoming::Closed) | Err(RecvTimeoutError::Disconnected) => {
-                Err(format!("{at}: {who} {} where {want} was expected", self.ended()))
-            }
-            Err(RecvTimeoutError::Timeout) => {
+            Incoming::Closed => Err(format!("{at}: {who} {} where {want} was expected", self.ended())),
+            Incoming::Late => {
                 self.kill();
                 Err(format!(
                     "{at}: {who} gave no {want} within {:.3} s (its timeout_s); it was stopped",
                     self.timeout.as_secs_f64()
                 ))
             }
+        }
+    }
+
+    /// The next message, read by `deadline`.
+    fn read(&mut self, deadline: Instant) -> Incoming {
+        let mut h = [0u8; HEADER];
+        match read_full(&mut self.stdout, &mut h, deadline) {
+            Err(late) => return late,
+            Ok(0) => return Incoming::Closed,
+            Ok(n) if n < HEADER => {
+                return Incoming::Garbage(WireError::Short {
+                    kind: "header",
+                    len: n,
+                    field: "header",
+                    at: 0,
+                    end: HEADER,
+                });
+            }
+            Ok(_) => {}
+        }
+        let header = match wire::header(h) {
+            Ok(header) => header,
+            Err(e) => return Incoming::Garbage(e),
+        };
+        let mut body = vec![0u8; header.len as usize];
+        match read_full(&mut self.stdout, &mut body, deadline) {
+            Err(late) => late,
+            Ok(n) if n == body.len() => Incoming::Message(header, body),
+            Ok(_) => Incoming::Garbage(WireError::Short {
+                kind: header.kind.name(),
+                len: 0,
+                field: "body (the process's output ended)",
+                at: 0,
+                end: header.len as usize,
+            }),
         }
     }
 
@@ -177,15 +178,41 @@ impl Drop for Process {
     }
 }
 
-/// Reads until `buf` is full or the stream ends: the bytes read.
-fn read_full(r: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+/// Socket buffers of 4 MiB each way (the kernel may cap them; then they stay smaller).
+fn grow_buffers(s: &UnixStream) {
+    use std::os::fd::AsRawFd;
+    let size: libc::c_int = 4 << 20;
+    for option in [libc::SO_SNDBUF, libc::SO_RCVBUF] {
+        // SAFETY: a valid socket descriptor, and a pointer to a c_int with its size.
+        unsafe {
+            libc::setsockopt(
+                s.as_raw_fd(),
+                libc::SOL_SOCKET,
+                option,
+                (&size as *const libc::c_int).cast(),
+                std::mem::size_of::<libc::c_int>() as libc::socklen_t,
+            );
+        }
+    }
+}
+
+/// Reads until `buf` is full or the stream ends: the bytes read; [`Incoming::Late`] (or
+/// [`Incoming::Closed`] on a read error) when `deadline` passes first.
+fn read_full(r: &mut UnixStream, buf: &mut [u8], deadline: Instant) -> Result<usize, Incoming> {
     let mut n = 0;
     while n < buf.len() {
+        let left = deadline.saturating_duration_since(Instant::now());
+        if left.is_zero() || r.set_read_timeout(Some(left)).is_err() {
+            return Err(Incoming::Late);
+        }
         match r.read(&mut buf[n..]) {
             Ok(0) => break,
             Ok(k) => n += k,
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(e),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {
+                return Err(Incoming::Late);
+            }
+            Err(_) => return Err(Incoming::Closed),
         }
     }
     Ok(n)

@@ -266,6 +266,17 @@ impl Writer {
     }
 }
 
+impl Writer {
+    /// The message whose body was written after the [`HEADER`] bytes `frame_head` left free.
+    pub fn finish(mut self, kind: Kind) -> Vec<u8> {
+        let len = (self.0.len() - HEADER) as u32;
+        self.0[..2].copy_from_slice(&MAGIC);
+        self.0[2..4].copy_from_slice(&(kind as u16).to_le_bytes());
+        self.0[4..8].copy_from_slice(&len.to_le_bytes());
+        self.0
+    }
+}
+
 /// Reads fields of one message's body in order, naming what is short.
 pub struct Reader<'a> {
     kind: &'static str,
@@ -409,22 +420,10 @@ impl Ready {
     }
 }
 
-/// FRAME (to a detector) or the image tail of STATE: the pair in the format asked for.
-pub fn images(w: &mut Writer, format: Format, left: (&[u8], &[u8]), right: (&[u8], &[u8])) {
-    match format {
-        Format::None => {}
-        Format::Grey => {
-            w.bytes(left.0).bytes(right.0);
-        }
-        Format::Rgb => {
-            w.bytes(left.1).bytes(right.1);
-        }
-    }
-}
-
-/// FRAME's body up to its images.
+/// FRAME's body up to its images, room left at the front for the header that
+/// [`Writer::finish`] fills in (the images are copied once, into the message).
 pub fn frame_head(frame: u64, time: f64, speed: f32, format: Format) -> Writer {
-    let mut w = Writer::default();
+    let mut w = Writer(vec![0; HEADER]);
     w.u64(frame).f64(time).f32(speed).u8(format as u8).bytes(&[0; 3]);
     w
 }
@@ -638,11 +637,9 @@ mod tests {
         let m = d.encode();
         assert_eq!(WireDetections::decode(&m[HEADER..], 4), Ok(d));
         assert!(decode_reply(&m, 4).is_ok());
-        // One pixel short of the image the run told the client: the labels do not fit.
-        assert!(matches!(
-            WireDetections::decode(&m[HEADER..], 5),
-            Err(WireError::Short { .. } | WireError::Trailing { .. })
-        ));
+        // Read for an image of another size, the fields no longer fit.
+        assert!(WireDetections::decode(&m[HEADER..], 5).is_err());
+        assert!(WireDetections::decode(&m[HEADER..], 3).is_err());
     }
 
     #[test]

@@ -261,7 +261,7 @@ pub fn builtin_controller(scene: &Scene) -> Controller {
 }
 
 /// What an external client is told of the run of `scene` through `rig` (calibrated).
-pub(crate) fn run_info(scene: &Scene, rig: &Rig) -> parallax_external::RunInfo {
+pub fn client_info(scene: &Scene, rig: &Rig) -> parallax_external::RunInfo {
     parallax_external::RunInfo {
         seed: scene.seed,
         rig: *rig,

@@ -30,7 +30,7 @@ mod options;
 mod summary;
 mod truth;
 
-pub use blocks::{Perception, builtin_controller, policy};
+pub use blocks::{Perception, builtin_controller, client_info, policy};
 pub use options::{Model, RunOptions, SegmenterChoice};
 pub use summary::*;
 
@@ -257,7 +257,7 @@ fn closed_loop(
     let mut camera = Camera::new(scene, renderer);
     let adapter = camera.adapter().to_owned();
     let clients = opts.clients_for(scene)?;
-    let info = blocks::run_info(scene, camera.rig());
+    let info = blocks::client_info(scene, camera.rig());
     // The system under test: the paper's detector or an external one, the built-in policy or
     // an external controller (each started once per run, before anything is written).
     let mut perception: Box<dyn parallax_types::Perceiver + '_> = match (&clients.detector, segmenter) {
