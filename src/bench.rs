@@ -170,6 +170,7 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     segmentation(&frame, &mut detector, frames)?;
     recording(&scene, &rig, &frame, &seg, &mut detector, frames)?;
     protocol(&scene, &frame, frames)?;
+    python_step();
     closed_loop(frames, backend)?;
     throughput(backend)
 }
@@ -352,6 +353,28 @@ fn protocol(scene: &Scene, frame: &StereoFrame, frames: usize) -> anyhow::Result
         round_trip * 1e3
     );
     Ok(())
+}
+
+/// What a `parallax.Sim.step()` from Python costs beyond the Rust loop (`python/benches/step.py`
+/// on `scenes/box_ahead_2ms.toml`), with the Python `PARALLAX_PYTHON` names (else `python3`)
+/// when it has the package (`pip install ./python`).
+fn python_step() {
+    let python = std::env::var("PARALLAX_PYTHON").unwrap_or_else(|_| "python3".into());
+    let has = std::process::Command::new(&python).args(["-c", "import parallax._parallax"]).output();
+    if !has.is_ok_and(|o| o.status.success()) {
+        println!("Python step overhead: skipped ({python} has no parallax package: pip install ./python)");
+        return;
+    }
+    let script = std::env::temp_dir().join(format!("parallax-bench-step-{}.py", std::process::id()));
+    let ran = std::fs::write(&script, include_str!("../python/benches/step.py")).and_then(|_| {
+        std::process::Command::new(&python).arg(&script).args(["scenes/box_ahead_2ms.toml", "9"]).output()
+    });
+    let _ = std::fs::remove_file(&script);
+    match ran {
+        Ok(o) if o.status.success() => print!("{}", String::from_utf8_lossy(&o.stdout)),
+        Ok(o) => println!("Python step overhead: failed: {}", String::from_utf8_lossy(&o.stderr).trim()),
+        Err(e) => println!("Python step overhead: failed: {e}"),
+    }
 }
 
 /// A short sweep of `plans/throughput.toml` (its family and cells, 2 seeds a cell = 12 runs):

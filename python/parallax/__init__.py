@@ -21,8 +21,14 @@ from typing import Any
 
 from ._parallax import Sim as _Sim
 from ._parallax import __version__
+from ._parallax import run as _run
 
-__all__ = ["Sim", "__version__"]
+__all__ = ["Sim", "run", "__version__"]
+
+
+def run(scene: str | os.PathLike, seed: int | None = None, segmenter: str | None = None, record: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Runs `scene` to its end on the built-in stack, as `parallax run` does: its summary."""
+    return json.loads(_run(os.fspath(scene), seed, segmenter, None if record is None else os.fspath(record)))
 
 
 class Sim:

@@ -22,15 +22,43 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
-/// One processed frame, as Python is shown it.
+/// One processed frame, as Python is shown it: what of the frame an observation holds,
+/// copied once out of the loop's buffers (handed to numpy without another copy).
 struct Observation {
-    frame: StereoFrame,
+    time: f64,
+    width: usize,
+    height: usize,
+    left: Vec<u8>,
+    right: Vec<u8>,
+    depth: Vec<f32>,
+    instance: Vec<u16>,
+    class: Vec<u8>,
+    truth: Vec<bool>,
     robot: RobotState,
     detections: Detections,
     /// The built-in policy's decision on it.
     decision: Decision,
     nearest_in_path: Option<f32>,
-    threshold: f32,
+}
+
+impl Observation {
+    fn of(f: &StereoFrame, robot: RobotState, detections: &Detections, decision: Decision, near: Option<f32>, threshold: f32) -> Observation {
+        Observation {
+            time: f.time,
+            width: f.intrinsics.width as usize,
+            height: f.intrinsics.height as usize,
+            left: f.left.rgb.clone(),
+            right: f.right.rgb.clone(),
+            depth: f.left.depth.clone(),
+            instance: f.left.instance.clone(),
+            class: f.left.class.clone(),
+            truth: f.left.obstacle_truth(threshold),
+            robot,
+            detections: detections.clone(),
+            decision,
+            nearest_in_path: near,
+        }
+    }
 }
 
 enum FromLoop {
@@ -56,21 +84,16 @@ impl BrakeControl for Stepper {
 
     fn decide(&mut self, input: &ControlInput) -> Result<Decision, BlockError> {
         let mut d = self.builtin.decide(input)?;
-        let observation = Observation {
-            frame: input.frame.clone(),
-            robot: RobotState {
-                time: input.time,
-                position: input.pose.translation.into(),
-                rotation: glam::Quat::from_mat3a(&input.pose.matrix3),
-                velocity: glam::Vec3::ZERO,
-                speed: input.speed,
-                braking: false,
-            },
-            detections: input.detections.clone(),
-            decision: d,
-            nearest_in_path: self.builtin.nearest_in_path(input.pose, input.detections),
-            threshold: self.threshold,
+        let robot = RobotState {
+            time: input.time,
+            position: input.pose.translation.into(),
+            rotation: glam::Quat::from_mat3a(&input.pose.matrix3),
+            velocity: glam::Vec3::ZERO,
+            speed: input.speed,
+            braking: false,
         };
+        let near = self.builtin.nearest_in_path(input.pose, input.detections);
+        let observation = Observation::of(input.frame, robot, input.detections, d, near, self.threshold);
         let gone = || BlockError::External("the Python side of the run went away".into());
         self.to_python.send(FromLoop::Frame(Box::new(observation))).map_err(|_| gone())?;
         if let Some(brake) = self.from_python.recv().map_err(|_| gone())? {
@@ -237,7 +260,7 @@ impl Sim {
         self.running = Some(r);
         match msg {
             Ok(FromLoop::Frame(o)) => {
-                let obs = observation(py, &o)?.into_any().unbind();
+                let obs = observation(py, *o)?.into_any().unbind();
                 self.last = Some(obs.clone_ref(py));
                 Ok((obs, false))
             }
@@ -293,26 +316,23 @@ fn calibration<'py>(py: Python<'py>, rig: &parallax_types::Rig) -> PyResult<Boun
     Ok(d)
 }
 
-fn observation<'py>(py: Python<'py>, o: &Observation) -> PyResult<Bound<'py, PyDict>> {
-    let f = &o.frame;
-    let (w, h) = (f.intrinsics.width as usize, f.intrinsics.height as usize);
+fn observation<'py>(py: Python<'py>, mut o: Observation) -> PyResult<Bound<'py, PyDict>> {
+    let (w, h) = (o.width, o.height);
     let shape = |e: numpy::ndarray::ShapeError| runtime(e);
-    let rgb = |v: &[u8]| Array3::from_shape_vec((h, w, 3), v.to_vec()).map_err(shape);
     let d = PyDict::new(py);
-    d.set_item("time", f.time)?;
+    d.set_item("time", o.time)?;
     d.set_item("speed", o.robot.speed)?;
     d.set_item("position", Array1::from(o.robot.position.to_array().to_vec()).into_pyarray(py))?;
     let forward = o.robot.rotation * glam::Vec3::X;
     d.set_item("yaw", forward.y.atan2(forward.x))?;
-    d.set_item("left", rgb(&f.left.rgb)?.into_pyarray(py))?;
-    d.set_item("right", rgb(&f.right.rgb)?.into_pyarray(py))?;
-    d.set_item("depth", Array2::from_shape_vec((h, w), f.left.depth.clone()).map_err(shape)?.into_pyarray(py))?;
-    d.set_item("instance", Array2::from_shape_vec((h, w), f.left.instance.clone()).map_err(shape)?.into_pyarray(py))?;
-    d.set_item("class", Array2::from_shape_vec((h, w), f.left.class.clone()).map_err(shape)?.into_pyarray(py))?;
-    let truth = f.left.obstacle_truth(o.threshold);
-    d.set_item("obstacle_truth", Array2::from_shape_vec((h, w), truth).map_err(shape)?.into_pyarray(py))?;
-    let mask = &o.detections.mask;
-    d.set_item("mask", Array2::from_shape_vec((h, w), mask.data.clone()).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("left", Array3::from_shape_vec((h, w, 3), o.left).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("right", Array3::from_shape_vec((h, w, 3), o.right).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("depth", Array2::from_shape_vec((h, w), o.depth).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("instance", Array2::from_shape_vec((h, w), o.instance).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("class", Array2::from_shape_vec((h, w), o.class).map_err(shape)?.into_pyarray(py))?;
+    d.set_item("obstacle_truth", Array2::from_shape_vec((h, w), o.truth).map_err(shape)?.into_pyarray(py))?;
+    let mask = std::mem::take(&mut o.detections.mask.data);
+    d.set_item("mask", Array2::from_shape_vec((h, w), mask).map_err(shape)?.into_pyarray(py))?;
     let objects = pyo3::types::PyList::empty(py);
     for ob in &o.detections.objects {
         let x = PyDict::new(py);
@@ -330,9 +350,32 @@ fn observation<'py>(py: Python<'py>, o: &Observation) -> PyResult<Bound<'py, PyD
     Ok(d)
 }
 
+/// Runs `scene` to its end as `parallax run` does, on the built-in stack (no stepping): its
+/// summary as JSON. `record`: the MCAP recording's path.
+#[pyfunction]
+#[pyo3(signature = (scene, seed=None, segmenter=None, record=None))]
+fn run(
+    py: Python<'_>,
+    scene: PathBuf,
+    seed: Option<u64>,
+    segmenter: Option<&str>,
+    record: Option<PathBuf>,
+) -> PyResult<String> {
+    let segmenter = segmenter.map(|s| s.parse::<SegmenterChoice>().map_err(PyValueError::new_err)).transpose()?;
+    let scene = match seed {
+        Some(s) => Scene::from_file_seeded(&scene, s),
+        None => Scene::from_file(&scene),
+    }
+    .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let opts = RunOptions { record, segmenter, ..Default::default() };
+    let summary = py.detach(move || parallax_sim::run(&scene, &opts, |_| {})).map_err(runtime)?;
+    Ok(serde_json_string(&summary))
+}
+
 #[pymodule]
 fn _parallax(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Sim>()?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }
