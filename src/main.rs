@@ -100,6 +100,9 @@ enum EvalAction {
         /// Exit 1 unless every cell is safe (with --plan, every run present).
         #[arg(long)]
         fail_unless_safe: bool,
+        /// Let the plan start the programs it names (its report re-runs failures' frames).
+        #[arg(long)]
+        allow_commands: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -310,6 +313,10 @@ enum Command {
         /// on the merge.
         #[arg(long)]
         fail_unless_safe: bool,
+        /// Let the plan start the programs it names (`sweep.detector` command lines, scenes'
+        /// `command` keys): a plan file is data, so without this such a plan is refused.
+        #[arg(long)]
+        allow_commands: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -537,9 +544,22 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
         Command::Eval {
-            action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, any_plan, fail_unless_safe, backend }),
+            action:
+                Some(EvalAction::Merge {
+                    dirs,
+                    out,
+                    plan,
+                    allow_partial,
+                    any_plan,
+                    fail_unless_safe,
+                    allow_commands,
+                    backend,
+                }),
             ..
-        } => eval_merge(&dirs, &out, plan.as_deref(), allow_partial, any_plan, fail_unless_safe, backend),
+        } => {
+            let flags = MergeFlags { allow_partial, any_plan, fail_unless_safe, allow_commands };
+            eval_merge(&dirs, &out, plan.as_deref(), flags, backend)
+        }
         Command::Eval {
             action: None,
             plan: Some(plan),
@@ -549,8 +569,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             jobs,
             force,
             fail_unless_safe,
+            allow_commands,
             backend,
-        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, backend),
+        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, allow_commands, backend),
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
             error: anyhow::anyhow!("usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR"),
@@ -851,10 +872,11 @@ fn eval(
     jobs: Option<usize>,
     force: bool,
     fail_unless_safe: bool,
+    allow_commands: bool,
     backend: Backend,
 ) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
-    let plan = Plan::from_file(plan_path)?;
+    let plan = Plan { allow_commands, ..Plan::from_file(plan_path)? };
     let shard = match shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env(|k| std::env::var(k).ok(), shards)?.unwrap_or(Shard::ALL),
@@ -937,22 +959,32 @@ fn eval(
 }
 
 /// `parallax eval merge`.
+/// `eval merge`'s switches.
+struct MergeFlags {
+    allow_partial: bool,
+    any_plan: bool,
+    fail_unless_safe: bool,
+    allow_commands: bool,
+}
+
 fn eval_merge(
     dirs: &[PathBuf],
     out: &Path,
     plan: Option<&Path>,
-    allow_partial: bool,
-    any_plan: bool,
-    fail_unless_safe: bool,
+    flags: MergeFlags,
     backend: Backend,
 ) -> Result<(), Failure> {
+    let MergeFlags { allow_partial, any_plan, fail_unless_safe, allow_commands } = flags;
     ensure(plan.is_some() || !fail_unless_safe, Exit::BadInput, || {
         "--fail-unless-safe needs the plan (--plan PLAN.toml): its target_rate and its runs".to_owned()
     })?;
     ensure(!(fail_unless_safe && allow_partial), Exit::BadInput, || {
         "--fail-unless-safe cannot decide on a partial set: drop --allow-partial".to_owned()
     })?;
-    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
+    let plan = plan
+        .map(parallax_eval::sweep::Plan::from_file)
+        .transpose()?
+        .map(|p| parallax_eval::sweep::Plan { allow_commands, ..p });
     let merged = parallax_eval::sweep::merged(dirs, plan.as_ref().filter(|_| !any_plan))?;
     let write = |records: &[parallax_eval::sweep::RunRecord]| -> Result<(), Failure> {
         let path = parallax_eval::sweep::write_results(out, records)?;
@@ -1049,8 +1081,10 @@ fn run(scene: &Scene, opts: RunOptions) -> Result<RunSummary, Failure> {
             last = std::time::Instant::now();
             eprintln!("run        `{}`: {t:.2} of {} s simulated", scene.name, scene.duration_s);
         }
-    })?;
+    });
     bar.finish_and_clear();
+    // An external process that ended the run is the run's error (exit 4), not an outcome.
+    let summary = summary?.failed()?;
     print_summary(scene, &summary);
     Ok(summary)
 }

@@ -202,3 +202,50 @@ fn a_c_client_written_from_the_spec_runs_and_replays_identically() {
     };
     assert_eq!(run("a.mcap"), run("b.mcap"));
 }
+
+/// A plan sweeps detectors: the paper's beside the OpenCV stack, one report comparing them;
+/// a crashing detector's runs are errors of those runs (the others go on), and a plan that
+/// names a program starts it only with --allow-commands.
+#[test]
+fn a_plan_compares_an_external_detector_with_the_papers_and_survives_a_broken_one() {
+    python_has("numpy, cv2");
+    let dir = tmp("plan");
+    let scene = std::fs::canonicalize("scenes/box_ahead_2ms.toml").unwrap();
+    let root = std::env::current_dir().unwrap();
+    let opencv = format!("{} {}", python(), root.join("examples/opencv_detector.py").display());
+    let crash = format!("{} {} crash 3", python(), root.join("tests/clients/faulty.py").display());
+    let plan = dir.join("plan.toml");
+    std::fs::write(
+        &plan,
+        format!(
+            "name = \"detectors\"\nseeds = 2\n[[family]]\nname = \"box\"\nscene = {:?}\n[sweep]\nsegmenter = [\"gt\"]\n\
+             detector = [\"paper\", {opencv:?}, {crash:?}]\n",
+            scene.display().to_string()
+        ),
+    )
+    .unwrap();
+    let out = dir.join("out");
+    let refused = parallax().arg("eval").arg(&plan).arg("--out").arg(&out).output().unwrap();
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(stderr(&refused).contains("--allow-commands") && !out.join("results.jsonl").exists());
+    let ran = parallax().arg("eval").arg(&plan).arg("--out").arg(&out).arg("--allow-commands").output().unwrap();
+    assert!(ran.status.success(), "{}", stderr(&ran));
+    let lines: Vec<serde_json::Value> = std::fs::read_to_string(out.join("results.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    assert_eq!(lines.len(), 6, "every run recorded, the failed ones too");
+    let of = |needle: &str| lines.iter().filter(|l| l["id"].as_str().unwrap().contains(needle)).collect::<Vec<_>>();
+    for r in of("detector=paper").iter().chain(&of("opencv")) {
+        assert!(r["summary"]["error"].is_null(), "{r}");
+        assert_eq!(r["summary"]["outcome"]["kind"], "stopped", "{}", r["id"]);
+    }
+    for r in of("faulty") {
+        let e = r["summary"]["error"].as_str().unwrap();
+        assert!(e.starts_with("frame 3 (t = 0.150 s): the detector `") && e.contains("exited with code 3"), "{e}");
+    }
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("(external:opencv-sgbm): 0/2 collided"), "{report}");
+    assert!(report.contains("(gt): 0/2 collided"), "{report}");
+}

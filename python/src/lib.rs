@@ -42,7 +42,14 @@ struct Observation {
 }
 
 impl Observation {
-    fn of(f: &StereoFrame, robot: RobotState, detections: &Detections, decision: Decision, near: Option<f32>, threshold: f32) -> Observation {
+    fn of(
+        f: &StereoFrame,
+        robot: RobotState,
+        detections: &Detections,
+        decision: Decision,
+        near: Option<f32>,
+        threshold: f32,
+    ) -> Observation {
         Observation {
             time: f.time,
             width: f.intrinsics.width as usize,
@@ -64,7 +71,7 @@ impl Observation {
 enum FromLoop {
     Frame(Box<Observation>),
     /// The run ended: its summary (or why it failed) and the stages, for the next run.
-    Done(Result<RunSummary, String>, Box<Stages>),
+    Done(Box<Result<RunSummary, String>>, Box<Stages>),
 }
 
 /// The loop's controller while Python steps it.
@@ -96,19 +103,11 @@ impl BrakeControl for Stepper {
         let observation = Observation::of(input.frame, robot, input.detections, d, near, self.threshold);
         let gone = || BlockError::External("the Python side of the run went away".into());
         self.to_python.send(FromLoop::Frame(Box::new(observation))).map_err(|_| gone())?;
-        if let Some(brake) = self.from_python.recv().map_err(|_| gone())? {
-            if brake != d.brake {
-                // Python's own decision: the built-in's reasons do not apply.
-                d = Decision {
-                    brake,
-                    held: false,
-                    cause: None,
-                    cause_depth: None,
-                    reach: None,
-                    closing_speed: None,
-                    ..d
-                };
-            }
+        if let Some(brake) = self.from_python.recv().map_err(|_| gone())?
+            && brake != d.brake
+        {
+            // Python's own decision: the built-in's reasons do not apply.
+            d = Decision { brake, held: false, cause: None, cause_depth: None, reach: None, closing_speed: None, ..d };
         }
         self.brakes.push(d);
         Ok(d)
@@ -204,13 +203,12 @@ impl Sim {
         let mut stages = self.stages.take().unwrap_or_default();
         std::thread::spawn(move || {
             let r = stages.run_controlled(&scene, &opts, Box::new(stepper), |_| {}).map_err(|e| e.to_string());
-            let _ = to_python.send(FromLoop::Done(r, stages));
+            let _ = to_python.send(FromLoop::Done(Box::new(r), stages));
         });
         self.running = Some(Running { to_loop, from_loop, stop });
         self.summary = None;
-        match self.next(py)? {
-            (obs, _) => Ok(obs),
-        }
+        let (obs, _) = self.next(py)?;
+        Ok(obs)
     }
 
     /// Decides the current frame — `brake` True or False, or None for the built-in policy's
@@ -227,7 +225,7 @@ impl Sim {
 
     /// The ended run's summary as JSON (what `parallax run` reports), None while it runs.
     fn summary_json(&self) -> Option<String> {
-        self.summary.as_ref().map(|s| serde_json_string(s))
+        self.summary.as_ref().map(serde_json_string)
     }
 
     /// The calibrated rig: width, height, fx, fy, cx, cy, baseline (m).
@@ -267,8 +265,12 @@ impl Sim {
             Ok(FromLoop::Done(result, stages)) => {
                 self.stages = Some(stages);
                 self.running = None;
-                let summary = result.map_err(runtime)?;
+                let summary = (*result).map_err(runtime)?;
+                let failed = summary.error.clone();
                 self.summary = Some(summary);
+                if let Some(why) = failed {
+                    return Err(runtime(why));
+                }
                 let last = self.last.as_ref().map(|o| o.clone_ref(py)).unwrap_or_else(|| py.None());
                 Ok((last, true))
             }

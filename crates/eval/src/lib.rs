@@ -339,6 +339,7 @@ pub fn run_suite(
                     known_failure = expect.known_failure.clone();
                     let run = stages
                         .run(&scene, &RunOptions { record: None, ..opts.clone() })
+                        .and_then(parallax_sim::RunSummary::failed)
                         .map_err(|e| fail(e.to_string()))?;
                     let checks = check(&expect, &run);
                     Ok((run, checks))

@@ -26,6 +26,9 @@ pub struct Cell {
     pub lr_check: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub unmeasured: Option<Unmeasured>,
+    /// `paper`, or an external detector's command line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detector: Option<String>,
 }
 
 /// One finished run, as stored (one JSON line).

@@ -26,6 +26,8 @@
 //! hold_s = [0.0, 1.0]       # [controller] hold_s
 //! lr_check = [false, true]  # [detector] lr_check
 //! unmeasured = ["free", "obstacle"]  # [detector] unmeasured
+//! detector = ["paper", "python3 examples/opencv_detector.py"]  # the paper's, or an external
+//!                           # detector's command line (docs/protocol.md; needs --allow-commands)
 //! ```
 //!
 //! The plan alone decides each run's shard ([`deal`]: the runs dealt out to the N shards in
@@ -67,6 +69,10 @@ pub struct Plan {
     pub families: Vec<Family>,
     #[serde(default)]
     pub sweep: Sweep,
+    /// The command line allowed the plan to start the programs it names (`--allow-commands`):
+    /// never read from the file.
+    #[serde(skip)]
+    pub allow_commands: bool,
 }
 
 fn default_target_rate() -> f64 {
@@ -101,6 +107,19 @@ pub struct Sweep {
     pub lr_check: Option<Vec<bool>>,
     /// `[detector] unmeasured`: free | obstacle.
     pub unmeasured: Option<Vec<Unmeasured>>,
+    /// The detector: `paper` (the scene's own), or an external detector's command line.
+    pub detector: Option<Vec<String>>,
+}
+
+/// A detector axis value: None for `paper` (the scene's own), else the command's words.
+pub fn detector_command(value: &str) -> Result<Option<Vec<String>>, String> {
+    match value {
+        "paper" => Ok(None),
+        cmd => match shlex::split(cmd) {
+            Some(words) if !words.is_empty() => Ok(Some(words)),
+            _ => Err(format!("`{cmd}` is neither \"paper\" nor a command line")),
+        },
+    }
 }
 
 /// One run of the plan.
@@ -258,6 +277,9 @@ impl Plan {
         for s in sw.segmenter.iter().flatten() {
             s.parse::<SegmenterChoice>().map_err(|e| format!("{}: sweep.segmenter: {e}", path.display()))?;
         }
+        for d in sw.detector.iter().flatten() {
+            detector_command(d).map_err(|e| format!("{}: sweep.detector: {e}", path.display()))?;
+        }
         Ok(plan)
     }
 
@@ -294,6 +316,7 @@ impl Plan {
         cells = expand(cells, &s.hold_s, |c, v| c.hold_s = Some(v));
         cells = expand(cells, &s.lr_check, |c, v| c.lr_check = Some(v));
         cells = expand(cells, &s.unmeasured, |c, v| c.unmeasured = Some(v));
+        cells = expand(cells, &s.detector, |c, v| c.detector = Some(v));
         let mut runs = vec![];
         for (f, fam) in self.families.iter().enumerate() {
             for cell in &cells {
@@ -326,6 +349,9 @@ fn cell_name(c: &Cell) -> String {
     put("hold", c.hold_s.map(|v| v.to_string()));
     put("lr_check", c.lr_check.map(|v| v.to_string()));
     put("unmeasured", c.unmeasured.map(|u| unmeasured_name(u).to_owned()));
+    // A command line as a name without spaces or slashes (run ids are paths of names).
+    let word = |ch: char| if ch.is_ascii_alphanumeric() || "._-".contains(ch) { ch } else { '_' };
+    put("detector", c.detector.as_ref().map(|d| d.chars().map(word).collect()));
     if parts.is_empty() { "default".into() } else { parts.join(",") }
 }
 
@@ -361,6 +387,11 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, EvalError> {
     }
     if let Some(a) = c.aggregate {
         s.detector.aggregate = a;
+    }
+    if let Some(d) = &c.detector
+        && let Some(command) = detector_command(d).map_err(EvalError::Input)?
+    {
+        s.detector.command = command;
     }
     if let Some(h) = c.hold_s {
         s.controller.hold_s = h;
@@ -467,6 +498,15 @@ pub fn run_plan(
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     done: impl Fn(u64, u64) + Sync,
 ) -> Result<SweepStats, EvalError> {
+    if !plan.allow_commands
+        && let Some(d) = plan.sweep.detector.iter().flatten().find(|d| d.as_str() != "paper")
+    {
+        return Err(EvalError::Input(format!(
+            "plan `{}` sweeps detector = \"{d}\": a plan file is data and starts no program unless the command \
+             line says --allow-commands",
+            plan.name
+        )));
+    }
     let t0 = std::time::Instant::now();
     let rss_start_kb = rss_kb();
     std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
@@ -493,7 +533,14 @@ pub fn run_plan(
             }
             let record = one_run(plan, run, out, threads, backend, &stages, stop.clone());
             let line = match record {
-                Ok(r) if matches!(r.summary.outcome, parallax_sim::Outcome::Interrupted { .. }) => return Ok(()),
+                // Stopped from outside: redone when the plan resumes. A run a failed external
+                // process ended is kept: an error of that run, reported as such.
+                Ok(r)
+                    if r.summary.error.is_none()
+                        && matches!(r.summary.outcome, parallax_sim::Outcome::Interrupted { .. }) =>
+                {
+                    return Ok(());
+                }
                 Ok(r) => serde_json::to_string(&r).expect("records serialise"),
                 Err(e) => {
                     failed.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
@@ -542,6 +589,7 @@ fn one_run(
         threads: Some(threads),
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
         stop,
+        allow_commands: plan.allow_commands,
         ..Default::default()
     };
     let summary: RunSummary = stages.run(&scene, &o).map_err(EvalError::sim(context))?;
@@ -824,7 +872,13 @@ pub fn failure_gallery(
         let d = r.summary.cause.as_ref().expect("failed runs have a cause");
         let Some(spec) = runs.iter().find(|s| s.id == r.id) else { continue };
         let scene = scene_of(plan, spec)?;
-        let opts = RunOptions { segmenter: segmenter_of(spec)?, backend, threads: Some(1), ..Default::default() };
+        let opts = RunOptions {
+            segmenter: segmenter_of(spec)?,
+            backend,
+            threads: Some(1),
+            allow_commands: plan.allow_commands,
+            ..Default::default()
+        };
         let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(EvalError::sim(&r.id))? else {
             continue;
         };

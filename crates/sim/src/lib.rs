@@ -175,7 +175,9 @@ impl Stages {
     }
 
     /// Runs `scene` in closed loop until collision, standstill or `duration_s`, on these
-    /// stages. `progress` gets the simulation time after every processed frame.
+    /// stages. `progress` gets the simulation time after every processed frame. A run an
+    /// external process ended early (it failed) is a summary too, its `error` set: the
+    /// outcome is `interrupted` there, and the recording holds the run up to there.
     pub fn run(&mut self, scene: &Scene, opts: &RunOptions, progress: impl FnMut(f64)) -> Result<RunSummary, SimError> {
         let t0 = Instant::now();
         let (renderer, segmenter) = self.for_run(scene, opts)?;
@@ -415,15 +417,12 @@ fn closed_loop(
         let wall_time_s = wall.elapsed().as_secs_f64();
         let mut summary = evidence.summary(scene, &world, outcome, segmenter_name.clone(), adapter, wall_time_s);
         summary.controller = controller.name().to_owned();
-        summary.error = failed.clone();
-        let summary = sink.finish(summary)?;
-        match failed {
-            None => Ok(summary),
-            Some(why) => Err(SimError::External(match &summary.recording {
-                Some(path) => format!("{why} ({} holds the run up to there)", path.display()),
-                None => why,
-            })),
+        summary.error = failed;
+        let mut summary = sink.finish(summary)?;
+        if let (Some(why), Some(path)) = (summary.error.as_mut(), &summary.recording) {
+            *why = format!("{why} ({} holds the run up to there)", path.display());
         }
+        Ok(summary)
     })?;
     Ok((summary, kept.into_inner()))
 }

@@ -2,6 +2,7 @@
 //! readings, masks, timings, the cause of a failure) and the types it is made of, written and
 //! read as JSON and as the recording's metadata.
 
+use crate::SimError;
 use crate::cause::Diagnosis;
 use parallax_detect::{ObjectPrecision, ObjectRecall, PrecisionRecall};
 use serde::{Deserialize, Serialize};
@@ -184,9 +185,19 @@ pub struct RunSummary {
     #[serde(default)]
     pub controller: String,
     /// Why the run ended before its outcome: an external process failed (one line naming
-    /// the frame). None: it did not.
+    /// the frame; the outcome is `interrupted` there). None: it did not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+}
+
+impl RunSummary {
+    /// The run's result as an error when an external process ended it (see `error`).
+    pub fn failed(self) -> Result<RunSummary, SimError> {
+        match self.error {
+            Some(why) => Err(SimError::External(why)),
+            None => Ok(self),
+        }
+    }
 }
 
 /// The summary as MCAP metadata (string → string; nested values as JSON).

@@ -183,7 +183,17 @@ pub(crate) fn nuisance(
             (!crate::cause::reads_right(d, truth)).then_some((k.kind, d, truth))
         })
     });
+    let placed = object.is_some_and(|o| o.keypoints_placed);
     let (cause, detail) = match wrong {
+        // An external detector that gave no keypoints: no match of its own to blame, its
+        // region held something at another depth.
+        Some((kind, d, truth)) if placed => (
+            crate::cause::Cause::Segmentation,
+            format!(
+                "the external detector's region read {d:.2} m; at its {kind:?} point (placed by Parallax: the \
+                 detector gave no keypoints) the truth is {truth:.2} m"
+            ),
+        ),
         Some((kind, d, truth)) => {
             (crate::cause::Cause::FalseMatch, format!("{kind:?} keypoint read {d:.2} m where the truth is {truth:.2} m"))
         }
