@@ -313,12 +313,12 @@ enum Command {
         /// on the merge.
         #[arg(long)]
         fail_unless_safe: bool,
-        /// Let the plan start the programs it names (`sweep.detector` command lines, scenes'
-        /// `command` keys): a plan file is data, so without this such a plan is refused.
-        #[arg(long)]
-        allow_commands: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
+        /// (--allow-commands also lets the plan start what its `sweep.detector` /
+        /// `sweep.controller` command lines and its scenes' `command` keys name.)
+        #[command(flatten)]
+        system: SystemArgs,
     },
     /// Print the JSON Schema of scene files (for editor completion).
     Schema,
@@ -569,9 +569,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             jobs,
             force,
             fail_unless_safe,
-            allow_commands,
             backend,
-        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, allow_commands, backend),
+            system,
+        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, system, backend),
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
             error: anyhow::anyhow!("usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR"),
@@ -872,11 +872,16 @@ fn eval(
     jobs: Option<usize>,
     force: bool,
     fail_unless_safe: bool,
-    allow_commands: bool,
+    system: SystemArgs,
     backend: Backend,
 ) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
-    let plan = Plan { allow_commands, ..Plan::from_file(plan_path)? };
+    let plan = Plan {
+        allow_commands: system.allow_commands,
+        detector_cmd: system.detector_cmd.map(|c| c.0),
+        controller_cmd: system.controller_cmd.map(|c| c.0),
+        ..Plan::from_file(plan_path)?
+    };
     let shard = match shard {
         Some(s) => Shard::parse(s)?,
         None => Shard::from_env(|k| std::env::var(k).ok(), shards)?.unwrap_or(Shard::ALL),

@@ -249,3 +249,31 @@ fn a_plan_compares_an_external_detector_with_the_papers_and_survives_a_broken_on
     assert!(report.contains("(external:opencv-sgbm): 0/2 collided"), "{report}");
     assert!(report.contains("(gt): 0/2 collided"), "{report}");
 }
+
+/// `latency = "measured"`: each decision reaches the brakes after the time perception and
+/// control really took (the null C client answers in well under a millisecond), recorded with
+/// the decision — not the scene's 0.25 s.
+#[test]
+fn a_measured_latency_is_the_response_time_recorded_with_each_decision() {
+    let dir = tmp("measured");
+    let exe = dir.join("null_detector");
+    let cc = Command::new("cc").args(["-O2", "-o"]).arg(&exe).arg("examples/clients/null_detector.c").status().unwrap();
+    assert!(cc.success());
+    let scene = box_scene(&dir, "[controller]\nlatency = \"measured\"\n");
+    let rec = dir.join("m.mcap");
+    let out =
+        parallax().arg("run").arg(&scene).arg("--detector-cmd").arg(&exe).arg("--out").arg(&rec).output().unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    let bytes = std::fs::read(&rec).unwrap();
+    let latencies: Vec<f64> = mcap::MessageStream::new(&bytes)
+        .unwrap()
+        .map(|m| m.unwrap())
+        .filter(|m| m.channel.topic == "/controller/decision")
+        .map(|m| {
+            let d: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            d["effective"].as_f64().unwrap() - d["time"].as_f64().unwrap()
+        })
+        .collect();
+    assert!(latencies.len() > 20);
+    assert!(latencies.iter().all(|&l| l > 0.0 && l < 0.05), "{latencies:?}");
+}

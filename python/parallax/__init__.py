@@ -21,9 +21,17 @@ from typing import Any
 
 from ._parallax import Sim as _Sim
 from ._parallax import __version__
+from ._parallax import detect as _detect
 from ._parallax import run as _run
 
-__all__ = ["Sim", "run", "__version__"]
+__all__ = ["Sim", "detect", "run", "__version__"]
+
+
+def detect(scene: str | os.PathLike, left, right, segmenter: str | None = None, instance=None, klass=None, speed: float = 0.0):
+    """The paper's detector with `scene`'s settings and calibration on one rectified RGB pair
+    ((H, W, 3) uint8 each): `(mask, objects)` as in an observation. The GT segmenter reads the
+    ground truth: pass an observation's `instance` and `class` as `instance=`, `klass=`."""
+    return _detect(os.fspath(scene), left, right, segmenter, instance, klass, speed)
 
 
 def run(scene: str | os.PathLike, seed: int | None = None, segmenter: str | None = None, record: str | os.PathLike | None = None) -> dict[str, Any]:

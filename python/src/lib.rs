@@ -6,8 +6,8 @@
 //! Python and waits for the brake Python chooses (None: the built-in decision). So a run
 //! stepped with no brake given is `parallax run`'s run, frame for frame.
 
-use numpy::IntoPyArray;
 use numpy::ndarray::{Array1, Array2, Array3};
+use numpy::{IntoPyArray, PyUntypedArrayMethods};
 use parallax_control::{Controller, Latency};
 use parallax_scene::Scene;
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice, Stages};
@@ -335,8 +335,17 @@ fn observation<'py>(py: Python<'py>, mut o: Observation) -> PyResult<Bound<'py, 
     d.set_item("obstacle_truth", Array2::from_shape_vec((h, w), o.truth).map_err(shape)?.into_pyarray(py))?;
     let mask = std::mem::take(&mut o.detections.mask.data);
     d.set_item("mask", Array2::from_shape_vec((h, w), mask).map_err(shape)?.into_pyarray(py))?;
+    let objects = objects(py, &o.detections)?;
+    d.set_item("objects", objects)?;
+    d.set_item("nearest_in_path_m", o.nearest_in_path)?;
+    d.set_item("builtin_brake", o.decision.brake)?;
+    Ok(d)
+}
+
+/// The detector's objects as dicts: label, class, area, depth, obstacle, closing_speed.
+fn objects<'py>(py: Python<'py>, d: &Detections) -> PyResult<Bound<'py, pyo3::types::PyList>> {
     let objects = pyo3::types::PyList::empty(py);
-    for ob in &o.detections.objects {
+    for ob in &d.objects {
         let x = PyDict::new(py);
         x.set_item("label", ob.label)?;
         x.set_item("class", ob.class)?;
@@ -346,10 +355,7 @@ fn observation<'py>(py: Python<'py>, mut o: Observation) -> PyResult<Bound<'py, 
         x.set_item("closing_speed", ob.closing_speed)?;
         objects.append(x)?;
     }
-    d.set_item("objects", objects)?;
-    d.set_item("nearest_in_path_m", o.nearest_in_path)?;
-    d.set_item("builtin_brake", o.decision.brake)?;
-    Ok(d)
+    Ok(objects)
 }
 
 /// Runs `scene` to its end as `parallax run` does, on the built-in stack (no stepping): its
@@ -374,9 +380,62 @@ fn run(
     Ok(serde_json_string(&summary))
 }
 
+/// The paper's detector of `scene` (its settings, its calibrated rig) on one rectified RGB
+/// pair: `(mask, objects)` as in an observation. `segmenter`: as for `Sim`; the GT segmenter
+/// reads `instance` and `klass` (the observation's ground truth), which it then needs.
+#[pyfunction]
+#[pyo3(signature = (scene, left, right, segmenter=None, instance=None, klass=None, speed=0.0))]
+#[allow(clippy::too_many_arguments)]
+fn detect<'py>(
+    py: Python<'py>,
+    scene: PathBuf,
+    left: numpy::PyReadonlyArray3<'py, u8>,
+    right: numpy::PyReadonlyArray3<'py, u8>,
+    segmenter: Option<&str>,
+    instance: Option<numpy::PyReadonlyArray2<'py, u16>>,
+    klass: Option<numpy::PyReadonlyArray2<'py, u8>>,
+    speed: f32,
+) -> PyResult<(Bound<'py, PyAny>, Bound<'py, pyo3::types::PyList>)> {
+    use parallax_types::Perceiver;
+    let scene = Scene::from_file(&scene).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let rig = parallax_types::Rig::from_scene(&scene);
+    let (w, h) = (rig.intrinsics.width as usize, rig.intrinsics.height as usize);
+    let mut frame = StereoFrame::new(&rig);
+    for (image, array, name) in [(&mut frame.left, &left, "left"), (&mut frame.right, &right, "right")] {
+        if array.shape() != [h, w, 3] {
+            return Err(PyValueError::new_err(format!(
+                "{name}: shape {:?}, the scene's rig is ({h}, {w}, 3)",
+                array.shape()
+            )));
+        }
+        image.rgb = array.as_slice().map_err(runtime)?.to_vec();
+        image.grey = image.rgb.chunks_exact(3).map(parallax_types::luma).collect();
+    }
+    if let Some(i) = &instance {
+        frame.left.instance = i.as_slice().map_err(runtime)?.to_vec();
+    }
+    if let Some(c) = &klass {
+        frame.left.class = c.as_slice().map_err(runtime)?.to_vec();
+    }
+    let opts = RunOptions {
+        segmenter: segmenter.map(|s| s.parse::<SegmenterChoice>().map_err(PyValueError::new_err)).transpose()?,
+        ..Default::default()
+    };
+    let choice = opts.segmenter_for(&scene).map_err(runtime)?;
+    if choice == SegmenterChoice::Gt && (instance.is_none() || klass.is_none()) {
+        return Err(PyValueError::new_err("the gt segmenter reads the ground truth: give instance= and klass="));
+    }
+    let mut seg = choice.build().map_err(runtime)?;
+    let p = parallax_sim::Perception::new(&scene, seg.as_mut()).perceive(&frame, speed).map_err(runtime)?;
+    let found = objects(py, &p.detections)?;
+    let mask = Array2::from_shape_vec((h, w), p.detections.mask.data).map_err(runtime)?.into_pyarray(py).into_any();
+    Ok((mask, found))
+}
+
 #[pymodule]
 fn _parallax(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Sim>()?;
+    m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

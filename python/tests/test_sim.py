@@ -83,3 +83,16 @@ def test_python_brakes_when_it_says_so():
     run_to_end(sim, lambda obs: True)
     s = sim.summary
     assert s["outcome"]["kind"] == "stopped" and s["outcome"]["clearance"] > 5.0
+
+
+def test_the_builtin_detector_is_callable_on_a_frame():
+    """parallax.detect on an observation's pair gives the loop's own detections of it."""
+    sim = parallax.Sim(SCENE, segmenter="gt")
+    obs = sim.reset()
+    for _ in range(20):
+        obs, _ = sim.step()
+    mask, objects = parallax.detect(SCENE, obs["left"], obs["right"], segmenter="gt", instance=obs["instance"], klass=obs["class"])
+    assert np.array_equal(mask, obs["mask"])
+    assert [o["label"] for o in objects] == [o["label"] for o in obs["objects"]]
+    assert [o["depth"] for o in objects] == [o["depth"] for o in obs["objects"]]
+    sim.close()

@@ -29,6 +29,9 @@ pub struct Cell {
     /// `paper`, or an external detector's command line.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub detector: Option<String>,
+    /// `builtin`, or an external controller's command line.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub controller: Option<String>,
 }
 
 /// One finished run, as stored (one JSON line).

@@ -28,6 +28,7 @@
 //! unmeasured = ["free", "obstacle"]  # [detector] unmeasured
 //! detector = ["paper", "python3 examples/opencv_detector.py"]  # the paper's, or an external
 //!                           # detector's command line (docs/protocol.md; needs --allow-commands)
+//! controller = ["builtin", "python3 examples/ttc_controller.py"]  # likewise, for the controller
 //! ```
 //!
 //! The plan alone decides each run's shard ([`deal`]: the runs dealt out to the N shards in
@@ -73,6 +74,13 @@ pub struct Plan {
     /// never read from the file.
     #[serde(skip)]
     pub allow_commands: bool,
+    /// An external detector / controller for every run, from the command line
+    /// (`--detector-cmd`, `--controller-cmd`; over the scenes' and the sweep's): never read
+    /// from the file.
+    #[serde(skip)]
+    pub detector_cmd: Option<Vec<String>>,
+    #[serde(skip)]
+    pub controller_cmd: Option<Vec<String>>,
 }
 
 fn default_target_rate() -> f64 {
@@ -109,15 +117,18 @@ pub struct Sweep {
     pub unmeasured: Option<Vec<Unmeasured>>,
     /// The detector: `paper` (the scene's own), or an external detector's command line.
     pub detector: Option<Vec<String>>,
+    /// The controller: `builtin` (the scene's policy), or an external controller's command line.
+    pub controller: Option<Vec<String>>,
 }
 
-/// A detector axis value: None for `paper` (the scene's own), else the command's words.
-pub fn detector_command(value: &str) -> Result<Option<Vec<String>>, String> {
+/// A detector or controller axis value: None for `own` (`paper`, `builtin`: the scene's), else
+/// the command's words.
+pub fn command_of(value: &str, own: &str) -> Result<Option<Vec<String>>, String> {
     match value {
-        "paper" => Ok(None),
+        v if v == own => Ok(None),
         cmd => match shlex::split(cmd) {
             Some(words) if !words.is_empty() => Ok(Some(words)),
-            _ => Err(format!("`{cmd}` is neither \"paper\" nor a command line")),
+            _ => Err(format!("`{cmd}` is neither \"{own}\" nor a command line")),
         },
     }
 }
@@ -278,7 +289,10 @@ impl Plan {
             s.parse::<SegmenterChoice>().map_err(|e| format!("{}: sweep.segmenter: {e}", path.display()))?;
         }
         for d in sw.detector.iter().flatten() {
-            detector_command(d).map_err(|e| format!("{}: sweep.detector: {e}", path.display()))?;
+            command_of(d, "paper").map_err(|e| format!("{}: sweep.detector: {e}", path.display()))?;
+        }
+        for c in sw.controller.iter().flatten() {
+            command_of(c, "builtin").map_err(|e| format!("{}: sweep.controller: {e}", path.display()))?;
         }
         Ok(plan)
     }
@@ -317,6 +331,7 @@ impl Plan {
         cells = expand(cells, &s.lr_check, |c, v| c.lr_check = Some(v));
         cells = expand(cells, &s.unmeasured, |c, v| c.unmeasured = Some(v));
         cells = expand(cells, &s.detector, |c, v| c.detector = Some(v));
+        cells = expand(cells, &s.controller, |c, v| c.controller = Some(v));
         let mut runs = vec![];
         for (f, fam) in self.families.iter().enumerate() {
             for cell in &cells {
@@ -352,6 +367,7 @@ fn cell_name(c: &Cell) -> String {
     // A command line as a name without spaces or slashes (run ids are paths of names).
     let word = |ch: char| if ch.is_ascii_alphanumeric() || "._-".contains(ch) { ch } else { '_' };
     put("detector", c.detector.as_ref().map(|d| d.chars().map(word).collect()));
+    put("controller", c.controller.as_ref().map(|d| d.chars().map(word).collect()));
     if parts.is_empty() { "default".into() } else { parts.join(",") }
 }
 
@@ -389,9 +405,14 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, EvalError> {
         s.detector.aggregate = a;
     }
     if let Some(d) = &c.detector
-        && let Some(command) = detector_command(d).map_err(EvalError::Input)?
+        && let Some(command) = command_of(d, "paper").map_err(EvalError::Input)?
     {
         s.detector.command = command;
+    }
+    if let Some(d) = &c.controller
+        && let Some(command) = command_of(d, "builtin").map_err(EvalError::Input)?
+    {
+        s.controller.command = command;
     }
     if let Some(h) = c.hold_s {
         s.controller.hold_s = h;
@@ -498,12 +519,16 @@ pub fn run_plan(
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     done: impl Fn(u64, u64) + Sync,
 ) -> Result<SweepStats, EvalError> {
+    let named = |axis: &Option<Vec<String>>, own: &str, key: &'static str| {
+        axis.iter().flatten().find(|v| v.as_str() != own).map(|v| (key, v.clone()))
+    };
     if !plan.allow_commands
-        && let Some(d) = plan.sweep.detector.iter().flatten().find(|d| d.as_str() != "paper")
+        && let Some((key, v)) = named(&plan.sweep.detector, "paper", "detector")
+            .or_else(|| named(&plan.sweep.controller, "builtin", "controller"))
     {
         return Err(EvalError::Input(format!(
-            "plan `{}` sweeps detector = \"{d}\": a plan file is data and starts no program unless the command \
-             line says --allow-commands",
+            "plan `{}` sweeps {key} = \"{v}\": a plan file is data and starts no program unless the command line \
+             says --allow-commands",
             plan.name
         )));
     }
@@ -590,6 +615,8 @@ fn one_run(
         baseline_every: (plan.baseline_every > 0).then_some(plan.baseline_every),
         stop,
         allow_commands: plan.allow_commands,
+        detector_cmd: plan.detector_cmd.clone(),
+        controller_cmd: plan.controller_cmd.clone(),
         ..Default::default()
     };
     let summary: RunSummary = stages.run(&scene, &o).map_err(EvalError::sim(context))?;
@@ -877,6 +904,8 @@ pub fn failure_gallery(
             backend,
             threads: Some(1),
             allow_commands: plan.allow_commands,
+            detector_cmd: plan.detector_cmd.clone(),
+            controller_cmd: plan.controller_cmd.clone(),
             ..Default::default()
         };
         let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(EvalError::sim(&r.id))? else {
