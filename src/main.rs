@@ -47,6 +47,15 @@ impl SystemArgs {
     }
 }
 
+/// `--profile foxglove|ros2`.
+fn record_profile(s: &str) -> Result<parallax_scene::RecordProfile, String> {
+    match s {
+        "foxglove" => Ok(parallax_scene::RecordProfile::Foxglove),
+        "ros2" => Ok(parallax_scene::RecordProfile::Ros2),
+        other => Err(format!("unknown profile `{other}`: use foxglove or ros2")),
+    }
+}
+
 /// A program and its arguments.
 #[derive(Clone)]
 struct CommandLine(Vec<String>);
@@ -135,6 +144,10 @@ enum Command {
         /// content; slower).
         #[arg(long)]
         sequential: bool,
+        /// Recording profile: foxglove (Foxglove's schemas; what `replay` reads) or ros2 (a
+        /// rosbag2 file for `ros2 bag play`) [default: the scene's record.profile].
+        #[arg(long, value_parser = record_profile)]
+        profile: Option<parallax_scene::RecordProfile>,
         #[command(flatten)]
         system: SystemArgs,
     },
@@ -467,8 +480,11 @@ impl Interrupt {
 fn dispatch(command: Command) -> Result<(), Failure> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match command {
-        Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential, system } => {
-            let scene = Scene::from_file(&path).bad_input()?;
+        Command::Run { scene: path, out, no_record, backend, segmenter, threads, sequential, profile, system } => {
+            let mut scene = Scene::from_file(&path).bad_input()?;
+            if let Some(p) = profile {
+                scene.record.profile = p;
+            }
             let out = (!no_record).then(|| out.unwrap_or_else(|| default_recording(&path)));
             let opts = system.apply(RunOptions {
                 record: out,

@@ -14,6 +14,7 @@
 //! Must not: change or decide anything in the loop; it only writes what it is handed.
 
 pub mod read;
+pub mod ros2;
 
 use foxglove::Encode;
 use foxglove::messages as fg;
@@ -185,6 +186,8 @@ pub struct Recorder {
     path: PathBuf,
     scene: Scene,
     buf: Vec<u8>,
+    /// The `ros2` profile ([`ros2`]) instead of Foxglove's schemas.
+    ros2: bool,
 }
 
 /// Where the recording of `path` is written until it is finished: `NAME.partial.mcap` for
@@ -352,16 +355,23 @@ impl Recorder {
             std::fs::create_dir_all(dir).map_err(create_err)?;
         }
         let file = File::create(&partial).map_err(create_err)?;
+        let ros2 = scene.record.profile == parallax_scene::RecordProfile::Ros2;
         let werr = |source| RecordError::Write { path: partial.clone(), source };
         let mut writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
             .compression_threads(0)
             .chunk_size(Some(4 << 20))
-            .profile("")
+            .profile(if ros2 { "ros2" } else { "" })
             .create(BufWriter::new(file))
             .map_err(werr)?;
         let mut by_topic = BTreeMap::new();
+        if ros2 {
+            for (topic, ty, def) in ros2::CHANNELS.iter().chain([&ros2::BRAKE]) {
+                let schema_id = writer.add_schema(ty, "ros2msg", def.as_bytes()).map_err(werr)?;
+                by_topic.insert(*topic, writer.add_channel(schema_id, topic, "cdr", &BTreeMap::new()).map_err(werr)?);
+            }
+        }
         {
             let mut add = |topic: &'static str,
                            schema: Option<foxglove::Schema>,
@@ -375,25 +385,27 @@ impl Recorder {
                 by_topic.insert(topic, writer.add_channel(schema_id, topic, encoding, &BTreeMap::new())?);
                 Ok(())
             };
-            let image = fg::RawImage::get_schema;
-            for t in [
-                topics::LEFT_IMAGE,
-                topics::RIGHT_IMAGE,
-                topics::LEFT_DEPTH,
-                topics::LEFT_INSTANCE,
-                topics::LEFT_CLASS,
-                topics::OBSTACLE_MASK,
-            ] {
-                add(t, image(), "protobuf").map_err(werr)?;
-            }
-            add(topics::LEFT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
-            add(topics::RIGHT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
-            add(topics::TF, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
-            add(topics::TF_STATIC, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
-            add(topics::ROBOT_POSE, fg::PoseInFrame::get_schema(), "protobuf").map_err(werr)?;
-            add(topics::SCENE, fg::SceneUpdate::get_schema(), "protobuf").map_err(werr)?;
-            for t in [topics::DETECTIONS, topics::ROBOT, topics::DECISION, topics::COLLISION, topics::CAUSE] {
-                add(t, None, "json").map_err(werr)?;
+            if !ros2 {
+                let image = fg::RawImage::get_schema;
+                for t in [
+                    topics::LEFT_IMAGE,
+                    topics::RIGHT_IMAGE,
+                    topics::LEFT_DEPTH,
+                    topics::LEFT_INSTANCE,
+                    topics::LEFT_CLASS,
+                    topics::OBSTACLE_MASK,
+                ] {
+                    add(t, image(), "protobuf").map_err(werr)?;
+                }
+                add(topics::LEFT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
+                add(topics::RIGHT_CALIBRATION, fg::CameraCalibration::get_schema(), "protobuf").map_err(werr)?;
+                add(topics::TF, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
+                add(topics::TF_STATIC, fg::FrameTransforms::get_schema(), "protobuf").map_err(werr)?;
+                add(topics::ROBOT_POSE, fg::PoseInFrame::get_schema(), "protobuf").map_err(werr)?;
+                add(topics::SCENE, fg::SceneUpdate::get_schema(), "protobuf").map_err(werr)?;
+                for t in [topics::DETECTIONS, topics::ROBOT, topics::DECISION, topics::COLLISION, topics::CAUSE] {
+                    add(t, None, "json").map_err(werr)?;
+                }
             }
         }
         // The resolved scene (every default filled in): what the run actually used.
@@ -413,9 +425,14 @@ impl Recorder {
             path: path.to_owned(),
             scene: scene.clone(),
             buf: Vec::new(),
+            ros2,
         };
         // The rig is rigid: its transforms once, as ROS tools expect them on /tf_static.
         let [left, right] = rig.eye_mounts();
+        if ros2 {
+            recorder.put(topics::TF_STATIC, 0.0, &ros2::rig_tf([left, right]))?;
+            return Ok(recorder);
+        }
         let rig_tf = fg::FrameTransforms {
             transforms: vec![
                 transform(0.0, ROBOT_FRAME, LEFT_FRAME, left),
@@ -469,6 +486,9 @@ impl Recorder {
     /// Writes one camera frame: images, ground truth, calibration, transforms, scene,
     /// detections, robot state and the controller's decision.
     pub fn frame(&mut self, r: &FrameRecord) -> Result<(), RecordError> {
+        if self.ros2 {
+            return self.ros2_frame(r);
+        }
         let f = r.frame;
         let t = f.time;
         let (w, h) = (f.intrinsics.width, f.intrinsics.height);
@@ -547,8 +567,40 @@ impl Recorder {
         Ok(())
     }
 
-    /// Writes a collision event.
+    /// [`Recorder::frame`] in the `ros2` profile.
+    fn ros2_frame(&mut self, r: &FrameRecord) -> Result<(), RecordError> {
+        let f = r.frame;
+        let t = f.time;
+        let (w, h) = (f.intrinsics.width, f.intrinsics.height);
+        self.put("/camera/left/image_rect", t, &ros2::image(t, LEFT_FRAME, w, h, "rgb8", 3, &f.left.rgb))?;
+        self.put("/camera/right/image_rect", t, &ros2::image(t, RIGHT_FRAME, w, h, "rgb8", 3, &f.right.rgb))?;
+        let depth = le_bytes(bytemuck::cast_slice(&f.left.depth), 4);
+        self.put("/camera/left/depth_gt", t, &ros2::image(t, LEFT_FRAME, w, h, "32FC1", 4, &depth))?;
+        let mask = ros2::image(t, LEFT_FRAME, w, h, "mono8", 1, &r.detections.mask.data);
+        self.put("/detector/obstacle_mask", t, &mask)?;
+        let k = f.intrinsics;
+        let (fx, fy, cx, cy) = (k.fx as f64, k.fy as f64, k.cx as f64, k.cy as f64);
+        let tx = -fx * self.scene.rig.baseline;
+        self.put("/camera/left/camera_info", t, &ros2::camera_info(t, LEFT_FRAME, w, h, fx, fy, cx, cy, 0.0))?;
+        self.put("/camera/right/camera_info", t, &ros2::camera_info(t, RIGHT_FRAME, w, h, fx, fy, cx, cy, tx))?;
+        let robot = Affine3A::from_rotation_translation(r.robot.rotation, r.robot.position);
+        self.put(topics::TF, t, &ros2::tf(t, &[(ros2::ODOM, ROBOT_FRAME, robot)]))?;
+        self.put("/odom", t, &ros2::odometry(t, r.robot))?;
+        self.put("/scene/markers", t, &ros2::scene_markers(&self.scene, t, r.obstacles))?;
+        self.put("/detector/markers", t, &ros2::detection_markers(t, r.detections))?;
+        self.put(ros2::BRAKE.0, t, &ros2::bool_msg(r.decision.brake))?;
+        self.frames += 1;
+        if self.frames.is_multiple_of(FLUSH_EVERY) {
+            self.writer.flush().map_err(|e| self.err(e))?;
+        }
+        Ok(())
+    }
+
+    /// Writes a collision event (not in the `ros2` profile: the run summary has it).
     pub fn collision(&mut self, c: &Collision) -> Result<(), RecordError> {
+        if self.ros2 {
+            return Ok(());
+        }
         let name = self.scene.obstacle_name(c.obstacle);
         let v = messages::Collision {
             time: c.time,
@@ -562,6 +614,9 @@ impl Recorder {
     /// Writes why the run failed at the decisive frame's time `t`, so that it can be found
     /// on the timeline.
     pub fn cause(&mut self, t: f64, cause: &str, avoidable: bool, detail: &str) -> Result<(), RecordError> {
+        if self.ros2 {
+            return Ok(()); // the run summary has it
+        }
         self.put_json(topics::CAUSE, t, &messages::Cause { time: t, cause, avoidable, detail })
     }
 

@@ -56,6 +56,8 @@ pub struct Scene {
     pub detector: DetectorSettings,
     #[serde(default)]
     pub controller: ControllerSettings,
+    #[serde(default)]
+    pub record: RecordSettings,
     /// Static and moving obstacles; `[[obstacle]]` tables in the file.
     #[serde(default, rename = "obstacle")]
     pub obstacles: Vec<Obstacle>,
@@ -499,6 +501,25 @@ pub struct ControllerSettings {
     pub command: Vec<String>,
     /// The longest an external controller may take to answer one message (s).
     pub timeout_s: f64,
+}
+
+/// The recording.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize, JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordSettings {
+    /// `foxglove` (Foxglove's protobuf schemas and JSON: what Foxglove, Lichtblick and Rerun
+    /// open, and what `parallax replay` reads) or `ros2` (a rosbag2 file: ros2msg schemas,
+    /// CDR, REP-103/105 frames, for `ros2 bag play`); `--profile` overrides.
+    pub profile: RecordProfile,
+}
+
+/// How the recording's messages are encoded.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum RecordProfile {
+    #[default]
+    Foxglove,
+    Ros2,
 }
 
 /// When a decision reaches the brakes.
