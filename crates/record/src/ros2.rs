@@ -210,11 +210,7 @@ pub fn scene_markers(scene: &Scene, t: f64, poses: &[ObstaclePose]) -> Vec<u8> {
             Shape::Sphere { radius } => (2, Vec3::splat(2.0 * radius as f32), vec![]),
             Shape::Mesh { .. } => {
                 let pts = o.trimesh.as_ref().map_or_else(Vec::new, |m| {
-                    m.triangles
-                        .iter()
-                        .flatten()
-                        .map(|&k| Vec3::from(m.vertices[k as usize].map(|v| v as f32)))
-                        .collect()
+                    m.triangles.iter().flatten().map(|&k| Vec3::from(m.vertices[k as usize])).collect()
                 });
                 (11, Vec3::ONE, pts)
             }
