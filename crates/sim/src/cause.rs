@@ -140,6 +140,9 @@ pub struct Sighting {
     pub depth: Option<f32>,
     /// The controller braked for that segment on this frame.
     pub braked_for: bool,
+    /// That segment is an external detector's region whose keypoints Parallax placed (it
+    /// gave none): there is no keypoint match of the detector's own to judge.
+    pub keypoints_placed: bool,
 }
 
 /// One processed frame, as far as the diagnosis needs it.
@@ -328,6 +331,9 @@ pub fn collision(
     }
     let (cause, detail) = match (sl.segmented, sl.depth) {
         (false, _) => (Cause::NotSegmented, format!("no segment on it at {:.2} m", sl.true_depth)),
+        (true, None) if sl.keypoints_placed => {
+            (Cause::NoDepth, format!("an external detector's region on it at {:.2} m, given no depth", sl.true_depth))
+        }
         (true, None) => (Cause::NoDepth, format!("segmented at {:.2} m, no keypoint matched", sl.true_depth)),
         (true, Some(d)) => (
             Cause::LateralError,
@@ -419,6 +425,7 @@ mod tests {
                         segmented,
                         depth,
                         braked_for: brake,
+                        keypoints_placed: false,
                     }],
                 }
             })
@@ -756,6 +763,7 @@ mod tests {
                             in_path_soon: where_ >= 1,
                             need,
                             braked_for: brake,
+                            keypoints_placed: false,
                             ..base
                         }],
                     }

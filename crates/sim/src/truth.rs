@@ -162,6 +162,7 @@ pub(crate) fn sightings(
                 segmented: object.is_some(),
                 depth: object.and_then(|o| o.depth),
                 braked_for: decision.brake && object.is_some_and(|o| decision.cause == Some(o.label)),
+                keypoints_placed: object.is_some_and(|o| o.keypoints_placed),
             }
         })
         .collect()
