@@ -1,24 +1,46 @@
 //! The system under test as the user's own programs (`docs/protocol.md`): external detectors
 //! and controllers in the loop, what a broken one does to a run, and what a scene may start.
 //!
-//! The Python clients need `python3` with numpy and opencv-python-headless (or the interpreter
-//! `PARALLAX_PYTHON` names): `.ci/run` installs them into `.venv`.
+//! The Python clients need numpy and opencv-python-headless: the interpreter `PARALLAX_PYTHON`
+//! names (`.ci/run` sets its `.venv`), else a virtual environment these tests make once in
+//! Cargo's test folder from PyPI (as the learned segmenter fetches ONNX Runtime).
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
+use std::sync::OnceLock;
 
 fn parallax() -> Command {
     Command::new(env!("CARGO_BIN_EXE_parallax"))
 }
 
-/// The interpreter the Python clients run with.
+/// The interpreter the Python clients run with (see the file's doc).
 fn python() -> String {
-    std::env::var("PARALLAX_PYTHON").unwrap_or_else(|_| "python3".into())
+    static PYTHON: OnceLock<String> = OnceLock::new();
+    PYTHON
+        .get_or_init(|| {
+            if let Ok(p) = std::env::var("PARALLAX_PYTHON") {
+                return p;
+            }
+            let venv = Path::new(env!("CARGO_TARGET_TMPDIR")).join("python-clients");
+            let exe = venv.join("bin/python");
+            let ready = venv.join("ready");
+            if !ready.exists() {
+                let made = Command::new("python3").arg("-m").arg("venv").arg(&venv).status();
+                assert!(made.is_ok_and(|s| s.success()), "python3 -m venv {} failed", venv.display());
+                let pip = Command::new(&exe)
+                    .args(["-m", "pip", "install", "--quiet", "numpy", "opencv-python-headless"])
+                    .status();
+                assert!(pip.is_ok_and(|s| s.success()), "pip install numpy opencv-python-headless failed");
+                std::fs::write(&ready, "").unwrap();
+            }
+            exe.display().to_string()
+        })
+        .clone()
 }
 
 fn python_has(modules: &str) {
     let ok = Command::new(python()).args(["-c", &format!("import {modules}")]).status().is_ok_and(|s| s.success());
-    assert!(ok, "{} cannot import {modules}: run .ci/run, or set PARALLAX_PYTHON to a Python that has them", python());
+    assert!(ok, "{} cannot import {modules}", python());
 }
 
 fn tmp(name: &str) -> PathBuf {

@@ -363,7 +363,7 @@ pub struct ObjectDetection {
     /// object's region and depth but no points, so the paper's five points of the region
     /// carry the object's depth (for the corridor test). A cause that judges keypoints says
     /// it cannot. Not written when false.
-    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub keypoints_placed: bool,
 }
 
