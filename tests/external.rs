@@ -62,6 +62,14 @@ fn box_scene(dir: &Path, extra: &str) -> PathBuf {
     path
 }
 
+/// `examples/clients/null_detector.c`, compiled into `dir`.
+fn null_detector(dir: &Path) -> PathBuf {
+    let exe = dir.join("null_detector");
+    let cc = Command::new("cc").args(["-O2", "-o"]).arg(&exe).arg("examples/clients/null_detector.c").status().unwrap();
+    assert!(cc.success());
+    exe
+}
+
 fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
@@ -207,9 +215,7 @@ fn a_scene_starts_no_program_unless_the_command_line_allows_it() {
 #[test]
 fn a_c_client_written_from_the_spec_runs_and_replays_identically() {
     let dir = tmp("c");
-    let exe = dir.join("null_detector");
-    let cc = Command::new("cc").args(["-O2", "-o"]).arg(&exe).arg("examples/clients/null_detector.c").status().unwrap();
-    assert!(cc.success());
+    let exe = null_detector(&dir);
     let run = |name: &str| {
         let rec = dir.join(name);
         let out = parallax()
@@ -278,9 +284,7 @@ fn a_plan_compares_an_external_detector_with_the_papers_and_survives_a_broken_on
 #[test]
 fn a_measured_latency_is_the_response_time_recorded_with_each_decision() {
     let dir = tmp("measured");
-    let exe = dir.join("null_detector");
-    let cc = Command::new("cc").args(["-O2", "-o"]).arg(&exe).arg("examples/clients/null_detector.c").status().unwrap();
-    assert!(cc.success());
+    let exe = null_detector(&dir);
     let scene = box_scene(&dir, "[controller]\nlatency = \"measured\"\n");
     let rec = dir.join("m.mcap");
     let out =

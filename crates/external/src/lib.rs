@@ -28,21 +28,28 @@ use parallax_types::{
 };
 use process::Process;
 use std::time::Duration;
-use wire::{Format, Hello, Kind, Ready, Role, State, StateObject, WireDetections, WireObject};
+use wire::{Format, Kind, Ready, Role, State, StateObject, WireDetections, WireObject};
 
-/// What a client is told about the run in HELLO, besides its role.
+/// What a client is told about the run in HELLO, besides its role (`docs/protocol.md`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct RunInfo {
     pub seed: u64,
-    /// The calibrated rig (what the frames are stamped with).
+    /// The calibrated rig (what the frames are stamped with): size, intrinsics, baseline.
     pub rig: Rig,
     pub frame_period_s: f64,
+    /// The scene's response latency (s).
     pub latency_s: f64,
+    /// The detector's obstacle threshold (m).
     pub threshold_m: f32,
+    /// Half-width of the path corridor (m).
     pub corridor_half_width: f32,
+    /// The deceleration the brakes give (m/s²).
     pub decel: f32,
+    /// The left camera's optical centre above the ground (m).
     pub camera_height_m: f32,
+    /// How far the rig is pitched down (rad).
     pub pitch_rad: f32,
+    /// From the robot's body centre forward to its front (m): where a collision happens.
     pub front_m: f32,
     pub scene: String,
 }
@@ -58,33 +65,6 @@ pub struct ClientSpec {
     pub measured_latency: bool,
 }
 
-fn hello(role: Role, info: &RunInfo) -> Vec<u8> {
-    let k = info.rig.intrinsics;
-    Hello {
-        version: wire::VERSION,
-        role,
-        seed: info.seed,
-        width: k.width,
-        height: k.height,
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
-        baseline: info.rig.baseline,
-        doffs: k.doffs,
-        frame_period_s: info.frame_period_s,
-        latency_s: info.latency_s,
-        threshold_m: info.threshold_m,
-        corridor_half_width: info.corridor_half_width,
-        decel: info.decel,
-        camera_height_m: info.camera_height_m,
-        pitch_rad: info.pitch_rad,
-        front_m: info.front_m,
-        scene: info.scene.clone(),
-    }
-    .encode()
-}
-
 /// Starts the client and shakes hands: the READY it answered.
 fn start(spec: &ClientSpec, role: Role, info: &RunInfo) -> Result<(Process, Ready), BlockError> {
     let name = match role {
@@ -94,7 +74,7 @@ fn start(spec: &ClientSpec, role: Role, info: &RunInfo) -> Result<(Process, Read
     let mut p =
         Process::spawn(&spec.command, name, Duration::from_secs_f64(spec.timeout_s)).map_err(BlockError::External)?;
     let at = "handshake";
-    p.send(&hello(role, info), at).map_err(BlockError::External)?;
+    p.send(&wire::hello(role, info), at).map_err(BlockError::External)?;
     let (body, _) = p.receive(Kind::Ready, at).map_err(BlockError::External)?;
     let ready = Ready::decode(&body).map_err(|e| {
         BlockError::External(format!("{at}: the {name} `{}` answered garbage where READY was expected: {e}", p.program))

@@ -130,34 +130,6 @@ pub enum Role {
     Controller = 2,
 }
 
-/// HELLO: what Parallax tells a client when it starts.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Hello {
-    pub version: u32,
-    pub role: Role,
-    pub seed: u64,
-    pub width: u32,
-    pub height: u32,
-    pub fx: f32,
-    pub fy: f32,
-    pub cx: f32,
-    pub cy: f32,
-    pub baseline: f32,
-    pub doffs: f32,
-    pub frame_period_s: f64,
-    pub latency_s: f64,
-    pub threshold_m: f32,
-    pub corridor_half_width: f32,
-    pub decel: f32,
-    /// The left camera's optical centre above the ground (m).
-    pub camera_height_m: f32,
-    /// How far the rig is pitched down (rad).
-    pub pitch_rad: f32,
-    /// From the robot's body centre forward to its front (m): where a collision happens.
-    pub front_m: f32,
-    pub scene: String,
-}
-
 /// READY: the client's answer to HELLO.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Ready {
@@ -344,52 +316,16 @@ impl<'a> Reader<'a> {
     }
 }
 
-impl Hello {
-    pub fn encode(&self) -> Vec<u8> {
-        let mut w = Writer::default();
-        w.u32(self.version).u8(self.role as u8).bytes(&[0; 3]).u64(self.seed).u32(self.width).u32(self.height);
-        w.f32(self.fx).f32(self.fy).f32(self.cx).f32(self.cy).f32(self.baseline).f32(self.doffs);
-        w.f64(self.frame_period_s).f64(self.latency_s);
-        w.f32(self.threshold_m).f32(self.corridor_half_width).f32(self.decel);
-        w.f32(self.camera_height_m).f32(self.pitch_rad).f32(self.front_m).str(&self.scene);
-        message(Kind::Hello, &w.0)
-    }
-
-    /// What a client reads (the decoder clients in Rust use; Parallax only writes HELLO).
-    pub fn decode(body: &[u8]) -> Result<Hello, WireError> {
-        let mut r = Reader::new(Kind::Hello, body);
-        let version = r.u32("version")?;
-        let role = match r.u8("role")? {
-            1 => Role::Detector,
-            2 => Role::Controller,
-            other => return Err(r.invalid(format!("role {other} (1: detector, 2: controller)"))),
-        };
-        r.take(3, "reserved")?;
-        let h = Hello {
-            version,
-            role,
-            seed: r.u64("seed")?,
-            width: r.u32("width")?,
-            height: r.u32("height")?,
-            fx: r.f32("fx")?,
-            fy: r.f32("fy")?,
-            cx: r.f32("cx")?,
-            cy: r.f32("cy")?,
-            baseline: r.f32("baseline")?,
-            doffs: r.f32("doffs")?,
-            frame_period_s: r.f64("frame_period_s")?,
-            latency_s: r.f64("latency_s")?,
-            threshold_m: r.f32("threshold_m")?,
-            corridor_half_width: r.f32("corridor_half_width")?,
-            decel: r.f32("decel")?,
-            camera_height_m: r.f32("camera_height_m")?,
-            pitch_rad: r.f32("pitch_rad")?,
-            front_m: r.f32("front_m")?,
-            scene: r.str("scene")?,
-        };
-        r.end()?;
-        Ok(h)
-    }
+/// HELLO: what Parallax tells a client of the run when it starts it.
+pub fn hello(role: Role, run: &crate::RunInfo) -> Vec<u8> {
+    let k = run.rig.intrinsics;
+    let mut w = Writer::default();
+    w.u32(VERSION).u8(role as u8).bytes(&[0; 3]).u64(run.seed).u32(k.width).u32(k.height);
+    w.f32(k.fx).f32(k.fy).f32(k.cx).f32(k.cy).f32(run.rig.baseline).f32(k.doffs);
+    w.f64(run.frame_period_s).f64(run.latency_s);
+    w.f32(run.threshold_m).f32(run.corridor_half_width).f32(run.decel);
+    w.f32(run.camera_height_m).f32(run.pitch_rad).f32(run.front_m).str(&run.scene);
+    message(Kind::Hello, &w.0)
 }
 
 impl Ready {
@@ -587,7 +523,6 @@ pub fn decode_reply(bytes: &[u8], pixels: usize) -> Result<(), WireError> {
         Kind::Detections => WireDetections::decode(body, pixels).map(drop),
         Kind::Command => decode_command(body).map(drop),
         Kind::Error => decode_error(body).map(drop),
-        Kind::Hello => Hello::decode(body).map(drop),
         other => Err(WireError::Unexpected { expected: "a client's message", got: other.name() }),
     }
 }
