@@ -755,6 +755,7 @@ pub fn verdict_html(records: &[RunRecord], target: f64) -> String {
     out
 }
 
+/// `s` as HTML text: the one escape the report's HTML uses.
 fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
 }
@@ -1017,7 +1018,7 @@ pub fn html(
     let mut body = String::new();
     let mut in_table = false;
     for line in md.lines() {
-        let esc = line.replace('&', "&amp;").replace('<', "&lt;");
+        let esc = esc(line);
         if let Some(h) = esc.strip_prefix("## ") {
             body += &format!("<h2>{h}</h2>\n");
         } else if let Some(h) = esc.strip_prefix("# ") {
@@ -1070,7 +1071,7 @@ pub fn html(
             figures += &format!("<h2>{title}</h2>\n");
             for (caption, png) in shots {
                 let b64 = base64::engine::general_purpose::STANDARD.encode(png);
-                let caption = caption.replace('&', "&amp;").replace('<', "&lt;");
+                let caption = esc(caption);
                 figures += &format!(
                     "<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n"
                 );
