@@ -135,7 +135,7 @@ impl Detector {
 }
 
 /// The object depth of its keypoints: mean or median of the valid ones.
-pub(crate) fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
+pub fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
     let mut d: Vec<f32> = kps.iter().filter_map(|k| k.depth).collect();
     if d.is_empty() {
         return None;
@@ -152,11 +152,17 @@ pub(crate) fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32>
 
 /// Row spans of every non-drivable segment of at least `min_area` pixels.
 fn gather(seg: &Segmentation, min_area: u32) -> Vec<Gathered> {
+    gather_where(seg, |s| s.class != class::NONE && !class::is_drivable(s.class) && s.area >= min_area)
+}
+
+/// Row spans of the segments `keep` picks, in the segmentation's order (one pass over the
+/// label image): what the keypoints of a region are placed on.
+pub fn gather_where(seg: &Segmentation, keep: impl Fn(&Segment) -> bool) -> Vec<Gathered> {
     let (w, h) = (seg.width as usize, seg.height as usize);
     let mut slot = vec![usize::MAX; u16::MAX as usize + 1];
     let mut out: Vec<Gathered> = Vec::new();
     for s in &seg.segments {
-        if s.class != class::NONE && !class::is_drivable(s.class) && s.area >= min_area {
+        if keep(s) {
             slot[s.label as usize] = out.len();
             out.push(Gathered { segment: *s, spans: RowSpans { y0: 0, spans: vec![(i32::MAX, i32::MIN); h] } });
         }

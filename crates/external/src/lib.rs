@@ -153,12 +153,14 @@ impl Perceiver for ExternalDetector {
 pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Percept, String> {
     let (w, h) = (k.width as usize, k.height as usize);
     let mut objects = d.objects;
-    let mut seen = std::collections::BTreeSet::new();
+    // The labels the objects name (0: no object).
+    let mut named = vec![false; u16::MAX as usize + 1];
+    named[0] = true;
     for o in &objects {
         if o.label == 0 {
             return Err("an object with label 0 (0 is \"no object\")".into());
         }
-        if !seen.insert(o.label) {
+        if std::mem::replace(&mut named[o.label as usize], true) {
             return Err(format!("two objects with label {}", o.label));
         }
         if let Some([x0, y0, x1, y1]) = o.bbox
@@ -187,6 +189,7 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
                     for (l, &m) in l.iter_mut().zip(mask) {
                         *l = u16::from(m != 0);
                     }
+                    named[1] = true;
                     objects.push(WireObject {
                         label: 1,
                         class: 0,
@@ -212,11 +215,6 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
         }
     };
     // Pixels per label, and a label no object names, in one pass.
-    let mut named = vec![false; u16::MAX as usize + 1];
-    named[0] = true;
-    for o in &objects {
-        named[o.label as usize] = true;
-    }
     let mut area = vec![0u32; u16::MAX as usize + 1];
     let mut stray = None;
     for &l in &labels {
@@ -240,18 +238,24 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
         ray: ray(x, y),
         camera: depth.map(|z| ray(x, y).map(|r| r * z)),
     };
-    let spans = match objects.iter().any(|o| o.keypoints.is_none()) {
-        true => spans(&labels, w, h, &objects),
-        false => vec![parallax_detect::keypoints::RowSpans { y0: 0, spans: vec![] }; objects.len()],
-    };
+    // Objects without pixels are left out; the rest are the frame's segments.
+    objects.retain(|o| area[o.label as usize] > 0);
+    let segments = objects.iter().map(|o| Segment { label: o.label, class: o.class, area: area[o.label as usize] });
+    let segmentation = Segmentation { width: k.width, height: k.height, labels, segments: segments.collect() };
+    // The regions whose keypoints Parallax places, and their row spans.
+    let placing: Vec<bool> = objects.iter().map(|o| o.keypoints.is_none()).collect();
+    let mut spans = parallax_detect::gather_where(&segmentation, |s| {
+        objects.iter().zip(&placing).any(|(o, &p)| p && o.label == s.label)
+    })
+    .into_iter();
+    let labels = &segmentation.labels;
     let detected: Vec<ObjectDetection> = objects
         .iter()
-        .zip(spans)
-        .filter(|(o, _)| area[o.label as usize] > 0)
-        .map(|(o, spans)| {
+        .map(|o| {
             let (keypoints, placed) = match o.keypoints {
                 Some(given) => (std::array::from_fn(|i| point(KINDS[i], given[i].0, given[i].1, given[i].2)), false),
                 None => {
+                    let spans = spans.next().expect("one gathered region per object to place").spans;
                     let inside = |x: i32, y: i32| {
                         x >= 0
                             && y >= 0
@@ -264,8 +268,8 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
                     (std::array::from_fn(|i| point(KINDS[i], pts[i].0, pts[i].1, o.depth)), true)
                 }
             };
-            let depths: Vec<f32> = keypoints.iter().filter_map(|k: &Keypoint| k.depth).collect();
-            let depth = o.depth.or((!depths.is_empty()).then(|| depths.iter().sum::<f32>() / depths.len() as f32));
+            let depth =
+                o.depth.or_else(|| parallax_detect::aggregate(&keypoints, parallax_scene::DepthAggregate::Mean));
             ObjectDetection {
                 label: o.label,
                 class: o.class,
@@ -279,8 +283,6 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
             }
         })
         .collect();
-    let segments = detected.iter().map(|o| Segment { label: o.label, class: o.class, area: o.area }).collect();
-    let segmentation = Segmentation { width: k.width, height: k.height, labels, segments };
     let mask = match d.mask {
         Some(m) => ObstacleMask {
             width: k.width,
@@ -290,30 +292,6 @@ pub fn percept(d: WireDetections, k: &Intrinsics, baseline: f32) -> Result<Perce
         None => parallax_detect::obstacle_mask(&segmentation, &detected),
     };
     Ok(Percept { segmentation, detections: Detections { objects: detected, mask }, segment_s: 0.0 })
-}
-
-/// Each object's per-row extent in the label image.
-fn spans(labels: &[u16], w: usize, h: usize, objects: &[WireObject]) -> Vec<parallax_detect::keypoints::RowSpans> {
-    let mut slot = vec![usize::MAX; u16::MAX as usize + 1];
-    for (i, o) in objects.iter().enumerate() {
-        slot[o.label as usize] = i;
-    }
-    let mut rows = vec![vec![(i32::MAX, i32::MIN); h]; objects.len()];
-    for y in 0..h {
-        for (x, &l) in labels[y * w..(y + 1) * w].iter().enumerate() {
-            if let Some(r) = rows.get_mut(slot[l as usize]) {
-                let s = &mut r[y];
-                *s = (s.0.min(x as i32), s.1.max(x as i32));
-            }
-        }
-    }
-    rows.into_iter()
-        .map(|r| {
-            let first = r.iter().position(|s| s.0 <= s.1).unwrap_or(0);
-            let last = r.iter().rposition(|s| s.0 <= s.1).unwrap_or(0);
-            parallax_detect::keypoints::RowSpans { y0: first as i32, spans: r[first..=last.max(first)].to_vec() }
-        })
-        .collect()
 }
 
 /// A braking controller in another process.
