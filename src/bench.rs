@@ -281,14 +281,15 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
         "closed loop, {:.0} s at {} Hz, {}x{} (`parallax run`; targets: >= 3x real time, recording <= 2 ms of the loop a frame):",
         long.duration_s, long.rig.rate_hz, long.rig.width, long.rig.height
     );
-    for (label, record, segmenter, sequential) in [
-        ("learned (float), full MCAP recording", true, "learned-float", false),
-        ("  the same, sequential", true, "learned-float", true),
-        ("learned (int8), full MCAP recording", true, "learned-int8", false),
-        ("  the same, sequential", true, "learned-int8", true),
-        ("learned (float), no recording", false, "learned-float", false),
-        ("GT segmenter, full MCAP recording", true, "gt", false),
-        ("GT segmenter, no recording", false, "gt", false),
+    for (label, record, segmenter, sequential, pictured) in [
+        ("learned (float), full MCAP recording", true, "learned-float", false, false),
+        ("  the same, sequential", true, "learned-float", true, false),
+        ("learned (int8), full MCAP recording", true, "learned-int8", false, false),
+        ("  the same, sequential", true, "learned-int8", true, false),
+        ("learned (float), no recording", false, "learned-float", false, false),
+        ("GT segmenter, full MCAP recording", true, "gt", false, false),
+        ("GT segmenter, no recording", false, "gt", false, false),
+        ("  the same, keeping pictures (`eval`)", false, "gt", false, true),
     ] {
         let opts = RunOptions {
             record: record.then(|| tmp.clone()),
@@ -297,8 +298,14 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
             sequential,
             ..Default::default()
         };
-        stages.run(&long, &opts, |_| {})?; // warm-up: shaders, model
-        let s = stages.run(&long, &opts, |_| {})?;
+        let mut run = || -> anyhow::Result<parallax_sim::RunSummary> {
+            Ok(match pictured {
+                true => stages.run_pictured(&long, &opts, |_| {})?.0,
+                false => stages.run(&long, &opts, |_| {})?,
+            })
+        };
+        run()?; // warm-up: shaders, model
+        let s = run()?;
         let size = s.recording_bytes.map_or(String::new(), |b| {
             format!(
                 "; {:.1} MB/s of run, loop paid {:.2} ms a frame for it",

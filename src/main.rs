@@ -1,14 +1,16 @@
 //! `parallax`: the command-line front end. See `parallax --help`.
 
 mod bench;
+mod progress;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use indicatif::{ProgressBar, ProgressStyle};
+use indicatif::ProgressBar;
 use parallax_detect::percent;
 use parallax_render::Backend;
 use parallax_scene::Scene;
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
+use progress::Progress;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
@@ -109,11 +111,12 @@ enum EvalAction {
         /// Exit 1 unless every cell is safe (with --plan, every run present).
         #[arg(long)]
         fail_unless_safe: bool,
-        /// Let the plan start the programs it names (its report re-runs failures' frames).
-        #[arg(long)]
-        allow_commands: bool,
-        #[arg(long, default_value = "auto")]
-        backend: Backend,
+    },
+    /// Re-write report.md and report.html of a results folder from what it holds (its
+    /// results, sweep.json and the pictures the runs kept): runs nothing, needs no GPU.
+    Report {
+        /// A folder `parallax eval` (or `eval merge`) wrote.
+        dir: PathBuf,
     },
 }
 
@@ -560,22 +563,13 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
         Command::Eval {
-            action:
-                Some(EvalAction::Merge {
-                    dirs,
-                    out,
-                    plan,
-                    allow_partial,
-                    any_plan,
-                    fail_unless_safe,
-                    allow_commands,
-                    backend,
-                }),
+            action: Some(EvalAction::Merge { dirs, out, plan, allow_partial, any_plan, fail_unless_safe }),
             ..
         } => {
-            let flags = MergeFlags { allow_partial, any_plan, fail_unless_safe, allow_commands };
-            eval_merge(&dirs, &out, plan.as_deref(), flags, backend)
+            let flags = MergeFlags { allow_partial, any_plan, fail_unless_safe };
+            eval_merge(&dirs, &out, plan.as_deref(), flags)
         }
+        Command::Eval { action: Some(EvalAction::Report { dir }), .. } => eval_report(&dir),
         Command::Eval {
             action: None,
             plan: Some(plan),
@@ -590,7 +584,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, system, backend),
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
-            error: anyhow::anyhow!("usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR"),
+            error: anyhow::anyhow!(
+                "usage: parallax eval PLAN.toml --out DIR  |  parallax eval merge DIR... --out DIR  |  parallax eval report DIR"
+            ),
         }),
         Command::Schema => {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
@@ -671,28 +667,25 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
             paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
         )
     })?;
-    let bar = ProgressBar::new(files.len() as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} scenes ({elapsed}, ETA {eta}) {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
+    let progress = Progress::new(
+        files.len() as u64,
+        "{spinner} [{bar:30}] {pos}/{len} scenes ({elapsed}, ETA {eta}) {msg}",
+        std::time::Duration::ZERO,
     );
-    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
     let done = std::sync::atomic::AtomicUsize::new(0);
     // Ctrl-C or SIGTERM: the scenes running end at their next frame, the rest do not start.
     let interrupt = Interrupt::catch()?;
     let opts = RunOptions { stop: Some(interrupt.flag.clone()), ..opts };
     let results = parallax_eval::run_suite(&files, jobs, &opts, |r| {
         let label = r.status().label();
-        bar.set_message(format!("{label} {}", r.path.display()));
-        bar.inc(1);
-        // Without a terminal (CI logs) the bar draws nothing: one plain line per scene.
-        if plain {
-            let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
-            eprintln!("test       [{n}/{}] {label} {} ({:.1} s)", files.len(), r.path.display(), r.wall.as_secs_f64());
-        }
+        progress.bar.set_message(format!("{label} {}", r.path.display()));
+        progress.bar.inc(1);
+        let n = done.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        progress.line(true, || {
+            format!("test       [{n}/{}] {label} {} ({:.1} s)", files.len(), r.path.display(), r.wall.as_secs_f64())
+        });
     })?;
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     print!("{}", parallax_eval::table(&results));
     if interrupt.caught() {
         let finished = results.iter().filter(|r| r.finished()).count();
@@ -915,27 +908,15 @@ fn eval(
     let jobs = jobs.unwrap_or(cores);
     let threads = (cores / jobs).max(1);
     let total = plan.runs().len();
-    let bar = ProgressBar::new(0);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} runs ({elapsed}, ETA {eta}) {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar.set_message(format!("plan `{}`, shard {}/{}", plan.name, shard.k, shard.n));
-    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let last = std::sync::Mutex::new(std::time::Instant::now());
+    let progress = Progress::new(0, "{spinner} [{bar:30}] {pos}/{len} runs ({elapsed}, ETA {eta}) {msg}", PLAIN_EVERY);
+    progress.bar.set_message(format!("plan `{}`, shard {}/{}", plan.name, shard.k, shard.n));
     let interrupt = Interrupt::catch()?;
     let stats = run_plan(&plan, out, shard, jobs, threads, backend, Some(interrupt.flag.clone()), |done, of| {
-        bar.set_length(of);
-        bar.set_position(done);
-        // Without a terminal (CI logs, Slurm, Kubernetes): a plain line every 10 s and at the end.
-        let mut last = last.lock().expect("progress lock");
-        if plain && (last.elapsed().as_secs_f64() >= 10.0 || done == of) {
-            *last = std::time::Instant::now();
-            eprintln!("eval       {done}/{of} runs of shard {}/{} done", shard.k, shard.n);
-        }
+        progress.bar.set_length(of);
+        progress.bar.set_position(done);
+        progress.line(done == of, || format!("eval       {done}/{of} runs of shard {}/{} done", shard.k, shard.n));
     })?;
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     if interrupt.caught() {
         let have = parallax_eval::sweep::read_records(&shard.results_file(out)).map_or(0, |r| r.len());
         return Err(interrupt.failure(&format!(
@@ -969,10 +950,9 @@ fn eval(
         write_report(
             &plan,
             out,
-            backend,
             &format!("{ran} runs in {:.0} s on {jobs} jobs ({} were already done).", stats.wall_s, stats.skipped),
         )?;
-        print_verdicts(&plan, out, fail_unless_safe)?;
+        print_verdicts(plan.target_rate, out, fail_unless_safe)?;
     } else {
         println!("report     after all shards: parallax eval merge DIR... --out DIR --plan {}", plan_path.display());
     }
@@ -985,30 +965,20 @@ struct MergeFlags {
     allow_partial: bool,
     any_plan: bool,
     fail_unless_safe: bool,
-    allow_commands: bool,
 }
 
-fn eval_merge(
-    dirs: &[PathBuf],
-    out: &Path,
-    plan: Option<&Path>,
-    flags: MergeFlags,
-    backend: Backend,
-) -> Result<(), Failure> {
-    let MergeFlags { allow_partial, any_plan, fail_unless_safe, allow_commands } = flags;
+fn eval_merge(dirs: &[PathBuf], out: &Path, plan: Option<&Path>, flags: MergeFlags) -> Result<(), Failure> {
+    let MergeFlags { allow_partial, any_plan, fail_unless_safe } = flags;
     ensure(plan.is_some() || !fail_unless_safe, Exit::BadInput, || {
         "--fail-unless-safe needs the plan (--plan PLAN.toml): its target_rate and its runs".to_owned()
     })?;
     ensure(!(fail_unless_safe && allow_partial), Exit::BadInput, || {
         "--fail-unless-safe cannot decide on a partial set: drop --allow-partial".to_owned()
     })?;
-    let plan = plan
-        .map(parallax_eval::sweep::Plan::from_file)
-        .transpose()?
-        .map(|p| parallax_eval::sweep::Plan { allow_commands, ..p });
+    let plan = plan.map(parallax_eval::sweep::Plan::from_file).transpose()?;
     let merged = parallax_eval::sweep::merged(dirs, plan.as_ref().filter(|_| !any_plan))?;
     let write = |records: &[parallax_eval::sweep::RunRecord]| -> Result<(), Failure> {
-        let path = parallax_eval::sweep::write_results(out, records)?;
+        let path = parallax_eval::sweep::write_results(out, records, dirs)?;
         println!("merged     {} runs from {} folders into {}", records.len(), dirs.len(), path.display());
         Ok(())
     };
@@ -1045,17 +1015,24 @@ fn eval_merge(
     } else {
         format!(" PARTIAL: {} of {total} runs missing.", missing.len())
     };
-    write_report(&plan, out, backend, &format!("Merged from {} shard folders.{partial}", dirs.len()))?;
-    print_verdicts(&plan, out, fail_unless_safe)
+    write_report(&plan, out, &format!("Merged from {} shard folders.{partial}", dirs.len()))?;
+    print_verdicts(plan.target_rate, out, fail_unless_safe)
+}
+
+/// `parallax eval report DIR`.
+fn eval_report(dir: &Path) -> Result<(), Failure> {
+    let [md, html] = parallax_eval::report::write(dir)?;
+    println!("report     {} and {}", md.display(), html.display());
+    print_verdicts(parallax_eval::results::Header::read(dir)?.target_rate, dir, false)
 }
 
 /// One line per cell of the safety verdict; with `fail_unless_safe`, exit 1 unless each is safe.
-fn print_verdicts(plan: &parallax_eval::sweep::Plan, out: &Path, fail_unless_safe: bool) -> Result<(), Failure> {
+fn print_verdicts(target_rate: f64, out: &Path, fail_unless_safe: bool) -> Result<(), Failure> {
     use parallax_eval::report::Finding;
-    let verdicts = parallax_eval::sweep::verdicts(plan, out)?;
+    let verdicts = parallax_eval::report::verdicts(&parallax_eval::results::report_records(out)?, target_rate);
     let (mut cells, mut safe) = (0, 0);
     for v in &verdicts {
-        for (p, line) in v.policies.iter().zip(v.lines(plan.target_rate)) {
+        for (p, line) in v.policies.iter().zip(v.lines(target_rate)) {
             cells += 1;
             safe += (p.finding == Finding::Safe) as usize;
             println!("verdict    {line}");
@@ -1063,7 +1040,7 @@ fn print_verdicts(plan: &parallax_eval::sweep::Plan, out: &Path, fail_unless_saf
     }
     println!(
         "safe       {safe} of {cells} cells keep the collision rate below {:.0} % (95 % upper bound) with no nuisance stop",
-        100.0 * plan.target_rate
+        100.0 * target_rate
     );
     ensure(!fail_unless_safe || safe == cells, Exit::CheckFailed, || {
         format!(
@@ -1074,8 +1051,8 @@ fn print_verdicts(plan: &parallax_eval::sweep::Plan, out: &Path, fail_unless_saf
 }
 
 /// report.md and report.html of the results in `out`.
-fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, backend: Backend, notes: &str) -> anyhow::Result<()> {
-    let [md, html] = parallax_eval::sweep::write_report(plan, out, backend, notes).map_err(anyhow::Error::msg)?;
+fn write_report(plan: &parallax_eval::sweep::Plan, out: &Path, notes: &str) -> anyhow::Result<()> {
+    let [md, html] = parallax_eval::sweep::write_report(plan, out, notes).map_err(anyhow::Error::msg)?;
     println!("report     {} and {}", md.display(), html.display());
     Ok(())
 }
@@ -1085,25 +1062,21 @@ fn default_recording(scene: &Path) -> PathBuf {
     PathBuf::from("recordings").join(format!("{stem}.mcap"))
 }
 
+/// Without a terminal, a plain progress line at most this often.
+const PLAIN_EVERY: std::time::Duration = std::time::Duration::from_secs(10);
+
 fn run(scene: &Scene, opts: RunOptions) -> Result<RunSummary, Failure> {
-    let bar = ProgressBar::new((scene.duration_s * 1000.0) as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} {msg} [{bar:30}] {pos}/{len} ms simulated ({elapsed})")
-            .expect("valid template")
-            .progress_chars("=> "),
+    let progress = Progress::new(
+        (scene.duration_s * 1000.0) as u64,
+        "{spinner} {msg} [{bar:30}] {pos}/{len} ms simulated ({elapsed})",
+        PLAIN_EVERY,
     );
-    bar.set_message(scene.name.clone());
-    // Without a terminal (CI logs) the bar draws nothing: a plain line every 10 s of wall time.
-    let plain = !std::io::IsTerminal::is_terminal(&std::io::stderr());
-    let mut last = std::time::Instant::now();
+    progress.bar.set_message(scene.name.clone());
     let summary = parallax_sim::run(scene, &opts, |t| {
-        bar.set_position((t * 1000.0) as u64);
-        if plain && last.elapsed().as_secs_f64() >= 10.0 {
-            last = std::time::Instant::now();
-            eprintln!("run        `{}`: {t:.2} of {} s simulated", scene.name, scene.duration_s);
-        }
+        progress.bar.set_position((t * 1000.0) as u64);
+        progress.line(false, || format!("run        `{}`: {t:.2} of {} s simulated", scene.name, scene.duration_s));
     });
-    bar.finish_and_clear();
+    progress.bar.finish_and_clear();
     // An external process that ended the run is the run's error (exit 4), not an outcome.
     let summary = summary?.failed()?;
     print_summary(scene, &summary);
@@ -1137,9 +1110,8 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
     }
     // The policy, and what it reaches at cruise for an obstacle that stands.
     let v = scene.robot.speed;
+    let need = parallax_sim::stopping_need(scene, v);
     let decel = parallax_world::World::braking_deceleration(scene);
-    let frame_period = scene.rig.frame_period_s();
-    let need = parallax_control::stopping_distance(v, scene.controller.latency_s, frame_period, decel);
     let hold = match scene.controller.hold_s {
         0.0 => String::new(),
         h => format!("; brakes held {h:.2} s after the path clears"),
@@ -1156,9 +1128,7 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
             "policy     stopping-distance: brakes for an in-path object within the stopping distance, what it closes \
              meanwhile and {:.2} m (reach {:.2} m at {v:.1} m/s for a standing one){hold}",
             scene.controller.margin_m,
-            parallax_sim::policy(scene)
-                .reach(v as f32, 0.0, scene.controller.latency_s)
-                .expect("a stopping-distance reach")
+            parallax_sim::policy(scene).reach(v as f32, 0.0, scene.controller.latency_s)
         ),
     }
     // Every change of the decision: what braked, read how far, against what reach.
@@ -1232,17 +1202,8 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 /// Writes what the rig sees at t = 0: both images, the GT depth (grey, near = white), the
 /// GT classes and the detector's obstacle mask, as PNGs.
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
-    use parallax_detect::{Detector, GtSegmenter};
-    use parallax_render::Renderer;
-    use parallax_types::Segmenter;
-    use parallax_types::{Rig, StereoFrame};
-    let rig = Rig::from_scene(scene);
-    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
-    let mut renderer = Renderer::new(w, h, backend).runtime()?;
-    let mut frame = StereoFrame::new(&rig);
-    parallax_sim::render_initial(scene, &mut renderer, &mut frame);
-    let seg = GtSegmenter.segment(&frame).runtime()?;
-    let dets = Detector::new(scene.detector.clone()).detect(&frame, &seg);
+    let (frame, dets) = parallax_sim::first_frame(scene, backend).runtime()?;
+    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let save = |name: &str, color: image::ColorType, data: &[u8]| -> anyhow::Result<()> {
         let p = dir.join(name);

@@ -191,6 +191,46 @@ fn four_shards_merged_equal_one_unsharded_run() {
         assert!(gallery[at..].contains(&format!("at t = {t:.2} s")), "{caption}: the frame of the decisive time");
     }
     assert!(!html.contains("###") && !html.contains("**") && !html.contains("<p>- "), "raw Markdown left in the HTML");
+    assert!(!html.contains('`') && !html.contains("*Stopping"), "raw Markdown left in the HTML");
+    // The pictures came with the merge: every one a record names is in the merged folder.
+    for r in content(&merged.join("results.jsonl")) {
+        for shot in ["first_frame", "decisive_frame"] {
+            if let Some(file) = r[shot]["file"].as_str() {
+                assert!(merged.join(file).is_file(), "{file} of {} not merged", r["id"]);
+            }
+        }
+        assert_eq!(r["decisive_frame"].is_null(), r["summary"]["cause"].is_null(), "a failed run keeps its frame");
+    }
+
+    // Re-writing the reports from the folders alone: no renderer may open (the backend named
+    // is none there is, and no Vulkan or GL driver can be found), and the report is the same.
+    for folder in [&merged, &whole] {
+        let (md, html) = (folder.join("report.md"), folder.join("report.html"));
+        let (md_then, html_then) = (std::fs::read(&md).unwrap(), std::fs::read(&html).unwrap());
+        std::fs::remove_file(&md).unwrap();
+        std::fs::remove_file(&html).unwrap();
+        let o = parallax()
+            .args(["eval", "report"])
+            .arg(folder)
+            .env("PARALLAX_BACKEND", "nowhere")
+            .env("VK_ICD_FILENAMES", "/nonexistent.json")
+            .env("__EGL_VENDOR_LIBRARY_FILENAMES", "/nonexistent.json")
+            .env("PARALLAX_MODEL", "/nonexistent.onnx")
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("verdict    tiny 6 m/s, threshold 2.5 m (gt): 2/2 collided")
+        );
+        assert!(std::fs::read(&md).unwrap() == md_then, "{}: report.md differs", folder.display());
+        assert!(std::fs::read(&html).unwrap() == html_then, "{}: report.html differs", folder.display());
+    }
+    // A folder without the sweep's header: one line saying what to do, exit 2.
+    let o = parallax().args(["eval", "report"]).arg(&only3[0]).output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("sweep.json") && stderr.contains("parallax eval PLAN --out"), "{stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }
 

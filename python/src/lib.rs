@@ -122,7 +122,7 @@ impl BrakeControl for Stepper {
     }
 
     fn reach(&self, speed: f32, closing: f32) -> Option<f32> {
-        self.builtin.reach(speed, closing)
+        Some(self.builtin.reach(speed, closing))
     }
 }
 

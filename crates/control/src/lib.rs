@@ -97,10 +97,11 @@ impl StoppingDistance {
 
 impl Policy {
     /// The distance within which an in-path object closing at `closing` m/s triggers braking
-    /// at `speed` (m), or None for the detector's own verdict.
-    pub fn reach(&self, speed: f32, closing: f32, latency_s: f64) -> Option<f32> {
+    /// at `speed` (m): the stopping distance and margin, or the threshold — the detector's
+    /// own, whose verdict the threshold policy brakes by.
+    pub fn reach(&self, speed: f32, closing: f32, latency_s: f64) -> f32 {
         match *self {
-            Policy::Threshold { .. } => None,
+            Policy::Threshold { threshold_m } => threshold_m,
             Policy::StoppingDistance { decel, frame_period, margin } => {
                 let d = stopping_distance_closing(
                     speed as f64,
@@ -109,7 +110,7 @@ impl Policy {
                     frame_period as f64,
                     decel as f64,
                 );
-                Some(d.total() as f32 + margin)
+                d.total() as f32 + margin
             }
         }
     }
@@ -186,7 +187,7 @@ struct Judged<'a> {
     /// Lateral extent in the robot frame (m), None without a 3-D point.
     lateral: Option<(f32, f32)>,
     closing: f32,
-    reach: Option<f32>,
+    reach: f32,
 }
 
 impl Controller {
@@ -241,11 +242,7 @@ impl Controller {
         // An object of unknown depth is in the path when it would be at the farthest distance
         // that matters (the reach for a standing object, or the threshold): nearer, its rays
         // are nearer the axis.
-        let horizon = match (self.reach(speed, 0.0), self.config.policy) {
-            (Some(r), _) => r,
-            (None, Policy::Threshold { threshold_m }) => threshold_m,
-            (None, Policy::StoppingDistance { .. }) => unreachable!("the stopping-distance policy has a reach"),
-        };
+        let horizon = self.reach(speed, 0.0);
         // Only the stopping-distance policy reads a closing speed; under the threshold the
         // per-frame estimate is not kept.
         let estimates = matches!(self.config.policy, Policy::StoppingDistance { .. });
@@ -268,13 +265,18 @@ impl Controller {
         if estimates {
             self.closing.remember(time, judged.iter().filter_map(|j| Extent::of(j.object, j.lateral)).collect());
         }
-        self.judged =
-            judged.iter().map(|j| Judgement { label: j.object.label, closing: j.closing, reach: j.reach }).collect();
+        // What a decision says it was judged against: the stopping-distance policy's reach; the
+        // threshold policy brakes by the detector's verdict.
+        let stated = |reach: f32| matches!(self.config.policy, Policy::StoppingDistance { .. }).then_some(reach);
+        self.judged = judged
+            .iter()
+            .map(|j| Judgement { label: j.object.label, closing: j.closing, reach: stated(j.reach) })
+            .collect();
         let nearest = judged
             .iter()
-            .filter(|j| match j.reach {
-                None => j.object.obstacle,
-                Some(r) => j.object.unmeasured || j.object.depth.is_some_and(|d| d <= r),
+            .filter(|j| match self.config.policy {
+                Policy::Threshold { .. } => j.object.obstacle,
+                Policy::StoppingDistance { .. } => j.object.unmeasured || j.object.depth.is_some_and(|d| d <= j.reach),
             })
             .filter(|j| j.lateral.is_some_and(|(lo, hi)| lo <= hw && hi >= -hw))
             .min_by(|a, b| a.object.depth.unwrap_or(f32::INFINITY).total_cmp(&b.object.depth.unwrap_or(f32::INFINITY)));
@@ -292,7 +294,7 @@ impl Controller {
         // The latch: braking keeps at least the reach it began with (`reach` takes the max),
         // and a hold keeps the latched reach.
         self.latched = match (nearest, held) {
-            (Some(j), _) => j.reach,
+            (Some(j), _) => Some(j.reach),
             (None, true) => self.latched,
             (None, false) => None,
         };
@@ -303,7 +305,7 @@ impl Controller {
             held,
             cause: nearest.map(|j| j.object.label),
             cause_depth: nearest.and_then(|j| j.object.depth),
-            reach: nearest.and_then(|j| j.reach),
+            reach: nearest.and_then(|j| stated(j.reach)),
             closing_speed: nearest.map(|j| j.closing.max(0.0)),
         };
         self.brakes.push(d);
@@ -347,9 +349,9 @@ impl Controller {
     }
 
     /// How far out the policy brakes at `speed` right now for an object closing at `closing`
-    /// m/s (m; None: the detector's own threshold), the latch included.
-    pub fn reach(&self, speed: f32, closing: f32) -> Option<f32> {
-        self.config.policy.reach(speed, closing, self.config.latency_s).map(|r| r.max(self.latched.unwrap_or(0.0)))
+    /// m/s (m; the threshold policy: the detector's threshold), the latch included.
+    pub fn reach(&self, speed: f32, closing: f32) -> f32 {
+        self.config.policy.reach(speed, closing, self.config.latency_s).max(self.latched.unwrap_or(0.0))
     }
 
     /// The brake command in force at simulation time `time`.
@@ -381,7 +383,7 @@ impl BrakeControl for Controller {
     }
 
     fn reach(&self, speed: f32, closing: f32) -> Option<f32> {
-        Controller::reach(self, speed, closing)
+        Some(Controller::reach(self, speed, closing))
     }
 }
 
@@ -617,7 +619,7 @@ mod tests {
         // the reach) are beside the path, 0.02 m/m (0.2 m) in it.
         let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
         let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
-        assert!(c.reach(10.0, 0.0).unwrap() > 9.0);
+        assert!(c.reach(10.0, 0.0) > 9.0);
         assert!(!c.observe(0.0, 10.0, &dets(vec![unmeasured([0.05, 0.08])])).brake);
         assert!(c.observe(0.05, 10.0, &dets(vec![unmeasured([0.02, 0.08])])).brake);
         // A measured in-path obstacle is the cause when both are there.
@@ -659,7 +661,7 @@ mod tests {
     #[test]
     fn an_object_at_the_reach_itself_brakes_and_one_beyond_it_does_not() {
         let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
-        let reach = policy.reach(10.0, 0.0, 0.25).unwrap();
+        let reach = policy.reach(10.0, 0.0, 0.25);
         let at = |depth: f32| {
             let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
             c.observe(0.0, 10.0, &dets(vec![object([-0.2, 0.2], depth, 2.5)])).brake
@@ -672,7 +674,7 @@ mod tests {
     fn stopping_distance_policy_reaches_as_far_as_stopping_needs() {
         let policy = Policy::StoppingDistance { decel: 7.848, frame_period: 0.05, margin: 0.5 };
         // 10 m/s, 250 ms: 3.0 m of latency and frame period + 6.37 m braking + 0.5 m.
-        let reach = policy.reach(10.0, 0.0, 0.25).unwrap();
+        let reach = policy.reach(10.0, 0.0, 0.25);
         assert!((reach - 9.871).abs() < 1e-3, "{reach}");
         let mut c = Controller::new(ControllerConfig { policy, ..controller().config });
         // A box 8 m ahead, beyond the paper's 2.5 m: the threshold policy ignores it, this one brakes.

@@ -303,11 +303,25 @@ pub fn on_joined_pool<R: Send>(jobs: usize, work: impl FnOnce() -> R + Send) -> 
 pub(crate) struct StagePool(std::sync::Mutex<Vec<parallax_sim::Stages>>);
 
 impl StagePool {
-    pub(crate) fn run(&self, scene: &Scene, opts: &RunOptions) -> Result<RunSummary, parallax_sim::SimError> {
+    /// `run` on a worker's stages (built on the first use).
+    fn with<T>(&self, run: impl FnOnce(&mut parallax_sim::Stages) -> T) -> T {
         let mut stages = self.0.lock().expect("stage pool").pop().unwrap_or_default();
-        let run = stages.run(scene, opts, |_| {});
+        let out = run(&mut stages);
         self.0.lock().expect("stage pool").push(stages);
-        run
+        out
+    }
+
+    pub(crate) fn run(&self, scene: &Scene, opts: &RunOptions) -> Result<RunSummary, parallax_sim::SimError> {
+        self.with(|s| s.run(scene, opts, |_| {}))
+    }
+
+    /// [`parallax_sim::Stages::run_pictured`] on a worker's stages.
+    pub(crate) fn run_pictured(
+        &self,
+        scene: &Scene,
+        opts: &RunOptions,
+    ) -> Result<(RunSummary, parallax_sim::Pictures), parallax_sim::SimError> {
+        self.with(|s| s.run_pictured(scene, opts, |_| {}))
     }
 }
 
@@ -437,6 +451,11 @@ pub fn junit(results: &[SceneResult], run: &SuiteRun) -> String {
     suite.extra.insert("timestamp".into(), utc.format("%Y-%m-%dT%H:%M:%S").to_string().as_str().into());
     suite.set_time(run.elapsed);
     suite.extra.insert("hostname".into(), run.hostname.as_str().into());
+    // The strict schema wants of a suite a <properties>, a <system-out> and a <system-err>
+    // (test cases carry no output of their own there: each scene's checks go to the suite's
+    // <system-out>).
+    suite.add_property(("parallax.version", env!("CARGO_PKG_VERSION")));
+    let mut out = vec![];
     for r in results {
         let status = match r.status() {
             Status::Pass => TestCaseStatus::success(),
@@ -457,17 +476,25 @@ pub fn junit(results: &[SceneResult], run: &SuiteRun) -> String {
         case.set_classname("scenes");
         case.set_time(r.wall);
         if let Ok((_, checks)) = &r.result {
-            let lines: Vec<String> =
-                checks.iter().map(|c| format!("{}: wanted {}, got {} ({})", c.name, c.wanted, c.got, c.pass)).collect();
-            case.set_system_out(lines.join("\n"));
+            out.push(format!("{}:", r.path.display()));
+            out.extend(checks.iter().map(|c| format!("  {}: wanted {}, got {} ({})", c.name, c.wanted, c.got, c.pass)));
         }
         suite.add_test_case(case);
     }
+    suite.set_system_out(out.join("\n"));
+    suite.set_system_err("");
     let mut report = Report::new("parallax test");
     report.add_test_suite(suite);
-    // quick-junit always writes `disabled`, which the strict Ant schema does not allow; we
-    // never disable a test case, so it is always 0 and says nothing.
-    report.to_string().expect("JUnit serialises to memory").replace(" disabled=\"0\"", "")
+    // The file is the one suite, its root element, as Ant writes it: the strict schema's
+    // <testsuites> takes none of the attributes quick-junit gives it. quick-junit counts the
+    // skipped cases (XFAIL) as `disabled`, which the schema does not know: its `skipped`.
+    let skipped = results.iter().filter(|r| r.status() == Status::XFail).count();
+    let xml = report
+        .to_string()
+        .expect("JUnit serialises to memory")
+        .replace(&format!(" disabled=\"{skipped}\""), &format!(" skipped=\"{skipped}\""));
+    let (start, end) = (xml.find("<testsuite ").expect("a suite"), xml.rfind("</testsuite>").expect("a suite"));
+    format!("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n{}\n", &xml[start..end + "</testsuite>".len()])
 }
 
 /// Hand-made run summaries for unit tests.
@@ -714,5 +741,14 @@ mod tests {
         assert!(xml.contains(r#"type="ERROR""#), "errors and failures carry a type: {xml}");
         assert!(!xml.contains("disabled="), "the strict schema has no `disabled`: {xml}");
         assert!(xml.contains("scenes/a.toml") && xml.contains("b.toml:1:1: oops"), "{xml}");
+        // What else the strict (Ant) schema requires: the suite as the root (its <testsuites>
+        // takes no attributes), its <properties> first, its <system-out> and <system-err>
+        // last, and no output inside a test case.
+        assert!(xml.lines().nth(1).is_some_and(|l| l.starts_with("<testsuite ")) && !xml.contains("<testsuites"));
+        let at = |tag: &str| xml.find(tag).unwrap_or_else(|| panic!("{tag} in {xml}"));
+        assert!(at("<properties>") < at("<testcase ") && at("</testcase>") < at("<system-out>"), "{xml}");
+        assert!(at("<system-out>") < at("<system-err") && at("<system-err") < at("</testsuite>"), "{xml}");
+        let cases = &xml[at("<testcase ")..xml.rfind("</testcase>").unwrap()];
+        assert!(!cases.contains("system-out") && !cases.contains("system-err"), "{xml}");
     }
 }

@@ -38,14 +38,12 @@
 //! result.
 
 use crate::EvalError;
-use crate::report::GALLERY;
-pub use crate::results::{Cell, RunRecord, policy_name, unmeasured_name};
-use image::ImageEncoder;
+pub use crate::results::{Cell, RunRecord, finished, is_results_file, policy_name, read_records, unmeasured_name};
 use parallax_scene::{BrakePolicy, DepthAggregate, Scene, Unmeasured};
 use parallax_sim::{RunOptions, RunSummary, SegmenterChoice};
 use rayon::prelude::*;
 use serde::Deserialize;
-use std::io::{BufRead, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
@@ -439,33 +437,6 @@ fn segmenter_of(run: &RunSpec) -> Result<Option<SegmenterChoice>, EvalError> {
     run.cell.segmenter.as_deref().map(parse).transpose()
 }
 
-/// Runs of `dir`'s result files already finished (any shard), by id.
-pub fn finished(dir: &Path) -> Result<Vec<RunRecord>, EvalError> {
-    let mut out = vec![];
-    let Ok(entries) = std::fs::read_dir(dir) else { return Ok(out) };
-    let mut files: Vec<PathBuf> =
-        entries.filter_map(|e| e.ok().map(|e| e.path())).filter(|p| is_results_file(p)).collect();
-    files.sort();
-    for f in files {
-        out.extend(read_records(&f)?);
-    }
-    Ok(out)
-}
-
-/// The complete lines of a results file (a torn last line, from a killed run, is skipped).
-pub fn read_records(path: &Path) -> Result<Vec<RunRecord>, EvalError> {
-    let unreadable = |e: std::io::Error| EvalError::Input(format!("{}: {e}", path.display()));
-    let file = std::fs::File::open(path).map_err(unreadable)?;
-    let mut out = vec![];
-    for line in std::io::BufReader::new(file).lines() {
-        let line = line.map_err(unreadable)?;
-        if let Ok(r) = serde_json::from_str::<RunRecord>(&line) {
-            out.push(r);
-        }
-    }
-    Ok(out)
-}
-
 /// Keeps the complete lines of a results file, so appending after a crash stays valid.
 fn repair(path: &Path) -> std::io::Result<()> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(()) };
@@ -515,7 +486,7 @@ pub fn run_plan(
     shard: Shard,
     jobs: usize,
     threads: usize,
-    backend: parallax_render::Backend,
+    backend: parallax_sim::Backend,
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
     done: impl Fn(u64, u64) + Sync,
 ) -> Result<SweepStats, EvalError> {
@@ -601,7 +572,7 @@ fn one_run(
     run: &RunSpec,
     out: &Path,
     threads: usize,
-    backend: parallax_render::Backend,
+    backend: parallax_sim::Backend,
     stages: &crate::StagePool,
     stop: Option<std::sync::Arc<std::sync::atomic::AtomicBool>>,
 ) -> Result<RunRecord, EvalError> {
@@ -619,7 +590,14 @@ fn one_run(
         controller_cmd: plan.controller_cmd.clone(),
         ..Default::default()
     };
-    let summary: RunSummary = stages.run(&scene, &o).map_err(EvalError::sim(context))?;
+    let (summary, pictures): (RunSummary, _) = stages.run_pictured(&scene, &o).map_err(EvalError::sim(context))?;
+    // The pictures a report shows of this run, kept beside its results before its line is
+    // written: a seed-0 run's first frame (its family's sample) and a failed run's decisive one.
+    let keep = |picture: Option<parallax_sim::Picture>, role: &str| {
+        picture.map(|p| crate::results::Shot::write(out, run.index, role, &p)).transpose()
+    };
+    let first_frame = keep(pictures.first.filter(|_| run.seed == 0), "first")?;
+    let decisive_frame = keep(pictures.decisive, "decisive")?;
     Ok(RunRecord {
         index: run.index,
         id: run.id.clone(),
@@ -640,6 +618,8 @@ fn one_run(
         decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: scene.rig.frame_period_s(),
         summary,
+        first_frame,
+        decisive_frame,
     })
 }
 
@@ -682,9 +662,19 @@ pub fn merged(dirs: &[PathBuf], plan: Option<&Plan>) -> Result<Vec<RunRecord>, E
     Ok(all)
 }
 
-/// Writes `records` as `out/results.jsonl`, whole or not at all.
-pub fn write_results(out: &Path, records: &[RunRecord]) -> Result<PathBuf, EvalError> {
+/// Writes `records` as `out/results.jsonl`, whole or not at all, with the pictures they kept
+/// copied from the folders `from` they were merged from (first the pictures, then the results
+/// that name them).
+pub fn write_results(out: &Path, records: &[RunRecord], from: &[PathBuf]) -> Result<PathBuf, EvalError> {
     std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
+    for shot in records.iter().flat_map(|r| r.first_frame.iter().chain(&r.decisive_frame)) {
+        let to = out.join(&shot.file);
+        let Some(source) = from.iter().map(|d| d.join(&shot.file)).find(|p| p.is_file()) else { continue };
+        if to.canonicalize().ok() != source.canonicalize().ok() {
+            std::fs::create_dir_all(out.join(crate::results::PICTURES_DIR)).map_err(EvalError::write(out))?;
+            std::fs::copy(&source, &to).map_err(EvalError::write(&to))?;
+        }
+    }
     let mut text = String::new();
     for r in records {
         text += &serde_json::to_string(r).expect("records serialise");
@@ -779,11 +769,6 @@ pub fn claim_output(plan: &Plan, out: &Path, force: bool) -> Result<(), EvalErro
     write_whole(&path, &format!("{mine}\n"))
 }
 
-/// `results.jsonl` or a shard's `results-K-of-N.jsonl`.
-fn is_results_file(p: &Path) -> bool {
-    p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("results") && n.ends_with(".jsonl"))
-}
-
 /// Removes the results files in `out` (for `--force`).
 fn discard_results(out: &Path) -> Result<(), EvalError> {
     for entry in std::fs::read_dir(out).map_err(EvalError::write(out))? {
@@ -821,161 +806,12 @@ pub fn missing(plan: &Plan, records: &[RunRecord]) -> Vec<RunSpec> {
     plan.runs().into_iter().filter(|r| !have.contains(r.id.as_str())).collect()
 }
 
-/// The first frame of `scene` (left image) with `segmenter`'s obstacle mask in red, as PNG.
-pub fn sample_frame(
-    scene: &Scene,
-    segmenter: &SegmenterChoice,
-    backend: parallax_render::Backend,
-) -> Result<Vec<u8>, EvalError> {
-    use parallax_render::Renderer;
-    use parallax_sim::SimError;
-    use parallax_types::{Rig, StereoFrame};
-    let rig = Rig::from_scene(scene);
-    let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
-    let in_sample = || EvalError::sim(format!("{}: the sample frame", scene.name));
-    let mut renderer = Renderer::new(w, h, backend).map_err(|e| in_sample()(SimError::from(e)))?;
-    let mut frame = StereoFrame::new(&rig);
-    parallax_sim::render_initial(scene, &mut renderer, &mut frame);
-    let seg = segmenter.build().map_err(in_sample())?.segment(&frame).map_err(|e| in_sample()(SimError::from(e)))?;
-    let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
-    overlay_png(&frame, &detections)
-}
-
-/// The left image with the detector's verdict drawn on it, as PNG: the obstacle mask tinted
-/// red, each keypoint a cross — green with a depth, yellow without one.
-fn overlay_png(
-    frame: &parallax_types::StereoFrame,
-    detections: &parallax_types::Detections,
-) -> Result<Vec<u8>, EvalError> {
-    let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
-    let mut rgb = frame.left.rgb.clone();
-    for (px, &m) in rgb.chunks_exact_mut(3).zip(&detections.mask.data) {
-        if m > 0 {
-            px[0] = px[0] / 2 + 127;
-            px[1] /= 2;
-            px[2] /= 2;
-        }
-    }
-    for k in detections.objects.iter().flat_map(|o| &o.keypoints) {
-        let colour = if k.depth.is_some() { [40, 230, 40] } else { [250, 220, 0] };
-        let (x, y) = (k.x.round() as i64, k.y.round() as i64);
-        for d in -3i64..=3 {
-            for (px, py) in [(x + d, y), (x, y + d)] {
-                if (0..w as i64).contains(&px) && (0..h as i64).contains(&py) {
-                    let i = (py as usize * w as usize + px as usize) * 3;
-                    rgb[i..i + 3].copy_from_slice(&colour);
-                }
-            }
-        }
-    }
-    let mut png = vec![];
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&rgb, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| EvalError::Runtime(format!("encoding a frame as PNG: {e}")))?;
-    Ok(png)
-}
-
-/// The decisive frames of failed runs, re-created by re-running each (the same run, frame for
-/// frame): every cause once before any twice, at most [`GALLERY`]. Caption and PNG each.
-pub fn failure_gallery(
-    plan: &Plan,
-    records: &[RunRecord],
-    backend: parallax_render::Backend,
-) -> Result<Vec<(String, Vec<u8>)>, EvalError> {
-    let mut failed: Vec<(usize, &RunRecord)> = vec![];
-    let mut seen = std::collections::BTreeMap::new();
-    for r in records {
-        if let Some(d) = &r.summary.cause {
-            let n = seen.entry(d.cause).or_insert(0usize);
-            failed.push((*n, r));
-            *n += 1;
-        }
-    }
-    failed.sort_by_key(|&(rank, r)| (rank, r.index));
-    let runs = plan.runs();
-    let mut stages = parallax_sim::Stages::default();
-    let mut gallery = vec![];
-    for (_, r) in failed.into_iter().take(GALLERY) {
-        let d = r.summary.cause.as_ref().expect("failed runs have a cause");
-        let Some(spec) = runs.iter().find(|s| s.id == r.id) else { continue };
-        let scene = scene_of(plan, spec)?;
-        let opts = RunOptions {
-            segmenter: segmenter_of(spec)?,
-            backend,
-            threads: Some(1),
-            allow_commands: plan.allow_commands,
-            detector_cmd: plan.detector_cmd.clone(),
-            controller_cmd: plan.controller_cmd.clone(),
-            ..Default::default()
-        };
-        let Some(shot) = stages.frame_at(&scene, &opts, d.time).map_err(EvalError::sim(&r.id))? else {
-            continue;
-        };
-        let decision = if shot.decision.brake { "brake" } else { "no brake" };
-        // A decisive frame the sensor dropped (cause `dropped-frame`) has no picture: the
-        // next frame it did not drop is shown, and said so.
-        let shown = if (shot.frame.time - d.time).abs() > 1e-6 {
-            format!(" (dropped by the sensor; shown: the next frame, t = {:.2} s)", shot.frame.time)
-        } else {
-            String::new()
-        };
-        let caption = format!(
-            "{}: {} ({}) at t = {:.2} s{shown}, decision: {decision}. {}",
-            r.id,
-            d.cause.name(),
-            if d.avoidable { "avoidable" } else { "unavoidable" },
-            d.time,
-            d.detail
-        );
-        gallery.push((caption, overlay_png(&shot.frame, &shot.detections)?));
-    }
-    Ok(gallery)
-}
-
-/// Writes `report.md` and `report.html` (with one sample frame per family: its seed-0 scene
-/// as the plan's first run of it drew it, with the detector's mask) for the finished runs in
-/// `out`; returns their paths.
-/// The finished runs in `out`, each once, in plan order: what a report is over.
-fn report_records(out: &Path) -> Result<Vec<RunRecord>, EvalError> {
-    let mut records = finished(out)?;
-    records.sort_by_key(|r| r.index);
-    records.dedup_by(|a, b| a.id == b.id);
-    Ok(records)
-}
-
-/// The safety verdicts of the finished runs in `out` against the plan's `target_rate`.
-pub fn verdicts(plan: &Plan, out: &Path) -> Result<Vec<crate::report::SpeedVerdict>, EvalError> {
-    Ok(crate::report::verdicts(&report_records(out)?, plan.target_rate))
-}
-
-pub fn write_report(
-    plan: &Plan,
-    out: &Path,
-    backend: parallax_render::Backend,
-    notes: &str,
-) -> Result<[PathBuf; 2], EvalError> {
-    use crate::report;
-    let records = report_records(out)?;
-    let (md, html) = (out.join("report.md"), out.join("report.html"));
-    let write = |path: &Path, text: String| std::fs::write(path, text).map_err(EvalError::write(path));
-    write(&md, report::markdown(&plan.name, plan.target_rate, &records, notes))?;
-    let mut samples: Vec<(usize, (String, Vec<u8>))> = vec![];
-    for run in plan.runs().iter().filter(|r| r.seed == 0) {
-        if samples.iter().any(|(f, _)| *f == run.family) {
-            continue;
-        }
-        let scene = scene_of(plan, run)?;
-        let segmenter = segmenter_of(run)?;
-        let seg = RunOptions { segmenter, ..Default::default() }
-            .segmenter_for(&scene)
-            .map_err(EvalError::sim(format!("{}: the sample frame", scene.name)))?;
-        let png = sample_frame(&scene, &seg, backend)?;
-        samples.push((run.family, (format!("{} (seed 0, {})", plan.families[run.family].name, run.id), png)));
-    }
-    let samples: Vec<(String, Vec<u8>)> = samples.into_iter().map(|(_, s)| s).collect();
-    let gallery = failure_gallery(plan, &records, backend)?;
-    write(&html, report::html(&plan.name, plan.target_rate, &records, notes, &samples, &gallery))?;
-    Ok([md, html])
+/// Writes `out`'s [`Header`](crate::results::Header) for `plan` (with `notes`: how the runs
+/// were made), then its report ([`crate::report::write`]); returns the report's paths.
+pub fn write_report(plan: &Plan, out: &Path, notes: &str) -> Result<[PathBuf; 2], EvalError> {
+    let header = crate::results::Header { plan: plan.name.clone(), target_rate: plan.target_rate, notes: notes.into() };
+    header.write(out)?;
+    crate::report::write(out)
 }
 
 #[cfg(test)]

@@ -284,8 +284,6 @@ pub(crate) struct Evidence {
     decel: f64,
     /// The robot's route: what "in the path" follows.
     route: parallax_scene::route::Route,
-    frame_period: f64,
-    latency_s: f64,
     truth: Vec<bool>,
     frames: u64,
     /// Capture times of the frames the sensor dropped.
@@ -325,8 +323,6 @@ impl Evidence {
             threshold: scene.detector.threshold_m as f32,
             decel: World::braking_deceleration(scene),
             route: scene.route(),
-            frame_period: scene.rig.frame_period_s(),
-            latency_s: scene.controller.latency_s,
             truth: Vec::new(),
             frames: 0,
             dropped: vec![],
@@ -397,9 +393,7 @@ impl Evidence {
         if decision.brake && self.first_detection.is_none() {
             self.first_detection = Some(frame.time);
         }
-        let need =
-            parallax_control::stopping_distance(robot.speed as f64, self.latency_s, self.frame_period, self.decel)
-                .total();
+        let need = crate::stopping_need(scene, robot.speed as f64).total();
         let seen_frame = crate::truth::Seen {
             frame,
             robot,

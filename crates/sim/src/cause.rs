@@ -620,7 +620,8 @@ mod tests {
         let mut f = approach(15.0, 9.87, |_, _| (true, None, false));
         let depths = [12.0, 10.5, 9.0, 0.0, 10.2];
         for (i, fr) in f.iter_mut().enumerate() {
-            fr.sightings[0].true_depth = depths.get(i).copied().unwrap_or((9.0 - 0.3 * (i - 5) as f32).max(0.1));
+            fr.sightings[0].true_depth =
+                depths.get(i).copied().unwrap_or_else(|| (9.0 - 0.3 * (i - 5) as f32).max(0.1));
         }
         f.remove(3);
         let d = collision(&f, &[0.15], None, 0, 1.5);

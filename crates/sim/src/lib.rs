@@ -20,23 +20,29 @@
 //! Modules: `options` (the segmenter a run uses and the run's options), `summary` (what a run
 //! leaves: [`RunSummary`] and its parts), `truth` (ground truth per frame: the path, the
 //! prospect, each obstacle's sighting), [`cause`] (why a run collided or stopped for
-//! nothing), `blocks` (the loop's blocks); this file holds the loop itself and [`Stages`].
+//! nothing), `pictures` (the evidence pictures a run keeps for a report: [`Stages::run_pictured`]),
+//! `blocks` (the loop's blocks); this file holds the loop itself and [`Stages`].
 //!
 //! Must not: implement any stage itself.
 
 mod blocks;
 pub mod cause;
 mod options;
+mod pictures;
 mod summary;
 mod truth;
 
 pub use blocks::{Perception, builtin_controller, client_info, policy};
 pub use options::{Model, RunOptions, SegmenterChoice};
+/// The graphics backend a run renders on: the renderer's choice, named here so that whoever
+/// only runs the loop needs no renderer of its own.
+pub use parallax_render::Backend;
+pub use pictures::{PICTURE_WIDTH, Picture, Pictures, picture};
 pub use summary::*;
 
 use parallax_control::STOPPED_SPEED;
 use parallax_record::{RecordError, Recorder};
-use parallax_render::{Backend, DrawItem, RenderError, Renderer};
+use parallax_render::{DrawItem, RenderError, Renderer};
 use parallax_scene::Scene;
 use parallax_types::Collision;
 use parallax_types::{BrakeControl, Segmenter};
@@ -97,6 +103,19 @@ pub fn median(v: &mut [f64]) -> f64 {
     v[v.len() / 2]
 }
 
+/// What stopping from `speed` (m/s) needs in `scene` for an obstacle that stands: its
+/// latency and frame period, then braking at the deceleration braking really gives
+/// ([`World::braking_deceleration`]) — the need the run's causes judge by and `parallax run`
+/// prints ([`parallax_control::stopping_distance`], the one formula).
+pub fn stopping_need(scene: &Scene, speed: f64) -> parallax_control::StoppingDistance {
+    parallax_control::stopping_distance(
+        speed,
+        scene.controller.latency_s,
+        scene.rig.frame_period_s(),
+        World::braking_deceleration(scene),
+    )
+}
+
 /// Everything to draw for the world as it stands: the ground and every obstacle.
 pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
     let mut items = vec![DrawItem::ground(scene)];
@@ -118,6 +137,19 @@ pub fn render_initial(scene: &Scene, renderer: &mut Renderer, frame: &mut Stereo
         frame,
     );
     frame.time = 0.0;
+}
+
+/// The first frame of `scene` ([`render_initial`] on a renderer of its own) and what the
+/// paper's detector makes of it with the ground-truth segmenter: what `parallax snapshot`
+/// shows.
+pub fn first_frame(scene: &Scene, backend: Backend) -> Result<(StereoFrame, parallax_types::Detections), SimError> {
+    let rig = Rig::from_scene(scene);
+    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
+    let mut frame = StereoFrame::new(&rig);
+    render_initial(scene, &mut renderer, &mut frame);
+    let seg = parallax_detect::GtSegmenter.segment(&frame)?;
+    let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
+    Ok((frame, detections))
 }
 
 /// The pixel-level baseline's obstacle mask of `frame` (dense block matching, 15 × 15
@@ -182,7 +214,7 @@ impl Stages {
         let t0 = Instant::now();
         let (renderer, segmenter) = self.for_run(scene, opts)?;
         let startup_s = t0.elapsed().as_secs_f64();
-        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, None, progress)?;
+        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, None, false, progress)?;
         Ok(RunSummary { startup_s, ..summary })
     }
 
@@ -198,29 +230,24 @@ impl Stages {
         let t0 = Instant::now();
         let (renderer, segmenter) = self.for_run(scene, opts)?;
         let startup_s = t0.elapsed().as_secs_f64();
-        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, Some(controller), None, progress)?;
+        let (summary, _) = closed_loop(scene, opts, renderer, segmenter, Some(controller), false, progress)?;
         Ok(RunSummary { startup_s, ..summary })
     }
 
-    /// Runs `scene` again up to the first processed frame taken at or after simulation time
-    /// `time` (a failure's decisive frame, say; for a frame the sensor dropped, the next one it
-    /// did not) and gives it back as the detector saw it; None when the run ended before. The
-    /// run is the same run, frame for frame, as any other of the same scene and options.
-    pub fn frame_at(&mut self, scene: &Scene, opts: &RunOptions, time: f64) -> Result<Option<Snapshot>, SimError> {
+    /// [`Stages::run`], keeping every processed frame's [`Picture`] while it runs: gives back
+    /// the first and the decisive one with the summary (what a report shows of the run).
+    pub fn run_pictured(
+        &mut self,
+        scene: &Scene,
+        opts: &RunOptions,
+        progress: impl FnMut(f64),
+    ) -> Result<(RunSummary, Pictures), SimError> {
+        let t0 = Instant::now();
         let (renderer, segmenter) = self.for_run(scene, opts)?;
-        let opts = RunOptions { record: None, ..opts.clone() };
-        Ok(closed_loop(scene, &opts, renderer, segmenter, None, Some(time), |_| {})?.1)
+        let startup_s = t0.elapsed().as_secs_f64();
+        let (summary, pictures) = closed_loop(scene, opts, renderer, segmenter, None, true, progress)?;
+        Ok((RunSummary { startup_s, ..summary }, pictures))
     }
-}
-
-/// One processed frame as the loop saw it: the stereo frame, what the detector made of it
-/// and what the controller decided.
-#[derive(Debug, Clone)]
-pub struct Snapshot {
-    pub frame: StereoFrame,
-    pub segmentation: parallax_types::Segmentation,
-    pub detections: parallax_types::Detections,
-    pub decision: parallax_types::Decision,
 }
 
 /// Runs `scene` in closed loop until collision, standstill or `duration_s` (building its
@@ -250,9 +277,9 @@ fn closed_loop(
     renderer: &mut Renderer,
     segmenter: Option<&mut dyn Segmenter>,
     controller: Option<Box<dyn BrakeControl>>,
-    keep_at: Option<f64>,
+    keep_pictures: bool,
     mut progress: impl FnMut(f64),
-) -> Result<(RunSummary, Option<Snapshot>), SimError> {
+) -> Result<(RunSummary, Pictures), SimError> {
     use blocks::{Camera, Detect, Evidence, Perception, Sink};
     let wall = Instant::now();
     let mut world = World::new(scene);
@@ -296,10 +323,7 @@ fn closed_loop(
     let total_steps = (scene.duration_s * scene.physics.rate_hz as f64).round() as u64;
     let stop_requested = || opts.stop.as_ref().is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed));
     let dt = scene.physics.step_s() as f32;
-    // The frame to keep (`Stages::frame_at`): the first processed at or after the time asked
-    // for. Once kept, the run ends at the next frame.
-    let kept = std::cell::RefCell::new(None);
-    let half_frame = 0.5 / scene.rig.rate_hz as f64;
+    let mut album = pictures::Album::default();
 
     let summary = std::thread::scope(|threads| {
         let threads = pipelined.then_some(threads);
@@ -319,13 +343,8 @@ fn closed_loop(
                     perception_s: done.perceived.segment_s + done.perceived.stereo_s,
                 })?;
                 evidence.frame(scene, &done, &decision, &*controller);
-                if keep_at.is_some_and(|k| t > k - half_frame) && kept.borrow().is_none() {
-                    *kept.borrow_mut() = Some(Snapshot {
-                        frame: done.captured.frame.clone(),
-                        segmentation: done.perceived.segmentation.clone(),
-                        detections: done.perceived.detections.clone(),
-                        decision,
-                    });
+                if keep_pictures {
+                    album.keep(picture(&done.captured.frame, &done.perceived.detections, decision.brake));
                 }
                 progress(t);
                 let t0 = Instant::now();
@@ -342,7 +361,7 @@ fn closed_loop(
         let mut frames = || -> Result<(), SimError> {
             while world.steps() < total_steps {
                 if world.steps().is_multiple_of(steps_per_frame) {
-                    if stop_requested() || kept.borrow().is_some() {
+                    if stop_requested() {
                         outcome =
                             Some(Outcome::Interrupted { time: world.time(), clearance: world.clearance().distance });
                         break;
@@ -424,7 +443,8 @@ fn closed_loop(
         }
         Ok(summary)
     })?;
-    Ok((summary, kept.into_inner()))
+    let pictures = album.pictures(summary.cause.as_ref().map(|c| c.time), scene.rig.frame_period_s());
+    Ok((summary, pictures))
 }
 
 /// After a standstill the run's question is answered, unless a moving obstacle is still on

@@ -1,13 +1,25 @@
-//! What a sweep's runs say, as statistics: collision rates with Wilson intervals per sweep
-//! cell, the paper's Table 1 (object-level vs pixel-level, per segmenter), the safety
-//! verdict per speed, written as Markdown and as a self-contained HTML page with SVG plots.
+//! What a sweep's runs say, in three layers: the statistics (collision rates with Wilson
+//! intervals per sweep cell, the paper's Table 1 — object-level vs pixel-level, per segmenter —,
+//! depth fidelity, the safety verdict per speed, the failures by cause); the [`Report`] model,
+//! computed from a results folder alone (records, [`Header`], the pictures the runs kept) as
+//! titled sections of typed blocks; and its renderers, [`markdown`] and [`html`] (a
+//! self-contained page with SVG plots, [`plots`]), each drawn from the model, never from the
+//! other. Nothing here simulates, renders a scene or runs a model: a report is re-written
+//! from a results folder alone (`parallax eval report DIR`).
 
-use crate::results::{RunRecord, policy_name};
+mod html;
+mod markdown;
+mod plots;
+
+pub use html::html;
+pub use markdown::markdown;
+
+use crate::results::{Header, RunRecord, policy_name};
 use parallax_detect::{OBJECT_OVERLAP, ObjectPrecision, ObjectRecall, PrecisionRecall, percent};
 use parallax_sim::Outcome;
 use parallax_sim::cause::Cause;
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
 
 /// At most this many failed runs get their decisive frame drawn in the HTML report.
 pub const GALLERY: usize = 12;
@@ -334,71 +346,6 @@ pub fn adequacy(records: &[RunRecord], bins: &[DepthBin]) -> Vec<Adequacy> {
         .collect()
 }
 
-/// The depth-fidelity section of the report.
-pub fn depth_section(records: &[RunRecord]) -> String {
-    let bins = depth_fidelity(records);
-    let n: usize = bins.iter().map(|b| b.readings).sum();
-    let mut md = String::from(
-        "## Depth fidelity: the detector's object depth against ground truth
-
-",
-    );
-    if n == 0 {
-        md += "No depth readings in these results.
-
-";
-        return md;
-    }
-    let fb = rig_fb(records).map_or("unknown".into(), |fb| format!("{fb:.1} px·m"));
-    let _ = writeln!(
-        md,
-        "Every visible, segmented obstacle in the robot's path, or entering it before a robot braking then would stop, on every processed frame ({n} readings; obstacles beside the path, which no decision rests on, are left out): |object depth − true depth|, the object depth being the detector's aggregate of its keypoints and the true depth the mean over its pixels, per range bin; beside it the rig's theoretical resolution ΔZ = Z²·δd/(f·B) at the bin's far edge for δd = {DISPARITY_ERROR_PX} px (f·B = {fb}).
-"
-    );
-    md += "| true range | readings | no depth | median error | 90th percentile | theory (0.25 px) |
-| --- | --- | --- | --- | --- | --- |
-";
-    let m = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.2} m"));
-    for b in &bins {
-        let range = if b.hi.is_finite() { format!("{}–{} m", b.lo, b.hi) } else { format!("≥ {} m", b.lo) };
-        let _ = writeln!(
-            md,
-            "| {range} | {} | {} | {} | {} | {} |",
-            b.readings,
-            b.no_depth,
-            m(b.p50),
-            m(b.p90),
-            m(b.theory)
-        );
-    }
-    md += "
-";
-    for a in adequacy(records, &bins) {
-        let at = match &a.at_need {
-            Some(b) => format!(
-                "readings at {}–{} m have a 90th-percentile error of {:.2} m, {} the {} m margin",
-                b.lo,
-                if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
-                b.p90.unwrap_or(0.0),
-                if a.adequate() { "within" } else { "more than" },
-                a.margin_m
-            ),
-            None => "no readings with depth at that range".into(),
-        };
-        let _ = writeln!(
-            md,
-            "- At {} m/s stopping needs {:.2} m: {at} — the rig is **{}** at this speed. Its depth stays within the margin (90th percentile) up to {} m.",
-            a.speed,
-            a.need_m,
-            if a.adequate() { "adequate" } else { "not adequate" },
-            a.good_to_m
-        );
-    }
-    md += "
-";
-    md
-}
-
 /// What the runs of one policy (and segmenter) at one speed show.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Finding {
@@ -432,6 +379,24 @@ pub struct PolicyVerdict {
 }
 
 impl PolicyVerdict {
+    /// The verdict's line against `target` (`threshold 2.5 m (gt): 3/3 collided (100 %, 95 %
+    /// CI 44–100 %), 0 nuisance stops — collides`), the finding in bold where it is safe.
+    pub fn line(&self, target: f64) -> Text {
+        let inconclusive =
+            if self.inconclusive > 0 { format!(", {} inconclusive", self.inconclusive) } else { String::new() };
+        let text = Text::default().plain(format!(
+            "{} ({}): {}/{} collided ({}){inconclusive}, {} nuisance stops — ",
+            self.policy,
+            self.segmenter,
+            self.collisions,
+            self.conclusive(),
+            self.rate(),
+            self.nuisance
+        ));
+        let words = self.finding.words(target);
+        if self.finding == Finding::Safe { text.strong(words) } else { text.plain(words) }
+    }
+
     /// Conclusive runs: those the rate is over.
     pub fn conclusive(&self) -> u64 {
         self.runs - self.inconclusive
@@ -457,22 +422,7 @@ impl SpeedVerdict {
     pub fn lines(&self, target: f64) -> Vec<String> {
         self.policies
             .iter()
-            .map(|p| {
-                let inconclusive =
-                    if p.inconclusive > 0 { format!(", {} inconclusive", p.inconclusive) } else { String::new() };
-                format!(
-                    "{} {} m/s, {} ({}): {}/{} collided ({}){inconclusive}, {} nuisance stops — {}",
-                    self.family,
-                    self.speed,
-                    p.policy,
-                    p.segmenter,
-                    p.collisions,
-                    p.conclusive(),
-                    p.rate(),
-                    p.nuisance,
-                    p.finding.words(target)
-                )
-            })
+            .map(|p| format!("{} {} m/s, {}", self.family, self.speed, p.line(target).words()))
             .collect()
     }
 }
@@ -598,56 +548,427 @@ impl Finding {
     }
 }
 
-/// The verdict as Markdown.
-pub fn verdict(records: &[RunRecord], target: f64) -> String {
-    let mut out = String::new();
-    let mut family = "";
-    for s in &verdicts(records, target).iter().collect::<Vec<_>>() {
-        if s.family != family {
-            if !family.is_empty() {
-                out.push('\n');
+/// Writes `report.md` and `report.html` of the results folder `dir` (its header, its records
+/// and the pictures they kept) and returns their paths. Reads the folder, nothing else: no
+/// renderer, no model, no GPU.
+pub fn write(dir: &Path) -> Result<[PathBuf; 2], crate::EvalError> {
+    use crate::EvalError;
+    let header = Header::read(dir)?;
+    let records = crate::results::report_records(dir)?;
+    let report = Report::new(header, &records, |file| std::fs::read(dir.join(file)).ok());
+    let (md, html) = (dir.join("report.md"), dir.join("report.html"));
+    std::fs::write(&md, markdown(&report)).map_err(EvalError::write(&md))?;
+    std::fs::write(&html, self::html(&report)).map_err(EvalError::write(&html))?;
+    Ok([md, html])
+}
+
+// ---- The report model: what a results folder says, computed from it alone ----
+
+/// A run of inline text in the report: each renderer gives it its own markup and escape.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Span {
+    Plain(String),
+    /// Bold: the finding that matters.
+    Strong(String),
+    /// Italic: a term being defined.
+    Em(String),
+    /// A name from the input or the code.
+    Code(String),
+}
+
+/// Inline text: spans one after the other.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Text(pub Vec<Span>);
+
+impl Text {
+    pub fn plain(self, s: impl Into<String>) -> Text {
+        self.with(Span::Plain(s.into()))
+    }
+    pub fn strong(self, s: impl Into<String>) -> Text {
+        self.with(Span::Strong(s.into()))
+    }
+    pub fn em(self, s: impl Into<String>) -> Text {
+        self.with(Span::Em(s.into()))
+    }
+    pub fn code(self, s: impl Into<String>) -> Text {
+        self.with(Span::Code(s.into()))
+    }
+    /// The text without markup.
+    pub fn words(&self) -> String {
+        self.0
+            .iter()
+            .map(|s| match s {
+                Span::Plain(s) | Span::Strong(s) | Span::Em(s) | Span::Code(s) => s.as_str(),
+            })
+            .collect()
+    }
+    fn with(mut self, span: Span) -> Text {
+        self.0.push(span);
+        self
+    }
+}
+
+impl From<&str> for Text {
+    fn from(s: &str) -> Text {
+        Text::default().plain(s)
+    }
+}
+
+impl From<String> for Text {
+    fn from(s: String) -> Text {
+        Text::default().plain(s)
+    }
+}
+
+/// A table: its column heads and rows of plain cells.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table {
+    pub head: Vec<&'static str>,
+    pub rows: Vec<Vec<String>>,
+}
+
+/// One block of a section.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Block {
+    Paragraph(Text),
+    /// A heading inside a section.
+    Subheading(Text),
+    /// Items with their nesting depth (0: top level).
+    List(Vec<(usize, Text)>),
+    Table(Table),
+    /// The safety verdict ([`Report::verdicts`]): a list per family in Markdown, a
+    /// colour-coded matrix in HTML.
+    Verdict,
+}
+
+/// A titled part of the report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Section {
+    pub title: Text,
+    pub blocks: Vec<Block>,
+}
+
+/// A picture a run kept, with what it shows.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Figure {
+    pub caption: String,
+    pub png: Vec<u8>,
+}
+
+/// A failed run (collision or nuisance stop) with its cause.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FailedRun {
+    pub id: String,
+    /// The impact speed of a collision (m/s); None: a nuisance stop.
+    pub impact_speed: Option<f64>,
+    pub diagnosis: parallax_sim::cause::Diagnosis,
+}
+
+/// Everything a report says, computed from a results folder alone (its [`Header`], its run
+/// records and the pictures the runs kept): no simulator, renderer or model. The renderers
+/// (`markdown`, `html`) draw it; neither reads the other.
+#[derive(Debug, Clone)]
+pub struct Report {
+    pub header: Header,
+    pub runs: usize,
+    pub verdicts: Vec<SpeedVerdict>,
+    pub table1: Vec<Table1Row>,
+    pub depth: Vec<DepthBin>,
+    pub adequacy: Vec<Adequacy>,
+    /// Focal length × baseline (px·m) of the rig, when the records know it.
+    pub fb: Option<f64>,
+    pub cells: Vec<CellStats>,
+    pub failures: Vec<FailedRun>,
+    /// One sample per family: its first seed-0 run's first frame.
+    pub samples: Vec<Figure>,
+    /// The decisive frames of failed runs: every cause once before any twice, at most
+    /// [`GALLERY`].
+    pub gallery: Vec<Figure>,
+}
+
+impl Report {
+    /// The report on `records` under `header`, its pictures read by `picture` (a file name in
+    /// the results folder → its PNG; None where the run kept none).
+    pub fn new(header: Header, records: &[RunRecord], picture: impl Fn(&str) -> Option<Vec<u8>>) -> Report {
+        let depth = depth_fidelity(records);
+        let mut samples: Vec<(&str, Figure)> = vec![];
+        for r in records.iter().filter(|r| r.seed == 0) {
+            if samples.iter().any(|(f, _)| *f == r.family) {
+                continue;
             }
-            family = &s.family;
-            let _ = writeln!(out, "### Family `{family}`\n");
+            if let Some(png) = r.first_frame.as_ref().and_then(|s| picture(&s.file)) {
+                samples.push((&r.family, Figure { caption: format!("{} (seed 0, {})", r.family, r.id), png }));
+            }
         }
-        let _ = writeln!(
-            out,
-            "- **{} m/s** — stopping needs {:.2} m (v·(latency {:.2} s + frame {:.2} s) + v²/2a at a = {:.2} m/s²):",
-            s.speed,
-            s.need.total(),
-            s.latency_s,
-            s.frame_period_s,
-            s.decel
-        );
-        for p in &s.policies {
-            let inconclusive =
-                if p.inconclusive > 0 { format!(", {} inconclusive", p.inconclusive) } else { String::new() };
-            let rate = p.rate();
-            let words = p.finding.words(target);
-            let words = if p.finding == Finding::Safe { format!("**{words}**") } else { words };
-            let _ = writeln!(
-                out,
-                "  - {} ({}): {}/{} collided ({rate}){inconclusive}, {} nuisance stops — {words}",
-                p.policy,
-                p.segmenter,
-                p.collisions,
-                p.conclusive(),
-                p.nuisance
-            );
-        }
-        if let Some(safe) = s.smallest_safe_threshold {
-            let _ = writeln!(
-                out,
-                "  - threshold policy: {} (analytic need ≥ {:.2} m)",
-                match safe {
-                    Some(t) => format!("{t} m is the smallest swept threshold without collisions"),
-                    None => "no swept threshold avoided collisions".into(),
-                },
-                s.need.total()
-            );
+        Report {
+            runs: records.len(),
+            verdicts: verdicts(records, header.target_rate),
+            table1: table1(records),
+            adequacy: adequacy(records, &depth),
+            depth,
+            fb: rig_fb(records),
+            cells: cells(records),
+            failures: records
+                .iter()
+                .filter_map(|r| {
+                    let impact_speed = match r.summary.outcome {
+                        Outcome::Collided { impact_speed, .. } => Some(impact_speed as f64),
+                        _ => None,
+                    };
+                    Some(FailedRun { id: r.id.clone(), impact_speed, diagnosis: r.summary.cause.clone()? })
+                })
+                .collect(),
+            samples: samples.into_iter().map(|(_, f)| f).collect(),
+            gallery: gallery(records, picture),
+            header,
         }
     }
-    out
+
+    /// The report as titled sections, in order: the verdict, Table 1, depth fidelity, the
+    /// sweep cells, the failures.
+    pub fn sections(&self) -> Vec<Section> {
+        vec![
+            Section { title: "Safety verdict".into(), blocks: vec![Block::Verdict] },
+            self.table1_section(),
+            self.depth_section(),
+            self.cells_section(),
+            self.failures_section(),
+        ]
+    }
+
+    /// The report's title.
+    pub fn title(&self) -> Text {
+        Text::default().plain("Evaluation ").code(&self.header.plan).plain(format!(": {} runs", self.runs))
+    }
+
+    fn table1_section(&self) -> Section {
+        let mut blocks = vec![];
+        if self.table1.is_empty() {
+            blocks.push(Block::Paragraph(
+                Text::default()
+                    .plain("No run scored the pixel-level baseline: set ")
+                    .code("baseline_every = N")
+                    .plain(" in the plan to run it on every Nth frame."),
+            ));
+        } else {
+            let mut rows = vec![];
+            for t in &self.table1 {
+                for (name, m) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
+                    let touched = ObjectRecall { found: m.objects.touched, ..m.objects };
+                    rows.push(vec![
+                        t.segmenter.clone(),
+                        name.into(),
+                        t.frames.to_string(),
+                        percent(m.mask.recall()),
+                        percent(m.mask.precision()),
+                        format!("{} / {}", percent(m.mask_no_ground.recall()), percent(m.mask_no_ground.precision())),
+                        percent(m.objects.recall()),
+                        percent(touched.recall()),
+                        m.object_precision.map_or("– (no objects)".into(), |p| percent(p.precision())),
+                        format!("{:.2} ms", median(&m.times_ms)),
+                    ]);
+                }
+            }
+            blocks.push(Block::Table(Table {
+                head: vec![
+                    "segmenter",
+                    "method",
+                    "frames",
+                    "pixel recall",
+                    "pixel precision",
+                    "without ground: recall / precision",
+                    "object recall",
+                    "objects touched",
+                    "object precision",
+                    "time per frame (median)",
+                ],
+                rows,
+            }));
+        }
+        let overlap = format!("{:.0} %", 100.0 * OBJECT_OVERLAP);
+        blocks.push(Block::Paragraph(
+            Text::default()
+                .plain("Definitions: pixel recall and precision over every pixel of the left image against the true obstacle mask (obstacle pixels within the threshold); ")
+                .em("without ground")
+                .plain(" leaves out the drivable ground's pixels, which the class-blind baseline flags when they are near; ")
+                .em("object recall")
+                .plain(": true obstacle objects (instances with at least ")
+                .code("min_area_px")
+                .plain(format!(" true obstacle pixels) of which the mask covers at least {overlap}; "))
+                .em("objects touched")
+                .plain(": of which it covers one pixel; ")
+                .em("object precision")
+                .plain(format!(": segments the detector flagged of which at least {overlap} of the pixels are true obstacle pixels.")),
+        ));
+        blocks.push(Block::Paragraph("Paper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.".into()));
+        Section {
+            title: "Table 1: object-level (the paper's method) vs pixel-level baseline, same frames".into(),
+            blocks,
+        }
+    }
+
+    fn depth_section(&self) -> Section {
+        let title = "Depth fidelity: the detector's object depth against ground truth".into();
+        let n: usize = self.depth.iter().map(|b| b.readings).sum();
+        if n == 0 {
+            return Section { title, blocks: vec![Block::Paragraph("No depth readings in these results.".into())] };
+        }
+        let fb = self.fb.map_or("unknown".into(), |fb| format!("{fb:.1} px·m"));
+        let intro = format!(
+            "Every visible, segmented obstacle in the robot's path, or entering it before a robot braking then would stop, on every processed frame ({n} readings; obstacles beside the path, which no decision rests on, are left out): |object depth − true depth|, the object depth being the detector's aggregate of its keypoints and the true depth the mean over its pixels, per range bin; beside it the rig's theoretical resolution ΔZ = Z²·δd/(f·B) at the bin's far edge for δd = {DISPARITY_ERROR_PX} px (f·B = {fb})."
+        );
+        let m = |v: Option<f64>| v.map_or("–".into(), |v| format!("{v:.2} m"));
+        let rows = self
+            .depth
+            .iter()
+            .map(|b| {
+                let range = if b.hi.is_finite() { format!("{}–{} m", b.lo, b.hi) } else { format!("≥ {} m", b.lo) };
+                vec![range, b.readings.to_string(), b.no_depth.to_string(), m(b.p50), m(b.p90), m(b.theory)]
+            })
+            .collect();
+        let head = vec!["true range", "readings", "no depth", "median error", "90th percentile", "theory (0.25 px)"];
+        let sentences = self
+            .adequacy
+            .iter()
+            .map(|a| {
+                let at = match &a.at_need {
+                    Some(b) => format!(
+                        "readings at {}–{} m have a 90th-percentile error of {:.2} m, {} the {} m margin",
+                        b.lo,
+                        if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
+                        b.p90.unwrap_or(0.0),
+                        if a.adequate() { "within" } else { "more than" },
+                        a.margin_m
+                    ),
+                    None => "no readings with depth at that range".into(),
+                };
+                let text = Text::default()
+                    .plain(format!("At {} m/s stopping needs {:.2} m: {at} — the rig is ", a.speed, a.need_m))
+                    .strong(if a.adequate() { "adequate" } else { "not adequate" })
+                    .plain(format!(
+                        " at this speed. Its depth stays within the margin (90th percentile) up to {} m.",
+                        a.good_to_m
+                    ));
+                (0, text)
+            })
+            .collect();
+        Section {
+            title,
+            blocks: vec![Block::Paragraph(intro.into()), Block::Table(Table { head, rows }), Block::List(sentences)],
+        }
+    }
+
+    fn cells_section(&self) -> Section {
+        let opt = |v: Option<f64>, unit: &str| v.map_or("–".into(), |v| format!("{v:.2} {unit}"));
+        let rows = self
+            .cells
+            .iter()
+            .map(|c| {
+                vec![
+                    c.family.clone(),
+                    format!("{} m/s", c.speed),
+                    c.policy.clone(),
+                    format!("{} m", c.threshold_m),
+                    c.segmenter.clone(),
+                    c.runs.to_string(),
+                    c.collisions.to_string(),
+                    format!(
+                        "{:.0} % ({:.0}–{:.0} %)",
+                        100.0 * c.collisions as f64 / (c.runs - c.inconclusive).max(1) as f64,
+                        100.0 * c.interval.0,
+                        100.0 * c.interval.1
+                    ),
+                    opt(c.mean_impact_speed, "m/s"),
+                    format!("{:.2} m", c.min_clearance),
+                    opt(c.mean_stopping, "m"),
+                    opt(c.mean_ttc, "s"),
+                    c.nuisance.to_string(),
+                    format!("{} / {}", percent(c.mask.precision()), percent(c.mask.recall())),
+                    percent(c.objects.recall()),
+                    causes(&c.causes),
+                ]
+            })
+            .collect();
+        let head = vec![
+            "family",
+            "speed",
+            "policy",
+            "threshold",
+            "segmenter",
+            "runs",
+            "collisions",
+            "rate (95 % CI)",
+            "impact speed",
+            "min clearance",
+            "braking distance",
+            "TTC at brake",
+            "nuisance stops",
+            "pixel P / R",
+            "object recall",
+            "causes",
+        ];
+        let note = Text::default()
+            .em("Stopping distance")
+            .plain(" (the verdict, the depth section, the causes): what stopping from a speed needs for a standing obstacle, v·(latency + frame period) + v²/2a (")
+            .code("parallax_control::stopping_distance")
+            .plain("); an obstacle closing on the robot adds what it closes meanwhile. ")
+            .em("Braking distance")
+            .plain(" (this table): the distance a run drove from brake onset to standstill, measured, mean over the runs that stopped.");
+        Section {
+            title: "Sweep cells".into(),
+            blocks: vec![Block::Table(Table { head, rows }), Block::Paragraph(note)],
+        }
+    }
+
+    fn failures_section(&self) -> Section {
+        let mut blocks = vec![Block::Paragraph("Causes (docs/causes.md): computed from ground truth at the decisive frame — the last frame on which braking could still have stopped the robot, or the frame that decided a nuisance stop.".into())];
+        if !self.failures.is_empty() {
+            let rows = self
+                .failures
+                .iter()
+                .map(|f| {
+                    let d = &f.diagnosis;
+                    vec![
+                        f.id.clone(),
+                        f.impact_speed.map_or("nuisance stop".into(), |v| format!("collided at {v:.2} m/s")),
+                        d.cause.name().into(),
+                        if d.avoidable { "yes" } else { "no" }.into(),
+                        format!("{:.2} s", d.time),
+                        d.detail.clone(),
+                    ]
+                })
+                .collect();
+            let head = vec!["run", "outcome", "cause", "avoidable", "decisive frame", "detail"];
+            blocks.push(Block::Table(Table { head, rows }));
+        }
+        Section { title: format!("Failures: {} runs, each with its cause", self.failures.len()).into(), blocks }
+    }
+}
+
+impl SpeedVerdict {
+    /// The verdict at this speed as a list item: the speed and what stopping from it needs.
+    pub fn heading(&self) -> Text {
+        Text::default().strong(format!("{} m/s", self.speed)).plain(format!(
+            " — stopping needs {:.2} m (v·(latency {:.2} s + frame {:.2} s) + v²/2a at a = {:.2} m/s²):",
+            self.need.total(),
+            self.latency_s,
+            self.frame_period_s,
+            self.decel
+        ))
+    }
+
+    /// What the threshold sweep at this speed shows, when there was one.
+    pub fn threshold_line(&self) -> Option<Text> {
+        let safe = self.smallest_safe_threshold?;
+        Some(Text::from(format!(
+            "threshold policy: {} (analytic need ≥ {:.2} m)",
+            match safe {
+                Some(t) => format!("{t} m is the smallest swept threshold without collisions"),
+                None => "no swept threshold avoided collisions".into(),
+            },
+            self.need.total()
+        )))
+    }
 }
 
 /// `policy ×3, brake-released ×1`, or `–`.
@@ -658,437 +979,45 @@ fn causes(counts: &BTreeMap<Cause, u64>) -> String {
     counts.iter().map(|(c, n)| format!("{} ×{n}", c.name())).collect::<Vec<_>>().join(", ")
 }
 
-/// Every failed run (collision or nuisance stop) with its cause, decisive frame and detail.
-pub fn failures(records: &[RunRecord]) -> String {
-    let failed: Vec<&RunRecord> = records.iter().filter(|r| r.summary.cause.is_some()).collect();
-    let mut md = format!(
-        "\n## Failures: {} runs, each with its cause\n\nCauses (docs/causes.md): computed from ground truth at the decisive frame — the last frame on which braking could still have stopped the robot, or the frame that decided a nuisance stop.\n\n",
-        failed.len()
-    );
-    if failed.is_empty() {
-        return md;
-    }
-    md += "| run | outcome | cause | avoidable | decisive frame | detail |\n| --- | --- | --- | --- | --- | --- |\n";
-    for r in failed {
-        let d = r.summary.cause.as_ref().expect("filtered");
-        let outcome = match r.summary.outcome {
-            Outcome::Collided { impact_speed, .. } => format!("collided at {impact_speed:.2} m/s"),
-            _ => "nuisance stop".into(),
-        };
-        let _ = writeln!(
-            md,
-            "| {} | {outcome} | {} | {} | {:.2} s | {} |",
-            r.id,
-            d.cause.name(),
-            if d.avoidable { "yes" } else { "no" },
-            d.time,
-            d.detail.replace('|', "/")
-        );
-    }
-    md
-}
-
-/// The verdict as HTML: per family a matrix of policy stacks (rows) × speeds (columns), each
-/// cell coloured by its finding, with collisions over conclusive runs, the 95 % interval and
-/// nuisance stops.
-pub fn verdict_html(records: &[RunRecord], target: f64) -> String {
-    let all = verdicts(records, target);
-    let mut out = format!(
-        "<h2>Safety verdict</h2>\n<p class=\"legend\"><span class=\"safe\">safe: 95 % upper bound below {:.0} %</span> <span class=\"few\">no collision, too few runs</span> <span class=\"nuisance\">nuisance stops</span> <span class=\"collides\">collides</span> <span class=\"inconclusive\">inconclusive</span></p>\n",
-        100.0 * target
-    );
-    for fam in first_seen(all.iter().map(|v| v.family.as_str())) {
-        let here: Vec<&SpeedVerdict> = all.iter().filter(|v| v.family == fam).collect();
-        let mut rows: Vec<(String, String)> = vec![];
-        for v in &here {
-            for p in &v.policies {
-                let key = (p.policy.clone(), p.segmenter.clone());
-                if !rows.contains(&key) {
-                    rows.push(key);
-                }
-            }
+/// The decisive frames the failed runs kept, every cause once before any twice, at most
+/// [`GALLERY`], each with its caption.
+fn gallery(records: &[RunRecord], picture: impl Fn(&str) -> Option<Vec<u8>>) -> Vec<Figure> {
+    let mut failed: Vec<(usize, &RunRecord)> = vec![];
+    let mut seen = BTreeMap::new();
+    for r in records {
+        if let Some(d) = &r.summary.cause {
+            let n = seen.entry(d.cause).or_insert(0usize);
+            failed.push((*n, r));
+            *n += 1;
         }
-        let _ = write!(
-            out,
-            "<h3>Family <code>{}</code></h3>\n<table class=\"verdict\">\n<tr><th>policy</th><th>segmenter</th>",
-            esc(fam)
-        );
-        for v in &here {
-            let _ = write!(out, "<th>{} m/s<br><small>stopping needs {:.2} m</small></th>", v.speed, v.need.total());
-        }
-        out += "</tr>\n";
-        for (policy, seg) in rows {
-            let _ = write!(out, "<tr><td>{}</td><td>{}</td>", esc(&policy), esc(&seg));
-            for v in &here {
-                match v.policies.iter().find(|p| p.policy == policy && p.segmenter == seg) {
-                    None => out += "<td>–</td>",
-                    Some(p) => {
-                        let class = match p.finding {
-                            Finding::Safe => "safe",
-                            Finding::TooFewRuns { .. } => "few",
-                            Finding::NuisanceStops => "nuisance",
-                            Finding::Collides => "collides",
-                            Finding::Inconclusive => "inconclusive",
-                        };
-                        let _ = write!(
-                            out,
-                            "<td class=\"{class}\"><b>{}/{}</b> collided ({:.0}–{:.0} %)<br>{} nuisance{}<br><small>{}</small></td>",
-                            p.collisions,
-                            p.conclusive(),
-                            100.0 * p.interval.0,
-                            100.0 * p.interval.1,
-                            p.nuisance,
-                            if p.inconclusive > 0 {
-                                format!(", {} inconclusive", p.inconclusive)
-                            } else {
-                                String::new()
-                            },
-                            esc(&p.finding.words(target))
-                        );
-                    }
-                }
-            }
-            out += "</tr>\n";
-        }
-        out += "</table>\n";
     }
-    out
-}
-
-/// `s` as HTML text: the one escape the report's HTML uses.
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
-}
-
-/// The Markdown summary.
-pub fn markdown(name: &str, target_rate: f64, records: &[RunRecord], notes: &str) -> String {
-    let mut md = format!(
-        "# Evaluation `{name}`: {} runs\n\n{notes}\n\n## Safety verdict\n\n{}\n",
-        records.len(),
-        verdict(records, target_rate)
-    );
-    md += "## Table 1: object-level (the paper's method) vs pixel-level baseline, same frames\n\n";
-    let rows = table1(records);
-    if rows.is_empty() {
-        md += "No run scored the pixel-level baseline: set `baseline_every = N` in the plan to run it on every Nth frame.\n\n";
-    } else {
-        md += "| segmenter | method | frames | pixel recall | pixel precision | without ground: recall / precision | object recall | objects touched | object precision | time per frame (median) |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
-    }
-    for t in rows {
-        for (name, m) in [("object-level", &t.object), ("pixel-level (dense BM)", &t.pixel)] {
-            let touched = ObjectRecall { found: m.objects.touched, ..m.objects };
-            let _ = writeln!(
-                md,
-                "| {} | {name} | {} | {} | {} | {} / {} | {} | {} | {} | {:.2} ms |",
-                t.segmenter,
-                t.frames,
-                percent(m.mask.recall()),
-                percent(m.mask.precision()),
-                percent(m.mask_no_ground.recall()),
-                percent(m.mask_no_ground.precision()),
-                percent(m.objects.recall()),
-                percent(touched.recall()),
-                m.object_precision.map_or("– (no objects)".into(), |p| percent(p.precision())),
-                median(&m.times_ms)
+    failed.sort_by_key(|&(rank, r)| (rank, r.index));
+    failed
+        .into_iter()
+        .filter_map(|(_, r)| {
+            let d = r.summary.cause.as_ref()?;
+            let shot = r.decisive_frame.as_ref()?;
+            let png = picture(&shot.file)?;
+            // A decisive frame the sensor dropped (cause `dropped-frame`) has no picture: the
+            // next frame it did not drop is shown, and said so.
+            let shown = if (shot.time - d.time).abs() > 1e-6 {
+                format!(" (dropped by the sensor; shown: the next frame, t = {:.2} s)", shot.time)
+            } else {
+                String::new()
+            };
+            let caption = format!(
+                "{}: {} ({}) at t = {:.2} s{shown}, decision: {}. {}",
+                r.id,
+                d.cause.name(),
+                if d.avoidable { "avoidable" } else { "unavoidable" },
+                d.time,
+                if shot.brake { "brake" } else { "no brake" },
+                d.detail
             );
-        }
-    }
-    let _ = writeln!(
-        md,
-        "\nDefinitions: pixel recall and precision over every pixel of the left image against the true obstacle mask (obstacle pixels within the threshold); *without ground* leaves out the drivable ground's pixels, which the class-blind baseline flags when they are near; *object recall*: true obstacle objects (instances with at least `min_area_px` true obstacle pixels) of which the mask covers at least {:.0} %; *objects touched*: of which it covers one pixel; *object precision*: segments the detector flagged of which at least {:.0} % of the pixels are true obstacle pixels.",
-        100.0 * OBJECT_OVERLAP,
-        100.0 * OBJECT_OVERLAP
-    );
-    md += "\nPaper's Table 1 (Middlebury): object-level 91 % recall, 85 % precision, 180 ms; pixel-level 81 %, 56 %, 300 ms. Here the object-level time is segmentation + stereo on this machine; the pixel-level mask thresholds depth on every pixel, ground included — the baseline as the paper describes it.\n\n";
-    md += &depth_section(records);
-    md += "## Sweep cells\n\n| family | speed | policy | threshold | segmenter | runs | collisions | rate (95 % CI) | impact speed | min clearance | braking distance | TTC at brake | nuisance stops | pixel P / R | object recall | causes |\n| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |\n";
-    let opt = |v: Option<f64>, unit: &str| v.map_or("–".into(), |v| format!("{v:.2} {unit}"));
-    for c in cells(records) {
-        let _ = writeln!(
-            md,
-            "| {} | {} m/s | {} | {} m | {} | {} | {} | {:.0} % ({:.0}–{:.0} %) | {} | {:.2} m | {} | {} | {} | {} / {} | {} | {} |",
-            c.family,
-            c.speed,
-            c.policy,
-            c.threshold_m,
-            c.segmenter,
-            c.runs,
-            c.collisions,
-            100.0 * c.collisions as f64 / (c.runs - c.inconclusive).max(1) as f64,
-            100.0 * c.interval.0,
-            100.0 * c.interval.1,
-            opt(c.mean_impact_speed, "m/s"),
-            c.min_clearance,
-            opt(c.mean_stopping, "m"),
-            opt(c.mean_ttc, "s"),
-            c.nuisance,
-            percent(c.mask.precision()),
-            percent(c.mask.recall()),
-            percent(c.objects.recall()),
-            causes(&c.causes)
-        );
-    }
-    md += "\n*Stopping distance* (the verdict, the depth section, the causes): what stopping from a speed needs for a standing obstacle, v·(latency + frame period) + v²/2a ([`parallax_control::stopping_distance`]); an obstacle closing on the robot adds what it closes meanwhile. *Braking distance* (this table): the distance a run drove from brake onset to standstill, measured, mean over the runs that stopped.\n";
-    md += &failures(records);
-    md
-}
-
-/// SVG: collision rate vs speed, one series per policy (and threshold), 95 % Wilson bars.
-fn plot_collisions(records: &[RunRecord]) -> String {
-    use plotters::prelude::*;
-    let cs = cells(records);
-    let mut series: BTreeMap<String, BTreeMap<u64, (u64, u64)>> = BTreeMap::new();
-    for c in &cs {
-        let label = format!("{}: {}", c.family, c.policy);
-        let e = series.entry(label).or_default().entry((c.speed * 1000.0) as u64).or_default();
-        e.0 += c.collisions;
-        e.1 += c.runs - c.inconclusive;
-    }
-    let vmax = cs.iter().map(|c| c.speed).fold(1.0, f64::max) * 1.1;
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (640, 400)).into_drawing_area();
-        let _ = root.fill(&WHITE);
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Collision rate vs speed (95 % Wilson interval)", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..vmax, 0.0..1.05)
-            .expect("chart");
-        let _ = chart.configure_mesh().x_desc("speed (m/s)").y_desc("collision rate").draw();
-        for (i, (label, pts)) in series.iter().enumerate() {
-            let colour = Palette99::pick(i).to_rgba();
-            let data: Vec<(f64, f64, f64, f64)> = pts
-                .iter()
-                .map(|(v, (k, n))| {
-                    let (lo, hi) = wilson(*k, *n);
-                    (*v as f64 / 1000.0, *k as f64 / *n as f64, lo, hi)
-                })
-                .collect();
-            let _ = chart
-                .draw_series(LineSeries::new(data.iter().map(|d| (d.0, d.1)), colour.stroke_width(2)))
-                .map(|s| s.label(label.clone()).legend(move |(x, y)| PathElement::new([(x, y), (x + 16, y)], colour)));
-            let _ =
-                chart.draw_series(data.iter().map(|d| ErrorBar::new_vertical(d.0, d.2, d.1, d.3, colour.filled(), 6)));
-        }
-        let _ = chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw();
-        let _ = root.present();
-    }
-    svg
-}
-
-/// SVG: recall and precision per segmenter, object-level vs pixel-level.
-fn plot_table1(records: &[RunRecord]) -> String {
-    use plotters::prelude::*;
-    let rows = table1(records);
-    let mut bars = vec![];
-    for t in &rows {
-        for (m, pr) in [("object", &t.object.mask), ("pixel", &t.pixel.mask)] {
-            // A rate that is not applicable draws no bar.
-            bars.push((format!("{} {m} recall", t.segmenter), pr.recall().unwrap_or(0.0)));
-            bars.push((format!("{} {m} precision", t.segmenter), pr.precision().unwrap_or(0.0)));
-        }
-    }
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (640, 60 + 28 * bars.len().max(1) as u32)).into_drawing_area();
-        let _ = root.fill(&WHITE);
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Obstacle-mask recall and precision (pixels)", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(30)
-            .y_label_area_size(220)
-            .build_cartesian_2d(0.0..1.0, (0..bars.len().max(1)).into_segmented())
-            .expect("chart");
-        let names: Vec<String> = bars.iter().map(|b| b.0.clone()).collect();
-        let _ = chart
-            .configure_mesh()
-            .y_label_formatter(&|v| match v {
-                SegmentValue::CenterOf(i) => names.get(*i).cloned().unwrap_or_default(),
-                _ => String::new(),
-            })
-            .draw();
-        let _ = chart.draw_series(bars.iter().enumerate().map(|(i, (_, v))| {
-            let colour = if i % 4 < 2 { BLUE.mix(0.7) } else { RED.mix(0.6) };
-            Rectangle::new([(0.0, SegmentValue::Exact(i)), (*v, SegmentValue::Exact(i + 1))], colour.filled())
-        }));
-        let _ = root.present();
-    }
-    svg
-}
-
-/// SVG: depth error against range (median and 90th percentile per bin) beside the
-/// theoretical resolution.
-fn plot_depth(records: &[RunRecord]) -> String {
-    use plotters::prelude::*;
-    let bins: Vec<DepthBin> = depth_fidelity(records).into_iter().filter(|b| b.p50.is_some()).collect();
-    let fb = rig_fb(records);
-    let centre = |b: &DepthBin| if b.hi.is_finite() { (b.lo + b.hi) / 2.0 } else { b.lo * 1.125 };
-    let x_max = bins.iter().map(&centre).fold(20.0, f64::max) * 1.05;
-    let y_max = bins.iter().filter_map(|b| b.p90).fold(0.5, f64::max) * 1.1;
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (640, 360)).into_drawing_area();
-        let _ = root.fill(&WHITE);
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Object depth error vs true range", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
-            .expect("chart");
-        let _ = chart.configure_mesh().x_desc("true range (m)").y_desc("|error| (m)").draw();
-        for (q, colour, label) in [(0, BLUE, "median"), (1, RED, "90th percentile")] {
-            let pts: Vec<(f64, f64)> = bins.iter().filter_map(|b| [b.p50, b.p90][q].map(|v| (centre(b), v))).collect();
-            if let Ok(s) = chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2))) {
-                s.label(label).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
-            }
-            let _ = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())));
-        }
-        if let Some(fb) = fb {
-            let curve: Vec<(f64, f64)> =
-                (0..=100).map(|i| x_max * i as f64 / 100.0).map(|z| (z, resolution(z, fb))).collect();
-            if let Ok(s) = chart.draw_series(LineSeries::new(curve, BLACK.mix(0.5))) {
-                s.label("theory, 0.25 px").legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLACK.mix(0.5)));
-            }
-        }
-        let _ = chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .border_style(BLACK)
-            .background_style(WHITE.mix(0.8))
-            .draw();
-        let _ = root.present();
-    }
-    svg
-}
-
-/// SVG: histogram of the per-run median detector time.
-fn plot_latency(records: &[RunRecord]) -> String {
-    use plotters::prelude::*;
-    let times: Vec<f64> = cells(records).iter().flat_map(|c| c.detector_ms.clone()).collect();
-    let max = times.iter().copied().fold(1.0, f64::max) * 1.1;
-    let bins = 30usize;
-    let mut counts = vec![0u32; bins];
-    for t in &times {
-        counts[((t / max) * bins as f64).min(bins as f64 - 1.0) as usize] += 1;
-    }
-    let mut svg = String::new();
-    {
-        let root = SVGBackend::with_string(&mut svg, (640, 320)).into_drawing_area();
-        let _ = root.fill(&WHITE);
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Detector time per frame (median of each run)", ("sans-serif", 18))
-            .margin(12)
-            .x_label_area_size(40)
-            .y_label_area_size(50)
-            .build_cartesian_2d(0.0..max, 0u32..counts.iter().copied().max().unwrap_or(1) + 1)
-            .expect("chart");
-        let _ = chart.configure_mesh().x_desc("ms").y_desc("runs").draw();
-        let w = max / bins as f64;
-        let _ = chart.draw_series(
-            counts
-                .iter()
-                .enumerate()
-                .map(|(i, &c)| Rectangle::new([(i as f64 * w, 0), ((i + 1) as f64 * w, c)], GREEN.mix(0.6).filled())),
-        );
-        let _ = root.present();
-    }
-    svg
-}
-
-/// The HTML report: the Markdown's content as tables plus the plots and sample frames
-/// (`samples`: caption and PNG bytes), all inline — no network needed to view it.
-pub fn html(
-    name: &str,
-    target_rate: f64,
-    records: &[RunRecord],
-    notes: &str,
-    samples: &[(String, Vec<u8>)],
-    gallery: &[(String, Vec<u8>)],
-) -> String {
-    use base64::Engine;
-    let md = markdown(name, target_rate, records, notes);
-    // The verdict is drawn from the typed verdicts as a colour-coded matrix; the rest of the
-    // Markdown is converted line by line.
-    let (head, rest) = md.split_once("## Safety verdict").unwrap_or((&md, ""));
-    let tail = rest.find("\n## ").map_or("", |i| &rest[i + 1..]);
-    let md = format!("{head}@@VERDICT@@\n{tail}");
-    let mut body = String::new();
-    let mut in_table = false;
-    for line in md.lines() {
-        let esc = esc(line);
-        if let Some(h) = esc.strip_prefix("## ") {
-            body += &format!("<h2>{h}</h2>\n");
-        } else if let Some(h) = esc.strip_prefix("# ") {
-            body += &format!("<h1>{h}</h1>\n");
-        } else if esc.starts_with('|') {
-            if esc.contains("| --- |") {
-                continue;
-            }
-            let tag = if in_table { "td" } else { "th" };
-            if !in_table {
-                body += "<table>\n";
-                in_table = true;
-            }
-            let cells: Vec<&str> = esc.trim_matches('|').split('|').map(str::trim).collect();
-            body += &format!("<tr>{}</tr>\n", cells.iter().map(|c| format!("<{tag}>{c}</{tag}>")).collect::<String>());
-            continue;
-        } else if !esc.trim().is_empty() {
-            body += &format!("<p>{}</p>\n", esc.trim_start_matches("- "));
-        }
-        if in_table && !esc.starts_with('|') {
-            body += "</table>\n";
-            in_table = false;
-        }
-    }
-    if in_table {
-        body += "</table>\n";
-    }
-    let bold = |s: String| {
-        let mut out = String::new();
-        for (i, part) in s.split("**").enumerate() {
-            out += part;
-            if i % 2 == 0 && s.split("**").count() > i + 1 {
-                out += "<b>";
-            } else if i % 2 == 1 {
-                out += "</b>";
-            }
-        }
-        out
-    };
-    let body = bold(body).replace("<p>@@VERDICT@@</p>", &verdict_html(records, target_rate));
-    let mut figures = format!(
-        "<h2>Plots</h2>\n{}\n{}\n{}\n{}\n",
-        plot_collisions(records),
-        plot_table1(records),
-        plot_depth(records),
-        plot_latency(records)
-    );
-    let mut images = |title: &str, shots: &[(String, Vec<u8>)]| {
-        if !shots.is_empty() {
-            figures += &format!("<h2>{title}</h2>\n");
-            for (caption, png) in shots {
-                let b64 = base64::engine::general_purpose::STANDARD.encode(png);
-                let caption = esc(caption);
-                figures += &format!(
-                    "<figure><img src=\"data:image/png;base64,{b64}\"><figcaption>{caption}</figcaption></figure>\n"
-                );
-            }
-        }
-    };
-    images("Sample frames (left image, obstacle mask in red)", samples);
-    images(
-        &format!(
-            "Failure gallery: the decisive frame of failed runs, re-created (every cause once before any twice, at most {}; mask red, keypoints green with a depth, yellow without)",
-            GALLERY
-        ),
-        gallery,
-    );
-    format!(
-        "<!doctype html>\n<html><head><meta charset=\"utf-8\"><title>Parallax evaluation {name}</title>\n<style>body{{font-family:sans-serif;max-width:1100px;margin:2em auto}}table{{border-collapse:collapse;font-size:13px}}td,th{{border:1px solid #ccc;padding:3px 6px}}.safe{{background:#c8e6c9}}.few{{background:#fff3c4}}.nuisance{{background:#ffe0b2}}.collides{{background:#ffcdd2}}.inconclusive{{background:#e0e0e0}}.legend span{{padding:2px 6px;margin-right:4px}}figure{{display:inline-block;margin:6px}}img{{width:320px}}</style></head>\n<body>\n{body}\n{figures}\n</body></html>\n"
-    )
+            Some(Figure { caption, png })
+        })
+        .take(GALLERY)
+        .collect()
 }
 
 #[cfg(test)]
@@ -1097,6 +1026,38 @@ mod tests {
     use crate::results::Cell;
     use crate::testing::summary;
     use parallax_scene::BrakePolicy;
+
+    /// The report on hand-made records, without pictures.
+    fn report(rs: &[RunRecord], target: f64) -> Report {
+        let header = Header { plan: "t".into(), target_rate: target, notes: String::new() };
+        Report::new(header, rs, |_| None)
+    }
+
+    fn markdown_of(name: &str, target: f64, rs: &[RunRecord], notes: &str) -> String {
+        let header = Header { plan: name.into(), target_rate: target, notes: notes.into() };
+        markdown(&Report::new(header, rs, |_| None))
+    }
+
+    /// The Markdown section headed `## {title}…`, its heading included.
+    fn section(rs: &[RunRecord], target: f64, title: &str) -> String {
+        let md = markdown(&report(rs, target));
+        let at = md.find(&format!("## {title}")).unwrap_or_else(|| panic!("no section {title}: {md}"));
+        let rest = &md[at..];
+        rest[..rest[3..].find("\n## ").map_or(rest.len(), |i| i + 4)].to_owned()
+    }
+
+    /// The verdict section's body.
+    fn verdict(rs: &[RunRecord], target: f64) -> String {
+        section(rs, target, "Safety verdict").trim_start_matches("## Safety verdict\n\n").to_owned()
+    }
+
+    fn failures(rs: &[RunRecord]) -> String {
+        section(rs, 0.05, "Failures")
+    }
+
+    fn depth_section(rs: &[RunRecord]) -> String {
+        section(rs, 0.05, "Depth fidelity")
+    }
 
     /// What one hand-made run came to.
     #[derive(Clone, Copy)]
@@ -1145,6 +1106,8 @@ mod tests {
             decel: 0.8 * 9.81,
             frame_period_s: 0.05,
             summary: s,
+            first_frame: None,
+            decisive_frame: None,
         }
     }
 
@@ -1309,12 +1272,12 @@ mod tests {
         assert!(md.contains(&row), "{md}");
         assert!(!md.contains(&rs[1].id), "the run that stopped is no failure: {md}");
         // Without baseline frames, Table 1 says how to get them instead of an empty table.
-        let md = markdown("p", 0.05, &rs, "");
+        let md = markdown_of("p", 0.05, &rs, "");
         assert!(md.contains("No run scored the pixel-level baseline: set `baseline_every"), "{md}");
         assert!(!md.contains("| segmenter | method |"), "{md}");
         // A family name is the user's text: escaped in the HTML verdict.
         rs.iter_mut().for_each(|r| r.family = "a<b>&c".into());
-        let html = verdict_html(&rs, 0.05);
+        let html = html(&report(&rs, 0.05));
         assert!(html.contains("a&lt;b&gt;&amp;c") && !html.contains("a<b>"), "{html}");
     }
 
@@ -1409,7 +1372,7 @@ mod tests {
             (None, Some(ObjectPrecision { correct: 6, flagged: 8 }))
         );
         assert_eq!((t[0].pixel.times_ms.clone(), t[0].object.times_ms.clone()), (vec![6.0, 8.0], vec![3.0, 4.0]));
-        let md = markdown("t", 0.05, &rs, "");
+        let md = markdown_of("t", 0.05, &rs, "");
         assert!(
             md.contains("| gt | pixel-level (dense BM) | 6 | 100.0 % | 66.7 % | 100.0 % / 95.2 % | 50.0 % | 100.0 % | – (no objects) | 8.00 ms |"),
             "{md}"
@@ -1448,7 +1411,7 @@ mod tests {
         }
         let labels: Vec<String> = cells(&th).iter().map(|c| c.policy.clone()).collect();
         assert_eq!(labels, ["threshold 2.5 m + tracking", "threshold 6 m + tracking"]);
-        let svg = plot_collisions(&th);
+        let svg = plots::collisions(&cells(&th));
         assert!(svg.contains("threshold 2.5 m + tracking") && svg.contains("threshold 6 m + tracking"), "two series");
     }
 
@@ -1480,7 +1443,7 @@ mod tests {
         rs[2].summary.cause = because(Cause::FalseMatch);
         let c = cells(&rs);
         assert_eq!(c[0].causes, BTreeMap::from([(Cause::Policy, 2), (Cause::FalseMatch, 1)]));
-        assert!(markdown("t", 0.05, &rs, "").contains("| policy ×2, false-match ×1 |"), "the cell's causes column");
+        assert!(markdown_of("t", 0.05, &rs, "").contains("| policy ×2, false-match ×1 |"), "the cell's causes column");
         assert_eq!(c.len(), 1);
         assert_eq!((c[0].runs, c[0].collisions, c[0].nuisance), (8, 2, 2));
         assert_eq!(c[0].interval, wilson(2, 8));
