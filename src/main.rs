@@ -816,7 +816,6 @@ fn detect(
     max_disparity: Option<u32>,
 ) -> Result<(), Failure> {
     use parallax_detect::Detector;
-    use parallax_types::Segmentation;
     ensure(parallax_scene::valid_window(window), Exit::BadInput, || {
         format!("--window must be {} (got {window})", parallax_scene::window_rule())
     })?;
@@ -824,16 +823,7 @@ fn detect(
     let (w, h, c) = (pair.width, pair.height, pair.calib);
     let frame = pair.into_frame();
     let seg = match (segmentation, segmenter) {
-        (Some(p), _) => {
-            let img = image::open(p)
-                .map_err(|e| format!("{}: cannot read the image: {e}", p.display()))
-                .bad_input()?
-                .to_rgb8();
-            ensure(img.dimensions() == (w, h), Exit::BadInput, || format!("{} is not {w}×{h}", p.display()))?;
-            let values: Vec<u32> =
-                img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
-            Segmentation::from_label_image(&values, w, h, parallax_scene::class::BOX)
-        }
+        (Some(p), _) => parallax_eval::middlebury::read_labels(p, w, h)?,
         (None, Some(SegmenterChoice::Gt)) => {
             return Err(Failure {
                 exit: Exit::BadInput,

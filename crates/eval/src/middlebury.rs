@@ -114,6 +114,21 @@ impl Pair {
     }
 }
 
+/// Reads a segmentation of a `width` × `height` image from a label image: each distinct RGB
+/// colour (`r | g << 8 | b << 16`) one segment, 0 (black) none; every segment an obstacle-class
+/// object. Errors are one line naming the file.
+pub fn read_labels(path: &Path, width: u32, height: u32) -> Result<parallax_types::Segmentation, EvalError> {
+    let img = image::open(path)
+        .map_err(|e| EvalError::Input(format!("{}: cannot read the image: {e}", path.display())))?
+        .to_rgb8();
+    if img.dimensions() != (width, height) {
+        return Err(EvalError::Input(format!("{} is not {width}×{height}", path.display())));
+    }
+    let values: Vec<u32> =
+        img.as_raw().chunks_exact(3).map(|c| c[0] as u32 | (c[1] as u32) << 8 | (c[2] as u32) << 16).collect();
+    Ok(parallax_types::Segmentation::from_label_image(&values, width, height, parallax_scene::class::BOX))
+}
+
 /// Writes a single-channel PFM (`Pf`, little-endian, rows bottom to top); `inf` marks
 /// invalid pixels, as in the Middlebury ground truth.
 pub fn write_pfm(path: &Path, width: usize, height: usize, data: &[f32]) -> std::io::Result<()> {
