@@ -1,13 +1,12 @@
 //! `parallax`: the command-line front end. See `parallax --help`.
 
-mod bench;
 mod progress;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::ProgressBar;
 use parallax_detect::percent;
-use parallax_render::Backend;
+use parallax_sim::Backend;
 use parallax_scene::Scene;
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
 use progress::Progress;
@@ -592,7 +591,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
             Ok(())
         }
-        Command::Bench { frames, backend } => Ok(bench::run(frames, backend)?),
+        Command::Bench { frames, backend } => Ok(parallax_bench::run(frames, backend, &mut std::io::stdout())?),
     }
 }
 
@@ -766,7 +765,7 @@ fn stereo(
         disp = disparity_map(Grey { data: &l, width: w, height: h }, Grey { data: &r, width: w, height: h }, &cfg);
         times.push(t.elapsed().as_secs_f64());
     }
-    let took = bench::median(times);
+    let took = parallax_sim::median(&mut times);
     middlebury::write_pfm(out, w, h, &disp).with_context(|| format!("writing {}", out.display()))?;
     let valid = disp.iter().filter(|d| !d.is_nan()).count();
     println!(

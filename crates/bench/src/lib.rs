@@ -1,4 +1,14 @@
-//! `parallax bench`: medians of the renderer, the detector's stages and the closed loop.
+//! # parallax-bench — `parallax bench`
+//!
+//! Measures, on this machine, what each stage and the whole loop cost: the renderer, the
+//! detector's stages (segmentation — the oracle and both shipped models —, gathering, stereo,
+//! scoring), the dense baseline, recording, the external protocol, a Python step, the closed
+//! loop (pipelined and sequential, with and without recording and pictures) and a plan's
+//! throughput; medians, CPU time beside wall time, ratios measured side by side in one run.
+//! Writes its figures as lines to the writer it is given; the scene and plan it times are
+//! the repository's (found from any directory).
+//!
+//! Must not: assert a speed (a benchmark reports; tests decide nothing by wall-clock time).
 
 use anyhow::Context;
 use parallax_detect::{Detector, GtSegmenter};
@@ -7,7 +17,8 @@ use parallax_scene::Scene;
 use parallax_sim::{RunOptions, SegmenterChoice};
 use parallax_types::Segmenter;
 use parallax_types::{Rig, RigModel, StereoFrame};
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Twenty obstacles, all in view and none hidden: four rows from 3 to 7.5 m, each row raised
@@ -29,7 +40,12 @@ fn twenty_objects() -> String {
     s
 }
 
-pub(crate) fn median(mut v: Vec<f64>) -> f64 {
+/// A file of the repository this was built from, wherever the bench is run from.
+fn repo(path: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").join(path)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
     parallax_sim::median(&mut v)
 }
 
@@ -73,7 +89,7 @@ fn cpu_seconds() -> f64 {
     f64::NAN
 }
 
-pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
+pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     let scene = Scene::from_str_named(&twenty_objects(), Path::new("<bench>")).map_err(anyhow::Error::msg)?;
     let rig = Rig::from_scene(&scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
@@ -81,21 +97,23 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     let items = parallax_sim::draw_items(&scene, &world);
     let robot = world.robot();
     let mut frame = StereoFrame::new(&rig);
-    println!(
+    writeln!(
+        out,
         "renderer: {}; {} x {} stereo pair, {} frames per figure (medians)",
         renderer.adapter(),
         rig.intrinsics.width,
         rig.intrinsics.height,
         frames
-    );
+    )?;
     let (render, render_cpu) = time_cpu(frames, || {
         renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame)
     });
-    println!(
+    writeln!(
+        out,
         "render + readback per stereo pair   {:8.3} ms   (target <= 8 ms); CPU {:.1} ms",
         render * 1e3,
         render_cpu * 1e3
-    );
+    )?;
 
     let seg = GtSegmenter.segment(&frame)?;
     let mut detector = Detector::new(scene.detector.clone());
@@ -114,14 +132,15 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
     });
     let objects = detector.measure(&frame, &seg, &gathered);
     let valid = objects.iter().flat_map(|o| o.keypoints).filter(|k| k.disparity.is_ok()).count();
-    println!(
+    writeln!(
+        out,
         "stereo stage ({} objects, {} of {} keypoints valid) {:8.1} us   (target <= 100 us)",
         objects.len(),
         valid,
         objects.len() * 5,
         stereo * 1e6
-    );
-    println!("  object gathering (label pass)     {:8.1} us", gather * 1e6);
+    )?;
+    writeln!(out, "  object gathering (label pass)     {:8.1} us", gather * 1e6)?;
     // What the loop scores on every frame against the truth (the evidence block's per-pixel work).
     let dets = detector.detect(&frame, &seg);
     let mut truth = vec![];
@@ -133,9 +152,9 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         objects.add(&dets.mask.data, &truth, &frame.left.instance, scene.detector.min_area_px);
         std::hint::black_box((pixels, objects));
     });
-    println!("  scoring a frame against the truth (mask, pixels, objects) {:8.1} us", scoring * 1e6);
-    println!("  GT segmentation                   {:8.1} us", segment * 1e6);
-    println!("  whole detector after segmentation {:8.1} us", whole * 1e6);
+    writeln!(out, "  scoring a frame against the truth (mask, pixels, objects) {:8.1} us", scoring * 1e6)?;
+    writeln!(out, "  GT segmentation                   {:8.1} us", segment * 1e6)?;
+    writeln!(out, "  whole detector after segmentation {:8.1} us", whole * 1e6)?;
 
     // The paper's "existing method" on the same frame: dense matching over the whole image.
     use parallax_detect::dense::{DenseConfig, disparity_map, obstacle_mask};
@@ -156,7 +175,8 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
             scene.detector.threshold_m as f32,
         ));
     });
-    println!(
+    writeln!(
+        out,
         "dense baseline ({}x{}, window {}, {} disparities, {} threads) {:8.2} ms = {:.0}x the object-level stereo stage",
         w,
         h,
@@ -165,18 +185,23 @@ pub fn run(frames: usize, backend: Backend) -> anyhow::Result<()> {
         rayon::current_num_threads(),
         dense * 1e3,
         dense / stereo
-    );
+    )?;
 
-    segmentation(&frame, &mut detector, frames)?;
-    recording(&scene, &rig, &frame, &seg, &mut detector, frames)?;
-    protocol(&scene, &frame, frames)?;
-    python_step();
-    closed_loop(frames, backend)?;
-    throughput(backend)
+    segmentation(&frame, &mut detector, frames, out)?;
+    recording(&scene, &rig, &frame, &seg, &mut detector, frames, out)?;
+    protocol(&scene, &frame, frames, out)?;
+    python_step(out)?;
+    closed_loop(frames, backend, out)?;
+    throughput(backend, out)
 }
 
 /// The learned segmenter on the 20-object frame: both shipped models, whole and in parts.
-fn segmentation(frame: &StereoFrame, detector: &mut Detector, frames: usize) -> anyhow::Result<()> {
+fn segmentation(
+    frame: &StereoFrame,
+    detector: &mut Detector,
+    frames: usize,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
     use parallax_panoptic::{LearnedSegmenter, Shipped};
     for (name, which) in [("float", Shipped::Float), ("int8", Shipped::Int8)] {
         for threads in [1, 2] {
@@ -184,31 +209,34 @@ fn segmentation(frame: &StereoFrame, detector: &mut Detector, frames: usize) -> 
             let (whole, cpu) = time_cpu(frames, || {
                 std::hint::black_box(net.segment(frame).expect("inference runs"));
             });
-            println!(
+            writeln!(
+                out,
                 "learned segmentation, {name} model, {threads} thread(s), incl. pre/post {:6.2} ms   (target <= 10 ms); CPU {:.1} ms",
                 whole * 1e3,
                 cpu * 1e3
-            );
+            )?;
             if (which, threads) == (Shipped::Float, 2) {
                 let mut parts = vec![];
                 time(frames, || parts.push(net.profile(frame).expect("inference runs").1));
                 let part = |f: fn(&parallax_panoptic::Profile) -> f64| median(parts.iter().map(f).collect()) * 1e3;
-                println!(
+                writeln!(
+                    out,
                     "  of which pre-processing {:.2} ms, inference {:.2} ms, post-processing + upsampling {:.2} ms",
                     part(|p| p.pre_s),
                     part(|p| p.inference_s),
                     part(|p| p.post_s)
-                );
+                )?;
                 let whole = time(frames, || {
                     let seg = net.segment(frame).expect("inference runs");
                     std::hint::black_box(detector.detect(frame, &seg));
                 });
                 let seg = net.segment(frame)?;
-                println!(
+                writeln!(
+                    out,
                     "whole detector, learned (float, 2 threads)  {:6.2} ms   (target <= 25 ms); {} objects found",
                     whole * 1e3,
                     detector.gather(&seg).len()
-                );
+                )?;
             }
         }
     }
@@ -223,6 +251,7 @@ fn recording(
     seg: &parallax_types::Segmentation,
     detector: &mut Detector,
     frames: usize,
+    out: &mut dyn Write,
 ) -> anyhow::Result<()> {
     use parallax_record::{DetectorReport, FrameRecord, Recorder};
     let path = std::env::temp_dir().join(format!("parallax-bench-rec-{}.mcap", std::process::id()));
@@ -254,33 +283,35 @@ fn recording(
     let written = rec.finish(Default::default())?;
     let bytes = std::fs::metadata(&written)?.len() as f64 / (frames + 1) as f64;
     let _ = std::fs::remove_file(&written);
-    println!(
+    writeln!(
+        out,
         "recording a frame (all topics, encode + zstd), on its own thread {:6.2} ms (CPU {:.1} ms); {:.2} MB per frame = {:.1} MB per second at {} Hz",
         per_frame * 1e3,
         cpu * 1e3,
         bytes / 1e6,
         bytes / 1e6 * scene.rig.rate_hz as f64,
         scene.rig.rate_hz
-    );
+    )?;
     Ok(())
 }
 
 /// The closed loop as `parallax run` runs it: the headline scene held still (the box stays
 /// in view at 11.7 m, nothing ends the run) for 5 s at 20 Hz, pipelined and sequential side by
 /// side.
-fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
+fn closed_loop(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     let loop_scene =
-        Scene::from_file("scenes/box_ahead_10ms.toml").context("bench needs scenes/box_ahead_10ms.toml")?;
+        Scene::from_file(&repo("scenes/box_ahead_10ms.toml")).context("bench needs scenes/box_ahead_10ms.toml")?;
     let mut long = loop_scene.clone();
     long.robot.speed = 0.0;
     long.duration_s = (frames.min(100) as f64 / long.rig.rate_hz as f64).max(1.0);
     let tmp = std::env::temp_dir().join(format!("parallax-bench-{}.mcap", std::process::id()));
     let choice = |s: &str| -> SegmenterChoice { s.parse().expect("a known segmenter") };
     let mut stages = parallax_sim::Stages::default();
-    println!(
+    writeln!(
+        out,
         "closed loop, {:.0} s at {} Hz, {}x{} (`parallax run`; targets: >= 3x real time, recording <= 2 ms of the loop a frame):",
         long.duration_s, long.rig.rate_hz, long.rig.width, long.rig.height
-    );
+    )?;
     for (label, record, segmenter, sequential, pictured) in [
         ("learned (float), full MCAP recording", true, "learned-float", false, false),
         ("  the same, sequential", true, "learned-float", true, false),
@@ -313,13 +344,14 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
                 s.median.record_s * 1e3
             )
         });
-        println!(
+        writeln!(
+            out,
             "  {label:40} {:6.1} frames/s = {:5.2}x real time; render {:.1} ms, segmentation {:.1} ms{size}",
             s.frames as f64 / s.wall_time_s,
             s.realtime_factor,
             s.median.render_s * 1e3,
             s.median.segment_s * 1e3,
-        );
+        )?;
         let _ = std::fs::remove_file(&tmp);
     }
     Ok(())
@@ -328,16 +360,16 @@ fn closed_loop(frames: usize, backend: Backend) -> anyhow::Result<()> {
 /// What the external-process protocol (`docs/protocol.md`) costs a frame: the frame's pair out
 /// (grey, as the client asks) and its answer back, with the smallest client there is
 /// (`examples/clients/null_detector.c`, compiled here with `cc`; it answers "nothing seen").
-fn protocol(scene: &Scene, frame: &StereoFrame, frames: usize) -> anyhow::Result<()> {
+fn protocol(scene: &Scene, frame: &StereoFrame, frames: usize, out: &mut dyn Write) -> anyhow::Result<()> {
     use parallax_types::Perceiver;
     let dir = std::env::temp_dir().join(format!("parallax-bench-client-{}", std::process::id()));
     std::fs::create_dir_all(&dir)?;
     let (src, exe) = (dir.join("null_detector.c"), dir.join("null_detector"));
-    std::fs::write(&src, include_str!("../examples/clients/null_detector.c"))?;
+    std::fs::write(&src, include_str!("../../../examples/clients/null_detector.c"))?;
     let cc = std::env::var("CC").unwrap_or_else(|_| "cc".into());
     let built = std::process::Command::new(&cc).arg("-O2").arg("-o").arg(&exe).arg(&src).status();
     if !built.is_ok_and(|s| s.success()) {
-        println!("external detector protocol: skipped ({cc} could not compile the C client)");
+        writeln!(out, "external detector protocol: skipped ({cc} could not compile the C client)")?;
         return Ok(());
     }
     let spec = parallax_external::ClientSpec {
@@ -353,51 +385,77 @@ fn protocol(scene: &Scene, frame: &StereoFrame, frames: usize) -> anyhow::Result
     drop(client);
     let _ = std::fs::remove_dir_all(&dir);
     let k = frame.intrinsics;
-    println!(
+    writeln!(
+        out,
         "external detector protocol, {}x{} grey pair out, answer back (C client) {:8.3} ms   (target <= 1 ms)",
         k.width,
         k.height,
         round_trip * 1e3
-    );
+    )?;
     Ok(())
 }
 
 /// What a `parallax.Sim.step()` from Python costs beyond the Rust loop (`python/benches/step.py`
 /// on `scenes/box_ahead_2ms.toml`), with the Python `PARALLAX_PYTHON` names (else `python3`)
 /// when it has the package (`pip install ./python`).
-fn python_step() {
+fn python_step(out: &mut dyn Write) -> anyhow::Result<()> {
     let python = std::env::var("PARALLAX_PYTHON").unwrap_or_else(|_| "python3".into());
     let has = std::process::Command::new(&python).args(["-c", "import parallax._parallax"]).output();
     if !has.is_ok_and(|o| o.status.success()) {
-        println!("Python step overhead: skipped ({python} has no parallax package: pip install ./python)");
-        return;
+        writeln!(out, "Python step overhead: skipped ({python} has no parallax package: pip install ./python)")?;
+        return Ok(());
     }
     let script = std::env::temp_dir().join(format!("parallax-bench-step-{}.py", std::process::id()));
-    let ran = std::fs::write(&script, include_str!("../python/benches/step.py")).and_then(|_| {
-        std::process::Command::new(&python).arg(&script).args(["scenes/box_ahead_2ms.toml", "9"]).output()
+    let ran = std::fs::write(&script, include_str!("../../../python/benches/step.py")).and_then(|_| {
+        std::process::Command::new(&python).arg(&script).arg(repo("scenes/box_ahead_2ms.toml")).arg("9").output()
     });
     let _ = std::fs::remove_file(&script);
     match ran {
-        Ok(o) if o.status.success() => print!("{}", String::from_utf8_lossy(&o.stdout)),
-        Ok(o) => println!("Python step overhead: failed: {}", String::from_utf8_lossy(&o.stderr).trim()),
-        Err(e) => println!("Python step overhead: failed: {e}"),
+        Ok(o) if o.status.success() => write!(out, "{}", String::from_utf8_lossy(&o.stdout))?,
+        Ok(o) => writeln!(out, "Python step overhead: failed: {}", String::from_utf8_lossy(&o.stderr).trim())?,
+        Err(e) => writeln!(out, "Python step overhead: failed: {e}")?,
     }
+    Ok(())
 }
 
 /// A short sweep of `plans/throughput.toml` (its family and cells, 2 seeds a cell = 12 runs):
 /// runs per hour as `parallax eval` runs them.
-fn throughput(backend: Backend) -> anyhow::Result<()> {
+fn throughput(backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     use parallax_eval::sweep::{Plan, Shard, run_plan};
-    let mut plan = Plan::from_file(Path::new("plans/throughput.toml")).map_err(anyhow::Error::msg)?;
+    let mut plan = Plan::from_file(&repo("plans/throughput.toml")).map_err(anyhow::Error::msg)?;
     plan.seeds = 2;
-    let out = std::env::temp_dir().join(format!("parallax-bench-plan-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("parallax-bench-plan-{}", std::process::id()));
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let stats = run_plan(&plan, &out, Shard::ALL, cores, 1, backend, None, |_, _| {}).map_err(anyhow::Error::msg)?;
-    let _ = std::fs::remove_dir_all(&out);
-    println!(
+    let stats = run_plan(&plan, &dir, Shard::ALL, cores, 1, backend, None, |_, _| {}).map_err(anyhow::Error::msg)?;
+    let _ = std::fs::remove_dir_all(&dir);
+    writeln!(
+        out,
         "plan throughput (plans/throughput.toml, {} six-second runs on {cores} jobs) {:6.0} runs/hour   (target >= 3000; memory: run the whole plan)",
         stats.runs,
         stats.runs as f64 / stats.wall_s * 3600.0
-    );
+    )?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_twenty_object_scene_has_twenty_obstacles_at_four_ranges_and_nothing_moves() {
+        let scene = Scene::from_str_named(&twenty_objects(), Path::new("<bench>")).unwrap();
+        assert_eq!(scene.obstacles.len(), 20);
+        let mut ranges: Vec<f64> = scene.obstacles.iter().map(|o| o.at[0]).collect();
+        ranges.dedup();
+        assert_eq!(ranges, [3.0, 4.5, 6.0, 7.5]);
+        assert_eq!(scene.robot.speed, 0.0);
+    }
+
+    #[test]
+    fn the_files_it_times_are_found_from_anywhere() {
+        for f in ["scenes/box_ahead_10ms.toml", "scenes/box_ahead_2ms.toml", "plans/throughput.toml"] {
+            assert!(repo(f).is_file(), "{f}");
+        }
+        assert_eq!(median(vec![3.0, 1.0, 2.0]), 2.0);
+    }
 }
