@@ -6,8 +6,8 @@ use anyhow::Context;
 use clap::{Parser, Subcommand};
 use indicatif::ProgressBar;
 use parallax_detect::percent;
-use parallax_sim::Backend;
 use parallax_scene::Scene;
+use parallax_sim::Backend;
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
 use progress::Progress;
 use std::path::{Path, PathBuf};
@@ -150,6 +150,33 @@ enum Command {
         /// rosbag2 file for `ros2 bag play`) [default: the scene's record.profile].
         #[arg(long, value_parser = record_profile)]
         profile: Option<parallax_scene::RecordProfile>,
+        #[command(flatten)]
+        system: SystemArgs,
+    },
+    /// Which stage to fix: re-run a failed run (a collision or a nuisance stop) with one stage
+    /// at a time replaced by its ideal — ground-truth segmentation, ground-truth depth at the
+    /// keypoints, an ideal sensor, zero response latency, the stopping-distance policy — then
+    /// two at a time if none alone removes the failure; print which do.
+    Explain {
+        /// A scene file, or with --plan one of the plan's run ids (as results.jsonl names it).
+        target: String,
+        /// The plan whose run `TARGET` is.
+        #[arg(long)]
+        plan: Option<PathBuf>,
+        /// The scene's seed (distributions sampled anew) [default: the scene's `seed`].
+        #[arg(long, conflicts_with = "plan")]
+        seed: Option<u64>,
+        /// Segmenter of the run to explain [default: the scene's detector.segmenter].
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
+        /// Re-runs at once [default: the number of cores].
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
+        jobs: Option<usize>,
+        /// Also write the diagnosis as JSON here.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
         #[command(flatten)]
         system: SystemArgs,
     },
@@ -509,6 +536,10 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 }
                 _ => Ok(()),
             }
+        }
+        Command::Explain { target, plan, seed, segmenter, jobs, json, backend, system } => {
+            let opts = system.apply(RunOptions { backend, segmenter, ..Default::default() });
+            explain(&target, plan.as_deref(), seed, opts, jobs.unwrap_or(cores), json.as_deref())
         }
         Command::Snapshot { scene, out, backend } => snapshot(&Scene::from_file(&scene).bad_input()?, &out, backend),
         Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
@@ -1190,6 +1221,47 @@ fn print_summary(scene: &Scene, s: &RunSummary) {
 
 /// Writes what the rig sees at t = 0: both images, the GT depth (grey, near = white), the
 /// GT classes and the detector's obstacle mask, as PNGs.
+/// `parallax explain`.
+fn explain(
+    target: &str,
+    plan: Option<&Path>,
+    seed: Option<u64>,
+    opts: RunOptions,
+    jobs: usize,
+    json: Option<&Path>,
+) -> Result<(), Failure> {
+    let (scene, opts) = match plan {
+        Some(plan) => parallax_eval::sweep::run_of(&parallax_eval::sweep::Plan::from_file(plan)?, target, opts)?,
+        None => {
+            let scene = match seed {
+                Some(seed) => Scene::from_file_seeded(target, seed),
+                None => Scene::from_file(target),
+            };
+            (scene.bad_input()?, opts)
+        }
+    };
+    opts.segmenter_for(&scene).map_err(|e| format!("{target}: {e}")).bad_input()?;
+    opts.clients_for(&scene).map_err(|e| format!("{target}: {e}")).bad_input()?;
+    let e = parallax_eval::explain::explain(&scene, &opts, jobs)?;
+    let cause = e.cause.map_or(String::new(), |c| format!("; cause from ground truth: {}", c.name()));
+    println!("explain    `{}` (seed {}): {}{cause}", e.scene, e.seed, e.ending.words);
+    for i in &e.already_ideal {
+        println!("ideal      already: {}", i.words());
+    }
+    for t in &e.trials {
+        let with = t.ideals.iter().map(|i| i.words()).collect::<Vec<_>>().join(" + ");
+        let mark = if t.ending.failed { "still fails" } else { "FIXED" };
+        println!("with       {with}: {} — {mark}", t.ending.words);
+    }
+    println!("verdict    {}", e.verdict());
+    if let Some(p) = json {
+        std::fs::write(p, serde_json::to_string_pretty(&e).expect("explanations serialise") + "\n")
+            .with_context(|| format!("writing {}", p.display()))?;
+        println!("json       {}", p.display());
+    }
+    Ok(())
+}
+
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
     let (frame, dets) = parallax_sim::first_frame(scene, backend).runtime()?;
     let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);

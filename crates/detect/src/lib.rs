@@ -11,7 +11,9 @@
 //! ground truth) and a [`Segmentation`]. Output: [`Detections`].
 //!
 //! Must not: read the clock (callers time it), decide braking, or look at ground truth
-//! except through [`GtSegmenter`]. Drivable classes (ground) are never obstacles.
+//! except through its oracles, which diagnosis asks for: [`GtSegmenter`] and `oracle_depth`
+//! (each keypoint's true depth in place of its match). Drivable classes (ground) are never
+//! obstacles.
 //!
 //! Beyond the paper, each off by default: [`track`] (objects tracked across frames, filtered
 //! depth with outlier gating) for `[detector] tracking = true`; a left–right consistency
@@ -105,8 +107,18 @@ impl Detector {
                 let pts = keypoints::keypoints(&g.spans, self.config.keypoints, self.config.window, inside);
                 let kps: [Keypoint; 5] = std::array::from_fn(|i| {
                     let (x, y) = pts[i];
-                    let disparity =
-                        self.matcher.disparity(left, right, x.round() as i32, y.round() as i32, &mut self.scratch);
+                    let disparity = match self.config.oracle_depth {
+                        // The oracle: the disparity of the true depth at the point's pixel (at
+                        // infinity where it shows the sky).
+                        true => {
+                            let (px, py) = ((x.round() as usize).min(w - 1), (y.round() as usize).min(h - 1));
+                            let z = frame.left.depth[py * w + px];
+                            if z.is_finite() && z > 0.0 { Ok(fb / z - k.doffs) } else { Err(MatchFailure::NoDisparity) }
+                        }
+                        false => {
+                            self.matcher.disparity(left, right, x.round() as i32, y.round() as i32, &mut self.scratch)
+                        }
+                    };
                     let nearer_than = (disparity == Err(MatchFailure::OutOfRange)).then_some(bound);
                     let measured = disparity.ok().map(|d| fb / (d + k.doffs));
                     let depth = measured.or(nearer_than.filter(|_| counts_unmeasured));
@@ -568,6 +580,29 @@ mod tests {
         let (frame, seg) = flat((150, 180, 100, 130));
         let o = &Detector::new(config).detect(&frame, &seg).objects[0];
         assert!(o.area < 1536 && !o.unmeasured && !o.obstacle, "{} px", o.area);
+    }
+
+    #[test]
+    fn the_depth_oracle_reads_each_keypoint_s_true_depth_where_matching_could_not() {
+        // A flat rectangle: no keypoint matches. Its true depth 1.7 m, the sky beyond it.
+        let (mut frame, seg) = synthetic(25.0, (100, 220, 60, 180));
+        for (i, &l) in seg.labels.iter().enumerate() {
+            if l == 7 {
+                (frame.left.grey[i], frame.right.grey[i]) = (90, 90);
+            }
+        }
+        frame.left.depth = seg.labels.iter().map(|&l| if l == 7 { 1.7 } else { f32::INFINITY }).collect();
+        let inset = DetectorSettings { keypoints: KeypointMode::Inset, ..Default::default() };
+        let o = &Detector::new(inset.clone()).detect(&frame, &seg).objects[0];
+        assert!(o.depth.is_none() && !o.obstacle);
+        let oracle = DetectorSettings { oracle_depth: true, ..inset };
+        let o = &Detector::new(oracle.clone()).detect(&frame, &seg).objects[0];
+        assert!(o.keypoints.iter().all(|k| k.depth.is_some_and(|z| (z - 1.7).abs() < 1e-5)), "{:?}", o.keypoints);
+        assert!(o.obstacle, "within the 2.5 m threshold");
+        // Where the truth is the sky, the point is at infinity: no depth.
+        frame.left.depth.fill(f32::INFINITY);
+        let o = &Detector::new(oracle).detect(&frame, &seg).objects[0];
+        assert!(o.keypoints.iter().all(|k| k.disparity == Err(MatchFailure::NoDisparity)) && o.depth.is_none());
     }
 
     #[test]

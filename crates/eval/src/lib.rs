@@ -9,6 +9,7 @@
 //! to make it pass.
 
 mod error;
+pub mod explain;
 pub mod middlebury;
 pub mod report;
 pub mod results;

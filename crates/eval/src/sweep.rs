@@ -567,6 +567,25 @@ pub fn run_plan(
     })
 }
 
+/// The scene and options of `plan`'s run `id` (as `results.jsonl` names it), on `opts`
+/// (its backend, the command line's programs): the run as the sweep ran it.
+pub fn run_of(plan: &Plan, id: &str, opts: RunOptions) -> Result<(Scene, RunOptions), EvalError> {
+    let runs = plan.runs();
+    let Some(run) = runs.iter().find(|r| r.id == id) else {
+        let near = runs.iter().map(|r| r.id.as_str()).min_by_key(|r| strsim::levenshtein(r, id)).unwrap_or("");
+        return Err(EvalError::Input(format!("plan `{}` has no run `{id}` (the nearest: `{near}`)", plan.name)));
+    };
+    let opts = RunOptions {
+        segmenter: opts.segmenter.clone().or(segmenter_of(run)?),
+        baseline_every: None,
+        allow_commands: opts.allow_commands || plan.allow_commands,
+        detector_cmd: opts.detector_cmd.or_else(|| plan.detector_cmd.clone()),
+        controller_cmd: opts.controller_cmd.or_else(|| plan.controller_cmd.clone()),
+        ..opts
+    };
+    Ok((scene_of(plan, run)?, opts))
+}
+
 fn one_run(
     plan: &Plan,
     run: &RunSpec,

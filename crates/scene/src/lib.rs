@@ -419,6 +419,11 @@ pub struct DetectorSettings {
     /// disparity that does not come back within 1 px (`inconsistent`). Off: the paper's
     /// one-way matching.
     pub lr_check: bool,
+    /// An oracle for diagnosis (`parallax explain`): every keypoint's depth is the true depth
+    /// at its pixel (the renderer's), not block matching's; segmentation, keypoints,
+    /// aggregation and the threshold as configured. Off: the paper's matching.
+    #[serde(skip_serializing_if = "std::ops::Not::not")]
+    pub oracle_depth: bool,
     /// `free` (the paper's) or `obstacle`: what an unmeasured point or object means.
     pub unmeasured: Unmeasured,
     /// Smallest share of the image an object without any depth must cover to count as an
@@ -449,6 +454,7 @@ impl Default for DetectorSettings {
             min_area_px: 30,
             tracking: false,
             lr_check: false,
+            oracle_depth: false,
             unmeasured: Unmeasured::Free,
             unmeasured_area: 0.02,
             segmenter: "learned".into(),
