@@ -355,6 +355,10 @@ enum Command {
         /// on the merge.
         #[arg(long)]
         fail_unless_safe: bool,
+        /// Diagnose every failed run as `parallax explain` does (up to 15 more runs each): the
+        /// report's failures say which stage fixes each.
+        #[arg(long)]
+        explain: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
         /// (--allow-commands also lets the plan start what its `sweep.detector` /
@@ -609,9 +613,10 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             jobs,
             force,
             fail_unless_safe,
+            explain,
             backend,
             system,
-        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, system, backend),
+        } => eval(&plan, &out, shard.as_deref(), shards, jobs, force, fail_unless_safe, explain, system, backend),
         Command::Eval { .. } => Err(Failure {
             exit: Exit::BadInput,
             error: anyhow::anyhow!(
@@ -901,11 +906,13 @@ fn eval(
     jobs: Option<usize>,
     force: bool,
     fail_unless_safe: bool,
+    explain: bool,
     system: SystemArgs,
     backend: Backend,
 ) -> Result<(), Failure> {
     use parallax_eval::sweep::{Plan, Shard, claim_output, run_plan};
     let plan = Plan {
+        explain,
         allow_commands: system.allow_commands,
         detector_cmd: system.detector_cmd.map(|c| c.0),
         controller_cmd: system.controller_cmd.map(|c| c.0),

@@ -300,7 +300,7 @@ fn recording(
 /// side.
 fn closed_loop(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     let loop_scene =
-        Scene::from_file(&repo("scenes/box_ahead_10ms.toml")).context("bench needs scenes/box_ahead_10ms.toml")?;
+        Scene::from_file(repo("scenes/box_ahead_10ms.toml")).context("bench needs scenes/box_ahead_10ms.toml")?;
     let mut long = loop_scene.clone();
     long.robot.speed = 0.0;
     long.duration_s = (frames.min(100) as f64 / long.rig.rate_hz as f64).max(1.0);

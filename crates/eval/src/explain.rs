@@ -155,6 +155,22 @@ impl Explanation {
 pub fn explain(scene: &Scene, opts: &RunOptions, jobs: usize) -> Result<Explanation, EvalError> {
     let opts = RunOptions { record: None, ..opts.clone() };
     let stages = StagePool::default();
+    let base = stages
+        .run(scene, &opts)
+        .and_then(RunSummary::failed)
+        .map_err(EvalError::sim(format!("{}: the run to explain", scene.name)))?;
+    explain_run(scene, &opts, &base, &stages, jobs)
+}
+
+/// [`explain`] of a run already made (`base`), on `stages`.
+pub(crate) fn explain_run(
+    scene: &Scene,
+    opts: &RunOptions,
+    base: &RunSummary,
+    stages: &StagePool,
+    jobs: usize,
+) -> Result<Explanation, EvalError> {
+    let opts = RunOptions { record: None, baseline_every: None, ..opts.clone() };
     let run = |ideals: &[Ideal]| -> Result<Trial, EvalError> {
         let (mut scene, mut opts) = (scene.clone(), opts.clone());
         for i in ideals {
@@ -165,11 +181,6 @@ pub fn explain(scene: &Scene, opts: &RunOptions, jobs: usize) -> Result<Explanat
         let summary = stages.run(&scene, &opts).and_then(RunSummary::failed).map_err(EvalError::sim(context))?;
         Ok(Trial { ideals: ideals.to_vec(), ending: Ending::of(&summary) })
     };
-    let base = stages
-        .run(scene, &opts)
-        .and_then(RunSummary::failed)
-        .map_err(EvalError::sim(format!("{}: the run to explain", scene.name)))?;
-    let ending = Ending::of(&base);
     let mut already = vec![];
     for i in Ideal::ALL {
         if i.already(scene, &opts)? {
@@ -180,7 +191,7 @@ pub fn explain(scene: &Scene, opts: &RunOptions, jobs: usize) -> Result<Explanat
         scene: scene.name.clone(),
         seed: scene.seed,
         cause: base.cause.as_ref().map(|d| d.cause),
-        ending,
+        ending: Ending::of(base),
         already_ideal: already.clone(),
         trials: vec![],
         fixed_by: vec![],
@@ -193,8 +204,11 @@ pub fn explain(scene: &Scene, opts: &RunOptions, jobs: usize) -> Result<Explanat
     let pairs: Vec<Vec<Ideal>> =
         open.iter().enumerate().flat_map(|(k, &a)| open[k + 1..].iter().map(move |&b| vec![a, b])).collect();
     for sets in [singles, pairs] {
-        let trials =
-            crate::on_joined_pool(jobs, || sets.par_iter().map(|s| run(s)).collect::<Result<Vec<Trial>, _>>())??;
+        let trials: Vec<Trial> = match jobs {
+            // Inside a sweep's worker: one after the other, on the worker's stages.
+            1 => sets.iter().map(|s| run(s)).collect::<Result<_, _>>()?,
+            _ => crate::on_joined_pool(jobs, || sets.par_iter().map(|s| run(s)).collect::<Result<Vec<Trial>, _>>())??,
+        };
         out.fixed_by = trials.iter().filter(|t| !t.ending.failed).map(|t| t.ideals.clone()).collect();
         out.trials.extend(trials);
         if !out.fixed_by.is_empty() {

@@ -76,6 +76,9 @@ pub struct RunRecord {
     pub first_frame: Option<Shot>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub decisive_frame: Option<Shot>,
+    /// Which stage fixes the failure (`parallax eval --explain`), for a failed run.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explained: Option<crate::explain::Explanation>,
 }
 
 /// The folder of a results folder that holds the runs' pictures.

@@ -79,6 +79,11 @@ pub struct Plan {
     pub detector_cmd: Option<Vec<String>>,
     #[serde(skip)]
     pub controller_cmd: Option<Vec<String>>,
+    /// Diagnose every failed run as it fails (`--explain`: `parallax explain`'s re-runs, up to
+    /// 15 a failure): the report's failures then say which stage fixes each. Never read from
+    /// the file.
+    #[serde(skip)]
+    pub explain: bool,
 }
 
 fn default_target_rate() -> f64 {
@@ -615,6 +620,10 @@ fn one_run(
     let keep = |picture: Option<parallax_sim::Picture>, role: &str| {
         picture.map(|p| crate::results::Shot::write(out, run.index, role, &p)).transpose()
     };
+    let explained = match summary.cause.is_some() && plan.explain {
+        true => Some(crate::explain::explain_run(&scene, &o, &summary, stages, 1)?),
+        false => None,
+    };
     let first_frame = keep(pictures.first.filter(|_| run.seed == 0), "first")?;
     let decisive_frame = keep(pictures.decisive, "decisive")?;
     Ok(RunRecord {
@@ -639,6 +648,7 @@ fn one_run(
         summary,
         first_frame,
         decisive_frame,
+        explained,
     })
 }
 

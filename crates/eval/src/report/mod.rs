@@ -662,6 +662,8 @@ pub struct FailedRun {
     /// The impact speed of a collision (m/s); None: a nuisance stop.
     pub impact_speed: Option<f64>,
     pub diagnosis: parallax_sim::cause::Diagnosis,
+    /// Which stage fixes it, when the sweep was asked to explain (`--explain`).
+    pub fixed_by: Option<String>,
 }
 
 /// Everything a report says, computed from a results folder alone (its [`Header`], its run
@@ -715,7 +717,8 @@ impl Report {
                         Outcome::Collided { impact_speed, .. } => Some(impact_speed as f64),
                         _ => None,
                     };
-                    Some(FailedRun { id: r.id.clone(), impact_speed, diagnosis: r.summary.cause.clone()? })
+                    let fixed_by = r.explained.as_ref().map(|e| e.verdict());
+                    Some(FailedRun { id: r.id.clone(), impact_speed, diagnosis: r.summary.cause.clone()?, fixed_by })
                 })
                 .collect(),
             samples: samples.into_iter().map(|(_, f)| f).collect(),
@@ -923,22 +926,31 @@ impl Report {
     fn failures_section(&self) -> Section {
         let mut blocks = vec![Block::Paragraph("Causes (docs/causes.md): computed from ground truth at the decisive frame — the last frame on which braking could still have stopped the robot, or the frame that decided a nuisance stop.".into())];
         if !self.failures.is_empty() {
+            // With `--explain`, a column of which stage fixes each failure.
+            let explained = self.failures.iter().any(|f| f.fixed_by.is_some());
             let rows = self
                 .failures
                 .iter()
                 .map(|f| {
                     let d = &f.diagnosis;
-                    vec![
+                    let mut row = vec![
                         f.id.clone(),
                         f.impact_speed.map_or("nuisance stop".into(), |v| format!("collided at {v:.2} m/s")),
                         d.cause.name().into(),
                         if d.avoidable { "yes" } else { "no" }.into(),
                         format!("{:.2} s", d.time),
                         d.detail.clone(),
-                    ]
+                    ];
+                    if explained {
+                        row.push(f.fixed_by.clone().unwrap_or_else(|| "–".into()));
+                    }
+                    row
                 })
                 .collect();
-            let head = vec!["run", "outcome", "cause", "avoidable", "decisive frame", "detail"];
+            let mut head = vec!["run", "outcome", "cause", "avoidable", "decisive frame", "detail"];
+            if explained {
+                head.push("which stage fixes it (explain)");
+            }
             blocks.push(Block::Table(Table { head, rows }));
         }
         Section { title: format!("Failures: {} runs, each with its cause", self.failures.len()).into(), blocks }
@@ -1108,6 +1120,7 @@ mod tests {
             summary: s,
             first_frame: None,
             decisive_frame: None,
+            explained: None,
         }
     }
 
