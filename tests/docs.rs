@@ -67,13 +67,14 @@ fn reference_page_documents_exactly_the_schema() {
 }
 
 /// Every test `docs/rules.md` names exists: `crate::module::name`, `file::name` or
-/// `…name` (the module of the name before it), each a `fn name` somewhere in the sources.
+/// `…name` (the module of the name before it), each a `fn name` somewhere in the sources (a
+/// `def name` in the Python package's tests).
 #[test]
 fn every_test_the_rules_name_exists() {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
     let rules = std::fs::read_to_string(root.join("docs/rules.md")).unwrap();
     let mut sources = String::new();
-    let mut stack = vec![root.join("crates"), root.join("tests"), root.join("src")];
+    let mut stack = vec![root.join("crates"), root.join("tests"), root.join("src"), root.join("python/tests")];
     while let Some(dir) = stack.pop() {
         for entry in std::fs::read_dir(&dir).unwrap().flatten() {
             let path = entry.path();
@@ -81,6 +82,8 @@ fn every_test_the_rules_name_exists() {
                 stack.push(path);
             } else if path.extension().is_some_and(|e| e == "rs") {
                 sources += &std::fs::read_to_string(&path).unwrap();
+            } else if path.extension().is_some_and(|e| e == "py") {
+                sources += &std::fs::read_to_string(&path).unwrap().replace("def test_", "fn test_");
             }
         }
     }

@@ -22,9 +22,18 @@ from typing import Any
 from ._parallax import Sim as _Sim
 from ._parallax import __version__
 from ._parallax import detect as _detect
+from ._parallax import SIGNALS
+from ._parallax import robustness as _robustness
 from ._parallax import run as _run
 
-__all__ = ["Sim", "detect", "run", "__version__"]
+__all__ = ["Sim", "SIGNALS", "detect", "robustness", "run", "__version__"]
+
+
+def robustness(requirement: str, trace: dict[str, Any]) -> float:
+    """Parallax's robustness of `requirement` (the language of `[expect] require`, see
+    docs/rules.md) on a run's `trace` (`run(...)["trace"]`, kept when the scene states
+    requirements): >= 0 when it holds, by how much."""
+    return _robustness(requirement, json.dumps(trace))
 
 
 def detect(scene: str | os.PathLike, left, right, segmenter: str | None = None, instance=None, klass=None, speed: float = 0.0):

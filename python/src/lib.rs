@@ -380,6 +380,18 @@ fn run(
     Ok(serde_json_string(&summary))
 }
 
+/// The robustness of the requirement `formula` (`[expect] require`'s language) on a run's
+/// `trace` (a summary's `trace`, as JSON): Parallax's own evaluation, for checking it.
+#[pyfunction]
+fn robustness(formula: &str, trace: &str) -> PyResult<f64> {
+    let f: parallax_scene::stl::Formula = formula
+        .parse()
+        .map_err(|e: parallax_scene::stl::ParseError| PyValueError::new_err(format!("{} (at {})", e.message, e.at)))?;
+    let trace: parallax_scene::stl::Trace =
+        serde_json::from_str(trace).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(f.robustness(&trace))
+}
+
 /// The paper's detector of `scene` (its settings, its calibrated rig) on one rectified RGB
 /// pair: `(mask, objects)` as in an observation. `segmenter`: as for `Sim`; the GT segmenter
 /// reads `instance` and `klass` (the observation's ground truth), which it then needs.
@@ -437,6 +449,8 @@ fn _parallax(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Sim>()?;
     m.add_function(wrap_pyfunction!(detect, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(robustness, m)?)?;
+    m.add("SIGNALS", parallax_scene::stl::SIGNALS.iter().map(|(n, _)| *n).collect::<Vec<_>>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

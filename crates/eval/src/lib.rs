@@ -149,6 +149,18 @@ pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
         };
         add("stop_clearance_m", format!("stopped {lo}–{hi} m short"), got, pass);
     }
+    // Temporal requirements: each holds when its robustness is ≥ 0 (the scene check parsed
+    // them; the run kept its signals because they are there).
+    for text in &expect.require {
+        let formula: parallax_scene::stl::Formula = text.parse().expect("the scene check parsed it");
+        match &s.trace {
+            Some(trace) => {
+                let r = formula.robustness(trace);
+                add("require", text.clone(), format!("robustness {r:+.3}"), r >= 0.0);
+            }
+            None => add("require", text.clone(), "no signals kept".into(), false),
+        }
+    }
     out
 }
 
@@ -536,6 +548,7 @@ pub(crate) mod testing {
             recording_bytes: None,
             controller: "threshold".into(),
             error: None,
+            trace: None,
         }
     }
 }

@@ -343,6 +343,16 @@ fn check_expectations(e: &Expect, table: Vec<Seg>) -> Result<(), Invalid> {
     {
         return Err(Invalid { path: at("stop_clearance_m"), message: "must be [lo, hi] with 0 <= lo <= hi".into() });
     }
+    for (i, text) in e.require.iter().enumerate() {
+        if let Err(err) = text.parse::<crate::stl::Formula>() {
+            let mut path = at("require");
+            path.push(Seg::Index(i));
+            return Err(Invalid {
+                path,
+                message: format!("{} (at character {} of `{text}`)", err.message, err.at + 1),
+            });
+        }
+    }
     if e.known_failure.as_deref().is_some_and(|w| w.trim().is_empty()) {
         return Err(Invalid { path: at("known_failure"), message: "must say why the scene fails".into() });
     }

@@ -17,6 +17,7 @@ mod check;
 pub mod load;
 pub mod map;
 pub mod route;
+pub mod stl;
 pub mod surface;
 
 pub use load::SceneError;
@@ -296,6 +297,10 @@ pub struct Expect {
     /// stops, and not absurdly early.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub stop_clearance_m: Option<[f64; 2]>,
+    /// Temporal requirements over the run's signals (`docs/rules.md`, [`stl`]), each with a
+    /// robustness: `["always (clearance >= 0.3)", "always (path_clear -> not brake)"]`.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub require: Vec<String>,
     /// A known limitation: the keys above say what *should* happen, this says why it does not
     /// yet. The scene reports XFAIL while a check fails, and XPASS — a failure of the suite,
     /// so that the fix is noticed and this key removed — once every check passes.
@@ -334,9 +339,16 @@ impl Expect {
             min_recall: o.min_recall.or(self.min_recall),
             min_precision: o.min_precision.or(self.min_precision),
             stop_clearance_m: o.stop_clearance_m.or(self.stop_clearance_m),
+            require: if o.require.is_empty() { self.require.clone() } else { o.require.clone() },
             known_failure: o.known_failure.clone().or_else(|| self.known_failure.clone()),
             segmenter: Default::default(),
         }
+    }
+
+    /// Whether it, or a segmenter's table in it, states temporal requirements: the run must
+    /// keep its signals ([`stl::Trace`]).
+    pub fn requires(&self) -> bool {
+        !self.require.is_empty() || self.segmenter.values().any(Expect::requires)
     }
 
     /// True when the table states at least one thing to check about a run.

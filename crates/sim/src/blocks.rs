@@ -17,7 +17,7 @@ use parallax_control::{Controller, ControllerConfig, Policy};
 use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, track::Tracker};
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::Renderer;
-use parallax_scene::{BrakePolicy, Scene};
+use parallax_scene::{BrakePolicy, Expect, Scene};
 use parallax_types::{
     BlockError, BrakeControl, Clearance, Collision, Decision, Detections, ObstaclePose, Perceiver, Percept, Rig,
     RigModel, RobotState, Segmentation, Segmenter, StereoFrame,
@@ -314,6 +314,8 @@ pub(crate) struct Evidence {
     brake_onset: Option<(f64, f32)>,
     onset: Option<glam::Vec3>,
     ttc_at_brake: Option<f32>,
+    /// The signals requirements are over, when the scene states any.
+    trace: Option<parallax_scene::stl::Trace>,
 }
 
 impl Evidence {
@@ -347,6 +349,10 @@ impl Evidence {
             brake_onset: None,
             onset: None,
             ttc_at_brake: None,
+            trace: scene.expect.as_ref().is_some_and(Expect::requires).then(|| parallax_scene::stl::Trace {
+                time: vec![],
+                values: vec![vec![]; parallax_scene::stl::SIGNALS.len()],
+            }),
         }
     }
 
@@ -426,6 +432,26 @@ impl Evidence {
                 reach_m: decision.reach,
                 closing_speed: decision.closing_speed,
             });
+        }
+        if let Some(trace) = self.trace.as_mut() {
+            let in_path = seen.iter().any(|s| s.in_path);
+            let depth_error = seen
+                .iter()
+                .filter(|s| s.in_path)
+                .filter_map(|s| s.depth.map(|d| (d - s.true_depth).abs() as f64))
+                .fold(0.0, f64::max);
+            let clearance = done.captured.clearance.distance as f64;
+            // In `SIGNALS` order: clearance, speed, brake, in_path, path_clear, depth_error.
+            let values = [
+                clearance,
+                robot.speed as f64,
+                decision.brake as u8 as f64,
+                in_path as u8 as f64,
+                !cause::brake_needed(&seen) as u8 as f64,
+                depth_error,
+            ];
+            trace.time.push(frame.time);
+            trace.values.iter_mut().zip(values).for_each(|(v, x)| v.push(x));
         }
         self.was_braking = decision.brake;
         self.facts.push(FrameFacts { time: frame.time, speed: robot.speed, brake: decision.brake, sightings: seen });
@@ -530,6 +556,7 @@ impl Evidence {
             recording_bytes: None,
             controller: String::new(),
             error: None,
+            trace: self.trace,
         }
     }
 }

@@ -188,6 +188,10 @@ pub struct RunSummary {
     /// the frame; the outcome is `interrupted` there). None: it did not.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub error: Option<String>,
+    /// The run's signals on every processed frame (`parallax_scene::stl::SIGNALS`), kept when
+    /// its scene states requirements over them (`[expect] require`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trace: Option<parallax_scene::stl::Trace>,
 }
 
 impl RunSummary {
