@@ -88,66 +88,93 @@ pub struct Check {
     pub wanted: String,
     pub got: String,
     pub pass: bool,
+    /// How far the run was from violating it (≥ 0 exactly when it passes), in the check's own
+    /// unit: metres of clearance to spare, seconds of margin, m/s² of deceleration, a fraction
+    /// of recall; for yes/no checks a count (`docs/rules.md`, *Robustness of the checks*). A
+    /// search moves toward failures by it before it finds one.
+    pub robustness: f64,
 }
 
 /// Checks every expectation of `expect` against the run `s`.
 pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
     let mut out = vec![];
-    let mut add = |name, wanted: String, got: String, pass| out.push(Check { name, wanted, got, pass });
+    let mut add = |name, wanted: String, got: String, robustness: f64| {
+        out.push(Check { name, wanted, got, pass: robustness >= 0.0, robustness })
+    };
     let (collided, impact) = match s.outcome {
-        Outcome::Collided { impact_speed, .. } => (true, Some(impact_speed)),
+        Outcome::Collided { impact_speed, .. } => (true, Some(impact_speed as f64)),
         _ => (false, None),
     };
+    // Not colliding holds by the smallest clearance; colliding, by the impact speed.
+    let no_collision = impact.map_or(s.min_clearance_m as f64, |v| -v.max(f64::MIN_POSITIVE));
     if let Some(want) = expect.collided {
-        add("collided", want.to_string(), collided.to_string(), collided == want);
+        let r = match (want, impact) {
+            (false, _) => no_collision,
+            (true, Some(v)) => v,
+            (true, None) => -(s.min_clearance_m as f64).max(f64::MIN_POSITIVE),
+        };
+        add("collided", want.to_string(), collided.to_string(), r);
     }
     if let Some(want) = expect.braked {
         let got = s.brake_onset_s.is_some();
         let detail = s.brake_onset_s.map_or("false".into(), |t| format!("true (at {t:.3} s)"));
-        add("braked", want.to_string(), detail, got == want);
-    }
-    if let Some(t) = expect.stopped_within_s {
-        let (got, pass) = match s.outcome {
-            Outcome::Stopped { time, .. } => (format!("stopped at {time:.3} s"), time <= t),
-            Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), false),
-            Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), false),
-            Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), false),
+        // Counted in brake-on decisions: how many there were (braked = true wants one).
+        let ons = s.brake_events.iter().filter(|e| e.brake).count().max(got as usize) as f64;
+        let r = match (want, got) {
+            (true, true) => ons - 1.0,
+            (true, false) => -1.0,
+            (false, true) => -ons,
+            (false, false) => 0.0,
         };
-        add("stopped_within_s", format!("<= {t} s"), got, pass);
+        add("braked", want.to_string(), detail, r);
+    }
+    // Seconds short of stopping by `t`: the run's end (or its collision) past `t` counts.
+    let stopped_by = |t: f64| match s.outcome {
+        Outcome::Stopped { time, .. } => (format!("stopped at {time:.3} s"), t - time),
+        Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), -(time - t).abs().max(1e-3)),
+        Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), -(time - t).abs().max(1e-3)),
+        Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), -(time - t).abs().max(1e-3)),
+    };
+    if let Some(t) = expect.stopped_within_s {
+        let (got, r) = stopped_by(t);
+        add("stopped_within_s", format!("<= {t} s"), got, r);
     }
     if let Some(c) = expect.min_clearance_m {
         let got = s.min_clearance_m as f64;
-        add("min_clearance_m", format!(">= {c} m"), format!("{got:.3} m"), got >= c);
+        add("min_clearance_m", format!(">= {c} m"), format!("{got:.3} m"), got - c);
     }
     if let Some(a) = expect.max_deceleration {
         let got = s.max_deceleration as f64;
-        add("max_deceleration", format!("<= {a} m/s²"), format!("{got:.2} m/s²"), got <= a);
+        add("max_deceleration", format!("<= {a} m/s²"), format!("{got:.2} m/s²"), a - got);
     }
     if let Some(v) = expect.max_impact_speed {
         let got = impact.map_or("no collision".into(), |i| format!("{i:.2} m/s"));
-        add("max_impact_speed", format!("<= {v} m/s"), got, impact.is_none_or(|i| i as f64 <= v));
+        add("max_impact_speed", format!("<= {v} m/s"), got, v - impact.unwrap_or(0.0));
     }
     // Over an empty truth mask recall is not applicable (and precision with nothing
     // flagged): an expectation on it cannot be met, so the scene says so instead of passing.
     let fraction = |v: Option<f64>, none: &str| v.map_or_else(|| format!("n/a ({none})"), |v| format!("{v:.3}"));
+    let above = |got: Option<f64>, want: f64| got.map_or(-want.max(f64::MIN_POSITIVE), |g| g - want);
     if let Some(r) = expect.min_recall {
         let got = s.mask.recall();
-        add("min_recall", format!(">= {r}"), fraction(got, "no true obstacle pixels"), got.is_some_and(|g| g >= r));
+        add("min_recall", format!(">= {r}"), fraction(got, "no true obstacle pixels"), above(got, r));
     }
     if let Some(p) = expect.min_precision {
         let got = s.mask.precision();
-        add("min_precision", format!(">= {p}"), fraction(got, "nothing flagged"), got.is_some_and(|g| g >= p));
+        add("min_precision", format!(">= {p}"), fraction(got, "nothing flagged"), above(got, p));
     }
     if let Some([lo, hi]) = expect.stop_clearance_m {
-        let (got, pass) = match s.outcome {
+        let (got, r) = match s.outcome {
             Outcome::Stopped { clearance, .. } => {
-                (format!("stopped {clearance:.3} m short"), (lo..=hi).contains(&(clearance as f64)))
+                let c = clearance as f64;
+                (format!("stopped {clearance:.3} m short"), (c - lo).min(hi - c))
             }
-            Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), false),
-            Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), false),
-            Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), false),
+            // Not stopped: short by the impact speed, or by stopping at all.
+            Outcome::Collided { time, .. } => (format!("collided at {time:.3} s"), no_collision),
+            Outcome::TimedOut { time, .. } => (format!("still moving at {time:.3} s"), -1.0),
+            Outcome::Interrupted { time, .. } => (format!("interrupted at {time:.3} s"), -1.0),
         };
-        add("stop_clearance_m", format!("stopped {lo}–{hi} m short"), got, pass);
+        add("stop_clearance_m", format!("stopped {lo}–{hi} m short"), got, r);
     }
     // Temporal requirements: each holds when its robustness is ≥ 0 (the scene check parsed
     // them; the run kept its signals because they are there).
@@ -156,9 +183,9 @@ pub fn check(expect: &Expect, s: &RunSummary) -> Vec<Check> {
         match &s.trace {
             Some(trace) => {
                 let r = formula.robustness(trace);
-                add("require", text.clone(), format!("robustness {r:+.3}"), r >= 0.0);
+                add("require", text.clone(), if r >= 0.0 { "it holds" } else { "it is violated" }.into(), r);
             }
-            None => add("require", text.clone(), "no signals kept".into(), false),
+            None => add("require", text.clone(), "no signals kept".into(), f64::NEG_INFINITY),
         }
     }
     out
@@ -235,7 +262,9 @@ impl SceneResult {
                 let mut lines: Vec<String> = checks
                     .iter()
                     .filter(|c| !c.pass)
-                    .map(|c| format!("{}: wanted {}, got {}", c.name, c.wanted, c.got))
+                    .map(|c| {
+                        format!("{}: wanted {}, got {} (robustness {:+.3})", c.name, c.wanted, c.got, c.robustness)
+                    })
                     .collect();
                 if let Some(why) = &self.known_failure {
                     lines.push(match self.status() {
@@ -490,7 +519,12 @@ pub fn junit(results: &[SceneResult], run: &SuiteRun) -> String {
         case.set_time(r.wall);
         if let Ok((_, checks)) = &r.result {
             out.push(format!("{}:", r.path.display()));
-            out.extend(checks.iter().map(|c| format!("  {}: wanted {}, got {} ({})", c.name, c.wanted, c.got, c.pass)));
+            out.extend(checks.iter().map(|c| {
+                format!(
+                    "  {}: wanted {}, got {}, robustness {:+.3} ({})",
+                    c.name, c.wanted, c.got, c.robustness, c.pass
+                )
+            }));
         }
         suite.add_test_case(case);
     }
@@ -676,7 +710,13 @@ mod tests {
     }
 
     fn result(checks_pass: bool, known_failure: Option<&str>) -> SceneResult {
-        let check = Check { name: "braked", wanted: "false".into(), got: "true".into(), pass: checks_pass };
+        let check = Check {
+            name: "braked",
+            wanted: "false".into(),
+            got: "true".into(),
+            pass: checks_pass,
+            robustness: if checks_pass { 0.0 } else { -1.0 },
+        };
         SceneResult {
             path: "scenes/x.toml".into(),
             result: Ok((summary(Outcome::Stopped { time: 1.0, clearance: 0.4 }), vec![check])),
@@ -730,6 +770,59 @@ mod tests {
         );
         let gt = e.for_segmenter(SegmenterKind::Gt);
         assert_eq!((gt.braked, gt.known_failure, gt.min_recall), (Some(false), None, Some(0.5)));
+    }
+
+    #[test]
+    fn every_check_passes_exactly_when_its_robustness_is_not_negative() {
+        let outcomes = [
+            Outcome::Stopped { time: 2.0, clearance: 1.7 },
+            Outcome::Stopped { time: 5.0, clearance: 0.0 },
+            Outcome::Collided { time: 1.0, impact_speed: 3.0, obstacle: 0 },
+            Outcome::TimedOut { time: 6.0, clearance: 4.0 },
+            Outcome::Interrupted { time: 1.0, clearance: 2.0 },
+        ];
+        let mut seen = (0, 0);
+        for (k, outcome) in outcomes.into_iter().enumerate() {
+            for min_clearance in [0.0f32, 0.3, 1.7] {
+                let mut s = summary(outcome);
+                s.min_clearance_m = if matches!(outcome, Outcome::Collided { .. }) { 0.0 } else { min_clearance };
+                if k % 2 == 0 {
+                    (s.brake_onset_s, s.mask) = (None, PrecisionRecall::default());
+                }
+                for want in [false, true] {
+                    let e = Expect {
+                        collided: Some(want),
+                        braked: Some(want),
+                        stopped_within_s: Some(3.0),
+                        min_clearance_m: Some(0.3),
+                        max_deceleration: Some(7.8),
+                        max_impact_speed: Some(2.0),
+                        min_recall: Some(0.75),
+                        min_precision: Some(0.9),
+                        stop_clearance_m: Some([1.4, 2.0]),
+                        ..Default::default()
+                    };
+                    for c in check(&e, &s) {
+                        assert_eq!(c.pass, c.robustness >= 0.0, "{c:?} on {outcome:?}");
+                        seen.0 += c.pass as usize;
+                        seen.1 += !c.pass as usize;
+                    }
+                }
+            }
+        }
+        assert!(seen.0 > 20 && seen.1 > 20, "{seen:?}: both kinds covered");
+        // The units: metres of clearance to spare, m/s of impact, seconds of margin.
+        let s = summary(Outcome::Stopped { time: 2.0, clearance: 1.7 });
+        let e = Expect {
+            collided: Some(false),
+            stopped_within_s: Some(3.0),
+            stop_clearance_m: Some([1.4, 2.0]),
+            ..Default::default()
+        };
+        let r: Vec<f64> = check(&e, &s).iter().map(|c| c.robustness).collect();
+        assert!((r[0] - 0.4).abs() < 1e-6 && (r[1] - 1.0).abs() < 1e-9 && (r[2] - 0.3).abs() < 1e-6, "{r:?}");
+        let hit = summary(Outcome::Collided { time: 1.0, impact_speed: 3.0, obstacle: 0 });
+        assert_eq!(check(&Expect { collided: Some(false), ..Default::default() }, &hit)[0].robustness, -3.0);
     }
 
     #[test]
