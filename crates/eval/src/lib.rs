@@ -1,9 +1,11 @@
 //! # parallax-eval — verdicts on runs
 //!
-//! Owns what a run *means*: checking a [`RunSummary`] against its scene's `[expect]`
-//! ([`check`]), running a suite of scenes in parallel ([`run_suite`]) and reporting it as a
-//! table or JUnit XML ([`junit`]), and replaying a recording's frames through the detector
-//! ([`replay`]).
+//! Owns what a run *means*: checking a [`RunSummary`] against its scene's `[expect]`, each
+//! check with its robustness ([`check`]), running a suite of scenes in parallel
+//! ([`run_suite`]) and reporting it as a table or JUnit XML ([`junit`]), replaying a
+//! recording's frames through the detector ([`replay`]), and over many runs: evaluation plans
+//! ([`sweep`], [`results`]), their report ([`report`], written from a results folder alone) and
+//! which stage a failure's fix lies in ([`explain`]).
 //!
 //! Must not: simulate, render or detect itself (it calls `parallax-sim`), or change a scene
 //! to make it pass.
