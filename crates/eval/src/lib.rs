@@ -264,9 +264,7 @@ impl SceneResult {
                 let mut lines: Vec<String> = checks
                     .iter()
                     .filter(|c| !c.pass)
-                    .map(|c| {
-                        format!("{}: wanted {}, got {} (robustness {:+.3})", c.name, c.wanted, c.got, c.robustness)
-                    })
+                    .map(|c| format!("{}: wanted {}, got {}", c.name, c.wanted, c.got))
                     .collect();
                 if let Some(why) = &self.known_failure {
                     lines.push(match self.status() {
