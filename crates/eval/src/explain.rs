@@ -100,8 +100,8 @@ impl Ending {
             Outcome::TimedOut { .. } => "ran to its end without a collision".into(),
             Outcome::Interrupted { .. } => "interrupted".into(),
         };
-        let collided = matches!(s.outcome, Outcome::Collided { .. });
-        Ending { failed: collided || s.nuisance_brake, words }
+        // Failed as the causes count it: collided, or stopped for nothing.
+        Ending { failed: s.cause.is_some(), words }
     }
 }
 

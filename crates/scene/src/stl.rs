@@ -274,11 +274,40 @@ impl std::str::FromStr for Formula {
 }
 
 /// A run's signals: sample times and, per signal of [`SIGNALS`], its values.
-#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct Trace {
     pub time: Vec<f64>,
     /// `values[s][i]`: signal `s` at `time[i]` (booleans as 0 and 1).
     pub values: Vec<Vec<f64>>,
+}
+
+/// One sample of the signals, by name.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Sample {
+    pub clearance: f64,
+    pub speed: f64,
+    pub brake: bool,
+    pub in_path: bool,
+    pub path_clear: bool,
+    pub depth_error: f64,
+}
+
+impl Default for Trace {
+    /// A trace of no samples yet (a row per signal).
+    fn default() -> Trace {
+        Trace { time: vec![], values: vec![vec![]; SIGNALS.len()] }
+    }
+}
+
+impl Trace {
+    /// Appends the sample taken at `time`.
+    pub fn push(&mut self, time: f64, s: Sample) {
+        let b = |x: bool| x as u8 as f64;
+        // In `SIGNALS` order.
+        let values = [s.clearance, s.speed, b(s.brake), b(s.in_path), b(s.path_clear), s.depth_error];
+        self.time.push(time);
+        self.values.iter_mut().zip(values).for_each(|(v, x)| v.push(x));
+    }
 }
 
 impl Formula {

@@ -349,10 +349,7 @@ impl Evidence {
             brake_onset: None,
             onset: None,
             ttc_at_brake: None,
-            trace: scene.expect.as_ref().is_some_and(Expect::requires).then(|| parallax_scene::stl::Trace {
-                time: vec![],
-                values: vec![vec![]; parallax_scene::stl::SIGNALS.len()],
-            }),
+            trace: scene.expect.as_ref().is_some_and(Expect::requires).then(parallax_scene::stl::Trace::default),
         }
     }
 
@@ -440,18 +437,17 @@ impl Evidence {
                 .filter(|s| s.in_path)
                 .filter_map(|s| s.depth.map(|d| (d - s.true_depth).abs() as f64))
                 .fold(0.0, f64::max);
-            let clearance = done.captured.clearance.distance as f64;
-            // In `SIGNALS` order: clearance, speed, brake, in_path, path_clear, depth_error.
-            let values = [
-                clearance,
-                robot.speed as f64,
-                decision.brake as u8 as f64,
-                in_path as u8 as f64,
-                !cause::brake_needed(&seen) as u8 as f64,
-                depth_error,
-            ];
-            trace.time.push(frame.time);
-            trace.values.iter_mut().zip(values).for_each(|(v, x)| v.push(x));
+            trace.push(
+                frame.time,
+                parallax_scene::stl::Sample {
+                    clearance: done.captured.clearance.distance as f64,
+                    speed: robot.speed as f64,
+                    brake: decision.brake,
+                    in_path,
+                    path_clear: !cause::brake_needed(&seen),
+                    depth_error,
+                },
+            );
         }
         self.was_braking = decision.brake;
         self.facts.push(FrameFacts { time: frame.time, speed: robot.speed, brake: decision.brake, sightings: seen });

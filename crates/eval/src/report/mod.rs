@@ -713,10 +713,7 @@ impl Report {
             failures: records
                 .iter()
                 .filter_map(|r| {
-                    let impact_speed = match r.summary.outcome {
-                        Outcome::Collided { impact_speed, .. } => Some(impact_speed as f64),
-                        _ => None,
-                    };
+                    let impact_speed = parse(r).impact_speed;
                     let fixed_by = r.explained.as_ref().map(|e| e.verdict());
                     Some(FailedRun { id: r.id.clone(), impact_speed, diagnosis: r.summary.cause.clone()?, fixed_by })
                 })
