@@ -180,6 +180,56 @@ enum Command {
         #[command(flatten)]
         system: SystemArgs,
     },
+    /// Search a scene family for runs that break its `[expect]` (or, without one, collide):
+    /// a Latin hypercube, then the cross-entropy method over its distributions and --vary
+    /// ranges; shrink each failure to its simplest concrete scene (DIR/failure-K.toml) and
+    /// bisect its boundary along every parameter; DIR/falsify.json and DIR/report.html.
+    Falsify {
+        /// The scene file (a family: its distributions are the space).
+        target: PathBuf,
+        /// Runs of the search (shrinking and boundaries come on top).
+        #[arg(long, value_parser = clap::value_parser!(u64))]
+        budget: u64,
+        /// Output folder (a second call with the same target resumes from its runs).
+        #[arg(long)]
+        out: PathBuf,
+        /// A scene key searched over a range, KEY=LO..HI: speed=1..10, controller.latency_s=0.1..0.5,
+        /// obstacle[0].at[0]=8..20 (repeatable; a last name that one key has will do).
+        #[arg(long, value_name = "KEY=LO..HI")]
+        vary: Vec<parallax_eval::falsify::Vary>,
+        /// A scene key held at a value for every run, KEY=VALUE: controller.policy=stopping-distance
+        /// (repeatable).
+        #[arg(long, value_name = "KEY=VALUE")]
+        set: Vec<parallax_eval::falsify::Setting>,
+        /// Seed of the search.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// cem (a Latin hypercube, then the cross-entropy method) or random (as a sweep draws).
+        #[arg(long, default_value = "cem")]
+        method: parallax_eval::falsify::Method,
+        /// End the search at its first failure.
+        #[arg(long)]
+        stop_at_first: bool,
+        /// How many of the failures found are shrunk and written.
+        #[arg(long, default_value_t = 1)]
+        failures: usize,
+        /// Bisection steps of each boundary.
+        #[arg(long, default_value_t = 7)]
+        boundary_steps: u32,
+        /// Segmenter of every run [default: the scene's detector.segmenter].
+        #[arg(long)]
+        segmenter: Option<SegmenterChoice>,
+        /// Runs at once [default: the number of cores].
+        #[arg(long, value_parser = clap::builder::RangedU64ValueParser::<usize>::new().range(1..=1024))]
+        jobs: Option<usize>,
+        /// Discard runs in --out that another target or requirement made (otherwise refused).
+        #[arg(long)]
+        force: bool,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+        #[command(flatten)]
+        system: SystemArgs,
+    },
     /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
     Snapshot {
         scene: PathBuf,
@@ -544,6 +594,38 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::Explain { target, plan, seed, segmenter, jobs, json, backend, system } => {
             let opts = system.apply(RunOptions { backend, segmenter, ..Default::default() });
             explain(&target, plan.as_deref(), seed, opts, jobs.unwrap_or(cores), json.as_deref())
+        }
+        Command::Falsify {
+            target,
+            budget,
+            out,
+            vary,
+            set,
+            seed,
+            method,
+            stop_at_first,
+            failures,
+            boundary_steps,
+            segmenter,
+            jobs,
+            force,
+            backend,
+            system,
+        } => {
+            let jobs = jobs.unwrap_or(cores);
+            let run = system.apply(RunOptions { backend, segmenter, threads: Some((cores / jobs).max(1)), ..Default::default() });
+            let opts = parallax_eval::falsify::Options {
+                budget,
+                seed,
+                method,
+                stop_at_first,
+                failures,
+                boundary_steps,
+                jobs,
+                run,
+                force,
+            };
+            falsify(&target, &vary, &set, &opts, &out)
         }
         Command::Snapshot { scene, out, backend } => snapshot(&Scene::from_file(&scene).bad_input()?, &out, backend),
         Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
@@ -1266,6 +1348,40 @@ fn explain(
             .with_context(|| format!("writing {}", p.display()))?;
         println!("json       {}", p.display());
     }
+    Ok(())
+}
+
+/// `parallax falsify`.
+fn falsify(
+    target: &Path,
+    vary: &[parallax_eval::falsify::Vary],
+    set: &[parallax_eval::falsify::Setting],
+    opts: &parallax_eval::falsify::Options,
+    out: &Path,
+) -> Result<(), Failure> {
+    use parallax_eval::falsify::{Target, falsify};
+    let t = Target::new(target, vary, set)?;
+    let nominal = t.scene(&t.nominal(), "nominal", &out.join("nominal.toml"))?.0;
+    opts.run.segmenter_for(&nominal).map_err(|e| format!("{}: {e}", target.display())).bad_input()?;
+    opts.run.clients_for(&nominal).map_err(|e| format!("{}: {e}", target.display())).bad_input()?;
+    println!("falsify    {}: {} dimensions, budget {} runs", target.display(), t.dims.len(), opts.budget);
+    for d in &t.dims {
+        println!("space      {} from {}", d.key, d.from);
+    }
+    let progress = Progress::new(0, "{spinner} {pos} runs ({elapsed}) {msg}", PLAIN_EVERY);
+    progress.bar.set_message("searching, then shrinking and bisecting");
+    let f = falsify(&t, opts, out, &|n| {
+        progress.bar.set_position(n);
+        progress.line(false, || format!("falsify    {n} runs made"));
+    })?;
+    progress.bar.finish_and_clear();
+    let r = f.runs;
+    println!("runs       {} search, {} shrinking, {} boundaries, {} replays", r.search, r.shrink, r.boundaries, r.replays);
+    for line in f.lines() {
+        println!("found      {line}");
+    }
+    println!("report     {}", out.join("report.html").display());
+    println!("json       {}", out.join("falsify.json").display());
     Ok(())
 }
 

@@ -92,7 +92,7 @@ pub struct Ending {
 }
 
 impl Ending {
-    fn of(s: &RunSummary) -> Ending {
+    pub(crate) fn of(s: &RunSummary) -> Ending {
         let words = match s.outcome {
             Outcome::Collided { impact_speed, .. } => format!("collided at {impact_speed:.2} m/s"),
             _ if s.nuisance_brake => "stopped for nothing in the path (nuisance stop)".into(),

@@ -12,6 +12,7 @@
 
 mod error;
 pub mod explain;
+pub mod falsify;
 pub mod middlebury;
 pub mod report;
 pub mod results;

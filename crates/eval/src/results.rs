@@ -98,8 +98,13 @@ pub struct Shot {
 impl Shot {
     /// Writes run `index`'s `picture` as `pictures/run-INDEX-ROLE.png` in `dir`.
     pub fn write(dir: &Path, index: u64, role: &str, picture: &parallax_sim::Picture) -> Result<Shot, EvalError> {
+        Shot::save(dir, &format!("run-{index:06}-{role}"), picture)
+    }
+
+    /// Writes `picture` as `pictures/NAME.png` in `dir`.
+    pub fn save(dir: &Path, name: &str, picture: &parallax_sim::Picture) -> Result<Shot, EvalError> {
         use image::ImageEncoder;
-        let file = format!("{PICTURES_DIR}/run-{index:06}-{role}.png");
+        let file = format!("{PICTURES_DIR}/{name}.png");
         let mut png = vec![];
         image::codecs::png::PngEncoder::new(&mut png)
             .write_image(&picture.rgb, picture.width, picture.height, image::ExtendedColorType::Rgb8)

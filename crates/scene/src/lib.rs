@@ -19,6 +19,7 @@ pub mod map;
 pub mod route;
 pub mod stl;
 pub mod surface;
+pub mod write;
 
 pub use load::SceneError;
 use schemars::JsonSchema;

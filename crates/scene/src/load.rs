@@ -15,6 +15,11 @@
 //!
 //! Sampling rewrites the text; every error's position is mapped back to the original file,
 //! so a bad value drawn from a distribution is reported at the distribution.
+//!
+//! A search over a family (`parallax falsify`) needs the distributions themselves and
+//! chosen values in their place: [`Scene::distributions`] lists them in sampling order (with
+//! their key and place), [`Scene::from_file_drawn`] loads the file with a [`Drawn`] value for
+//! each instead of a sample.
 
 use crate::Scene;
 use crate::check::{Invalid, Seg, path_name};
@@ -133,19 +138,113 @@ impl Scene {
     pub fn from_str_named(text: &str, file: &Path) -> Result<Scene, SceneError> {
         load(text, file, None)
     }
+
+    /// Every distribution of the file and its includes, in the order they are sampled (the
+    /// order [`Scene::from_file_drawn`] takes their values in).
+    pub fn distributions(path: impl AsRef<Path>) -> Result<Vec<Distribution>, SceneError> {
+        let path = path.as_ref();
+        let mut draws = Draws::List(vec![]);
+        sources(&read(path, None)?, path, None, &mut draws)?;
+        let Draws::List(found) = draws else { unreachable!("listing stays listing") };
+        Ok(found)
+    }
+
+    /// Like [`Scene::from_file`] with `values[i]` in place of the i-th distribution's sample
+    /// (a number for `uniform` — rounded for integer bounds — and `normal`, an item's index
+    /// for `choice`). The scene keeps the file's seed (textures, noise).
+    pub fn from_file_drawn(path: impl AsRef<Path>, values: &[Drawn]) -> Result<Scene, SceneError> {
+        let path = path.as_ref();
+        let text = read(path, None)?;
+        let mut draws = Draws::Given(values, 0);
+        let sources = sources(&text, path, None, &mut draws)?;
+        let Draws::Given(_, used) = draws else { unreachable!("given stays given") };
+        if used != values.len() {
+            let n = values.len();
+            return Err(SceneError::plain(path, format!("{n} values given for {used} distributions")));
+        }
+        finish(sources, path, None)
+    }
+}
+
+/// A distribution written in a scene file, as [`Scene::distributions`] lists it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Distribution {
+    /// Where its value goes: `robot.speed`, `obstacle[0].at[1]` (obstacles numbered as in
+    /// the loaded scene, includes' first).
+    pub key: String,
+    /// The file that writes it, and where (1-based line and column).
+    pub file: PathBuf,
+    pub line: usize,
+    pub col: usize,
+    pub law: Law,
+    /// The obstacle (loaded scene's index) whose value it is, if any.
+    pub obstacle: Option<usize>,
+}
+
+/// What a distribution draws from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Law {
+    /// `{ uniform = [lo, hi] }`; integers when both bounds are.
+    Uniform { lo: f64, hi: f64, integer: bool },
+    /// `{ normal = [mean, sd] }`.
+    Normal { mean: f64, sd: f64 },
+    /// `{ choice = [a, b, …] }`: the items as written.
+    Choice { items: Vec<String> },
+}
+
+/// A value put in a distribution's place.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Drawn {
+    Number(f64),
+    /// The index of a `choice` item.
+    Item(usize),
+}
+
+/// Where the values of the distributions come from.
+enum Draws<'a> {
+    /// Sampled from the scene's seed.
+    Seeded(ChaCha8Rng),
+    /// Given, and how many have been used.
+    Given(&'a [Drawn], usize),
+    /// Not drawn: listed (the scene is not finished).
+    List(Vec<Distribution>),
 }
 
 fn load(text: &str, file: &Path, seed_override: Option<u64>) -> Result<Scene, SceneError> {
-    {
-        let mut chain = vec![];
-        collect(file, text.to_owned(), &mut vec![], &mut chain)?;
-        let seed = seed_override.or_else(|| chain.iter().rev().find_map(|(_, seed)| *seed)).unwrap_or(0);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut sources = vec![];
-        for (src, _) in chain {
-            sources.push(sample(src, &mut rng)?);
-        }
+    let mut draws = Draws::Seeded(ChaCha8Rng::seed_from_u64(0));
+    let sources = sources(text, file, seed_override, &mut draws)?;
+    finish(sources, file, seed_override)
+}
 
+/// The include chain of `file`, each with its distributions replaced by `draws` (a seeded
+/// draw starts from the scene's seed, or `seed_override`).
+fn sources(
+    text: &str,
+    file: &Path,
+    seed_override: Option<u64>,
+    draws: &mut Draws,
+) -> Result<Vec<Source>, SceneError> {
+    let mut chain = vec![];
+    collect(file, text.to_owned(), &mut vec![], &mut chain)?;
+    let seed = seed_override.or_else(|| chain.iter().rev().find_map(|(_, seed)| *seed)).unwrap_or(0);
+    if let Draws::Seeded(rng) = draws {
+        *rng = ChaCha8Rng::seed_from_u64(seed);
+    }
+    let mut out = vec![];
+    let mut obstacles_before = 0;
+    for (src, _) in chain {
+        let s = sample(src, draws, obstacles_before)?;
+        obstacles_before += s.obstacles;
+        out.push(s);
+    }
+    Ok(out)
+}
+
+/// The scene of sampled `sources`: merged, meshes loaded, validated.
+fn finish(mut sources: Vec<Source>, file: &Path, seed_override: Option<u64>) -> Result<Scene, SceneError> {
+    {
         // Each file alone must be well-formed: unknown keys and wrong types are reported in
         // the file that has them.
         let mut merged = toml::Table::new();
@@ -156,7 +255,7 @@ fn load(text: &str, file: &Path, seed_override: Option<u64>) -> Result<Scene, Sc
             merge(&mut merged, table);
         }
         merged.remove("include");
-        if seed_override.is_some() {
+        if let Some(seed) = seed_override {
             merged.insert("seed".into(), toml::Value::Integer(seed as i64));
         }
         let mut scene = Scene::deserialize(toml::Value::Table(merged))
@@ -227,7 +326,14 @@ enum Dist<'a> {
     Choice(&'a Spanned<DeValue<'a>>),
 }
 
-fn find_distributions<'a>(v: &'a Spanned<DeValue<'a>>, text: &str, out: &mut Vec<(Range<usize>, Dist<'a>)>) {
+/// Every distribution under `v` (whose key is `key`), with its span and key.
+fn find_distributions<'a>(
+    v: &'a Spanned<DeValue<'a>>,
+    key: &str,
+    text: &str,
+    out: &mut Vec<(Range<usize>, String, Dist<'a>)>,
+) {
+    let join = |child: &str| if key.is_empty() { child.to_owned() } else { format!("{key}.{child}") };
     match v.get_ref() {
         DeValue::Table(t) => {
             let inline = text[v.span()].starts_with('{');
@@ -240,27 +346,31 @@ fn find_distributions<'a>(v: &'a Spanned<DeValue<'a>>, text: &str, out: &mut Vec
                     _ => None,
                 };
                 if let Some(d) = d {
-                    out.push((v.span(), d));
+                    out.push((v.span(), key.to_owned(), d));
                     return;
                 }
             }
-            for (_, child) in t.iter() {
-                find_distributions(child, text, out);
+            for (k, child) in t.iter() {
+                find_distributions(child, &join(k.get_ref()), text, out);
             }
         }
-        DeValue::Array(a) => a.iter().for_each(|child| find_distributions(child, text, out)),
+        DeValue::Array(a) => {
+            a.iter().enumerate().for_each(|(i, child)| find_distributions(child, &format!("{key}[{i}]"), text, out))
+        }
         _ => {}
     }
 }
 
-/// Replaces every distribution in `src` by a sample drawn from `rng`.
-fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
+/// Replaces every distribution in `src` by its value from `draws`; the file's obstacles are
+/// numbered from `obstacles_before` in the loaded scene.
+fn sample(mut src: Source, draws: &mut Draws, obstacles_before: usize) -> Result<Source, SceneError> {
     let text = src.text.clone();
     let root = DeTable::parse(&text).map_err(|e| src.error(e.span(), e.message().trim().to_owned()))?;
     let root = Spanned::new(0..text.len(), DeValue::Table(root.into_inner()));
+    src.obstacles = root.get_ref().get("obstacle").and_then(|o| o.get_ref().as_array()).map_or(0, |a| a.len());
     let mut found = vec![];
-    find_distributions(&root, &text, &mut found);
-    found.sort_by_key(|(span, _)| span.start);
+    find_distributions(&root, "", &text, &mut found);
+    found.sort_by_key(|(span, _, _)| span.start);
 
     let number = |v: &Spanned<DeValue>| -> Option<(f64, bool)> {
         match v.get_ref() {
@@ -272,9 +382,9 @@ fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
     let mut sampled = String::with_capacity(text.len());
     let mut edits = vec![];
     let mut last = 0;
-    for (span, dist) in found {
+    for (span, key, dist) in found {
         let err = |arg: &Spanned<DeValue>, what: &str| src.error(Some(arg.span()), what.to_owned());
-        let value = match dist {
+        let law = match dist {
             Dist::Uniform(arg) | Dist::Normal(arg) => {
                 let pair: Vec<_> =
                     arg.get_ref().as_array().map(|a| a.iter().filter_map(number).collect()).unwrap_or_default();
@@ -289,23 +399,53 @@ fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
                     if !(a.is_finite() && b.is_finite() && a <= b) {
                         return Err(err(arg, "uniform: needs finite [low, high] with low <= high"));
                     }
-                    if a_int && b_int {
-                        rng.random_range(a as i64..=b as i64).to_string()
-                    } else {
-                        format!("{:?}", a + (b - a) * rng.random::<f64>())
-                    }
+                    Law::Uniform { lo: a, hi: b, integer: a_int && b_int }
                 } else {
                     if !(a.is_finite() && b.is_finite() && b >= 0.0) {
                         return Err(err(arg, "normal: needs finite [mean, sd] with sd >= 0"));
                     }
-                    let z: f64 = rng.sample(rand_distr::StandardNormal);
-                    format!("{:?}", a + b * z)
+                    Law::Normal { mean: a, sd: b }
                 }
             }
             Dist::Choice(arg) => match arg.get_ref().as_array() {
-                Some(items) if !items.is_empty() => text[items[rng.random_range(0..items.len())].span()].to_owned(),
+                Some(items) if !items.is_empty() => {
+                    Law::Choice { items: items.iter().map(|i| text[i.span()].to_owned()).collect() }
+                }
                 _ => return Err(err(arg, "choice: needs a non-empty list of values")),
             },
+        };
+        let value = match draws {
+            Draws::Seeded(rng) => match &law {
+                Law::Uniform { lo, hi, integer: true } => rng.random_range(*lo as i64..=*hi as i64).to_string(),
+                Law::Uniform { lo, hi, integer: false } => format!("{:?}", lo + (hi - lo) * rng.random::<f64>()),
+                Law::Normal { mean, sd } => {
+                    let z: f64 = rng.sample(rand_distr::StandardNormal);
+                    format!("{:?}", mean + sd * z)
+                }
+                Law::Choice { items } => items[rng.random_range(0..items.len())].clone(),
+            },
+            Draws::Given(values, used) => {
+                let Some(given) = values.get(*used) else {
+                    return Err(src.error(Some(span), format!("{key}: no value given for this distribution")));
+                };
+                *used += 1;
+                match (&law, *given) {
+                    (Law::Uniform { integer: true, .. }, Drawn::Number(v)) => format!("{}", v.round() as i64),
+                    (Law::Choice { items }, Drawn::Item(i)) if i < items.len() => items[i].clone(),
+                    (Law::Uniform { .. } | Law::Normal { .. }, Drawn::Number(v)) if v.is_finite() => format!("{v:?}"),
+                    _ => return Err(src.error(Some(span), format!("{key}: the value given ({given:?}) does not fit"))),
+                }
+            }
+            Draws::List(list) => {
+                let (line, col) = line_col(&text, span.start);
+                let obstacle = obstacle_of(&key).map(|i| obstacles_before + i);
+                let key = match obstacle {
+                    Some(i) => format!("obstacle[{i}]{}", &key[key.find(']').map_or(0, |e| e + 1)..]),
+                    None => key,
+                };
+                list.push(Distribution { key, file: src.file.clone(), line, col, law, obstacle });
+                continue;
+            }
         };
         sampled.push_str(&text[last..span.start]);
         let start = sampled.len();
@@ -317,6 +457,11 @@ fn sample(mut src: Source, rng: &mut ChaCha8Rng) -> Result<Source, SceneError> {
     src.sampled = sampled;
     src.edits = edits;
     Ok(src)
+}
+
+/// The file's obstacle index in a key `obstacle[3]…`.
+fn obstacle_of(key: &str) -> Option<usize> {
+    key.strip_prefix("obstacle[")?.split(']').next()?.parse().ok()
 }
 
 /// Merges `over` into `base`: tables key by key (`over` wins), `obstacle` lists concatenated.
@@ -522,4 +667,45 @@ pub(crate) fn allow_distributions(schema: &mut serde_json::Value) {
         ]
     });
     schema["$defs"]["Distribution"] = dist;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_family_lists_its_distributions_and_loads_with_values_given() {
+        let family = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../plans/families/box_ahead.toml");
+        let found = Scene::distributions(&family).unwrap();
+        let keys: Vec<&str> = found.iter().map(|d| d.key.as_str()).collect();
+        assert_eq!(
+            keys,
+            [
+                "obstacle[0].size[0]",
+                "obstacle[0].size[1]",
+                "obstacle[0].size[2]",
+                "obstacle[0].at[0]",
+                "obstacle[0].at[1]",
+                "obstacle[0].yaw_deg",
+                "obstacle[0].material.color[0]",
+                "obstacle[0].material.texture"
+            ]
+        );
+        assert_eq!(found[3].law, Law::Uniform { lo: 12.0, hi: 20.0, integer: false });
+        assert_eq!(found[4].law, Law::Normal { mean: 0.0, sd: 0.1 });
+        assert_eq!(found[5].law, Law::Uniform { lo: -30.0, hi: 30.0, integer: true });
+        assert_eq!(found[7].law, Law::Choice { items: vec!["\"noise\"".into(), "\"checker\"".into()] });
+        assert_eq!((found[3].line, found[3].col, found[3].obstacle), (13, 7, Some(0)));
+
+        let n = Drawn::Number;
+        let values = [n(0.5), n(0.7), n(0.9), n(13.25), n(-0.05), n(12.4), n(0.5), Drawn::Item(1)];
+        let s = Scene::from_file_drawn(&family, &values).unwrap();
+        let o = &s.obstacles[0];
+        assert_eq!((o.size, o.at, o.yaw_deg), (Some([0.5, 0.7, 0.9]), [13.25, -0.05], 12.0));
+        assert_eq!(s.seed, Scene::from_file(&family).unwrap().seed);
+        let few = Scene::from_file_drawn(&family, &values[..7]).unwrap_err();
+        assert!(few.to_string().contains("no value given"), "{few}");
+        let bad = Scene::from_file_drawn(&family, &[Drawn::Item(0); 8]).unwrap_err();
+        assert!(bad.to_string().contains("does not fit"), "{bad}");
+    }
 }

@@ -172,7 +172,8 @@ fn text(t: &Text) -> String {
         .collect()
 }
 
-/// `s` as HTML text: the one escape the report's HTML uses.
-fn esc(s: &str) -> String {
-    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;")
+/// `s` as HTML text (or an attribute's value): the one escape of the HTML pages (the report,
+/// falsify's).
+pub(crate) fn esc(s: &str) -> String {
+    s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }

@@ -8,6 +8,7 @@
 //! from a results folder alone (`parallax eval report DIR`).
 
 mod html;
+pub(crate) use html::esc;
 mod markdown;
 mod plots;
 

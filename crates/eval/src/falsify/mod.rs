@@ -1,0 +1,746 @@
+//! Falsification: search a scene family for runs that break its requirements, shrink each
+//! one found to its simplest concrete scene, and find where along each parameter it starts
+//! to fail (`parallax falsify`).
+//!
+//! * **The space** ([`Target`]): every distribution of the scene file and its includes
+//!   (`uniform`: its range; `normal`: mean ± 3 sd; `choice`: its items) and every `--vary
+//!   key=lo..hi` range of a scene key, each a [`Dimension`] with a nominal value (a range's
+//!   middle, a normal's mean, a choice's first item, a varied key's own value when in range).
+//! * **The requirement**: the scene's `[expect]` (its checks and `require`s; `known_failure`
+//!   set aside — the search is for the failures), or, for a family without one,
+//!   `collided = false`. A run's robustness is its checks' smallest ([`crate::Check`]): the
+//!   search climbs down it before anything fails.
+//! * **The search** ([`search`]): a Latin hypercube, then the cross-entropy method, parallel
+//!   over the workers, deterministic for a seed; or `random`, as a sweep draws.
+//! * **Shrinking** ([`shrink`]): obstacles removed, motions stopped, values moved to their
+//!   nominal and rounded, the duration cut — each step kept only while the run still fails;
+//!   then the **boundary** along every dimension, by bisection.
+//! * **Output**: every run's line in `falsify.jsonl` (a second call with the same arguments
+//!   resumes from it), each failure a concrete scene `failure-K.toml` (values written in,
+//!   `[expect]` that fails today, the cause in its header) that `parallax check` accepts and
+//!   `parallax run` reproduces, its decisive frame, `falsify.json` and `report.html`.
+//!
+//! Calls the simulator; bends no scene to pass.
+
+mod page;
+pub mod search;
+pub mod shrink;
+
+pub use page::{Explored, Failure, Falsification, Runs};
+pub use search::Method;
+pub use shrink::{Boundary, Edge, Shrunk};
+
+use crate::{EvalError, StagePool};
+use parallax_scene::load::{Drawn, Law};
+use parallax_scene::{Expect, Scene};
+use parallax_sim::{RunOptions, RunSummary};
+use rand::Rng;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use std::collections::HashMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+/// What one dimension of the space ranges over.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Domain {
+    /// Numbers in `[lo, hi]` (whole ones for `integer`); `normal` is the law a sweep draws
+    /// them by (mean, sd), when not uniform.
+    Range { lo: f64, hi: f64, integer: bool, normal: Option<[f64; 2]> },
+    /// One of the items, as written.
+    Items { items: Vec<String> },
+}
+
+impl Domain {
+    /// The value at `u` in [0, 1] along it.
+    pub fn at(&self, u: f64) -> Drawn {
+        let u = u.clamp(0.0, 1.0);
+        match self {
+            Domain::Range { lo, hi, integer, .. } => {
+                let v = lo + u * (hi - lo);
+                Drawn::Number(if *integer { v.round() } else { v })
+            }
+            Domain::Items { items } => Drawn::Item(((u * items.len() as f64) as usize).min(items.len() - 1)),
+        }
+    }
+
+    /// Where `v` lies along it, in [0, 1].
+    pub fn unit(&self, v: Drawn) -> f64 {
+        match (self, v) {
+            (Domain::Range { lo, hi, .. }, Drawn::Number(x)) if hi > lo => ((x - lo) / (hi - lo)).clamp(0.0, 1.0),
+            (Domain::Items { items }, Drawn::Item(i)) => (i as f64 + 0.5) / items.len() as f64,
+            _ => 0.5,
+        }
+    }
+
+    /// A value drawn as a sweep draws it: by the distribution's own law.
+    pub fn draw(&self, rng: &mut impl Rng) -> Drawn {
+        match self {
+            Domain::Range { normal: Some([mean, sd]), .. } => {
+                let z: f64 = rng.sample(rand_distr::StandardNormal);
+                Drawn::Number(mean + sd * z)
+            }
+            Domain::Range { lo, hi, integer: true, .. } => Drawn::Number(rng.random_range(*lo as i64..=*hi as i64) as f64),
+            Domain::Range { lo, hi, .. } => Drawn::Number(lo + (hi - lo) * rng.random::<f64>()),
+            Domain::Items { items } => Drawn::Item(rng.random_range(0..items.len())),
+        }
+    }
+}
+
+/// One dimension of the space searched.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Dimension {
+    /// The scene key it sets: `robot.speed`, `obstacle[0].at[0]`.
+    pub key: String,
+    /// Where it comes from: `file:line:col` of a distribution, or `--vary`.
+    pub from: String,
+    pub domain: Domain,
+    /// The value shrinking moves toward.
+    pub nominal: Drawn,
+    /// The obstacle it belongs to (a removed obstacle's dimensions no longer matter).
+    pub obstacle: Option<usize>,
+}
+
+/// `--vary key=lo..hi`: a scene key searched over a range.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vary {
+    pub key: String,
+    pub lo: f64,
+    pub hi: f64,
+}
+
+impl std::str::FromStr for Vary {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Vary, String> {
+        let bad = || format!("`{s}`: want KEY=LO..HI, e.g. speed=1..10 or controller.latency_s=0.1..0.5");
+        let (key, range) = s.split_once('=').ok_or_else(bad)?;
+        let (lo, hi) = range.split_once("..").ok_or_else(bad)?;
+        let num = |t: &str| t.trim().parse::<f64>().ok().filter(|v| v.is_finite());
+        let (Some(lo), Some(hi)) = (num(lo), num(hi)) else { return Err(bad()) };
+        if key.trim().is_empty() || lo >= hi {
+            return Err(format!("`{s}`: the range needs LO < HI"));
+        }
+        Ok(Vary { key: key.trim().to_owned(), lo, hi })
+    }
+}
+
+/// `--set key=value`: a scene key held at a value for every run (the value as TOML: `4.0`,
+/// `"stopping-distance"`, `true`; a bare word is a string).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Setting {
+    pub key: String,
+    pub value: toml::Value,
+}
+
+impl std::str::FromStr for Setting {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Setting, String> {
+        let (key, value) =
+            s.split_once('=').ok_or_else(|| format!("`{s}`: want KEY=VALUE, e.g. controller.policy=stopping-distance"))?;
+        let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
+            Ok(mut t) => t.remove("v").expect("parsed as v"),
+            Err(_) => toml::Value::String(value.to_owned()),
+        };
+        Ok(Setting { key: key.trim().to_owned(), value })
+    }
+}
+
+/// One point of the space and the simplifications of the scene on top of it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Candidate {
+    /// A value per dimension.
+    pub values: Vec<Drawn>,
+    /// Obstacles taken out (scene indices).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub removed: Vec<usize>,
+    /// Moving obstacles made to stand at their motion's start.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub still: Vec<usize>,
+    /// A shorter duration (s).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+}
+
+/// A segment of a key path: `obstacle[0].at[1]` is key, index, key, index.
+#[derive(Debug, Clone, PartialEq)]
+enum Seg {
+    Key(String),
+    Index(usize),
+}
+
+fn parse_path(key: &str) -> Option<Vec<Seg>> {
+    let mut out = vec![];
+    for part in key.split('.') {
+        let (name, rest) = part.split_once('[').map_or((part, ""), |(n, r)| (n, r));
+        if name.is_empty() {
+            return None;
+        }
+        out.push(Seg::Key(name.to_owned()));
+        for idx in rest.split('[').filter(|s| !s.is_empty()) {
+            out.push(Seg::Index(idx.strip_suffix(']')?.parse().ok()?));
+        }
+    }
+    Some(out)
+}
+
+fn path_name(path: &[Seg]) -> String {
+    let mut s = String::new();
+    for seg in path {
+        match seg {
+            Seg::Key(k) if s.is_empty() => s.push_str(k),
+            Seg::Key(k) => s.push_str(&format!(".{k}")),
+            Seg::Index(i) => s.push_str(&format!("[{i}]")),
+        }
+    }
+    s
+}
+
+fn value_at<'a>(table: &'a mut toml::Table, path: &[Seg]) -> Option<&'a mut toml::Value> {
+    let (Seg::Key(first), rest) = path.split_first()? else { return None };
+    let mut v = table.get_mut(first)?;
+    for seg in rest {
+        v = match (seg, v) {
+            (Seg::Key(k), toml::Value::Table(t)) => t.get_mut(k)?,
+            (Seg::Index(i), toml::Value::Array(a)) => a.get_mut(*i)?,
+            _ => return None,
+        };
+    }
+    Some(v)
+}
+
+/// Every key path of `table` to a number, a string or a boolean.
+fn leaves(prefix: Vec<Seg>, v: &toml::Value, out: &mut Vec<Vec<Seg>>) {
+    match v {
+        toml::Value::Table(t) => {
+            for (k, child) in t {
+                let mut p = prefix.clone();
+                p.push(Seg::Key(k.clone()));
+                leaves(p, child, out);
+            }
+        }
+        toml::Value::Array(a) if a.iter().any(|x| x.is_table() || x.is_array()) => {
+            for (i, child) in a.iter().enumerate() {
+                let mut p = prefix.clone();
+                p.push(Seg::Index(i));
+                leaves(p, child, out);
+            }
+        }
+        _ => out.push(prefix),
+    }
+}
+
+/// The key path `key` names in the scene `full`: a whole path (`robot.speed`), or a last
+/// name that only one key has (`speed`). The error says what the user can write instead.
+fn resolve(full: &toml::Table, key: &str, flag: &str) -> Result<Vec<Seg>, EvalError> {
+    let path = parse_path(key).ok_or_else(|| EvalError::Input(format!("{flag} {key}: not a key path (e.g. robot.speed, obstacle[0].at[0])")))?;
+    let mut all = vec![];
+    leaves(vec![], &toml::Value::Table(full.clone()), &mut all);
+    if value_at(&mut full.clone(), &path).is_some() {
+        return Ok(path);
+    }
+    let same_end: Vec<&Vec<Seg>> = all.iter().filter(|p| path.len() == 1 && p.last() == path.last()).collect();
+    match same_end.as_slice() {
+        [one] => Ok((*one).clone()),
+        [] => {
+            let near = all
+                .iter()
+                .map(|p| path_name(p))
+                .min_by_key(|p| strsim::levenshtein(p, key).min(strsim::levenshtein(p.rsplit('.').next().unwrap_or(p), key)))
+                .unwrap_or_default();
+            Err(EvalError::Input(format!("{flag} {key}: the scene has no such key; did you mean `{near}`?")))
+        }
+        many => {
+            let names: Vec<String> = many.iter().map(|p| format!("`{}`", path_name(p))).collect();
+            Err(EvalError::Input(format!("{flag} {key}: several keys end so ({}); write the whole path", names.join(", "))))
+        }
+    }
+}
+
+/// What falsify searches: a scene file's distributions, `--vary` ranges and `--set` values,
+/// and the requirement its runs must meet.
+#[derive(Debug, Clone)]
+pub struct Target {
+    pub file: PathBuf,
+    /// The space: the file's distributions, then the varied keys.
+    pub dims: Vec<Dimension>,
+    /// How many of `dims` are the file's distributions.
+    distributions: usize,
+    /// The varied keys' paths (after the distributions) and whether they take whole numbers.
+    varied: Vec<(Vec<Seg>, bool)>,
+    set: Vec<(Vec<Seg>, toml::Value)>,
+    /// What every run must show.
+    pub expect: Expect,
+    /// Obstacles of the scene, and which of them move.
+    obstacles: usize,
+    moving: Vec<usize>,
+}
+
+impl Target {
+    /// The space of `file` with `vary` and `set`; every bad argument is one line (bad input).
+    pub fn new(file: &Path, vary: &[Vary], set: &[Setting]) -> Result<Target, EvalError> {
+        let input = |e: parallax_scene::SceneError| EvalError::Input(e.to_string());
+        let found = Scene::distributions(file).map_err(input)?;
+        let mut dims: Vec<Dimension> = found
+            .iter()
+            .map(|d| {
+                let (domain, nominal) = match &d.law {
+                    Law::Uniform { lo, hi, integer } => {
+                        let mid = (lo + hi) / 2.0;
+                        let mid = if *integer { mid.round() } else { shrink::tidy(mid, 1e-9) };
+                        (Domain::Range { lo: *lo, hi: *hi, integer: *integer, normal: None }, Drawn::Number(mid))
+                    }
+                    Law::Normal { mean, sd } => (
+                        Domain::Range { lo: mean - 3.0 * sd, hi: mean + 3.0 * sd, integer: false, normal: Some([*mean, *sd]) },
+                        Drawn::Number(*mean),
+                    ),
+                    Law::Choice { items } => (Domain::Items { items: items.clone() }, Drawn::Item(0)),
+                };
+                let from = format!("{}:{}:{}", d.file.display(), d.line, d.col);
+                Dimension { key: d.key.clone(), from, domain, nominal, obstacle: d.obstacle }
+            })
+            .collect();
+        let nominal: Vec<Drawn> = dims.iter().map(|d| d.nominal).collect();
+        let scene = Scene::from_file_drawn(file, &nominal).map_err(input)?;
+        let full = scene.to_table();
+        let mut set_paths = vec![];
+        for s in set {
+            set_paths.push((resolve(&full, &s.key, "--set")?, s.value.clone()));
+        }
+        let mut varied = vec![];
+        for v in vary {
+            let path = resolve(&full, &v.key, "--vary")?;
+            let name = path_name(&path);
+            let own = match value_at(&mut full.clone(), &path) {
+                Some(toml::Value::Float(x)) => (*x, false),
+                Some(toml::Value::Integer(i)) => (*i as f64, true),
+                _ => return Err(EvalError::Input(format!("--vary {}: `{name}` is not a number", v.key))),
+            };
+            let (lo, hi) = if own.1 { (v.lo.ceil(), v.hi.floor()) } else { (v.lo, v.hi) };
+            let nominal = if (lo..=hi).contains(&own.0) { own.0 } else { (lo + hi) / 2.0 };
+            let nominal = if own.1 { nominal.round() } else { nominal };
+            varied.push((path, own.1));
+            dims.push(Dimension {
+                key: name,
+                from: "--vary".into(),
+                domain: Domain::Range { lo, hi, integer: own.1, normal: None },
+                nominal: Drawn::Number(nominal),
+                obstacle: None,
+            });
+        }
+        if dims.is_empty() {
+            return Err(EvalError::Input(format!(
+                "{}: nothing to vary — the scene has no distributions ({{ uniform = [lo, hi] }}, …); give --vary KEY=LO..HI",
+                file.display()
+            )));
+        }
+        let mut expect = scene.expect.clone().unwrap_or_default();
+        expect.known_failure = None;
+        let bare = Expect { segmenter: Default::default(), ..expect.clone() };
+        if bare == Expect::default() && expect.segmenter.values().all(|e| *e == Expect::default()) {
+            expect = Expect { collided: Some(false), ..Expect::default() };
+        }
+        let target = Target {
+            file: file.to_owned(),
+            distributions: found.len(),
+            dims,
+            varied,
+            set: set_paths,
+            expect,
+            obstacles: scene.obstacles.len(),
+            moving: scene.obstacles.iter().enumerate().filter(|(_, o)| o.motion.is_some()).map(|(i, _)| i).collect(),
+        };
+        // Every varied range must give valid scenes at both ends.
+        let here = std::env::temp_dir().join("falsify-check.toml");
+        for (k, v) in vary.iter().enumerate() {
+            let i = target.distributions + k;
+            for end in [target.dims[i].domain.at(0.0), target.dims[i].domain.at(1.0)] {
+                let mut c = target.nominal();
+                c.values[i] = end;
+                target.made(&c, "check", &here).map_err(|e| {
+                    EvalError::Input(format!("--vary {}={}..{}: {}", v.key, v.lo, v.hi, e.message))
+                })?;
+            }
+        }
+        if vary.is_empty() && !set.is_empty() {
+            target.made(&target.nominal(), "check", &here).map_err(|e| {
+                let given: Vec<String> = set.iter().map(|s| format!("--set {}={}", s.key, s.value)).collect();
+                EvalError::Input(format!("{}: {}", given.join(" "), e.message))
+            })?;
+        }
+        Ok(target)
+    }
+
+    /// Every dimension at its nominal value, nothing removed.
+    pub fn nominal(&self) -> Candidate {
+        Candidate { values: self.dims.iter().map(|d| d.nominal).collect(), removed: vec![], still: vec![], duration_s: None }
+    }
+
+    /// The concrete scene of `c`, named `name`, as the file `at` would hold it: the scene and
+    /// its text (distributions, `--vary` and `--set` written in; no `[expect]` changes).
+    pub fn scene(&self, c: &Candidate, name: &str, at: &Path) -> Result<(Scene, String), EvalError> {
+        self.made(c, name, at).map_err(|e| EvalError::Input(e.to_string()))
+    }
+
+    /// [`Target::scene`], its error the scene's.
+    fn made(&self, c: &Candidate, name: &str, at: &Path) -> Result<(Scene, String), parallax_scene::SceneError> {
+        let base = Scene::from_file_drawn(&self.file, &c.values[..self.distributions])?;
+        let mut full = base.to_table();
+        for (path, value) in &self.set {
+            *value_at(&mut full, path).expect("resolved against this scene") = value.clone();
+        }
+        for ((path, integer), v) in self.varied.iter().zip(&c.values[self.distributions..]) {
+            let x = match *v {
+                Drawn::Number(x) => x,
+                Drawn::Item(i) => i as f64,
+            };
+            *value_at(&mut full, path).expect("resolved against this scene") =
+                if *integer { toml::Value::Integer(x.round() as i64) } else { toml::Value::Float(x) };
+        }
+        if let Some(toml::Value::Array(obstacles)) = full.get_mut("obstacle") {
+            for &i in &c.still {
+                if let Some(toml::Value::Table(o)) = obstacles.get_mut(i) {
+                    for k in ["motion", "start", "stop"] {
+                        o.remove(k);
+                    }
+                }
+            }
+            let mut removed = c.removed.clone();
+            removed.sort_unstable();
+            for &i in removed.iter().rev() {
+                if i < obstacles.len() {
+                    obstacles.remove(i);
+                }
+            }
+        }
+        if let Some(d) = c.duration_s {
+            full.insert("duration_s".into(), toml::Value::Float(d));
+        }
+        full.insert("name".into(), toml::Value::String(name.to_owned()));
+        full.remove("expect");
+        let text = parallax_scene::write::to_toml(&full);
+        let scene = Scene::from_str_named(&text, at)?;
+        Ok((scene, text))
+    }
+
+    /// The scene file of failure `c`: a header saying what fails and why, the scene, and the
+    /// requirement (which fails today) as its `[expect]`.
+    fn failure_file(&self, c: &Candidate, name: &str, at: &Path, header: &str) -> Result<(Scene, String), EvalError> {
+        let (_, text) = self.scene(c, name, at)?;
+        let mut expect = toml::Table::new();
+        expect.insert("expect".into(), toml::Value::try_from(&self.expect).expect("an expectation is a TOML table"));
+        let text = format!("{header}{text}\n{}", toml::to_string(&expect).expect("a TOML table writes"));
+        let scene = Scene::from_str_named(&text, at).map_err(|e| EvalError::Input(e.to_string()))?;
+        Ok((scene, text))
+    }
+}
+
+/// One run of the search: the point, and how far it was from failing.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    pub candidate: Candidate,
+    /// The smallest robustness of the requirement's checks (< 0: it fails).
+    pub robustness: f64,
+    pub failed: bool,
+    /// The check of that smallest robustness, as `key wanted` (`collided false`).
+    pub check: String,
+    /// How the run ended, in words.
+    pub ending: String,
+    /// Its cause from ground truth (`docs/causes.md`), with the numbers behind it.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cause: Option<parallax_sim::cause::Diagnosis>,
+    /// When it ended (s of simulated time).
+    pub end_s: f64,
+}
+
+/// How a falsification is made.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Runs of the search (shrinking and boundaries come on top).
+    pub budget: u64,
+    pub seed: u64,
+    pub method: Method,
+    /// Stop the search at its first failure (for measuring runs to the first failure).
+    pub stop_at_first: bool,
+    /// How many of the failures found are shrunk and written.
+    pub failures: usize,
+    /// Bisection steps of each boundary.
+    pub boundary_steps: u32,
+    /// Workers (runs at once).
+    pub jobs: usize,
+    /// The command line's run options (backend, segmenter, programs).
+    pub run: RunOptions,
+    /// Discard the runs in the output folder that another target or requirement made.
+    pub force: bool,
+}
+
+/// The file in an output folder that names what its runs are of.
+pub const FINGERPRINT_FILE: &str = "target.sha256";
+
+impl Target {
+    /// What a run's answer depends on beyond its point: the scene file as loaded, the space,
+    /// the `--set` values, the requirement and the system under test.
+    fn fingerprint(&self, opts: &RunOptions) -> String {
+        use sha2::{Digest, Sha256};
+        let mut h = Sha256::new();
+        let nominal = Scene::from_file_drawn(&self.file, &self.nominal().values[..self.distributions]);
+        h.update(nominal.map(|s| serde_json::to_vec(&s).expect("scenes serialise")).unwrap_or_default());
+        h.update(serde_json::to_vec(&self.dims).expect("dimensions serialise"));
+        h.update(format!("{:?}|{:?}", self.set, self.varied));
+        h.update(serde_json::to_vec(&self.expect).expect("expectations serialise"));
+        h.update(format!("{:?}|{:?}|{:?}", opts.segmenter, opts.detector_cmd, opts.controller_cmd));
+        h.finalize().iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+/// Makes `out` the folder of `target`'s runs (its fingerprint written); one that holds runs
+/// of something else is refused, unless `force`, which discards them.
+fn claim(target: &Target, opts: &Options, out: &Path) -> Result<(), EvalError> {
+    let mine = target.fingerprint(&opts.run);
+    let path = out.join(FINGERPRINT_FILE);
+    let log = out.join("falsify.jsonl");
+    let theirs = std::fs::read_to_string(&path).ok();
+    if theirs.as_deref().map(str::trim) == Some(mine.as_str()) {
+        return Ok(());
+    }
+    if (theirs.is_some() || log.exists()) && !opts.force {
+        return Err(EvalError::Input(format!(
+            "{} holds the runs of another target, space or requirement: use another --out folder, or --force to discard them",
+            out.display()
+        )));
+    }
+    if log.exists() {
+        std::fs::remove_file(&log).map_err(EvalError::write(&log))?;
+    }
+    std::fs::write(&path, format!("{mine}\n")).map_err(EvalError::write(&path))
+}
+
+/// The runs, each made once: an answer already in `falsify.jsonl` is taken from there.
+struct Runner<'a> {
+    target: &'a Target,
+    opts: RunOptions,
+    stages: StagePool,
+    made: Mutex<HashMap<String, Trial>>,
+    log: Mutex<std::fs::File>,
+    log_path: PathBuf,
+    scratch: PathBuf,
+}
+
+impl Runner<'_> {
+    fn run(&self, c: &Candidate) -> Result<Trial, EvalError> {
+        let key = serde_json::to_string(c).expect("candidates serialise");
+        if let Some(t) = self.made.lock().expect("runs lock").get(&key) {
+            return Ok(t.clone());
+        }
+        let (scene, _) = self.target.scene(c, "falsify", &self.scratch)?;
+        let summary = self
+            .stages
+            .run(&scene, &self.opts)
+            .and_then(RunSummary::failed)
+            .map_err(EvalError::sim(format!("falsify run {key}")))?;
+        let trial = self.judge(c, &scene, &summary)?;
+        let line = serde_json::to_string(&trial).expect("trials serialise");
+        let mut log = self.log.lock().expect("log lock");
+        writeln!(log, "{line}").and_then(|_| log.flush()).map_err(EvalError::write(&self.log_path))?;
+        self.made.lock().expect("runs lock").insert(key, trial.clone());
+        Ok(trial)
+    }
+
+    fn judge(&self, c: &Candidate, scene: &Scene, s: &RunSummary) -> Result<Trial, EvalError> {
+        let kind = self.opts.segmenter_for(scene).map_err(EvalError::sim(&scene.name))?.kind();
+        let checks = crate::check(&self.target.expect.for_segmenter(kind), s);
+        let worst = checks.iter().min_by(|a, b| a.robustness.total_cmp(&b.robustness));
+        let robustness = worst.map_or(f64::INFINITY, |w| w.robustness);
+        Ok(Trial {
+            candidate: c.clone(),
+            robustness,
+            failed: robustness < 0.0,
+            check: worst.map_or(String::new(), |w| format!("{} {}", w.name, w.wanted)),
+            ending: crate::explain::Ending::of(s).words,
+            cause: s.cause.clone(),
+            end_s: s.sim_time_s,
+        })
+    }
+}
+
+/// Searches `target` (`opts.budget` runs), shrinks up to `opts.failures` of the failures
+/// found, finds their boundaries and writes everything to `out`; `done(runs)` after each run.
+pub fn falsify(target: &Target, opts: &Options, out: &Path, done: &(dyn Fn(u64) + Sync)) -> Result<Falsification, EvalError> {
+    if opts.budget == 0 {
+        return Err(EvalError::Input("--budget 0: the search needs at least one run".into()));
+    }
+    std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
+    claim(target, opts, out)?;
+    let log_path = out.join("falsify.jsonl");
+    let made = read_log(&log_path)?;
+    let log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(EvalError::write(&log_path))?;
+    let run_opts = RunOptions { record: None, baseline_every: None, ..opts.run.clone() };
+    crate::on_joined_pool(opts.jobs, || {
+        let runner = Runner {
+            target,
+            opts: run_opts,
+            stages: StagePool::default(),
+            made: Mutex::new(made),
+            log: Mutex::new(log),
+            log_path: log_path.clone(),
+            scratch: out.join("run.toml"),
+        };
+        let count = std::sync::atomic::AtomicU64::new(0);
+        let run = |c: &Candidate| {
+            let t = runner.run(c);
+            done(count.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1);
+            t
+        };
+        make(target, opts, out, &runner, &run)
+    })?
+}
+
+/// The trials of an earlier call, by candidate (a torn last line is dropped).
+fn read_log(path: &Path) -> Result<HashMap<String, Trial>, EvalError> {
+    let Ok(text) = std::fs::read_to_string(path) else { return Ok(HashMap::new()) };
+    let mut out = HashMap::new();
+    let complete = text.rfind('\n').map_or("", |i| &text[..i]);
+    for (n, line) in complete.lines().enumerate() {
+        let t: Trial = serde_json::from_str(line)
+            .map_err(|e| EvalError::Input(format!("{}:{}: not a falsify run: {e}", path.display(), n + 1)))?;
+        out.insert(serde_json::to_string(&t.candidate).expect("candidates serialise"), t);
+    }
+    if complete.len() + 1 < text.len() || (!text.is_empty() && !text.ends_with('\n')) {
+        std::fs::write(path, if complete.is_empty() { String::new() } else { format!("{complete}\n") })
+            .map_err(EvalError::write(path))?;
+    }
+    Ok(out)
+}
+
+/// Runs of the Latin hypercube before the cross-entropy method takes over.
+fn initial_runs(budget: u64) -> usize {
+    (budget / 6).clamp(4, 12) as usize
+}
+
+/// The falsification itself, on the pool's workers: search, shrink, write, bisect.
+fn make(
+    target: &Target,
+    opts: &Options,
+    out: &Path,
+    runner: &Runner,
+    run: &(dyn Fn(&Candidate) -> Result<Trial, EvalError> + Sync),
+) -> Result<Falsification, EvalError> {
+    let mut search = search::Search::new(&target.dims, opts.method, opts.seed, initial_runs(opts.budget));
+    let batch = opts.jobs.max(2);
+    let mut explored: Vec<Trial> = vec![];
+    let mut first_failure = None;
+    while (explored.len() as u64) < opts.budget && !(opts.stop_at_first && first_failure.is_some()) {
+        let n = batch.min((opts.budget - explored.len() as u64) as usize);
+        let points = search.propose(n);
+        let trials: Vec<Trial> = points
+            .into_par_iter()
+            .map(|values| run(&Candidate { values, removed: vec![], still: vec![], duration_s: None }))
+            .collect::<Result<_, _>>()?;
+        for t in trials {
+            search.tell(&t.candidate.values, t.robustness);
+            if t.failed && first_failure.is_none() {
+                first_failure = Some(explored.len() as u64 + 1);
+            }
+            explored.push(t);
+        }
+    }
+    // The failures to shrink: the first found, the one of lowest robustness, then the others
+    // in the order found.
+    let mut chosen: Vec<usize> = vec![];
+    let failing: Vec<usize> = (0..explored.len()).filter(|&i| explored[i].failed).collect();
+    let lowest = failing.iter().copied().min_by(|&a, &b| explored[a].robustness.total_cmp(&explored[b].robustness));
+    for i in failing.first().copied().into_iter().chain(lowest).chain(failing.iter().copied()) {
+        if chosen.len() < opts.failures && !chosen.contains(&i) {
+            chosen.push(i);
+        }
+    }
+    let mut runs = Runs { search: explored.len() as u64, ..Runs::default() };
+    let mut failures: Vec<Failure> = vec![];
+    let mut boundaries = vec![];
+    let mut shrunk_points: Vec<Candidate> = vec![];
+    for i in chosen {
+        let s = shrink::shrink(target, &explored[i], run)?;
+        runs.shrink += s.runs;
+        if shrunk_points.contains(&s.trial.candidate) {
+            continue;
+        }
+        shrunk_points.push(s.trial.candidate.clone());
+        let k = failures.len() + 1;
+        let name = format!("failure-{k}");
+        let file = out.join(format!("{name}.toml"));
+        let t = &s.trial;
+        let cause = t.cause.as_ref().map_or("none named".into(), |c| format!("{} — {}", c.cause.name(), c.detail));
+        let header = format!(
+            "# Written by `parallax falsify {}` (search run {} of seed {}), shrunk to its simplest failing form.\n\
+             # It fails `{}` (robustness {:.3}): {}.\n# Cause from ground truth: {cause}.\n\
+             # Shrunk by: {}.\n# Fix the behaviour, or declare it in [expect] known_failure, before adding it to a suite.\n",
+            target.file.display(),
+            i + 1,
+            opts.seed,
+            t.check,
+            t.robustness,
+            t.ending,
+            if s.steps.is_empty() { "nothing (every simplification passed)".into() } else { s.steps.join("; ") },
+        );
+        let (scene, text) = target.failure_file(&t.candidate, &name, &file, &header)?;
+        std::fs::write(&file, &text).map_err(EvalError::write(&file))?;
+        // The written file, run as `parallax run` runs it: it must fail as the search saw.
+        let written = Scene::from_file(&file).map_err(|e| EvalError::Input(e.to_string()))?;
+        let (summary, pictures) = runner
+            .stages
+            .run_pictured(&written, &runner.opts)
+            .and_then(|(s, p)| Ok((s.failed()?, p)))
+            .map_err(EvalError::sim(format!("{}", file.display())))?;
+        runs.replays += 1;
+        let again = runner.judge(&t.candidate, &scene, &summary)?;
+        if again.robustness != t.robustness {
+            return Err(EvalError::Runtime(format!(
+                "{}: run from the file, robustness {} where the search had {}: the run is not reproducible",
+                file.display(),
+                again.robustness,
+                t.robustness
+            )));
+        }
+        let decisive_frame =
+            pictures.decisive.map(|p| crate::results::Shot::save(out, &format!("{name}-decisive"), &p)).transpose()?;
+        let b = shrink::boundaries(target, k, t, opts.boundary_steps, run)?;
+        runs.boundaries += b.iter().map(|b| b.probes.len() as u64 - 1).sum::<u64>() + t.candidate.duration_s.is_some() as u64;
+        boundaries.extend(b);
+        failures.push(Failure {
+            scene: format!("{name}.toml"),
+            found_at: i as u64 + 1,
+            found: explored[i].candidate.values.clone(),
+            robustness: t.robustness,
+            check: t.check.clone(),
+            ending: t.ending.clone(),
+            cause: t.cause.clone(),
+            shrunk: t.candidate.clone(),
+            steps: s.steps,
+            decisive_frame,
+        });
+    }
+    runs.total = runs.search + runs.shrink + runs.boundaries + runs.replays;
+    let f = Falsification {
+        target: target.file.display().to_string(),
+        method: opts.method,
+        seed: opts.seed,
+        budget: opts.budget,
+        requirement: target.expect.clone(),
+        space: target.dims.clone(),
+        runs,
+        first_failure,
+        failures,
+        boundaries,
+        explored: explored
+            .iter()
+            .map(|t| Explored { values: t.candidate.values.clone(), robustness: t.robustness, failed: t.failed })
+            .collect(),
+    };
+    let json = out.join("falsify.json");
+    std::fs::write(&json, serde_json::to_string_pretty(&f).expect("falsifications serialise") + "\n")
+        .map_err(EvalError::write(&json))?;
+    let html = out.join("report.html");
+    std::fs::write(&html, page::html(&f)).map_err(EvalError::write(&html))?;
+    Ok(f)
+}
