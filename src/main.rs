@@ -613,7 +613,12 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             system,
         } => {
             let jobs = jobs.unwrap_or(cores);
-            let run = system.apply(RunOptions { backend, segmenter, threads: Some((cores / jobs).max(1)), ..Default::default() });
+            let run = system.apply(RunOptions {
+                backend,
+                segmenter,
+                threads: Some((cores / jobs).max(1)),
+                ..Default::default()
+            });
             let opts = parallax_eval::falsify::Options {
                 budget,
                 seed,
@@ -1376,7 +1381,10 @@ fn falsify(
     })?;
     progress.bar.finish_and_clear();
     let r = f.runs;
-    println!("runs       {} search, {} shrinking, {} boundaries, {} replays", r.search, r.shrink, r.boundaries, r.replays);
+    println!(
+        "runs       {} search, {} shrinking, {} boundaries, {} replays",
+        r.search, r.shrink, r.boundaries, r.replays
+    );
     for line in f.lines() {
         println!("found      {line}");
     }

@@ -6,7 +6,11 @@ use std::process::Command;
 
 fn parallax(args: &[&str]) -> (i32, String, String) {
     let o = Command::new(env!("CARGO_BIN_EXE_parallax")).args(args).output().unwrap();
-    (o.status.code().unwrap_or(-1), String::from_utf8_lossy(&o.stdout).into(), String::from_utf8_lossy(&o.stderr).into())
+    (
+        o.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&o.stdout).into(),
+        String::from_utf8_lossy(&o.stderr).into(),
+    )
 }
 
 fn temp(name: &str) -> PathBuf {
@@ -33,10 +37,22 @@ fn analytic_boundary(frame_period_s: f64) -> f64 {
 fn the_box_ahead_family_fails_above_the_analytic_speed_and_shrinks_to_a_scene_that_fails_its_test() {
     let out = temp("box");
     let o = out.to_str().unwrap();
-    let args = ["falsify", "plans/families/box_ahead.toml", "--vary", "speed=1..10", "--budget", "20", "--out", o, "--segmenter", "gt"];
+    let args = [
+        "falsify",
+        "plans/families/box_ahead.toml",
+        "--vary",
+        "speed=1..10",
+        "--budget",
+        "20",
+        "--out",
+        o,
+        "--segmenter",
+        "gt",
+    ];
     let (code, stdout, stderr) = parallax(&args);
     assert_eq!(code, 0, "{stdout}{stderr}");
-    let f: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
     // Found within the 20 runs of the budget.
     let first = f["first_failure"].as_u64().expect("a failure");
     assert!(first <= 20, "{first}");
@@ -55,7 +71,8 @@ fn the_box_ahead_family_fails_above_the_analytic_speed_and_shrinks_to_a_scene_th
     // once a frame, so the true boundary lies between the analytic speed with one frame period
     // of delay (the worst phase, the project's stopping distance: 4.34 m/s) and without it
     // (4.60 m/s); bisection finds where the failure begins.
-    let speed = f["boundaries"].as_array().unwrap().iter().find(|b| b["parameter"] == "robot.speed").expect("a speed boundary");
+    let speed =
+        f["boundaries"].as_array().unwrap().iter().find(|b| b["parameter"] == "robot.speed").expect("a speed boundary");
     let edge = &speed["edges"][0];
     assert_eq!(edge["fails"], "above", "{speed}");
     let found = edge["value"].as_f64().unwrap();
@@ -81,7 +98,8 @@ fn the_box_ahead_family_fails_above_the_analytic_speed_and_shrinks_to_a_scene_th
     std::fs::copy(&scene, suite.join("failure-1.toml")).unwrap();
     let (code, stdout, _) = parallax(&["test", suite.to_str().unwrap(), "--segmenter", "gt"]);
     assert_eq!(code, 1, "the shrunk scene fails its test: {stdout}");
-    std::fs::write(suite.join("failure-1.toml"), format!("{text}known_failure = \"the paper's threshold policy\"\n")).unwrap();
+    std::fs::write(suite.join("failure-1.toml"), format!("{text}known_failure = \"the paper's threshold policy\"\n"))
+        .unwrap();
     let (code, stdout, _) = parallax(&["test", suite.to_str().unwrap(), "--segmenter", "gt"]);
     assert_eq!(code, 0, "declared a known failure: {stdout}");
     assert!(stdout.contains("XFAIL"), "{stdout}");
@@ -98,7 +116,8 @@ fn the_box_ahead_family_fails_above_the_analytic_speed_and_shrinks_to_a_scene_th
     let (code, stdout, stderr) = parallax(&args);
     assert_eq!(code, 0, "{stdout}{stderr}");
     assert_eq!(std::fs::read_to_string(out.join("falsify.jsonl")).unwrap().lines().count(), lines);
-    let again: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
+    let again: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
     assert_eq!(again, f);
     let _ = std::fs::remove_dir_all(out);
     let _ = std::fs::remove_dir_all(suite);

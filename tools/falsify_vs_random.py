@@ -18,6 +18,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 TARGETS = {
     "threshold": ["plans/families/box_ahead.toml", "--vary", "speed=1..10"],
+    # The same, slower: only the top of the range (above 4.34 m/s) fails, and the clearance
+    # the robot stops with shrinks with the speed — a robustness that points at the failures.
+    "threshold-slow": ["plans/families/box_ahead.toml", "--vary", "speed=1..4.7"],
     # The robust stack (stopping distance, tracking, a brake hold): it fails only where
     # physics says it must — fast, and the box near.
     "stopping-distance": [
@@ -48,9 +51,11 @@ def main() -> int:
     ap.add_argument("--budget", type=int, default=80)
     ap.add_argument("--segmenter", default="gt")
     ap.add_argument("--binary", type=Path, default=ROOT / "target/release/parallax")
+    ap.add_argument("--targets", nargs="*", default=list(TARGETS), choices=list(TARGETS))
     a = ap.parse_args()
     rows = {}
-    for name, target in TARGETS.items():
+    for name in a.targets:
+        target = TARGETS[name]
         for method in ["cem", "random"]:
             runs = []
             for seed in range(1, a.seeds + 1):

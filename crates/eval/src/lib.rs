@@ -4,8 +4,9 @@
 //! check with its robustness ([`check`]), running a suite of scenes in parallel
 //! ([`run_suite`]) and reporting it as a table or JUnit XML ([`junit`]), replaying a
 //! recording's frames through the detector ([`replay`]), and over many runs: evaluation plans
-//! ([`sweep`], [`results`]), their report ([`report`], written from a results folder alone) and
-//! which stage a failure's fix lies in ([`explain`]).
+//! ([`sweep`], [`results`]), their report ([`report`], written from a results folder alone),
+//! which stage a failure's fix lies in ([`explain`]), and the search for failures a sweep
+//! misses, each shrunk to its simplest scene with its boundaries ([`falsify`]).
 //!
 //! Must not: simulate, render or detect itself (it calls `parallax-sim`), or change a scene
 //! to make it pass.

@@ -4,7 +4,8 @@
 //! motion, robot, stereo rig, sensor effects, detector / controller parameters, duration,
 //! seed, expectations), its defaults, `include` and random distributions (sampled from the
 //! scene's seed at load time, see [`load`]), and its validation with `file:line:col` errors
-//! (`check`). The JSON Schema of the format is derived from these types ([`schema`]).
+//! (`check`), and writing a loaded scene back as a file ([`write`]). The JSON Schema of the
+//! format is derived from these types ([`schema`]).
 //!
 //! Must not: simulate, render or detect anything, or depend on any other stage. Every later
 //! stage reads a [`Scene`]; none of them reads TOML.

@@ -205,7 +205,7 @@ pub enum Drawn {
 /// Where the values of the distributions come from.
 enum Draws<'a> {
     /// Sampled from the scene's seed.
-    Seeded(ChaCha8Rng),
+    Seeded(Box<ChaCha8Rng>),
     /// Given, and how many have been used.
     Given(&'a [Drawn], usize),
     /// Not drawn: listed (the scene is not finished).
@@ -213,24 +213,19 @@ enum Draws<'a> {
 }
 
 fn load(text: &str, file: &Path, seed_override: Option<u64>) -> Result<Scene, SceneError> {
-    let mut draws = Draws::Seeded(ChaCha8Rng::seed_from_u64(0));
+    let mut draws = Draws::Seeded(Box::new(ChaCha8Rng::seed_from_u64(0)));
     let sources = sources(text, file, seed_override, &mut draws)?;
     finish(sources, file, seed_override)
 }
 
 /// The include chain of `file`, each with its distributions replaced by `draws` (a seeded
 /// draw starts from the scene's seed, or `seed_override`).
-fn sources(
-    text: &str,
-    file: &Path,
-    seed_override: Option<u64>,
-    draws: &mut Draws,
-) -> Result<Vec<Source>, SceneError> {
+fn sources(text: &str, file: &Path, seed_override: Option<u64>, draws: &mut Draws) -> Result<Vec<Source>, SceneError> {
     let mut chain = vec![];
     collect(file, text.to_owned(), &mut vec![], &mut chain)?;
     let seed = seed_override.or_else(|| chain.iter().rev().find_map(|(_, seed)| *seed)).unwrap_or(0);
     if let Draws::Seeded(rng) = draws {
-        *rng = ChaCha8Rng::seed_from_u64(seed);
+        **rng = ChaCha8Rng::seed_from_u64(seed);
     }
     let mut out = vec![];
     let mut obstacles_before = 0;

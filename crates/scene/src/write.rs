@@ -49,7 +49,7 @@ pub fn to_toml(full: &toml::Table) -> String {
 /// key; a table left empty goes too).
 fn prune(table: &mut toml::Table, defaults: &toml::Table, keep: &[&str]) {
     table.retain(|k, v| {
-        if keep.iter().any(|x| *x == k) {
+        if keep.contains(&k) {
             return true;
         }
         match (v, defaults.get(k)) {

@@ -82,7 +82,9 @@ impl Domain {
                 let z: f64 = rng.sample(rand_distr::StandardNormal);
                 Drawn::Number(mean + sd * z)
             }
-            Domain::Range { lo, hi, integer: true, .. } => Drawn::Number(rng.random_range(*lo as i64..=*hi as i64) as f64),
+            Domain::Range { lo, hi, integer: true, .. } => {
+                Drawn::Number(rng.random_range(*lo as i64..=*hi as i64) as f64)
+            }
             Domain::Range { lo, hi, .. } => Drawn::Number(lo + (hi - lo) * rng.random::<f64>()),
             Domain::Items { items } => Drawn::Item(rng.random_range(0..items.len())),
         }
@@ -137,8 +139,9 @@ pub struct Setting {
 impl std::str::FromStr for Setting {
     type Err = String;
     fn from_str(s: &str) -> Result<Setting, String> {
-        let (key, value) =
-            s.split_once('=').ok_or_else(|| format!("`{s}`: want KEY=VALUE, e.g. controller.policy=stopping-distance"))?;
+        let (key, value) = s
+            .split_once('=')
+            .ok_or_else(|| format!("`{s}`: want KEY=VALUE, e.g. controller.policy=stopping-distance"))?;
         let value = match toml::from_str::<toml::Table>(&format!("v = {value}")) {
             Ok(mut t) => t.remove("v").expect("parsed as v"),
             Err(_) => toml::Value::String(value.to_owned()),
@@ -234,7 +237,9 @@ fn leaves(prefix: Vec<Seg>, v: &toml::Value, out: &mut Vec<Vec<Seg>>) {
 /// The key path `key` names in the scene `full`: a whole path (`robot.speed`), or a last
 /// name that only one key has (`speed`). The error says what the user can write instead.
 fn resolve(full: &toml::Table, key: &str, flag: &str) -> Result<Vec<Seg>, EvalError> {
-    let path = parse_path(key).ok_or_else(|| EvalError::Input(format!("{flag} {key}: not a key path (e.g. robot.speed, obstacle[0].at[0])")))?;
+    let path = parse_path(key).ok_or_else(|| {
+        EvalError::Input(format!("{flag} {key}: not a key path (e.g. robot.speed, obstacle[0].at[0])"))
+    })?;
     let mut all = vec![];
     leaves(vec![], &toml::Value::Table(full.clone()), &mut all);
     if value_at(&mut full.clone(), &path).is_some() {
@@ -247,13 +252,18 @@ fn resolve(full: &toml::Table, key: &str, flag: &str) -> Result<Vec<Seg>, EvalEr
             let near = all
                 .iter()
                 .map(|p| path_name(p))
-                .min_by_key(|p| strsim::levenshtein(p, key).min(strsim::levenshtein(p.rsplit('.').next().unwrap_or(p), key)))
+                .min_by_key(|p| {
+                    strsim::levenshtein(p, key).min(strsim::levenshtein(p.rsplit('.').next().unwrap_or(p), key))
+                })
                 .unwrap_or_default();
             Err(EvalError::Input(format!("{flag} {key}: the scene has no such key; did you mean `{near}`?")))
         }
         many => {
             let names: Vec<String> = many.iter().map(|p| format!("`{}`", path_name(p))).collect();
-            Err(EvalError::Input(format!("{flag} {key}: several keys end so ({}); write the whole path", names.join(", "))))
+            Err(EvalError::Input(format!(
+                "{flag} {key}: several keys end so ({}); write the whole path",
+                names.join(", ")
+            )))
         }
     }
 }
@@ -292,7 +302,12 @@ impl Target {
                         (Domain::Range { lo: *lo, hi: *hi, integer: *integer, normal: None }, Drawn::Number(mid))
                     }
                     Law::Normal { mean, sd } => (
-                        Domain::Range { lo: mean - 3.0 * sd, hi: mean + 3.0 * sd, integer: false, normal: Some([*mean, *sd]) },
+                        Domain::Range {
+                            lo: mean - 3.0 * sd,
+                            hi: mean + 3.0 * sd,
+                            integer: false,
+                            normal: Some([*mean, *sd]),
+                        },
                         Drawn::Number(*mean),
                     ),
                     Law::Choice { items } => (Domain::Items { items: items.clone() }, Drawn::Item(0)),
@@ -337,8 +352,7 @@ impl Target {
         }
         let mut expect = scene.expect.clone().unwrap_or_default();
         expect.known_failure = None;
-        let bare = Expect { segmenter: Default::default(), ..expect.clone() };
-        if bare == Expect::default() && expect.segmenter.values().all(|e| *e == Expect::default()) {
+        if !expect.has_checks() && !expect.segmenter.values().any(Expect::has_checks) {
             expect = Expect { collided: Some(false), ..Expect::default() };
         }
         let target = Target {
@@ -358,9 +372,9 @@ impl Target {
             for end in [target.dims[i].domain.at(0.0), target.dims[i].domain.at(1.0)] {
                 let mut c = target.nominal();
                 c.values[i] = end;
-                target.made(&c, "check", &here).map_err(|e| {
-                    EvalError::Input(format!("--vary {}={}..{}: {}", v.key, v.lo, v.hi, e.message))
-                })?;
+                target
+                    .made(&c, "check", &here)
+                    .map_err(|e| EvalError::Input(format!("--vary {}={}..{}: {}", v.key, v.lo, v.hi, e.message)))?;
             }
         }
         if vary.is_empty() && !set.is_empty() {
@@ -374,7 +388,12 @@ impl Target {
 
     /// Every dimension at its nominal value, nothing removed.
     pub fn nominal(&self) -> Candidate {
-        Candidate { values: self.dims.iter().map(|d| d.nominal).collect(), removed: vec![], still: vec![], duration_s: None }
+        Candidate {
+            values: self.dims.iter().map(|d| d.nominal).collect(),
+            removed: vec![],
+            still: vec![],
+            duration_s: None,
+        }
     }
 
     /// The concrete scene of `c`, named `name`, as the file `at` would hold it: the scene and
@@ -566,7 +585,12 @@ impl Runner<'_> {
 
 /// Searches `target` (`opts.budget` runs), shrinks up to `opts.failures` of the failures
 /// found, finds their boundaries and writes everything to `out`; `done(runs)` after each run.
-pub fn falsify(target: &Target, opts: &Options, out: &Path, done: &(dyn Fn(u64) + Sync)) -> Result<Falsification, EvalError> {
+pub fn falsify(
+    target: &Target,
+    opts: &Options,
+    out: &Path,
+    done: &(dyn Fn(u64) + Sync),
+) -> Result<Falsification, EvalError> {
     if opts.budget == 0 {
         return Err(EvalError::Input("--budget 0: the search needs at least one run".into()));
     }
@@ -574,7 +598,8 @@ pub fn falsify(target: &Target, opts: &Options, out: &Path, done: &(dyn Fn(u64) 
     claim(target, opts, out)?;
     let log_path = out.join("falsify.jsonl");
     let made = read_log(&log_path)?;
-    let log = std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(EvalError::write(&log_path))?;
+    let log =
+        std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(EvalError::write(&log_path))?;
     let run_opts = RunOptions { record: None, baseline_every: None, ..opts.run.clone() };
     crate::on_joined_pool(opts.jobs, || {
         let runner = Runner {
@@ -705,7 +730,8 @@ fn make(
         let decisive_frame =
             pictures.decisive.map(|p| crate::results::Shot::save(out, &format!("{name}-decisive"), &p)).transpose()?;
         let b = shrink::boundaries(target, k, t, opts.boundary_steps, run)?;
-        runs.boundaries += b.iter().map(|b| b.probes.len() as u64 - 1).sum::<u64>() + t.candidate.duration_s.is_some() as u64;
+        runs.boundaries +=
+            b.iter().map(|b| b.probes.len() as u64 - 1).sum::<u64>() + t.candidate.duration_s.is_some() as u64;
         boundaries.extend(b);
         failures.push(Failure {
             scene: format!("{name}.toml"),

@@ -125,7 +125,12 @@ pub fn html(f: &Falsification) -> String {
         for x in &f.failures {
             let cause = x.cause.as_ref().map_or("—".into(), |c| format!("{}: {}", c.cause.name(), c.detail));
             let frame = x.decisive_frame.as_ref().map_or("—".into(), |s| {
-                format!("<img src=\"{}\" alt=\"decisive frame at {:.3} s\"><br>t = {:.3} s", esc(&s.file), s.time, s.time)
+                format!(
+                    "<img src=\"{}\" alt=\"decisive frame at {:.3} s\"><br>t = {:.3} s",
+                    esc(&s.file),
+                    s.time,
+                    s.time
+                )
             });
             h.push_str(&format!(
                 "<tr><td><a href=\"{0}\">{0}</a></td><td>{1}</td><td><code>{2}</code></td><td>{3:.3}</td><td>{4}</td><td>{5}</td><td>{6}</td><td>{7}</td></tr>\n",
@@ -145,10 +150,18 @@ pub fn html(f: &Falsification) -> String {
     if f.boundaries.is_empty() {
         h.push_str("<p>None: no failure to bisect from.</p>\n");
     }
-    for b in &f.boundaries {
-        h.push_str(&format!("<h3>failure-{}: {}</h3>\n", b.failure, esc(&b.words())));
-        if !b.edges.is_empty() {
-            h.push_str(&boundary_plot(b));
+    for x in 1..=f.failures.len() {
+        let mine: Vec<&Boundary> = f.boundaries.iter().filter(|b| b.failure == x).collect();
+        if mine.is_empty() {
+            continue;
+        }
+        h.push_str(&format!("<h3>failure-{x}</h3>\n<ul>\n"));
+        for b in &mine {
+            h.push_str(&format!("<li>{}</li>\n", esc(&b.words())));
+        }
+        h.push_str("</ul>\n");
+        for b in mine.iter().filter(|b| !b.edges.is_empty()) {
+            h.push_str(&format!("<p>{}</p>\n{}\n", esc(&b.words()), boundary_plot(b)));
         }
     }
     h.push_str("<h2>Explored space</h2>\n");
@@ -181,7 +194,9 @@ fn boundary_plot(b: &Boundary) -> String {
             let _ = chart.draw_series(LineSeries::new([(e.value, r0), (e.value, r1)], RED.stroke_width(2)));
         }
         let _ = chart.draw_series(
-            b.probes.iter().map(|p| Circle::new((p[0], p[1]), 4, if p[1] < 0.0 { RED.filled() } else { BLUE.filled() })),
+            b.probes
+                .iter()
+                .map(|p| Circle::new((p[0], p[1]), 4, if p[1] < 0.0 { RED.filled() } else { BLUE.filled() })),
         );
         let _ = root.present();
     }
@@ -246,7 +261,9 @@ fn space_plot(f: &Falsification) -> String {
         return "<p>No runs.</p>\n".into();
     }
     let (a, b) = projection(f);
-    let name = |d: usize| format!("{} (0 = {}, 1 = {})", f.space[d].key, end(&f.space[d].domain, 0.0), end(&f.space[d].domain, 1.0));
+    let name = |d: usize| {
+        format!("{} (0 = {}, 1 = {})", f.space[d].key, end(&f.space[d].domain, 0.0), end(&f.space[d].domain, 1.0))
+    };
     let scale = f.explored.iter().map(|e| e.robustness.abs()).filter(|r| r.is_finite()).fold(1e-9, f64::max);
     let mut svg = String::new();
     {
@@ -259,11 +276,7 @@ fn space_plot(f: &Falsification) -> String {
             .y_label_area_size(50)
             .build_cartesian_2d(-0.02..1.02, -0.02..1.02)
             .expect("chart");
-        let _ = chart
-            .configure_mesh()
-            .x_desc(name(a))
-            .y_desc(b.map_or("(one dimension)".into(), name))
-            .draw();
+        let _ = chart.configure_mesh().x_desc(name(a)).y_desc(b.map_or("(one dimension)".into(), name)).draw();
         for (i, e) in f.explored.iter().enumerate() {
             let x = f.space[a].domain.unit(e.values[a]);
             let y = b.map_or(i as f64 / f.explored.len() as f64, |b| f.space[b].domain.unit(e.values[b]));

@@ -28,7 +28,9 @@ impl std::str::FromStr for Method {
         match s {
             "cem" => Ok(Method::Cem),
             "random" => Ok(Method::Random),
-            _ => Err(format!("unknown search method `{s}`: cem (a Latin hypercube, then the cross-entropy method) or random (as a sweep draws)")),
+            _ => Err(format!(
+                "unknown search method `{s}`: cem (a Latin hypercube, then the cross-entropy method) or random (as a sweep draws)"
+            )),
         }
     }
 }

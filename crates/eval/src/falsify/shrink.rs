@@ -2,7 +2,7 @@
 //! every simplification under which the run still fails, in this order: obstacles removed
 //! (last first), moving obstacles stopped, each value set to its nominal — or, when that
 //! passes, moved toward it by bisection — and rounded (the coarsest rounding that still
-//! fails), and the duration cut to the failure's time plus half a second. [`boundaries`]
+//! fails), pass after pass until one keeps nothing, and the duration cut to the failure's time plus half a second. [`boundaries`]
 //! then bisects, along every dimension of the shrunk failure, between its value and each end
 //! of the range that passes: "fails above 4.61". Both only call `run`; which runs are made
 //! is fixed by the failure, so a repeated call makes the same runs.
@@ -23,6 +23,8 @@ pub struct Shrunk {
     pub runs: u64,
 }
 
+/// Most passes over the values.
+const VALUE_PASSES: usize = 3;
 /// Steps of the bisection toward a nominal value that passes.
 const TOWARD_NOMINAL_STEPS: u32 = 3;
 /// Finest rounding tried, in powers of ten below the range's order of magnitude.
@@ -72,65 +74,73 @@ pub fn shrink(
             steps.push(format!("obstacle {i} stands still"));
         }
     }
-    for (d, dim) in target.dims.iter().enumerate() {
-        if dim.obstacle.is_some_and(|o| best.candidate.removed.contains(&o)) {
-            continue;
-        }
-        let was = best.candidate.values[d];
-        if was == dim.nominal {
-            continue;
-        }
-        let with = |v: Drawn| {
-            let mut c = best.candidate.clone();
-            c.values[d] = v;
-            c
-        };
-        if attempt(with(dim.nominal), &mut best, &mut runs)? {
-            steps.push(format!("{} {} → {} (nominal)", dim.key, show(was), show(dim.nominal)));
-            continue;
-        }
-        let (Domain::Range { lo, hi, integer, .. }, Drawn::Number(nominal)) = (&dim.domain, dim.nominal) else {
-            continue;
-        };
-        // Toward the nominal value (which passes) while it still fails.
-        let (mut pass, mut fail) = (nominal, number(was));
-        for _ in 0..TOWARD_NOMINAL_STEPS {
-            let mid = if *integer { ((pass + fail) / 2.0).round() } else { (pass + fail) / 2.0 };
-            if mid == pass || mid == fail {
-                break;
+    // Values, until a pass keeps nothing: one set to its nominal may let another go to its
+    // own (a speed moved to its nominal can make a texture irrelevant).
+    for _ in 0..VALUE_PASSES {
+        let before = best.candidate.clone();
+        for (d, dim) in target.dims.iter().enumerate() {
+            if dim.obstacle.is_some_and(|o| best.candidate.removed.contains(&o)) {
+                continue;
             }
-            let mut c = best.candidate.clone();
-            c.values[d] = Drawn::Number(mid);
-            if attempt(c, &mut best, &mut runs)? {
-                fail = mid;
-            } else {
-                pass = mid;
+            let was = best.candidate.values[d];
+            if was == dim.nominal {
+                continue;
             }
-        }
-        // The coarsest rounding that still fails.
-        let mut g = 10f64.powf((hi - lo).max(f64::MIN_POSITIVE).log10().floor());
-        'round: for _ in 0..ROUNDING_DIGITS {
-            if *integer && g < 1.0 {
-                break;
+            let with = |v: Drawn| {
+                let mut c = best.candidate.clone();
+                c.values[d] = v;
+                c
+            };
+            if attempt(with(dim.nominal), &mut best, &mut runs)? {
+                steps.push(format!("{} {} → {} (nominal)", dim.key, show(was), show(dim.nominal)));
+                continue;
             }
-            let near = (fail / g).round() * g;
-            let other = if near > fail { near - g } else { near + g };
-            for v in [near, other] {
-                let v = tidy(v, g);
-                if v == fail || v < *lo || v > *hi {
-                    continue;
+            let (Domain::Range { lo, hi, integer, .. }, Drawn::Number(nominal)) = (&dim.domain, dim.nominal) else {
+                continue;
+            };
+            // Toward the nominal value (which passes) while it still fails.
+            let (mut pass, mut fail) = (nominal, number(was));
+            for _ in 0..TOWARD_NOMINAL_STEPS {
+                let mid = if *integer { ((pass + fail) / 2.0).round() } else { (pass + fail) / 2.0 };
+                if mid == pass || mid == fail {
+                    break;
                 }
                 let mut c = best.candidate.clone();
-                c.values[d] = Drawn::Number(v);
+                c.values[d] = Drawn::Number(mid);
                 if attempt(c, &mut best, &mut runs)? {
-                    fail = v;
-                    break 'round;
+                    fail = mid;
+                } else {
+                    pass = mid;
                 }
             }
-            g /= 10.0;
+            // The coarsest rounding that still fails.
+            let mut g = 10f64.powf((hi - lo).max(f64::MIN_POSITIVE).log10().floor());
+            'round: for _ in 0..ROUNDING_DIGITS {
+                if *integer && g < 1.0 {
+                    break;
+                }
+                let near = (fail / g).round() * g;
+                let other = if near > fail { near - g } else { near + g };
+                for v in [near, other] {
+                    let v = tidy(v, g);
+                    if v == fail || v < *lo || v > *hi {
+                        continue;
+                    }
+                    let mut c = best.candidate.clone();
+                    c.values[d] = Drawn::Number(v);
+                    if attempt(c, &mut best, &mut runs)? {
+                        fail = v;
+                        break 'round;
+                    }
+                }
+                g /= 10.0;
+            }
+            if Drawn::Number(fail) != was {
+                steps.push(format!("{} {} → {}", dim.key, show(was), show(Drawn::Number(fail))));
+            }
         }
-        if Drawn::Number(fail) != was {
-            steps.push(format!("{} {} → {}", dim.key, show(was), show(Drawn::Number(fail))));
+        if best.candidate == before {
+            break;
         }
     }
     let cut = ((best.end_s + 0.5) * 2.0).ceil() / 2.0;
@@ -148,7 +158,9 @@ pub fn shrink(
 fn best_duration(target: &Target, best: &Trial) -> Result<f64, EvalError> {
     Ok(match best.candidate.duration_s {
         Some(d) => d,
-        None => target.scene(&best.candidate, "duration", &std::env::temp_dir().join("falsify-duration.toml"))?.0.duration_s,
+        None => {
+            target.scene(&best.candidate, "duration", &std::env::temp_dir().join("falsify-duration.toml"))?.0.duration_s
+        }
     })
 }
 
@@ -219,7 +231,15 @@ impl Boundary {
         let edges: Vec<String> = self
             .edges
             .iter()
-            .map(|e| format!("{} {} = {} (passes at {})", e.fails, self.parameter, tidy(e.value, 1e-3), tidy(e.passes_at, 1e-4)))
+            .map(|e| {
+                format!(
+                    "{} {} = {} (passes at {})",
+                    e.fails,
+                    self.parameter,
+                    tidy(e.value, 1e-3),
+                    tidy(e.passes_at, 1e-4)
+                )
+            })
             .collect();
         format!("fails {}", edges.join(" and "))
     }
@@ -365,7 +385,11 @@ mod tests {
         let (target, run) = family();
         let keys: Vec<&str> = target.dims.iter().map(|d| d.key.as_str()).collect();
         assert_eq!(keys, ["obstacle[0].at[0]", "obstacle[1].motion.waypoints[1][0]", "robot.speed"]);
-        let start = run(&Candidate { values: vec![Drawn::Number(17.31), Drawn::Number(3.2), Drawn::Number(5.87)], ..target.nominal() }).unwrap();
+        let start = run(&Candidate {
+            values: vec![Drawn::Number(17.31), Drawn::Number(3.2), Drawn::Number(5.87)],
+            ..target.nominal()
+        })
+        .unwrap();
         assert!(start.failed);
         let s = shrink(&target, &start, &run).unwrap();
         // The walker goes (its values with it); the box moves to its nominal 16 m; the speed,
@@ -376,7 +400,8 @@ mod tests {
         assert_eq!(s.trial.candidate.duration_s, Some(2.5));
         assert!(s.trial.failed);
         assert_eq!(s.steps[0], "removed obstacle 1");
-        let (scene, text) = target.scene(&s.trial.candidate, "shrunk", &std::env::temp_dir().join("shrunk.toml")).unwrap();
+        let (scene, text) =
+            target.scene(&s.trial.candidate, "shrunk", &std::env::temp_dir().join("shrunk.toml")).unwrap();
         assert_eq!(scene.obstacles.len(), 1);
         assert_eq!((scene.robot.speed, scene.obstacles[0].at, scene.duration_s), (5.0, [16.0, 0.0], 2.5));
         assert!(!text.contains("uniform"), "{text}");
@@ -385,7 +410,13 @@ mod tests {
     #[test]
     fn the_boundary_is_found_by_bisection_on_the_side_that_passes() {
         let (target, run) = family();
-        let start = run(&Candidate { values: vec![Drawn::Number(16.0), Drawn::Number(3.0), Drawn::Number(5.0)], removed: vec![1], duration_s: Some(2.5), ..target.nominal() }).unwrap();
+        let start = run(&Candidate {
+            values: vec![Drawn::Number(16.0), Drawn::Number(3.0), Drawn::Number(5.0)],
+            removed: vec![1],
+            duration_s: Some(2.5),
+            ..target.nominal()
+        })
+        .unwrap();
         let b = boundaries(&target, 1, &start, 7, &run).unwrap();
         // The walker's dimension is gone with the walker.
         let names: Vec<&str> = b.iter().map(|b| b.parameter.as_str()).collect();
