@@ -216,6 +216,10 @@ enum Command {
         /// Bisection steps of each boundary.
         #[arg(long, default_value_t = 7)]
         boundary_steps: u32,
+        /// Do not diagnose the shrunk failures (by default each is re-run as `parallax explain`
+        /// does, up to 15 runs, to say which stage fixes it).
+        #[arg(long)]
+        no_explain: bool,
         /// Segmenter of every run [default: the scene's detector.segmenter].
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
@@ -606,6 +610,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             stop_at_first,
             failures,
             boundary_steps,
+            no_explain,
             segmenter,
             jobs,
             force,
@@ -626,6 +631,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 stop_at_first,
                 failures,
                 boundary_steps,
+                explain: !no_explain,
                 jobs,
                 run,
                 force,
@@ -1382,8 +1388,8 @@ fn falsify(
     progress.bar.finish_and_clear();
     let r = f.runs;
     println!(
-        "runs       {} search, {} shrinking, {} boundaries, {} replays",
-        r.search, r.shrink, r.boundaries, r.replays
+        "runs       {} search, {} shrinking, {} boundaries, {} replays, {} explaining",
+        r.search, r.shrink, r.boundaries, r.replays, r.explain
     );
     for line in f.lines() {
         println!("found      {line}");

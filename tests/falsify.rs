@@ -62,6 +62,9 @@ fn the_box_ahead_family_fails_above_the_analytic_speed_and_shrinks_to_a_scene_th
     assert_eq!(failure["scene"], "failure-1.toml");
     assert_eq!(failure["check"], "collided false");
     assert_eq!(failure["cause"]["cause"], "policy", "{failure}");
+    // Which stage to fix: only the policy.
+    assert_eq!(failure["explained"]["fixed_by"], serde_json::json!([["policy"]]), "{failure}");
+    assert!(stdout.contains("cause: policy; fixed by: the stopping-distance policy"), "{stdout}");
     for v in failure["shrunk"]["values"].as_array().unwrap() {
         if let Some(x) = v["number"].as_f64() {
             assert!(((x * 100.0).round() - x * 100.0).abs() < 1e-9, "not round: {x} in {failure}");

@@ -486,6 +486,8 @@ pub struct Options {
     pub failures: usize,
     /// Bisection steps of each boundary.
     pub boundary_steps: u32,
+    /// Diagnose each shrunk failure as `parallax explain` does (up to 15 runs each).
+    pub explain: bool,
     /// Workers (runs at once).
     pub jobs: usize,
     /// The command line's run options (backend, segmenter, programs).
@@ -729,6 +731,12 @@ fn make(
         }
         let decisive_frame =
             pictures.decisive.map(|p| crate::results::Shot::save(out, &format!("{name}-decisive"), &p)).transpose()?;
+        let explained = match opts.explain {
+            // On this worker, one re-run after the other: its stages stay in this pool.
+            true => Some(crate::explain::explain_run(&written, &runner.opts, &summary, &runner.stages, 1)?),
+            false => None,
+        };
+        runs.explain += explained.as_ref().map_or(0, |e| e.trials.len() as u64);
         let b = shrink::boundaries(target, k, t, opts.boundary_steps, run)?;
         runs.boundaries +=
             b.iter().map(|b| b.probes.len() as u64 - 1).sum::<u64>() + t.candidate.duration_s.is_some() as u64;
@@ -744,9 +752,10 @@ fn make(
             shrunk: t.candidate.clone(),
             steps: s.steps,
             decisive_frame,
+            explained,
         });
     }
-    runs.total = runs.search + runs.shrink + runs.boundaries + runs.replays;
+    runs.total = runs.search + runs.shrink + runs.boundaries + runs.replays + runs.explain;
     let f = Falsification {
         target: target.file.display().to_string(),
         method: opts.method,

@@ -37,6 +37,8 @@ pub struct Runs {
     pub boundaries: u64,
     /// The shrunk failures run once more, for their pictures (and to show they reproduce).
     pub replays: u64,
+    /// `parallax explain`'s re-runs of the shrunk failures.
+    pub explain: u64,
     pub total: u64,
 }
 
@@ -67,6 +69,9 @@ pub struct Failure {
     pub steps: Vec<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub decisive_frame: Option<Shot>,
+    /// Which stage to fix (`parallax explain` of the shrunk scene), unless `--no-explain`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub explained: Option<crate::explain::Explanation>,
 }
 
 impl Falsification {
@@ -78,7 +83,11 @@ impl Falsification {
         }];
         for f in &self.failures {
             let cause = f.cause.as_ref().map_or(String::new(), |c| format!("; cause: {}", c.cause.name()));
-            out.push(format!("{}: fails `{}` (robustness {:.3}): {}{cause}", f.scene, f.check, f.robustness, f.ending));
+            let fix = f.explained.as_ref().map_or(String::new(), |e| format!("; {}", e.verdict()));
+            out.push(format!(
+                "{}: fails `{}` (robustness {:.3}): {}{cause}{fix}",
+                f.scene, f.check, f.robustness, f.ending
+            ));
         }
         for b in &self.boundaries {
             out.push(format!("failure-{}: {}", b.failure, b.words()));
@@ -96,7 +105,7 @@ pub fn html(f: &Falsification) -> String {
     h.push_str(&format!("<h1>Falsification of <code>{}</code></h1>\n", esc(&f.target)));
     let requirement = toml::to_string(&f.requirement).unwrap_or_default();
     h.push_str(&format!(
-        "<p>Requirement (every run): <code>{}</code>. Search: {} from seed {}, budget {} runs. Runs made: {} search, {} shrinking, {} boundaries, {} replays ({} in all).</p>\n",
+        "<p>Requirement (every run): <code>{}</code>. Search: {} from seed {}, budget {} runs. Runs made: {} search, {} shrinking, {} boundaries, {} replays, {} explaining ({} in all).</p>\n",
         esc(requirement.trim().replace('\n', "; ").as_str()),
         match f.method {
             Method::Cem => "a Latin hypercube, then the cross-entropy method",
@@ -108,6 +117,7 @@ pub fn html(f: &Falsification) -> String {
         f.runs.shrink,
         f.runs.boundaries,
         f.runs.replays,
+        f.runs.explain,
         f.runs.total
     ));
     h.push_str(&format!(
@@ -121,7 +131,7 @@ pub fn html(f: &Falsification) -> String {
     if f.failures.is_empty() {
         h.push_str("<p>None found.</p>\n");
     } else {
-        h.push_str("<table><tr><th>scene</th><th>found at run</th><th>fails</th><th>robustness</th><th>how it ends</th><th>cause</th><th>shrunk by</th><th>decisive frame</th></tr>\n");
+        h.push_str("<table><tr><th>scene</th><th>found at run</th><th>fails</th><th>robustness</th><th>how it ends</th><th>cause</th><th>which stage fixes it (explain)</th><th>shrunk by</th><th>decisive frame</th></tr>\n");
         for x in &f.failures {
             let cause = x.cause.as_ref().map_or("—".into(), |c| format!("{}: {}", c.cause.name(), c.detail));
             let frame = x.decisive_frame.as_ref().map_or("—".into(), |s| {
@@ -133,7 +143,7 @@ pub fn html(f: &Falsification) -> String {
                 )
             });
             h.push_str(&format!(
-                "<tr><td><a href=\"{0}\">{0}</a></td><td>{1}</td><td><code>{2}</code></td><td>{3:.3}</td><td>{4}</td><td>{5}</td><td>{6}</td><td>{7}</td></tr>\n",
+                "<tr><td><a href=\"{0}\">{0}</a></td><td>{1}</td><td><code>{2}</code></td><td>{3:.3}</td><td>{4}</td><td>{5}</td><td>{8}</td><td>{6}</td><td>{7}</td></tr>\n",
                 esc(&x.scene),
                 x.found_at,
                 esc(&x.check),
@@ -141,7 +151,8 @@ pub fn html(f: &Falsification) -> String {
                 esc(&x.ending),
                 esc(&cause),
                 esc(&x.steps.join("; ")),
-                frame
+                frame,
+                esc(&x.explained.as_ref().map_or("not asked (--no-explain)".into(), |e| e.verdict()))
             ));
         }
         h.push_str("</table>\n");
