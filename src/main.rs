@@ -185,8 +185,9 @@ enum Command {
     /// ranges; shrink each failure to its simplest concrete scene (DIR/failure-K.toml) and
     /// bisect its boundary along every parameter; DIR/falsify.json and DIR/report.html.
     Falsify {
-        /// The scene file (a family: its distributions are the space).
-        target: PathBuf,
+        /// A scene file (a family: its distributions are the space), or a plan's family,
+        /// PLAN.toml#FAMILY (its scene, duration and sweep cells).
+        target: String,
         /// Runs of the search (shrinking and boundaries come on top).
         #[arg(long, value_parser = clap::value_parser!(u64))]
         budget: u64,
@@ -229,6 +230,19 @@ enum Command {
         /// Discard runs in --out that another target or requirement made (otherwise refused).
         #[arg(long)]
         force: bool,
+        /// Run island K of N only: an independent search from seed + K with its share of the
+        /// budget, its runs in DIR/falsify-K-of-N.jsonl, its findings in DIR/island-K-of-N.json
+        /// (no shrinking) [default: in a job array, K = its index (SLURM_ARRAY_TASK_ID or
+        /// JOB_COMPLETION_INDEX) of --shards].
+        #[arg(long, conflicts_with_all = ["shards", "merge"])]
+        shard: Option<String>,
+        /// In a job array: the number of islands the search is split into.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..), conflicts_with = "merge")]
+        shards: Option<u64>,
+        /// Merge the N islands in DIR (every one must be there): shrink, bisect, explain and
+        /// report the failures of all their runs.
+        #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+        merge: Option<u64>,
         #[arg(long, default_value = "auto")]
         backend: Backend,
         #[command(flatten)]
@@ -614,9 +628,24 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             segmenter,
             jobs,
             force,
+            shard,
+            shards,
+            merge,
             backend,
             system,
         } => {
+            use parallax_eval::falsify::Split;
+            use parallax_eval::sweep::Shard;
+            let island = match shard {
+                Some(s) => Some(Shard::parse(&s)?),
+                None if merge.is_none() => Shard::from_env(|k| std::env::var(k).ok(), shards)?,
+                None => None,
+            };
+            let split = match (island, merge) {
+                (Some(s), _) => Split::Island(s),
+                (None, Some(n)) => Split::Merge(n),
+                (None, None) => Split::None,
+            };
             let jobs = jobs.unwrap_or(cores);
             let run = system.apply(RunOptions {
                 backend,
@@ -635,6 +664,7 @@ fn dispatch(command: Command) -> Result<(), Failure> {
                 jobs,
                 run,
                 force,
+                split,
             };
             falsify(&target, &vary, &set, &opts, &out)
         }
@@ -1364,18 +1394,18 @@ fn explain(
 
 /// `parallax falsify`.
 fn falsify(
-    target: &Path,
+    target: &str,
     vary: &[parallax_eval::falsify::Vary],
     set: &[parallax_eval::falsify::Setting],
     opts: &parallax_eval::falsify::Options,
     out: &Path,
 ) -> Result<(), Failure> {
     use parallax_eval::falsify::{Target, falsify};
-    let t = Target::new(target, vary, set)?;
+    let t = Target::open(target, vary, set)?;
     let nominal = t.scene(&t.nominal(), "nominal", &out.join("nominal.toml"))?.0;
-    opts.run.segmenter_for(&nominal).map_err(|e| format!("{}: {e}", target.display())).bad_input()?;
-    opts.run.clients_for(&nominal).map_err(|e| format!("{}: {e}", target.display())).bad_input()?;
-    println!("falsify    {}: {} dimensions, budget {} runs", target.display(), t.dims.len(), opts.budget);
+    opts.run.segmenter_for(&nominal).map_err(|e| format!("{target}: {e}")).bad_input()?;
+    opts.run.clients_for(&nominal).map_err(|e| format!("{target}: {e}")).bad_input()?;
+    println!("falsify    {target}: {} dimensions, budget {} runs", t.dims.len(), opts.budget);
     for d in &t.dims {
         println!("space      {} from {}", d.key, d.from);
     }
@@ -1393,6 +1423,14 @@ fn falsify(
     );
     for line in f.lines() {
         println!("found      {line}");
+    }
+    if let parallax_eval::falsify::Split::Island(s) = opts.split {
+        println!(
+            "island     {}: merge every island with the same arguments and --merge {}",
+            out.join(format!("island-{}-of-{}.json", s.k, s.n)).display(),
+            s.n
+        );
+        return Ok(());
     }
     println!("report     {}", out.join("report.html").display());
     println!("json       {}", out.join("falsify.json").display());

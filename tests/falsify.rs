@@ -154,7 +154,80 @@ fn bad_input_gets_one_line_and_exit_2() {
     assert!(e.contains("did you mean `controller.policy`?"), "{e}");
     let e = bad(&["falsify", family, "--set", "controller.policy=fastest", "--budget", "5", "--out", o]);
     assert!(e.contains("policy"), "{e}");
+    let e = bad(&["falsify", "plans/verdict.toml#nope", "--budget", "5", "--out", o]);
+    assert!(e.contains("no family `nope`; it has box-ahead, beside-path"), "{e}");
+    let e = bad(&["falsify", "plans/verdict.toml", "--budget", "5", "--out", o]);
+    assert!(e.contains("name the family to search, plans/verdict.toml#FAMILY"), "{e}");
     // Nothing was run, nothing half-written.
     assert!(!Path::new(o).join("falsify.json").exists());
+    let _ = std::fs::remove_dir_all(out);
+}
+
+#[test]
+fn a_search_split_into_islands_merges_to_the_same_answer_whichever_order_they_ran_in() {
+    let base = [
+        "falsify",
+        "plans/families/box_ahead.toml",
+        "--vary",
+        "speed=1..10",
+        "--budget",
+        "6",
+        "--segmenter",
+        "gt",
+        "--failures",
+        "0",
+    ];
+    let merged = |order: [u64; 2], name: &str| {
+        let out = temp(name);
+        let o = out.to_str().unwrap().to_owned();
+        for k in order {
+            let shard = format!("{k}/2");
+            let (code, stdout, stderr) = parallax(&[&base[..], &["--out", &o, "--shard", &shard]].concat());
+            assert_eq!(code, 0, "{stdout}{stderr}");
+            assert!(stdout.contains(&format!("island {k}/2 (seed {k}): 3 runs")), "{stdout}");
+            assert!(!out.join("falsify.json").exists(), "an island writes no answer of its own");
+        }
+        let (code, _, stderr) = parallax(&[&base[..], &["--out", &o, "--merge", "3"]].concat());
+        assert_eq!(code, 2, "{stderr}");
+        assert!(stderr.contains("no island 0 of 3") && stderr.contains("--shard 0/3"), "{stderr}");
+        let (code, stdout, stderr) = parallax(&[&base[..], &["--out", &o, "--merge", "2"]].concat());
+        assert_eq!(code, 0, "{stdout}{stderr}");
+        let f: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
+        let _ = std::fs::remove_dir_all(out);
+        f
+    };
+    let a = merged([0, 1], "islands-a");
+    let b = merged([1, 0], "islands-b");
+    assert_eq!(a, b);
+    assert_eq!(a["runs"]["search"], 6);
+    assert_eq!(a["islands"].as_array().unwrap().len(), 2);
+    assert_eq!(a["islands"][1]["seed"], 1);
+    assert!(a["first_failure"].as_u64().is_some(), "{a}");
+}
+
+#[test]
+fn a_plan_family_is_searched_over_its_distributions_and_its_sweep_cells() {
+    let out = temp("plan");
+    let o = out.to_str().unwrap();
+    let args =
+        ["falsify", "tests/plans/tiny.toml", "--budget", "4", "--out", o, "--segmenter", "gt", "--failures", "0"];
+    let (code, stdout, stderr) = parallax(&args);
+    assert_eq!(code, 0, "{stdout}{stderr}");
+    assert!(stdout.contains("space      sweep cell from the plan's [sweep]"), "{stdout}");
+    let f: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
+    let cell = f["space"].as_array().unwrap().last().unwrap();
+    let items: Vec<&str> =
+        cell["domain"]["items"]["items"].as_array().unwrap().iter().map(|i| i.as_str().unwrap()).collect();
+    assert_eq!(
+        items,
+        [
+            "policy = threshold, speed = 2.0",
+            "policy = stopping-distance, speed = 2.0",
+            "policy = threshold, speed = 6.0",
+            "policy = stopping-distance, speed = 6.0"
+        ]
+    );
     let _ = std::fs::remove_dir_all(out);
 }

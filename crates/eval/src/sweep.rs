@@ -385,7 +385,20 @@ pub fn aggregate_name(a: DepthAggregate) -> &'static str {
 pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, EvalError> {
     let fam = &plan.families[run.family];
     let mut s = Scene::from_file_seeded(&fam.scene, run.seed).map_err(|e| EvalError::Input(e.to_string()))?;
-    let c = &run.cell;
+    apply_cell(&mut s, &run.cell)?;
+    if let Some(d) = plan.duration_s {
+        s.duration_s = d;
+    }
+    s.name = format!("{}-{}", fam.name, run.index);
+    Ok(s)
+}
+
+/// A sweep cell's values laid over `s` (the one place the sweep's axes meet the scene's keys;
+/// a cell's segmenter goes to the run's options, and into `detector.segmenter`).
+pub fn apply_cell(s: &mut Scene, c: &Cell) -> Result<(), EvalError> {
+    if let Some(v) = &c.segmenter {
+        s.detector.segmenter = v.clone();
+    }
     if let Some(v) = c.speed {
         s.robot.speed = v;
     }
@@ -429,11 +442,7 @@ pub fn scene_of(plan: &Plan, run: &RunSpec) -> Result<Scene, EvalError> {
     if let Some(b) = c.baseline_error_m {
         s.sensor.baseline_error_m = b;
     }
-    if let Some(d) = plan.duration_s {
-        s.duration_s = d;
-    }
-    s.name = format!("{}-{}", fam.name, run.index);
-    Ok(s)
+    Ok(())
 }
 
 /// The segmenter a run's cell names, if it names one (checked when the plan was read).

@@ -63,7 +63,8 @@ impl SceneError {
         SceneError { file: file.to_owned(), line_col, message, snippet }
     }
 
-    fn plain(file: &Path, message: String) -> SceneError {
+    /// An error about `file` as a whole, without a place in it.
+    pub fn plain(file: &Path, message: String) -> SceneError {
         SceneError { file: file.to_owned(), line_col: None, message, snippet: None }
     }
 

@@ -26,7 +26,7 @@ mod page;
 pub mod search;
 pub mod shrink;
 
-pub use page::{Explored, Failure, Falsification, Runs};
+pub use page::{Explored, Failure, Falsification, IslandRuns, Runs};
 pub use search::Method;
 pub use shrink::{Boundary, Edge, Shrunk};
 
@@ -148,6 +148,20 @@ impl std::str::FromStr for Setting {
         };
         Ok(Setting { key: key.trim().to_owned(), value })
     }
+}
+
+/// A sweep cell in words, `speed = 5, policy = stopping-distance, tracking = true`: the axes
+/// it sets.
+fn cell_words(c: &crate::sweep::Cell) -> String {
+    let v = serde_json::to_value(c).expect("cells serialise");
+    let set: Vec<String> = v
+        .as_object()
+        .into_iter()
+        .flatten()
+        .filter(|(_, v)| !v.is_null())
+        .map(|(k, v)| format!("{k} = {}", v.as_str().map_or(v.to_string(), str::to_owned)))
+        .collect();
+    if set.is_empty() { "the scene as it is".into() } else { set.join(", ") }
 }
 
 /// One point of the space and the simplifications of the scene on top of it.
@@ -280,6 +294,9 @@ pub struct Target {
     /// The varied keys' paths (after the distributions) and whether they take whole numbers.
     varied: Vec<(Vec<Seg>, bool)>,
     set: Vec<(Vec<Seg>, toml::Value)>,
+    /// For a plan's family: the plan's sweep cells (a dimension of their own, the last, when
+    /// there are several) and its duration.
+    plan: Option<(Vec<crate::sweep::Cell>, Option<f64>)>,
     /// What every run must show.
     pub expect: Expect,
     /// Obstacles of the scene, and which of them move.
@@ -288,8 +305,69 @@ pub struct Target {
 }
 
 impl Target {
+    /// The target as the command line names it: a scene file, or a plan's family
+    /// (`PLAN.toml#FAMILY`, or a plan of one family).
+    pub fn open(spec: &str, vary: &[Vary], set: &[Setting]) -> Result<Target, EvalError> {
+        let (path, family) = match spec.rsplit_once('#') {
+            Some((p, f)) => (Path::new(p), Some(f)),
+            None => (Path::new(spec), None),
+        };
+        let is_plan = std::fs::read_to_string(path)
+            .ok()
+            .and_then(|t| toml::from_str::<toml::Table>(&t).ok())
+            .is_some_and(|t| t.contains_key("family"));
+        match (is_plan, family) {
+            (true, family) => Target::of_plan(path, family, vary, set),
+            (false, None) => Target::new(path, vary, set),
+            (false, Some(_)) => Err(EvalError::Input(format!(
+                "{}: not a plan (no [[family]]): `#FAMILY` names a plan's family",
+                path.display()
+            ))),
+        }
+    }
+
     /// The space of `file` with `vary` and `set`; every bad argument is one line (bad input).
     pub fn new(file: &Path, vary: &[Vary], set: &[Setting]) -> Result<Target, EvalError> {
+        Target::with_plan(file, None, vary, set)
+    }
+
+    /// The space of a plan's family (`PLAN.toml#FAMILY`; a plan of one family needs no
+    /// name): the family's scene and distributions, the plan's `duration_s`, and its sweep
+    /// cells as one more dimension (its items the cells, the first nominal) when there are
+    /// several; `vary` and `set` on top.
+    pub fn of_plan(plan: &Path, family: Option<&str>, vary: &[Vary], set: &[Setting]) -> Result<Target, EvalError> {
+        let p = crate::sweep::Plan::from_file(plan)?;
+        let names: Vec<&str> = p.families.iter().map(|f| f.name.as_str()).collect();
+        let index = match family {
+            Some(name) => names.iter().position(|n| *n == name).ok_or_else(|| {
+                EvalError::Input(format!("{}: no family `{name}`; it has {}", plan.display(), names.join(", ")))
+            })?,
+            None if names.len() == 1 => 0,
+            None => {
+                return Err(EvalError::Input(format!(
+                    "{}: name the family to search, {}#FAMILY: it has {}",
+                    plan.display(),
+                    plan.display(),
+                    names.join(", ")
+                )));
+            }
+        };
+        let mut cells: Vec<crate::sweep::Cell> = vec![];
+        for r in p.runs().into_iter().filter(|r| r.family == index) {
+            if !cells.contains(&r.cell) {
+                cells.push(r.cell);
+            }
+        }
+        let file = p.families[index].scene.clone();
+        Target::with_plan(&file, Some((cells, p.duration_s)), vary, set)
+    }
+
+    fn with_plan(
+        file: &Path,
+        plan: Option<(Vec<crate::sweep::Cell>, Option<f64>)>,
+        vary: &[Vary],
+        set: &[Setting],
+    ) -> Result<Target, EvalError> {
         let input = |e: parallax_scene::SceneError| EvalError::Input(e.to_string());
         let found = Scene::distributions(file).map_err(input)?;
         let mut dims: Vec<Dimension> = found
@@ -317,7 +395,13 @@ impl Target {
             })
             .collect();
         let nominal: Vec<Drawn> = dims.iter().map(|d| d.nominal).collect();
-        let scene = Scene::from_file_drawn(file, &nominal).map_err(input)?;
+        let mut scene = Scene::from_file_drawn(file, &nominal).map_err(input)?;
+        if let Some((cells, duration)) = &plan {
+            crate::sweep::apply_cell(&mut scene, &cells[0])?;
+            if let Some(d) = duration {
+                scene.duration_s = *d;
+            }
+        }
         let full = scene.to_table();
         let mut set_paths = vec![];
         for s in set {
@@ -344,6 +428,15 @@ impl Target {
                 obstacle: None,
             });
         }
+        if let Some((cells, _)) = plan.as_ref().filter(|(cells, _)| cells.len() > 1) {
+            dims.push(Dimension {
+                key: "sweep cell".into(),
+                from: "the plan's [sweep]".into(),
+                domain: Domain::Items { items: cells.iter().map(cell_words).collect() },
+                nominal: Drawn::Item(0),
+                obstacle: None,
+            });
+        }
         if dims.is_empty() {
             return Err(EvalError::Input(format!(
                 "{}: nothing to vary — the scene has no distributions ({{ uniform = [lo, hi] }}, …); give --vary KEY=LO..HI",
@@ -361,6 +454,7 @@ impl Target {
             dims,
             varied,
             set: set_paths,
+            plan,
             expect,
             obstacles: scene.obstacles.len(),
             moving: scene.obstacles.iter().enumerate().filter(|(_, o)| o.motion.is_some()).map(|(i, _)| i).collect(),
@@ -404,7 +498,20 @@ impl Target {
 
     /// [`Target::scene`], its error the scene's.
     fn made(&self, c: &Candidate, name: &str, at: &Path) -> Result<(Scene, String), parallax_scene::SceneError> {
-        let base = Scene::from_file_drawn(&self.file, &c.values[..self.distributions])?;
+        let mut base = Scene::from_file_drawn(&self.file, &c.values[..self.distributions])?;
+        if let Some((cells, duration)) = &self.plan {
+            let k = match c.values.get(self.distributions + self.varied.len()) {
+                Some(Drawn::Item(k)) => *k,
+                _ => 0,
+            };
+            let cell = cells.get(k).unwrap_or(&cells[0]);
+            crate::sweep::apply_cell(&mut base, cell).map_err(|e| {
+                parallax_scene::SceneError::plain(&self.file, format!("the plan's sweep cell {k}: {e}"))
+            })?;
+            if let Some(d) = duration {
+                base.duration_s = *d;
+            }
+        }
         let mut full = base.to_table();
         for (path, value) in &self.set {
             *value_at(&mut full, path).expect("resolved against this scene") = value.clone();
@@ -494,6 +601,50 @@ pub struct Options {
     pub run: RunOptions,
     /// Discard the runs in the output folder that another target or requirement made.
     pub force: bool,
+    /// How the search is split over machines: one island's search only, or the merge of
+    /// every island's (then shrinking, boundaries, the report); none: all here.
+    pub split: Split,
+}
+
+/// A search split over machines (`--shard K/N`, then `--merge N`): N independent searches
+/// (islands) over the same space, island K from seed `seed + K` with its share of the
+/// budget (the shares add up to it), each writing its own runs; the merge reads them all —
+/// every island must be there — and shrinks the failures of their runs taken in island
+/// order. Deterministic for the seed and N, whichever machine runs which island; not the same
+/// search as one island of the whole budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Split {
+    #[default]
+    None,
+    Island(crate::sweep::Shard),
+    Merge(u64),
+}
+
+impl Split {
+    /// The runs file this process appends to.
+    fn log(&self, out: &Path) -> PathBuf {
+        match self {
+            Split::Island(s) => out.join(format!("falsify-{}-of-{}.jsonl", s.k, s.n)),
+            _ => out.join("falsify.jsonl"),
+        }
+    }
+}
+
+/// What one island's search found (`island-K-of-N.json`), for the merge.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Island {
+    pub shard: u64,
+    pub of: u64,
+    pub seed: u64,
+    pub budget: u64,
+    pub method: Method,
+    /// Its run (1-based) that failed first.
+    pub first_failure: Option<u64>,
+    pub trials: Vec<Trial>,
+}
+
+fn island_file(out: &Path, k: u64, n: u64) -> PathBuf {
+    out.join(format!("island-{k}-of-{n}.json"))
 }
 
 /// The file in an output folder that names what its runs are of.
@@ -520,19 +671,29 @@ impl Target {
 fn claim(target: &Target, opts: &Options, out: &Path) -> Result<(), EvalError> {
     let mine = target.fingerprint(&opts.run);
     let path = out.join(FINGERPRINT_FILE);
-    let log = out.join("falsify.jsonl");
     let theirs = std::fs::read_to_string(&path).ok();
     if theirs.as_deref().map(str::trim) == Some(mine.as_str()) {
         return Ok(());
     }
-    if (theirs.is_some() || log.exists()) && !opts.force {
+    // Runs (`falsify*.jsonl`) and islands' findings (`island-*.json`) of whatever made them.
+    let mut made = vec![];
+    for entry in std::fs::read_dir(out).map_err(EvalError::write(out))? {
+        let p = entry.map_err(EvalError::write(out))?.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if (name.starts_with("falsify") && name.ends_with(".jsonl"))
+            || (name.starts_with("island-") && name.ends_with(".json"))
+        {
+            made.push(p);
+        }
+    }
+    if (theirs.is_some() || !made.is_empty()) && !opts.force {
         return Err(EvalError::Input(format!(
             "{} holds the runs of another target, space or requirement: use another --out folder, or --force to discard them",
             out.display()
         )));
     }
-    if log.exists() {
-        std::fs::remove_file(&log).map_err(EvalError::write(&log))?;
+    for p in made {
+        std::fs::remove_file(&p).map_err(EvalError::write(&p))?;
     }
     std::fs::write(&path, format!("{mine}\n")).map_err(EvalError::write(&path))
 }
@@ -598,8 +759,16 @@ pub fn falsify(
     }
     std::fs::create_dir_all(out).map_err(EvalError::write(out))?;
     claim(target, opts, out)?;
-    let log_path = out.join("falsify.jsonl");
-    let made = read_log(&log_path)?;
+    let log_path = opts.split.log(out);
+    let mut made = HashMap::new();
+    for entry in std::fs::read_dir(out).map_err(EvalError::write(out))? {
+        let p = entry.map_err(EvalError::write(out))?.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        if name.starts_with("falsify") && name.ends_with(".jsonl") {
+            // Another island's file may be being written: only this process's is repaired.
+            made.extend(read_log(&p, p == log_path)?);
+        }
+    }
     let log =
         std::fs::OpenOptions::new().create(true).append(true).open(&log_path).map_err(EvalError::write(&log_path))?;
     let run_opts = RunOptions { record: None, baseline_every: None, ..opts.run.clone() };
@@ -623,8 +792,9 @@ pub fn falsify(
     })?
 }
 
-/// The trials of an earlier call, by candidate (a torn last line is dropped).
-fn read_log(path: &Path) -> Result<HashMap<String, Trial>, EvalError> {
+/// The trials of an earlier call, by candidate (a torn last line is dropped, and with
+/// `repair` cut from the file).
+fn read_log(path: &Path, repair: bool) -> Result<HashMap<String, Trial>, EvalError> {
     let Ok(text) = std::fs::read_to_string(path) else { return Ok(HashMap::new()) };
     let mut out = HashMap::new();
     let complete = text.rfind('\n').map_or("", |i| &text[..i]);
@@ -633,11 +803,83 @@ fn read_log(path: &Path) -> Result<HashMap<String, Trial>, EvalError> {
             .map_err(|e| EvalError::Input(format!("{}:{}: not a falsify run: {e}", path.display(), n + 1)))?;
         out.insert(serde_json::to_string(&t.candidate).expect("candidates serialise"), t);
     }
-    if complete.len() + 1 < text.len() || (!text.is_empty() && !text.ends_with('\n')) {
+    if repair && !text.is_empty() && !text.ends_with('\n') {
         std::fs::write(path, if complete.is_empty() { String::new() } else { format!("{complete}\n") })
             .map_err(EvalError::write(path))?;
     }
     Ok(out)
+}
+
+/// The search itself: `budget` runs from `seed`, in batches of the workers' number; every
+/// run in order, and the one (1-based) that failed first.
+fn search_runs(
+    target: &Target,
+    opts: &Options,
+    seed: u64,
+    budget: u64,
+    run: &(dyn Fn(&Candidate) -> Result<Trial, EvalError> + Sync),
+) -> Result<(Vec<Trial>, Option<u64>), EvalError> {
+    let mut search = search::Search::new(&target.dims, opts.method, seed, initial_runs(budget));
+    let batch = opts.jobs.max(2);
+    let mut explored: Vec<Trial> = vec![];
+    let mut first_failure = None;
+    while (explored.len() as u64) < budget && !(opts.stop_at_first && first_failure.is_some()) {
+        let n = batch.min((budget - explored.len() as u64) as usize);
+        let points = search.propose(n);
+        let trials: Vec<Trial> = points
+            .into_par_iter()
+            .map(|values| run(&Candidate { values, removed: vec![], still: vec![], duration_s: None }))
+            .collect::<Result<_, _>>()?;
+        for t in trials {
+            search.tell(&t.candidate.values, t.robustness);
+            if t.failed && first_failure.is_none() {
+                first_failure = Some(explored.len() as u64 + 1);
+            }
+            explored.push(t);
+        }
+    }
+    Ok((explored, first_failure))
+}
+
+fn island_of(i: &Island) -> page::IslandRuns {
+    page::IslandRuns {
+        shard: i.shard,
+        of: i.of,
+        seed: i.seed,
+        runs: i.trials.len() as u64,
+        first_failure: i.first_failure,
+    }
+}
+
+/// `falsify.json`'s content.
+#[allow(clippy::too_many_arguments)]
+fn summary(
+    target: &Target,
+    opts: &Options,
+    runs: Runs,
+    first_failure: Option<u64>,
+    failures: Vec<Failure>,
+    boundaries: Vec<Boundary>,
+    explored: &[Trial],
+    islands: Vec<page::IslandRuns>,
+) -> Falsification {
+    Falsification {
+        target: target.file.display().to_string(),
+        method: opts.method,
+        seed: opts.seed,
+        budget: opts.budget,
+        requirement: target.expect.clone(),
+        space: target.dims.clone(),
+        runs,
+        first_failure,
+        islands,
+        failures,
+        boundaries,
+        explored: explored
+            .iter()
+            .map(|t| Explored { values: t.candidate.values.clone(), robustness: t.robustness, failed: t.failed })
+            .collect(),
+    }
 }
 
 /// Runs of the Latin hypercube before the cross-entropy method takes over.
@@ -653,25 +895,60 @@ fn make(
     runner: &Runner,
     run: &(dyn Fn(&Candidate) -> Result<Trial, EvalError> + Sync),
 ) -> Result<Falsification, EvalError> {
-    let mut search = search::Search::new(&target.dims, opts.method, opts.seed, initial_runs(opts.budget));
-    let batch = opts.jobs.max(2);
-    let mut explored: Vec<Trial> = vec![];
-    let mut first_failure = None;
-    while (explored.len() as u64) < opts.budget && !(opts.stop_at_first && first_failure.is_some()) {
-        let n = batch.min((opts.budget - explored.len() as u64) as usize);
-        let points = search.propose(n);
-        let trials: Vec<Trial> = points
-            .into_par_iter()
-            .map(|values| run(&Candidate { values, removed: vec![], still: vec![], duration_s: None }))
-            .collect::<Result<_, _>>()?;
-        for t in trials {
-            search.tell(&t.candidate.values, t.robustness);
-            if t.failed && first_failure.is_none() {
-                first_failure = Some(explored.len() as u64 + 1);
-            }
-            explored.push(t);
+    let (explored, first_failure, islands) = match opts.split {
+        Split::None => {
+            let (explored, first) = search_runs(target, opts, opts.seed, opts.budget, run)?;
+            (explored, first, vec![])
         }
-    }
+        Split::Island(shard) => {
+            let budget = opts.budget / shard.n + u64::from(shard.k < opts.budget % shard.n);
+            let seed = opts.seed + shard.k;
+            let (trials, first_failure) = search_runs(target, opts, seed, budget, run)?;
+            let island =
+                Island { shard: shard.k, of: shard.n, seed, budget, method: opts.method, first_failure, trials };
+            let path = island_file(out, shard.k, shard.n);
+            std::fs::write(&path, serde_json::to_string(&island).expect("islands serialise") + "\n")
+                .map_err(EvalError::write(&path))?;
+            let runs =
+                Runs { search: island.trials.len() as u64, total: island.trials.len() as u64, ..Runs::default() };
+            return Ok(summary(
+                target,
+                opts,
+                runs,
+                first_failure,
+                vec![],
+                vec![],
+                &island.trials,
+                vec![island_of(&island)],
+            ));
+        }
+        Split::Merge(n) => {
+            let mut explored = vec![];
+            let mut islands = vec![];
+            for k in 0..n {
+                let path = island_file(out, k, n);
+                let text = std::fs::read_to_string(&path).map_err(|_| {
+                    EvalError::Input(format!(
+                        "{}: no island {k} of {n} — run `parallax falsify … --shard {k}/{n}` with the same arguments first",
+                        path.display()
+                    ))
+                })?;
+                let island: Island = serde_json::from_str(&text)
+                    .map_err(|e| EvalError::Input(format!("{}: not an island of falsify: {e}", path.display())))?;
+                let share = opts.budget / n + u64::from(k < opts.budget % n);
+                if island.seed != opts.seed + k || island.budget != share || island.method != opts.method {
+                    return Err(EvalError::Input(format!(
+                        "{}: searched with another --seed, --budget or --method than this merge's",
+                        path.display()
+                    )));
+                }
+                islands.push(island_of(&island));
+                explored.extend(island.trials);
+            }
+            let first = explored.iter().position(|t| t.failed).map(|i| i as u64 + 1);
+            (explored, first, islands)
+        }
+    };
     // The failures to shrink: the first found, the one of lowest robustness, then the others
     // in the order found.
     let mut chosen: Vec<usize> = vec![];
@@ -756,22 +1033,7 @@ fn make(
         });
     }
     runs.total = runs.search + runs.shrink + runs.boundaries + runs.replays + runs.explain;
-    let f = Falsification {
-        target: target.file.display().to_string(),
-        method: opts.method,
-        seed: opts.seed,
-        budget: opts.budget,
-        requirement: target.expect.clone(),
-        space: target.dims.clone(),
-        runs,
-        first_failure,
-        failures,
-        boundaries,
-        explored: explored
-            .iter()
-            .map(|t| Explored { values: t.candidate.values.clone(), robustness: t.robustness, failed: t.failed })
-            .collect(),
-    };
+    let f = summary(target, opts, runs, first_failure, failures, boundaries, &explored, islands);
     let json = out.join("falsify.json");
     std::fs::write(&json, serde_json::to_string_pretty(&f).expect("falsifications serialise") + "\n")
         .map_err(EvalError::write(&json))?;

@@ -21,8 +21,12 @@ pub struct Falsification {
     pub requirement: Expect,
     pub space: Vec<Dimension>,
     pub runs: Runs,
-    /// The search's run (1-based) that failed first; none: no run of the budget failed.
+    /// The search's run (1-based) that failed first; none: no run of the budget failed. A
+    /// merge counts the islands' runs one island after the other.
     pub first_failure: Option<u64>,
+    /// A split search's islands (`--shard`, `--merge`), each with its own first failure.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub islands: Vec<IslandRuns>,
     pub failures: Vec<Failure>,
     pub boundaries: Vec<Boundary>,
     /// Every run of the search, in order.
@@ -40,6 +44,16 @@ pub struct Runs {
     /// `parallax explain`'s re-runs of the shrunk failures.
     pub explain: u64,
     pub total: u64,
+}
+
+/// One island of a split search.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct IslandRuns {
+    pub shard: u64,
+    pub of: u64,
+    pub seed: u64,
+    pub runs: u64,
+    pub first_failure: Option<u64>,
 }
 
 /// One run of the search.
@@ -81,6 +95,10 @@ impl Falsification {
             Some(n) => format!("first failure at search run {n} of {}", self.runs.search),
             None => format!("no failure in {} runs", self.runs.search),
         }];
+        for i in &self.islands {
+            let first = i.first_failure.map_or("no failure".into(), |n| format!("first failure at its run {n}"));
+            out.push(format!("island {}/{} (seed {}): {} runs, {first}", i.shard, i.of, i.seed, i.runs));
+        }
         for f in &self.failures {
             let cause = f.cause.as_ref().map_or(String::new(), |c| format!("; cause: {}", c.cause.name()));
             let fix = f.explained.as_ref().map_or(String::new(), |e| format!("; {}", e.verdict()));
