@@ -154,6 +154,8 @@ fn bad_input_gets_one_line_and_exit_2() {
     assert!(e.contains("did you mean `controller.policy`?"), "{e}");
     let e = bad(&["falsify", family, "--set", "controller.policy=fastest", "--budget", "5", "--out", o]);
     assert!(e.contains("policy"), "{e}");
+    let e = bad(&["falsify", family, "--vary", "rig.rate_hz=20.2..20.7", "--budget", "5", "--out", o]);
+    assert!(e.contains("`rig.rate_hz` takes whole numbers"), "{e}");
     let e = bad(&["falsify", "plans/verdict.toml#nope", "--budget", "5", "--out", o]);
     assert!(e.contains("no family `nope`; it has box-ahead, beside-path"), "{e}");
     let e = bad(&["falsify", "plans/verdict.toml", "--budget", "5", "--out", o]);
@@ -218,8 +220,7 @@ fn a_plan_family_is_searched_over_its_distributions_and_its_sweep_cells() {
     let f: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("falsify.json")).unwrap()).unwrap();
     let cell = f["space"].as_array().unwrap().last().unwrap();
-    let items: Vec<&str> =
-        cell["domain"]["items"]["items"].as_array().unwrap().iter().map(|i| i.as_str().unwrap()).collect();
+    let items: Vec<&str> = cell["domain"]["items"].as_array().unwrap().iter().map(|i| i.as_str().unwrap()).collect();
     assert_eq!(
         items,
         [

@@ -42,9 +42,10 @@ use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::Mutex;
 
-/// What one dimension of the space ranges over.
+/// What one dimension of the space ranges over (in JSON `{"kind": "range", "lo": …}` or
+/// `{"kind": "items", "items": […]}`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
+#[serde(rename_all = "snake_case", tag = "kind")]
 pub enum Domain {
     /// Numbers in `[lo, hi]` (whole ones for `integer`); `normal` is the law a sweep draws
     /// them by (mean, sd), when not uniform.
@@ -417,6 +418,12 @@ impl Target {
                 _ => return Err(EvalError::Input(format!("--vary {}: `{name}` is not a number", v.key))),
             };
             let (lo, hi) = if own.1 { (v.lo.ceil(), v.hi.floor()) } else { (v.lo, v.hi) };
+            if lo >= hi {
+                return Err(EvalError::Input(format!(
+                    "--vary {}={}..{}: `{name}` takes whole numbers, and the range holds fewer than two",
+                    v.key, v.lo, v.hi
+                )));
+            }
             let nominal = if (lo..=hi).contains(&own.0) { own.0 } else { (lo + hi) / 2.0 };
             let nominal = if own.1 { nominal.round() } else { nominal };
             varied.push((path, own.1));
