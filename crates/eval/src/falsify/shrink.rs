@@ -349,8 +349,9 @@ mod tests {
     /// A family of two obstacles — a box in the path, a person walking beside it — whose
     /// "runs" are a rule, not the simulator: the box is hit above 4.6 m/s, nothing else
     /// matters, and the run ends at 2 s.
-    fn family() -> (Target, impl Fn(&Candidate) -> Result<Trial, EvalError> + Sync) {
-        let dir = std::env::temp_dir().join(format!("parallax-shrink-{}", std::process::id()));
+    /// (`test`: the test's own folder — tests of one process run at once.)
+    fn family(test: &str) -> (Target, impl Fn(&Candidate) -> Result<Trial, EvalError> + Sync) {
+        let dir = std::env::temp_dir().join(format!("parallax-shrink-{test}-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let file = dir.join("family.toml");
         std::fs::write(
@@ -382,7 +383,7 @@ mod tests {
 
     #[test]
     fn a_failure_shrinks_to_one_obstacle_round_values_and_a_cut_duration() {
-        let (target, run) = family();
+        let (target, run) = family("shrinks");
         let keys: Vec<&str> = target.dims.iter().map(|d| d.key.as_str()).collect();
         assert_eq!(keys, ["obstacle[0].at[0]", "obstacle[1].motion.waypoints[1][0]", "robot.speed"]);
         let start = run(&Candidate {
@@ -409,7 +410,7 @@ mod tests {
 
     #[test]
     fn the_boundary_is_found_by_bisection_on_the_side_that_passes() {
-        let (target, run) = family();
+        let (target, run) = family("boundary");
         let start = run(&Candidate {
             values: vec![Drawn::Number(16.0), Drawn::Number(3.0), Drawn::Number(5.0)],
             removed: vec![1],
