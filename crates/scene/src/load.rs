@@ -240,26 +240,24 @@ fn sources(text: &str, file: &Path, seed_override: Option<u64>, draws: &mut Draw
 
 /// The scene of sampled `sources`: merged, meshes loaded, validated.
 fn finish(mut sources: Vec<Source>, file: &Path, seed_override: Option<u64>) -> Result<Scene, SceneError> {
-    {
-        // Each file alone must be well-formed: unknown keys and wrong types are reported in
-        // the file that has them.
-        let mut merged = toml::Table::new();
-        for s in &mut sources {
-            let one: Scene = toml::from_str(&s.sampled).map_err(|e| s.error(e.span(), suggest(e.message())))?;
-            s.obstacles = one.obstacles.len();
-            let table: toml::Table = toml::from_str(&s.sampled).expect("parsed just above");
-            merge(&mut merged, table);
-        }
-        merged.remove("include");
-        if let Some(seed) = seed_override {
-            merged.insert("seed".into(), toml::Value::Integer(seed as i64));
-        }
-        let mut scene = Scene::deserialize(toml::Value::Table(merged))
-            .map_err(|e| SceneError::plain(file, format!("after merging includes: {}", e.message().trim())))?;
-        load_meshes(&mut scene, &sources)?;
-        scene.validate().map_err(|inv| locate(&sources, &inv))?;
-        Ok(scene)
+    // Each file alone must be well-formed: unknown keys and wrong types are reported in
+    // the file that has them.
+    let mut merged = toml::Table::new();
+    for s in &mut sources {
+        let one: Scene = toml::from_str(&s.sampled).map_err(|e| s.error(e.span(), suggest(e.message())))?;
+        s.obstacles = one.obstacles.len();
+        let table: toml::Table = toml::from_str(&s.sampled).expect("parsed just above");
+        merge(&mut merged, table);
     }
+    merged.remove("include");
+    if let Some(seed) = seed_override {
+        merged.insert("seed".into(), toml::Value::Integer(seed as i64));
+    }
+    let mut scene = Scene::deserialize(toml::Value::Table(merged))
+        .map_err(|e| SceneError::plain(file, format!("after merging includes: {}", e.message().trim())))?;
+    load_meshes(&mut scene, &sources)?;
+    scene.validate().map_err(|inv| locate(&sources, &inv))?;
+    Ok(scene)
 }
 
 fn read(path: &Path, from: Option<(&Source, Range<usize>)>) -> Result<String, SceneError> {

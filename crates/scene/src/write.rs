@@ -26,9 +26,12 @@ impl Scene {
 /// The scene file of `full` (a [`Scene::to_table`], maybe edited): its keys that differ from
 /// the defaults, in TOML.
 pub fn to_toml(full: &toml::Table) -> String {
-    let defaults = Scene::from_str_named("", Path::new("defaults.toml")).expect("the empty scene is valid").to_table();
+    static DEFAULTS: std::sync::OnceLock<toml::Table> = std::sync::OnceLock::new();
+    let defaults = DEFAULTS.get_or_init(|| {
+        Scene::from_str_named("", Path::new("defaults.toml")).expect("the empty scene is valid").to_table()
+    });
     let mut out = full.clone();
-    prune(&mut out, &defaults, &["name", "seed"]);
+    prune(&mut out, defaults, &["name", "seed"]);
     if let Some(toml::Value::Array(obstacles)) = out.get_mut("obstacle") {
         for o in obstacles.iter_mut() {
             let toml::Value::Table(o) = o else { continue };

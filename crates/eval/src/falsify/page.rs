@@ -258,16 +258,12 @@ fn projection(f: &Falsification) -> (usize, Option<usize>) {
     let rob = rank(&f.explored.iter().map(|e| e.robustness).collect::<Vec<_>>());
     let mut scored: Vec<(f64, usize)> = (0..f.space.len())
         .map(|d| {
-            let x = rank(&f.explored.iter().map(|e| unit(&f.space[d].domain, e.values[d])).collect::<Vec<_>>());
+            let x = rank(&f.explored.iter().map(|e| f.space[d].domain.unit(e.values[d])).collect::<Vec<_>>());
             (correlation(&x, &rob).abs(), d)
         })
         .collect();
     scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
     (scored[0].1, scored.get(1).map(|s| s.1))
-}
-
-fn unit(d: &Domain, v: Drawn) -> f64 {
-    d.unit(v)
 }
 
 fn correlation(a: &[f64], b: &[f64]) -> f64 {
@@ -327,7 +323,7 @@ fn space_plot(f: &Falsification) -> String {
 
 fn end(d: &Domain, u: f64) -> String {
     match d.at(u) {
-        Drawn::Number(x) => format!("{}", (x * 1000.0).round() / 1000.0),
+        Drawn::Number(x) => format!("{}", super::shrink::tidy(x, 1e-3)),
         Drawn::Item(i) => match d {
             Domain::Items { items } => items[i].clone(),
             Domain::Range { .. } => i.to_string(),
