@@ -1438,7 +1438,8 @@ fn falsify(
 }
 
 fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> {
-    let (frame, dets) = parallax_sim::first_frame(scene, backend).runtime()?;
+    let first = parallax_sim::first_frame(scene, backend).runtime()?;
+    let (frame, dets, raw) = (&first.rectified, &first.detections, &first.raw);
     let (w, h) = (frame.intrinsics.width, frame.intrinsics.height);
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let save = |name: &str, color: image::ColorType, data: &[u8]| -> anyhow::Result<()> {
@@ -1449,6 +1450,12 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
     };
     save("left.png", image::ColorType::Rgb8, &frame.left.rgb)?;
     save("right.png", image::ColorType::Rgb8, &frame.right.rgb)?;
+    save("left_raw.png", image::ColorType::Rgb8, &raw.left.rgb)?;
+    save("right_raw.png", image::ColorType::Rgb8, &raw.right.rgb)?;
+    let calibration = dir.join("calibration.yaml");
+    let yaml = parallax_record::calibration::opencv_yaml(&raw.intrinsics, raw.baseline, &raw.lens);
+    std::fs::write(&calibration, yaml).with_context(|| format!("writing {}", calibration.display()))?;
+    println!("{}", calibration.display());
     let depth: Vec<u8> = frame.left.depth.iter().map(|d| (255.0 * (1.0 - (d / 20.0).min(1.0))) as u8).collect();
     save("depth_gt.png", image::ColorType::L8, &depth)?;
     let class: Vec<u8> = frame.left.class.iter().map(|c| c.saturating_mul(40)).collect();

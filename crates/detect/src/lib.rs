@@ -7,8 +7,10 @@
 //! depth (mean of the valid points; median as an option) → obstacle iff depth ≤ threshold
 //! → binary [`ObstacleMask`].
 //!
-//! Input: a [`StereoFrame`] (only its images and calibration; a segmenter may read its
-//! ground truth) and a [`Segmentation`]. Output: [`Detections`].
+//! Input: a rectified [`StereoFrame`] (only its images and calibration; a segmenter may read
+//! its ground truth) and a [`Segmentation`]. Output: [`Detections`]. Raw frames of a real
+//! lens (distorted, eyes not parallel) are first rectified from their calibration by
+//! [`rectify`], the detector's first step, as a real stereo pipeline's is.
 //!
 //! Must not: read the clock (callers time it), decide braking, or look at ground truth
 //! except through its oracles, which diagnosis asks for: [`GtSegmenter`] and `oracle_depth`
@@ -29,6 +31,7 @@
 
 pub mod dense;
 pub mod keypoints;
+pub mod rectify;
 pub mod segment;
 pub mod stereo;
 pub mod track;
@@ -393,7 +396,15 @@ mod tests {
                 Segment { label: GtSegmenter::GROUND_LABEL, class: class::GROUND, area: (w * h) as u32 - area },
             ],
         };
-        let frame = StereoFrame { time: 0.0, intrinsics: k, baseline: 0.1, left_pose: Default::default(), left, right };
+        let frame = StereoFrame {
+            time: 0.0,
+            intrinsics: k,
+            baseline: 0.1,
+            left_pose: Default::default(),
+            lens: Default::default(),
+            left,
+            right,
+        };
         (frame, seg)
     }
 

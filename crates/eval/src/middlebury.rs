@@ -108,6 +108,7 @@ impl Pair {
             intrinsics: Intrinsics { width: w, height: h, fx, fy: fx, cx, cy, doffs },
             baseline: c.baseline_m as f32,
             left_pose: glam::Affine3A::IDENTITY,
+            lens: Default::default(),
             left: self.left,
             right: self.right,
         }

@@ -20,6 +20,7 @@ fn fixture_frame() -> StereoFrame {
         intrinsics,
         baseline: 0.12,
         left_pose: Default::default(),
+        lens: Default::default(),
         left,
         right: CameraImage::default(),
     }

@@ -13,6 +13,7 @@
 //!
 //! Must not: change or decide anything in the loop; it only writes what it is handed.
 
+pub mod calibration;
 pub mod read;
 pub mod ros2;
 

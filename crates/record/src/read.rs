@@ -158,6 +158,7 @@ impl Recording {
             intrinsics,
             baseline: (-calib.p[3] / calib.p[0]) as f32,
             left_pose: glam::Affine3A::IDENTITY,
+            lens: Default::default(),
             left,
             right,
         };

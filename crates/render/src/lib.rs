@@ -22,7 +22,7 @@ use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
 use parallax_scene::surface::{Form, MeshData, Unit, Vertex};
 use parallax_scene::{Light, Scene, Sensor, Texture, class};
-use parallax_types::{Intrinsics, RigModel, StereoFrame, luma};
+use parallax_types::{Intrinsics, Rig, RigModel, StereoFrame, luma};
 use std::fmt;
 
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
@@ -227,6 +227,9 @@ pub struct Renderer {
     /// Flat-shaded scene meshes, built once per mesh (the Arc keeps the key alive).
     scene_meshes: Vec<(std::sync::Arc<parallax_scene::TriMesh>, MeshData)>,
     eyes: [EyeTargets; 2],
+    bind_layout: wgpu::BindGroupLayout,
+    /// The wide pinhole a distorted rig is rendered through, and the remap to its lens.
+    wide: Option<Wide>,
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     vertex_data: Vec<WorldVertex>,
@@ -237,9 +240,109 @@ pub struct Renderer {
     /// Read back the right eye's depth and ids too ([`Renderer::read_right_truth`]).
     right_truth: bool,
     padded_row: u32,
+    /// The size of the images it gives.
     width: u32,
     height: u32,
+    /// The size of its render targets: the images', or a distorted rig's wide pinhole.
+    target: (u32, u32),
     adapter_info: String,
+}
+
+/// A distorted rig's imaging: a pinhole with the rig's focal length, wide enough to hold
+/// every ray the lens takes in, rendered and then remapped pixel by pixel to the lens.
+struct Wide {
+    /// The rig it was built for.
+    rig: Rig,
+    /// The wide pinhole (the rig with these intrinsics and no distortion).
+    pinhole: Rig,
+    /// Per image pixel, where its ray lands in the wide image (`NaN`: no ray of the lens
+    /// reaches it, e.g. beyond the fold of a k1 < 0 lens).
+    map: Vec<[f32; 2]>,
+    /// The wide render, reused.
+    frame: StereoFrame,
+}
+
+impl Wide {
+    /// Most pixels a wide image may have across, against the rig's.
+    const MAX_SCALE: f32 = 3.0;
+
+    fn new(rig: &Rig) -> Wide {
+        let k = rig.intrinsics;
+        let (w, h) = (k.width as usize, k.height as usize);
+        let rays: Vec<Option<(f64, f64)>> = (0..w * h)
+            .map(|i| {
+                let (u, v) = ((i % w) as f64, (i / w) as f64);
+                rig.lens.distortion.undistort((u - k.cx as f64) / k.fx as f64, (v - k.cy as f64) / k.fy as f64)
+            })
+            .collect();
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for &(x, y) in rays.iter().flatten() {
+            lo = [lo[0].min(x), lo[1].min(y)];
+            hi = [hi[0].max(x), hi[1].max(y)];
+        }
+        // Symmetric limits where the lens takes in more than a wide image may hold.
+        let fs = [k.fx as f64, k.fy as f64];
+        let limit = [w, h].map(|n| Wide::MAX_SCALE as f64 * n as f64);
+        for a in 0..2 {
+            let half = (limit[a] - 4.0) / 2.0 / fs[a];
+            lo[a] = lo[a].max(-half);
+            hi[a] = hi[a].min(half);
+        }
+        let size = [0, 1].map(|a| ((hi[a] - lo[a]) * fs[a]).ceil() as u32 + 3);
+        let centre = [0, 1].map(|a| (1.0 - lo[a] * fs[a]) as f32);
+        let mut pinhole = *rig;
+        pinhole.lens.distortion = parallax_types::Distortion::None;
+        pinhole.intrinsics = Intrinsics { width: size[0], height: size[1], cx: centre[0], cy: centre[1], ..k };
+        let map = rays
+            .iter()
+            .map(|ray| match ray {
+                Some((x, y)) if (lo[0]..=hi[0]).contains(x) && (lo[1]..=hi[1]).contains(y) => {
+                    [k.fx * *x as f32 + centre[0], k.fy * *y as f32 + centre[1]]
+                }
+                _ => [f32::NAN; 2],
+            })
+            .collect();
+        Wide { rig: *rig, pinhole, map, frame: StereoFrame::new(&pinhole) }
+    }
+
+    /// The wide render remapped into `frame`'s images (the right's truth only if `truth`):
+    /// colour bilinear, depth, ids and classes from the nearest wide pixel.
+    fn remap(&self, frame: &mut StereoFrame, right_truth: bool) {
+        let ww = self.pinhole.intrinsics.width as usize;
+        for (e, (src, dst)) in
+            [(&self.frame.left, &mut frame.left), (&self.frame.right, &mut frame.right)].into_iter().enumerate()
+        {
+            let truth = e == 0 || right_truth;
+            for (i, &[x, y]) in self.map.iter().enumerate() {
+                if x.is_nan() {
+                    dst.rgb[3 * i..3 * i + 3].fill(0);
+                    dst.grey[i] = 0;
+                    if truth {
+                        (dst.depth[i], dst.instance[i], dst.class[i]) = (f32::INFINITY, 0, parallax_scene::class::NONE);
+                    }
+                    continue;
+                }
+                let (x0, y0) = (x.floor(), y.floor());
+                let (ax, ay) = (x - x0, y - y0);
+                let at = (y0 as usize) * ww + x0 as usize;
+                let corners = [
+                    (at, (1.0 - ax) * (1.0 - ay)),
+                    (at + 1, ax * (1.0 - ay)),
+                    (at + ww, (1.0 - ax) * ay),
+                    (at + ww + 1, ax * ay),
+                ];
+                for c in 0..3 {
+                    let v: f32 = corners.iter().map(|&(j, wt)| src.rgb[3 * j + c] as f32 * wt).sum();
+                    dst.rgb[3 * i + c] = v.round().clamp(0.0, 255.0) as u8;
+                }
+                dst.grey[i] = luma(&dst.rgb[3 * i..3 * i + 3]);
+                if truth {
+                    let j = (y.round() as usize) * ww + x.round() as usize;
+                    (dst.depth[i], dst.instance[i], dst.class[i]) = (src.depth[j], src.instance[j], src.class[j]);
+                }
+            }
+        }
+    }
 }
 
 const HELP: &str = "no usable graphics adapter: install Mesa's EGL/GL drivers \
@@ -353,6 +456,41 @@ impl Renderer {
 
         let meshes = Unit::ALL.map(Unit::mesh).to_vec();
 
+        let (eyes, readback, padded_row) = Self::targets(&device, &bind_layout, width, height);
+        let vertices = Self::buffer(&device, wgpu::BufferUsages::VERTEX, 1 << 20);
+        let indices = Self::buffer(&device, wgpu::BufferUsages::INDEX, 1 << 18);
+        Ok(Renderer {
+            device,
+            queue,
+            pipelines,
+            meshes,
+            scene_meshes: Vec::new(),
+            eyes,
+            bind_layout,
+            wide: None,
+            vertices,
+            indices,
+            vertex_data: Vec::new(),
+            index_data: Vec::new(),
+            culled_indices: 0,
+            readback,
+            right_truth: true,
+            padded_row,
+            width,
+            height,
+            target: (width, height),
+            adapter_info,
+        })
+    }
+
+    /// Both eyes' render targets for `width × height` images, and the readback buffer for
+    /// their six planes (rows padded to 256 bytes).
+    fn targets(
+        device: &wgpu::Device,
+        bind_layout: &wgpu::BindGroupLayout,
+        width: u32,
+        height: u32,
+    ) -> ([EyeTargets; 2], wgpu::Buffer, u32) {
         let size = wgpu::Extent3d { width, height, depth_or_array_layers: 1 };
         let texture = |format, usage| {
             device.create_texture(&wgpu::TextureDescriptor {
@@ -376,7 +514,7 @@ impl Renderer {
             });
             let bind_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
                 label: Some("eye"),
-                layout: &bind_layout,
+                layout: bind_layout,
                 entries: &[wgpu::BindGroupEntry { binding: 0, resource: uniform.as_entire_binding() }],
             });
             EyeTargets {
@@ -396,27 +534,15 @@ impl Renderer {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let vertices = Self::buffer(&device, wgpu::BufferUsages::VERTEX, 1 << 20);
-        let indices = Self::buffer(&device, wgpu::BufferUsages::INDEX, 1 << 18);
-        Ok(Renderer {
-            device,
-            queue,
-            pipelines,
-            meshes,
-            scene_meshes: Vec::new(),
-            eyes,
-            vertices,
-            indices,
-            vertex_data: Vec::new(),
-            index_data: Vec::new(),
-            culled_indices: 0,
-            readback,
-            right_truth: true,
-            padded_row,
-            width,
-            height,
-            adapter_info,
-        })
+        (eyes, readback, padded_row)
+    }
+
+    /// Makes the render targets `width × height` if they are not.
+    fn ensure_targets(&mut self, width: u32, height: u32) {
+        if self.target != (width, height) {
+            (self.eyes, self.readback, self.padded_row) = Self::targets(&self.device, &self.bind_layout, width, height);
+            self.target = (width, height);
+        }
     }
 
     fn buffer(device: &wgpu::Device, usage: wgpu::BufferUsages, size: u64) -> wgpu::Buffer {
@@ -510,8 +636,10 @@ impl Renderer {
 
     /// Draws `items` under `light` from both eyes of the physical rig on a robot at
     /// `position`/`rotation` and reads everything back into `frame` (whose buffers are
-    /// reused), stamped with the calibrated rig's intrinsics and baseline: the images are
-    /// what the real cameras see, the numbers what the detector believes about them.
+    /// reused), stamped with the calibrated rig's intrinsics, baseline and lens: the images are
+    /// what the real cameras see, the numbers what the detector believes about them. A rig
+    /// with distortion is rendered through a wide pinhole and remapped to its lens (ground
+    /// truth through the same remap).
     pub fn render(
         &mut self,
         rigs: &RigModel,
@@ -528,6 +656,36 @@ impl Renderer {
             "rig size != renderer size"
         );
         let poses = rig.eye_poses(position, rotation);
+        if rig.lens.distortion.is_none() {
+            self.draw(rig, light, &poses, items, frame);
+        } else {
+            let mut wide = match self.wide.take() {
+                Some(w) if w.rig == *rig => w,
+                _ => Wide::new(rig),
+            };
+            self.draw(&wide.pinhole, light, &poses, items, &mut wide.frame);
+            wide.remap(frame, self.right_truth);
+            self.wide = Some(wide);
+        }
+        // The images are the physical rig's; the numbers on them are the calibration's.
+        frame.intrinsics = rigs.calibrated.intrinsics;
+        frame.baseline = rigs.calibrated.baseline;
+        frame.lens = rigs.calibrated.lens;
+        frame.left_pose = poses[0];
+    }
+
+    /// Draws `items` from the eyes at `poses` through the pinhole `rig` into `frame` (of the
+    /// rig's size).
+    fn draw(
+        &mut self,
+        rig: &Rig,
+        light: &Light,
+        poses: &[glam::Affine3A; 2],
+        items: &[DrawItem],
+        frame: &mut StereoFrame,
+    ) {
+        self.ensure_targets(rig.intrinsics.width, rig.intrinsics.height);
+        let (width, height) = self.target;
         let [sx, sy, sz] = light.sun_direction();
         let sun = Vec3::new(sx as f32, sy as f32, sz as f32);
         for (eye, pose) in self.eyes.iter().zip(poses) {
@@ -560,7 +718,7 @@ impl Renderer {
         let index_count = self.index_data.len() as u32;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        let plane = self.padded_row as u64 * self.height as u64;
+        let plane = self.padded_row as u64 * height as u64;
         let planes = |e: usize| if e == 0 || self.right_truth { 3 } else { 1 };
         for (e, eye) in self.eyes.iter().enumerate() {
             let views = [&eye.color, &eye.depth, &eye.id].map(|t| t.create_view(&Default::default()));
@@ -622,10 +780,10 @@ impl Renderer {
                         layout: wgpu::TexelCopyBufferLayout {
                             offset: plane * (e * 3 + k) as u64,
                             bytes_per_row: Some(self.padded_row),
-                            rows_per_image: Some(self.height),
+                            rows_per_image: Some(height),
                         },
                     },
-                    wgpu::Extent3d { width: self.width, height: self.height, depth_or_array_layers: 1 },
+                    wgpu::Extent3d { width: width, height: height, depth_or_array_layers: 1 },
                 );
             }
         }
@@ -637,7 +795,7 @@ impl Renderer {
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("GPU device lost while rendering");
         {
             let data = slice.get_mapped_range().expect("mapped readback buffer");
-            let (w, h, row) = (self.width as usize, self.height as usize, self.padded_row as usize);
+            let (w, h, row) = (width as usize, height as usize, self.padded_row as usize);
             for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
                 let plane_at = |k: usize| &data[(e * 3 + k) * row * h..(e * 3 + k + 1) * row * h];
                 for ((src, rgb), grey) in plane_at(0)
@@ -668,10 +826,6 @@ impl Renderer {
             }
         }
         self.readback.unmap();
-        // The images are the physical rig's; the numbers on them are the calibration's.
-        frame.intrinsics = rigs.calibrated.intrinsics;
-        frame.baseline = rigs.calibrated.baseline;
-        frame.left_pose = poses[0];
     }
 }
 
@@ -713,6 +867,7 @@ mod tests {
             },
             baseline: 0.12,
             left_pose: Affine3A::IDENTITY,
+            lens: Default::default(),
             left: image(),
             right: image(),
         }

@@ -114,6 +114,38 @@ impl Scene {
         if !(0.0..1.0).contains(&s.frame_drop_rate) {
             return bad(vec![Key("sensor"), Key("frame_drop_rate")], "must be in [0, 1)");
         }
+        let counts = s.distortion_model.counts();
+        let what = counts.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(" or ");
+        for (key, coefficients) in
+            [("distortion", Some(&s.distortion)), ("calibrated_distortion", s.calibrated_distortion.as_ref())]
+        {
+            let Some(c) = coefficients else { continue };
+            if !c.is_empty() && !counts.contains(&c.len()) {
+                let model = serde_json::to_value(s.distortion_model).expect("a model name");
+                let msg = format!("takes {what} coefficients for distortion_model = {model} (OpenCV's order), or none");
+                return bad(vec![Key("sensor"), Key(key)], &msg);
+            }
+            for (i, v) in c.iter().enumerate() {
+                if !(v.is_finite() && v.abs() <= 10.0) {
+                    return bad(vec![Key("sensor"), Key(key), Index(i)], "must be a finite number within ±10");
+                }
+            }
+        }
+        for (i, v) in s.eye_rotation_deg.iter().enumerate() {
+            if !(v.is_finite() && v.abs() <= 10.0) {
+                return bad(
+                    vec![Key("sensor"), Key("eye_rotation_deg"), Index(i)],
+                    "must be within ±10 degrees (a stereo rig's eyes are nearly parallel)",
+                );
+            }
+        }
+        let period = g.frame_period_s();
+        for (key, v) in [("readout_s", s.readout_s), ("shutter_s", s.shutter_s), ("eye_skew_s", s.eye_skew_s)] {
+            if !(v.is_finite() && v >= 0.0 && v < period) {
+                let msg = format!("must be >= 0 and shorter than the frame period ({period} s at rig.rate_hz)");
+                return bad(vec![Key("sensor"), Key(key)], &msg);
+            }
+        }
         let seg = d.segmenter.as_str();
         if !(seg == "gt" || seg == "learned" || seg.ends_with(".onnx")) {
             return bad(

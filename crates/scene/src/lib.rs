@@ -253,6 +253,27 @@ pub struct Sensor {
     pub vertical_misalignment_px: f64,
     /// Probability that a frame never reaches the detector (0 ≤ p < 1).
     pub frame_drop_rate: f64,
+    /// The lens's distortion coefficients, OpenCV's order and conventions: `[k1, k2, p1, p2]`
+    /// or `[k1, k2, p1, p2, k3]` (Brown–Conrady), `[k1, k2, k3, k4]` (fisheye). Empty: none.
+    pub distortion: Vec<f64>,
+    /// Which lens model `distortion` is in.
+    pub distortion_model: DistortionModel,
+    /// The coefficients the calibration believes, when they differ from the lens's (the
+    /// detector rectifies with these); absent: the lens's own.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub calibrated_distortion: Option<Vec<f64>>,
+    /// The right camera's rotation against the left, as a rotation vector in the left
+    /// camera's optical frame (OpenCV's Rodrigues form, in degrees): a rig that is not quite
+    /// parallel. The calibration knows it, and the detector's rectification removes it.
+    pub eye_rotation_deg: [f64; 3],
+    /// Rolling shutter: the time the sensor takes to read a frame out (s); row `r` of `h` is
+    /// captured at `t + r·readout_s/h`. 0: a global shutter.
+    pub readout_s: f64,
+    /// Exposure time (s): each image integrates the motion during it (GT at mid-exposure).
+    /// 0: an instant.
+    pub shutter_s: f64,
+    /// The right camera fires this long after the left (s).
+    pub eye_skew_s: f64,
 }
 impl Default for Sensor {
     fn default() -> Self {
@@ -263,6 +284,41 @@ impl Default for Sensor {
             focal_error: 0.0,
             vertical_misalignment_px: 0.0,
             frame_drop_rate: 0.0,
+            distortion: Vec::new(),
+            distortion_model: DistortionModel::BrownConrady,
+            calibrated_distortion: None,
+            eye_rotation_deg: [0.0; 3],
+            readout_s: 0.0,
+            shutter_s: 0.0,
+            eye_skew_s: 0.0,
+        }
+    }
+}
+
+impl Sensor {
+    /// Whether a frame is more than one instant: a rolling shutter, an exposure time or eye skew.
+    pub fn spans_time(&self) -> bool {
+        self.readout_s > 0.0 || self.shutter_s > 0.0 || self.eye_skew_s > 0.0
+    }
+}
+
+/// The lens models of OpenCV that `[sensor] distortion` may be given in.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum DistortionModel {
+    /// `cv::calibrateCamera`'s radial-tangential model (k1, k2, p1, p2, k3).
+    #[default]
+    BrownConrady,
+    /// `cv::fisheye`'s Kannala–Brandt model (k1, k2, k3, k4 of the angle).
+    Fisheye,
+}
+
+impl DistortionModel {
+    /// The coefficient counts OpenCV takes for the model.
+    pub fn counts(self) -> &'static [usize] {
+        match self {
+            DistortionModel::BrownConrady => &[4, 5],
+            DistortionModel::Fisheye => &[4],
         }
     }
 }

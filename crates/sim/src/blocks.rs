@@ -14,7 +14,7 @@
 use crate::cause::{self, Diagnosis, FrameFacts};
 use crate::{BaselineScore, BrakeEvent, DepthReading, Outcome, RunSummary, SimError, StageTimes, median};
 use parallax_control::{Controller, ControllerConfig, Policy};
-use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, track::Tracker};
+use parallax_detect::{Detector, ObjectRecall, PrecisionRecall, rectify::Rectify, track::Tracker};
 use parallax_record::{DetectorReport, FrameRecord, RecordError, Recorder};
 use parallax_render::Renderer;
 use parallax_scene::{BrakePolicy, Expect, Scene};
@@ -141,9 +141,11 @@ impl Perceiver for Perception<'_> {
     }
 }
 
-/// `perceiver` on a captured frame, timed.
-fn perceive(perceiver: &mut dyn Perceiver, c: &Captured) -> Result<Perceived, BlockError> {
+/// `perceiver` on a captured frame, rectified first if it is raw (the detector's own step:
+/// its time is the stereo stage's; the frame stays rectified for what follows), timed.
+fn perceive(perceiver: &mut dyn Perceiver, rectify: &mut Rectify, c: &mut Captured) -> Result<Perceived, BlockError> {
     let t0 = Instant::now();
+    rectify.apply(&mut c.frame);
     let p = perceiver.perceive(&c.frame, c.robot.speed)?;
     let total = t0.elapsed().as_secs_f64();
     Ok(Perceived {
@@ -157,7 +159,7 @@ fn perceive(perceiver: &mut dyn Perceiver, c: &Captured) -> Result<Perceived, Bl
 /// Perception driven frame by frame: inline (each frame is done when it is started), or on
 /// its own thread, one frame behind (a frame is done when the next one starts, or at the end).
 pub(crate) enum Detect<'a> {
-    Inline(&'a mut dyn Perceiver),
+    Inline(&'a mut dyn Perceiver, Rectify),
     Worker { to: Option<SyncSender<Captured>>, from: Receiver<Result<Done, BlockError>>, in_flight: bool },
 }
 
@@ -169,12 +171,14 @@ impl<'a> Detect<'a> {
     where
         'a: 'scope,
     {
-        let Some(threads) = threads else { return Detect::Inline(perception) };
+        let Some(threads) = threads else { return Detect::Inline(perception, Rectify::default()) };
         let (to, frames) = sync_channel::<Captured>(1);
         let (results, from) = sync_channel(1);
         threads.spawn(move || {
-            for captured in frames {
-                let done = perceive(perception, &captured).map(|perceived| Done { captured, perceived });
+            let mut rectify = Rectify::default();
+            for mut captured in frames {
+                let done =
+                    perceive(perception, &mut rectify, &mut captured).map(|perceived| Done { captured, perceived });
                 let failed = done.is_err();
                 if results.send(done).is_err() || failed {
                     break;
@@ -185,10 +189,10 @@ impl<'a> Detect<'a> {
     }
 
     /// Starts perceiving `captured`; inline, gives it back done.
-    pub fn start(&mut self, captured: Captured) -> Result<Option<Done>, SimError> {
+    pub fn start(&mut self, mut captured: Captured) -> Result<Option<Done>, SimError> {
         match self {
-            Detect::Inline(p) => {
-                let perceived = perceive(*p, &captured)?;
+            Detect::Inline(p, rectify) => {
+                let perceived = perceive(*p, rectify, &mut captured)?;
                 Ok(Some(Done { captured, perceived }))
             }
             Detect::Worker { to, in_flight, .. } => {
@@ -203,7 +207,7 @@ impl<'a> Detect<'a> {
     /// The frame in flight, done (None if there is none).
     pub fn finish(&mut self) -> Result<Option<Done>, SimError> {
         match self {
-            Detect::Inline(_) => Ok(None),
+            Detect::Inline(..) => Ok(None),
             Detect::Worker { from, in_flight, .. } if *in_flight => {
                 *in_flight = false;
                 Ok(Some(from.recv().map_err(|_| worker_gone())??))

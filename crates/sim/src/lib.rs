@@ -139,17 +139,28 @@ pub fn render_initial(scene: &Scene, renderer: &mut Renderer, frame: &mut Stereo
     frame.time = 0.0;
 }
 
-/// The first frame of `scene` ([`render_initial`] on a renderer of its own) and what the
-/// paper's detector makes of it with the ground-truth segmenter: what `parallax snapshot`
-/// shows.
-pub fn first_frame(scene: &Scene, backend: Backend) -> Result<(StereoFrame, parallax_types::Detections), SimError> {
+/// The first frame of `scene` ([`render_initial`] on a renderer of its own): as the sensor
+/// saw it, rectified as the detector sees it, and what the paper's detector makes of it with
+/// the ground-truth segmenter — what `parallax snapshot` shows.
+pub struct FirstFrame {
+    /// The raw frame (distorted, unrectified on a real lens; the calibration on it).
+    pub raw: StereoFrame,
+    /// The frame the detector works on.
+    pub rectified: StereoFrame,
+    pub detections: parallax_types::Detections,
+}
+
+/// [`FirstFrame`] of `scene`.
+pub fn first_frame(scene: &Scene, backend: Backend) -> Result<FirstFrame, SimError> {
     let rig = Rig::from_scene(scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
-    let mut frame = StereoFrame::new(&rig);
-    render_initial(scene, &mut renderer, &mut frame);
-    let seg = parallax_detect::GtSegmenter.segment(&frame)?;
-    let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&frame, &seg);
-    Ok((frame, detections))
+    let mut raw = StereoFrame::new(&rig);
+    render_initial(scene, &mut renderer, &mut raw);
+    let mut rectified = raw.clone();
+    parallax_detect::rectify::Rectify::default().apply(&mut rectified);
+    let seg = parallax_detect::GtSegmenter.segment(&rectified)?;
+    let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&rectified, &seg);
+    Ok(FirstFrame { raw, rectified, detections })
 }
 
 /// The pixel-level baseline's obstacle mask of `frame` (dense block matching, 15 × 15

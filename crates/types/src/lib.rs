@@ -17,6 +17,9 @@ use parallax_scene::{Scene, class};
 use schemars::JsonSchema;
 use serde::Serialize;
 
+pub mod lens;
+pub use lens::{Distortion, Lens, Rectification};
+
 // ---- The camera (render's output) ----
 
 /// Pinhole intrinsics, shared by both cameras (pixels; OpenCV convention).
@@ -44,6 +47,9 @@ pub struct Rig {
     /// Pitch of the right camera against the left about its optical x axis (rad): a
     /// vertical misalignment rectification did not remove. 0 for a calibrated rig.
     pub right_pitch: f32,
+    /// Distortion and the eyes' relative rotation: the rig's departure from an ideal
+    /// rectified pair, which the detector's rectification undoes.
+    pub lens: Lens,
 }
 
 impl Rig {
@@ -66,7 +72,13 @@ impl Rig {
             (optical * pitch).into(),
             Vec3::new(r.mount_forward as f32, 0.0, (r.mount_height - scene.robot.size[2] / 2.0) as f32),
         );
-        Rig { intrinsics, baseline: r.baseline as f32, mount, right_pitch: 0.0 }
+        Rig {
+            intrinsics,
+            baseline: r.baseline as f32,
+            mount,
+            right_pitch: 0.0,
+            lens: Lens::of_sensor(&scene.sensor, true),
+        }
     }
 
     /// The rig as it physically is, with the `[sensor]` calibration errors of `scene`: what
@@ -80,6 +92,7 @@ impl Rig {
         rig.baseline += s.baseline_error_m as f32;
         // A point on the optical axis lands `px` rows lower in the right image.
         rig.right_pitch = (s.vertical_misalignment_px as f32 / f).atan();
+        rig.lens = Lens::of_sensor(s, false);
         rig
     }
 
@@ -88,6 +101,10 @@ impl Rig {
         let half = self.baseline / 2.0;
         // Optical x points to robot −Y: the left eye (robot +Y) is at optical x = −B/2.
         let [left, right] = [-half, half].map(|x| self.mount * Affine3A::from_translation(Vec3::new(x, 0.0, 0.0)));
+        let right = match self.lens.right_rotation == glam::DVec3::ZERO {
+            true => right,
+            false => right * Affine3A::from_mat3(self.lens.right_orientation().as_mat3()),
+        };
         // Pitching the camera up by θ (about optical x) moves its image of the scene down by f·tan θ.
         [left, right * Affine3A::from_rotation_x(self.right_pitch)]
     }
@@ -155,7 +172,8 @@ impl CameraImage {
     }
 }
 
-/// A rectified stereo pair with ground truth, the renderer's output.
+/// A stereo pair with ground truth, the renderer's output: a rectified pair, or raw images
+/// through a real lens ([`StereoFrame::lens`]), which the detector rectifies.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StereoFrame {
     /// Simulation time of capture (s).
@@ -164,6 +182,9 @@ pub struct StereoFrame {
     pub baseline: f32,
     /// world ← left optical frame at capture.
     pub left_pose: Affine3A,
+    /// The calibration's lens: [`Lens::IDEAL`] for a rectified pair; otherwise the images are
+    /// raw (distorted, unrectified) and the detector rectifies them.
+    pub lens: Lens,
     pub left: CameraImage,
     pub right: CameraImage,
 }
@@ -184,6 +205,7 @@ impl StereoFrame {
             intrinsics: rig.intrinsics,
             baseline: rig.baseline,
             left_pose: Affine3A::IDENTITY,
+            lens: Lens::IDEAL,
             left: image(),
             right: image(),
         }

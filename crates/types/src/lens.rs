@@ -1,0 +1,302 @@
+//! The camera as a real lens makes it: OpenCV's distortion models and the stereo
+//! rectification that undoes them — the one place their formulas live. The renderer bends
+//! its images through [`Distortion::distort`]; the detector's rectification maps back with
+//! [`Rectification`]; `parallax snapshot` writes both as OpenCV's calibration file.
+//!
+//! Conventions are OpenCV's: normalised coordinates `(x, y) = (X/Z, Y/Z)` in the optical
+//! frame; Brown–Conrady `(k1, k2, p1, p2, k3)` as `cv::projectPoints`, Kannala–Brandt
+//! `(k1, k2, k3, k4)` as `cv::fisheye::projectPoints`; `R`, `T` map left-camera points into the
+//! right camera (`X_r = R·X_l + T`); `R1`, `R2`, `P1`, `P2`, `Q` as `cv::stereoRectify` gives them.
+
+use crate::Intrinsics;
+use glam::{DMat3, DQuat, DVec3};
+use parallax_scene::{DistortionModel, Sensor};
+
+/// A lens's distortion.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub enum Distortion {
+    /// An ideal pinhole.
+    #[default]
+    None,
+    /// `[k1, k2, p1, p2, k3]`.
+    BrownConrady([f64; 5]),
+    /// `[k1, k2, k3, k4]`.
+    Fisheye([f64; 4]),
+}
+
+impl Distortion {
+    /// The distortion of `coefficients` (validated counts) in `model`; none for no coefficients
+    /// or all zero.
+    pub fn of(model: DistortionModel, coefficients: &[f64]) -> Distortion {
+        if coefficients.iter().all(|&c| c == 0.0) {
+            return Distortion::None;
+        }
+        let mut c = [0.0; 5];
+        c[..coefficients.len().min(5)].copy_from_slice(&coefficients[..coefficients.len().min(5)]);
+        match model {
+            DistortionModel::BrownConrady => Distortion::BrownConrady(c),
+            DistortionModel::Fisheye => Distortion::Fisheye([c[0], c[1], c[2], c[3]]),
+        }
+    }
+
+    /// The lens of `[sensor]` (`calibrated`: the coefficients the calibration believes).
+    pub fn of_sensor(sensor: &Sensor, calibrated: bool) -> Distortion {
+        let c = match (&sensor.calibrated_distortion, calibrated) {
+            (Some(c), true) => c,
+            _ => &sensor.distortion,
+        };
+        Distortion::of(sensor.distortion_model, c)
+    }
+
+    pub fn is_none(&self) -> bool {
+        matches!(self, Distortion::None)
+    }
+
+    /// OpenCV's model name and coefficients, as its calibration files hold them.
+    pub fn opencv(&self) -> (&'static str, Vec<f64>) {
+        match self {
+            Distortion::None => ("plumb_bob", vec![0.0; 5]),
+            Distortion::BrownConrady(c) => ("plumb_bob", c.to_vec()),
+            Distortion::Fisheye(c) => ("equidistant", c.to_vec()),
+        }
+    }
+
+    /// Where the ray through normalised `(x, y)` lands, distorted (normalised). None for a
+    /// fisheye ray at or beyond 90° (it has no pinhole coordinates).
+    pub fn distort(&self, x: f64, y: f64) -> (f64, f64) {
+        match *self {
+            Distortion::None => (x, y),
+            Distortion::BrownConrady([k1, k2, p1, p2, k3]) => {
+                let r2 = x * x + y * y;
+                let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+                (
+                    x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+                    y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y,
+                )
+            }
+            Distortion::Fisheye([k1, k2, k3, k4]) => {
+                let r = x.hypot(y);
+                if r < 1e-12 {
+                    return (x, y);
+                }
+                let theta = r.atan();
+                let t2 = theta * theta;
+                let td = theta * (1.0 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))));
+                (x * td / r, y * td / r)
+            }
+        }
+    }
+
+    /// The undistorted normalised point whose ray [`Distortion::distort`] takes to `(xd, yd)`:
+    /// Newton's method from `(xd, yd)`, kept only where it converges on the part of the lens
+    /// that maps outward (a positive Jacobian), so a lens that folds back beyond its valid
+    /// radius (k1 < 0 alone, far out) gives None there: no ray reaches that pixel.
+    pub fn undistort(&self, xd: f64, yd: f64) -> Option<(f64, f64)> {
+        if self.is_none() {
+            return Some((xd, yd));
+        }
+        let (mut x, mut y) = (xd, yd);
+        let h = 1e-7;
+        for _ in 0..50 {
+            let (fx, fy) = self.distort(x, y);
+            let (ex, ey) = (fx - xd, fy - yd);
+            if ex.abs() < 1e-12 && ey.abs() < 1e-12 {
+                break;
+            }
+            let (ax, ay) = self.distort(x + h, y);
+            let (bx, by) = self.distort(x, y + h);
+            let (j11, j21, j12, j22) = ((ax - fx) / h, (ay - fy) / h, (bx - fx) / h, (by - fy) / h);
+            let det = j11 * j22 - j12 * j21;
+            if det.abs() < 1e-12 {
+                return None;
+            }
+            let (dx, dy) = ((j22 * ex - j12 * ey) / det, (j11 * ey - j21 * ex) / det);
+            // Damped: a step never more than doubles the radius.
+            let s = ((x.hypot(y) + 0.1) / dx.hypot(dy).max(1e-300)).min(1.0);
+            x -= dx * s;
+            y -= dy * s;
+            if !(x.is_finite() && y.is_finite()) || x.hypot(y) > 1e3 {
+                return None;
+            }
+        }
+        let (fx, fy) = self.distort(x, y);
+        let converged = (fx - xd).hypot(fy - yd) < 1e-9;
+        // The radial map must still grow outward there.
+        let r = x.hypot(y);
+        let outward = {
+            let e = 1e-6 * r.max(1e-3);
+            let (ux, uy) = (x / r.max(1e-12), y / r.max(1e-12));
+            let (gx, gy) = self.distort(x + ux * e, y + uy * e);
+            (gx - fx) * ux + (gy - fy) * uy > 0.0
+        };
+        (converged && (r < 1e-9 || outward)).then_some((x, y))
+    }
+}
+
+/// The lens and mounting of a rig beyond its pinhole intrinsics and baseline.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Lens {
+    /// Both eyes' distortion.
+    pub distortion: Distortion,
+    /// The right eye's rotation against the left: a rotation vector in the left optical frame
+    /// (rad), Rodrigues' form.
+    pub right_rotation: DVec3,
+}
+
+impl Lens {
+    /// An ideal, parallel rig: images rectified by construction.
+    pub const IDEAL: Lens = Lens { distortion: Distortion::None, right_rotation: DVec3::ZERO };
+
+    /// The lens of `[sensor]`: the true one, or (`calibrated`) as the calibration believes it.
+    pub fn of_sensor(sensor: &Sensor, calibrated: bool) -> Lens {
+        let r = sensor.eye_rotation_deg.map(f64::to_radians);
+        Lens { distortion: Distortion::of_sensor(sensor, calibrated), right_rotation: DVec3::from(r) }
+    }
+
+    /// Whether images through it need rectifying.
+    pub fn is_ideal(&self) -> bool {
+        self.distortion.is_none() && self.right_rotation == DVec3::ZERO
+    }
+
+    /// The right eye's orientation in the left's optical frame (right ← left axes as columns).
+    pub fn right_orientation(&self) -> DMat3 {
+        rodrigues(self.right_rotation)
+    }
+}
+
+/// The rotation of a rotation vector (Rodrigues).
+pub fn rodrigues(v: DVec3) -> DMat3 {
+    let angle = v.length();
+    if angle < 1e-15 { DMat3::IDENTITY } else { DMat3::from_axis_angle(v / angle, angle) }
+}
+
+/// The rotation vector of a rotation.
+pub fn rotation_vector(m: DMat3) -> DVec3 {
+    let (axis, angle) = DQuat::from_mat3(&m).to_axis_angle();
+    axis * angle
+}
+
+/// A stereo pair's calibration and its rectification, as `cv::stereoRectify` (Bouguet's
+/// method, with the calibrated camera matrix kept as the rectified one) gives them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rectification {
+    /// Each eye's camera matrix (both the same for Parallax's rig).
+    pub k: DMat3,
+    /// Left → right: `X_r = R·X_l + T` (m).
+    pub r: DMat3,
+    pub t: DVec3,
+    /// Rectified ← raw camera frame, per eye.
+    pub r1: DMat3,
+    pub r2: DMat3,
+    /// The rectified camera's intrinsics (both eyes; fx = fy).
+    pub f: f64,
+    pub cx: f64,
+    pub cy: f64,
+    /// The rectified right camera's `P2[0][3] = f·Tx` with `Tx` the rectified baseline (−B).
+    pub tx: f64,
+}
+
+impl Rectification {
+    /// The rectification of a rig with intrinsics `k`, baseline `baseline` (m) and `lens`.
+    pub fn new(k: &Intrinsics, baseline: f64, lens: &Lens) -> Rectification {
+        let km = DMat3::from_cols_array(&[k.fx as f64, 0.0, 0.0, 0.0, k.fy as f64, 0.0, k.cx as f64, k.cy as f64, 1.0]);
+        // The right eye sits at +B along the left's x, rotated by `orientation`: a point X_r in
+        // its frame is X_l = O·X_r + (B, 0, 0) in the left's.
+        let o = lens.right_orientation();
+        let r = o.transpose();
+        let t = -(r * DVec3::new(baseline, 0.0, 0.0));
+        // Bouguet: half the rotation to each eye, then both turned so the baseline is their x.
+        let half = rodrigues(rotation_vector(r) * -0.5);
+        let tt = half * t;
+        let uu = DVec3::new(if tt.x > 0.0 { 1.0 } else { -1.0 }, 0.0, 0.0);
+        let ww = tt.cross(uu);
+        let nw = ww.length();
+        let w = if nw > 0.0 { ww * ((tt.x.abs() / tt.length()).clamp(-1.0, 1.0).acos() / nw) } else { ww };
+        let wr = rodrigues(w);
+        let r1 = wr * half.transpose();
+        let r2 = wr * half;
+        let t2 = r2 * t;
+        Rectification { k: km, r, t, r1, r2, f: k.fx as f64, cx: k.cx as f64, cy: k.cy as f64, tx: t2.x * k.fx as f64 }
+    }
+
+    /// The rectified camera matrices `P1`, `P2` (3×4, row-major).
+    pub fn projections(&self) -> [[f64; 12]; 2] {
+        let p = |tx: f64| [self.f, 0.0, self.cx, tx, 0.0, self.f, self.cy, 0.0, 0.0, 0.0, 1.0, 0.0];
+        [p(0.0), p(self.tx)]
+    }
+
+    /// The disparity-to-depth matrix `Q` (4×4, row-major).
+    pub fn q(&self) -> [f64; 16] {
+        let tx = self.tx / self.f;
+        [1.0, 0.0, 0.0, -self.cx, 0.0, 1.0, 0.0, -self.cy, 0.0, 0.0, 0.0, self.f, 0.0, 0.0, -1.0 / tx, 0.0]
+    }
+
+    /// The rectified baseline (m).
+    pub fn baseline(&self) -> f64 {
+        -self.tx / self.f
+    }
+
+    /// For rectified pixel `(u, v)` of eye `eye` (0 left, 1 right): the raw camera's
+    /// undistorted normalised ray `(x, y)` (z = 1) it looks along, as `cv::initUndistortRectifyMap`.
+    pub fn raw_ray(&self, eye: usize, u: f64, v: f64) -> (f64, f64) {
+        let rect = DVec3::new((u - self.cx) / self.f, (v - self.cy) / self.f, 1.0);
+        let raw = [self.r1, self.r2][eye].transpose() * rect;
+        (raw.x / raw.z, raw.y / raw.z)
+    }
+
+    /// A raw normalised ray `(x, y, 1)` of eye `eye`: its depth factor, the rectified z of the
+    /// point at raw depth 1.
+    pub fn depth_factor(&self, eye: usize, x: f64, y: f64) -> f64 {
+        ([self.r1, self.r2][eye] * DVec3::new(x, y, 1.0)).z
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undistort_inverts_distort_where_the_lens_maps_outward() {
+        for d in [
+            Distortion::BrownConrady([-0.3, 0.1, 0.001, -0.002, 0.0]),
+            Distortion::BrownConrady([0.2, 0.0, 0.0, 0.0, 0.0]),
+            Distortion::Fisheye([0.05, -0.01, 0.002, 0.0]),
+        ] {
+            for (x, y) in [(0.0, 0.0), (0.3, -0.2), (-0.6, 0.4), (0.05, 0.7)] {
+                let (xd, yd) = d.distort(x, y);
+                let (ux, uy) = d.undistort(xd, yd).unwrap_or_else(|| panic!("{d:?} at {x},{y}"));
+                assert!((ux - x).abs() < 1e-8 && (uy - y).abs() < 1e-8, "{d:?}: {x},{y} -> {ux},{uy}");
+            }
+        }
+        // k1 = −0.3 alone folds back beyond r = 1/√0.9: the largest distorted radius is 0.703.
+        let d = Distortion::BrownConrady([-0.3, 0.0, 0.0, 0.0, 0.0]);
+        assert!(d.undistort(0.70, 0.0).is_some());
+        assert!(d.undistort(0.71, 0.0).is_none(), "no ray reaches beyond the fold");
+        // OpenCV's own numbers (cv2.projectPoints, k = [-0.3, 0.1, 0.001, -0.002, 0.01]) for (0.4, -0.25).
+        let (xd, yd) = Distortion::BrownConrady([-0.3, 0.1, 0.001, -0.002, 0.01]).distort(0.4, -0.25);
+        let r2: f64 = 0.4 * 0.4 + 0.25 * 0.25;
+        let radial = 1.0 - 0.3 * r2 + 0.1 * r2 * r2 + 0.01 * r2 * r2 * r2;
+        assert!((xd - (0.4 * radial + 2.0 * 0.001 * 0.4 * -0.25 - 0.002 * (r2 + 0.32))).abs() < 1e-15);
+        assert!((yd - (-0.25 * radial + 0.001 * (r2 + 0.125) + 2.0 * -0.002 * 0.4 * -0.25)).abs() < 1e-15);
+    }
+
+    #[test]
+    fn a_parallel_rig_rectifies_to_itself_and_a_rotated_one_to_a_common_plane() {
+        let k = Intrinsics { width: 640, height: 480, fx: 554.0, fy: 554.0, cx: 319.5, cy: 239.5, doffs: 0.0 };
+        let r = Rectification::new(&k, 0.12, &Lens::IDEAL);
+        assert!(r.r1.abs_diff_eq(DMat3::IDENTITY, 1e-12) && r.r2.abs_diff_eq(DMat3::IDENTITY, 1e-12));
+        assert!((r.tx + 554.0 * 0.12).abs() < 1e-9 && (r.baseline() - 0.12).abs() < 1e-12);
+        let lens = Lens { distortion: Distortion::None, right_rotation: DVec3::new(0.01, -0.02, 0.005) };
+        let r = Rectification::new(&k, 0.12, &lens);
+        // A world point seen by both eyes lands on one row of both rectified images, and its
+        // disparity gives its rectified depth.
+        let p_left = DVec3::new(0.4, -0.3, 6.0);
+        let p_right = r.r * p_left + r.t;
+        let (a, b) = (r.r1 * p_left, r.r2 * p_right);
+        let (ua, va) = (r.f * a.x / a.z + r.cx, r.f * a.y / a.z + r.cy);
+        let (ub, vb) = (r.f * b.x / b.z + r.cx, r.f * b.y / b.z + r.cy);
+        assert!((va - vb).abs() < 1e-9, "rows {va} {vb}");
+        assert!((r.f * r.baseline() / (ua - ub) - a.z).abs() < 1e-9);
+        assert!((r.baseline() - 0.12).abs() < 1e-12);
+    }
+}
