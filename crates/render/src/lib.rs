@@ -18,6 +18,8 @@
 //! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
 //! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.
 
+pub mod exposure;
+
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
 use parallax_scene::surface::{Form, MeshData, Unit, Vertex};
@@ -230,6 +232,8 @@ pub struct Renderer {
     bind_layout: wgpu::BindGroupLayout,
     /// The wide pinhole a distorted rig is rendered through, and the remap to its lens.
     wide: Option<Wide>,
+    /// A frame of sub-frame renders ([`exposure`]), reused.
+    scratch: Option<StereoFrame>,
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     vertex_data: Vec<WorldVertex>,
@@ -468,6 +472,7 @@ impl Renderer {
             eyes,
             bind_layout,
             wide: None,
+            scratch: None,
             vertices,
             indices,
             vertex_data: Vec::new(),

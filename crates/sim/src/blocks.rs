@@ -93,11 +93,9 @@ impl<'r> Camera<'r> {
         }
         let robot = world.robot();
         let poses = world.obstacles();
-        let items = crate::draw_items(scene, world);
         let t0 = Instant::now();
-        self.renderer.render(&self.rigs, &scene.light, robot.position, robot.rotation, &items, &mut frame);
+        crate::shoot(scene, self.renderer, &self.rigs, world, &mut frame);
         parallax_render::expose(&mut frame, &scene.sensor, &mut self.noise);
-        frame.time = world.time();
         Ok(Captured { frame, robot, poses, clearance: world.clearance(), render_s: t0.elapsed().as_secs_f64() })
     }
 }

@@ -118,25 +118,38 @@ pub fn stopping_need(scene: &Scene, speed: f64) -> parallax_control::StoppingDis
 
 /// Everything to draw for the world as it stands: the ground and every obstacle.
 pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
+    items_at(scene, &world.obstacles())
+}
+
+/// The ground and the obstacles at `poses`.
+fn items_at(scene: &Scene, poses: &[parallax_types::ObstaclePose]) -> Vec<DrawItem> {
     let mut items = vec![DrawItem::ground(scene)];
-    items.extend(world.obstacles().iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+    items.extend(poses.iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
     items
 }
 
-/// Renders `scene` as it stands at t = 0 (the robot at its start) into `frame`: through the
-/// physical rig, stamped with the calibrated one, as the loop's camera does.
-pub fn render_initial(scene: &Scene, renderer: &mut Renderer, frame: &mut StereoFrame) {
-    let world = World::new(scene);
-    let robot = world.robot();
-    renderer.render(
-        &RigModel::of(scene),
+/// What the sensor of `scene` takes of `world` starting now, into `frame`: through the
+/// physical rig, stamped with the calibrated one, over the sensor's readout, exposure and eye
+/// skew (the world at each sub-frame instant: [`World::robot_at`], [`World::obstacles_at`]).
+pub fn shoot(scene: &Scene, renderer: &mut Renderer, rigs: &RigModel, world: &World, frame: &mut StereoFrame) {
+    renderer.render_over_time(
+        rigs,
         &scene.light,
-        robot.position,
-        robot.rotation,
-        &draw_items(scene, &world),
+        &scene.sensor,
+        |dt| {
+            let robot = world.robot_at(dt);
+            let items = items_at(scene, &world.obstacles_at(dt));
+            parallax_render::exposure::View { position: robot.position, rotation: robot.rotation, items }
+        },
         frame,
     );
-    frame.time = 0.0;
+    frame.time = world.time();
+}
+
+/// Renders `scene` as it stands at t = 0 (the robot at its start) into `frame`, as the loop's
+/// camera does ([`shoot`]).
+pub fn render_initial(scene: &Scene, renderer: &mut Renderer, frame: &mut StereoFrame) {
+    shoot(scene, renderer, &RigModel::of(scene), &World::new(scene), frame);
 }
 
 /// The first frame of `scene` ([`render_initial`] on a renderer of its own): as the sensor

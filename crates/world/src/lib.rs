@@ -27,7 +27,7 @@
 //! triggers are checked on the world as it stands at every step, and the schedule that
 //! results travels with each [`ObstaclePose`].
 
-use glam::Vec3;
+use glam::{Quat, Vec3};
 use parallax_scene::Scene;
 use parallax_scene::surface::{Form, Unit};
 use parallax_types::{BrakeCommand, Clearance, Collision, ObstaclePose, RobotState};
@@ -284,6 +284,39 @@ impl World {
                 ObstaclePose { index, position: b.translation(), rotation: *b.rotation(), schedule: o.schedule }
             })
             .collect()
+    }
+
+    /// The robot `dt` seconds from now (0 ≤ dt, within a frame): moved on by its velocity and
+    /// yaw rate now — a sensor's sub-frame instant (rolling shutter, exposure, eye skew). A
+    /// first-order look ahead: braking's change of speed within it is left out (under 4 mm
+    /// over 30 ms at the full 7.8 m/s²).
+    pub fn robot_at(&self, dt: f64) -> RobotState {
+        let mut r = self.robot();
+        if dt == 0.0 {
+            return r;
+        }
+        let turn = Quat::from_rotation_z(self.physics.bodies[self.robot].angvel().z * dt as f32);
+        r.time += dt;
+        r.position += r.velocity * dt as f32;
+        r.rotation = turn * r.rotation;
+        r.velocity = turn * r.velocity;
+        r
+    }
+
+    /// Every obstacle's pose `dt` seconds from now: a moving one where its scripted motion has
+    /// it then (its triggers as they stand now), a resting one where it is.
+    pub fn obstacles_at(&self, dt: f64) -> Vec<ObstaclePose> {
+        let mut poses = self.obstacles();
+        if dt == 0.0 {
+            return poses;
+        }
+        for ((pose, o), body) in poses.iter_mut().zip(&self.scene.obstacles).zip(&self.obstacles) {
+            if body.moving {
+                let p = o.position_on(body.schedule, self.time() + dt);
+                pose.position = Vec3::new(p[0] as f32, p[1] as f32, pose.position.z);
+            }
+        }
+        poses
     }
 
     /// What a ray from `origin` along the unit vector `direction` meets first within `max_m`
