@@ -248,11 +248,27 @@ enum Command {
         #[command(flatten)]
         system: SystemArgs,
     },
-    /// Render the scene's first frame and write it as PNGs (left, right, GT depth/class, mask).
+    /// Render the scene's first frame and write it as PNGs (left, right as the detector sees
+    /// them; left_raw, right_raw as the sensor saw them; GT depth/class, mask) and the rig's
+    /// calibration as OpenCV's calibration.yaml.
     Snapshot {
         scene: PathBuf,
         /// Output folder.
         #[arg(long, default_value = "recordings/snapshot")]
+        out: PathBuf,
+        #[arg(long, default_value = "auto")]
+        backend: Backend,
+    },
+    /// Shoot OpenCV's 9 × 6 checkerboard at N poses through the scene's rig (raw images,
+    /// left_NN.png / right_NN.png) with the configured calibration (calibration.yaml), for
+    /// cv2.calibrateCamera / cv2.stereoCalibrate.
+    CalibShots {
+        scene: PathBuf,
+        /// How many poses of the board.
+        #[arg(long, default_value_t = 20, value_parser = clap::value_parser!(u64).range(1..=500))]
+        poses: u64,
+        /// Output folder.
+        #[arg(long)]
         out: PathBuf,
         #[arg(long, default_value = "auto")]
         backend: Backend,
@@ -669,6 +685,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             falsify(&target, &vary, &set, &opts, &out)
         }
         Command::Snapshot { scene, out, backend } => snapshot(&Scene::from_file(&scene).bad_input()?, &out, backend),
+        Command::CalibShots { scene, poses, out, backend } => {
+            calib_shots(&Scene::from_file(&scene).bad_input()?, poses as usize, &out, backend)
+        }
         Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
             let family = parallax_dataset::Family { min_objects, max_objects, max_distance, ..Default::default() };
             ensure(min_objects <= max_objects && max_distance > 1.2, Exit::BadInput, || {
@@ -1462,6 +1481,37 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
     save("class_gt.png", image::ColorType::L8, &class)?;
     save("obstacle_mask.png", image::ColorType::L8, &dets.mask.data)?;
     dets.objects.iter().for_each(print_object);
+    Ok(())
+}
+
+/// Writes `n` calibration shots of `scene`'s rig and its configured calibration into `dir`.
+fn calib_shots(scene: &Scene, n: usize, dir: &Path, backend: Backend) -> Result<(), Failure> {
+    let shots = parallax_sim::calib::shots(scene, n, backend).runtime()?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    // What a calibration should recover: the rig as it physically is (its pitch error too).
+    let rig = parallax_types::Rig::physical(scene);
+    let mut lens = rig.lens;
+    let pitch = glam::DMat3::from_rotation_x(rig.right_pitch as f64);
+    lens.right_rotation = parallax_types::lens::rotation_vector(lens.right_orientation() * pitch);
+    let k = rig.intrinsics;
+    for (i, shot) in shots.iter().enumerate() {
+        for (eye, image) in [("left", &shot.frame.left), ("right", &shot.frame.right)] {
+            let p = dir.join(format!("{eye}_{i:02}.png"));
+            image::save_buffer(&p, &image.rgb, k.width, k.height, image::ColorType::Rgb8)
+                .with_context(|| format!("writing {}", p.display()))?;
+        }
+    }
+    let calibration = dir.join("calibration.yaml");
+    let yaml = parallax_record::calibration::opencv_yaml(&k, rig.baseline, &lens);
+    std::fs::write(&calibration, yaml).with_context(|| format!("writing {}", calibration.display()))?;
+    println!(
+        "{n} shots of a {}×{}-corner board of {} mm squares in {} (the calibration: {})",
+        parallax_scene::TARGET_SQUARES[0] - 1,
+        parallax_scene::TARGET_SQUARES[1] - 1,
+        parallax_sim::calib::SQUARE_M * 1000.0,
+        dir.display(),
+        calibration.display()
+    );
     Ok(())
 }
 

@@ -590,6 +590,7 @@ impl Renderer {
                 Texture::None => 0,
                 Texture::Noise => 1,
                 Texture::Checker => 2,
+                Texture::Target => 3,
             };
             let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
             // Closed solids are drawn from outside unless the near plane cuts them (shader).

@@ -116,7 +116,14 @@ fn shade(in: VertexOut, front: bool) -> FragOut {
         let c = vec3<i32>(floor(q));
         pattern = f32((c.x + c.y + c.z) & 1);
     }
-    let albedo = clamp(in.color.rgb * (1.0 + in.color.a * 1.6 * (pattern - 0.5)), vec3<f32>(0.0), vec3<f32>(1.0));
+    var albedo = clamp(in.color.rgb * (1.0 + in.color.a * 1.6 * (pattern - 0.5)), vec3<f32>(0.0), vec3<f32>(1.0));
+    if (in.info.x == 3u) {
+        // The calibration target (parallax_scene::TARGET_SQUARES): 10 x 7 squares on the y-z
+        // face, the first (top left, seen from the front) black; the material's colour around.
+        let c = vec2<i32>(floor(vec2<f32>(q.y, -q.z) + vec2<f32>(5.0, 3.5)));
+        let inside = c.x >= 0 && c.x < 10 && c.y >= 0 && c.y < 7;
+        albedo = in.color.rgb * select(1.0, f32((c.x + c.y + 1) & 1), inside);
+    }
     let rgb = albedo * in.light;
     var out: FragOut;
     out.color = vec4<f32>(rgb, 1.0);

@@ -633,7 +633,15 @@ pub enum Texture {
     Noise,
     /// Checkerboard.
     Checker,
+    /// A camera calibration target: OpenCV's sample checkerboard of 10 × 7 squares (9 × 6
+    /// inner corners) of `scale` metres, black on the material's colour, centred on the face
+    /// across the object's own x axis, in a quiet zone of that colour (give the board at least
+    /// 12 × 9 squares: `size = [thin, 12·scale, 9·scale]`). `contrast` does not apply.
+    Target,
 }
+
+/// The calibration target's squares across and down ([`Texture::Target`]).
+pub const TARGET_SQUARES: [u32; 2] = [10, 7];
 
 /// Surface appearance.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, JsonSchema)]

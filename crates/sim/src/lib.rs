@@ -26,6 +26,7 @@
 //! Must not: implement any stage itself.
 
 mod blocks;
+pub mod calib;
 pub mod cause;
 mod options;
 mod pictures;
