@@ -188,6 +188,7 @@ pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Resu
     )?;
 
     segmentation(&frame, &mut detector, frames, out)?;
+    real_cameras(&scene, frames, backend, out)?;
     recording(&scene, &rig, &frame, &seg, &mut detector, frames, out)?;
     protocol(&scene, &frame, frames, out)?;
     python_step(out)?;
@@ -239,6 +240,90 @@ fn segmentation(
                 )?;
             }
         }
+    }
+    Ok(())
+}
+
+/// The rig as real cameras are, on the 20-object scene, side by side with the ideal rig: a
+/// frame's render and the detector (rectification, learned float segmentation at 2 threads,
+/// stereo) for lenses with distortion; what a rolling shutter, an exposure and eye skew cost
+/// the render (they multiply renders: [`parallax_render::exposure::renders`]).
+fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
+    use parallax_detect::rectify::Rectify;
+    use parallax_panoptic::{LearnedSegmenter, Shipped};
+    let mut net = LearnedSegmenter::shipped(Shipped::Float, 2)?;
+    let mut detector = Detector::new(scene.detector.clone());
+    let rig = Rig::from_scene(scene);
+    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
+    let world = parallax_world::World::new(scene);
+    let mut cost = |sensor: &str| -> anyhow::Result<(f64, f64, f64)> {
+        let text = format!("{}\n[sensor]\n{sensor}\n", twenty_objects());
+        let scene = Scene::from_str_named(&text, Path::new("<bench>")).map_err(anyhow::Error::msg)?;
+        let rigs = RigModel::of(&scene);
+        let mut raw = StereoFrame::new(&rigs.calibrated);
+        let render = time(frames, || parallax_sim::shoot(&scene, &mut renderer, &rigs, &world, &mut raw));
+        let mut rectify = Rectify::default();
+        let mut frame = raw.clone();
+        let rectification = time(frames, || {
+            frame.clone_from(&raw);
+            rectify.apply(&mut frame);
+        }) - time(frames, || frame.clone_from(&raw));
+        rectify.apply(&mut frame);
+        let detect = time(frames, || {
+            let seg = net.segment(&frame).expect("inference runs");
+            std::hint::black_box(detector.detect(&frame, &seg));
+        });
+        Ok((render, rectification.max(0.0), detect))
+    };
+    let (ideal_render, _, ideal_detect) = cost("")?;
+    let ideal = ideal_render + ideal_detect;
+    writeln!(
+        out,
+        "real cameras: ideal rig render {:.2} ms + detector (learned float, 2 threads) {:.2} ms = {:.2} ms",
+        ideal_render * 1e3,
+        ideal_detect * 1e3,
+        ideal * 1e3
+    )?;
+    for (name, sensor) in [
+        ("distortion k1 = -0.3", "distortion = [-0.3, 0.0, 0.0, 0.0, 0.0]"),
+        ("distortion k1 = -0.3, k2 = 0.1", "distortion = [-0.3, 0.1, 0.0, 0.0, 0.0]"),
+        (
+            "distortion + eye rotation 0.5 deg",
+            "distortion = [-0.3, 0.1, 0.0, 0.0, 0.0]\neye_rotation_deg = [0.0, 0.5, 0.0]",
+        ),
+        ("fisheye", "distortion_model = \"fisheye\"\ndistortion = [0.05, 0.01, 0.0, 0.0]"),
+    ] {
+        let (render, rectification, detect) = cost(sensor)?;
+        let total = render + rectification + detect;
+        writeln!(
+            out,
+            "  {name:34} render {:6.2} ms + rectify {:5.2} ms + detector {:6.2} ms = {:6.2} ms = {:.2}x the ideal rig   (target <= 1.3x)",
+            render * 1e3,
+            rectification * 1e3,
+            detect * 1e3,
+            total * 1e3,
+            total / ideal
+        )?;
+    }
+    for (name, sensor) in [
+        ("rolling shutter 30 ms", "readout_s = 0.03"),
+        ("exposure 5 ms", "shutter_s = 0.005"),
+        ("exposure 20 ms", "shutter_s = 0.02"),
+        ("eye skew 1 ms", "eye_skew_s = 0.001"),
+    ] {
+        let (render, _, _) = cost(sensor)?;
+        let renders = parallax_render::exposure::renders(
+            &Scene::from_str_named(&format!("[sensor]\n{sensor}\n"), Path::new("<bench>"))
+                .map_err(anyhow::Error::msg)?
+                .sensor,
+            rig.intrinsics.height,
+        );
+        writeln!(
+            out,
+            "  {name:34} render {:7.2} ms = {:.1}x the ideal rig's ({renders} renders a frame)",
+            render * 1e3,
+            render / ideal_render
+        )?;
     }
     Ok(())
 }

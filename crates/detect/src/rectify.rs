@@ -5,20 +5,8 @@
 //! ([`Rectifier::apply`]): colour bilinear, ground truth (depth, ids, classes) from the
 //! nearest raw pixel, depth turned to the rectified camera's axis.
 
-use parallax_types::{CameraImage, Intrinsics, Lens, Rectification, StereoFrame, luma};
-
-/// Where one rectified pixel reads the raw image.
-#[derive(Debug, Clone, Copy)]
-struct Tap {
-    /// The raw pixel above-left of the sample (`u32::MAX`: outside the raw image).
-    at: u32,
-    wx: f32,
-    wy: f32,
-    /// The nearest raw pixel.
-    near: u32,
-    /// Rectified depth per unit of raw depth along this ray.
-    depth: f32,
-}
+use parallax_types::{CameraImage, Intrinsics, Lens, Rectification, Remap, StereoFrame};
+use rayon::prelude::*;
 
 /// A calibration's rectification maps, one per eye.
 #[derive(Debug, Clone)]
@@ -26,7 +14,9 @@ pub struct Rectifier {
     /// The calibration it was built for.
     key: (Intrinsics, f32, Lens),
     rectification: Rectification,
-    maps: [Vec<Tap>; 2],
+    maps: [Remap; 2],
+    /// Per eye and rectified pixel: rectified depth per unit of raw depth along its ray.
+    depth: [Vec<f32>; 2],
     scratch: CameraImage,
 }
 
@@ -35,29 +25,23 @@ impl Rectifier {
     pub fn new(k: &Intrinsics, baseline: f32, lens: &Lens) -> Rectifier {
         let rectification = Rectification::new(k, baseline as f64, lens);
         let (w, h) = (k.width as usize, k.height as usize);
+        let ray = |eye: usize, i: usize| rectification.raw_ray(eye, (i % w) as f64, (i / w) as f64);
         let maps = [0, 1].map(|eye| {
+            Remap::new(w * h, w, h, |i| {
+                let (x, y) = ray(eye, i);
+                let (xd, yd) = lens.distortion.distort(x, y);
+                Some((k.fx as f64 * xd + k.cx as f64, k.fy as f64 * yd + k.cy as f64))
+            })
+        });
+        let depth = [0, 1].map(|eye| {
             (0..w * h)
                 .map(|i| {
-                    let (x, y) = rectification.raw_ray(eye, (i % w) as f64, (i / w) as f64);
-                    let (xd, yd) = lens.distortion.distort(x, y);
-                    let (u, v) = (k.fx as f64 * xd + k.cx as f64, k.fy as f64 * yd + k.cy as f64);
-                    let inside = u >= 0.0 && v >= 0.0 && u <= (w - 1) as f64 && v <= (h - 1) as f64;
-                    if !inside || !u.is_finite() || !v.is_finite() {
-                        return Tap { at: u32::MAX, wx: 0.0, wy: 0.0, near: 0, depth: 0.0 };
-                    }
-                    // The last column and row sample with zero weight beyond them.
-                    let (u0, v0) = ((u.floor() as usize).min(w - 2), (v.floor() as usize).min(h - 2));
-                    Tap {
-                        at: (v0 * w + u0) as u32,
-                        wx: (u - u0 as f64) as f32,
-                        wy: (v - v0 as f64) as f32,
-                        near: (v.round() as usize * w + u.round() as usize) as u32,
-                        depth: rectification.depth_factor(eye, x, y) as f32,
-                    }
+                    let (x, y) = ray(eye, i);
+                    rectification.depth_factor(eye, x, y) as f32
                 })
                 .collect()
         });
-        Rectifier { key: (*k, baseline, *lens), rectification, maps, scratch: CameraImage::default() }
+        Rectifier { key: (*k, baseline, *lens), rectification, maps, depth, scratch: CameraImage::default() }
     }
 
     /// Whether it rectifies frames of this calibration.
@@ -66,52 +50,50 @@ impl Rectifier {
     }
 
     /// Rectifies `frame` in place (it must [`fit`](Rectifier::fits)): its images, its ground
-    /// truth, and its numbers — the rectified camera's intrinsics and baseline, an ideal lens,
+    /// truth (the right eye's only if `right_truth`: the loop's camera does not read it back,
+    /// and leaves it zero), and its numbers — the rectified camera's intrinsics and baseline, an ideal lens,
     /// the rectified left camera's pose.
-    pub fn apply(&mut self, frame: &mut StereoFrame) {
+    pub fn apply(&mut self, frame: &mut StereoFrame, right_truth: bool) {
         debug_assert!(self.fits(frame), "a rectifier for another calibration");
-        let w = frame.intrinsics.width as usize;
+        let frame_width = frame.intrinsics.width as usize;
         for (eye, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
             let out = &mut self.scratch;
-            let n = self.maps[eye].len();
+            let n = image.grey.len();
             out.rgb.resize(3 * n, 0);
             out.grey.resize(n, 0);
-            let truth = image.depth.len() == n;
-            if truth {
-                out.depth.resize(n, 0.0);
-                out.instance.resize(n, 0);
-                out.class.resize(n, 0);
-            }
-            for (i, t) in self.maps[eye].iter().enumerate() {
-                if t.at == u32::MAX {
-                    out.rgb[3 * i..3 * i + 3].fill(0);
-                    out.grey[i] = 0;
-                    if truth {
-                        (out.depth[i], out.instance[i], out.class[i]) = (f32::INFINITY, 0, parallax_scene::class::NONE);
-                    }
-                    continue;
-                }
-                let a = t.at as usize;
-                let weights = [(1.0 - t.wx) * (1.0 - t.wy), t.wx * (1.0 - t.wy), (1.0 - t.wx) * t.wy, t.wx * t.wy];
-                let taps = [a, a + 1, a + w, a + w + 1];
-                for c in 0..3 {
-                    let v: f32 = taps.iter().zip(weights).map(|(&j, wt)| image.rgb[3 * j + c] as f32 * wt).sum();
-                    out.rgb[3 * i + c] = v.round().clamp(0.0, 255.0) as u8;
-                }
-                out.grey[i] = luma(&out.rgb[3 * i..3 * i + 3]);
-                if truth {
-                    let j = t.near as usize;
-                    out.depth[i] = image.depth[j] * t.depth;
-                    (out.instance[i], out.class[i]) = (image.instance[j], image.class[j]);
-                }
-            }
+            // In bands of rows, over the cores.
+            let (map, src, band) = (&self.maps[eye], &image.rgb, 32 * frame_width);
+            out.rgb
+                .par_chunks_mut(3 * band)
+                .zip(out.grey.par_chunks_mut(band))
+                .enumerate()
+                .for_each(|(k, (rgb, grey))| map.rgb(src, k * band, rgb, grey));
             std::mem::swap(&mut image.rgb, &mut out.rgb);
             std::mem::swap(&mut image.grey, &mut out.grey);
-            if truth {
-                std::mem::swap(&mut image.depth, &mut out.depth);
-                std::mem::swap(&mut image.instance, &mut out.instance);
-                std::mem::swap(&mut image.class, &mut out.class);
+            if eye == 1 && !right_truth {
+                continue;
             }
+            out.depth.resize(n, 0.0);
+            out.instance.resize(n, 0);
+            out.class.resize(n, 0);
+            let (factors, truth) = (&self.depth[eye], &*image);
+            let bands = out
+                .depth
+                .par_chunks_mut(band)
+                .zip(out.instance.par_chunks_mut(band))
+                .zip(out.class.par_chunks_mut(band));
+            bands.enumerate().for_each(|(k, ((depth, instance), class))| {
+                for (o, ((d, id), c)) in depth.iter_mut().zip(instance.iter_mut()).zip(class.iter_mut()).enumerate() {
+                    let i = k * band + o;
+                    (*d, *id, *c) = match map.nearest(i) {
+                        Some(j) => (truth.depth[j] * factors[i], truth.instance[j], truth.class[j]),
+                        None => (f32::INFINITY, 0, parallax_scene::class::NONE),
+                    };
+                }
+            });
+            std::mem::swap(&mut image.depth, &mut out.depth);
+            std::mem::swap(&mut image.instance, &mut out.instance);
+            std::mem::swap(&mut image.class, &mut out.class);
         }
         let r = &self.rectification;
         frame.intrinsics =
@@ -125,19 +107,29 @@ impl Rectifier {
 /// Rectifies frames of any calibration: passes a rectified pair through untouched and keeps
 /// the maps of the last calibration it saw.
 #[derive(Debug, Clone, Default)]
-pub struct Rectify(Option<Rectifier>);
+pub struct Rectify {
+    rectifier: Option<Rectifier>,
+    /// Rectify the right eye's ground truth too.
+    right_truth: bool,
+}
 
 impl Rectify {
+    /// A rectifier of frames whose right eye's ground truth is rectified as well if
+    /// `right_truth` (the left's always is).
+    pub fn new(right_truth: bool) -> Rectify {
+        Rectify { rectifier: None, right_truth }
+    }
+
     /// `frame` rectified in place (untouched if it already is).
     pub fn apply(&mut self, frame: &mut StereoFrame) {
         if frame.lens.is_ideal() {
             return;
         }
-        let r = match self.0.take() {
-            Some(r) if r.fits(frame) => self.0.insert(r),
-            _ => self.0.insert(Rectifier::new(&frame.intrinsics, frame.baseline, &frame.lens)),
+        let r = match self.rectifier.take() {
+            Some(r) if r.fits(frame) => self.rectifier.insert(r),
+            _ => self.rectifier.insert(Rectifier::new(&frame.intrinsics, frame.baseline, &frame.lens)),
         };
-        r.apply(frame);
+        r.apply(frame, self.right_truth);
     }
 }
 
@@ -172,7 +164,7 @@ mod tests {
                 eye.depth[i] = 4.0;
             }
         }
-        Rectify::default().apply(&mut frame);
+        Rectify::new(true).apply(&mut frame);
         assert!(frame.lens.is_ideal() && frame.baseline == 0.1 && frame.intrinsics == k);
         let mut worst = 0i32;
         for i in 0..w * h {

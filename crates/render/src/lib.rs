@@ -24,7 +24,8 @@ use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
 use parallax_scene::surface::{Form, MeshData, Unit, Vertex};
 use parallax_scene::{Light, Scene, Sensor, Texture, class};
-use parallax_types::{Intrinsics, Rig, RigModel, StereoFrame, luma};
+use parallax_types::{Intrinsics, Remap, Rig, RigModel, StereoFrame, luma};
+use rayon::prelude::*;
 use std::fmt;
 
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
@@ -259,9 +260,9 @@ struct Wide {
     rig: Rig,
     /// The wide pinhole (the rig with these intrinsics and no distortion).
     pinhole: Rig,
-    /// Per image pixel, where its ray lands in the wide image (`NaN`: no ray of the lens
+    /// Per image pixel, where its ray lands in the wide image (none where no ray of the lens
     /// reaches it, e.g. beyond the fold of a k1 < 0 lens).
-    map: Vec<[f32; 2]>,
+    map: Remap,
     /// The wide render, reused.
     frame: StereoFrame,
 }
@@ -297,54 +298,45 @@ impl Wide {
         let mut pinhole = *rig;
         pinhole.lens.distortion = parallax_types::Distortion::None;
         pinhole.intrinsics = Intrinsics { width: size[0], height: size[1], cx: centre[0], cy: centre[1], ..k };
-        let map = rays
-            .iter()
-            .map(|ray| match ray {
-                Some((x, y)) if (lo[0]..=hi[0]).contains(x) && (lo[1]..=hi[1]).contains(y) => {
-                    [k.fx * *x as f32 + centre[0], k.fy * *y as f32 + centre[1]]
-                }
-                _ => [f32::NAN; 2],
-            })
-            .collect();
+        let map = Remap::new(w * h, size[0] as usize, size[1] as usize, |i| match rays[i] {
+            Some((x, y)) if (lo[0]..=hi[0]).contains(&x) && (lo[1]..=hi[1]).contains(&y) => {
+                Some((fs[0] * x + centre[0] as f64, fs[1] * y + centre[1] as f64))
+            }
+            _ => None,
+        });
         Wide { rig: *rig, pinhole, map, frame: StereoFrame::new(&pinhole) }
     }
 
     /// The wide render remapped into `frame`'s images (the right's truth only if `truth`):
     /// colour bilinear, depth, ids and classes from the nearest wide pixel.
     fn remap(&self, frame: &mut StereoFrame, right_truth: bool) {
-        let ww = self.pinhole.intrinsics.width as usize;
         for (e, (src, dst)) in
             [(&self.frame.left, &mut frame.left), (&self.frame.right, &mut frame.right)].into_iter().enumerate()
         {
-            let truth = e == 0 || right_truth;
-            for (i, &[x, y]) in self.map.iter().enumerate() {
-                if x.is_nan() {
-                    dst.rgb[3 * i..3 * i + 3].fill(0);
-                    dst.grey[i] = 0;
-                    if truth {
-                        (dst.depth[i], dst.instance[i], dst.class[i]) = (f32::INFINITY, 0, parallax_scene::class::NONE);
-                    }
-                    continue;
-                }
-                let (x0, y0) = (x.floor(), y.floor());
-                let (ax, ay) = (x - x0, y - y0);
-                let at = (y0 as usize) * ww + x0 as usize;
-                let corners = [
-                    (at, (1.0 - ax) * (1.0 - ay)),
-                    (at + 1, ax * (1.0 - ay)),
-                    (at + ww, (1.0 - ax) * ay),
-                    (at + ww + 1, ax * ay),
-                ];
-                for c in 0..3 {
-                    let v: f32 = corners.iter().map(|&(j, wt)| src.rgb[3 * j + c] as f32 * wt).sum();
-                    dst.rgb[3 * i + c] = v.round().clamp(0.0, 255.0) as u8;
-                }
-                dst.grey[i] = luma(&dst.rgb[3 * i..3 * i + 3]);
-                if truth {
-                    let j = (y.round() as usize) * ww + x.round() as usize;
-                    (dst.depth[i], dst.instance[i], dst.class[i]) = (src.depth[j], src.instance[j], src.class[j]);
-                }
+            // In bands of rows, over the cores.
+            let band = 32 * self.rig.intrinsics.width as usize;
+            let map = &self.map;
+            dst.rgb
+                .par_chunks_mut(3 * band)
+                .zip(dst.grey.par_chunks_mut(band))
+                .enumerate()
+                .for_each(|(k, (rgb, grey))| map.rgb(&src.rgb, k * band, rgb, grey));
+            if e == 1 && !right_truth {
+                continue;
             }
+            let bands = dst
+                .depth
+                .par_chunks_mut(band)
+                .zip(dst.instance.par_chunks_mut(band))
+                .zip(dst.class.par_chunks_mut(band));
+            bands.enumerate().for_each(|(k, ((depth, instance), class))| {
+                for (o, ((d, id), c)) in depth.iter_mut().zip(instance.iter_mut()).zip(class.iter_mut()).enumerate() {
+                    (*d, *id, *c) = match map.nearest(k * band + o) {
+                        Some(j) => (src.depth[j], src.instance[j], src.class[j]),
+                        None => (f32::INFINITY, 0, parallax_scene::class::NONE),
+                    };
+                }
+            });
         }
     }
 }
@@ -789,7 +781,7 @@ impl Renderer {
                             rows_per_image: Some(height),
                         },
                     },
-                    wgpu::Extent3d { width: width, height: height, depth_or_array_layers: 1 },
+                    wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
                 );
             }
         }

@@ -157,7 +157,7 @@ fn perceive(perceiver: &mut dyn Perceiver, rectify: &mut Rectify, c: &mut Captur
 /// Perception driven frame by frame: inline (each frame is done when it is started), or on
 /// its own thread, one frame behind (a frame is done when the next one starts, or at the end).
 pub(crate) enum Detect<'a> {
-    Inline(&'a mut dyn Perceiver, Rectify),
+    Inline(&'a mut dyn Perceiver, Box<Rectify>),
     Worker { to: Option<SyncSender<Captured>>, from: Receiver<Result<Done, BlockError>>, in_flight: bool },
 }
 
@@ -169,7 +169,7 @@ impl<'a> Detect<'a> {
     where
         'a: 'scope,
     {
-        let Some(threads) = threads else { return Detect::Inline(perception, Rectify::default()) };
+        let Some(threads) = threads else { return Detect::Inline(perception, Box::default()) };
         let (to, frames) = sync_channel::<Captured>(1);
         let (results, from) = sync_channel(1);
         threads.spawn(move || {

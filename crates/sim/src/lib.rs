@@ -171,7 +171,7 @@ pub fn first_frame(scene: &Scene, backend: Backend) -> Result<FirstFrame, SimErr
     let mut raw = StereoFrame::new(&rig);
     render_initial(scene, &mut renderer, &mut raw);
     let mut rectified = raw.clone();
-    parallax_detect::rectify::Rectify::default().apply(&mut rectified);
+    parallax_detect::rectify::Rectify::new(true).apply(&mut rectified);
     let seg = parallax_detect::GtSegmenter.segment(&rectified)?;
     let detections = parallax_detect::Detector::new(scene.detector.clone()).detect(&rectified, &seg);
     Ok(FirstFrame { raw, rectified, detections })

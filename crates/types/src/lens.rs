@@ -251,6 +251,88 @@ impl Rectification {
     }
 }
 
+/// An image resampled through a lens map, the one place both sides do it (the renderer
+/// bending its wide pinhole image to the lens, the detector rectifying): per output pixel,
+/// built once, the source pixel above-left of its sample point with 8-bit bilinear weights
+/// (integer arithmetic: the same bytes on every machine) and the nearest source pixel, for
+/// labels and depth.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Remap {
+    taps: Vec<Tap>,
+    width: usize,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Tap {
+    /// Above-left source pixel (`u32::MAX`: the sample point is outside the source).
+    at: u32,
+    near: u32,
+    /// The sample point's offsets from `at` in 256ths of a pixel (0..=256).
+    ax: u16,
+    ay: u16,
+}
+
+impl Remap {
+    /// The map of `n` output pixels into a `width × height` source: `sample(i)` is output
+    /// pixel `i`'s source point (pixel centres at integers), None where it has none.
+    pub fn new(n: usize, width: usize, height: usize, sample: impl Fn(usize) -> Option<(f64, f64)>) -> Remap {
+        let none = Tap { at: u32::MAX, near: 0, ax: 0, ay: 0 };
+        let taps = (0..n)
+            .map(|i| match sample(i) {
+                Some((u, v))
+                    if u.is_finite()
+                        && v.is_finite()
+                        && u >= 0.0
+                        && v >= 0.0
+                        && u <= (width - 1) as f64
+                        && v <= (height - 1) as f64 =>
+                {
+                    // The last column and row sample with zero weight beyond them.
+                    let (u0, v0) = ((u.floor() as usize).min(width - 2), (v.floor() as usize).min(height - 2));
+                    Tap {
+                        at: (v0 * width + u0) as u32,
+                        near: (v.round() as usize * width + u.round() as usize) as u32,
+                        ax: ((u - u0 as f64) * 256.0).round() as u16,
+                        ay: ((v - v0 as f64) * 256.0).round() as u16,
+                    }
+                }
+                _ => none,
+            })
+            .collect();
+        Remap { taps, width }
+    }
+
+    /// Output pixel `i`'s nearest source pixel, if it has a source point.
+    pub fn nearest(&self, i: usize) -> Option<usize> {
+        let t = &self.taps[i];
+        (t.at != u32::MAX).then_some(t.near as usize)
+    }
+
+    /// Resamples the RGB8 image `src` into `rgb` (black where there is no source) and sets
+    /// `grey` to its [`crate::luma`]: output pixels from `first` on, as many as `grey` holds
+    /// (so that callers may split the image between threads).
+    pub fn rgb(&self, src: &[u8], first: usize, rgb: &mut [u8], grey: &mut [u8]) {
+        let w = self.width;
+        let taps = &self.taps[first..first + grey.len()];
+        for ((t, out), g) in taps.iter().zip(rgb.chunks_exact_mut(3)).zip(grey.iter_mut()) {
+            if t.at == u32::MAX {
+                out.fill(0);
+                *g = 0;
+                continue;
+            }
+            let a = 3 * t.at as usize;
+            let (top, bottom) = (&src[a..a + 6], &src[a + 3 * w..a + 3 * w + 6]);
+            let (ax, ay) = (t.ax as u32, t.ay as u32);
+            for c in 0..3 {
+                let upper = top[c] as u32 * (256 - ax) + top[3 + c] as u32 * ax;
+                let lower = bottom[c] as u32 * (256 - ax) + bottom[3 + c] as u32 * ax;
+                out[c] = ((upper * (256 - ay) + lower * ay + (1 << 15)) >> 16) as u8;
+            }
+            *g = crate::luma(out);
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

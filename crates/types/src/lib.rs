@@ -18,7 +18,7 @@ use schemars::JsonSchema;
 use serde::Serialize;
 
 pub mod lens;
-pub use lens::{Distortion, Lens, Rectification};
+pub use lens::{Distortion, Lens, Rectification, Remap};
 
 // ---- The camera (render's output) ----
 
