@@ -65,6 +65,11 @@ pub struct RunRecord {
     /// The stopping-distance policy's margin (m).
     #[serde(default)]
     pub margin_m: f64,
+    /// The cameras as they were: the real-camera effects of `[sensor]`
+    /// ([`parallax_scene::Sensor::camera`]);
+    /// empty for the ideal rig and in records written before it was stored.
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub camera: String,
     /// The deceleration braking really gives (m/s²): `World::braking_deceleration`.
     pub decel: f64,
     pub frame_period_s: f64,

@@ -652,6 +652,7 @@ fn one_run(
         focal_px: scene.rig.focal(),
         baseline_m: scene.rig.baseline,
         margin_m: scene.controller.margin_m,
+        camera: scene.sensor.camera(),
         decel: parallax_world::World::braking_deceleration(&scene),
         frame_period_s: scene.rig.frame_period_s(),
         summary,

@@ -11,6 +11,9 @@
 //! prefix ([`read::Recording::open`] recovers it), and renamed to `NAME.mcap` only by
 //! [`Recorder::finish`] — also after an interruption (Ctrl-C), with the run summary saying so.
 //!
+//! Also the rig's calibration as OpenCV's `calibration.yaml` ([`calibration`]), which
+//! `parallax snapshot` and `calib-shots` write beside their images.
+//!
 //! Must not: change or decide anything in the loop; it only writes what it is handed.
 
 pub mod calibration;

@@ -12,8 +12,13 @@
 //!
 //! Conventions: camera (optical) frame is OpenCV's — x right, y down, z forward; pixel
 //! `(u, v)` has its centre at integer coordinates, so a point projects to
-//! `u = fx·X/Z + cx`. The cameras are parallel and identical, so the pair is rectified by
-//! construction: a point at depth Z has disparity `u_left − u_right = fx·B/Z`.
+//! `u = fx·X/Z + cx`. The ideal rig's cameras are parallel and identical, so the pair is
+//! rectified by construction: a point at depth Z has disparity `u_left − u_right = fx·B/Z`.
+//! A real rig's (`[sensor]`) are not: a lens with distortion is imaged through a wide pinhole
+//! of the same focal length remapped to the lens (ground truth through the same map, labels
+//! and depth from the nearest pixel), eyes rotated against each other are rendered so, and
+//! [`exposure`] composes a frame that takes time (rolling shutter, exposure, eye skew) from
+//! renders at sub-frame instants. The frame is raw then: the detector rectifies it.
 //!
 //! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
 //! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.

@@ -300,6 +300,39 @@ impl Sensor {
     pub fn spans_time(&self) -> bool {
         self.readout_s > 0.0 || self.shutter_s > 0.0 || self.eye_skew_s > 0.0
     }
+
+    /// The real-camera effects in a few words (`"k1 -0.30 lens, calibrated as k1 0.00; 30 ms
+    /// rolling shutter"`); empty for the ideal rig (pinholes, parallel, one instant).
+    pub fn camera(&self) -> String {
+        let coefficients = |c: &[f64]| {
+            let names: &[&str] = match self.distortion_model {
+                DistortionModel::BrownConrady => &["k1", "k2", "p1", "p2", "k3"],
+                DistortionModel::Fisheye => &["k1", "k2", "k3", "k4"],
+            };
+            let set: Vec<String> =
+                names.iter().zip(c).filter(|(_, v)| **v != 0.0).map(|(n, v)| format!("{n} {v:.2}")).collect();
+            if set.is_empty() { "no distortion".to_owned() } else { set.join(" ") }
+        };
+        let mut parts = vec![];
+        if self.distortion.iter().any(|&c| c != 0.0) {
+            let model = if self.distortion_model == DistortionModel::Fisheye { "fisheye " } else { "" };
+            let mut lens = format!("{model}{} lens", coefficients(&self.distortion));
+            if let Some(c) = self.calibrated_distortion.as_ref().filter(|c| **c != self.distortion) {
+                lens += &format!(", calibrated as {}", coefficients(c));
+            }
+            parts.push(lens);
+        }
+        if self.eye_rotation_deg.iter().any(|&r| r != 0.0) {
+            let [x, y, z] = self.eye_rotation_deg;
+            parts.push(format!("eyes rotated [{x}, {y}, {z}]°"));
+        }
+        for (v, what) in [(self.readout_s, "rolling shutter"), (self.shutter_s, "exposure"), (self.eye_skew_s, "eye skew")] {
+            if v > 0.0 {
+                parts.push(format!("{} ms {what}", v * 1e3));
+            }
+        }
+        parts.join("; ")
+    }
 }
 
 /// The lens models of OpenCV that `[sensor] distortion` may be given in.

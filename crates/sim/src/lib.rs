@@ -21,7 +21,9 @@
 //! leaves: [`RunSummary`] and its parts), `truth` (ground truth per frame: the path, the
 //! prospect, each obstacle's sighting), [`cause`] (why a run collided or stopped for
 //! nothing), `pictures` (the evidence pictures a run keeps for a report: [`Stages::run_pictured`]),
-//! `blocks` (the loop's blocks); this file holds the loop itself and [`Stages`].
+//! `blocks` (the loop's blocks), [`calib`] (calibration shots of the checkerboard through the
+//! scene's rig); this file holds the loop itself, [`Stages`] and [`shoot`] (the sensor's frame
+//! of the world over its readout, exposure and eye skew: the world at sub-frame instants).
 //!
 //! Must not: implement any stage itself.
 

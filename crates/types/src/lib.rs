@@ -7,7 +7,8 @@
 //! outputs (world), the controller's decision.
 //!
 //! Owns: these types and the pure functions that define them (the rig's geometry and eye
-//! poses, the grey level of a pixel, the true obstacle mask of an image).
+//! poses, the lens's distortion and the stereo rectification ([`lens`]), the grey level of a
+//! pixel, the true obstacle mask of an image).
 //!
 //! Must not: do any stage's work — no rendering, physics, matching or deciding — or depend
 //! on a stage crate. Its dependencies are glam, serde and the scene description.

@@ -237,6 +237,9 @@ fn quantile(sorted: &[f64], q: f64) -> Option<f64> {
 
 /// Far edges (m) of the depth-fidelity range bins; the first starts at 0, the last is open.
 const DEPTH_BIN_EDGES: [f64; 8] = [2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 15.0, 20.0];
+/// The bins of [`DEPTH_BIN_EDGES`] as table headings.
+const DEPTH_BIN_LABELS: [&str; 9] =
+    ["0–2 m", "2–4 m", "4–6 m", "6–8 m", "8–10 m", "10–12 m", "12–15 m", "15–20 m", "≥ 20 m"];
 
 /// The disparity error the theoretical depth resolution assumes (px): the sub-pixel fit of
 /// block matching on a textured surface is good to about a quarter pixel.
@@ -345,6 +348,59 @@ pub fn adequacy(records: &[RunRecord], bins: &[DepthBin]) -> Vec<Adequacy> {
             Adequacy { speed: r.speed, need_m, margin_m, at_need, good_to_m }
         })
         .collect()
+}
+
+/// Depth fidelity and adequacy of the runs through one camera model (`[sensor]`'s real-camera
+/// effects, [`RunRecord::camera`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct CameraDepth {
+    /// [`parallax_scene::Sensor::camera`]; "ideal rig" for none.
+    pub camera: String,
+    pub depth: Vec<DepthBin>,
+    pub adequacy: Vec<Adequacy>,
+}
+
+/// [`CameraDepth`] per camera model of `records`, in order of first appearance; empty when
+/// every run had the same cameras (the whole report is then about them).
+pub fn by_camera(records: &[RunRecord]) -> Vec<CameraDepth> {
+    let mut cameras: Vec<&str> = vec![];
+    for r in records {
+        if !cameras.contains(&r.camera.as_str()) {
+            cameras.push(&r.camera);
+        }
+    }
+    if cameras.len() < 2 {
+        return vec![];
+    }
+    cameras
+        .into_iter()
+        .map(|camera| {
+            let runs: Vec<RunRecord> = records.iter().filter(|r| r.camera == camera).cloned().collect();
+            let depth = depth_fidelity(&runs);
+            let adequacy = adequacy(&runs, &depth);
+            let camera = if camera.is_empty() { "ideal rig".to_owned() } else { camera.to_owned() };
+            CameraDepth { camera, depth, adequacy }
+        })
+        .collect()
+}
+
+/// The rig-adequacy statement at one speed, after `lead` (which cameras it is about).
+fn adequacy_sentence(a: &Adequacy, lead: &str) -> Text {
+    let at = match &a.at_need {
+        Some(b) => format!(
+            "readings at {}–{} m have a 90th-percentile error of {:.2} m, {} the {} m margin",
+            b.lo,
+            if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
+            b.p90.unwrap_or(0.0),
+            if a.adequate() { "within" } else { "more than" },
+            a.margin_m
+        ),
+        None => "no readings with depth at that range".into(),
+    };
+    Text::default()
+        .plain(format!("{lead}At {} m/s stopping needs {:.2} m: {at} — the rig is ", a.speed, a.need_m))
+        .strong(if a.adequate() { "adequate" } else { "not adequate" })
+        .plain(format!(" at this speed. Its depth stays within the margin (90th percentile) up to {} m.", a.good_to_m))
 }
 
 /// What the runs of one policy (and segmenter) at one speed show.
@@ -678,6 +734,8 @@ pub struct Report {
     pub table1: Vec<Table1Row>,
     pub depth: Vec<DepthBin>,
     pub adequacy: Vec<Adequacy>,
+    /// The same per camera model, when the runs had more than one.
+    pub cameras: Vec<CameraDepth>,
     /// Focal length × baseline (px·m) of the rig, when the records know it.
     pub fb: Option<f64>,
     pub cells: Vec<CellStats>,
@@ -708,6 +766,7 @@ impl Report {
             verdicts: verdicts(records, header.target_rate),
             table1: table1(records),
             adequacy: adequacy(records, &depth),
+            cameras: by_camera(records),
             depth,
             fb: rig_fb(records),
             cells: cells(records),
@@ -828,35 +887,29 @@ impl Report {
             })
             .collect();
         let head = vec!["true range", "readings", "no depth", "median error", "90th percentile", "theory (0.25 px)"];
-        let sentences = self
-            .adequacy
-            .iter()
-            .map(|a| {
-                let at = match &a.at_need {
-                    Some(b) => format!(
-                        "readings at {}–{} m have a 90th-percentile error of {:.2} m, {} the {} m margin",
-                        b.lo,
-                        if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
-                        b.p90.unwrap_or(0.0),
-                        if a.adequate() { "within" } else { "more than" },
-                        a.margin_m
-                    ),
-                    None => "no readings with depth at that range".into(),
-                };
-                let text = Text::default()
-                    .plain(format!("At {} m/s stopping needs {:.2} m: {at} — the rig is ", a.speed, a.need_m))
-                    .strong(if a.adequate() { "adequate" } else { "not adequate" })
-                    .plain(format!(
-                        " at this speed. Its depth stays within the margin (90th percentile) up to {} m.",
-                        a.good_to_m
-                    ));
-                (0, text)
-            })
-            .collect();
-        Section {
-            title,
-            blocks: vec![Block::Paragraph(intro.into()), Block::Table(Table { head, rows }), Block::List(sentences)],
+        let mut blocks = vec![Block::Paragraph(intro.into()), Block::Table(Table { head, rows })];
+        if self.cameras.is_empty() {
+            blocks.push(Block::List(self.adequacy.iter().map(|a| (0, adequacy_sentence(a, ""))).collect()));
+        } else {
+            blocks.push(Block::Paragraph(
+                "The runs imaged through more than one camera model (`[sensor]`'s lens, rolling shutter, exposure and eye skew): the 90th-percentile error per range bin of each, and whether the rig is adequate through it.".into(),
+            ));
+            let mut head = vec!["camera"];
+            head.extend(DEPTH_BIN_LABELS);
+            let rows = self
+                .cameras
+                .iter()
+                .map(|c| std::iter::once(c.camera.clone()).chain(c.depth.iter().map(|b| m(b.p90))).collect())
+                .collect();
+            blocks.push(Block::Table(Table { head, rows }));
+            let sentences = self
+                .cameras
+                .iter()
+                .flat_map(|c| c.adequacy.iter().map(move |a| (0, adequacy_sentence(a, &format!("Through the {}: ", c.camera)))))
+                .collect();
+            blocks.push(Block::List(sentences));
         }
+        Section { title, blocks }
     }
 
     fn cells_section(&self) -> Section {
@@ -1113,6 +1166,7 @@ mod tests {
             focal_px: 554.0,
             baseline_m: 0.12,
             margin_m: 0.5,
+            camera: String::new(),
             decel: 0.8 * 9.81,
             frame_period_s: 0.05,
             summary: s,
@@ -1187,6 +1241,33 @@ mod tests {
         unknown.focal_px = 0.0;
         let fb = rig_fb(&[unknown.clone(), unknown, records[0].clone()]).unwrap();
         assert!((fb - 554.0 * 0.12).abs() < 1e-9, "{fb}");
+    }
+
+    #[test]
+    fn runs_through_several_camera_models_get_a_depth_table_and_a_verdict_each() {
+        use parallax_sim::DepthReading;
+        let reading = |true_m: f32, depth_m: Option<f32>| DepthReading { true_m, depth_m };
+        let mut ideal = record(0, 5.0, BrakePolicy::StoppingDistance, 2.5, 0, End::Stopped);
+        ideal.summary.depth_readings = vec![reading(3.0, Some(3.1)), reading(3.5, Some(3.4))];
+        let mut wrong = record(1, 5.0, BrakePolicy::StoppingDistance, 2.5, 0, End::Stopped);
+        wrong.camera = "k1 -0.30 lens, calibrated as no distortion".into();
+        wrong.summary.depth_readings = vec![reading(3.0, Some(3.9)), reading(3.5, Some(4.3))];
+        assert!(by_camera(std::slice::from_ref(&ideal)).is_empty(), "one camera: the report is about it");
+        let records = [ideal, wrong];
+        let cameras = by_camera(&records);
+        assert_eq!(cameras.iter().map(|c| c.camera.as_str()).collect::<Vec<_>>(), ["ideal rig", records[1].camera.as_str()]);
+        assert!(cameras[0].adequacy[0].adequate() && !cameras[1].adequacy[0].adequate());
+        let md = depth_section(&records);
+        assert!(md.contains("| camera | 0–2 m | 2–4 m |"), "{md}");
+        assert!(md.contains("| k1 -0.30 lens, calibrated as no distortion | – | 0.90 m |"), "{md}");
+        assert!(md.contains("Through the ideal rig: At 5 m/s stopping needs 3.09 m"), "{md}");
+        assert!(md.contains("Through the k1 -0.30 lens, calibrated as no distortion: At 5 m/s"), "{md}");
+        // The headings name the bins the edges make.
+        let bins = depth_fidelity(&records);
+        for (b, label) in bins.iter().zip(DEPTH_BIN_LABELS) {
+            let want = if b.hi.is_finite() { format!("{}–{} m", b.lo, b.hi) } else { format!("≥ {} m", b.lo) };
+            assert_eq!(label, want);
+        }
     }
 
     #[test]

@@ -1,15 +1,16 @@
 //! The report's plots as inline SVG (plotters), drawn from the [`Report`] model.
 
-use super::{CellStats, DepthBin, Report, Table1Row, resolution, wilson};
+use super::{CameraDepth, CellStats, DepthBin, Report, Table1Row, resolution, wilson};
 use std::collections::BTreeMap;
 
 /// Every plot, under one heading.
 pub(super) fn all(r: &Report) -> String {
     format!(
-        "<h2>Plots</h2>\n{}\n{}\n{}\n{}\n",
+        "<h2>Plots</h2>\n{}\n{}\n{}\n{}{}\n",
         collisions(&r.cells),
         table1(&r.table1),
         depth(&r.depth, r.fb),
+        if r.cameras.is_empty() { String::new() } else { depth_by_camera(&r.cameras) + "\n" },
         latency(&r.cells)
     )
 }
@@ -136,6 +137,45 @@ fn depth(bins: &[DepthBin], fb: Option<f64>) -> String {
             .position(SeriesLabelPosition::UpperLeft)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
+            .draw();
+        let _ = root.present();
+    }
+    svg
+}
+
+/// SVG: the 90th-percentile depth error against range, one series per camera model.
+fn depth_by_camera(cameras: &[CameraDepth]) -> String {
+    use plotters::prelude::*;
+    let centre = |b: &DepthBin| if b.hi.is_finite() { (b.lo + b.hi) / 2.0 } else { b.lo * 1.125 };
+    let bins = || cameras.iter().flat_map(|c| &c.depth).filter(|b| b.p90.is_some());
+    let x_max = bins().map(centre).fold(20.0, f64::max) * 1.05;
+    let y_max = bins().filter_map(|b| b.p90).fold(0.5, f64::max) * 1.1;
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (640, 400)).into_drawing_area();
+        let _ = root.fill(&WHITE);
+        let mut chart = ChartBuilder::on(&root)
+            .caption("90th-percentile depth error vs true range, by camera", ("sans-serif", 18))
+            .margin(12)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(0.0..x_max, 0.0..y_max)
+            .expect("chart");
+        let _ = chart.configure_mesh().x_desc("true range (m)").y_desc("|error|, 90th percentile (m)").draw();
+        for (k, c) in cameras.iter().enumerate() {
+            let colour = Palette99::pick(k).to_rgba();
+            let pts: Vec<(f64, f64)> = c.depth.iter().filter_map(|b| b.p90.map(|v| (centre(b), v))).collect();
+            if let Ok(s) = chart.draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2))) {
+                s.label(c.camera.clone()).legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], colour));
+            }
+            let _ = chart.draw_series(pts.into_iter().map(|p| Circle::new(p, 3, colour.filled())));
+        }
+        let _ = chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .border_style(BLACK)
+            .background_style(WHITE.mix(0.8))
+            .label_font(("sans-serif", 11))
             .draw();
         let _ = root.present();
     }
