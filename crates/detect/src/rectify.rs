@@ -83,13 +83,7 @@ impl Rectifier {
                 .zip(out.instance.par_chunks_mut(band))
                 .zip(out.class.par_chunks_mut(band));
             bands.enumerate().for_each(|(k, ((depth, instance), class))| {
-                for (o, ((d, id), c)) in depth.iter_mut().zip(instance.iter_mut()).zip(class.iter_mut()).enumerate() {
-                    let i = k * band + o;
-                    (*d, *id, *c) = match map.nearest(i) {
-                        Some(j) => (truth.depth[j] * factors[i], truth.instance[j], truth.class[j]),
-                        None => (f32::INFINITY, 0, parallax_scene::class::NONE),
-                    };
-                }
+                map.truth(truth, k * band, Some(factors), depth, instance, class)
             });
             std::mem::swap(&mut image.depth, &mut out.depth);
             std::mem::swap(&mut image.instance, &mut out.instance);

@@ -334,14 +334,9 @@ impl Wide {
                 .par_chunks_mut(band)
                 .zip(dst.instance.par_chunks_mut(band))
                 .zip(dst.class.par_chunks_mut(band));
-            bands.enumerate().for_each(|(k, ((depth, instance), class))| {
-                for (o, ((d, id), c)) in depth.iter_mut().zip(instance.iter_mut()).zip(class.iter_mut()).enumerate() {
-                    (*d, *id, *c) = match map.nearest(k * band + o) {
-                        Some(j) => (src.depth[j], src.instance[j], src.class[j]),
-                        None => (f32::INFINITY, 0, parallax_scene::class::NONE),
-                    };
-                }
-            });
+            bands
+                .enumerate()
+                .for_each(|(k, ((depth, instance), class))| map.truth(src, k * band, None, depth, instance, class));
         }
     }
 }

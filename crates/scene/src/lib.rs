@@ -326,7 +326,9 @@ impl Sensor {
             let [x, y, z] = self.eye_rotation_deg;
             parts.push(format!("eyes rotated [{x}, {y}, {z}]°"));
         }
-        for (v, what) in [(self.readout_s, "rolling shutter"), (self.shutter_s, "exposure"), (self.eye_skew_s, "eye skew")] {
+        for (v, what) in
+            [(self.readout_s, "rolling shutter"), (self.shutter_s, "exposure"), (self.eye_skew_s, "eye skew")]
+        {
             if v > 0.0 {
                 parts.push(format!("{} ms {what}", v * 1e3));
             }

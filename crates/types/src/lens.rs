@@ -308,6 +308,28 @@ impl Remap {
         (t.at != u32::MAX).then_some(t.near as usize)
     }
 
+    /// Resamples ground truth (`src`'s depth, ids and classes) from the nearest source pixel
+    /// into output pixels `first..` (as many as `depth` holds), each depth times its `scale`
+    /// where one is given; where there is no source, nothing was seen: ∞, id 0, class none.
+    pub fn truth(
+        &self,
+        src: &crate::CameraImage,
+        first: usize,
+        scale: Option<&[f32]>,
+        depth: &mut [f32],
+        instance: &mut [u16],
+        class: &mut [u8],
+    ) {
+        let outputs = depth.iter_mut().zip(instance.iter_mut()).zip(class.iter_mut());
+        for (o, ((d, id), c)) in outputs.enumerate() {
+            let i = first + o;
+            (*d, *id, *c) = match self.nearest(i) {
+                Some(j) => (src.depth[j] * scale.map_or(1.0, |s| s[i]), src.instance[j], src.class[j]),
+                None => (f32::INFINITY, 0, parallax_scene::class::NONE),
+            };
+        }
+    }
+
     /// Resamples the RGB8 image `src` into `rgb` (black where there is no source) and sets
     /// `grey` to its [`crate::luma`]: output pixels from `first` on, as many as `grey` holds
     /// (so that callers may split the image between threads).

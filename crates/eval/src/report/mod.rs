@@ -905,7 +905,9 @@ impl Report {
             let sentences = self
                 .cameras
                 .iter()
-                .flat_map(|c| c.adequacy.iter().map(move |a| (0, adequacy_sentence(a, &format!("Through the {}: ", c.camera)))))
+                .flat_map(|c| {
+                    c.adequacy.iter().map(move |a| (0, adequacy_sentence(a, &format!("Through the {}: ", c.camera))))
+                })
                 .collect();
             blocks.push(Block::List(sentences));
         }
@@ -1255,7 +1257,10 @@ mod tests {
         assert!(by_camera(std::slice::from_ref(&ideal)).is_empty(), "one camera: the report is about it");
         let records = [ideal, wrong];
         let cameras = by_camera(&records);
-        assert_eq!(cameras.iter().map(|c| c.camera.as_str()).collect::<Vec<_>>(), ["ideal rig", records[1].camera.as_str()]);
+        assert_eq!(
+            cameras.iter().map(|c| c.camera.as_str()).collect::<Vec<_>>(),
+            ["ideal rig", records[1].camera.as_str()]
+        );
         assert!(cameras[0].adequacy[0].adequate() && !cameras[1].adequacy[0].adequate());
         let md = depth_section(&records);
         assert!(md.contains("| camera | 0–2 m | 2–4 m |"), "{md}");
