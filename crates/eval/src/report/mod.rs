@@ -392,7 +392,7 @@ fn adequacy_sentence(a: &Adequacy, lead: &str) -> Text {
             b.lo,
             if b.hi.is_finite() { b.hi.to_string() } else { "∞".into() },
             b.p90.unwrap_or(0.0),
-            if a.adequate() { "within" } else { "more than" },
+            if b.p90.is_some_and(|p| p <= a.margin_m) { "within" } else { "more than" },
             a.margin_m
         ),
         None => "no readings with depth at that range".into(),
