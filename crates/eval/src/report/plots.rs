@@ -172,7 +172,7 @@ fn depth_by_camera(cameras: &[CameraDepth]) -> String {
         }
         let _ = chart
             .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
+            .position(SeriesLabelPosition::UpperMiddle)
             .border_style(BLACK)
             .background_style(WHITE.mix(0.8))
             .label_font(("sans-serif", 11))
