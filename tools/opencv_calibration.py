@@ -6,6 +6,9 @@
 - ``calibrate SHOTS``: ``cv2.findChessboardCorners`` + ``cv2.calibrateCamera`` on the left shots
   of ``parallax calib-shots`` and ``cv2.stereoCalibrate`` on the pairs; prints what they recover
   next to what ``SHOTS/calibration.yaml`` configured.
+- ``calibrate_fisheye SHOTS``: ``cv2.fisheye.calibrate`` on the left shots of a fisheye rig; its
+  four coefficients trade off against each other, so the lenses are compared as curves (image
+  radius against the ray's angle, in pixels over the image).
 
 The pytest beside it (``test_opencv_calibration.py``) runs both against the ``parallax`` binary.
 """
@@ -101,16 +104,46 @@ def calibrate(shots: pathlib.Path) -> dict:
     }
 
 
+def calibrate_fisheye(shots: pathlib.Path) -> dict:
+    """``cv2.fisheye.calibrate`` on the left shots; the recovered and the configured lens as
+    their image radius against the ray's angle, compared over the image (pixels)."""
+    configured = read_calibration(shots / "calibration.yaml")
+    board = np.zeros((1, PATTERN[0] * PATTERN[1], 3), np.float64)
+    board[0, :, :2] = np.mgrid[0:PATTERN[0], 0:PATTERN[1]].T.reshape(-1, 2) * SQUARE_M
+    objects, corners, size = [], [], None
+    for p in sorted(shots.glob("left_*.png")):
+        grey = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        size = grey.shape[::-1]
+        ok, c = cv2.findChessboardCornersSB(grey, PATTERN, flags=cv2.CALIB_CB_ACCURACY)
+        if ok:
+            objects.append(board)
+            corners.append(c.reshape(1, -1, 2).astype(np.float64))
+    flags = cv2.fisheye.CALIB_RECOMPUTE_EXTRINSIC | cv2.fisheye.CALIB_FIX_SKEW
+    rms, k, d, _, _ = cv2.fisheye.calibrate(objects, corners, size, np.zeros((3, 3)), np.zeros((4, 1)),
+                                            flags=flags, criteria=(3, 100, 1e-9))
+    kc, dc = configured["camera_matrix"], configured["distortion_coefficients"].ravel()[:4]
+    theta = np.linspace(0.0, np.arctan(np.hypot(*size) / 2 / kc[0, 0]), 200)
+    radius = lambda c: theta * (1 + c[0] * theta**2 + c[1] * theta**4 + c[2] * theta**6 + c[3] * theta**8)
+    return {
+        "boards": len(objects), "rms_px": rms, "fx": k[0, 0], "fy": k[1, 1],
+        "coefficients": d.ravel().tolist(),
+        "lens_difference_px": float(np.abs(kc[0, 0] * (radius(d.ravel()) - radius(dc))).max()),
+        "configured": {"fx": kc[0, 0], "fy": kc[1, 1], "coefficients": dc.tolist()},
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
     u = sub.add_parser("undistort_ncc")
     u.add_argument("snapshot", type=pathlib.Path)
     u.add_argument("ideal", type=pathlib.Path)
-    c = sub.add_parser("calibrate")
-    c.add_argument("shots", type=pathlib.Path)
+    for name in ("calibrate", "calibrate_fisheye"):
+        sub.add_parser(name).add_argument("shots", type=pathlib.Path)
     args = parser.parse_args()
-    result = undistort_ncc(args.snapshot, args.ideal) if args.command == "undistort_ncc" else calibrate(args.shots)
+    commands = {"undistort_ncc": lambda: undistort_ncc(args.snapshot, args.ideal),
+                "calibrate": lambda: calibrate(args.shots), "calibrate_fisheye": lambda: calibrate_fisheye(args.shots)}
+    result = commands[args.command]()
     print(json.dumps(result, indent=2, default=float))
 
 

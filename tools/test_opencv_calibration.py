@@ -4,7 +4,9 @@
   ideal rig's ``left.png`` (NCC >= 0.97 over the central 80 %), for Brown-Conrady and fisheye;
 - ``cv2.stereoRectify`` on the written K, D, R, T gives the written R1, R2;
 - ``cv2.calibrateCamera`` / ``cv2.stereoCalibrate`` on ``parallax calib-shots`` recover fx, fy
-  within 0.5 %, k1 within 5 % and the baseline within 1 % of the configured rig.
+  within 0.5 %, k1 within 5 % and the baseline within 1 % of the configured rig;
+- ``cv2.fisheye.calibrate`` on a fisheye rig's shots recovers fx, fy within 0.5 % and its lens
+  (image radius against angle) within 0.5 px over the image.
 """
 from __future__ import annotations
 
@@ -104,3 +106,16 @@ def test_opencv_calibration_on_calib_shots_recovers_the_configured_rig(tmp_path:
         assert abs(r[key] - want[key]) <= 0.005 * want[key], (key, r[key], want[key])
     assert abs(r["k1"] - want["k1"]) <= 0.05 * abs(want["k1"]), (r["k1"], want["k1"])
     assert abs(r["baseline_m"] - want["baseline_m"]) <= 0.01 * want["baseline_m"], r
+
+
+def test_opencv_fisheye_calibration_on_calib_shots_recovers_the_configured_lens(tmp_path: pathlib.Path) -> None:
+    scene = tmp_path / "fisheye.toml"
+    scene.write_text('name = "fisheye"\n[rig]\nfocal_px = 400\n[sensor]\ndistortion_model = "fisheye"\n'
+                     'distortion = [0.05, 0.01, -0.005, 0.001]\n')
+    parallax("calib-shots", str(scene), "--poses", "20", "--out", str(tmp_path / "shots"))
+    r = oc.calibrate_fisheye(tmp_path / "shots")
+    print(r)
+    assert r["boards"] >= 15, r
+    for key in ("fx", "fy"):
+        assert abs(r[key] - r["configured"][key]) <= 0.005 * r["configured"][key], (key, r)
+    assert r["lens_difference_px"] <= 0.5, r
