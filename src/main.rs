@@ -1472,7 +1472,8 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
     save("left_raw.png", image::ColorType::Rgb8, &raw.left.rgb)?;
     save("right_raw.png", image::ColorType::Rgb8, &raw.right.rgb)?;
     let calibration = dir.join("calibration.yaml");
-    let yaml = parallax_record::calibration::opencv_yaml(&raw.intrinsics, raw.baseline, &raw.lens);
+    // What the frame is stamped with: the calibrated rig.
+    let yaml = parallax_record::calibration::opencv_yaml(&parallax_types::Rig::from_scene(scene));
     std::fs::write(&calibration, yaml).with_context(|| format!("writing {}", calibration.display()))?;
     println!("{}", calibration.display());
     let depth: Vec<u8> = frame.left.depth.iter().map(|d| (255.0 * (1.0 - (d / 20.0).min(1.0))) as u8).collect();
@@ -1488,21 +1489,18 @@ fn snapshot(scene: &Scene, dir: &Path, backend: Backend) -> Result<(), Failure> 
 fn calib_shots(scene: &Scene, n: usize, dir: &Path, backend: Backend) -> Result<(), Failure> {
     let shots = parallax_sim::calib::shots(scene, n, backend).runtime()?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    // What a calibration should recover: the rig as it physically is (its pitch error too).
+    // What a calibration should recover: the rig as it physically is.
     let rig = parallax_types::Rig::physical(scene);
-    let mut lens = rig.lens;
-    let pitch = glam::DMat3::from_rotation_x(rig.right_pitch as f64);
-    lens.right_rotation = parallax_types::lens::rotation_vector(lens.right_orientation() * pitch);
     let k = rig.intrinsics;
     for (i, shot) in shots.iter().enumerate() {
-        for (eye, image) in [("left", &shot.frame.left), ("right", &shot.frame.right)] {
+        for (eye, image) in [("left", &shot.left), ("right", &shot.right)] {
             let p = dir.join(format!("{eye}_{i:02}.png"));
             image::save_buffer(&p, &image.rgb, k.width, k.height, image::ColorType::Rgb8)
                 .with_context(|| format!("writing {}", p.display()))?;
         }
     }
     let calibration = dir.join("calibration.yaml");
-    let yaml = parallax_record::calibration::opencv_yaml(&k, rig.baseline, &lens);
+    let yaml = parallax_record::calibration::opencv_yaml(&rig);
     std::fs::write(&calibration, yaml).with_context(|| format!("writing {}", calibration.display()))?;
     println!(
         "{n} shots of a {}×{}-corner board of {} mm squares in {} (the calibration: {})",

@@ -256,12 +256,18 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
     let rig = Rig::from_scene(scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
     let world = parallax_world::World::new(scene);
-    let mut cost = |sensor: &str| -> anyhow::Result<(f64, f64, f64)> {
+    // A frame's render through `sensor`, its renders, and (with `detect`) its rectification and
+    // the detector on it (s).
+    let mut cost = |sensor: &str, detect: bool| -> anyhow::Result<(f64, u32, f64, f64)> {
         let text = format!("{}\n[sensor]\n{sensor}\n", twenty_objects());
         let scene = Scene::from_str_named(&text, Path::new("<bench>")).map_err(anyhow::Error::msg)?;
         let rigs = RigModel::of(&scene);
         let mut raw = StereoFrame::new(&rigs.calibrated);
         let render = time(frames, || parallax_sim::shoot(&scene, &mut renderer, &rigs, &world, &mut raw));
+        let renders = parallax_render::exposure::renders(&scene.sensor, rigs.calibrated.intrinsics.height);
+        if !detect {
+            return Ok((render, renders, 0.0, 0.0));
+        }
         let mut rectify = Rectify::default();
         let mut frame = raw.clone();
         let rectification = time(frames, || {
@@ -273,9 +279,9 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
             let seg = net.segment(&frame).expect("inference runs");
             std::hint::black_box(detector.detect(&frame, &seg));
         });
-        Ok((render, rectification.max(0.0), detect))
+        Ok((render, renders, rectification.max(0.0), detect))
     };
-    let (ideal_render, _, ideal_detect) = cost("")?;
+    let (ideal_render, _, _, ideal_detect) = cost("", true)?;
     let ideal = ideal_render + ideal_detect;
     writeln!(
         out,
@@ -293,7 +299,7 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
         ),
         ("fisheye", "distortion_model = \"fisheye\"\ndistortion = [0.05, 0.01, 0.0, 0.0]"),
     ] {
-        let (render, rectification, detect) = cost(sensor)?;
+        let (render, _, rectification, detect) = cost(sensor, true)?;
         let total = render + rectification + detect;
         writeln!(
             out,
@@ -311,13 +317,7 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
         ("exposure 20 ms", "shutter_s = 0.02"),
         ("eye skew 1 ms", "eye_skew_s = 0.001"),
     ] {
-        let (render, _, _) = cost(sensor)?;
-        let renders = parallax_render::exposure::renders(
-            &Scene::from_str_named(&format!("[sensor]\n{sensor}\n"), Path::new("<bench>"))
-                .map_err(anyhow::Error::msg)?
-                .sensor,
-            rig.intrinsics.height,
-        );
+        let (render, renders, _, _) = cost(sensor, false)?;
         writeln!(
             out,
             "  {name:34} render {:7.2} ms = {:.1}x the ideal rig's ({renders} renders a frame)",

@@ -3,17 +3,18 @@
 //! undistort and rectify the raw images of `parallax snapshot` (`cv2.initUndistortRectifyMap`)
 //! exactly as the detector does.
 
-use parallax_types::{Intrinsics, Lens, Rectification};
+use parallax_types::{Rectification, Rig};
 use std::fmt::Write;
 
-/// The calibration of a rig with intrinsics `k`, baseline `baseline` (m) and `lens`, as
-/// OpenCV's YAML: per eye `camera_matrix_{left,right}` and `distortion_coefficients_{left,right}`
+/// The calibration of `rig` (its intrinsics, baseline, lens, and the eyes' relative
+/// orientation — a right-eye pitch error too), as OpenCV's YAML: per eye `camera_matrix_{left,right}` and `distortion_coefficients_{left,right}`
 /// (the left eye's also as plain `camera_matrix` / `distortion_coefficients`, the names of a
 /// one-camera calibration file), `distortion_model` (`plumb_bob`, or `equidistant` for
 /// `cv2.fisheye`), `R`, `T` (left → right, m) and the rectification `R1`, `R2`, `P1`, `P2`, `Q`
 /// as `cv2.stereoRectify` defines them, with the camera matrix kept as the rectified one.
-pub fn opencv_yaml(k: &Intrinsics, baseline: f32, lens: &Lens) -> String {
-    let r = Rectification::new(k, baseline as f64, lens);
+pub fn opencv_yaml(rig: &Rig) -> String {
+    let (k, lens) = (&rig.intrinsics, rig.stereo_lens());
+    let r = Rectification::new(k, rig.baseline as f64, &lens);
     let camera = [k.fx as f64, 0.0, k.cx as f64, 0.0, k.fy as f64, k.cy as f64, 0.0, 0.0, 1.0];
     let (model, coefficients) = lens.distortion.opencv();
     let row_major = |m: glam::DMat3| m.transpose().to_cols_array();
@@ -49,13 +50,13 @@ pub fn opencv_yaml(k: &Intrinsics, baseline: f32, lens: &Lens) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use parallax_types::Distortion;
+    use parallax_types::{Distortion, Intrinsics, Lens};
 
     #[test]
     fn the_file_holds_every_matrix_in_opencv_s_layout() {
         let k = Intrinsics { width: 640, height: 480, fx: 554.0, fy: 554.0, cx: 319.5, cy: 239.5, doffs: 0.0 };
         let lens = Lens { distortion: Distortion::BrownConrady([-0.3, 0.1, 0.0, 0.0, 0.0]), ..Lens::IDEAL };
-        let y = opencv_yaml(&k, 0.12, &lens);
+        let y = opencv_yaml(&Rig { intrinsics: k, baseline: 0.12, mount: Default::default(), right_pitch: 0.0, lens });
         assert!(y.starts_with("%YAML:1.0\n---\n"));
         for name in ["camera_matrix", "distortion_coefficients_right", "R", "T", "R1", "R2", "P1", "P2", "Q"] {
             assert!(y.contains(&format!("\n{name}: !!opencv-matrix\n")), "{name} missing");

@@ -25,12 +25,27 @@ pub struct View {
     pub items: Vec<DrawItem>,
 }
 
-/// How many renders a frame of `sensor` takes.
-pub fn renders(sensor: &Sensor, height: u32) -> u32 {
+/// The bands of rows and the instants per exposure a frame of `sensor` with `height` rows is
+/// rendered in.
+fn instants(sensor: &Sensor, height: u32) -> (usize, usize) {
     let bands = if sensor.readout_s > 0.0 { BANDS.min(height) } else { 1 };
     let samples = if sensor.shutter_s > 0.0 { SAMPLES } else { 1 };
+    (bands as usize, samples as usize)
+}
+
+/// How many renders a frame of `sensor` takes.
+pub fn renders(sensor: &Sensor, height: u32) -> u32 {
+    let (bands, samples) = instants(sensor, height);
     let eyes = if sensor.eye_skew_s > 0.0 { 2 } else { 1 };
-    bands * samples * eyes
+    (bands * samples) as u32 * eyes
+}
+
+/// What a frame over time is composed in, kept from frame to frame: the sub-frame render and
+/// the colour sums of both eyes.
+#[derive(Default)]
+pub(crate) struct Composition {
+    render: Option<StereoFrame>,
+    sums: Vec<u32>,
 }
 
 impl Renderer {
@@ -51,10 +66,12 @@ impl Renderer {
             return;
         }
         let (w, h) = (self.width as usize, self.height as usize);
-        let bands = if sensor.readout_s > 0.0 { BANDS.min(h as u32) as usize } else { 1 };
-        let samples = if sensor.shutter_s > 0.0 { SAMPLES as usize } else { 1 };
-        let mut scratch = self.scratch.take().unwrap_or_else(|| StereoFrame::new(&rigs.calibrated));
-        let mut sums = vec![0u32; 2 * w * h * 3];
+        let (bands, samples) = instants(sensor, self.height);
+        let mut composition = std::mem::take(&mut self.composition);
+        let mut scratch = composition.render.take().unwrap_or_else(|| StereoFrame::new(&rigs.calibrated));
+        let sums = &mut composition.sums;
+        sums.clear();
+        sums.resize(2 * w * h * 3, 0);
         let right_truth = self.right_truth;
         for band in 0..bands {
             let rows = band * h / bands..(band + 1) * h / bands;
@@ -101,6 +118,7 @@ impl Renderer {
                 *g = luma(px);
             }
         }
-        self.scratch = Some(scratch);
+        composition.render = Some(scratch);
+        self.composition = composition;
     }
 }

@@ -238,8 +238,8 @@ pub struct Renderer {
     bind_layout: wgpu::BindGroupLayout,
     /// The wide pinhole a distorted rig is rendered through, and the remap to its lens.
     wide: Option<Wide>,
-    /// A frame of sub-frame renders ([`exposure`]), reused.
-    scratch: Option<StereoFrame>,
+    /// What a frame over time ([`exposure`]) is composed in, reused.
+    composition: exposure::Composition,
     vertices: wgpu::Buffer,
     indices: wgpu::Buffer,
     vertex_data: Vec<WorldVertex>,
@@ -274,7 +274,7 @@ struct Wide {
 
 impl Wide {
     /// Most pixels a wide image may have across, against the rig's.
-    const MAX_SCALE: f32 = 3.0;
+    const MAX_SCALE: f64 = 3.0;
 
     fn new(rig: &Rig) -> Wide {
         let k = rig.intrinsics;
@@ -292,7 +292,7 @@ impl Wide {
         }
         // Symmetric limits where the lens takes in more than a wide image may hold.
         let fs = [k.fx as f64, k.fy as f64];
-        let limit = [w, h].map(|n| Wide::MAX_SCALE as f64 * n as f64);
+        let limit = [w, h].map(|n| Wide::MAX_SCALE * n as f64);
         for a in 0..2 {
             let half = (limit[a] - 4.0) / 2.0 / fs[a];
             lo[a] = lo[a].max(-half);
@@ -464,7 +464,7 @@ impl Renderer {
             eyes,
             bind_layout,
             wide: None,
-            scratch: None,
+            composition: Default::default(),
             vertices,
             indices,
             vertex_data: Vec::new(),

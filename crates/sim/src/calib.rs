@@ -15,16 +15,14 @@ use rand::{Rng, SeedableRng};
 /// The board: squares of this size (m), the pattern in a one-square quiet zone.
 pub const SQUARE_M: f32 = 0.06;
 
-/// One shot: the raw pair and where the board was.
-pub struct Shot {
-    pub frame: StereoFrame,
-    /// left optical frame ← board (board x toward the camera, y right, z up as seen).
-    pub board: Affine3A,
+/// The board's width and height (m): the pattern and its quiet zone.
+fn board_size() -> [f32; 2] {
+    TARGET_SQUARES.map(|n| (n + 2) as f32 * SQUARE_M)
 }
 
 /// The board's outline corners in its own frame (m).
 fn outline() -> [Vec3; 4] {
-    let [w, h] = TARGET_SQUARES.map(|n| (n + 2) as f32 * SQUARE_M / 2.0);
+    let [w, h] = board_size().map(|s| s / 2.0);
     [Vec3::new(0.0, -w, -h), Vec3::new(0.0, w, -h), Vec3::new(0.0, w, h), Vec3::new(0.0, -w, h)]
 }
 
@@ -50,11 +48,11 @@ fn in_view(rig: &Rig, board: &Affine3A, margin: f32) -> bool {
     })
 }
 
-/// `n` shots of the board through `scene`'s rig (its true lens, the scene's light, the robot
+/// `n` raw pairs of the board through `scene`'s rig (its true lens, the scene's light, the robot
 /// at its start, nothing but the sky behind), at poses drawn from the scene's seed: the board
 /// 0.6 to 1.3 m away, its centre spread over a 3 × 3 grid of the image in turn, tilted up to
 /// 30° about either image axis and rolled up to 15°, every pose wholly in both images.
-pub fn shots(scene: &Scene, n: usize, backend: Backend) -> Result<Vec<Shot>, SimError> {
+pub fn shots(scene: &Scene, n: usize, backend: Backend) -> Result<Vec<StereoFrame>, SimError> {
     let rigs = RigModel::of(scene);
     let rig = rigs.physical;
     let k = rig.intrinsics;
@@ -86,11 +84,7 @@ pub fn shots(scene: &Scene, n: usize, backend: Backend) -> Result<Vec<Shot>, Sim
             mesh: Mesh::Unit(Unit::Cube),
             position,
             rotation,
-            scale: Vec3::new(
-                0.01,
-                (TARGET_SQUARES[0] + 2) as f32 * SQUARE_M,
-                (TARGET_SQUARES[1] + 2) as f32 * SQUARE_M,
-            ),
+            scale: Vec3::new(0.01, board_size()[0], board_size()[1]),
             material: Material {
                 color: [1.0, 1.0, 1.0],
                 texture: Texture::Target,
@@ -103,7 +97,7 @@ pub fn shots(scene: &Scene, n: usize, backend: Backend) -> Result<Vec<Shot>, Sim
         };
         let mut frame = StereoFrame::new(&rigs.calibrated);
         renderer.render(&rigs, &scene.light, robot.position, robot.rotation, &[target], &mut frame);
-        out.push(Shot { frame, board });
+        out.push(frame);
     }
     Ok(out)
 }

@@ -110,6 +110,14 @@ impl Rig {
         [left, right * Affine3A::from_rotation_x(self.right_pitch)]
     }
 
+    /// The lens with the right eye's whole orientation against the left — its known rotation
+    /// and its pitch error ([`Rig::right_pitch`]) — as one rotation vector: what a stereo
+    /// calibration of this rig recovers as `R`.
+    pub fn stereo_lens(&self) -> Lens {
+        let pitch = glam::DMat3::from_rotation_x(self.right_pitch as f64);
+        Lens { right_rotation: lens::rotation_vector(self.lens.right_orientation() * pitch), ..self.lens }
+    }
+
     /// world ← (left, right) optical frames for a robot at `position` with `rotation`.
     pub fn eye_poses(&self, position: Vec3, rotation: Quat) -> [Affine3A; 2] {
         let robot = Affine3A::from_rotation_translation(rotation, position);
