@@ -459,6 +459,10 @@ enum Command {
         frames: usize,
         #[arg(long, default_value = "auto")]
         backend: Backend,
+        /// Only these sections (repeat, or comma-separated): stages, segmentation,
+        /// real-cameras, recording, protocol, python, loop, throughput [default: all].
+        #[arg(long, value_delimiter = ',')]
+        only: Vec<parallax_bench::Section>,
     },
 }
 
@@ -769,7 +773,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             println!("{}", serde_json::to_string_pretty(&parallax_scene::schema()).expect("schemas serialise"));
             Ok(())
         }
-        Command::Bench { frames, backend } => Ok(parallax_bench::run(frames, backend, &mut std::io::stdout())?),
+        Command::Bench { frames, backend, only } => {
+            Ok(parallax_bench::run(frames, backend, &only, &mut std::io::stdout())?)
+        }
     }
 }
 

@@ -89,7 +89,53 @@ fn cpu_seconds() -> f64 {
     f64::NAN
 }
 
-pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
+/// A part of the bench (`parallax bench --only NAME`): the figures of one kind of cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Section {
+    /// Render + readback, the detector's stages, scoring and the dense baseline.
+    Stages,
+    /// Both shipped learned segmenters, whole and in parts.
+    Segmentation,
+    /// Lenses, rolling shutter, exposure and eye skew beside the ideal rig.
+    RealCameras,
+    /// Writing a frame to MCAP.
+    Recording,
+    /// The external detector protocol.
+    Protocol,
+    /// A Python detector's step.
+    Python,
+    /// The closed loop, pipelined and sequential.
+    Loop,
+    /// A plan's runs per hour.
+    Throughput,
+}
+
+impl Section {
+    const ALL: [(&str, Section); 8] = [
+        ("stages", Section::Stages),
+        ("segmentation", Section::Segmentation),
+        ("real-cameras", Section::RealCameras),
+        ("recording", Section::Recording),
+        ("protocol", Section::Protocol),
+        ("python", Section::Python),
+        ("loop", Section::Loop),
+        ("throughput", Section::Throughput),
+    ];
+}
+
+impl std::str::FromStr for Section {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        Section::ALL.iter().find(|(name, _)| *name == s).map(|&(_, v)| v).ok_or_else(|| {
+            let names: Vec<_> = Section::ALL.iter().map(|(n, _)| *n).collect();
+            format!("unknown bench section `{s}`: use one of {}", names.join(", "))
+        })
+    }
+}
+
+/// Every section's figures, or only those of `only` (none: all).
+pub fn run(frames: usize, backend: Backend, only: &[Section], out: &mut dyn Write) -> anyhow::Result<()> {
+    let wanted = |s: Section| only.is_empty() || only.contains(&s);
     let scene = Scene::from_str_named(&twenty_objects(), Path::new("<bench>")).map_err(anyhow::Error::msg)?;
     let rig = Rig::from_scene(&scene);
     let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
@@ -105,8 +151,61 @@ pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Resu
         rig.intrinsics.height,
         frames
     )?;
+    renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame);
+    let seg = GtSegmenter.segment(&frame)?;
+    let mut detector = Detector::new(scene.detector.clone());
+    let twenty = Twenty { scene, rig, items, robot, frame, seg };
+    let (scene, frame) = (&twenty.scene, &twenty.frame);
+    if wanted(Section::Stages) {
+        stages(&twenty, &mut renderer, &mut detector, frames, out)?;
+    }
+    if wanted(Section::Segmentation) {
+        segmentation(frame, &mut detector, frames, out)?;
+    }
+    if wanted(Section::RealCameras) {
+        real_cameras(frames, backend, out)?;
+    }
+    if wanted(Section::Recording) {
+        recording(&twenty, &mut detector, frames, out)?;
+    }
+    if wanted(Section::Protocol) {
+        protocol(scene, frame, frames, out)?;
+    }
+    if wanted(Section::Python) {
+        python_step(out)?;
+    }
+    if wanted(Section::Loop) {
+        closed_loop(frames, backend, out)?;
+    }
+    if wanted(Section::Throughput) {
+        throughput(backend, out)?;
+    }
+    Ok(())
+}
+
+/// The 20-object scene ([`twenty_objects`]) as the sections time it: what is drawn, from
+/// where, its first frame and that frame's ground-truth segmentation.
+struct Twenty {
+    scene: Scene,
+    rig: Rig,
+    items: Vec<parallax_render::DrawItem>,
+    robot: parallax_types::RobotState,
+    frame: StereoFrame,
+    seg: parallax_types::Segmentation,
+}
+
+/// Render + readback, the detector's stages on the 20-object frame, scoring, the dense baseline.
+fn stages(
+    twenty: &Twenty,
+    renderer: &mut Renderer,
+    detector: &mut Detector,
+    frames: usize,
+    out: &mut dyn Write,
+) -> anyhow::Result<()> {
+    let Twenty { scene, rig, items, robot, frame, seg } = twenty;
+    let mut scratch = frame.clone();
     let (render, render_cpu) = time_cpu(frames, || {
-        renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame)
+        renderer.render(&RigModel::exact(*rig), &scene.light, robot.position, robot.rotation, items, &mut scratch)
     });
     writeln!(
         out,
@@ -115,22 +214,20 @@ pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Resu
         render_cpu * 1e3
     )?;
 
-    let seg = GtSegmenter.segment(&frame)?;
-    let mut detector = Detector::new(scene.detector.clone());
-    let gathered = detector.gather(&seg);
+    let gathered = detector.gather(seg);
     let segment = time(frames, || {
-        std::hint::black_box(GtSegmenter.segment(&frame).expect("the oracle does not fail"));
+        std::hint::black_box(GtSegmenter.segment(frame).expect("the oracle does not fail"));
     });
     let gather = time(frames, || {
-        std::hint::black_box(detector.gather(&seg));
+        std::hint::black_box(detector.gather(seg));
     });
     let stereo = time(frames * 5, || {
-        std::hint::black_box(detector.measure(&frame, &seg, &gathered));
+        std::hint::black_box(detector.measure(frame, seg, &gathered));
     });
     let whole = time(frames, || {
-        std::hint::black_box(detector.detect(&frame, &seg));
+        std::hint::black_box(detector.detect(frame, seg));
     });
-    let objects = detector.measure(&frame, &seg, &gathered);
+    let objects = detector.measure(frame, seg, &gathered);
     let valid = objects.iter().flat_map(|o| o.keypoints).filter(|k| k.disparity.is_ok()).count();
     writeln!(
         out,
@@ -142,7 +239,7 @@ pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Resu
     )?;
     writeln!(out, "  object gathering (label pass)     {:8.1} us", gather * 1e6)?;
     // What the loop scores on every frame against the truth (the evidence block's per-pixel work).
-    let dets = detector.detect(&frame, &seg);
+    let dets = detector.detect(frame, seg);
     let mut truth = vec![];
     let scoring = time(frames, || {
         frame.left.obstacle_truth_into(scene.detector.threshold_m as f32, &mut truth);
@@ -187,13 +284,7 @@ pub fn run(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Resu
         dense / stereo
     )?;
 
-    segmentation(&frame, &mut detector, frames, out)?;
-    real_cameras(&scene, frames, backend, out)?;
-    recording(&scene, &rig, &frame, &seg, &mut detector, frames, out)?;
-    protocol(&scene, &frame, frames, out)?;
-    python_step(out)?;
-    closed_loop(frames, backend, out)?;
-    throughput(backend, out)
+    Ok(())
 }
 
 /// The learned segmenter on the 20-object frame: both shipped models, whole and in parts.
@@ -246,50 +337,68 @@ fn segmentation(
 
 /// The rig as real cameras are, on the 20-object scene, side by side with the ideal rig: a
 /// frame's render and the detector (rectification, learned float segmentation at 2 threads,
-/// stereo) for lenses with distortion; what a rolling shutter, an exposure and eye skew cost
-/// the render (they multiply renders: [`parallax_render::exposure::renders`]).
-fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
+/// stereo) for lenses with distortion, each frame of a lens beside one of the ideal rig (so
+/// that both see the machine's same moments); what a rolling shutter, an exposure and eye
+/// skew cost the render (they multiply renders: [`parallax_render::exposure::renders`]).
+fn real_cameras(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     use parallax_detect::rectify::Rectify;
     use parallax_panoptic::{LearnedSegmenter, Shipped};
     let mut net = LearnedSegmenter::shipped(Shipped::Float, 2)?;
-    let mut detector = Detector::new(scene.detector.clone());
-    let rig = Rig::from_scene(scene);
-    let mut renderer = Renderer::new(rig.intrinsics.width, rig.intrinsics.height, backend)?;
-    let world = parallax_world::World::new(scene);
-    // A frame's render through `sensor`, its renders, and (with `detect`) its rectification and
-    // the detector on it (s).
-    let mut cost = |sensor: &str, detect: bool| -> anyhow::Result<(f64, u32, f64, f64)> {
+    let camera = |sensor: &str| -> anyhow::Result<Scene> {
         let text = format!("{}\n[sensor]\n{sensor}\n", twenty_objects());
-        let scene = Scene::from_str_named(&text, Path::new("<bench>")).map_err(anyhow::Error::msg)?;
-        let rigs = RigModel::of(&scene);
-        let mut raw = StereoFrame::new(&rigs.calibrated);
-        let render = time(frames, || parallax_sim::shoot(&scene, &mut renderer, &rigs, &world, &mut raw));
-        let renders = parallax_render::exposure::renders(&scene.sensor, rigs.calibrated.intrinsics.height);
-        if !detect {
-            return Ok((render, renders, 0.0, 0.0));
-        }
-        let mut rectify = Rectify::default();
-        let mut frame = raw.clone();
-        let rectification = time(frames, || {
-            frame.clone_from(&raw);
-            rectify.apply(&mut frame);
-        }) - time(frames, || frame.clone_from(&raw));
-        rectify.apply(&mut frame);
-        let detect = time(frames, || {
-            let seg = net.segment(&frame).expect("inference runs");
-            std::hint::black_box(detector.detect(&frame, &seg));
-        });
-        Ok((render, renders, rectification.max(0.0), detect))
+        Scene::from_str_named(&text, Path::new("<bench>")).map_err(anyhow::Error::msg)
     };
-    let (ideal_render, _, _, ideal_detect) = cost("", true)?;
-    let ideal = ideal_render + ideal_detect;
-    writeln!(
-        out,
-        "real cameras: ideal rig render {:.2} ms + detector (learned float, 2 threads) {:.2} ms = {:.2} ms",
-        ideal_render * 1e3,
-        ideal_detect * 1e3,
-        ideal * 1e3
-    )?;
+    /// A camera with its own renderer (a lens renders through larger targets), frame and
+    /// rectifier: its maps are built once, as in the loop.
+    struct Camera {
+        scene: Scene,
+        rigs: RigModel,
+        renderer: Renderer,
+        raw: StereoFrame,
+        rectify: Rectify,
+    }
+    let open = |scene: Scene| -> anyhow::Result<Camera> {
+        let rigs = RigModel::of(&scene);
+        let k = rigs.calibrated.intrinsics;
+        let renderer = Renderer::new(k.width, k.height, backend)?;
+        Ok(Camera { raw: StereoFrame::new(&rigs.calibrated), scene, rigs, renderer, rectify: Rectify::default() })
+    };
+    let mut ideal = open(camera("")?)?;
+    let mut detector = Detector::new(ideal.scene.detector.clone());
+    let world = parallax_world::World::new(&ideal.scene);
+    // One frame through the camera: its render, and with `detect` its rectification and the
+    // detector on it (s).
+    let mut frame_of = |c: &mut Camera, detect: bool| -> [f64; 3] {
+        let t = Instant::now();
+        parallax_sim::shoot(&c.scene, &mut c.renderer, &c.rigs, &world, &mut c.raw);
+        let render = t.elapsed().as_secs_f64();
+        if !detect {
+            return [render, 0.0, 0.0];
+        }
+        let t = Instant::now();
+        c.rectify.apply(&mut c.raw);
+        let rectify = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        let seg = net.segment(&c.raw).expect("inference runs");
+        std::hint::black_box(detector.detect(&c.raw, &seg));
+        [render, rectify, t.elapsed().as_secs_f64()]
+    };
+    // Medians of `frames` frames of the camera and of the ideal rig, taken in turns of
+    // `TURN` frames each (after a warm-up frame: each turn is a loop's steady state, and the
+    // turns see the machine's same moments).
+    const TURN: usize = 5;
+    let mut beside_ideal = |c: &mut Camera, detect: bool| -> ([f64; 3], [f64; 3]) {
+        let (mut ideal_times, mut times) = (vec![], vec![]);
+        for _ in 0..frames.div_ceil(TURN) {
+            for (camera, out) in [(&mut ideal, &mut ideal_times), (&mut *c, &mut times)] {
+                frame_of(camera, detect);
+                out.extend((0..TURN).map(|_| frame_of(camera, detect)));
+            }
+        }
+        let medians = |v: &[[f64; 3]]| [0, 1, 2].map(|i| median(v.iter().map(|t| t[i]).collect()));
+        (medians(&ideal_times), medians(&times))
+    };
+    writeln!(out, "real cameras, each beside the ideal rig (render + detector: learned float, 2 threads):")?;
     for (name, sensor) in [
         ("distortion k1 = -0.3", "distortion = [-0.3, 0.0, 0.0, 0.0, 0.0]"),
         ("distortion k1 = -0.3, k2 = 0.1", "distortion = [-0.3, 0.1, 0.0, 0.0, 0.0]"),
@@ -299,15 +408,16 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
         ),
         ("fisheye", "distortion_model = \"fisheye\"\ndistortion = [0.05, 0.01, 0.0, 0.0]"),
     ] {
-        let (render, _, rectification, detect) = cost(sensor, true)?;
-        let total = render + rectification + detect;
+        let (ideal, [render, rectify, detect]) = beside_ideal(&mut open(camera(sensor)?)?, true);
+        let (ideal, total) = (ideal[0] + ideal[2], render + rectify + detect);
         writeln!(
             out,
-            "  {name:34} render {:6.2} ms + rectify {:5.2} ms + detector {:6.2} ms = {:6.2} ms = {:.2}x the ideal rig   (target <= 1.3x)",
+            "  {name:34} render {:6.2} ms + rectify {:5.2} ms + detector {:6.2} ms = {:6.2} ms; ideal {:6.2} ms; {:.2}x   (target <= 1.3x)",
             render * 1e3,
-            rectification * 1e3,
+            rectify * 1e3,
             detect * 1e3,
             total * 1e3,
+            ideal * 1e3,
             total / ideal
         )?;
     }
@@ -317,27 +427,23 @@ fn real_cameras(scene: &Scene, frames: usize, backend: Backend, out: &mut dyn Wr
         ("exposure 20 ms", "shutter_s = 0.02"),
         ("eye skew 1 ms", "eye_skew_s = 0.001"),
     ] {
-        let (render, renders, _, _) = cost(sensor, false)?;
+        let mut c = open(camera(sensor)?)?;
+        let ([ideal, ..], [render, ..]) = beside_ideal(&mut c, false);
+        let renders = parallax_render::exposure::renders(&c.scene.sensor, c.rigs.calibrated.intrinsics.height);
         writeln!(
             out,
-            "  {name:34} render {:7.2} ms = {:.1}x the ideal rig's ({renders} renders a frame)",
+            "  {name:34} render {:7.2} ms = {:.1}x the ideal rig's {ideal:.2} ms ({renders} renders a frame)",
             render * 1e3,
-            render / ideal_render
+            render / ideal,
+            ideal = ideal * 1e3
         )?;
     }
     Ok(())
 }
 
 /// Writing one frame of the 20-object scene to an MCAP (encode + compress), and its size.
-fn recording(
-    scene: &Scene,
-    rig: &Rig,
-    frame: &StereoFrame,
-    seg: &parallax_types::Segmentation,
-    detector: &mut Detector,
-    frames: usize,
-    out: &mut dyn Write,
-) -> anyhow::Result<()> {
+fn recording(twenty: &Twenty, detector: &mut Detector, frames: usize, out: &mut dyn Write) -> anyhow::Result<()> {
+    let Twenty { scene, rig, frame, seg, .. } = twenty;
     use parallax_record::{DetectorReport, FrameRecord, Recorder};
     let path = std::env::temp_dir().join(format!("parallax-bench-rec-{}.mcap", std::process::id()));
     let mut rec = Recorder::create(&path, scene, rig)?;

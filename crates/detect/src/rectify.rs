@@ -27,7 +27,7 @@ impl Rectifier {
         let (w, h) = (k.width as usize, k.height as usize);
         let ray = |eye: usize, i: usize| rectification.raw_ray(eye, (i % w) as f64, (i / w) as f64);
         let maps = [0, 1].map(|eye| {
-            Remap::new(w * h, w, h, |i| {
+            Remap::new(w * h, (w, h), w, |i| {
                 let (x, y) = ray(eye, i);
                 let (xd, yd) = lens.distortion.distort(x, y);
                 Some((k.fx as f64 * xd + k.cx as f64, k.fy as f64 * yd + k.cy as f64))
@@ -67,7 +67,7 @@ impl Rectifier {
                 .par_chunks_mut(3 * band)
                 .zip(out.grey.par_chunks_mut(band))
                 .enumerate()
-                .for_each(|(k, (rgb, grey))| map.rgb(src, k * band, rgb, grey));
+                .for_each(|(k, (rgb, grey))| map.rgb::<3>(src, k * band, rgb, grey));
             std::mem::swap(&mut image.rgb, &mut out.rgb);
             std::mem::swap(&mut image.grey, &mut out.grey);
             if eye == 1 && !right_truth {
@@ -83,7 +83,8 @@ impl Rectifier {
                 .zip(out.instance.par_chunks_mut(band))
                 .zip(out.class.par_chunks_mut(band));
             bands.enumerate().for_each(|(k, ((depth, instance), class))| {
-                map.truth(truth, k * band, Some(factors), depth, instance, class)
+                let at = |j: usize| (truth.depth[j], truth.instance[j], truth.class[j]);
+                map.truth(at, k * band, Some(factors), depth, instance, class)
             });
             std::mem::swap(&mut image.depth, &mut out.depth);
             std::mem::swap(&mut image.instance, &mut out.instance);

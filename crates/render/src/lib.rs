@@ -265,11 +265,10 @@ struct Wide {
     rig: Rig,
     /// The wide pinhole (the rig with these intrinsics and no distortion).
     pinhole: Rig,
-    /// Per image pixel, where its ray lands in the wide image (none where no ray of the lens
-    /// reaches it, e.g. beyond the fold of a k1 < 0 lens).
+    /// Per image pixel, where its ray lands in the wide image as read back (rows
+    /// [`padded_row`] apart; none where no ray of the lens reaches it, e.g. beyond the fold of
+    /// a k1 < 0 lens).
     map: Remap,
-    /// The wide render, reused.
-    frame: StereoFrame,
 }
 
 impl Wide {
@@ -303,32 +302,34 @@ impl Wide {
         let mut pinhole = *rig;
         pinhole.lens.distortion = parallax_types::Distortion::None;
         pinhole.intrinsics = Intrinsics { width: size[0], height: size[1], cx: centre[0], cy: centre[1], ..k };
-        let map = Remap::new(w * h, size[0] as usize, size[1] as usize, |i| match rays[i] {
+        let pitch = padded_row(size[0]) as usize / 4;
+        let map = Remap::new(w * h, (size[0] as usize, size[1] as usize), pitch, |i| match rays[i] {
             Some((x, y)) if (lo[0]..=hi[0]).contains(&x) && (lo[1]..=hi[1]).contains(&y) => {
                 Some((fs[0] * x + centre[0] as f64, fs[1] * y + centre[1] as f64))
             }
             _ => None,
         });
-        Wide { rig: *rig, pinhole, map, frame: StereoFrame::new(&pinhole) }
+        Wide { rig: *rig, pinhole, map }
     }
 
-    /// The wide render remapped into `frame`'s images (the right's truth only if `truth`):
-    /// colour bilinear, depth, ids and classes from the nearest wide pixel.
-    fn remap(&self, frame: &mut StereoFrame, right_truth: bool) {
-        for (e, (src, dst)) in
-            [(&self.frame.left, &mut frame.left), (&self.frame.right, &mut frame.right)].into_iter().enumerate()
-        {
+    /// The wide render, as read back, remapped into `frame`'s images (the right's truth only
+    /// if the planes hold it): colour bilinear, depth, ids and classes from the nearest wide
+    /// pixel.
+    fn remap(&self, planes: &Planes, frame: &mut StereoFrame) {
+        for (e, dst) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
             // In bands of rows, over the cores.
             let band = 32 * self.rig.intrinsics.width as usize;
-            let map = &self.map;
+            let (map, colour) = (&self.map, planes.plane(e, 0));
             dst.rgb
                 .par_chunks_mut(3 * band)
                 .zip(dst.grey.par_chunks_mut(band))
                 .enumerate()
-                .for_each(|(k, (rgb, grey))| map.rgb(&src.rgb, k * band, rgb, grey));
-            if e == 1 && !right_truth {
+                .for_each(|(k, (rgb, grey))| map.rgb::<4>(colour, k * band, rgb, grey));
+            if !planes.truth(e) {
                 continue;
             }
+            let (depth, ids) = (planes.depth(e), planes.ids(e));
+            let truth = |j: usize| (depth[j], (ids[j] & 0xffff) as u16, (ids[j] >> 16) as u8);
             let bands = dst
                 .depth
                 .par_chunks_mut(band)
@@ -336,7 +337,77 @@ impl Wide {
                 .zip(dst.class.par_chunks_mut(band));
             bands
                 .enumerate()
-                .for_each(|(k, ((depth, instance), class))| map.truth(src, k * band, None, depth, instance, class));
+                .for_each(|(k, ((depth, instance), class))| map.truth(truth, k * band, None, depth, instance, class));
+        }
+    }
+}
+
+/// A target row's bytes in the readback buffer: 4 a pixel, padded to 256.
+fn padded_row(width: u32) -> u32 {
+    (width * 4).div_ceil(256) * 256
+}
+
+/// A draw's planes as read back: per eye colour (RGBA8), depth (f32) and ids
+/// (instance | class << 16), rows [`padded_row`] bytes apart; the right eye's truth only if
+/// it was drawn.
+struct Planes<'a> {
+    data: &'a [u8],
+    /// Bytes a row.
+    row: usize,
+    width: usize,
+    height: usize,
+}
+
+impl Planes<'_> {
+    /// Eye `eye`'s plane `k` (0 colour, 1 depth, 2 ids).
+    fn plane(&self, eye: usize, k: usize) -> &[u8] {
+        let n = self.row * self.height;
+        &self.data[(eye * 3 + k) * n..(eye * 3 + k + 1) * n]
+    }
+
+    /// Whether eye `eye`'s depth and ids were read back.
+    fn truth(&self, eye: usize) -> bool {
+        self.data.len() >= (eye * 3 + 3) * self.row * self.height
+    }
+
+    fn depth(&self, eye: usize) -> &[f32] {
+        bytemuck::cast_slice(self.plane(eye, 1))
+    }
+
+    fn ids(&self, eye: usize) -> &[u32] {
+        bytemuck::cast_slice(self.plane(eye, 2))
+    }
+
+    /// The planes as `frame`'s images (of the planes' size).
+    fn copy_to(&self, frame: &mut StereoFrame) {
+        let (w, row) = (self.width, self.row);
+        for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
+            for ((src, rgb), grey) in self
+                .plane(e, 0)
+                .chunks_exact(row)
+                .zip(image.rgb.chunks_exact_mut(w * 3))
+                .zip(image.grey.chunks_exact_mut(w))
+            {
+                for ((dst, g), px) in rgb.chunks_exact_mut(3).zip(grey).zip(src[..w * 4].chunks_exact(4)) {
+                    dst.copy_from_slice(&px[..3]);
+                    *g = luma(dst);
+                }
+            }
+            if !self.truth(e) {
+                continue;
+            }
+            // The depth target holds each f32's bits: a plain copy.
+            for (src, depth) in self.plane(e, 1).chunks_exact(row).zip(image.depth.chunks_exact_mut(w)) {
+                bytemuck::cast_slice_mut::<f32, u8>(depth).copy_from_slice(&src[..w * 4]);
+            }
+            let rows = image.instance.chunks_exact_mut(w).zip(image.class.chunks_exact_mut(w));
+            for (src, (instance, class)) in self.plane(e, 2).chunks_exact(row).zip(rows) {
+                let ids: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
+                for ((i, c), id) in instance.iter_mut().zip(class.iter_mut()).zip(ids) {
+                    *i = (id & 0xffff) as u16;
+                    *c = (id >> 16) as u8;
+                }
+            }
         }
     }
 }
@@ -524,7 +595,7 @@ impl Renderer {
                 bind_group,
             }
         });
-        let padded_row = (width * 4).div_ceil(256) * 256;
+        let padded_row = padded_row(width);
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
             size: padded_row as u64 * height as u64 * 6,
@@ -655,14 +726,13 @@ impl Renderer {
         );
         let poses = rig.eye_poses(position, rotation);
         if rig.lens.distortion.is_none() {
-            self.draw(rig, light, &poses, items, frame);
+            self.draw(rig, light, &poses, items, |planes| planes.copy_to(frame));
         } else {
-            let mut wide = match self.wide.take() {
+            let wide = match self.wide.take() {
                 Some(w) if w.rig == *rig => w,
                 _ => Wide::new(rig),
             };
-            self.draw(&wide.pinhole, light, &poses, items, &mut wide.frame);
-            wide.remap(frame, self.right_truth);
+            self.draw(&wide.pinhole, light, &poses, items, |planes| wide.remap(planes, frame));
             self.wide = Some(wide);
         }
         // The images are the physical rig's; the numbers on them are the calibration's.
@@ -672,15 +742,15 @@ impl Renderer {
         frame.left_pose = poses[0];
     }
 
-    /// Draws `items` from the eyes at `poses` through the pinhole `rig` into `frame` (of the
-    /// rig's size).
+    /// Draws `items` from the eyes at `poses` through the pinhole `rig` and hands what it
+    /// reads back to `read`.
     fn draw(
         &mut self,
         rig: &Rig,
         light: &Light,
         poses: &[glam::Affine3A; 2],
         items: &[DrawItem],
-        frame: &mut StereoFrame,
+        read: impl FnOnce(&Planes),
     ) {
         self.ensure_targets(rig.intrinsics.width, rig.intrinsics.height);
         let (width, height) = self.target;
@@ -793,35 +863,8 @@ impl Renderer {
         self.device.poll(wgpu::PollType::wait_indefinitely()).expect("GPU device lost while rendering");
         {
             let data = slice.get_mapped_range().expect("mapped readback buffer");
-            let (w, h, row) = (width as usize, height as usize, self.padded_row as usize);
-            for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
-                let plane_at = |k: usize| &data[(e * 3 + k) * row * h..(e * 3 + k + 1) * row * h];
-                for ((src, rgb), grey) in plane_at(0)
-                    .chunks_exact(row)
-                    .zip(image.rgb.chunks_exact_mut(w * 3))
-                    .zip(image.grey.chunks_exact_mut(w))
-                {
-                    for ((dst, g), px) in rgb.chunks_exact_mut(3).zip(grey).zip(src[..w * 4].chunks_exact(4)) {
-                        dst.copy_from_slice(&px[..3]);
-                        *g = luma(dst);
-                    }
-                }
-                if planes(e) == 1 {
-                    continue;
-                }
-                // The depth target holds each f32's bits: a plain copy.
-                for (src, depth) in plane_at(1).chunks_exact(row).zip(image.depth.chunks_exact_mut(w)) {
-                    bytemuck::cast_slice_mut::<f32, u8>(depth).copy_from_slice(&src[..w * 4]);
-                }
-                let rows = image.instance.chunks_exact_mut(w).zip(image.class.chunks_exact_mut(w));
-                for (src, (instance, class)) in plane_at(2).chunks_exact(row).zip(rows) {
-                    let ids: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
-                    for ((i, c), id) in instance.iter_mut().zip(class.iter_mut()).zip(ids) {
-                        *i = (id & 0xffff) as u16;
-                        *c = (id >> 16) as u8;
-                    }
-                }
-            }
+            let row = self.padded_row as usize;
+            read(&Planes { data: &data, row, width: width as usize, height: height as usize });
         }
         self.readback.unmap();
     }

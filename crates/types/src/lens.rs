@@ -253,32 +253,42 @@ impl Rectification {
 
 /// An image resampled through a lens map, the one place both sides do it (the renderer
 /// bending its wide pinhole image to the lens, the detector rectifying): per output pixel,
-/// built once, the source pixel above-left of its sample point with 8-bit bilinear weights
-/// (integer arithmetic: the same bytes on every machine) and the nearest source pixel, for
-/// labels and depth.
+/// built once, the source pixel above-left of its sample point with bilinear weights in
+/// 32nds of a pixel, as `cv::remap` quantises them (integer arithmetic: the same bytes on
+/// every machine), and the nearest source pixel, for labels and depth.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Remap {
-    taps: Vec<Tap>,
-    width: usize,
-}
-
-#[derive(Debug, Clone, Copy, PartialEq)]
-struct Tap {
-    /// Above-left source pixel (`u32::MAX`: the sample point is outside the source).
-    at: u32,
-    near: u32,
-    /// The sample point's offsets from `at` in 256ths of a pixel (0..=256).
-    ax: u16,
-    ay: u16,
+    /// Per output pixel, the source pixel above-left of its sample point (`NONE`: outside
+    /// the source).
+    at: Vec<u32>,
+    /// The source pixel nearest the sample point.
+    near: Vec<u32>,
+    /// The sample point's offsets from `at` in [`Remap::STEPS`]ths of a pixel (0..=STEPS):
+    /// x | y << 8.
+    offset: Vec<u16>,
+    /// The source's row pitch in pixels.
+    pitch: usize,
 }
 
 impl Remap {
-    /// The map of `n` output pixels into a `width × height` source: `sample(i)` is output
-    /// pixel `i`'s source point (pixel centres at integers), None where it has none.
-    pub fn new(n: usize, width: usize, height: usize, sample: impl Fn(usize) -> Option<(f64, f64)>) -> Remap {
-        let none = Tap { at: u32::MAX, near: 0, ax: 0, ay: 0 };
-        let taps = (0..n)
-            .map(|i| match sample(i) {
+    /// Sub-pixel steps a sample point is placed to (OpenCV's `INTER_TAB_SIZE`).
+    const STEPS: u32 = 32;
+    /// `at` of an output pixel with no source.
+    const NONE: u32 = u32::MAX;
+
+    /// The map of `n` output pixels into a `width × height` source whose rows are `pitch`
+    /// pixels apart (`width` for a packed image): `sample(i)` is output pixel `i`'s source
+    /// point (pixel centres at integers), None where it has none.
+    pub fn new(
+        n: usize,
+        (width, height): (usize, usize),
+        pitch: usize,
+        sample: impl Fn(usize) -> Option<(f64, f64)>,
+    ) -> Remap {
+        debug_assert!(pitch >= width && pitch * height < Remap::NONE as usize / 4);
+        let mut map = Remap { at: Vec::with_capacity(n), near: vec![0; n], offset: vec![0; n], pitch };
+        for i in 0..n {
+            match sample(i) {
                 Some((u, v))
                     if u.is_finite()
                         && v.is_finite()
@@ -289,31 +299,30 @@ impl Remap {
                 {
                     // The last column and row sample with zero weight beyond them.
                     let (u0, v0) = ((u.floor() as usize).min(width - 2), (v.floor() as usize).min(height - 2));
-                    Tap {
-                        at: (v0 * width + u0) as u32,
-                        near: (v.round() as usize * width + u.round() as usize) as u32,
-                        ax: ((u - u0 as f64) * 256.0).round() as u16,
-                        ay: ((v - v0 as f64) * 256.0).round() as u16,
-                    }
+                    let step = |d: f64| (d * Remap::STEPS as f64).round() as u16;
+                    map.at.push((v0 * pitch + u0) as u32);
+                    map.near[i] = (v.round() as usize * pitch + u.round() as usize) as u32;
+                    map.offset[i] = step(u - u0 as f64) | step(v - v0 as f64) << 8;
                 }
-                _ => none,
-            })
-            .collect();
-        Remap { taps, width }
+                _ => map.at.push(Remap::NONE),
+            }
+        }
+        map
     }
 
-    /// Output pixel `i`'s nearest source pixel, if it has a source point.
+    /// Output pixel `i`'s nearest source pixel (its index, rows `pitch` apart), if it has a
+    /// source point.
     pub fn nearest(&self, i: usize) -> Option<usize> {
-        let t = &self.taps[i];
-        (t.at != u32::MAX).then_some(t.near as usize)
+        (self.at[i] != Remap::NONE).then_some(self.near[i] as usize)
     }
 
-    /// Resamples ground truth (`src`'s depth, ids and classes) from the nearest source pixel
-    /// into output pixels `first..` (as many as `depth` holds), each depth times its `scale`
-    /// where one is given; where there is no source, nothing was seen: ∞, id 0, class none.
+    /// Resamples ground truth from the nearest source pixel into output pixels `first..` (as
+    /// many as `depth` holds): `truth(j)` is source pixel `j`'s depth, id and class; each depth
+    /// times its `scale` where one is given; where there is no source, nothing was seen: ∞,
+    /// id 0, class none.
     pub fn truth(
         &self,
-        src: &crate::CameraImage,
+        truth: impl Fn(usize) -> (f32, u16, u8),
         first: usize,
         scale: Option<&[f32]>,
         depth: &mut [f32],
@@ -324,32 +333,44 @@ impl Remap {
         for (o, ((d, id), c)) in outputs.enumerate() {
             let i = first + o;
             (*d, *id, *c) = match self.nearest(i) {
-                Some(j) => (src.depth[j] * scale.map_or(1.0, |s| s[i]), src.instance[j], src.class[j]),
+                Some(j) => {
+                    let (depth, id, class) = truth(j);
+                    (depth * scale.map_or(1.0, |s| s[i]), id, class)
+                }
                 None => (f32::INFINITY, 0, parallax_scene::class::NONE),
             };
         }
     }
 
-    /// Resamples the RGB8 image `src` into `rgb` (black where there is no source) and sets
-    /// `grey` to its [`crate::luma`]: output pixels from `first` on, as many as `grey` holds
-    /// (so that callers may split the image between threads).
-    pub fn rgb(&self, src: &[u8], first: usize, rgb: &mut [u8], grey: &mut [u8]) {
-        let w = self.width;
-        let taps = &self.taps[first..first + grey.len()];
-        for ((t, out), g) in taps.iter().zip(rgb.chunks_exact_mut(3)).zip(grey.iter_mut()) {
-            if t.at == u32::MAX {
+    /// Resamples the 8-bit colour image `src` (`BPP` bytes a pixel, RGB first: RGB8 or
+    /// RGBA8) into the RGB8 `rgb` (black where there is no source) and sets `grey` to its
+    /// [`crate::luma`]: output pixels from `first` on, as many as `grey` holds (so that
+    /// callers may split the image between threads).
+    pub fn rgb<const BPP: usize>(&self, src: &[u8], first: usize, rgb: &mut [u8], grey: &mut [u8]) {
+        const { assert!(BPP == 3 || BPP == 4) };
+        let row = BPP * self.pitch;
+        let n = grey.len();
+        let taps = self.at[first..first + n].iter().zip(&self.offset[first..first + n]);
+        for ((&at, &offset), (out, g)) in taps.zip(rgb.chunks_exact_mut(3).zip(grey.iter_mut())) {
+            if at == Remap::NONE {
                 out.fill(0);
                 *g = 0;
                 continue;
             }
-            let a = 3 * t.at as usize;
-            let (top, bottom) = (&src[a..a + 6], &src[a + 3 * w..a + 3 * w + 6]);
-            let (ax, ay) = (t.ax as u32, t.ay as u32);
-            for c in 0..3 {
-                let upper = top[c] as u32 * (256 - ax) + top[3 + c] as u32 * ax;
-                let lower = bottom[c] as u32 * (256 - ax) + bottom[3 + c] as u32 * ax;
-                out[c] = ((upper * (256 - ay) + lower * ay + (1 << 15)) >> 16) as u8;
-            }
+            // The three channels side by side in 21-bit lanes of one u64: a weighted sum of
+            // four pixels, at most 255 · STEPS² < 2²¹, never spills into the next lane.
+            let lanes = |p: &[u8]| p[0] as u64 | (p[1] as u64) << 21 | (p[2] as u64) << 42;
+            let a = BPP * at as usize;
+            let (top, bottom) = (&src[a..a + 2 * BPP], &src[a + row..a + row + 2 * BPP]);
+            let (ax, ay, n) = ((offset & 0xff) as u64, (offset >> 8) as u64, Remap::STEPS as u64);
+            let sum = lanes(top) * ((n - ax) * (n - ay))
+                + lanes(&top[BPP..]) * (ax * (n - ay))
+                + lanes(bottom) * ((n - ax) * ay)
+                + lanes(&bottom[BPP..]) * (ax * ay);
+            // Rounded, and divided by STEPS² (2¹⁰).
+            let half = n * n / 2;
+            let rounded = (sum + (half | half << 21 | half << 42)) >> 10;
+            out.copy_from_slice(&[rounded as u8, (rounded >> 21) as u8, (rounded >> 42) as u8]);
             *g = crate::luma(out);
         }
     }
@@ -402,5 +423,70 @@ mod tests {
         assert!((va - vb).abs() < 1e-9, "rows {va} {vb}");
         assert!((r.f * r.baseline() / (ua - ub) - a.z).abs() < 1e-9);
         assert!((r.baseline() - 0.12).abs() < 1e-12);
+    }
+
+    /// A map of a 64 × 48 image into a 70 × 50 source (pitch `pitch` pixels), sample points
+    /// everywhere in it and beyond (no source), down to the last row and column.
+    fn map(pitch: usize) -> Remap {
+        Remap::new(64 * 48, (70, 50), pitch, |i| {
+            let (u, v) = ((i % 64) as f64, (i / 64) as f64);
+            (i % 97 != 0).then(|| (u * 1.093 - 0.6 + 0.37 * (v * 0.3).sin(), v * 1.05 - 0.4 + 0.21 * (u * 0.2).cos()))
+        })
+    }
+
+    /// A source image of random bytes, `bpp` a pixel, rows `pitch` pixels apart.
+    fn source(bpp: usize, pitch: usize) -> Vec<u8> {
+        let mut state = 12345u32;
+        (0..bpp * pitch * 50)
+            .map(|_| {
+                state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+                (state >> 24) as u8
+            })
+            .collect()
+    }
+
+    /// Every output byte from `Remap::rgb` is the bilinear interpolation at the quantised
+    /// sample point, rounded (RGB8 and padded RGBA8 sources, resampled in parts), black where
+    /// there is no source, its grey level the luma.
+    #[test]
+    fn remap_resamples_bilinearly_to_the_nearest_level() {
+        fn run<const BPP: usize>(pitch: usize) {
+            let (map, src) = (map(pitch), source(BPP, pitch));
+            let n = 64 * 48;
+            let (mut rgb, mut grey) = (vec![1u8; 3 * n], vec![1u8; n]);
+            // In parts, as callers split an image between threads.
+            for first in (0..n).step_by(29) {
+                let end = (first + 29).min(n);
+                map.rgb::<BPP>(&src, first, &mut rgb[3 * first..3 * end], &mut grey[first..end]);
+            }
+            let (mut whole, mut whole_grey) = (vec![2u8; 3 * n], vec![2u8; n]);
+            map.rgb::<BPP>(&src, 0, &mut whole, &mut whole_grey);
+            assert!(rgb == whole && grey == whole_grey, "{BPP} bytes a pixel: parts differ from the whole");
+            let mut black = 0;
+            for i in 0..n {
+                let px = &rgb[3 * i..3 * i + 3];
+                assert_eq!(grey[i], crate::luma(px));
+                let Some(near) = map.nearest(i) else {
+                    assert_eq!(px, [0, 0, 0]);
+                    black += 1;
+                    continue;
+                };
+                // The bilinear interpolation at the (quantised) point, rounded.
+                let (at, off) = (map.at[i] as usize, map.offset[i]);
+                let (fx, fy) = ((off & 0xff) as f64 / 32.0, (off >> 8) as f64 / 32.0);
+                for c in 0..3 {
+                    let p = |j: usize| src[BPP * j + c] as f64;
+                    let top = p(at) * (1.0 - fx) + p(at + 1) * fx;
+                    let bottom = p(at + pitch) * (1.0 - fx) + p(at + pitch + 1) * fx;
+                    let want = top * (1.0 - fy) + bottom * fy;
+                    assert!((px[c] as f64 - want).abs() <= 0.5 + 1e-9, "pixel {i}, channel {c}: {} != {want}", px[c]);
+                }
+                let (nu, nv) = (near % pitch, near / pitch);
+                assert!(nu < 70 && nv < 50);
+            }
+            assert!(black >= n / 97 && black < n / 4, "{black} pixels with no source");
+        }
+        run::<3>(70);
+        run::<4>(80);
     }
 }
