@@ -254,8 +254,8 @@ impl Rectification {
 /// An image resampled through a lens map, the one place both sides do it (the renderer
 /// bending its wide pinhole image to the lens, the detector rectifying): per output pixel,
 /// built once, the source pixel above-left of its sample point with bilinear weights in
-/// 32nds of a pixel, as `cv::remap` quantises them (integer arithmetic: the same bytes on
-/// every machine), and the nearest source pixel, for labels and depth.
+/// 256ths of a pixel (integer arithmetic: the same bytes on every machine), and the nearest
+/// source pixel, for labels and depth.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Remap {
     /// Per output pixel, the source pixel above-left of its sample point (`NONE`: outside
@@ -263,16 +263,17 @@ pub struct Remap {
     at: Vec<u32>,
     /// The source pixel nearest the sample point.
     near: Vec<u32>,
-    /// The sample point's offsets from `at` in [`Remap::STEPS`]ths of a pixel (0..=STEPS):
-    /// x | y << 8.
-    offset: Vec<u16>,
+    /// The sample point's offsets from `at` in [`Remap::STEPS`]ths of a pixel (0..=STEPS),
+    /// x and y.
+    offset: Vec<[u16; 2]>,
     /// The source's row pitch in pixels.
     pitch: usize,
 }
 
 impl Remap {
-    /// Sub-pixel steps a sample point is placed to (OpenCV's `INTER_TAB_SIZE`).
-    const STEPS: u32 = 32;
+    /// Sub-pixel steps a sample point is placed to (8 times OpenCV's `INTER_TAB_SIZE`: its
+    /// 32nds cost measurable fidelity here — a suite scene through a lens lost its recall).
+    const STEPS: u32 = 256;
     /// `at` of an output pixel with no source.
     const NONE: u32 = u32::MAX;
 
@@ -286,7 +287,7 @@ impl Remap {
         sample: impl Fn(usize) -> Option<(f64, f64)>,
     ) -> Remap {
         debug_assert!(pitch >= width && pitch * height < Remap::NONE as usize / 4);
-        let mut map = Remap { at: Vec::with_capacity(n), near: vec![0; n], offset: vec![0; n], pitch };
+        let mut map = Remap { at: Vec::with_capacity(n), near: vec![0; n], offset: vec![[0; 2]; n], pitch };
         for i in 0..n {
             match sample(i) {
                 Some((u, v))
@@ -302,7 +303,7 @@ impl Remap {
                     let step = |d: f64| (d * Remap::STEPS as f64).round() as u16;
                     map.at.push((v0 * pitch + u0) as u32);
                     map.near[i] = (v.round() as usize * pitch + u.round() as usize) as u32;
-                    map.offset[i] = step(u - u0 as f64) | step(v - v0 as f64) << 8;
+                    map.offset[i] = [step(u - u0 as f64), step(v - v0 as f64)];
                 }
                 _ => map.at.push(Remap::NONE),
             }
@@ -351,27 +352,29 @@ impl Remap {
         let row = BPP * self.pitch;
         let n = grey.len();
         let taps = self.at[first..first + n].iter().zip(&self.offset[first..first + n]);
-        for ((&at, &offset), (out, g)) in taps.zip(rgb.chunks_exact_mut(3).zip(grey.iter_mut())) {
+        for ((&at, &offset), (out, grey)) in taps.zip(rgb.chunks_exact_mut(3).zip(grey.iter_mut())) {
             if at == Remap::NONE {
                 out.fill(0);
-                *g = 0;
+                *grey = 0;
                 continue;
             }
-            // The three channels side by side in 21-bit lanes of one u64: a weighted sum of
-            // four pixels, at most 255 · STEPS² < 2²¹, never spills into the next lane.
-            let lanes = |p: &[u8]| p[0] as u64 | (p[1] as u64) << 21 | (p[2] as u64) << 42;
+            // Red and blue side by side in 32-bit lanes of one u64, green alone: a weighted
+            // sum of four pixels, at most 255 · STEPS² < 2³², never spills into the next lane.
             let a = BPP * at as usize;
             let (top, bottom) = (&src[a..a + 2 * BPP], &src[a + row..a + row + 2 * BPP]);
-            let (ax, ay, n) = ((offset & 0xff) as u64, (offset >> 8) as u64, Remap::STEPS as u64);
-            let sum = lanes(top) * ((n - ax) * (n - ay))
-                + lanes(&top[BPP..]) * (ax * (n - ay))
-                + lanes(bottom) * ((n - ax) * ay)
-                + lanes(&bottom[BPP..]) * (ax * ay);
-            // Rounded, and divided by STEPS² (2¹⁰).
+            let pixels = [top, &top[BPP..], bottom, &bottom[BPP..]];
+            let [ax, ay] = offset.map(u64::from);
+            let n = Remap::STEPS as u64;
+            let weights = [(n - ax) * (n - ay), ax * (n - ay), (n - ax) * ay, ax * ay];
             let half = n * n / 2;
-            let rounded = (sum + (half | half << 21 | half << 42)) >> 10;
-            out.copy_from_slice(&[rounded as u8, (rounded >> 21) as u8, (rounded >> 42) as u8]);
-            *g = crate::luma(out);
+            let (mut rb, mut g) = (half | half << 32, half);
+            for (p, w) in pixels.iter().zip(weights) {
+                rb += (p[0] as u64 | (p[2] as u64) << 32) * w;
+                g += p[1] as u64 * w;
+            }
+            // Rounded, divided by STEPS² (2¹⁶).
+            out.copy_from_slice(&[(rb >> 16) as u8, (g >> 16) as u8, (rb >> 48) as u8]);
+            *grey = crate::luma(out);
         }
     }
 }
@@ -472,8 +475,8 @@ mod tests {
                     continue;
                 };
                 // The bilinear interpolation at the (quantised) point, rounded.
-                let (at, off) = (map.at[i] as usize, map.offset[i]);
-                let (fx, fy) = ((off & 0xff) as f64 / 32.0, (off >> 8) as f64 / 32.0);
+                let (at, [ox, oy]) = (map.at[i] as usize, map.offset[i]);
+                let (fx, fy) = (ox as f64 / 256.0, oy as f64 / 256.0);
                 for c in 0..3 {
                     let p = |j: usize| src[BPP * j + c] as f64;
                     let top = p(at) * (1.0 - fx) + p(at + 1) * fx;
