@@ -127,3 +127,31 @@ fn a_scene_without_the_new_keys_renders_as_the_ideal_rig_bit_for_bit() {
     let _ = shoot(&mut r, &scene("distortion = [-0.3, 0.1, 0, 0, 0]"));
     assert_eq!(shoot(&mut r, &scene("")), ideal);
 }
+
+/// A rolling shutter renders each band of rows alone, eye skew each eye alone: where nothing
+/// moves, the pieces put together are the whole render, pixel for pixel and truth for truth —
+/// through a pinhole and through a lens (whose bands read the wide rows their pixels are
+/// resampled from).
+#[test]
+fn a_sensor_over_time_of_a_standing_world_is_the_global_shutter_frame_bit_for_bit() {
+    let standing = |sensor: &str, x: f64| {
+        let text = format!(
+            "[robot]\nspeed = 0.0\n[sensor]\n{sensor}\n\
+             [[obstacle]]\nshape = \"box\"\nsize = [0.6, 0.8, 1.2]\nat = [{x}, 0.4]\n\
+             [[obstacle]]\nshape = \"sphere\"\nradius = 0.3\nat = [5.0, -1.0]\n"
+        );
+        Scene::from_str_named(&text, Path::new("standing.toml")).unwrap()
+    };
+    let mut r = renderer();
+    for lens in ["", "distortion = [-0.3, 0.1, 0.001, -0.002, 0.0]\n"] {
+        let global = shoot(&mut r, &standing(lens, 3.0));
+        assert!(global.left.instance.iter().filter(|&&i| i > 0).count() > 10_000, "the obstacles are in view");
+        for time in ["readout_s = 0.03", "eye_skew_s = 0.005", "readout_s = 0.03\neye_skew_s = 0.004"] {
+            // Another world first, so that a row or an eye a piece fails to draw would show it.
+            let over_time = |x| standing(&format!("{lens}{time}"), x);
+            let _ = shoot(&mut r, &over_time(2.0));
+            let frame = shoot(&mut r, &over_time(3.0));
+            assert!(global == frame, "lens `{lens}`, `{time}`: the frame differs from the whole render");
+        }
+    }
+}

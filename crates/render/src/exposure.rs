@@ -4,7 +4,8 @@
 //! renders of the world at sub-frame instants: bands of rows, each at its own instant, and
 //! within an exposure an odd number of instants evenly spread, whose middle one gives the
 //! ground truth (depth, ids, classes at mid-exposure). Each render goes through the rig's lens
-//! ([`Renderer::render`]), so rows are the raw image's rows, as a real sensor reads them out.
+//! ([`Renderer::render`]), so rows are the raw image's rows, as a real sensor reads them out;
+//! a band's renders draw and read back its rows alone (`Renderer::render_rows`).
 
 use crate::{DrawItem, Renderer};
 use glam::{Quat, Vec3};
@@ -85,7 +86,18 @@ impl Renderer {
                     if sensor.eye_skew_s > 0.0 { &[(t, &[0]), (t + sensor.eye_skew_s, &[1])] } else { &[(t, &[0, 1])] };
                 for &(at, eyes) in shots {
                     let v = view_at(at);
-                    self.render(rigs, light, v.position, v.rotation, &v.items, &mut scratch);
+                    // The band's rows of the eyes that fire now alone: a real sensor reads no
+                    // others at that instant.
+                    let drawn = [eyes.contains(&0), eyes.contains(&1)];
+                    self.render_rows(
+                        rigs,
+                        light,
+                        (v.position, v.rotation),
+                        &v.items,
+                        rows.clone(),
+                        drawn,
+                        &mut scratch,
+                    );
                     for &e in eyes {
                         let (src, dst) =
                             if e == 0 { (&scratch.left, &mut frame.left) } else { (&scratch.right, &mut frame.right) };

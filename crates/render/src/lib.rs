@@ -32,6 +32,7 @@ use parallax_scene::{Light, Scene, Sensor, Texture, class};
 use parallax_types::{Intrinsics, Remap, Rig, RigModel, StereoFrame, luma};
 use rayon::prelude::*;
 use std::fmt;
+use std::ops::Range;
 
 /// The `[sensor]` image effects on both images of `frame`: exposure gain, then Gaussian
 /// pixel noise drawn from `rng` (the run's sensor stream), grey levels recomputed from the
@@ -315,29 +316,31 @@ impl Wide {
     /// The wide render, as read back, remapped into `frame`'s images (the right's truth only
     /// if the planes hold it): colour bilinear, depth, ids and classes from the nearest wide
     /// pixel.
-    fn remap(&self, planes: &Planes, frame: &mut StereoFrame) {
-        for (e, dst) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
+    fn remap(&self, planes: &Planes, rows: Range<usize>, frame: &mut StereoFrame) {
+        let w = self.rig.intrinsics.width as usize;
+        let px = rows.start * w..rows.end * w;
+        let images = [&mut frame.left, &mut frame.right].into_iter().enumerate();
+        for (e, dst) in images.filter(|&(e, _)| planes.eyes[e]) {
             // In bands of rows, over the cores.
-            let band = 32 * self.rig.intrinsics.width as usize;
+            let band = 32 * w;
             let (map, colour) = (&self.map, planes.plane(e, 0));
-            dst.rgb
+            dst.rgb[3 * px.start..3 * px.end]
                 .par_chunks_mut(3 * band)
-                .zip(dst.grey.par_chunks_mut(band))
+                .zip(dst.grey[px.clone()].par_chunks_mut(band))
                 .enumerate()
-                .for_each(|(k, (rgb, grey))| map.rgb::<4>(colour, k * band, rgb, grey));
+                .for_each(|(k, (rgb, grey))| map.rgb::<4>(colour, px.start + k * band, rgb, grey));
             if !planes.truth(e) {
                 continue;
             }
             let (depth, ids) = (planes.depth(e), planes.ids(e));
             let truth = |j: usize| (depth[j], (ids[j] & 0xffff) as u16, (ids[j] >> 16) as u8);
-            let bands = dst
-                .depth
+            let bands = dst.depth[px.clone()]
                 .par_chunks_mut(band)
-                .zip(dst.instance.par_chunks_mut(band))
-                .zip(dst.class.par_chunks_mut(band));
-            bands
-                .enumerate()
-                .for_each(|(k, ((depth, instance), class))| map.truth(truth, k * band, None, depth, instance, class));
+                .zip(dst.instance[px.clone()].par_chunks_mut(band))
+                .zip(dst.class[px.clone()].par_chunks_mut(band));
+            bands.enumerate().for_each(|(k, ((depth, instance), class))| {
+                map.truth(truth, px.start + k * band, None, depth, instance, class)
+            });
         }
     }
 }
@@ -352,6 +355,8 @@ fn padded_row(width: u32) -> u32 {
 /// it was drawn.
 struct Planes<'a> {
     data: &'a [u8],
+    /// The eyes drawn.
+    eyes: [bool; 2],
     /// Bytes a row.
     row: usize,
     width: usize,
@@ -367,7 +372,7 @@ impl Planes<'_> {
 
     /// Whether eye `eye`'s depth and ids were read back.
     fn truth(&self, eye: usize) -> bool {
-        self.data.len() >= (eye * 3 + 3) * self.row * self.height
+        self.eyes[eye] && self.data.len() >= (eye * 3 + 3) * self.row * self.height
     }
 
     fn depth(&self, eye: usize) -> &[f32] {
@@ -378,15 +383,16 @@ impl Planes<'_> {
         bytemuck::cast_slice(self.plane(eye, 2))
     }
 
-    /// The planes as `frame`'s images (of the planes' size).
-    fn copy_to(&self, frame: &mut StereoFrame) {
+    /// Rows `rows` of the planes as those of `frame`'s images (of the planes' size).
+    fn copy_to(&self, rows: Range<usize>, frame: &mut StereoFrame) {
         let (w, row) = (self.width, self.row);
-        for (e, image) in [&mut frame.left, &mut frame.right].into_iter().enumerate() {
-            for ((src, rgb), grey) in self
-                .plane(e, 0)
+        let (bytes, px) = (rows.start * row..rows.end * row, rows.start * w..rows.end * w);
+        let images = [&mut frame.left, &mut frame.right].into_iter().enumerate();
+        for (e, image) in images.filter(|&(e, _)| self.eyes[e]) {
+            for ((src, rgb), grey) in self.plane(e, 0)[bytes.clone()]
                 .chunks_exact(row)
-                .zip(image.rgb.chunks_exact_mut(w * 3))
-                .zip(image.grey.chunks_exact_mut(w))
+                .zip(image.rgb[3 * px.start..3 * px.end].chunks_exact_mut(w * 3))
+                .zip(image.grey[px.clone()].chunks_exact_mut(w))
             {
                 for ((dst, g), px) in rgb.chunks_exact_mut(3).zip(grey).zip(src[..w * 4].chunks_exact(4)) {
                     dst.copy_from_slice(&px[..3]);
@@ -397,11 +403,14 @@ impl Planes<'_> {
                 continue;
             }
             // The depth target holds each f32's bits: a plain copy.
-            for (src, depth) in self.plane(e, 1).chunks_exact(row).zip(image.depth.chunks_exact_mut(w)) {
+            for (src, depth) in
+                self.plane(e, 1)[bytes.clone()].chunks_exact(row).zip(image.depth[px.clone()].chunks_exact_mut(w))
+            {
                 bytemuck::cast_slice_mut::<f32, u8>(depth).copy_from_slice(&src[..w * 4]);
             }
-            let rows = image.instance.chunks_exact_mut(w).zip(image.class.chunks_exact_mut(w));
-            for (src, (instance, class)) in self.plane(e, 2).chunks_exact(row).zip(rows) {
+            let ids_rows =
+                image.instance[px.clone()].chunks_exact_mut(w).zip(image.class[px.clone()].chunks_exact_mut(w));
+            for (src, (instance, class)) in self.plane(e, 2)[bytes.clone()].chunks_exact(row).zip(ids_rows) {
                 let ids: &[u32] = bytemuck::cast_slice(&src[..w * 4]);
                 for ((i, c), id) in instance.iter_mut().zip(class.iter_mut()).zip(ids) {
                     *i = (id & 0xffff) as u16;
@@ -718,6 +727,23 @@ impl Renderer {
         items: &[DrawItem],
         frame: &mut StereoFrame,
     ) {
+        self.render_rows(rigs, light, (position, rotation), items, 0..self.height as usize, [true; 2], frame);
+    }
+
+    /// [`Renderer::render`] of image rows `rows` alone, of the eyes `eyes` holds (the rest of
+    /// `frame`'s images kept): only what they show is drawn and read back, the same pixels as a
+    /// whole render's.
+    #[allow(clippy::too_many_arguments)]
+    pub(crate) fn render_rows(
+        &mut self,
+        rigs: &RigModel,
+        light: &Light,
+        (position, rotation): (Vec3, Quat),
+        items: &[DrawItem],
+        rows: Range<usize>,
+        eyes: [bool; 2],
+        frame: &mut StereoFrame,
+    ) {
         let rig = &rigs.physical;
         assert_eq!(
             (rig.intrinsics.width, rig.intrinsics.height),
@@ -726,13 +752,16 @@ impl Renderer {
         );
         let poses = rig.eye_poses(position, rotation);
         if rig.lens.distortion.is_none() {
-            self.draw(rig, light, &poses, items, |planes| planes.copy_to(frame));
+            self.draw(rig, light, &poses, items, rows.clone(), eyes, |planes| planes.copy_to(rows, frame));
         } else {
             let wide = match self.wide.take() {
                 Some(w) if w.rig == *rig => w,
                 _ => Wide::new(rig),
             };
-            self.draw(&wide.pinhole, light, &poses, items, |planes| wide.remap(planes, frame));
+            // The wide rows that the image's rows are resampled from.
+            let w = self.width as usize;
+            let source = wide.map.source_rows(rows.start * w..rows.end * w).unwrap_or(0..1);
+            self.draw(&wide.pinhole, light, &poses, items, source, eyes, |planes| wide.remap(planes, rows, frame));
             self.wide = Some(wide);
         }
         // The images are the physical rig's; the numbers on them are the calibration's.
@@ -742,14 +771,18 @@ impl Renderer {
         frame.left_pose = poses[0];
     }
 
-    /// Draws `items` from the eyes at `poses` through the pinhole `rig` and hands what it
-    /// reads back to `read`.
+    /// Draws `items` from the eyes at `poses` (those `drawn` holds) through the pinhole `rig`,
+    /// rows `rows` of its targets alone, and hands what it reads back to `read` (those rows of
+    /// those eyes fresh).
+    #[allow(clippy::too_many_arguments)]
     fn draw(
         &mut self,
         rig: &Rig,
         light: &Light,
         poses: &[glam::Affine3A; 2],
         items: &[DrawItem],
+        rows: Range<usize>,
+        drawn: [bool; 2],
         read: impl FnOnce(&Planes),
     ) {
         self.ensure_targets(rig.intrinsics.width, rig.intrinsics.height);
@@ -787,8 +820,11 @@ impl Renderer {
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
         let plane = self.padded_row as u64 * height as u64;
-        let planes = |e: usize| if e == 0 || self.right_truth { 3 } else { 1 };
-        for (e, eye) in self.eyes.iter().enumerate() {
+        let planes = |e: usize| match (drawn[e], e == 0 || self.right_truth) {
+            (false, _) => 0,
+            (true, truth) => 1 + 2 * truth as usize,
+        };
+        for (e, eye) in self.eyes.iter().enumerate().filter(|&(e, _)| drawn[e]) {
             let views = [&eye.color, &eye.depth, &eye.id].map(|t| t.create_view(&Default::default()));
             let clears = [
                 wgpu::Color { r: 0.55, g: 0.7, b: 0.9, a: 1.0 },
@@ -821,6 +857,7 @@ impl Renderer {
                 occlusion_query_set: None,
                 multiview_mask: None,
             });
+            pass.set_scissor_rect(0, rows.start as u32, width, rows.len() as u32);
             pass.set_bind_group(0, &eye.bind_group, &[]);
             pass.set_vertex_buffer(0, self.vertices.slice(..));
             pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
@@ -840,18 +877,19 @@ impl Renderer {
                     wgpu::TexelCopyTextureInfo {
                         texture: tex,
                         mip_level: 0,
-                        origin: wgpu::Origin3d::ZERO,
+                        origin: wgpu::Origin3d { x: 0, y: rows.start as u32, z: 0 },
                         aspect: wgpu::TextureAspect::All,
                     },
+                    // Where the rows lie in a whole plane.
                     wgpu::TexelCopyBufferInfo {
                         buffer: &self.readback,
                         layout: wgpu::TexelCopyBufferLayout {
-                            offset: plane * (e * 3 + k) as u64,
+                            offset: plane * (e * 3 + k) as u64 + rows.start as u64 * self.padded_row as u64,
                             bytes_per_row: Some(self.padded_row),
-                            rows_per_image: Some(height),
+                            rows_per_image: Some(rows.len() as u32),
                         },
                     },
-                    wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                    wgpu::Extent3d { width, height: rows.len() as u32, depth_or_array_layers: 1 },
                 );
             }
         }
@@ -864,7 +902,7 @@ impl Renderer {
         {
             let data = slice.get_mapped_range().expect("mapped readback buffer");
             let row = self.padded_row as usize;
-            read(&Planes { data: &data, row, width: width as usize, height: height as usize });
+            read(&Planes { data: &data, row, width: width as usize, height: height as usize, eyes: drawn });
         }
         self.readback.unmap();
     }

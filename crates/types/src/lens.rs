@@ -11,6 +11,7 @@
 use crate::Intrinsics;
 use glam::{DMat3, DQuat, DVec3};
 use parallax_scene::{DistortionModel, Sensor};
+use std::ops::Range;
 
 /// A lens's distortion.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -315,6 +316,16 @@ impl Remap {
     /// source point.
     pub fn nearest(&self, i: usize) -> Option<usize> {
         (self.at[i] != Remap::NONE).then_some(self.near[i] as usize)
+    }
+
+    /// The source rows that output pixels `outputs` read (bilinear and nearest), if any has
+    /// a source point.
+    pub fn source_rows(&self, outputs: Range<usize>) -> Option<Range<usize>> {
+        let rows = outputs.filter(|&i| self.at[i] != Remap::NONE).map(|i| {
+            let (at, near) = (self.at[i] as usize / self.pitch, self.near[i] as usize / self.pitch);
+            (at.min(near), (at + 1).max(near))
+        });
+        rows.reduce(|(a, b), (c, d)| (a.min(c), b.max(d))).map(|(first, last)| first..last + 1)
     }
 
     /// Resamples ground truth from the nearest source pixel into output pixels `first..` (as
