@@ -360,7 +360,9 @@ fn real_cameras(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow:
     let open = |scene: Scene| -> anyhow::Result<Camera> {
         let rigs = RigModel::of(&scene);
         let k = rigs.calibrated.intrinsics;
-        let renderer = Renderer::new(k.width, k.height, backend)?;
+        let mut renderer = Renderer::new(k.width, k.height, backend)?;
+        // As the loop's camera: the right eye's truth is not read back.
+        renderer.read_right_truth(false);
         Ok(Camera { raw: StereoFrame::new(&rigs.calibrated), scene, rigs, renderer, rectify: Rectify::default() })
     };
     let mut ideal = open(camera("")?)?;
