@@ -337,8 +337,8 @@ fn segmentation(
 
 /// The rig as real cameras are, on the 20-object scene, side by side with the ideal rig: a
 /// frame's render and the detector (rectification, learned float segmentation at 2 threads,
-/// stereo) for lenses with distortion, each frame of a lens beside one of the ideal rig (so
-/// that both see the machine's same moments); what a rolling shutter, an exposure and eye
+/// stereo) for lenses with distortion, in turns of a few frames with the ideal rig (so that
+/// both see the machine's same moments); what a rolling shutter, an exposure and eye
 /// skew cost the render (they multiply renders: [`parallax_render::exposure::renders`]).
 fn real_cameras(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     use parallax_detect::rectify::Rectify;

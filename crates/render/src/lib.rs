@@ -270,6 +270,8 @@ struct Wide {
     /// [`padded_row`] apart; none where no ray of the lens reaches it, e.g. beyond the fold of
     /// a k1 < 0 lens).
     map: Remap,
+    /// Per image row, the wide rows its pixels are resampled from (none: no ray reaches it).
+    sources: Vec<Option<Range<usize>>>,
 }
 
 impl Wide {
@@ -310,7 +312,14 @@ impl Wide {
             }
             _ => None,
         });
-        Wide { rig: *rig, pinhole, map }
+        let sources = (0..h).map(|r| map.source_rows(r * w..(r + 1) * w)).collect();
+        Wide { rig: *rig, pinhole, map, sources }
+    }
+
+    /// The wide rows that image rows `rows` are resampled from (a row at least).
+    fn source_rows(&self, rows: Range<usize>) -> Range<usize> {
+        let spans = self.sources[rows].iter().flatten();
+        spans.cloned().reduce(|a, b| a.start.min(b.start)..a.end.max(b.end)).unwrap_or(0..1)
     }
 
     /// The wide render, as read back, remapped into `frame`'s images (the right's truth only
@@ -758,9 +767,7 @@ impl Renderer {
                 Some(w) if w.rig == *rig => w,
                 _ => Wide::new(rig),
             };
-            // The wide rows that the image's rows are resampled from.
-            let w = self.width as usize;
-            let source = wide.map.source_rows(rows.start * w..rows.end * w).unwrap_or(0..1);
+            let source = wide.source_rows(rows.clone());
             self.draw(&wide.pinhole, light, &poses, items, source, eyes, |planes| wide.remap(planes, rows, frame));
             self.wide = Some(wide);
         }

@@ -288,7 +288,7 @@ impl Remap {
         sample: impl Fn(usize) -> Option<(f64, f64)>,
     ) -> Remap {
         debug_assert!(pitch >= width && pitch * height < Remap::NONE as usize / 4);
-        let mut map = Remap { at: Vec::with_capacity(n), near: vec![0; n], offset: vec![[0; 2]; n], pitch };
+        let mut map = Remap { at: vec![Remap::NONE; n], near: vec![0; n], offset: vec![[0; 2]; n], pitch };
         for i in 0..n {
             match sample(i) {
                 Some((u, v))
@@ -302,11 +302,11 @@ impl Remap {
                     // The last column and row sample with zero weight beyond them.
                     let (u0, v0) = ((u.floor() as usize).min(width - 2), (v.floor() as usize).min(height - 2));
                     let step = |d: f64| (d * Remap::STEPS as f64).round() as u16;
-                    map.at.push((v0 * pitch + u0) as u32);
+                    map.at[i] = (v0 * pitch + u0) as u32;
                     map.near[i] = (v.round() as usize * pitch + u.round() as usize) as u32;
                     map.offset[i] = [step(u - u0 as f64), step(v - v0 as f64)];
                 }
-                _ => map.at.push(Remap::NONE),
+                _ => {}
             }
         }
         map
