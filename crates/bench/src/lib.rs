@@ -213,6 +213,15 @@ fn stages(
         render * 1e3,
         render_cpu * 1e3
     )?;
+    // The same frame under a sun that casts shadows, and beneath a gradient sky.
+    let shadows = parallax_scene::Light { shadows: true, ..scene.light.clone() };
+    let sky = parallax_scene::Light { sky_zenith: [0.3, 0.5, 0.85], ..scene.light.clone() };
+    for (name, light) in [("with shadows", shadows), ("with a sky gradient", sky)] {
+        let lit = time(frames, || {
+            renderer.render(&RigModel::exact(*rig), &light, robot.position, robot.rotation, items, &mut scratch)
+        });
+        writeln!(out, "  {name:32} {:8.3} ms   ({:.2}x)", lit * 1e3, lit / render)?;
+    }
 
     let gathered = detector.gather(seg);
     let segment = time(frames, || {

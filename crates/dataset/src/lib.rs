@@ -63,6 +63,7 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
         sun_elevation_deg: rng.random_range(20.0..80.0),
         ambient: rng.random_range(0.25..0.5),
         sun: rng.random_range(0.4..0.8),
+        ..Light::default()
     };
     let g = rng.random_range(0.3..0.6);
     scene.ground.material = Material {

@@ -20,6 +20,13 @@
 //! [`exposure`] composes a frame that takes time (rolling shutter, exposure, eye skew) from
 //! renders at sub-frame instants. The frame is raw then: the detector rectifies it.
 //!
+//! Light: a directional sun (direction, intensity, colour) with Lambert shading over an
+//! ambient term, under a flat or gradient sky; with `[light] shadows` the sun's depth map is
+//! rendered first each frame (an orthographic view along the sunlight fitted to both eyes'
+//! views out to `shadow_distance_m`, the ground left out as it shadows nothing) and each
+//! pixel looks itself up in it, 2 × 2 texels filtered. A scene without shadows or a coloured
+//! sun is drawn by pipelines compiled without them (the shader's `full_sun` constant).
+//!
 //! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
 //! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.
 
@@ -192,6 +199,11 @@ struct EyeUniform {
     forward: [f32; 4],
     sun: [f32; 4],
     light: [f32; 4],
+    sun_color: [f32; 4],
+    shadow: [[f32; 4]; 4],
+    inverse_view_proj: [[f32; 4]; 4],
+    sky_horizon: [f32; 4],
+    sky_zenith: [f32; 4],
 }
 
 /// A vertex in the world frame with its object's material: every object goes into one
@@ -212,6 +224,11 @@ const DEPTH_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const ID_FORMAT: wgpu::TextureFormat = wgpu::TextureFormat::R32Uint;
 const NEAR: f32 = 0.05;
 const FAR: f32 = 1000.0;
+/// Texels across the sun's square shadow map.
+const SHADOW_TEXELS: u32 = 1024;
+/// How far toward the sun, beyond what the cameras see, the shadow map still takes in
+/// objects that cast shadows into the view (m).
+const SHADOW_CASTERS_M: f32 = 200.0;
 
 struct EyeTargets {
     color: wgpu::Texture,
@@ -231,6 +248,18 @@ pub struct Renderer {
     /// truth is not read back.
     /// `[back faces culled, two-sided][all targets, colour alone]`.
     pipelines: [[wgpu::RenderPipeline; 2]; 2],
+    /// The same with the sun's colour and shadows (the shader's `full_sun`), built when a
+    /// scene first asks for them.
+    sun_pipelines: Option<[[wgpu::RenderPipeline; 2]; 2]>,
+    shader: wgpu::ShaderModule,
+    layout: wgpu::PipelineLayout,
+    /// The sky gradient where nothing was drawn: `[all targets, colour alone]`.
+    sky: [wgpu::RenderPipeline; 2],
+    /// The sun's depth map for shadows (depth only, from [`sun_view`]).
+    shadow_pipeline: wgpu::RenderPipeline,
+    shadow_map: wgpu::TextureView,
+    /// The shadow map and its comparison sampler, as the colour passes read them.
+    shadow_group: wgpu::BindGroup,
     /// The unit meshes, in [`Unit::ALL`]'s order.
     meshes: Vec<MeshData>,
     /// Flat-shaded scene meshes, built once per mesh (the Arc keeps the key alive).
@@ -247,6 +276,9 @@ pub struct Renderer {
     index_data: Vec<u32>,
     /// Indices of the items drawn with back faces culled (the first ones in `index_data`).
     culled_indices: u32,
+    /// The ground plane's indices (the last culled ones; empty without one): the sun's pass
+    /// leaves it out, as it shadows nothing.
+    ground_indices: Range<u32>,
     readback: wgpu::Buffer,
     /// Read back the right eye's depth and ids too ([`Renderer::read_right_truth`]).
     right_truth: bool,
@@ -352,6 +384,69 @@ impl Wide {
             });
         }
     }
+}
+
+/// The colour passes' targets: colour, depth and ids (the first alone: colour only).
+const ALL_TARGETS: [Option<wgpu::ColorTargetState>; 3] = [target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)];
+
+const fn target(format: wgpu::TextureFormat) -> Option<wgpu::ColorTargetState> {
+    Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL })
+}
+
+const VERTEX_ATTRIBUTES: [wgpu::VertexAttribute; 6] = wgpu::vertex_attr_array![
+    0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32, 4 => Float32x4, 5 => Uint32x4
+];
+
+/// How [`WorldVertex`]es lie in the vertex buffer.
+fn vertex_layout() -> wgpu::VertexBufferLayout<'static> {
+    wgpu::VertexBufferLayout {
+        array_stride: std::mem::size_of::<WorldVertex>() as u64,
+        step_mode: wgpu::VertexStepMode::Vertex,
+        attributes: &VERTEX_ATTRIBUTES,
+    }
+}
+
+/// The colour passes' pipelines, `[back faces culled, two-sided][all targets, colour alone]`,
+/// with the sun's colour and shadows (`full_sun`) or without.
+fn colour_pipelines(
+    device: &wgpu::Device,
+    shader: &wgpu::ShaderModule,
+    layout: &wgpu::PipelineLayout,
+    full_sun: bool,
+) -> [[wgpu::RenderPipeline; 2]; 2] {
+    let constants = [("full_sun", full_sun as u32 as f64)];
+    let options = wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() };
+    let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>], cull_mode| {
+        device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some(entry_point),
+            layout: Some(layout),
+            vertex: wgpu::VertexState {
+                module: shader,
+                entry_point: Some("vs_main"),
+                compilation_options: options.clone(),
+                buffers: &[Some(vertex_layout())],
+            },
+            primitive: wgpu::PrimitiveState { cull_mode, ..Default::default() },
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                bias: Default::default(),
+            }),
+            multisample: Default::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: shader,
+                entry_point: Some(entry_point),
+                compilation_options: options.clone(),
+                targets,
+            }),
+            multiview_mask: None,
+            cache: None,
+        })
+    };
+    [Some(wgpu::Face::Back), None]
+        .map(|cull| [pipeline("fs_main", &ALL_TARGETS, cull), pipeline("fs_color", &ALL_TARGETS[..1], cull)])
 }
 
 /// A target row's bytes in the readback buffer: 4 a pixel, padded to 256.
@@ -493,34 +588,56 @@ impl Renderer {
                 count: None,
             }],
         });
+        let shadow_layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some("shadow map"),
+            entries: &[
+                wgpu::BindGroupLayoutEntry {
+                    binding: 0,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Depth,
+                        view_dimension: wgpu::TextureViewDimension::D2,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 1,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
+                    count: None,
+                },
+            ],
+        });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
             label: Some("parallax"),
+            bind_group_layouts: &[Some(&bind_layout), Some(&shadow_layout)],
+            immediate_size: 0,
+        });
+        let sun_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("sun"),
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
-        let vertex_attrs = wgpu::vertex_attr_array![
-            0 => Float32x3, 1 => Float32x3, 2 => Float32x3, 3 => Float32, 4 => Float32x4, 5 => Uint32x4
-        ];
-        let target = |format| Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL });
-        let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>], cull_mode| {
+        let pipelines = colour_pipelines(&device, &shader, &layout, false);
+        let all = ALL_TARGETS;
+        let vertex_buffers = [Some(vertex_layout())];
+        // Drawn last, at the far plane: only where the depth buffer is still clear.
+        let sky = [("fs_sky", &all[..]), ("fs_sky_color", &all[..1])].map(|(entry_point, targets)| {
             device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
                 label: Some(entry_point),
                 layout: Some(&layout),
                 vertex: wgpu::VertexState {
                     module: &shader,
-                    entry_point: Some("vs_main"),
+                    entry_point: Some("vs_sky"),
                     compilation_options: Default::default(),
-                    buffers: &[Some(wgpu::VertexBufferLayout {
-                        array_stride: std::mem::size_of::<WorldVertex>() as u64,
-                        step_mode: wgpu::VertexStepMode::Vertex,
-                        attributes: &vertex_attrs,
-                    })],
+                    buffers: &[],
                 },
-                primitive: wgpu::PrimitiveState { cull_mode, ..Default::default() },
+                primitive: Default::default(),
                 depth_stencil: Some(wgpu::DepthStencilState {
                     format: wgpu::TextureFormat::Depth32Float,
-                    depth_write_enabled: Some(true),
-                    depth_compare: Some(wgpu::CompareFunction::Less),
+                    depth_write_enabled: Some(false),
+                    depth_compare: Some(wgpu::CompareFunction::LessEqual),
                     stencil: Default::default(),
                     bias: Default::default(),
                 }),
@@ -534,10 +651,58 @@ impl Renderer {
                 multiview_mask: None,
                 cache: None,
             })
-        };
-        let all = [target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)];
-        let pipelines = [Some(wgpu::Face::Back), None]
-            .map(|cull| [pipeline("fs_main", &all, cull), pipeline("fs_color", &[target(COLOR_FORMAT)], cull)]);
+        });
+        let shadow_pipeline = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("sun"),
+            layout: Some(&sun_layout),
+            vertex: wgpu::VertexState {
+                module: &shader,
+                entry_point: Some("vs_shadow"),
+                compilation_options: Default::default(),
+                buffers: &vertex_buffers,
+            },
+            primitive: Default::default(),
+            depth_stencil: Some(wgpu::DepthStencilState {
+                format: wgpu::TextureFormat::Depth32Float,
+                depth_write_enabled: Some(true),
+                depth_compare: Some(wgpu::CompareFunction::Less),
+                stencil: Default::default(),
+                // Surfaces at a grazing angle to the sun need more: the normal offset (shader).
+                bias: wgpu::DepthBiasState { constant: 2, slope_scale: 2.0, clamp: 0.0 },
+            }),
+            multisample: Default::default(),
+            fragment: None,
+            multiview_mask: None,
+            cache: None,
+        });
+        let shadow_map = device
+            .create_texture(&wgpu::TextureDescriptor {
+                label: Some("shadow map"),
+                size: wgpu::Extent3d { width: SHADOW_TEXELS, height: SHADOW_TEXELS, depth_or_array_layers: 1 },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: wgpu::TextureFormat::Depth32Float,
+                usage: wgpu::TextureUsages::RENDER_ATTACHMENT | wgpu::TextureUsages::TEXTURE_BINDING,
+                view_formats: &[],
+            })
+            .create_view(&Default::default());
+        // 2 × 2 texels compared and filtered: shadow edges without stair steps.
+        let shadow_sampler = device.create_sampler(&wgpu::SamplerDescriptor {
+            label: Some("shadow map"),
+            mag_filter: wgpu::FilterMode::Linear,
+            min_filter: wgpu::FilterMode::Linear,
+            compare: Some(wgpu::CompareFunction::LessEqual),
+            ..Default::default()
+        });
+        let shadow_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some("shadow map"),
+            layout: &shadow_layout,
+            entries: &[
+                wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&shadow_map) },
+                wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&shadow_sampler) },
+            ],
+        });
 
         let meshes = Unit::ALL.map(Unit::mesh).to_vec();
 
@@ -548,6 +713,13 @@ impl Renderer {
             device,
             queue,
             pipelines,
+            sun_pipelines: None,
+            shader,
+            layout,
+            sky,
+            shadow_pipeline,
+            shadow_map,
+            shadow_group,
             meshes,
             scene_meshes: Vec::new(),
             eyes,
@@ -559,6 +731,7 @@ impl Renderer {
             vertex_data: Vec::new(),
             index_data: Vec::new(),
             culled_indices: 0,
+            ground_indices: 0..0,
             readback,
             right_truth: true,
             padded_row,
@@ -648,6 +821,7 @@ impl Renderer {
         // Meshes no item holds any more (an earlier scene's) are forgotten.
         self.scene_meshes.retain(|(k, _)| std::sync::Arc::strong_count(k) > 1);
         self.culled_indices = 0;
+        self.ground_indices = 0..0;
         for (k, item) in items.iter().enumerate() {
             if k == culled {
                 self.culled_indices = self.index_data.len() as u32;
@@ -688,7 +862,11 @@ impl Renderer {
                     info,
                 }
             }));
+            let start = self.index_data.len() as u32;
             self.index_data.extend(m.indices.iter().map(|i| i + base));
+            if item.mesh == Mesh::Unit(Unit::Plane) {
+                self.ground_indices = start..self.index_data.len() as u32;
+            }
         }
         if culled >= items.len() {
             self.culled_indices = self.index_data.len() as u32;
@@ -796,13 +974,22 @@ impl Renderer {
         let (width, height) = self.target;
         let [sx, sy, sz] = light.sun_direction();
         let sun = Vec3::new(sx as f32, sy as f32, sz as f32);
+        let (shadow, texel) = if light.shadows { sun_view(sun, rig, poses, light.shadow_distance_m as f32) } else { (Mat4::ZERO, 0.0) };
+        let rgb = |c: [f64; 3]| [c[0] as f32, c[1] as f32, c[2] as f32, 0.0];
+        let sun_color = rgb(light.sun_color);
         for (eye, pose) in self.eyes.iter().zip(poses) {
+            let view_proj = projection(&rig.intrinsics) * Mat4::from(pose.inverse());
             let u = EyeUniform {
-                view_proj: (projection(&rig.intrinsics) * Mat4::from(pose.inverse())).to_cols_array_2d(),
+                view_proj: view_proj.to_cols_array_2d(),
                 position: Vec3::from(pose.translation).extend(1.0).to_array(),
                 forward: Vec3::from(pose.matrix3.z_axis).normalize().extend(0.0).to_array(),
                 sun: sun.extend(0.0).to_array(),
-                light: [light.ambient as f32, light.sun as f32, NEAR, 0.0],
+                light: [light.ambient as f32, light.sun as f32, NEAR, light.shadows as u32 as f32],
+                sun_color: [sun_color[0], sun_color[1], sun_color[2], texel],
+                shadow: shadow.to_cols_array_2d(),
+                inverse_view_proj: view_proj.inverse().to_cols_array_2d(),
+                sky_horizon: rgb(light.sky_horizon),
+                sky_zenith: rgb(light.sky_zenith),
             };
             self.queue.write_buffer(&eye.uniform, 0, bytemuck::bytes_of(&u));
         }
@@ -826,6 +1013,32 @@ impl Renderer {
         let index_count = self.index_data.len() as u32;
 
         let mut encoder = self.device.create_command_encoder(&Default::default());
+        if light.shadows {
+            let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+                label: Some("sun"),
+                color_attachments: &[],
+                depth_stencil_attachment: Some(wgpu::RenderPassDepthStencilAttachment {
+                    view: &self.shadow_map,
+                    depth_ops: Some(wgpu::Operations { load: wgpu::LoadOp::Clear(1.0), store: wgpu::StoreOp::Store }),
+                    stencil_ops: None,
+                }),
+                timestamp_writes: None,
+                occlusion_query_set: None,
+                multiview_mask: None,
+            });
+            pass.set_pipeline(&self.shadow_pipeline);
+            pass.set_bind_group(0, &self.eyes[0].bind_group, &[]);
+            pass.set_vertex_buffer(0, self.vertices.slice(..));
+            pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
+            for range in [0..self.ground_indices.start, self.ground_indices.end..index_count] {
+                pass.draw_indexed(range, 0, 0..1);
+            }
+        }
+        let gradient = light.sky_horizon != light.sky_zenith;
+        let full_sun = light.shadows || light.sun_color != [1.0; 3];
+        if full_sun && self.sun_pipelines.is_none() {
+            self.sun_pipelines = Some(colour_pipelines(&self.device, &self.shader, &self.layout, true));
+        }
         let plane = self.padded_row as u64 * height as u64;
         let planes = |e: usize| match (drawn[e], e == 0 || self.right_truth) {
             (false, _) => 0,
@@ -833,8 +1046,9 @@ impl Renderer {
         };
         for (e, eye) in self.eyes.iter().enumerate().filter(|&(e, _)| drawn[e]) {
             let views = [&eye.color, &eye.depth, &eye.id].map(|t| t.create_view(&Default::default()));
+            let [r, g, b] = light.sky_horizon;
             let clears = [
-                wgpu::Color { r: 0.55, g: 0.7, b: 0.9, a: 1.0 },
+                wgpu::Color { r, g, b, a: 1.0 },
                 wgpu::Color { r: f32::INFINITY.to_bits() as f64, g: 0.0, b: 0.0, a: 0.0 },
                 wgpu::Color::TRANSPARENT,
             ];
@@ -866,16 +1080,21 @@ impl Renderer {
             });
             pass.set_scissor_rect(0, rows.start as u32, width, rows.len() as u32);
             pass.set_bind_group(0, &eye.bind_group, &[]);
+            pass.set_bind_group(1, &self.shadow_group, &[]);
             pass.set_vertex_buffer(0, self.vertices.slice(..));
             pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
             let targets = (planes(e) == 1) as usize;
-            for (pipelines, range) in
-                self.pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count])
+            let pipelines = if full_sun { self.sun_pipelines.as_ref().expect("built above") } else { &self.pipelines };
+            for (pipelines, range) in pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count])
             {
                 if !range.is_empty() {
                     pass.set_pipeline(&pipelines[targets]);
                     pass.draw_indexed(range, 0, 0..1);
                 }
+            }
+            if gradient {
+                pass.set_pipeline(&self.sky[targets]);
+                pass.draw(0..3, 0..1);
             }
         }
         for (e, eye) in self.eyes.iter().enumerate() {
@@ -913,6 +1132,34 @@ impl Renderer {
         }
         self.readback.unmap();
     }
+}
+
+/// The sun's view for the shadow map, and its texel size (m): an orthographic projection
+/// along the sunlight (toward `-sun`) that holds both eyes' views (at `poses`, through `rig`)
+/// out to `distance` metres, and everything up to [`SHADOW_CASTERS_M`] beyond them toward the
+/// sun. Its square is snapped to whole texels in the sun's frame, so that a shadow edge does
+/// not crawl from frame to frame as the robot moves.
+fn sun_view(sun: Vec3, rig: &Rig, poses: &[glam::Affine3A; 2], distance: f32) -> (Mat4, f32) {
+    let up = if sun.z.abs() < 0.99 { Vec3::Z } else { Vec3::X };
+    let view = glam::camera::rh::view::look_to_mat4(Vec3::ZERO, -sun, up);
+    let k = &rig.intrinsics;
+    let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
+    for pose in poses {
+        for z in [NEAR, distance] {
+            for (u, v) in [(0.0, 0.0), (k.width as f32, 0.0), (0.0, k.height as f32), (k.width as f32, k.height as f32)] {
+                let camera = Vec3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
+                let p = view.transform_point3(pose.transform_point3(camera));
+                (lo, hi) = (lo.min(p), hi.max(p));
+            }
+        }
+    }
+    // Looking along -z: the sun side is +z.
+    hi.z += SHADOW_CASTERS_M;
+    let texel = (hi.x - lo.x).max(hi.y - lo.y) / (SHADOW_TEXELS - 2) as f32;
+    let x0 = (lo.x / texel).floor() * texel;
+    let y0 = (lo.y / texel).floor() * texel;
+    let side = texel * SHADOW_TEXELS as f32;
+    (glam::camera::rh::proj::directx::orthographic(x0, x0 + side, y0, y0 + side, -hi.z, -lo.z) * view, texel)
 }
 
 /// clip ← optical frame for OpenCV intrinsics (pixel centres at integers, y down).

@@ -14,10 +14,26 @@ struct Eye {
     forward: vec4<f32>,
     // unit vector toward the sun (xyz)
     sun: vec4<f32>,
-    // ambient (x) and sun (y) light, near plane (z, metres)
+    // ambient (x) and sun (y) light, near plane (z, metres), shadows on (w = 1) or off (0)
     light: vec4<f32>,
+    // the sunlight's colour (rgb); the shadow map's texel size in the world (w, metres)
+    sun_color: vec4<f32>,
+    // shadow-map clip <- world (an orthographic view along the sunlight)
+    shadow: mat4x4<f32>,
+    // world <- clip, for the sky's view rays
+    inverse_view_proj: mat4x4<f32>,
+    // the sky's colour at the horizon and straight up (rgb)
+    sky_horizon: vec4<f32>,
+    sky_zenith: vec4<f32>,
 };
 @group(0) @binding(0) var<uniform> eye: Eye;
+// Whether the pipeline shades with the sun's colour and shadows: a pipeline constant, so that
+// a pipeline for a white sun without shadows compiles to the shading it had before them (on
+// llvmpipe the shadow lookup's code costs ~2 ms a frame even where it is branched around).
+override full_sun: bool = false;
+// The sun's depth map (what it sees first along each of its rays), for shadows.
+@group(1) @binding(0) var shadow_map: texture_depth_2d;
+@group(1) @binding(1) var shadow_sampler: sampler_comparison;
 
 // Vertices arrive already in the world frame (the CPU merges every object into one draw).
 struct VertexIn {
@@ -37,12 +53,15 @@ struct VertexOut {
     @builtin(position) clip: vec4<f32>,
     // depth along the optical axis: affine in the world position, so interpolation is exact
     @location(0) depth: f32,
-    // Lambert lighting of the (flat or smooth) surface
-    @location(1) light: f32,
+    // Lambert lighting of the (flat or smooth) surface: ambient + sun (x), the sun's part (y)
+    @location(1) light: vec2<f32>,
     @location(2) tex: vec3<f32>,
     @location(3) @interpolate(flat) feature: f32,
     @location(4) @interpolate(flat) color: vec4<f32>,
     @location(5) @interpolate(flat) info: vec4<u32>,
+    // where the surface is looked up in the shadow map: its world position moved off the
+    // surface along its normal by 3/4 of a texel, so that it does not shadow itself
+    @location(6) shadow_at: vec3<f32>,
 };
 
 @vertex
@@ -50,12 +69,34 @@ fn vs_main(v: VertexIn) -> VertexOut {
     var out: VertexOut;
     out.clip = eye.view_proj * vec4<f32>(v.position, 1.0);
     out.depth = dot(v.position - eye.position.xyz, eye.forward.xyz);
-    out.light = eye.light.x + eye.light.y * max(dot(normalize(v.normal), eye.sun.xyz), 0.0);
+    let n = normalize(v.normal);
+    let sun = eye.light.y * max(dot(n, eye.sun.xyz), 0.0);
+    out.light = vec2<f32>(eye.light.x + sun, sun);
     out.tex = v.tex;
     out.feature = v.feature;
     out.color = v.color;
     out.info = v.info;
+    out.shadow_at = v.position + n * (0.75 * eye.sun_color.w);
     return out;
+}
+
+// The sun's view for the shadow map: depth only.
+@vertex
+fn vs_shadow(v: VertexIn) -> @builtin(position) vec4<f32> {
+    return eye.shadow * vec4<f32>(v.position, 1.0);
+}
+
+// How much of the sun reaches world point `p` (0 in shadow, 1 lit; 2 x 2 texels filtered).
+fn sunlit(p: vec3<f32>) -> f32 {
+    if (eye.light.w == 0.0) {
+        return 1.0;
+    }
+    let s = eye.shadow * vec4<f32>(p, 1.0);
+    let uv = vec2<f32>(0.5 + 0.5 * s.x, 0.5 - 0.5 * s.y);
+    if (any(uv < vec2<f32>(0.0)) || any(uv > vec2<f32>(1.0)) || s.z > 1.0) {
+        return 1.0;
+    }
+    return textureSampleCompareLevel(shadow_map, shadow_sampler, uv, s.z);
 }
 
 // A cheap integer hash of a lattice cell: good enough for texture, 6 integer operations.
@@ -124,7 +165,12 @@ fn shade(in: VertexOut, front: bool) -> FragOut {
         let inside = c.x >= 0 && c.x < 10 && c.y >= 0 && c.y < 7;
         albedo = in.color.rgb * select(1.0, f32((c.x + c.y + 1) & 1), inside);
     }
-    let rgb = albedo * in.light;
+    // Ambient + sun, less the sun where it is shadowed, in its colour: exactly `in.light.x`
+    // for a white sun without shadows.
+    var rgb = albedo * in.light.x;
+    if (full_sun) {
+        rgb = albedo * (in.light.x - in.light.y * (vec3<f32>(1.0) - eye.sun_color.rgb * sunlit(in.shadow_at)));
+    }
     var out: FragOut;
     out.color = vec4<f32>(rgb, 1.0);
     out.depth = bitcast<u32>(in.depth);
@@ -153,4 +199,34 @@ struct ColorOut {
 @fragment
 fn fs_color(in: VertexOut, @builtin(front_facing) front: bool) -> ColorOut {
     return ColorOut(shade(in, front).color);
+}
+
+// The sky, where nothing was drawn (depth test at the far plane): a gradient from the
+// horizon's colour to the zenith's by the view ray's elevation. One triangle covers the view.
+struct SkyOut {
+    @builtin(position) clip: vec4<f32>,
+    @location(0) ndc: vec2<f32>,
+};
+
+@vertex
+fn vs_sky(@builtin(vertex_index) i: u32) -> SkyOut {
+    let xy = vec2<f32>(f32(i32(i & 1u) * 4 - 1), f32(i32(i >> 1u) * 4 - 1));
+    return SkyOut(vec4<f32>(xy, 1.0, 1.0), xy);
+}
+
+fn sky(ndc: vec2<f32>) -> vec4<f32> {
+    let far = eye.inverse_view_proj * vec4<f32>(ndc, 1.0, 1.0);
+    let ray = normalize(far.xyz / far.w - eye.position.xyz);
+    return vec4<f32>(mix(eye.sky_horizon.rgb, eye.sky_zenith.rgb, clamp(ray.z, 0.0, 1.0)), 1.0);
+}
+
+@fragment
+fn fs_sky(in: SkyOut) -> FragOut {
+    // What the cleared targets hold: no depth (infinity), no ids.
+    return FragOut(sky(in.ndc), 0x7f800000u, 0u);
+}
+
+@fragment
+fn fs_sky_color(in: SkyOut) -> ColorOut {
+    return ColorOut(sky(in.ndc));
 }

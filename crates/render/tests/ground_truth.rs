@@ -246,3 +246,131 @@ fn the_frame_carries_the_calibrated_rig_and_the_images_the_physical_one() {
     assert_eq!((stamped.left.rgb == physical.left.rgb, stamped.right.rgb == physical.right.rgb), (true, true));
     assert_eq!((physical.intrinsics, physical.baseline), (rigs.physical.intrinsics, rigs.physical.baseline));
 }
+
+/// The world point a left pixel shows, from its true depth (robot at the origin, as [`render`]).
+fn world_point(rig: &Rig, scene: &Scene, f: &StereoFrame, i: usize) -> Vec3 {
+    let k = rig.intrinsics;
+    let (u, v, z) = ((i % k.width as usize) as f32, (i / k.width as usize) as f32, f.left.depth[i]);
+    let camera = Vec3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
+    let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
+    rig.eye_poses(robot, Quat::IDENTITY)[0].transform_point3(camera)
+}
+
+/// Whether the ray from `p` toward the sun `s` meets one of the axis-aligned boxes
+/// `(min, max)` (slab test, from 2 mm on).
+fn sun_blocked(p: Vec3, s: Vec3, boxes: &[(Vec3, Vec3)]) -> bool {
+    boxes.iter().any(|&(lo, hi)| {
+        let (a, b) = ((lo - p) / s, (hi - p) / s);
+        let (near, far) = (a.min(b).max_element(), a.max(b).min_element());
+        far >= near.max(2e-3)
+    })
+}
+
+/// Shadows where geometry puts them: every ground and box pixel whose sunward ray meets a
+/// box (worked out here by a ray–box test) keeps only the ambient light, every other pixel
+/// facing the sun gets ambient + sun·cos; on the ground and on an object (a box in a wall's
+/// shadow). Pixels within 8 cm of a shadow's edge (a few shadow-map texels) are not judged.
+#[test]
+fn the_sun_casts_the_shadows_geometry_says() {
+    // The sun ahead and to the left: shadows fall toward the cameras and to the right, the
+    // wall's across the second box's face that looks left.
+    let scene_text = "[light]\nshadows = true\nsun_azimuth_deg = 30\nsun_elevation_deg = 35\nambient = 0.3\nsun = 0.7\n\
+        [ground]\nmaterial = { color = [0.5, 0.5, 0.5], texture = \"none\", contrast = 0 }\n\
+        [[obstacle]]\nshape = \"box\"\nsize = [0.6, 0.6, 1.5]\nat = [5, 1]\nmaterial = { color = [0.8, 0.6, 0.4], texture = \"none\", contrast = 0 }\n\
+        [[obstacle]]\nshape = \"wall\"\nsize = [0.2, 2, 2.5]\nat = [11.4, -0.8]\nmaterial = { color = [0.6, 0.6, 0.6], texture = \"none\", contrast = 0 }\n\
+        [[obstacle]]\nshape = \"box\"\nsize = [0.8, 0.8, 0.8]\nat = [10, -2]\nmaterial = { color = [0.3, 0.7, 0.5], texture = \"none\", contrast = 0 }\n";
+    let (scene, rig, f) = render(scene_text);
+    let [sx, sy, sz] = scene.light.sun_direction();
+    let s = Vec3::new(sx as f32, sy as f32, sz as f32);
+    let boxes: Vec<(Vec3, Vec3)> = scene
+        .obstacles
+        .iter()
+        .map(|o| {
+            let (p, h) = (o.start_position(), o.geometry().half_extents());
+            let c = Vec3::new(p[0] as f32, p[1] as f32, h[2] as f32);
+            let h = Vec3::new(h[0] as f32, h[1] as f32, h[2] as f32);
+            (c - h, c + h)
+        })
+        .collect();
+    let (ambient, sun) = (scene.light.ambient as f32, scene.light.sun as f32);
+    let (mut judged, mut shadowed, mut shadowed_on_boxes, mut wrong) = (0, 0, 0, Vec::new());
+    for i in 0..f.left.depth.len() {
+        let (c, d) = (f.left.class[i], f.left.depth[i]);
+        if !d.is_finite() || d > 40.0 || (c != class::GROUND && c != class::BOX) {
+            continue;
+        }
+        let p = world_point(&rig, &scene, &f, i);
+        // The surface's normal and albedo.
+        let (n, albedo) = if c == class::GROUND {
+            (Vec3::Z, scene.ground.material.color)
+        } else {
+            let (lo, hi) = boxes[f.left.instance[i] as usize - 1];
+            let centre = (lo + hi) / 2.0;
+            let q = (p - centre) / ((hi - lo) / 2.0);
+            let axis = q.abs().max_element();
+            if q.abs().cmpgt(Vec3::splat(axis - 0.02)).bitmask().count_ones() > 1 {
+                continue; // an edge between two faces
+            }
+            let n = Vec3::select(q.abs().cmpge(Vec3::splat(axis)), q.signum(), Vec3::ZERO);
+            (n, scene.obstacles[f.left.instance[i] as usize - 1].material.color)
+        };
+        let cos = n.dot(s).max(0.0);
+        if cos == 0.0 {
+            continue;
+        }
+        // Decided only if every point 8 cm around agrees (in the surface's plane).
+        let (t1, t2) = (n.any_orthonormal_pair().0 * 0.08, n.any_orthonormal_pair().1 * 0.08);
+        let verdicts: Vec<bool> = [Vec3::ZERO, t1, -t1, t2, -t2, t1 + t2, t1 - t2, t2 - t1, -t1 - t2]
+            .iter()
+            .map(|&o| sun_blocked(p + o + n * 1e-3, s, &boxes))
+            .collect();
+        if verdicts.iter().any(|&v| v != verdicts[0]) {
+            continue;
+        }
+        let light = if verdicts[0] { ambient } else { ambient + sun * cos };
+        judged += 1;
+        if verdicts[0] {
+            shadowed += 1;
+            shadowed_on_boxes += (c == class::BOX) as usize;
+        }
+        for ch in 0..3 {
+            let want = (albedo[ch] as f32 * light * 255.0).round();
+            let got = f.left.rgb[3 * i + ch] as f32;
+            if (got - want).abs() > 1.0 {
+                wrong.push((i, ch, got, want, verdicts[0]));
+            }
+        }
+    }
+    assert!(judged > 100_000, "{judged} pixels judged");
+    eprintln!("{judged} judged, {shadowed} shadowed ({shadowed_on_boxes} on boxes), {} wrong", wrong.len());
+    assert!(shadowed > 3_000 && shadowed_on_boxes > 300, "{shadowed} shadowed pixels, {shadowed_on_boxes} on boxes");
+    assert!(wrong.len() * 1000 < judged, "{} of {judged} pixels lit wrongly, e.g. {:?}", wrong.len(), &wrong[..wrong.len().min(5)]);
+}
+
+/// The sky is the gradient between its horizon and zenith colours by each view ray's
+/// elevation; the flat default sky is the clear colour, as before shadows and gradients.
+#[test]
+fn the_sky_is_a_gradient_by_elevation() {
+    let (scene, rig, f) = render("[light]\nsky_horizon = [0.9, 0.8, 0.7]\nsky_zenith = [0.1, 0.3, 0.8]\n[rig]\npitch_deg = -30\n");
+    let k = rig.intrinsics;
+    let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
+    let pose = rig.eye_poses(robot, Quat::IDENTITY)[0];
+    let mut sky = 0;
+    for i in (0..f.left.class.len()).step_by(97) {
+        if f.left.class[i] != class::NONE {
+            continue;
+        }
+        sky += 1;
+        let (u, v) = ((i % k.width as usize) as f32, (i / k.width as usize) as f32);
+        let ray = pose.transform_vector3(Vec3::new((u - k.cx) / k.fx, (v - k.cy) / k.fy, 1.0)).normalize();
+        for ch in 0..3 {
+            let (h, z) = (scene.light.sky_horizon[ch] as f32, scene.light.sky_zenith[ch] as f32);
+            let want = ((h + (z - h) * ray.z.clamp(0.0, 1.0)) * 255.0).round();
+            let got = f.left.rgb[3 * i + ch] as f32;
+            assert!((got - want).abs() <= 1.0, "pixel {i} channel {ch}: {got} vs {want}");
+        }
+    }
+    assert!(sky > 1000, "{sky} sky pixels checked");
+    let (_, _, flat) = render("");
+    assert_eq!(&flat.left.rgb[..3], &[140, 178, 230], "the default sky");
+}

@@ -184,6 +184,14 @@ impl Scene {
         if !(0.0..=2.0).contains(&l.sun) {
             return bad(vec![Key("light"), Key("sun")], "must be in [0, 2]");
         }
+        for (key, rgb) in [("sun_color", l.sun_color), ("sky_horizon", l.sky_horizon), ("sky_zenith", l.sky_zenith)] {
+            if rgb.iter().any(|c| !(0.0..=1.0).contains(c)) {
+                return bad(vec![Key("light"), Key(key)], "components must be in [0, 1]");
+            }
+        }
+        if !(l.shadow_distance_m.is_finite() && (1.0..=1000.0).contains(&l.shadow_distance_m)) {
+            return bad(vec![Key("light"), Key("shadow_distance_m")], "must be between 1 and 1000 m");
+        }
 
         for (i, o) in self.obstacles.iter().enumerate() {
             let at = |k: &'static str| vec![Key("obstacle"), Index(i), Key(k)];

@@ -114,7 +114,8 @@ impl Default for Ground {
     }
 }
 
-/// Scene lighting: one directional sun plus ambient light (Lambert shading).
+/// Scene lighting: one directional sun plus ambient light (Lambert shading), optionally
+/// casting shadows, under a sky.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Light {
@@ -126,14 +127,42 @@ pub struct Light {
     pub ambient: f64,
     /// Extra light on a surface facing the sun.
     pub sun: f64,
+    /// The sunlight's colour (linear RGB, each in `[0, 1]`): `sun` is its intensity.
+    pub sun_color: [f64; 3],
+    /// Whether the sun casts shadows (shadow mapping): a surface the sun cannot see keeps
+    /// only the ambient light, on the ground and on objects alike, up to
+    /// `shadow_distance_m` from the cameras. Off: every surface facing the sun is lit.
+    pub shadows: bool,
+    /// How far from the cameras shadows are drawn (m); beyond, surfaces are lit as without
+    /// shadows. The shadow map's 1024 × 1024 texels cover the cameras' view out to this
+    /// distance: 30 m gives texels of ~4 cm (shorter: sharper shadows of thinner things).
+    pub shadow_distance_m: f64,
+    /// The sky's colour at the horizon (linear RGB, each in `[0, 1]`).
+    pub sky_horizon: [f64; 3],
+    /// The sky's colour straight up; with `sky_horizon` different, the sky is a gradient
+    /// between them by the view ray's elevation.
+    pub sky_zenith: [f64; 3],
 }
 impl Default for Light {
     fn default() -> Self {
-        Self { sun_azimuth_deg: 35.6, sun_elevation_deg: 64.2, ambient: 0.35, sun: 0.65 }
+        Self {
+            sun_azimuth_deg: 35.6,
+            sun_elevation_deg: 64.2,
+            ambient: 0.35,
+            sun: 0.65,
+            sun_color: [1.0; 3],
+            shadows: false,
+            shadow_distance_m: 30.0,
+            sky_horizon: Light::SKY,
+            sky_zenith: Light::SKY,
+        }
     }
 }
 
 impl Light {
+    /// The sky's colour when none is given: a flat pale blue.
+    pub const SKY: [f64; 3] = [0.55, 0.7, 0.9];
+
     /// Unit vector toward the sun, world frame.
     pub fn sun_direction(&self) -> [f64; 3] {
         let (az, el) = (self.sun_azimuth_deg.to_radians(), self.sun_elevation_deg.to_radians());
