@@ -7,6 +7,7 @@ use clap::{Parser, Subcommand};
 use indicatif::ProgressBar;
 use parallax_detect::percent;
 use parallax_scene::Scene;
+use parallax_scene::class::Classes;
 use parallax_sim::Backend;
 use parallax_sim::{Outcome, RunOptions, RunSummary, SegmenterChoice};
 use progress::Progress;
@@ -35,6 +36,11 @@ struct SystemArgs {
     /// without this, such a scene is refused).
     #[arg(long)]
     allow_commands: bool,
+    /// What a learned segmenter's semantic channels mean: parallax (the shipped model's
+    /// table) or coco (a COCO-panoptic-trained model's 133 categories, mapped: docs/classes.md)
+    /// [default: the scene's detector.classes].
+    #[arg(long)]
+    classes: Option<Classes>,
 }
 
 impl SystemArgs {
@@ -43,6 +49,7 @@ impl SystemArgs {
             detector_cmd: self.detector_cmd.map(|c| c.0),
             controller_cmd: self.controller_cmd.map(|c| c.0),
             allow_commands: self.allow_commands,
+            classes: self.classes,
             ..opts
         }
     }
@@ -305,6 +312,9 @@ enum Command {
         /// learned (the shipped model, built in), learned-int8, gt or PATH.onnx.
         #[arg(long, default_value = "learned")]
         segmenter: SegmenterChoice,
+        /// What the model's semantic channels mean: parallax or coco (docs/classes.md).
+        #[arg(long, default_value = "parallax")]
+        classes: Classes,
         /// Also write the predictions here as COCO panoptic data.
         #[arg(long)]
         export: Option<PathBuf>,
@@ -395,6 +405,10 @@ enum Command {
         /// Segmentation model instead: learned or PATH.onnx.
         #[arg(long)]
         segmenter: Option<SegmenterChoice>,
+        /// What the model's semantic channels mean: parallax or coco, e.g. a COCO-trained
+        /// Panoptic-DeepLab with `--segmenter model.onnx --classes coco` (docs/classes.md).
+        #[arg(long, default_value = "parallax", requires = "segmenter")]
+        classes: Classes,
         /// Obstacle mask to write (PNG, 255 = obstacle).
         #[arg(long)]
         out: PathBuf,
@@ -703,8 +717,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             println!("wrote {count} images and {}", r.runtime()?.display());
             Ok(())
         }
-        Command::PanopticEval { seed, count, segmenter, export, backend } => {
-            panoptic_eval(seed, count, &segmenter, export.as_deref(), backend)
+        Command::PanopticEval { seed, count, segmenter, classes, export, backend } => {
+            panoptic_eval(seed, count, &segmenter.with_classes(classes), export.as_deref(), backend)
         }
         Command::Check { files, map, draws } => {
             check(&files)?;
@@ -739,7 +753,8 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             let matcher = (window, max_disparity, prefilter_cap);
             stereo(&pair, &out, matcher, mask.as_deref(), threshold, repeat, gt.as_deref())
         }
-        Command::Detect { pair, segmentation, segmenter, out, threshold, window, max_disparity } => {
+        Command::Detect { pair, segmentation, segmenter, classes, out, threshold, window, max_disparity } => {
+            let segmenter = segmenter.map(|s| s.with_classes(classes));
             detect(&pair, segmentation.as_deref(), segmenter, &out, threshold, window, max_disparity)
         }
         Command::Eval {
@@ -886,10 +901,7 @@ fn suite(paths: &[PathBuf], junit: Option<&Path>, jobs: usize, opts: RunOptions)
 /// `parallax replay`: prints the comparison.
 fn replay(path: &Path, segmenter: Option<SegmenterChoice>) -> Result<parallax_eval::Replay, Failure> {
     let rec = parallax_record::read::Recording::open(path).bad_input()?;
-    let segmenter = match segmenter {
-        Some(s) => s,
-        None => rec.scene.detector.segmenter.parse().bad_input()?,
-    };
+    let segmenter = RunOptions { segmenter, ..Default::default() }.segmenter_for(&rec.scene).bad_input()?;
     let r = parallax_eval::replay(&rec, &segmenter)?;
     let pr = |label: &str, m: &parallax_detect::PrecisionRecall| {
         println!("{label:28} precision {:>7}  recall {:>7}", percent(m.precision()), percent(m.recall()))
@@ -1524,7 +1536,7 @@ fn print_object(o: &parallax_types::ObjectDetection) {
     println!(
         "object {:5} {:8} area {:7} px  depth {:>9}  {}",
         o.label,
-        parallax_scene::class::NAMES.get(o.class as usize).unwrap_or(&"?"),
+        parallax_scene::class::name(o.class),
         o.area,
         o.depth.map_or("none".into(), |d| format!("{d:.3} m")),
         if o.obstacle { "OBSTACLE" } else { "" }
@@ -1553,7 +1565,7 @@ fn panoptic_eval(
     cats.sort_by_key(|(c, _)| **c);
     for (c, n) in cats {
         let q = n.quality();
-        let name = parallax_scene::class::NAMES[*c as usize];
+        let name = parallax_scene::class::name(*c);
         println!("{name:10} {:6.3} {:6.3} {:6.3} {:5} {:5} {:5}", q.pq, q.sq, q.rq, n.tp, n.fp, n.fn_);
     }
     let q = e.pq.overall();

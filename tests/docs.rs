@@ -105,3 +105,31 @@ fn every_test_the_rules_name_exists() {
     }
     assert!(named > 80, "only {named} test names found in docs/rules.md");
 }
+
+/// docs/classes.md's two tables are the class table and the COCO mapping as the code has
+/// them, row for row.
+#[test]
+fn the_classes_page_is_the_class_table_and_the_coco_mapping() {
+    use parallax_scene::class;
+    let page = std::fs::read_to_string("docs/classes.md").unwrap();
+    let rows: Vec<Vec<String>> = page
+        .lines()
+        .filter(|l| l.starts_with("| ") && l.as_bytes().get(2).is_some_and(u8::is_ascii_digit))
+        .map(|l| l.trim_matches('|').split('|').map(|c| c.trim().trim_matches('`').to_string()).collect())
+        .collect();
+    let (ours, coco) = rows.split_at(class::COUNT);
+    for (id, (row, c)) in ours.iter().zip(&class::TABLE).enumerate() {
+        let kind = match (c.drivable, c.thing) {
+            (true, _) => "stuff, drivable",
+            (false, true) => "thing",
+            (false, false) => "stuff",
+        };
+        assert_eq!(row, &[id.to_string(), c.name.into(), kind.into(), c.coco.unwrap_or("—").into()], "class {id}");
+    }
+    assert_eq!(coco.len(), class::coco::CATEGORIES.len());
+    for (id, (row, (name, thing))) in coco.iter().zip(&class::coco::CATEGORIES).enumerate() {
+        let kind = if *thing { "thing" } else { "stuff" };
+        let to = class::name(class::coco::to_class(id));
+        assert_eq!(row, &[id.to_string(), name.to_string(), kind.into(), to.into()], "COCO {id}");
+    }
+}

@@ -194,5 +194,27 @@ fn object_level_detector_on_image_files() {
         stderr.starts_with("error: --segmenter gt needs the renderer's ground truth") && stderr.lines().count() == 1,
         "{stderr}"
     );
+    // A model with COCO's 133 classes (crates/panoptic/tests/fixtures/coco_rows.onnx: sky,
+    // a band of fence, road) runs with --classes coco, its fence an object of class fence;
+    // read as the parallax table it is refused in one line.
+    let coco = |classes: &[&str]| {
+        parallax()
+            .args(["detect", "--segmenter", "crates/panoptic/tests/fixtures/coco_rows.onnx"])
+            .args(classes)
+            .args(pair(&dir))
+            .arg("--out")
+            .arg(dir.join("coco.png"))
+            .output()
+            .unwrap()
+    };
+    let o = coco(&["--classes", "coco"]);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let objects: Vec<&str> = stdout.lines().filter(|l| l.starts_with("object")).collect();
+    assert!(objects.len() == 1 && objects[0].contains("fence"), "{stdout}");
+    let o = coco(&[]);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("expected [1, 2 to 16, h, w]") && stderr.lines().count() == 1, "{stderr}");
     let _ = std::fs::remove_dir_all(dir);
 }

@@ -306,7 +306,7 @@ fn segmentation(
     use parallax_panoptic::{LearnedSegmenter, Shipped};
     for (name, which) in [("float", Shipped::Float), ("int8", Shipped::Int8)] {
         for threads in [1, 2] {
-            let mut net = LearnedSegmenter::shipped(which, threads)?;
+            let mut net = LearnedSegmenter::shipped(which, threads, Default::default())?;
             let (whole, cpu) = time_cpu(frames, || {
                 std::hint::black_box(net.segment(frame).expect("inference runs"));
             });
@@ -352,7 +352,7 @@ fn segmentation(
 fn real_cameras(frames: usize, backend: Backend, out: &mut dyn Write) -> anyhow::Result<()> {
     use parallax_detect::rectify::Rectify;
     use parallax_panoptic::{LearnedSegmenter, Shipped};
-    let mut net = LearnedSegmenter::shipped(Shipped::Float, 2)?;
+    let mut net = LearnedSegmenter::shipped(Shipped::Float, 2, Default::default())?;
     let camera = |sensor: &str| -> anyhow::Result<Scene> {
         let text = format!("{}\n[sensor]\n{sensor}\n", twenty_objects());
         Scene::from_str_named(&text, Path::new("<bench>")).map_err(anyhow::Error::msg)

@@ -143,7 +143,7 @@ pub struct Category {
 pub fn categories() -> Vec<Category> {
     let c = |id: u8, isthing: u8, color: [u8; 3]| Category {
         id,
-        name: class::NAMES[id as usize],
+        name: class::name(id),
         supercategory: if isthing == 1 { "obstacle" } else { "stuff" },
         isthing,
         color,
@@ -379,7 +379,7 @@ pub fn evaluate(
             .labels
             .iter()
             .map(|&l| match class_of.get(&l) {
-                Some(&c) if c != class::NONE && !parallax_panoptic::post::is_thing(c) => segment_id(0, c),
+                Some(&c) if c != class::NONE && !class::is_thing(c) => segment_id(0, c),
                 Some(_) => l as u32,
                 None => 0,
             })
@@ -389,7 +389,7 @@ pub fn evaluate(
             .iter()
             .map(|s| {
                 (
-                    if parallax_panoptic::post::is_thing(s.class) { s.label as u32 } else { segment_id(0, s.class) },
+                    if class::is_thing(s.class) { s.label as u32 } else { segment_id(0, s.class) },
                     s.class,
                 )
             })

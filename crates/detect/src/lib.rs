@@ -40,7 +40,7 @@ pub use segment::GtSegmenter;
 pub use stereo::BlockMatch;
 
 use keypoints::RowSpans;
-use parallax_scene::{DepthAggregate, DetectorSettings, Unmeasured, class};
+use parallax_scene::{DepthAggregate, DetectorSettings, ObstacleClass, Unmeasured, class};
 use parallax_types::{
     Detections, KINDS, Keypoint, MatchFailure, ObjectDetection, ObstacleMask, Segment, Segmentation, StereoFrame,
 };
@@ -80,10 +80,11 @@ impl Detector {
         Detections { objects, mask }
     }
 
-    /// Candidate objects: every non-drivable segment of at least `min_area_px` pixels, with
-    /// its per-row extent (one pass over the label image).
+    /// Candidate objects: every segment of an obstacle class (`obstacle_classes`, else every
+    /// class but none and the drivable ones) of at least `min_area_px` pixels, with its
+    /// per-row extent (one pass over the label image).
     pub fn gather(&self, segmentation: &Segmentation) -> Vec<Gathered> {
-        gather(segmentation, self.config.min_area_px)
+        gather(segmentation, self.config.min_area_px, self.config.obstacle_classes.as_deref())
     }
 
     /// The stereo stage: keypoints, block matching and depth for every candidate object.
@@ -165,9 +166,14 @@ pub fn aggregate(kps: &[Keypoint; 5], how: DepthAggregate) -> Option<f32> {
     })
 }
 
-/// Row spans of every non-drivable segment of at least `min_area` pixels.
-fn gather(seg: &Segmentation, min_area: u32) -> Vec<Gathered> {
-    gather_where(seg, |s| s.class != class::NONE && !class::is_drivable(s.class) && s.area >= min_area)
+/// Row spans of every segment of at least `min_area` pixels of one of `classes` (none: every
+/// class but none and the drivable ones).
+fn gather(seg: &Segmentation, min_area: u32, classes: Option<&[ObstacleClass]>) -> Vec<Gathered> {
+    let obstacle = |c: u8| match classes {
+        Some(list) => list.iter().any(|k| k.id() == c),
+        None => c != class::NONE && !class::is_drivable(c),
+    };
+    gather_where(seg, |s| obstacle(s.class) && s.area >= min_area)
 }
 
 /// Row spans of the segments `keep` picks, in the segmentation's order (one pass over the
@@ -703,10 +709,12 @@ mod tests {
             labels,
             segments: vec![Segment { label: 7, class: class::BOX, area }],
         };
-        let g = gather(&seg, 1);
+        let g = gather(&seg, 1, None);
         assert_eq!(g.len(), 1);
         assert_eq!((g[0].spans.y0, g[0].spans.spans.clone()), (5, vec![(2, 4), (3, 6), (2, 4), (2, 4)]));
-        assert!(gather(&seg, area + 1).is_empty(), "smaller than min_area_px");
+        assert!(gather(&seg, area + 1, None).is_empty(), "smaller than min_area_px");
+        assert_eq!(gather(&seg, 1, Some(&[ObstacleClass::Box])).len(), 1, "a box among the obstacle classes");
+        assert!(gather(&seg, 1, Some(&[ObstacleClass::Person, ObstacleClass::Car])).is_empty(), "a box is not counted");
     }
 
     #[test]

@@ -7,8 +7,10 @@
 //! quality ([`pq`]); and obtaining ONNX Runtime itself ([`runtime`]).
 //!
 //! Model contract (any Panoptic-DeepLab ONNX that keeps it drops in by path): input `image`
-//! `[1, 3, H, W]` float RGB in `[0, 1]`; outputs `semantic [1, C, h, w]` logits over the
-//! renderer's classes (0 none, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere), `center
+//! `[1, 3, H, W]` float RGB in `[0, 1]`; outputs `semantic [1, C, h, w]` logits, one channel
+//! per class of the model's class table ([`Classes`]: ours, channel k = class k — the shipped
+//! models have 0 none, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere —, or COCO panoptic's
+//! 133 categories, mapped to ours after the argmax), `center
 //! [1, 1, h, w]` heatmap (or `center_logits`, the same before its sigmoid), `offset
 //! [1, 2, h, w]` (dy, dx) in input pixels. Heads at a lower resolution than the input
 //! (`h × w`, e.g. Panoptic-DeepLab's 1/4) are upsampled bilinearly to `H × W` here
@@ -31,6 +33,8 @@ use ort::value::TensorRef;
 use parallax_types::StereoFrame;
 use parallax_types::{SegmentError, Segmentation, Segmenter};
 use post::{Heads, PostConfig};
+use parallax_scene::class::Classes;
+use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
 /// The shipped model, relative to the repository root.
@@ -77,6 +81,8 @@ pub struct LearnedSegmenter {
     post: PostConfig,
     /// The model gives the centre head as `center_logits` (before its sigmoid), not `center`.
     center_logits: bool,
+    /// What its semantic channels mean.
+    classes: Classes,
     /// Heads upsampled to the input size when the model gives them smaller (reused).
     upsampled: [Vec<f32>; 3],
 }
@@ -84,26 +90,31 @@ pub struct LearnedSegmenter {
 impl LearnedSegmenter {
     /// Loads `path` with `threads` intra-op threads (spinning off, so a busy machine does not
     /// make them fight).
-    pub fn from_file(path: &Path, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+    pub fn from_file(path: &Path, threads: usize, classes: Classes) -> Result<LearnedSegmenter, PanopticError> {
         if !path.is_file() {
             return Err(PanopticError::MissingModel { path: path.to_owned() });
         }
-        LearnedSegmenter::load(path, None, threads)
+        LearnedSegmenter::load(path, None, threads, classes)
     }
 
     /// A model built into the binary, or the file `PARALLAX_MODEL` names.
-    pub fn shipped(which: Shipped, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+    pub fn shipped(which: Shipped, threads: usize, classes: Classes) -> Result<LearnedSegmenter, PanopticError> {
         match (std::env::var_os(MODEL_ENV), which) {
-            (Some(p), _) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads),
-            (_, Shipped::Float) => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads),
+            (Some(p), _) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads, classes),
+            (_, Shipped::Float) => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads, classes),
             (_, Shipped::Int8) => {
-                LearnedSegmenter::load(Path::new("panoptic-int8.onnx"), Some(SHIPPED_INT8_MODEL), threads)
+                LearnedSegmenter::load(Path::new("panoptic-int8.onnx"), Some(SHIPPED_INT8_MODEL), threads, classes)
             }
         }
     }
 
     /// A session on `bytes` (named `path`), or on the file `path`.
-    fn load(path: &Path, bytes: Option<&[u8]>, threads: usize) -> Result<LearnedSegmenter, PanopticError> {
+    fn load(
+        path: &Path,
+        bytes: Option<&[u8]>,
+        threads: usize,
+        classes: Classes,
+    ) -> Result<LearnedSegmenter, PanopticError> {
         let env = runtime::environment()?;
         let model_err = |message: String| PanopticError::Model { path: path.to_owned(), message };
         let session = Session::builder(env)
@@ -132,10 +143,10 @@ impl LearnedSegmenter {
         }
         let (width, height) = (w as usize, h as usize);
         // Shapes the model declares are checked now; dimensions it leaves dynamic, when it runs.
-        for (name, channels) in contract(center_logits) {
+        for (name, channels) in contract(center_logits, classes) {
             let output = session.outputs().iter().find(|o| o.name() == name).expect("checked above");
             if let Some(dims) = output.dtype().tensor_shape() {
-                check_head(name, channels, &dims[..], (width, height)).map_err(model_err)?;
+                check_head(name, &channels, &dims[..], (width, height)).map_err(model_err)?;
             }
         }
         let name = format!(
@@ -150,6 +161,7 @@ impl LearnedSegmenter {
             input: Array4::zeros((1, 3, height, width)),
             post: PostConfig::default(),
             center_logits,
+            classes,
             upsampled: Default::default(),
         })
     }
@@ -183,16 +195,17 @@ impl LearnedSegmenter {
     /// borrowed from ONNX Runtime's output buffers when the model gives them at that size,
     /// else upsampled into reused buffers.
     fn with_heads<T>(&mut self, then: impl FnOnce(&Heads) -> T) -> Result<T, SegmentError> {
-        let LearnedSegmenter { session, input, width, height, center_logits, upsampled, .. } = self;
+        let LearnedSegmenter { session, input, width, height, center_logits, classes, upsampled, .. } = self;
         let (w, h) = (*width, *height);
         let tensor = TensorRef::from_array_view(&*input).map_err(|e| SegmentError(e.to_string()))?;
         let outputs = session.run(ort::inputs!["image" => tensor]).map_err(|e| SegmentError(e.to_string()))?;
         let [sem, ctr, off] = upsampled;
-        let [semantic, center, offset] = contract(*center_logits);
+        let [semantic, center, offset] = contract(*center_logits, *classes);
         let heads = Heads {
             width: w,
             height: h,
             semantic: head(&outputs, semantic, (w, h), sem)?,
+            classes: *classes,
             center: head(&outputs, center, (w, h), ctr)?,
             center_logits: *center_logits,
             offset: head(&outputs, offset, (w, h), off)?,
@@ -201,22 +214,27 @@ impl LearnedSegmenter {
     }
 }
 
-/// The three heads the model contract names, with their channel counts: the renderer's six
-/// classes, one centre heatmap (or its logits), the offsets' (dy, dx).
-fn contract(center_logits: bool) -> [(&'static str, i64); 3] {
-    [("semantic", 6), (if center_logits { "center_logits" } else { "center" }, 1), ("offset", 2)]
+/// The three heads the model contract names, with the channel counts they may have: one per
+/// class of the model's class table (`classes`), one centre heatmap (or its logits), the
+/// offsets' (dy, dx).
+fn contract(center_logits: bool, classes: Classes) -> [(&'static str, RangeInclusive<usize>); 3] {
+    [("semantic", classes.channels()), (if center_logits { "center_logits" } else { "center" }, 1..=1), ("offset", 2..=2)]
 }
 
 /// Whether a head of shape `dims` fits the contract for an input of `(w, h)`: `[1, channels,
 /// h', w']` with the heads no larger than the input. Negative dimensions (dynamic, as a model
 /// declares them before it runs) pass.
-fn check_head(name: &str, channels: i64, dims: &[i64], (w, h): (usize, usize)) -> Result<(), String> {
-    let fits = |d: i64, want: i64| d < 0 || d == want;
+fn check_head(name: &str, channels: &RangeInclusive<usize>, dims: &[i64], (w, h): (usize, usize)) -> Result<(), String> {
+    let fits = |d: i64, want: &RangeInclusive<usize>| d < 0 || want.contains(&(d as usize));
     let within = |d: i64, most: usize| d < 0 || (d > 0 && d as usize <= most);
+    let expected = match (channels.start(), channels.end()) {
+        (a, b) if a == b => a.to_string(),
+        (a, b) => format!("{a} to {b}"),
+    };
     match *dims {
-        [n, c, sh, sw] if fits(n, 1) && fits(c, channels) && within(sh, h) && within(sw, w) => Ok(()),
+        [n, c, sh, sw] if fits(n, &(1..=1)) && fits(c, channels) && within(sh, h) && within(sw, w) => Ok(()),
         _ => Err(format!(
-            "output `{name}` has shape {dims:?}, expected [1, {channels}, h, w] with h <= {h} and w <= {w} (the contract: models/README.md)"
+            "output `{name}` has shape {dims:?}, expected [1, {expected}, h, w] with h <= {h} and w <= {w} (the contract: models/README.md)"
         )),
     }
 }
@@ -225,24 +243,24 @@ fn check_head(name: &str, channels: i64, dims: &[i64], (w, h): (usize, usize)) -
 /// buffer when it is that size, else upsampled into `buffer`.
 fn head<'a>(
     outputs: &'a ort::session::SessionOutputs,
-    (name, channels): (&str, i64),
+    (name, channels): (&str, RangeInclusive<usize>),
     (w, h): (usize, usize),
     buffer: &'a mut Vec<f32>,
 ) -> Result<&'a [f32], SegmentError> {
     let (shape, data) = outputs[name].try_extract_tensor::<f32>().map_err(|e| SegmentError(format!("{name}: {e}")))?;
-    check_head(name, channels, &shape[..], (w, h)).map_err(SegmentError)?;
+    check_head(name, &channels, &shape[..], (w, h)).map_err(SegmentError)?;
     let (sw, sh) = (shape[3] as usize, shape[2] as usize);
     if (sw, sh) == (w, h) {
         return Ok(data);
     }
-    post::resize_bilinear(data, channels as usize, (sw, sh), (w, h), buffer);
+    post::resize_bilinear(data, shape[1] as usize, (sw, sh), (w, h), buffer);
     Ok(buffer)
 }
 
 /// The network's three heads at its input size, planar (`channel * w * h + y * w + x`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeadOutputs {
-    /// One logit per class, the renderer's six.
+    /// One logit per semantic channel (the model's class table).
     pub semantic: Vec<f32>,
     /// The centre heatmap in [0, 1] (logits are passed through the sigmoid).
     pub center: Vec<f32>,
@@ -388,7 +406,7 @@ mod tests {
     fn a_head_fits_the_contract_only_as_one_batch_of_its_channels_no_larger_than_the_input() {
         let input = (320, 240);
         for ok in [[1, 2, 60, 80], [1, 2, 240, 320], [1, 2, 1, 1], [-1, 2, -1, -1], [-1, -1, -1, -1]] {
-            assert_eq!(check_head("offset", 2, &ok, input), Ok(()), "{ok:?}");
+            assert_eq!(check_head("offset", &(2..=2), &ok, input), Ok(()), "{ok:?}");
         }
         for bad in [
             &[2, 240, 320][..],
@@ -402,7 +420,7 @@ mod tests {
             &[0, 2, 60, 80],
             &[1, 0, 60, 80],
         ] {
-            let e = check_head("offset", 2, bad, input).expect_err("breaks the contract");
+            let e = check_head("offset", &(2..=2), bad, input).expect_err("breaks the contract");
             assert_eq!(
                 e,
                 format!(
@@ -414,9 +432,19 @@ mod tests {
     }
 
     #[test]
-    fn the_contract_names_six_classes_one_centre_plane_and_two_offsets() {
-        assert_eq!(contract(false), [("semantic", 6), ("center", 1), ("offset", 2)]);
-        assert_eq!(contract(true), [("semantic", 6), ("center_logits", 1), ("offset", 2)]);
+    fn the_contract_names_a_channel_per_class_one_centre_plane_and_two_offsets() {
+        let parallax = parallax_scene::class::COUNT;
+        assert_eq!(contract(false, Classes::Parallax), [("semantic", 2..=parallax), ("center", 1..=1), ("offset", 2..=2)]);
+        assert_eq!(contract(true, Classes::Coco), [("semantic", 133..=133), ("center_logits", 1..=1), ("offset", 2..=2)]);
+        // A parallax model may know the first classes only (the shipped one: six), a COCO
+        // model has all 133.
+        let (ok, input) = ([1, 6, 60, 80], (320, 240));
+        assert_eq!(check_head("semantic", &Classes::Parallax.channels(), &ok, input), Ok(()));
+        let e = check_head("semantic", &Classes::Coco.channels(), &ok, input).expect_err("six is not COCO's 133");
+        assert!(e.contains("expected [1, 133, h, w]"), "{e}");
+        let too_many = [1, parallax as i64 + 1, 60, 80];
+        let e = check_head("semantic", &Classes::Parallax.channels(), &too_many, input).expect_err("more than there are");
+        assert!(e.contains(&format!("expected [1, 2 to {parallax}, h, w]")), "{e}");
     }
 
     #[test]

@@ -27,11 +27,6 @@ impl Default for PostConfig {
     }
 }
 
-/// Thing classes: each instance is its own segment. Ground and wall are stuff.
-pub fn is_thing(c: u8) -> bool {
-    matches!(c, class::BOX | class::CYLINDER | class::SPHERE)
-}
-
 /// Label of the stuff segment of class `c` (things use 1, 2, … in centre order).
 pub fn stuff_label(c: u8) -> u16 {
     1000 + c as u16
@@ -41,8 +36,10 @@ pub fn stuff_label(c: u8) -> u16 {
 pub struct Heads<'a> {
     pub width: usize,
     pub height: usize,
-    /// `classes × height × width` logits.
+    /// `channels × height × width` logits.
     pub semantic: &'a [f32],
+    /// What the semantic channels mean.
+    pub classes: class::Classes,
     /// `height × width` centre heatmap: probabilities, or their logits when `center_logits`.
     pub center: &'a [f32],
     /// `center` holds logits (the heatmap before its sigmoid): thresholds apply as logits.
@@ -122,7 +119,8 @@ pub fn centers(h: &Heads, cfg: &PostConfig) -> Vec<(usize, usize, f32)> {
 /// The panoptic segmentation from the three heads.
 pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
     let n = h.width * h.height;
-    // Argmax over the class planes, a plane at a time (the first of equal logits wins).
+    // Argmax over the channel planes, a plane at a time (the first of equal logits wins),
+    // then each pixel's channel as the class it means.
     let mut semantic = vec![0u8; n];
     let mut best = h.semantic[..n].to_vec();
     for (c, plane) in h.semantic.chunks_exact(n).enumerate().skip(1) {
@@ -133,10 +131,14 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
             }
         }
     }
+    if h.classes != class::Classes::Parallax {
+        let of: Vec<u8> = (0..h.semantic.len() / n).map(|c| h.classes.class_of(c)).collect();
+        semantic.iter_mut().for_each(|s| *s = of[*s as usize]);
+    }
     let centres = centers(h, cfg);
     let mut labels = vec![0u16; n];
     // Thing pixels vote, through their offsets, for the nearest centre (the first of equals).
-    let mut votes = vec![[0u32; 6]; centres.len()];
+    let mut votes = vec![[0u32; class::COUNT]; centres.len()];
     let at: Vec<(f32, f32)> = centres.iter().map(|&(cx, cy, _)| (cx as f32, cy as f32)).collect();
     let (dy, dx) = h.offset.split_at(n);
     for (y, (((labels, semantic), dy), dx)) in labels
@@ -147,7 +149,7 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
         .enumerate()
     {
         for (x, (((label, &c), &dy), &dx)) in labels.iter_mut().zip(semantic).zip(dy).zip(dx).enumerate() {
-            if is_thing(c) {
+            if class::is_thing(c) {
                 if at.is_empty() {
                     continue;
                 }
@@ -180,7 +182,7 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
             ((label - 1000) as u8, cfg.min_stuff_area)
         } else {
             let v = &votes[label as usize - 1];
-            ((0..6).max_by_key(|&c| (v[c], c)).expect("six classes") as u8, cfg.min_thing_area)
+            ((0..class::COUNT).max_by_key(|&c| (v[c], c)).expect("classes") as u8, cfg.min_thing_area)
         };
         if a >= min {
             segments.push(Segment { label, class: c, area: a });
@@ -256,7 +258,7 @@ mod tests {
         let (sem, ctr, off) = heads();
         let logits: Vec<f32> = ctr.iter().map(|&p| (p / (1.0 - p)).ln()).collect();
         let probabilities =
-            Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+            Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let logit = Heads { center: &logits, center_logits: true, ..probabilities };
         let at = |c: Vec<(usize, usize, f32)>| c.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
         let cfg = PostConfig::default();
@@ -281,7 +283,7 @@ mod tests {
 
     /// The centres `centers` finds in `center` (40 × 30, probabilities), as `(x, y)`.
     fn peaks(center: &[f32]) -> Vec<(usize, usize)> {
-        let h = Heads { width: 40, height: 30, semantic: &[], center, center_logits: false, offset: &[] };
+        let h = Heads { width: 40, height: 30, semantic: &[], classes: Default::default(), center, center_logits: false, offset: &[] };
         centers(&h, &PostConfig::default()).into_iter().map(|(x, y, _)| (x, y)).collect()
     }
 
@@ -318,7 +320,7 @@ mod tests {
         for (p, o) in off[n..].iter_mut().enumerate() {
             *o = offset(p % w, p / w).1;
         }
-        let heads = Heads { width: w, height: h, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads { width: w, height: h, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         panoptic(&heads, &PostConfig { min_thing_area: 1, ..Default::default() })
     }
 
@@ -362,7 +364,7 @@ mod tests {
         }
         let ctr = heatmap(w, h, &[(20, 15, 0.9)]);
         let off = vec![0f32; 2 * n];
-        let heads = Heads { width: w, height: h, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads { width: w, height: h, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&heads, &PostConfig::default());
         let classes: Vec<_> = s.segments.iter().map(|g| (g.label, g.class, g.area)).collect();
         assert_eq!(classes, [(1, class::BOX, 1120), (stuff_label(class::WALL), class::WALL, 80)]);
@@ -375,7 +377,7 @@ mod tests {
         sem[class::GROUND as usize * n..][..n].fill(2.0);
         sem[class::WALL as usize * n..][..n].fill(2.0);
         let (ctr, off) = (vec![0f32; n], vec![0f32; 2 * n]);
-        let heads = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&heads, &PostConfig::default());
         assert_eq!(s.segments.iter().map(|g| g.class).collect::<Vec<_>>(), [class::GROUND]);
     }
@@ -383,7 +385,7 @@ mod tests {
     #[test]
     fn centres_are_the_heatmap_peaks() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let c = centers(&h, &PostConfig::default());
         assert_eq!(c.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(), [(10, 10), (30, 10)]);
         let one = centers(&h, &PostConfig { top_k: 1, ..Default::default() });
@@ -393,7 +395,7 @@ mod tests {
     #[test]
     fn offsets_group_pixels_into_instances_and_stuff_merges() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&h, &PostConfig::default());
         let at = |x: usize, y: usize| s.labels[y * 40 + x];
         assert_eq!(at(10, 10), 1);
@@ -409,7 +411,7 @@ mod tests {
     fn thing_pixels_without_centres_are_dropped() {
         let (sem, _, off) = heads();
         let ctr = vec![0f32; 1200];
-        let h = Heads { width: 40, height: 30, semantic: &sem, center: &ctr, center_logits: false, offset: &off };
+        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
         let s = panoptic(&h, &PostConfig::default());
         assert_eq!(s.segments.len(), 1);
         assert_eq!(s.labels[10 * 40 + 10], 0);

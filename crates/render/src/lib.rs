@@ -114,7 +114,7 @@ impl DrawItem {
             material: o.material,
             seed: (scene.seed as u32).wrapping_mul(2654435761) ^ (index as u32 + 1).wrapping_mul(40503),
             instance: index as u16 + 1,
-            class: o.geometry().class(),
+            class: o.class(),
         }
     }
 }

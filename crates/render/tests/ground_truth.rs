@@ -374,3 +374,22 @@ fn the_sky_is_a_gradient_by_elevation() {
     let (_, _, flat) = render("");
     assert_eq!(&flat.left.rgb[..3], &[140, 178, 230], "the default sky");
 }
+
+/// An obstacle's class is its `class` when it names one (any shape), else its shape's: the
+/// renderer writes it on every pixel of the object.
+#[test]
+fn an_obstacle_is_rendered_as_the_class_it_names() {
+    let (_, _, f) = render(
+        "[[obstacle]]\nshape = \"capsule\"\nradius = 0.25\nheight = 1.7\nat = [4, 0.6]\nclass = \"person\"\n\
+         [[obstacle]]\nshape = \"box\"\nsize = [0.3, 0.3, 0.7]\nat = [4, -0.6]\nclass = \"traffic-cone\"\n\
+         [[obstacle]]\nshape = \"cylinder\"\nradius = 0.1\nheight = 1\nat = [5, 1.6]\n",
+    );
+    let count = |c: u8| f.left.class.iter().filter(|&&k| k == c).count();
+    assert!(count(class::PERSON) > 2000 && count(class::TRAFFIC_CONE) > 2000 && count(class::CYLINDER) > 500);
+    assert_eq!(count(class::BOX), 0, "the box is a cone");
+    for (instance, want) in [(1, class::PERSON), (2, class::TRAFFIC_CONE), (3, class::CYLINDER)] {
+        let mut of: Vec<u8> = f.left.instance.iter().zip(&f.left.class).filter(|(i, _)| **i == instance).map(|(_, c)| *c).collect();
+        of.dedup();
+        assert_eq!(of, [want], "object {instance}");
+    }
+}

@@ -216,7 +216,6 @@ impl Scene {
             needs("mesh", o.mesh.is_some(), mesh)?;
             if !mesh {
                 needs("scale", o.scale.is_some(), false)?;
-                needs("class", o.class.is_some(), false)?;
             }
             if let Some(s) = o.scale {
                 positive(at("scale"), s)?;

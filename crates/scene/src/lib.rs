@@ -566,6 +566,16 @@ pub struct DetectorSettings {
     /// Segmenter of runs of this scene unless the command line picks one: `learned` (the
     /// shipped model), `gt` (ground-truth oracle) or a path to a `.onnx` model.
     pub segmenter: String,
+    /// What a learned model's semantic channels mean (unless the command line's `--classes`
+    /// says): `parallax` (channel k is class k of `docs/classes.md`) or `coco` (COCO
+    /// panoptic's 133 categories, mapped to these classes).
+    pub classes: class::Classes,
+    /// The classes the detector counts as obstacles (names as `docs/classes.md`), e.g.
+    /// `["person", "car"]` [default: every class but none and ground]. The ground truth is
+    /// not changed by it: an object of a class left out that lies in the path is still an
+    /// obstacle there, which the scores show.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub obstacle_classes: Option<Vec<ObstacleClass>>,
     /// An external detector in place of the paper's: program and arguments, started once per
     /// run and spoken to in `docs/protocol.md`'s protocol. Started only when the command line
     /// says `--allow-commands` (a scene file is data). Empty: the paper's detector.
@@ -592,6 +602,8 @@ impl Default for DetectorSettings {
             unmeasured: Unmeasured::Free,
             unmeasured_area: 0.02,
             segmenter: "learned".into(),
+            classes: Default::default(),
+            obstacle_classes: None,
             command: vec![],
             timeout_s: 10.0,
         }
@@ -745,15 +757,32 @@ pub enum ShapeKind {
     Mesh,
 }
 
-/// The semantic class a mesh obstacle is rendered and segmented as.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+/// The semantic class an obstacle is rendered and segmented as ([`class::TABLE`]'s names,
+/// but ground and none: an obstacle is neither).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
 #[serde(rename_all = "kebab-case")]
-pub enum MeshClass {
-    #[default]
-    Box,
+pub enum ObstacleClass {
     Wall,
+    Box,
     Cylinder,
     Sphere,
+    Person,
+    Car,
+    Bicycle,
+    TrafficCone,
+    Pallet,
+    Kerb,
+    Bollard,
+    Fence,
+    Step,
+    Obstacle,
+}
+
+impl ObstacleClass {
+    /// Its id in [`class::TABLE`] (whose order, from `wall` on, this enum follows).
+    pub fn id(self) -> u8 {
+        self as u8 + class::WALL
+    }
 }
 
 /// A mesh obstacle's triangles, loaded from its OBJ file when the scene is loaded.
@@ -774,7 +803,7 @@ pub enum Shape {
     Cylinder { radius: f64, height: f64 },
     Sphere { radius: f64 },
     Capsule { radius: f64, height: f64 },
-    Mesh { half_extents: [f64; 3], class: u8 },
+    Mesh { half_extents: [f64; 3] },
 }
 
 impl Shape {
@@ -881,9 +910,10 @@ pub struct Obstacle {
     /// Uniform scale of the mesh file's coordinates to metres [default: 1].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
-    /// Semantic class of a mesh [default: box].
+    /// Semantic class, by name (`"person"`, `"car"`, `"traffic-cone"`…: `docs/classes.md`)
+    /// [default: the shape's — box, wall, cylinder (capsules too), sphere; box for a mesh].
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub class: Option<MeshClass>,
+    pub class: Option<ObstacleClass>,
     /// The mesh's triangles (loaded with the scene; not part of the file format).
     #[serde(skip)]
     #[schemars(skip)]
@@ -917,6 +947,11 @@ pub struct Obstacle {
 }
 
 impl Obstacle {
+    /// The semantic class id it is rendered and segmented as: its `class`, else its shape's.
+    pub fn class(&self) -> u8 {
+        self.class.map_or_else(|| self.geometry().class(), ObstacleClass::id)
+    }
+
     /// The resolved geometry. Valid for any obstacle of a validated [`Scene`].
     pub fn geometry(&self) -> Shape {
         let size = self.size.unwrap_or([1.0; 3]);
@@ -927,15 +962,9 @@ impl Obstacle {
             ShapeKind::Cylinder => Shape::Cylinder { radius, height: self.height.unwrap_or(1.0) },
             ShapeKind::Sphere => Shape::Sphere { radius },
             ShapeKind::Capsule => Shape::Capsule { radius, height: self.height.unwrap_or(1.0) },
-            ShapeKind::Mesh => Shape::Mesh {
-                half_extents: self.trimesh.as_ref().map_or([0.5; 3], |m| m.half_extents),
-                class: match self.class.unwrap_or_default() {
-                    MeshClass::Box => class::BOX,
-                    MeshClass::Wall => class::WALL,
-                    MeshClass::Cylinder => class::CYLINDER,
-                    MeshClass::Sphere => class::SPHERE,
-                },
-            },
+            ShapeKind::Mesh => {
+                Shape::Mesh { half_extents: self.trimesh.as_ref().map_or([0.5; 3], |m| m.half_extents) }
+            }
         }
     }
 
@@ -1017,28 +1046,254 @@ impl Obstacle {
 /// Semantic classes shared by the renderer, the segmenters and the detector.
 /// `0` is "nothing" (sky).
 pub mod class {
+    //! The semantic classes: named, numbered by their place in [`TABLE`] (the id the
+    //! renderer writes and the learned model's channel order), each a thing (instances) or
+    //! stuff, and aligned with COCO panoptic's category names where one exists ([`coco`]).
+
+    use serde::{Deserialize, Serialize};
+
     pub const NONE: u8 = 0;
     pub const GROUND: u8 = 1;
     pub const WALL: u8 = 2;
     pub const BOX: u8 = 3;
     pub const CYLINDER: u8 = 4;
     pub const SPHERE: u8 = 5;
-    /// Names indexed by class id.
-    pub const NAMES: [&str; 6] = ["none", "ground", "wall", "box", "cylinder", "sphere"];
+    pub const PERSON: u8 = 6;
+    pub const CAR: u8 = 7;
+    pub const BICYCLE: u8 = 8;
+    pub const TRAFFIC_CONE: u8 = 9;
+    pub const PALLET: u8 = 10;
+    pub const KERB: u8 = 11;
+    pub const BOLLARD: u8 = 12;
+    pub const FENCE: u8 = 13;
+    pub const STEP: u8 = 14;
+    pub const OBSTACLE: u8 = 15;
+
+    /// One semantic class.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub struct Class {
+        /// As scenes, reports and datasets spell it.
+        pub name: &'static str,
+        /// Counted as instances (each object its own segment), not as one region.
+        pub thing: bool,
+        /// The robot may drive on it: never an obstacle.
+        pub drivable: bool,
+        /// The COCO panoptic category it is, where COCO has one.
+        pub coco: Option<&'static str>,
+    }
+
+    const fn c(name: &'static str, thing: bool, coco: Option<&'static str>) -> Class {
+        Class { name, thing, drivable: false, coco }
+    }
+
+    /// Every class, by id. The first six are the ones the shipped model knows.
+    pub const TABLE: [Class; 16] = [
+        c("none", false, Some("sky-other-merged")),
+        Class { name: "ground", thing: false, drivable: true, coco: Some("road") },
+        c("wall", false, Some("wall-other-merged")),
+        c("box", true, None),
+        c("cylinder", true, None),
+        c("sphere", true, None),
+        c("person", true, Some("person")),
+        c("car", true, Some("car")),
+        c("bicycle", true, Some("bicycle")),
+        c("traffic-cone", true, None),
+        c("pallet", true, None),
+        c("kerb", true, None),
+        c("bollard", true, None),
+        c("fence", false, Some("fence-merged")),
+        c("step", false, Some("stairs")),
+        c("obstacle", true, None),
+    ];
+
+    /// How many classes there are.
+    pub const COUNT: usize = TABLE.len();
+
+    /// The name of class `id` (`"?"` for an id no class has).
+    pub fn name(id: u8) -> &'static str {
+        TABLE.get(id as usize).map_or("?", |c| c.name)
+    }
+
+    /// The class called `name`.
+    pub fn by_name(name: &str) -> Option<u8> {
+        TABLE.iter().position(|c| c.name == name).map(|i| i as u8)
+    }
+
     /// Classes the robot may drive on: never obstacles.
     pub fn is_drivable(class: u8) -> bool {
-        class == GROUND
+        TABLE.get(class as usize).is_some_and(|c| c.drivable)
+    }
+
+    /// Classes whose objects are instances of their own.
+    pub fn is_thing(class: u8) -> bool {
+        TABLE.get(class as usize).is_some_and(|c| c.thing)
+    }
+
+    /// What a segmentation model's semantic channels mean: its class table.
+    #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
+    #[serde(rename_all = "kebab-case")]
+    pub enum Classes {
+        /// Channel k is class k of [`TABLE`] (the model may know only the first few, as the
+        /// shipped one knows six).
+        #[default]
+        Parallax,
+        /// COCO panoptic's 133 categories in their usual contiguous order (80 things, then 53
+        /// stuff: Detectron2's Panoptic-DeepLab), mapped to these classes by [`coco::to_class`].
+        Coco,
+    }
+
+    impl Classes {
+        /// The number of semantic channels a model of this table may have.
+        pub fn channels(self) -> std::ops::RangeInclusive<usize> {
+            match self {
+                Classes::Parallax => 2..=COUNT,
+                Classes::Coco => coco::CATEGORIES.len()..=coco::CATEGORIES.len(),
+            }
+        }
+
+        /// The class of semantic channel `channel` (of a model within [`Classes::channels`]).
+        pub fn class_of(self, channel: usize) -> u8 {
+            match self {
+                Classes::Parallax => channel as u8,
+                Classes::Coco => coco::to_class(channel),
+            }
+        }
+    }
+
+    impl std::str::FromStr for Classes {
+        type Err = String;
+        fn from_str(s: &str) -> Result<Classes, String> {
+            match s {
+                "parallax" => Ok(Classes::Parallax),
+                "coco" => Ok(Classes::Coco),
+                _ => Err(format!("unknown class table `{s}`: use parallax or coco")),
+            }
+        }
+    }
+
+    pub mod coco {
+        //! COCO panoptic's categories (panopticapi's `panoptic_coco_categories.json`, in its
+        //! order: the contiguous ids a COCO-trained Panoptic-DeepLab's semantic channels
+        //! follow) and what each is here.
+
+        use super::*;
+
+        /// `(name, isthing)` per contiguous id.
+        pub const CATEGORIES: [(&str, bool); 133] = [
+            ("person", true), ("bicycle", true), ("car", true), ("motorcycle", true), ("airplane", true),
+            ("bus", true), ("train", true), ("truck", true), ("boat", true), ("traffic light", true),
+            ("fire hydrant", true), ("stop sign", true), ("parking meter", true), ("bench", true), ("bird", true),
+            ("cat", true), ("dog", true), ("horse", true), ("sheep", true), ("cow", true),
+            ("elephant", true), ("bear", true), ("zebra", true), ("giraffe", true), ("backpack", true),
+            ("umbrella", true), ("handbag", true), ("tie", true), ("suitcase", true), ("frisbee", true),
+            ("skis", true), ("snowboard", true), ("sports ball", true), ("kite", true), ("baseball bat", true),
+            ("baseball glove", true), ("skateboard", true), ("surfboard", true), ("tennis racket", true), ("bottle", true),
+            ("wine glass", true), ("cup", true), ("fork", true), ("knife", true), ("spoon", true),
+            ("bowl", true), ("banana", true), ("apple", true), ("sandwich", true), ("orange", true),
+            ("broccoli", true), ("carrot", true), ("hot dog", true), ("pizza", true), ("donut", true),
+            ("cake", true), ("chair", true), ("couch", true), ("potted plant", true), ("bed", true),
+            ("dining table", true), ("toilet", true), ("tv", true), ("laptop", true), ("mouse", true),
+            ("remote", true), ("keyboard", true), ("cell phone", true), ("microwave", true), ("oven", true),
+            ("toaster", true), ("sink", true), ("refrigerator", true), ("book", true), ("clock", true),
+            ("vase", true), ("scissors", true), ("teddy bear", true), ("hair drier", true), ("toothbrush", true),
+            ("banner", false), ("blanket", false), ("bridge", false), ("cardboard", false), ("counter", false),
+            ("curtain", false), ("door-stuff", false), ("floor-wood", false), ("flower", false), ("fruit", false),
+            ("gravel", false), ("house", false), ("light", false), ("mirror-stuff", false), ("net", false),
+            ("pillow", false), ("platform", false), ("playingfield", false), ("railroad", false), ("river", false),
+            ("road", false), ("roof", false), ("sand", false), ("sea", false), ("shelf", false),
+            ("snow", false), ("stairs", false), ("tent", false), ("towel", false), ("wall-brick", false),
+            ("wall-stone", false), ("wall-tile", false), ("wall-wood", false), ("water-other", false), ("window-blind", false),
+            ("window-other", false), ("tree-merged", false), ("fence-merged", false), ("ceiling-merged", false), ("sky-other-merged", false),
+            ("cabinet-merged", false), ("table-merged", false), ("floor-other-merged", false), ("pavement-merged", false), ("mountain-merged", false),
+            ("grass-merged", false), ("dirt-merged", false), ("paper-merged", false), ("food-other-merged", false), ("building-other-merged", false),
+            ("rock-merged", false), ("wall-other-merged", false), ("rug-merged", false),
+        ];
+
+        /// COCO stuff a wheeled robot drives on: ground here.
+        pub const DRIVABLE: [&str; 12] = [
+            "road", "pavement-merged", "playingfield", "gravel", "sand", "dirt-merged", "grass-merged",
+            "floor-wood", "floor-other-merged", "rug-merged", "snow", "platform",
+        ];
+
+        /// The class of COCO category `id` (contiguous): the class COCO's name is aligned
+        /// with ([`Class::coco`]); else ground for [`DRIVABLE`] stuff, `wall` for other stuff
+        /// (every surface not driven on is in the way) and `obstacle` for other things.
+        pub fn to_class(id: usize) -> u8 {
+            let Some(&(name, thing)) = CATEGORIES.get(id) else { return NONE };
+            if let Some(k) = TABLE.iter().position(|c| c.coco == Some(name)) {
+                return k as u8;
+            }
+            match (thing, DRIVABLE.contains(&name)) {
+                (true, _) => OBSTACLE,
+                (false, true) => GROUND,
+                (false, false) => WALL,
+            }
+        }
+    }
+
+    #[cfg(test)]
+    mod tests {
+        use super::*;
+
+        #[test]
+        fn every_class_is_named_once_and_the_shipped_six_keep_their_ids() {
+            for (id, c) in TABLE.iter().enumerate() {
+                assert_eq!(by_name(c.name), Some(id as u8), "{}", c.name);
+            }
+            assert_eq!(TABLE[..6].iter().map(|c| c.name).collect::<Vec<_>>(), ["none", "ground", "wall", "box", "cylinder", "sphere"]);
+            assert!(is_drivable(GROUND) && (0..COUNT as u8).filter(|&c| is_drivable(c)).count() == 1);
+            assert!(is_thing(PERSON) && is_thing(KERB) && !is_thing(FENCE) && !is_thing(WALL) && !is_thing(NONE));
+        }
+
+        #[test]
+        fn an_obstacle_class_is_the_table_entry_of_its_name() {
+            use crate::ObstacleClass;
+            let all = ["wall", "box", "cylinder", "sphere", "person", "car", "bicycle", "traffic-cone", "pallet", "kerb", "bollard", "fence", "step", "obstacle"];
+            for name in all {
+                let parsed: ObstacleClass = serde_json::from_value(serde_json::json!(name)).unwrap();
+                assert_eq!(parsed.id(), by_name(name).unwrap(), "{name}");
+            }
+            // Every class but none and ground can be an obstacle's.
+            assert_eq!(all.len(), COUNT - 2);
+        }
+
+        #[test]
+        fn coco_categories_map_to_the_classes_their_names_are() {
+            assert_eq!(coco::CATEGORIES.len(), 133);
+            assert_eq!(coco::CATEGORIES.iter().filter(|c| c.1).count(), 80, "80 things, then 53 stuff");
+            assert!(coco::CATEGORIES[..80].iter().all(|c| c.1));
+            let of = |name: &str| coco::to_class(coco::CATEGORIES.iter().position(|c| c.0 == name).expect(name));
+            let want = [
+                ("person", PERSON), ("bicycle", BICYCLE), ("car", CAR), ("dog", OBSTACLE), ("truck", OBSTACLE),
+                ("road", GROUND), ("grass-merged", GROUND), ("pavement-merged", GROUND), ("gravel", GROUND),
+                ("sky-other-merged", NONE), ("fence-merged", FENCE), ("stairs", STEP), ("wall-brick", WALL),
+                ("wall-other-merged", WALL), ("tree-merged", WALL), ("building-other-merged", WALL), ("river", WALL),
+            ];
+            for (name, class) in want {
+                assert_eq!(of(name), class, "{name}");
+            }
+            // Every class that names a COCO category names one that exists.
+            for c in TABLE.iter().filter_map(|c| c.coco) {
+                assert!(coco::CATEGORIES.iter().any(|k| k.0 == c), "{c}");
+            }
+            // Things stay things and stuff stuff.
+            for (id, &(name, thing)) in coco::CATEGORIES.iter().enumerate() {
+                let c = coco::to_class(id);
+                assert!(c == NONE || is_thing(c) == thing, "{name}");
+            }
+            assert_eq!(coco::to_class(133), NONE, "past the table");
+        }
     }
 }
 
 impl Shape {
-    /// Semantic class id of this shape (see [`class`]).
+    /// The semantic class id of an obstacle of this shape that names none (see [`class`]).
     pub fn class(&self) -> u8 {
         match self {
             Shape::Box { .. } => class::BOX,
             Shape::Wall { .. } => class::WALL,
             Shape::Cylinder { .. } | Shape::Capsule { .. } => class::CYLINDER,
-            Shape::Mesh { class, .. } => *class,
+            Shape::Mesh { .. } => class::BOX,
             Shape::Sphere { .. } => class::SPHERE,
         }
     }
@@ -1065,7 +1320,7 @@ impl Scene {
     /// Display name of obstacle `index` (its `name`, or `"<shape>#<index>"`).
     pub fn obstacle_name(&self, index: usize) -> String {
         let o = &self.obstacles[index];
-        o.name.clone().unwrap_or_else(|| format!("{}#{index}", class::NAMES[o.geometry().class() as usize]))
+        o.name.clone().unwrap_or_else(|| format!("{}#{index}", class::name(o.class())))
     }
 }
 

@@ -6,6 +6,7 @@ use parallax_detect::GtSegmenter;
 use parallax_panoptic::LearnedSegmenter;
 use parallax_render::Backend;
 use parallax_scene::Scene;
+use parallax_scene::class::Classes;
 use parallax_types::Segmenter;
 use std::path::PathBuf;
 
@@ -15,8 +16,9 @@ pub enum SegmenterChoice {
     /// The oracle: segments from the renderer's ground-truth ids.
     #[default]
     Gt,
-    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime with `threads` intra-op threads.
-    Learned { model: Model, threads: usize },
+    /// A Panoptic-DeepLab ONNX model run by ONNX Runtime with `threads` intra-op threads,
+    /// its semantic channels meaning the classes of `classes`.
+    Learned { model: Model, threads: usize, classes: Classes },
 }
 
 /// The learned segmenter's model.
@@ -33,7 +35,7 @@ impl std::str::FromStr for SegmenterChoice {
     /// `learned-int8` (either shipped variant) or a path to an `.onnx` file.
     fn from_str(s: &str) -> Result<Self, String> {
         use parallax_panoptic::Shipped;
-        let learned = |model| SegmenterChoice::Learned { model, threads: 2 };
+        let learned = |model| SegmenterChoice::Learned { model, threads: 2, classes: Classes::Parallax };
         Ok(match s {
             "gt" => SegmenterChoice::Gt,
             "learned" => learned(Model::Shipped(Shipped::default())),
@@ -62,10 +64,18 @@ impl SegmenterChoice {
         }
     }
 
+    /// The same choice with its model's semantic channels meaning `classes` (if learned).
+    pub fn with_classes(self, classes: Classes) -> SegmenterChoice {
+        match self {
+            SegmenterChoice::Learned { model, threads, .. } => SegmenterChoice::Learned { model, threads, classes },
+            gt => gt,
+        }
+    }
+
     /// The same choice with `threads` ONNX Runtime threads (if learned).
     pub fn with_threads(self, threads: usize) -> SegmenterChoice {
         match self {
-            SegmenterChoice::Learned { model, .. } => SegmenterChoice::Learned { model, threads },
+            SegmenterChoice::Learned { model, classes, .. } => SegmenterChoice::Learned { model, threads, classes },
             gt => gt,
         }
     }
@@ -82,11 +92,11 @@ impl SegmenterChoice {
     pub fn build(&self) -> Result<Box<dyn Segmenter>, SimError> {
         Ok(match self {
             SegmenterChoice::Gt => Box::new(GtSegmenter),
-            SegmenterChoice::Learned { model: Model::File(path), threads } => {
-                Box::new(LearnedSegmenter::from_file(path, *threads)?)
+            SegmenterChoice::Learned { model: Model::File(path), threads, classes } => {
+                Box::new(LearnedSegmenter::from_file(path, *threads, *classes)?)
             }
-            SegmenterChoice::Learned { model: Model::Shipped(which), threads } => {
-                Box::new(LearnedSegmenter::shipped(*which, *threads)?)
+            SegmenterChoice::Learned { model: Model::Shipped(which), threads, classes } => {
+                Box::new(LearnedSegmenter::shipped(*which, *threads, *classes)?)
             }
         })
     }
@@ -112,6 +122,8 @@ pub struct RunOptions {
     pub sequential: bool,
     /// ONNX Runtime intra-op threads for a learned segmenter, whichever chose it (None: 2).
     pub threads: Option<usize>,
+    /// Overrides the scene's `detector.classes`: what a learned model's channels mean.
+    pub classes: Option<Classes>,
     /// An external detector in place of the scene's (`--detector-cmd`): program and arguments.
     pub detector_cmd: Option<Vec<String>>,
     /// An external controller in place of the scene's (`--controller-cmd`).
@@ -166,7 +178,8 @@ impl RunOptions {
     }
 
     /// The segmenter a run of `scene` uses: the override, else the scene's
-    /// `detector.segmenter`; with [`RunOptions::threads`]. The one place that decides it.
+    /// `detector.segmenter`; with [`RunOptions::threads`], and the class table of
+    /// [`RunOptions::classes`], else the scene's `detector.classes`. The one place that decides it.
     pub fn segmenter_for(&self, scene: &Scene) -> Result<SegmenterChoice, SimError> {
         let choice = match &self.segmenter {
             Some(s) => s.clone(),
@@ -174,6 +187,7 @@ impl RunOptions {
                 scene.detector.segmenter.parse().map_err(|e| SimError::Config(format!("detector.segmenter: {e}")))?
             }
         };
+        let choice = choice.with_classes(self.classes.unwrap_or(scene.detector.classes));
         Ok(match self.threads {
             Some(t) => choice.with_threads(t),
             None => choice,
