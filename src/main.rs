@@ -298,6 +298,10 @@ enum Command {
         /// Farthest obstacle placement (m).
         #[arg(long, default_value_t = 12.0)]
         max_distance: f64,
+        /// The richer world on top of the primitives: the asset library with its named
+        /// classes, kerbs and thin poles, shadows, sky gradients, real lenses (rectified).
+        #[arg(long)]
+        world: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -318,6 +322,9 @@ enum Command {
         /// Also write the predictions here as COCO panoptic data.
         #[arg(long)]
         export: Option<PathBuf>,
+        /// Held-out scenes of the richer world (`parallax dataset --world`).
+        #[arg(long)]
+        world: bool,
         #[arg(long, default_value = "auto")]
         backend: Backend,
     },
@@ -706,8 +713,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
         Command::CalibShots { scene, poses, out, backend } => {
             calib_shots(&Scene::from_file(&scene).bad_input()?, poses as usize, &out, backend)
         }
-        Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, backend } => {
-            let family = parallax_dataset::Family { min_objects, max_objects, max_distance, ..Default::default() };
+        Command::Dataset { out, count, seed, min_objects, max_objects, max_distance, world, backend } => {
+            let family =
+                parallax_dataset::Family { min_objects, max_objects, max_distance, world, ..Default::default() };
             ensure(min_objects <= max_objects && max_distance > 1.2, Exit::BadInput, || {
                 "need --min-objects <= --max-objects and --max-distance > 1.2".into()
             })?;
@@ -717,8 +725,9 @@ fn dispatch(command: Command) -> Result<(), Failure> {
             println!("wrote {count} images and {}", r.runtime()?.display());
             Ok(())
         }
-        Command::PanopticEval { seed, count, segmenter, classes, export, backend } => {
-            panoptic_eval(seed, count, &segmenter.with_classes(classes), export.as_deref(), backend)
+        Command::PanopticEval { seed, count, segmenter, classes, export, world, backend } => {
+            let family = parallax_dataset::Family { world, ..Default::default() };
+            panoptic_eval(&family, seed, count, &segmenter.with_classes(classes), export.as_deref(), backend)
         }
         Command::Check { files, map, draws } => {
             check(&files)?;
@@ -1544,6 +1553,7 @@ fn print_object(o: &parallax_types::ObjectDetection) {
 }
 
 fn panoptic_eval(
+    family: &parallax_dataset::Family,
     seed: u64,
     count: u64,
     segmenter: &SegmenterChoice,
@@ -1552,9 +1562,8 @@ fn panoptic_eval(
 ) -> Result<(), Failure> {
     let mut seg = segmenter.build()?;
     let bar = ProgressBar::new(count);
-    let family = parallax_dataset::Family::default();
     let detector = parallax_scene::DetectorSettings::default();
-    let e = parallax_dataset::evaluate(&family, seed, count, seg.as_mut(), &detector, backend, export, |n| {
+    let e = parallax_dataset::evaluate(family, seed, count, seg.as_mut(), &detector, backend, export, |n| {
         bar.set_position(n)
     })
     .runtime()?;

@@ -42,8 +42,9 @@ fn suite(segmenter: Option<&str>, xfail: usize) {
 
 #[test]
 fn every_shipped_scene_meets_its_expectations_with_the_learned_segmenter() {
-    // objects_beside_path: the learned segmenter's declared nuisance stop.
-    suite(None, 1);
+    // objects_beside_path: the learned segmenter's declared nuisance stop; kerb_across: the
+    // kerb it never segments (trained on primitives only).
+    suite(None, 2);
 }
 
 #[test]

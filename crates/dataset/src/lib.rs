@@ -6,8 +6,10 @@
 //! (`id = R + 256·G + 256²·B`) and one JSON file with categories, images and segments (`id`,
 //! `category_id`, `iscrowd`, `area`, `bbox`), so any standard panoptic tool reads it.
 //!
-//! Categories are the renderer's semantic classes: stuff `ground`, `wall`; things `box`,
-//! `cylinder`, `sphere`. Sky is void (segment id 0).
+//! Categories are the renderer's semantic classes (`docs/classes.md`): stuff `ground`,
+//! `wall`; things `box`, `cylinder`, `sphere` — and with the richer world ([`Family::world`]:
+//! the asset library, kerbs and thin poles, shadows, sky gradients, real lenses, images
+//! rectified as the detector sees them) every other class too. Sky is void (segment id 0).
 //!
 //! Must not: train or run a model. Deterministic: sample `i` of seed `s` is always the same.
 
@@ -29,11 +31,15 @@ pub struct Family {
     pub max_distance: f64,
     /// Largest number of walls per scene.
     pub max_walls: u32,
+    /// The richer world on top of the primitives ([`richer_world`]): assets of the shipped
+    /// library with their named classes, low and thin obstacles, shadows, sky gradients and
+    /// real lenses. Off: the family the shipped model was trained on, sample for sample.
+    pub world: bool,
 }
 
 impl Default for Family {
     fn default() -> Self {
-        Family { min_objects: 1, max_objects: 8, max_distance: 12.0, max_walls: 2 }
+        Family { min_objects: 1, max_objects: 8, max_distance: 12.0, max_walls: 2, world: false }
     }
 }
 
@@ -102,11 +108,13 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
             stop: None,
             mesh: None,
             scale: None,
+            collider: None,
             class: None,
             trimesh: None,
         });
     }
-    for _ in 0..rng.random_range(0..=family.max_walls) {
+    let walls = rng.random_range(0..=family.max_walls);
+    for _ in 0..walls {
         scene.obstacles.push(Obstacle {
             name: None,
             shape: ShapeKind::Wall,
@@ -122,11 +130,92 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
             stop: None,
             mesh: None,
             scale: None,
+            collider: None,
             class: None,
             trimesh: None,
         });
     }
+    if family.world {
+        richer_world(&mut scene, family, &mut rng);
+    }
     scene
+}
+
+/// What [`Family::world`] adds to a scene, drawn after everything else (so the primitives
+/// are those of the plain family): 0–4 assets of the library at 1.5 m to `max_distance`,
+/// one kerb stone or thin pole in two scenes (low ≥ 8 cm and thin ≥ 5 cm obstacles, the
+/// shipped model's blind spots), in half the scenes shadows, in half a sky gradient, in a
+/// quarter a barrel lens (k1 from −0.35 to −0.05, which the export rectifies as the detector
+/// does: the images are what the detector segments).
+fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
+    use parallax_scene::assets::LIBRARY;
+    let place = |rng: &mut ChaCha8Rng| {
+        let x = rng.random_range(1.5..family.max_distance);
+        [x, rng.random_range(-0.6..0.6) * x]
+    };
+    let mesh = |asset: &parallax_scene::assets::Asset, at: [f64; 2], yaw_deg: f64, rng: &mut ChaCha8Rng| Obstacle {
+        name: None,
+        shape: ShapeKind::Mesh,
+        size: None,
+        radius: None,
+        height: None,
+        at,
+        elevation: 0.0,
+        yaw_deg,
+        // The asset's own colours, with a noise texture of random contrast over them.
+        material: Material { texture: Texture::Noise, contrast: rng.random_range(0.0..0.8), ..material(rng) },
+        motion: None,
+        start: None,
+        stop: None,
+        mesh: Some(format!("assets/{}.glb", asset.name)),
+        scale: None,
+        collider: None,
+        class: Some(asset.class),
+        trimesh: Some(asset.mesh()),
+    };
+    for _ in 0..rng.random_range(0..=4) {
+        let asset = &LIBRARY[rng.random_range(0..LIBRARY.len())];
+        let (at, yaw) = (place(rng), rng.random_range(0.0..360.0));
+        scene.obstacles.push(mesh(asset, at, yaw, rng));
+    }
+    if rng.random_bool(0.5) {
+        let at = place(rng);
+        if rng.random_bool(0.5) {
+            let kerb = LIBRARY.iter().find(|a| a.name == "kerb").expect("the library has a kerb");
+            let yaw = rng.random_range(60.0..120.0);
+            scene.obstacles.push(mesh(kerb, at, yaw, rng));
+        } else {
+            let (radius, height) = (rng.random_range(0.025..0.06), rng.random_range(0.8..2.5));
+            scene.obstacles.push(Obstacle {
+                name: None,
+                shape: ShapeKind::Cylinder,
+                size: None,
+                radius: Some(radius),
+                height: Some(height),
+                at,
+                elevation: 0.0,
+                yaw_deg: 0.0,
+                material: material(rng),
+                motion: None,
+                start: None,
+                stop: None,
+                mesh: None,
+                scale: None,
+                collider: None,
+                class: None,
+                trimesh: None,
+            });
+        }
+    }
+    scene.light.shadows = rng.random_bool(0.5);
+    if rng.random_bool(0.5) {
+        let horizon = rng.random_range(0.7..0.95);
+        scene.light.sky_horizon = [horizon, horizon, rng.random_range(0.8..0.95)];
+        scene.light.sky_zenith = [rng.random_range(0.2..0.4), rng.random_range(0.4..0.6), rng.random_range(0.7..0.9)];
+    }
+    if rng.random_bool(0.25) {
+        scene.sensor.distortion = vec![rng.random_range(-0.35..-0.05), 0.0, 0.0, 0.0, 0.0];
+    }
 }
 
 /// A COCO panoptic category.
@@ -139,22 +228,31 @@ pub struct Category {
     pub color: [u8; 3],
 }
 
-/// The dataset's categories (ids are the renderer's class ids).
-pub fn categories() -> Vec<Category> {
-    let c = |id: u8, isthing: u8, color: [u8; 3]| Category {
+/// The dataset's categories (ids are the renderer's class ids): the five classes of the
+/// plain family, or with [`Family::world`] every class but none.
+pub fn categories(family: &Family) -> Vec<Category> {
+    let c = |id: u8, color: [u8; 3]| Category {
         id,
         name: class::name(id),
-        supercategory: if isthing == 1 { "obstacle" } else { "stuff" },
-        isthing,
+        supercategory: if class::is_thing(id) { "obstacle" } else { "stuff" },
+        isthing: class::is_thing(id) as u8,
         color,
     };
-    vec![
-        c(class::GROUND, 0, [128, 110, 90]),
-        c(class::WALL, 0, [200, 200, 180]),
-        c(class::BOX, 1, [220, 80, 40]),
-        c(class::CYLINDER, 1, [40, 90, 220]),
-        c(class::SPHERE, 1, [40, 200, 60]),
-    ]
+    let mut all = vec![
+        c(class::GROUND, [128, 110, 90]),
+        c(class::WALL, [200, 200, 180]),
+        c(class::BOX, [220, 80, 40]),
+        c(class::CYLINDER, [40, 90, 220]),
+        c(class::SPHERE, [40, 200, 60]),
+    ];
+    if family.world {
+        // A colour per class, spread around the hue circle.
+        all.extend((class::SPHERE + 1..class::COUNT as u8).map(|id| {
+            let k = (id - class::SPHERE) as u32 * 37;
+            c(id, [(k * 7 % 256) as u8, (k * 13 % 256) as u8, (k * 29 % 256) as u8])
+        }));
+    }
+    all
 }
 
 /// One segment of a panoptic annotation.
@@ -173,7 +271,7 @@ pub struct SegmentInfo {
 pub fn segment_id(instance: u16, class_id: u8) -> u32 {
     match class_id {
         class::NONE => 0,
-        class::GROUND | class::WALL => 1000 * class_id as u32,
+        c if !class::is_thing(c) => 1000 * c as u32,
         _ => instance as u32,
     }
 }
@@ -256,11 +354,11 @@ impl CocoWriter {
         Ok(())
     }
 
-    fn finish(self, description: String) -> Result<PathBuf, DatasetError> {
+    fn finish(self, description: String, family: &Family) -> Result<PathBuf, DatasetError> {
         let json = serde_json::json!({
             "info": { "description": description, "version": "1" },
             "licenses": [],
-            "categories": categories(),
+            "categories": categories(family),
             "images": self.images,
             "annotations": self.annotations,
         });
@@ -310,13 +408,16 @@ pub fn export(
     let (w, h) = (rig.intrinsics.width, rig.intrinsics.height);
     let mut renderer = Renderer::new(w, h, backend)?;
     let mut frame = StereoFrame::new(&rig);
+    let mut rectify = parallax_detect::rectify::Rectify::new(true);
     for i in 0..count {
         parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &mut frame);
+        // Through a real lens, the images the detector segments: rectified.
+        rectify.apply(&mut frame);
         let (ids, segments) = panoptic_truth(&frame);
         out.add(i, w, h, &ids, segments, Some(&frame.left.rgb))?;
         progress(i + 1);
     }
-    out.finish(format!("Parallax rendered panoptic data, seed {seed}"))
+    out.finish(format!("Parallax rendered panoptic data, seed {seed}"), family)
 }
 
 /// What [`evaluate`] measured.
@@ -366,8 +467,10 @@ pub fn evaluate(
         segment_s: 0.0,
     };
     let mut times = Vec::new();
+    let mut rectify = parallax_detect::rectify::Rectify::new(true);
     for i in 0..count {
         parallax_sim::render_initial(&random_scene(family, seed, i), &mut renderer, &mut frame);
+        rectify.apply(&mut frame);
         let (truth_ids, truth_segments) = panoptic_truth(&frame);
         let truth_cats: HashMap<u32, u8> = truth_segments.iter().map(|s| (s.id, s.category_id)).collect();
         let t = std::time::Instant::now();
@@ -387,12 +490,7 @@ pub fn evaluate(
         let pred_cats: HashMap<u32, u8> = seg
             .segments
             .iter()
-            .map(|s| {
-                (
-                    if class::is_thing(s.class) { s.label as u32 } else { segment_id(0, s.class) },
-                    s.class,
-                )
-            })
+            .map(|s| (if class::is_thing(s.class) { s.label as u32 } else { segment_id(0, s.class) }, s.class))
             .collect();
         eval.pq.add(
             &parallax_panoptic::pq::Labelling { ids: &truth_ids, categories: &truth_cats },
@@ -407,7 +505,7 @@ pub fn evaluate(
         progress(i + 1);
     }
     if let Some(out) = out {
-        out.finish(format!("Parallax predictions by {}, seed {seed}", segmenter.name()))?;
+        out.finish(format!("Parallax predictions by {}, seed {seed}", segmenter.name()), family)?;
     }
     times.sort_by(f64::total_cmp);
     eval.segment_s = times.get(times.len() / 2).copied().unwrap_or(0.0);
@@ -437,5 +535,44 @@ mod tests {
         assert_eq!(segment_id(0, class::GROUND), 1000);
         assert_eq!(segment_id(4, class::WALL), 2000);
         assert_eq!(segment_id(4, class::BOX), 4);
+        assert_eq!(segment_id(4, class::FENCE), 13_000, "a fence is stuff");
+        assert_eq!(segment_id(4, class::PERSON), 4);
+    }
+
+    /// The richer world keeps the plain family's primitives and adds to them: assets of
+    /// every class of the library, kerbs and thin poles, shadows and lenses in some scenes.
+    #[test]
+    fn the_richer_world_adds_assets_light_and_lenses_to_the_plain_family() {
+        let (plain, world) = (Family::default(), Family { world: true, ..Default::default() });
+        let (mut classes, mut shadows, mut lenses, mut thin) = (std::collections::BTreeSet::new(), 0, 0, 0);
+        for i in 0..200 {
+            let (p, w) = (random_scene(&plain, 1, i), random_scene(&world, 1, i));
+            assert_eq!(
+                w.obstacles[..p.obstacles.len()],
+                p.obstacles[..],
+                "scene {i}: the primitives are the plain family's"
+            );
+            assert_eq!(w, random_scene(&world, 1, i), "deterministic");
+            classes.extend(w.obstacles.iter().map(|o| o.class()));
+            shadows += w.light.shadows as usize;
+            lenses += !w.sensor.distortion.is_empty() as usize;
+            thin += w.obstacles.iter().filter(|o| o.radius.is_some_and(|r| r < 0.06)).count();
+        }
+        for c in [
+            class::PERSON,
+            class::CAR,
+            class::BICYCLE,
+            class::TRAFFIC_CONE,
+            class::PALLET,
+            class::KERB,
+            class::BOLLARD,
+            class::FENCE,
+            class::STEP,
+        ] {
+            assert!(classes.contains(&c), "{}", class::name(c));
+        }
+        assert!((70..130).contains(&shadows) && (30..75).contains(&lenses) && thin > 20, "{shadows} {lenses} {thin}");
+        assert_eq!(categories(&world).len(), class::COUNT - 1, "every class but none");
+        assert_eq!(categories(&plain).len(), 5);
     }
 }

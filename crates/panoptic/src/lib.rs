@@ -30,10 +30,10 @@ use ndarray::Array4;
 use ort::session::Session;
 use ort::session::builder::GraphOptimizationLevel;
 use ort::value::TensorRef;
+use parallax_scene::class::Classes;
 use parallax_types::StereoFrame;
 use parallax_types::{SegmentError, Segmentation, Segmenter};
 use post::{Heads, PostConfig};
-use parallax_scene::class::Classes;
 use std::ops::RangeInclusive;
 use std::path::{Path, PathBuf};
 
@@ -101,7 +101,9 @@ impl LearnedSegmenter {
     pub fn shipped(which: Shipped, threads: usize, classes: Classes) -> Result<LearnedSegmenter, PanopticError> {
         match (std::env::var_os(MODEL_ENV), which) {
             (Some(p), _) if !p.is_empty() => LearnedSegmenter::from_file(Path::new(&p), threads, classes),
-            (_, Shipped::Float) => LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads, classes),
+            (_, Shipped::Float) => {
+                LearnedSegmenter::load(Path::new("panoptic.onnx"), Some(SHIPPED_MODEL), threads, classes)
+            }
             (_, Shipped::Int8) => {
                 LearnedSegmenter::load(Path::new("panoptic-int8.onnx"), Some(SHIPPED_INT8_MODEL), threads, classes)
             }
@@ -218,13 +220,22 @@ impl LearnedSegmenter {
 /// class of the model's class table (`classes`), one centre heatmap (or its logits), the
 /// offsets' (dy, dx).
 fn contract(center_logits: bool, classes: Classes) -> [(&'static str, RangeInclusive<usize>); 3] {
-    [("semantic", classes.channels()), (if center_logits { "center_logits" } else { "center" }, 1..=1), ("offset", 2..=2)]
+    [
+        ("semantic", classes.channels()),
+        (if center_logits { "center_logits" } else { "center" }, 1..=1),
+        ("offset", 2..=2),
+    ]
 }
 
 /// Whether a head of shape `dims` fits the contract for an input of `(w, h)`: `[1, channels,
 /// h', w']` with the heads no larger than the input. Negative dimensions (dynamic, as a model
 /// declares them before it runs) pass.
-fn check_head(name: &str, channels: &RangeInclusive<usize>, dims: &[i64], (w, h): (usize, usize)) -> Result<(), String> {
+fn check_head(
+    name: &str,
+    channels: &RangeInclusive<usize>,
+    dims: &[i64],
+    (w, h): (usize, usize),
+) -> Result<(), String> {
     let fits = |d: i64, want: &RangeInclusive<usize>| d < 0 || want.contains(&(d as usize));
     let within = |d: i64, most: usize| d < 0 || (d > 0 && d as usize <= most);
     let expected = match (channels.start(), channels.end()) {
@@ -434,8 +445,14 @@ mod tests {
     #[test]
     fn the_contract_names_a_channel_per_class_one_centre_plane_and_two_offsets() {
         let parallax = parallax_scene::class::COUNT;
-        assert_eq!(contract(false, Classes::Parallax), [("semantic", 2..=parallax), ("center", 1..=1), ("offset", 2..=2)]);
-        assert_eq!(contract(true, Classes::Coco), [("semantic", 133..=133), ("center_logits", 1..=1), ("offset", 2..=2)]);
+        assert_eq!(
+            contract(false, Classes::Parallax),
+            [("semantic", 2..=parallax), ("center", 1..=1), ("offset", 2..=2)]
+        );
+        assert_eq!(
+            contract(true, Classes::Coco),
+            [("semantic", 133..=133), ("center_logits", 1..=1), ("offset", 2..=2)]
+        );
         // A parallax model may know the first classes only (the shipped one: six), a COCO
         // model has all 133.
         let (ok, input) = ([1, 6, 60, 80], (320, 240));
@@ -443,7 +460,8 @@ mod tests {
         let e = check_head("semantic", &Classes::Coco.channels(), &ok, input).expect_err("six is not COCO's 133");
         assert!(e.contains("expected [1, 133, h, w]"), "{e}");
         let too_many = [1, parallax as i64 + 1, 60, 80];
-        let e = check_head("semantic", &Classes::Parallax.channels(), &too_many, input).expect_err("more than there are");
+        let e =
+            check_head("semantic", &Classes::Parallax.channels(), &too_many, input).expect_err("more than there are");
         assert!(e.contains(&format!("expected [1, 2 to {parallax}, h, w]")), "{e}");
     }
 

@@ -257,8 +257,15 @@ mod tests {
     fn centre_logits_give_the_centres_their_probabilities_give() {
         let (sem, ctr, off) = heads();
         let logits: Vec<f32> = ctr.iter().map(|&p| (p / (1.0 - p)).ln()).collect();
-        let probabilities =
-            Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let probabilities = Heads {
+            width: 40,
+            height: 30,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let logit = Heads { center: &logits, center_logits: true, ..probabilities };
         let at = |c: Vec<(usize, usize, f32)>| c.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
         let cfg = PostConfig::default();
@@ -283,7 +290,15 @@ mod tests {
 
     /// The centres `centers` finds in `center` (40 × 30, probabilities), as `(x, y)`.
     fn peaks(center: &[f32]) -> Vec<(usize, usize)> {
-        let h = Heads { width: 40, height: 30, semantic: &[], classes: Default::default(), center, center_logits: false, offset: &[] };
+        let h = Heads {
+            width: 40,
+            height: 30,
+            semantic: &[],
+            classes: Default::default(),
+            center,
+            center_logits: false,
+            offset: &[],
+        };
         centers(&h, &PostConfig::default()).into_iter().map(|(x, y, _)| (x, y)).collect()
     }
 
@@ -320,7 +335,15 @@ mod tests {
         for (p, o) in off[n..].iter_mut().enumerate() {
             *o = offset(p % w, p / w).1;
         }
-        let heads = Heads { width: w, height: h, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads {
+            width: w,
+            height: h,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         panoptic(&heads, &PostConfig { min_thing_area: 1, ..Default::default() })
     }
 
@@ -364,7 +387,15 @@ mod tests {
         }
         let ctr = heatmap(w, h, &[(20, 15, 0.9)]);
         let off = vec![0f32; 2 * n];
-        let heads = Heads { width: w, height: h, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads {
+            width: w,
+            height: h,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let s = panoptic(&heads, &PostConfig::default());
         let classes: Vec<_> = s.segments.iter().map(|g| (g.label, g.class, g.area)).collect();
         assert_eq!(classes, [(1, class::BOX, 1120), (stuff_label(class::WALL), class::WALL, 80)]);
@@ -377,7 +408,15 @@ mod tests {
         sem[class::GROUND as usize * n..][..n].fill(2.0);
         sem[class::WALL as usize * n..][..n].fill(2.0);
         let (ctr, off) = (vec![0f32; n], vec![0f32; 2 * n]);
-        let heads = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let heads = Heads {
+            width: 40,
+            height: 30,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let s = panoptic(&heads, &PostConfig::default());
         assert_eq!(s.segments.iter().map(|g| g.class).collect::<Vec<_>>(), [class::GROUND]);
     }
@@ -385,7 +424,15 @@ mod tests {
     #[test]
     fn centres_are_the_heatmap_peaks() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let h = Heads {
+            width: 40,
+            height: 30,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let c = centers(&h, &PostConfig::default());
         assert_eq!(c.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(), [(10, 10), (30, 10)]);
         let one = centers(&h, &PostConfig { top_k: 1, ..Default::default() });
@@ -395,7 +442,15 @@ mod tests {
     #[test]
     fn offsets_group_pixels_into_instances_and_stuff_merges() {
         let (sem, ctr, off) = heads();
-        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let h = Heads {
+            width: 40,
+            height: 30,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let s = panoptic(&h, &PostConfig::default());
         let at = |x: usize, y: usize| s.labels[y * 40 + x];
         assert_eq!(at(10, 10), 1);
@@ -411,7 +466,15 @@ mod tests {
     fn thing_pixels_without_centres_are_dropped() {
         let (sem, _, off) = heads();
         let ctr = vec![0f32; 1200];
-        let h = Heads { width: 40, height: 30, semantic: &sem, classes: Default::default(), center: &ctr, center_logits: false, offset: &off };
+        let h = Heads {
+            width: 40,
+            height: 30,
+            semantic: &sem,
+            classes: Default::default(),
+            center: &ctr,
+            center_logits: false,
+            offset: &off,
+        };
         let s = panoptic(&h, &PostConfig::default());
         assert_eq!(s.segments.len(), 1);
         assert_eq!(s.labels[10 * 40 + 10], 0);

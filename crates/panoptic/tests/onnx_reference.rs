@@ -77,7 +77,9 @@ fn a_file_that_is_not_a_model_is_a_clear_error() {
 fn a_model_whose_head_breaks_the_contract_is_refused_when_loaded() {
     // tools/make_bad_model_fixture.py: `offset` declared [2, 240, 320], rank 3.
     let bad = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/offset_of_rank_3.onnx");
-    let e = LearnedSegmenter::from_file(&bad, 1, Default::default()).err().expect("refused at load, not at the first frame");
+    let e = LearnedSegmenter::from_file(&bad, 1, Default::default())
+        .err()
+        .expect("refused at load, not at the first frame");
     assert!(matches!(e, PanopticError::Model { .. }), "{e:?}");
     assert_eq!(
         e.to_string(),
@@ -123,14 +125,10 @@ fn a_coco_model_runs_through_the_coco_class_table() {
         s.segments.iter().find(|g| g.label == label).map_or(class::NONE, |g| g.class)
     };
     // Heads at 1/4 of the 240-row input: head row r covers camera rows 8r..8r + 8.
-    assert_eq!([class_at(10), class_at(150), class_at(170), class_at(230), class_at(250), class_at(470)], [
-        class::NONE,
-        class::NONE,
-        class::FENCE,
-        class::FENCE,
-        class::GROUND,
-        class::GROUND
-    ]);
+    assert_eq!(
+        [class_at(10), class_at(150), class_at(170), class_at(230), class_at(250), class_at(470)],
+        [class::NONE, class::NONE, class::FENCE, class::FENCE, class::GROUND, class::GROUND]
+    );
     let classes: Vec<u8> = s.segments.iter().map(|g| g.class).collect();
     assert_eq!(classes, [class::GROUND, class::FENCE], "one segment each, none for the sky");
 }

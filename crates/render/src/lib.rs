@@ -387,7 +387,8 @@ impl Wide {
 }
 
 /// The colour passes' targets: colour, depth and ids (the first alone: colour only).
-const ALL_TARGETS: [Option<wgpu::ColorTargetState>; 3] = [target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)];
+const ALL_TARGETS: [Option<wgpu::ColorTargetState>; 3] =
+    [target(COLOR_FORMAT), target(DEPTH_FORMAT), target(ID_FORMAT)];
 
 const fn target(format: wgpu::TextureFormat) -> Option<wgpu::ColorTargetState> {
     Some(wgpu::ColorTargetState { format, blend: None, write_mask: wgpu::ColorWrites::ALL })
@@ -851,14 +852,19 @@ impl Renderer {
             // Closed solids are drawn from outside unless the near plane cuts them (shader).
             let closed = matches!(item.mesh, Mesh::Unit(unit) if unit.closed()) as u32;
             let info = [kind, item.seed, ((item.class as u32) << 16) | item.instance as u32, closed];
-            self.vertex_data.extend(m.vertices.iter().map(|v| {
+            // A mesh file's own colours, per triangle (its flat-shaded vertices come in threes).
+            let own = match &item.mesh {
+                Mesh::Triangles(t) if !t.colors.is_empty() => &t.colors[..],
+                _ => &[],
+            };
+            self.vertex_data.extend(m.vertices.iter().enumerate().map(|(k, v)| {
                 let (local, normal) = item.local(v);
                 WorldVertex {
                     position: (item.rotation * local + item.position).to_array(),
                     normal: (item.rotation * normal).to_array(),
                     tex: local.to_array(),
                     feature: mat.scale as f32,
-                    color,
+                    color: own.get(k / 3).map_or(color, |c| [c[0], c[1], c[2], color[3]]),
                     info,
                 }
             }));
@@ -974,7 +980,8 @@ impl Renderer {
         let (width, height) = self.target;
         let [sx, sy, sz] = light.sun_direction();
         let sun = Vec3::new(sx as f32, sy as f32, sz as f32);
-        let (shadow, texel) = if light.shadows { sun_view(sun, rig, poses, light.shadow_distance_m as f32) } else { (Mat4::ZERO, 0.0) };
+        let (shadow, texel) =
+            if light.shadows { sun_view(sun, rig, poses, light.shadow_distance_m as f32) } else { (Mat4::ZERO, 0.0) };
         let rgb = |c: [f64; 3]| [c[0] as f32, c[1] as f32, c[2] as f32, 0.0];
         let sun_color = rgb(light.sun_color);
         for (eye, pose) in self.eyes.iter().zip(poses) {
@@ -1085,8 +1092,7 @@ impl Renderer {
             pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
             let targets = (planes(e) == 1) as usize;
             let pipelines = if full_sun { self.sun_pipelines.as_ref().expect("built above") } else { &self.pipelines };
-            for (pipelines, range) in pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count])
-            {
+            for (pipelines, range) in pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count]) {
                 if !range.is_empty() {
                     pass.set_pipeline(&pipelines[targets]);
                     pass.draw_indexed(range, 0, 0..1);
@@ -1146,7 +1152,8 @@ fn sun_view(sun: Vec3, rig: &Rig, poses: &[glam::Affine3A; 2], distance: f32) ->
     let (mut lo, mut hi) = (Vec3::splat(f32::INFINITY), Vec3::splat(f32::NEG_INFINITY));
     for pose in poses {
         for z in [NEAR, distance] {
-            for (u, v) in [(0.0, 0.0), (k.width as f32, 0.0), (0.0, k.height as f32), (k.width as f32, k.height as f32)] {
+            for (u, v) in [(0.0, 0.0), (k.width as f32, 0.0), (0.0, k.height as f32), (k.width as f32, k.height as f32)]
+            {
                 let camera = Vec3::new((u - k.cx) / k.fx * z, (v - k.cy) / k.fy * z, z);
                 let p = view.transform_point3(pose.transform_point3(camera));
                 (lo, hi) = (lo.min(p), hi.max(p));

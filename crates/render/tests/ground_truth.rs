@@ -344,14 +344,20 @@ fn the_sun_casts_the_shadows_geometry_says() {
     assert!(judged > 100_000, "{judged} pixels judged");
     eprintln!("{judged} judged, {shadowed} shadowed ({shadowed_on_boxes} on boxes), {} wrong", wrong.len());
     assert!(shadowed > 3_000 && shadowed_on_boxes > 300, "{shadowed} shadowed pixels, {shadowed_on_boxes} on boxes");
-    assert!(wrong.len() * 1000 < judged, "{} of {judged} pixels lit wrongly, e.g. {:?}", wrong.len(), &wrong[..wrong.len().min(5)]);
+    assert!(
+        wrong.len() * 1000 < judged,
+        "{} of {judged} pixels lit wrongly, e.g. {:?}",
+        wrong.len(),
+        &wrong[..wrong.len().min(5)]
+    );
 }
 
 /// The sky is the gradient between its horizon and zenith colours by each view ray's
 /// elevation; the flat default sky is the clear colour, as before shadows and gradients.
 #[test]
 fn the_sky_is_a_gradient_by_elevation() {
-    let (scene, rig, f) = render("[light]\nsky_horizon = [0.9, 0.8, 0.7]\nsky_zenith = [0.1, 0.3, 0.8]\n[rig]\npitch_deg = -30\n");
+    let (scene, rig, f) =
+        render("[light]\nsky_horizon = [0.9, 0.8, 0.7]\nsky_zenith = [0.1, 0.3, 0.8]\n[rig]\npitch_deg = -30\n");
     let k = rig.intrinsics;
     let robot = Vec3::new(0.0, 0.0, scene.robot.size[2] as f32 / 2.0);
     let pose = rig.eye_poses(robot, Quat::IDENTITY)[0];
@@ -388,7 +394,8 @@ fn an_obstacle_is_rendered_as_the_class_it_names() {
     assert!(count(class::PERSON) > 2000 && count(class::TRAFFIC_CONE) > 2000 && count(class::CYLINDER) > 500);
     assert_eq!(count(class::BOX), 0, "the box is a cone");
     for (instance, want) in [(1, class::PERSON), (2, class::TRAFFIC_CONE), (3, class::CYLINDER)] {
-        let mut of: Vec<u8> = f.left.instance.iter().zip(&f.left.class).filter(|(i, _)| **i == instance).map(|(_, c)| *c).collect();
+        let mut of: Vec<u8> =
+            f.left.instance.iter().zip(&f.left.class).filter(|(i, _)| **i == instance).map(|(_, c)| *c).collect();
         of.dedup();
         assert_eq!(of, [want], "object {instance}");
     }

@@ -216,6 +216,7 @@ impl Scene {
             needs("mesh", o.mesh.is_some(), mesh)?;
             if !mesh {
                 needs("scale", o.scale.is_some(), false)?;
+                needs("collider", o.collider.is_some(), false)?;
             }
             if let Some(s) = o.scale {
                 positive(at("scale"), s)?;

@@ -14,6 +14,7 @@
 //! `robot.start` facing along its route (+X without one). Units are SI (metres, seconds, kilograms) unless a name says
 //! otherwise (`_deg`, `_px`, `_hz`).
 
+pub mod assets;
 mod check;
 pub mod load;
 pub mod map;
@@ -785,14 +786,30 @@ impl ObstacleClass {
     }
 }
 
-/// A mesh obstacle's triangles, loaded from its OBJ file when the scene is loaded.
+/// A mesh obstacle's triangles, loaded from its OBJ or glTF file when the scene is loaded.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TriMesh {
     /// Vertices in the obstacle's own frame (m, scaled): Z up, centred on the bounding box.
     pub vertices: Vec<[f32; 3]>,
     pub triangles: Vec<[u32; 3]>,
+    /// Per triangle, the file's own colour (linear RGB: a glTF material's base colour);
+    /// empty when the file has none (OBJ), and the obstacle's `material.color` is used.
+    pub colors: Vec<[f32; 3]>,
     /// Half extents of the bounding box (m).
     pub half_extents: [f64; 3],
+}
+
+/// What a mesh obstacle collides as.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, JsonSchema)]
+#[serde(rename_all = "kebab-case")]
+pub enum MeshCollider {
+    /// Its own triangles (exact; for a static or kinematic obstacle, as every obstacle is).
+    #[default]
+    Trimesh,
+    /// The convex hull of its vertices (a pallet's gaps, a fence's slats filled in).
+    ConvexHull,
+    /// Convex parts that follow its shape (V-HACD): concave outline, convex queries.
+    ConvexDecomposition,
 }
 
 /// Geometry of an obstacle, resolved from its `shape` and size fields.
@@ -904,12 +921,17 @@ pub struct Obstacle {
     /// Box and wall size `[x, y, z]` (m), before `yaw_deg`.
     #[serde(default)]
     pub size: Option<[f64; 3]>,
-    /// Mesh file (Wavefront OBJ), relative to the scene file that names it.
+    /// Mesh file: glTF 2.0 (`.gltf`, `.glb`) or Wavefront OBJ, relative to the scene file
+    /// that names it.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub mesh: Option<String>,
     /// Uniform scale of the mesh file's coordinates to metres [default: 1].
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub scale: Option<f64>,
+    /// What a mesh collides as: `trimesh` (its triangles), `convex-hull` or
+    /// `convex-decomposition` [default: trimesh].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub collider: Option<MeshCollider>,
     /// Semantic class, by name (`"person"`, `"car"`, `"traffic-cone"`…: `docs/classes.md`)
     /// [default: the shape's — box, wall, cylinder (capsules too), sphere; box for a mesh].
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -962,9 +984,7 @@ impl Obstacle {
             ShapeKind::Cylinder => Shape::Cylinder { radius, height: self.height.unwrap_or(1.0) },
             ShapeKind::Sphere => Shape::Sphere { radius },
             ShapeKind::Capsule => Shape::Capsule { radius, height: self.height.unwrap_or(1.0) },
-            ShapeKind::Mesh => {
-                Shape::Mesh { half_extents: self.trimesh.as_ref().map_or([0.5; 3], |m| m.half_extents) }
-            }
+            ShapeKind::Mesh => Shape::Mesh { half_extents: self.trimesh.as_ref().map_or([0.5; 3], |m| m.half_extents) },
         }
     }
 
@@ -1180,39 +1200,155 @@ pub mod class {
 
         /// `(name, isthing)` per contiguous id.
         pub const CATEGORIES: [(&str, bool); 133] = [
-            ("person", true), ("bicycle", true), ("car", true), ("motorcycle", true), ("airplane", true),
-            ("bus", true), ("train", true), ("truck", true), ("boat", true), ("traffic light", true),
-            ("fire hydrant", true), ("stop sign", true), ("parking meter", true), ("bench", true), ("bird", true),
-            ("cat", true), ("dog", true), ("horse", true), ("sheep", true), ("cow", true),
-            ("elephant", true), ("bear", true), ("zebra", true), ("giraffe", true), ("backpack", true),
-            ("umbrella", true), ("handbag", true), ("tie", true), ("suitcase", true), ("frisbee", true),
-            ("skis", true), ("snowboard", true), ("sports ball", true), ("kite", true), ("baseball bat", true),
-            ("baseball glove", true), ("skateboard", true), ("surfboard", true), ("tennis racket", true), ("bottle", true),
-            ("wine glass", true), ("cup", true), ("fork", true), ("knife", true), ("spoon", true),
-            ("bowl", true), ("banana", true), ("apple", true), ("sandwich", true), ("orange", true),
-            ("broccoli", true), ("carrot", true), ("hot dog", true), ("pizza", true), ("donut", true),
-            ("cake", true), ("chair", true), ("couch", true), ("potted plant", true), ("bed", true),
-            ("dining table", true), ("toilet", true), ("tv", true), ("laptop", true), ("mouse", true),
-            ("remote", true), ("keyboard", true), ("cell phone", true), ("microwave", true), ("oven", true),
-            ("toaster", true), ("sink", true), ("refrigerator", true), ("book", true), ("clock", true),
-            ("vase", true), ("scissors", true), ("teddy bear", true), ("hair drier", true), ("toothbrush", true),
-            ("banner", false), ("blanket", false), ("bridge", false), ("cardboard", false), ("counter", false),
-            ("curtain", false), ("door-stuff", false), ("floor-wood", false), ("flower", false), ("fruit", false),
-            ("gravel", false), ("house", false), ("light", false), ("mirror-stuff", false), ("net", false),
-            ("pillow", false), ("platform", false), ("playingfield", false), ("railroad", false), ("river", false),
-            ("road", false), ("roof", false), ("sand", false), ("sea", false), ("shelf", false),
-            ("snow", false), ("stairs", false), ("tent", false), ("towel", false), ("wall-brick", false),
-            ("wall-stone", false), ("wall-tile", false), ("wall-wood", false), ("water-other", false), ("window-blind", false),
-            ("window-other", false), ("tree-merged", false), ("fence-merged", false), ("ceiling-merged", false), ("sky-other-merged", false),
-            ("cabinet-merged", false), ("table-merged", false), ("floor-other-merged", false), ("pavement-merged", false), ("mountain-merged", false),
-            ("grass-merged", false), ("dirt-merged", false), ("paper-merged", false), ("food-other-merged", false), ("building-other-merged", false),
-            ("rock-merged", false), ("wall-other-merged", false), ("rug-merged", false),
+            ("person", true),
+            ("bicycle", true),
+            ("car", true),
+            ("motorcycle", true),
+            ("airplane", true),
+            ("bus", true),
+            ("train", true),
+            ("truck", true),
+            ("boat", true),
+            ("traffic light", true),
+            ("fire hydrant", true),
+            ("stop sign", true),
+            ("parking meter", true),
+            ("bench", true),
+            ("bird", true),
+            ("cat", true),
+            ("dog", true),
+            ("horse", true),
+            ("sheep", true),
+            ("cow", true),
+            ("elephant", true),
+            ("bear", true),
+            ("zebra", true),
+            ("giraffe", true),
+            ("backpack", true),
+            ("umbrella", true),
+            ("handbag", true),
+            ("tie", true),
+            ("suitcase", true),
+            ("frisbee", true),
+            ("skis", true),
+            ("snowboard", true),
+            ("sports ball", true),
+            ("kite", true),
+            ("baseball bat", true),
+            ("baseball glove", true),
+            ("skateboard", true),
+            ("surfboard", true),
+            ("tennis racket", true),
+            ("bottle", true),
+            ("wine glass", true),
+            ("cup", true),
+            ("fork", true),
+            ("knife", true),
+            ("spoon", true),
+            ("bowl", true),
+            ("banana", true),
+            ("apple", true),
+            ("sandwich", true),
+            ("orange", true),
+            ("broccoli", true),
+            ("carrot", true),
+            ("hot dog", true),
+            ("pizza", true),
+            ("donut", true),
+            ("cake", true),
+            ("chair", true),
+            ("couch", true),
+            ("potted plant", true),
+            ("bed", true),
+            ("dining table", true),
+            ("toilet", true),
+            ("tv", true),
+            ("laptop", true),
+            ("mouse", true),
+            ("remote", true),
+            ("keyboard", true),
+            ("cell phone", true),
+            ("microwave", true),
+            ("oven", true),
+            ("toaster", true),
+            ("sink", true),
+            ("refrigerator", true),
+            ("book", true),
+            ("clock", true),
+            ("vase", true),
+            ("scissors", true),
+            ("teddy bear", true),
+            ("hair drier", true),
+            ("toothbrush", true),
+            ("banner", false),
+            ("blanket", false),
+            ("bridge", false),
+            ("cardboard", false),
+            ("counter", false),
+            ("curtain", false),
+            ("door-stuff", false),
+            ("floor-wood", false),
+            ("flower", false),
+            ("fruit", false),
+            ("gravel", false),
+            ("house", false),
+            ("light", false),
+            ("mirror-stuff", false),
+            ("net", false),
+            ("pillow", false),
+            ("platform", false),
+            ("playingfield", false),
+            ("railroad", false),
+            ("river", false),
+            ("road", false),
+            ("roof", false),
+            ("sand", false),
+            ("sea", false),
+            ("shelf", false),
+            ("snow", false),
+            ("stairs", false),
+            ("tent", false),
+            ("towel", false),
+            ("wall-brick", false),
+            ("wall-stone", false),
+            ("wall-tile", false),
+            ("wall-wood", false),
+            ("water-other", false),
+            ("window-blind", false),
+            ("window-other", false),
+            ("tree-merged", false),
+            ("fence-merged", false),
+            ("ceiling-merged", false),
+            ("sky-other-merged", false),
+            ("cabinet-merged", false),
+            ("table-merged", false),
+            ("floor-other-merged", false),
+            ("pavement-merged", false),
+            ("mountain-merged", false),
+            ("grass-merged", false),
+            ("dirt-merged", false),
+            ("paper-merged", false),
+            ("food-other-merged", false),
+            ("building-other-merged", false),
+            ("rock-merged", false),
+            ("wall-other-merged", false),
+            ("rug-merged", false),
         ];
 
         /// COCO stuff a wheeled robot drives on: ground here.
         pub const DRIVABLE: [&str; 12] = [
-            "road", "pavement-merged", "playingfield", "gravel", "sand", "dirt-merged", "grass-merged",
-            "floor-wood", "floor-other-merged", "rug-merged", "snow", "platform",
+            "road",
+            "pavement-merged",
+            "playingfield",
+            "gravel",
+            "sand",
+            "dirt-merged",
+            "grass-merged",
+            "floor-wood",
+            "floor-other-merged",
+            "rug-merged",
+            "snow",
+            "platform",
         ];
 
         /// The class of COCO category `id` (contiguous): the class COCO's name is aligned
@@ -1240,7 +1376,10 @@ pub mod class {
             for (id, c) in TABLE.iter().enumerate() {
                 assert_eq!(by_name(c.name), Some(id as u8), "{}", c.name);
             }
-            assert_eq!(TABLE[..6].iter().map(|c| c.name).collect::<Vec<_>>(), ["none", "ground", "wall", "box", "cylinder", "sphere"]);
+            assert_eq!(
+                TABLE[..6].iter().map(|c| c.name).collect::<Vec<_>>(),
+                ["none", "ground", "wall", "box", "cylinder", "sphere"]
+            );
             assert!(is_drivable(GROUND) && (0..COUNT as u8).filter(|&c| is_drivable(c)).count() == 1);
             assert!(is_thing(PERSON) && is_thing(KERB) && !is_thing(FENCE) && !is_thing(WALL) && !is_thing(NONE));
         }
@@ -1248,7 +1387,22 @@ pub mod class {
         #[test]
         fn an_obstacle_class_is_the_table_entry_of_its_name() {
             use crate::ObstacleClass;
-            let all = ["wall", "box", "cylinder", "sphere", "person", "car", "bicycle", "traffic-cone", "pallet", "kerb", "bollard", "fence", "step", "obstacle"];
+            let all = [
+                "wall",
+                "box",
+                "cylinder",
+                "sphere",
+                "person",
+                "car",
+                "bicycle",
+                "traffic-cone",
+                "pallet",
+                "kerb",
+                "bollard",
+                "fence",
+                "step",
+                "obstacle",
+            ];
             for name in all {
                 let parsed: ObstacleClass = serde_json::from_value(serde_json::json!(name)).unwrap();
                 assert_eq!(parsed.id(), by_name(name).unwrap(), "{name}");
@@ -1264,10 +1418,23 @@ pub mod class {
             assert!(coco::CATEGORIES[..80].iter().all(|c| c.1));
             let of = |name: &str| coco::to_class(coco::CATEGORIES.iter().position(|c| c.0 == name).expect(name));
             let want = [
-                ("person", PERSON), ("bicycle", BICYCLE), ("car", CAR), ("dog", OBSTACLE), ("truck", OBSTACLE),
-                ("road", GROUND), ("grass-merged", GROUND), ("pavement-merged", GROUND), ("gravel", GROUND),
-                ("sky-other-merged", NONE), ("fence-merged", FENCE), ("stairs", STEP), ("wall-brick", WALL),
-                ("wall-other-merged", WALL), ("tree-merged", WALL), ("building-other-merged", WALL), ("river", WALL),
+                ("person", PERSON),
+                ("bicycle", BICYCLE),
+                ("car", CAR),
+                ("dog", OBSTACLE),
+                ("truck", OBSTACLE),
+                ("road", GROUND),
+                ("grass-merged", GROUND),
+                ("pavement-merged", GROUND),
+                ("gravel", GROUND),
+                ("sky-other-merged", NONE),
+                ("fence-merged", FENCE),
+                ("stairs", STEP),
+                ("wall-brick", WALL),
+                ("wall-other-merged", WALL),
+                ("tree-merged", WALL),
+                ("building-other-merged", WALL),
+                ("river", WALL),
             ];
             for (name, class) in want {
                 assert_eq!(of(name), class, "{name}");
@@ -1535,6 +1702,63 @@ mod tests {
         .unwrap();
         assert_eq!(s.ground.material.color, [0.4, 0.5, 0.6]);
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A glTF file's meshes through their nodes' transforms, +Y up turned to +Z up, each
+    /// triangle in its primitive's base colour; a shipped asset stands as tall as it was made.
+    #[test]
+    fn gltf_meshes_come_through_their_nodes_in_the_world_frame() {
+        use base64::Engine as _;
+        let dir = std::env::temp_dir().join(format!("parallax-gltf-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        // One triangle (0,0,0) (1,0,0) (0,1,0) in glTF coordinates, drawn by two nodes: as is,
+        // and a child turned 90° about glTF's x and moved 2 along its y (up), in red.
+        let bytes: Vec<u8> = [0f32, 0., 0., 1., 0., 0., 0., 1., 0.].iter().flat_map(|v| v.to_le_bytes()).collect();
+        let uri = format!(
+            "data:application/octet-stream;base64,{}",
+            base64::engine::general_purpose::STANDARD.encode(&bytes)
+        );
+        let h = std::f32::consts::FRAC_1_SQRT_2;
+        let doc = serde_json::json!({
+            "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}],
+            "nodes": [{"mesh": 0, "children": [1]}, {"mesh": 1, "rotation": [h, 0.0, 0.0, h], "translation": [0.0, 2.0, 0.0]}],
+            "materials": [{"pbrMetallicRoughness": {"baseColorFactor": [1.0, 0.0, 0.0, 1.0]}}],
+            "meshes": [
+                {"primitives": [{"attributes": {"POSITION": 0}}]},
+                {"primitives": [{"attributes": {"POSITION": 0}, "material": 0}]}
+            ],
+            "buffers": [{"uri": uri, "byteLength": 36}],
+            "bufferViews": [{"buffer": 0, "byteOffset": 0, "byteLength": 36}],
+            "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3", "min": [0, 0, 0], "max": [1, 1, 0]}]
+        });
+        std::fs::write(dir.join("t.gltf"), doc.to_string()).unwrap();
+        let s = Scene::from_str_named(
+            "[[obstacle]]\nshape = \"mesh\"\nmesh = \"t.gltf\"\nat = [5, 0]\n",
+            &dir.join("s.toml"),
+        )
+        .unwrap();
+        let m = s.obstacles[0].trimesh.as_ref().unwrap();
+        assert_eq!(m.triangles.len(), 2);
+        // In the world frame before centring: the first triangle (0,0,0) (1,0,0) (0,0,1); the
+        // child's, its y turned to glTF's z and lifted 2: (0,0,2) (1,0,2) (0,-1,2). Centred on
+        // the box x 0..1, y -1..0, z 0..2.
+        let world: Vec<[f32; 3]> = m.vertices.iter().map(|v| [v[0] + 0.5, v[1] - 0.5, v[2] + 1.0]).collect();
+        let near = |a: [f32; 3], b: [f32; 3]| (0..3).all(|k| (a[k] - b[k]).abs() < 1e-6);
+        for (want, got) in
+            [[0., 0., 0.], [1., 0., 0.], [0., 0., 1.], [0., 0., 2.], [1., 0., 2.], [0., -1., 2.]].iter().zip(&world)
+        {
+            assert!(near(*want, *got), "{want:?} vs {got:?}");
+        }
+        assert!(m.half_extents.iter().zip([0.5, 0.5, 1.0]).all(|(a, b)| (a - b).abs() < 1e-6), "{:?}", m.half_extents);
+        assert_eq!(m.colors, [[1.0; 3], [1.0, 0.0, 0.0]], "glTF's default material is white");
+        std::fs::remove_dir_all(&dir).unwrap();
+        // The shipped cone (tools/make_assets.py): 0.7 m tall on a 0.38 m base, Z up.
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/s.toml");
+        let cone =
+            Scene::from_str_named("[[obstacle]]\nshape = \"mesh\"\nmesh = \"traffic_cone.glb\"\nat = [5, 0]\n", &root)
+                .unwrap();
+        let h = cone.obstacles[0].trimesh.as_ref().unwrap().half_extents;
+        assert!((h[2] - 0.35).abs() < 1e-6 && (h[0] - 0.19).abs() < 1e-6 && (h[1] - 0.19).abs() < 1e-6, "{h:?}");
     }
 
     #[test]

@@ -483,8 +483,128 @@ fn source_of(sources: &[Source], i: usize) -> Option<(&Source, usize)> {
     None
 }
 
-/// Loads the OBJ file of every mesh obstacle (relative to the file that names it), scaled
-/// and centred on its bounding box, and stores the resolved path.
+/// A mesh file's triangles in its own units, Z up, and per triangle its colour if it has one.
+struct Triangles {
+    vertices: Vec<[f32; 3]>,
+    triangles: Vec<[u32; 3]>,
+    colors: Vec<[f32; 3]>,
+}
+
+/// A Wavefront OBJ file's triangles (its polygons triangulated).
+fn read_obj(path: &Path) -> Result<Triangles, String> {
+    let options = tobj::LoadOptions { triangulate: true, ..Default::default() };
+    let (models, _) = tobj::load_obj(path, &options).map_err(|e| format!("cannot load {}: {e}", path.display()))?;
+    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![] };
+    for m in &models {
+        let base = t.vertices.len() as u32;
+        t.vertices.extend(m.mesh.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
+        t.triangles.extend(m.mesh.indices.chunks_exact(3).map(|i| [i[0] + base, i[1] + base, i[2] + base]));
+    }
+    Ok(t)
+}
+
+/// A glTF 2.0 file's triangles (`.gltf` with its buffers, or `.glb`): [`gltf_triangles`].
+fn read_gltf(path: &Path) -> Result<Triangles, String> {
+    let cannot = |e: &dyn std::fmt::Display| format!("cannot load {}: {e}", path.display());
+    // A buffer file that is not there is named (glTF's importer says only "no such file").
+    let doc = gltf::Gltf::open(path).map_err(|e| cannot(&e))?;
+    for b in doc.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = b.source()
+            && !uri.starts_with("data:")
+            && !path.with_file_name(uri).is_file()
+        {
+            return Err(format!("{}: buffer {} `{uri}` not found (beside the file)", path.display(), b.index()));
+        }
+    }
+    let (doc, buffers, _) = gltf::import(path).map_err(|e| cannot(&e))?;
+    gltf_triangles(&doc, &buffers, &path.display().to_string())
+}
+
+/// A glTF document's triangles (`name` says which file in errors): every mesh of its default
+/// scene's node tree through the nodes' transforms, glTF's +Y up turned to the world's +Z up
+/// (`(x, y, z)` → `(x, −z, y)`), each triangle in its primitive's base colour (linear RGB).
+fn gltf_triangles(doc: &gltf::Document, buffers: &[gltf::buffer::Data], name: &str) -> Result<Triangles, String> {
+    let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or_else(|| format!("{name} has no scene"))?;
+    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![] };
+    // Column-major 4 × 4 transforms, as glTF stores them.
+    type M = [[f32; 4]; 4];
+    let mul = |a: &M, b: &M| -> M {
+        std::array::from_fn(|c| std::array::from_fn(|r| (0..4).map(|k| a[k][r] * b[c][k]).sum()))
+    };
+    let mut stack: Vec<(gltf::Node, M)> =
+        scene.nodes().map(|n| (n, std::array::from_fn(|c| std::array::from_fn(|r| (c == r) as u8 as f32)))).collect();
+    while let Some((node, parent)) = stack.pop() {
+        let world = mul(&parent, &node.transform().matrix());
+        stack.extend(node.children().map(|c| (c, world)));
+        let Some(mesh) = node.mesh() else { continue };
+        for p in mesh.primitives() {
+            let mesh_name = mesh.name().map_or_else(|| format!("#{}", mesh.index()), |n| format!("`{n}`"));
+            if p.mode() != gltf::mesh::Mode::Triangles {
+                return Err(format!(
+                    "{}: mesh {mesh_name} has a primitive of mode {:?}: only triangles are supported",
+                    name,
+                    p.mode()
+                ));
+            }
+            let reader = p.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let positions = reader
+                .read_positions()
+                .ok_or_else(|| format!("{}: mesh {mesh_name} has a primitive without positions", name))?;
+            let base = t.vertices.len() as u32;
+            t.vertices.extend(positions.map(|[x, y, z]| {
+                let w = |r: usize| world[0][r] * x + world[1][r] * y + world[2][r] * z + world[3][r];
+                [w(0), -w(2), w(1)]
+            }));
+            let n = t.vertices.len() as u32 - base;
+            let indices: Vec<u32> = match reader.read_indices() {
+                Some(i) => i.into_u32().collect(),
+                None => (0..n).collect(),
+            };
+            if indices.iter().any(|&i| i >= n) {
+                return Err(format!("{}: mesh {mesh_name} has an index past its vertices", name));
+            }
+            let [r, g, b, _] = p.material().pbr_metallic_roughness().base_color_factor();
+            for tri in indices.chunks_exact(3) {
+                t.triangles.push([tri[0] + base, tri[1] + base, tri[2] + base]);
+                t.colors.push([r, g, b]);
+            }
+        }
+    }
+    if t.triangles.is_empty() {
+        return Err(format!("{} has no mesh in its scene", name));
+    }
+    Ok(t)
+}
+
+/// A mesh of the shipped asset library ([`crate::assets`]) from its glTF bytes, centred on
+/// its bounding box as a loaded mesh is.
+pub(crate) fn asset_mesh(name: &str, bytes: &[u8]) -> Result<crate::TriMesh, String> {
+    let (doc, buffers, _) = gltf::import_slice(bytes).map_err(|e| format!("asset {name}: {e}"))?;
+    let Triangles { vertices, triangles, colors } = gltf_triangles(&doc, &buffers, name)?;
+    Ok(centred(vertices, triangles, colors))
+}
+
+/// A mesh centred on its bounding box, with its half extents.
+fn centred(mut vertices: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, colors: Vec<[f32; 3]>) -> crate::TriMesh {
+    let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
+    for v in &vertices {
+        for k in 0..3 {
+            lo[k] = lo[k].min(v[k]);
+            hi[k] = hi[k].max(v[k]);
+        }
+    }
+    let centre = [0, 1, 2].map(|k| (lo[k] + hi[k]) / 2.0);
+    for v in &mut vertices {
+        for k in 0..3 {
+            v[k] -= centre[k];
+        }
+    }
+    let half_extents = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / 2.0) as f64);
+    crate::TriMesh { vertices, triangles, colors, half_extents }
+}
+
+/// Loads the mesh file of every mesh obstacle (relative to the file that names it; glTF or
+/// OBJ by its extension), scaled and centred on its bounding box, and stores the resolved path.
 fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> {
     for (i, o) in scene.obstacles.iter_mut().enumerate() {
         let (Some(name), crate::ShapeKind::Mesh) = (&o.mesh, o.shape) else { continue };
@@ -492,35 +612,15 @@ fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> 
         let at = span_of(&src.sampled, &[Seg::Key("obstacle"), Seg::Index(local), Seg::Key("mesh")]).map(|(s, _)| s);
         let path = src.file.parent().unwrap_or(Path::new("")).join(name);
         let fail = |why: String| src.error(at.clone(), format!("obstacle[{i}].mesh: {why}"));
-        let options = tobj::LoadOptions { triangulate: true, ..Default::default() };
-        let (models, _) =
-            tobj::load_obj(&path, &options).map_err(|e| fail(format!("cannot load {}: {e}", path.display())))?;
+        let gltf = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("gltf") || e.eq_ignore_ascii_case("glb"));
+        let Triangles { mut vertices, triangles, colors } =
+            if gltf { read_gltf(&path) } else { read_obj(&path) }.map_err(fail)?;
         let scale = o.scale.filter(|s| *s > 0.0).unwrap_or(1.0) as f32;
-        let mut vertices: Vec<[f32; 3]> = vec![];
-        let mut triangles = vec![];
-        for m in &models {
-            let base = vertices.len() as u32;
-            vertices.extend(m.mesh.positions.chunks_exact(3).map(|p| [p[0] * scale, p[1] * scale, p[2] * scale]));
-            triangles.extend(m.mesh.indices.chunks_exact(3).map(|t| [t[0] + base, t[1] + base, t[2] + base]));
-        }
+        vertices.iter_mut().flatten().for_each(|v| *v *= scale);
         if triangles.is_empty() || vertices.iter().flatten().any(|v| !v.is_finite()) {
             return Err(fail(format!("{} has no triangles (or non-finite coordinates)", path.display())));
         }
-        let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
-        for v in &vertices {
-            for k in 0..3 {
-                lo[k] = lo[k].min(v[k]);
-                hi[k] = hi[k].max(v[k]);
-            }
-        }
-        let centre = [0, 1, 2].map(|k| (lo[k] + hi[k]) / 2.0);
-        for v in &mut vertices {
-            for k in 0..3 {
-                v[k] -= centre[k];
-            }
-        }
-        let half_extents = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / 2.0) as f64);
-        o.trimesh = Some(std::sync::Arc::new(crate::TriMesh { vertices, triangles, half_extents }));
+        o.trimesh = Some(std::sync::Arc::new(centred(vertices, triangles, colors)));
         o.mesh = Some(path.display().to_string());
     }
     Ok(())

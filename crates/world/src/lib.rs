@@ -28,8 +28,8 @@
 //! results travels with each [`ObstaclePose`].
 
 use glam::{Quat, Vec3};
-use parallax_scene::Scene;
 use parallax_scene::surface::{Form, Unit};
+use parallax_scene::{MeshCollider, Scene};
 use parallax_types::{BrakeCommand, Clearance, Collision, ObstaclePose, RobotState};
 use rapier3d::parry;
 use rapier3d::prelude::*;
@@ -142,7 +142,7 @@ impl World {
                         let (points, triangles) = unit.triangles(vec(size).to_array());
                         triangles_collider(points, triangles)
                     }
-                    Form::Triangles(m) => triangles_collider(m.vertices.clone(), m.triangles.clone()),
+                    Form::Triangles(m) => mesh_collider(&m, o.collider.unwrap_or_default()),
                 };
                 let (body, collider) = physics.insert(body, collider.friction(scene.ground.friction as f32));
                 ObstacleBody { body, collider, moving: o.is_moving(), schedule: o.initial_schedule() }
@@ -362,6 +362,19 @@ impl World {
 
 /// A collider of drawn triangles (obstacle frame, m). The robot's box meets them whether
 /// they stand or move, and a run ends at the first contact, so a shell is solid enough.
+/// A mesh obstacle's collider as its scene asks: its triangles, their convex hull, or a convex
+/// decomposition of them.
+fn mesh_collider(m: &parallax_scene::TriMesh, how: MeshCollider) -> ColliderBuilder {
+    let points = || m.vertices.iter().copied().map(Vector::from).collect::<Vec<_>>();
+    match how {
+        MeshCollider::Trimesh => triangles_collider(m.vertices.clone(), m.triangles.clone()),
+        MeshCollider::ConvexHull => {
+            ColliderBuilder::convex_hull(&points()).expect("a mesh with triangles spans a volume or a plane")
+        }
+        MeshCollider::ConvexDecomposition => ColliderBuilder::convex_decomposition(&points(), &m.triangles),
+    }
+}
+
 fn triangles_collider(points: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>) -> ColliderBuilder {
     ColliderBuilder::trimesh(points.into_iter().map(Vector::from).collect(), triangles)
         .expect("the scene loader keeps only meshes with triangles")
@@ -463,6 +476,37 @@ mod tests {
         let hit = (0..1000).find_map(|_| w.step(BrakeCommand::default()).first().copied()).expect("hits the cone");
         assert_eq!(hit.obstacle, 0);
         assert!((hit.time - 3.24).abs() < 0.02, "{}", hit.time);
+    }
+
+    /// A mesh's collider is what its scene asks: its triangles (a pallet's gaps between its
+    /// blocks stay open), their convex hull (closed), or convex parts (V-HACD).
+    #[test]
+    fn a_mesh_collides_as_its_triangles_or_their_convex_hull() {
+        let pallet = |collider: &str| {
+            let text = format!(
+                "[[obstacle]]\nshape = \"mesh\"\nmesh = \"pallet.glb\"\ncollider = \"{collider}\"\nat = [5, 0]\n"
+            );
+            let mut w = World::new(&Scene::from_str_named(&text, Path::new("../../assets/s.toml")).unwrap());
+            // One step builds the query structures.
+            w.step(BrakeCommand { brake: true });
+            w
+        };
+        // Along x at 6 cm up, between two rows of blocks (y = 0.175): under the deck.
+        // (The robot, 0.6 m long and 0.3 m tall, stands at the origin: the rays start past it.)
+        let (gap, deck) = ((Vec3::new(1.0, 0.175, 0.06), Vec3::X), (Vec3::new(1.0, 0.175, 0.13), Vec3::X));
+        for (collider, through_gap) in [("trimesh", None), ("convex-hull", Some(3.4)), ("convex-decomposition", None)] {
+            let w = pallet(collider);
+            let hit = |(o, d): (Vec3, Vec3)| w.cast_ray(o, d, 20.0).map(|h| h.distance);
+            // The deck's edge is at x = 5 − 0.6 for every collider.
+            let d = hit(deck).unwrap_or_else(|| panic!("{collider}: the deck"));
+            assert!((d - 3.4).abs() < 0.01, "{collider}: deck at {d}");
+            match (through_gap, hit(gap)) {
+                (Some(want), Some(got)) => assert!((got - want).abs() < 0.01, "{collider}: {got}"),
+                (None, got) if collider == "trimesh" => assert_eq!(got, None, "the gap is open"),
+                (None, _) => {}
+                (Some(_), None) => panic!("{collider}: the hull is closed"),
+            }
+        }
     }
 
     /// Taking a bend faster than the tyres allow, the robot runs wide: they hold it to its
