@@ -93,52 +93,43 @@ pub fn random_scene(family: &Family, seed: u64, index: u64) -> Scene {
             1 => (ShapeKind::Cylinder, None, Some(rng.random_range(0.08..0.4)), Some(rng.random_range(0.3..1.8))),
             _ => (ShapeKind::Sphere, None, Some(rng.random_range(0.12..0.6)), None),
         };
-        scene.obstacles.push(Obstacle {
-            name: None,
-            shape,
-            size,
-            radius,
-            height,
-            at: [x, y],
-            elevation: 0.0,
-            yaw_deg: rng.random_range(0.0..90.0),
-            material: material(&mut rng),
-            motion: None,
-            start: None,
-            stop: None,
-            mesh: None,
-            scale: None,
-            collider: None,
-            class: None,
-            trimesh: None,
-        });
+        let yaw_deg = rng.random_range(0.0..90.0);
+        scene.obstacles.push(Obstacle { size, radius, height, ..standing(shape, [x, y], yaw_deg, material(&mut rng)) });
     }
     let walls = rng.random_range(0..=family.max_walls);
     for _ in 0..walls {
-        scene.obstacles.push(Obstacle {
-            name: None,
-            shape: ShapeKind::Wall,
-            size: Some([0.2, rng.random_range(2.0..8.0), rng.random_range(1.0..3.0)]),
-            radius: None,
-            height: None,
-            at: [rng.random_range(4.0..16.0), rng.random_range(-5.0..5.0)],
-            elevation: 0.0,
-            yaw_deg: rng.random_range(-60.0..60.0),
-            material: material(&mut rng),
-            motion: None,
-            start: None,
-            stop: None,
-            mesh: None,
-            scale: None,
-            collider: None,
-            class: None,
-            trimesh: None,
-        });
+        let size = Some([0.2, rng.random_range(2.0..8.0), rng.random_range(1.0..3.0)]);
+        let at = [rng.random_range(4.0..16.0), rng.random_range(-5.0..5.0)];
+        let yaw_deg = rng.random_range(-60.0..60.0);
+        scene.obstacles.push(Obstacle { size, ..standing(ShapeKind::Wall, at, yaw_deg, material(&mut rng)) });
     }
     if family.world {
         richer_world(&mut scene, family, &mut rng);
     }
     scene
+}
+
+/// A still obstacle of `shape` on the ground at `at`, turned `yaw_deg`; its sizes to be set.
+fn standing(shape: ShapeKind, at: [f64; 2], yaw_deg: f64, material: Material) -> Obstacle {
+    Obstacle {
+        name: None,
+        shape,
+        size: None,
+        radius: None,
+        height: None,
+        at,
+        elevation: 0.0,
+        yaw_deg,
+        material,
+        motion: None,
+        start: None,
+        stop: None,
+        mesh: None,
+        scale: None,
+        collider: None,
+        class: None,
+        trimesh: None,
+    }
 }
 
 /// What [`Family::world`] adds to a scene, drawn after everything else (so the primitives
@@ -153,25 +144,15 @@ fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
         let x = rng.random_range(1.5..family.max_distance);
         [x, rng.random_range(-0.6..0.6) * x]
     };
-    let mesh = |asset: &parallax_scene::assets::Asset, at: [f64; 2], yaw_deg: f64, rng: &mut ChaCha8Rng| Obstacle {
-        name: None,
-        shape: ShapeKind::Mesh,
-        size: None,
-        radius: None,
-        height: None,
-        at,
-        elevation: 0.0,
-        yaw_deg,
+    let mesh = |asset: &parallax_scene::assets::Asset, at: [f64; 2], yaw_deg: f64, rng: &mut ChaCha8Rng| {
         // The asset's own colours, with a noise texture of random contrast over them.
-        material: Material { texture: Texture::Noise, contrast: rng.random_range(0.0..0.8), ..material(rng) },
-        motion: None,
-        start: None,
-        stop: None,
-        mesh: Some(format!("assets/{}.glb", asset.name)),
-        scale: None,
-        collider: None,
-        class: Some(asset.class),
-        trimesh: Some(asset.mesh()),
+        let material = Material { texture: Texture::Noise, contrast: rng.random_range(0.0..0.8), ..material(rng) };
+        Obstacle {
+            mesh: Some(format!("assets/{}.glb", asset.name)),
+            class: Some(asset.class),
+            trimesh: Some(asset.mesh()),
+            ..standing(ShapeKind::Mesh, at, yaw_deg, material)
+        }
     };
     for _ in 0..rng.random_range(0..=4) {
         let asset = &LIBRARY[rng.random_range(0..LIBRARY.len())];
@@ -186,25 +167,8 @@ fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
             scene.obstacles.push(mesh(kerb, at, yaw, rng));
         } else {
             let (radius, height) = (rng.random_range(0.025..0.06), rng.random_range(0.8..2.5));
-            scene.obstacles.push(Obstacle {
-                name: None,
-                shape: ShapeKind::Cylinder,
-                size: None,
-                radius: Some(radius),
-                height: Some(height),
-                at,
-                elevation: 0.0,
-                yaw_deg: 0.0,
-                material: material(rng),
-                motion: None,
-                start: None,
-                stop: None,
-                mesh: None,
-                scale: None,
-                collider: None,
-                class: None,
-                trimesh: None,
-            });
+            let pole = standing(ShapeKind::Cylinder, at, 0.0, material(rng));
+            scene.obstacles.push(Obstacle { radius: Some(radius), height: Some(height), ..pole });
         }
     }
     scene.light.shadows = rng.random_bool(0.5);

@@ -201,6 +201,11 @@ pub fn panoptic(h: &Heads, cfg: &PostConfig) -> Segmentation {
 mod tests {
     use super::*;
 
+    /// The heads of a `w × h` input from their planes (the parallax class table, a centre heatmap).
+    fn planes<'a>(w: usize, h: usize, semantic: &'a [f32], center: &'a [f32], offset: &'a [f32]) -> Heads<'a> {
+        Heads { width: w, height: h, semantic, classes: Default::default(), center, center_logits: false, offset }
+    }
+
     /// A 40×30 image: ground below row 20, sky above; two boxes whose pixels point (through
     /// their offsets) at centres (10, 10) and (30, 10), with heatmap peaks there.
     fn heads() -> (Vec<f32>, Vec<f32>, Vec<f32>) {
@@ -257,15 +262,7 @@ mod tests {
     fn centre_logits_give_the_centres_their_probabilities_give() {
         let (sem, ctr, off) = heads();
         let logits: Vec<f32> = ctr.iter().map(|&p| (p / (1.0 - p)).ln()).collect();
-        let probabilities = Heads {
-            width: 40,
-            height: 30,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let probabilities = planes(40, 30, &sem, &ctr, &off);
         let logit = Heads { center: &logits, center_logits: true, ..probabilities };
         let at = |c: Vec<(usize, usize, f32)>| c.into_iter().map(|(x, y, _)| (x, y)).collect::<Vec<_>>();
         let cfg = PostConfig::default();
@@ -290,15 +287,7 @@ mod tests {
 
     /// The centres `centers` finds in `center` (40 × 30, probabilities), as `(x, y)`.
     fn peaks(center: &[f32]) -> Vec<(usize, usize)> {
-        let h = Heads {
-            width: 40,
-            height: 30,
-            semantic: &[],
-            classes: Default::default(),
-            center,
-            center_logits: false,
-            offset: &[],
-        };
+        let h = planes(40, 30, &[], center, &[]);
         centers(&h, &PostConfig::default()).into_iter().map(|(x, y, _)| (x, y)).collect()
     }
 
@@ -335,15 +324,7 @@ mod tests {
         for (p, o) in off[n..].iter_mut().enumerate() {
             *o = offset(p % w, p / w).1;
         }
-        let heads = Heads {
-            width: w,
-            height: h,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let heads = planes(w, h, &sem, &ctr, &off);
         panoptic(&heads, &PostConfig { min_thing_area: 1, ..Default::default() })
     }
 
@@ -387,15 +368,7 @@ mod tests {
         }
         let ctr = heatmap(w, h, &[(20, 15, 0.9)]);
         let off = vec![0f32; 2 * n];
-        let heads = Heads {
-            width: w,
-            height: h,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let heads = planes(w, h, &sem, &ctr, &off);
         let s = panoptic(&heads, &PostConfig::default());
         let classes: Vec<_> = s.segments.iter().map(|g| (g.label, g.class, g.area)).collect();
         assert_eq!(classes, [(1, class::BOX, 1120), (stuff_label(class::WALL), class::WALL, 80)]);
@@ -408,15 +381,7 @@ mod tests {
         sem[class::GROUND as usize * n..][..n].fill(2.0);
         sem[class::WALL as usize * n..][..n].fill(2.0);
         let (ctr, off) = (vec![0f32; n], vec![0f32; 2 * n]);
-        let heads = Heads {
-            width: 40,
-            height: 30,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let heads = planes(40, 30, &sem, &ctr, &off);
         let s = panoptic(&heads, &PostConfig::default());
         assert_eq!(s.segments.iter().map(|g| g.class).collect::<Vec<_>>(), [class::GROUND]);
     }
@@ -424,15 +389,7 @@ mod tests {
     #[test]
     fn centres_are_the_heatmap_peaks() {
         let (sem, ctr, off) = heads();
-        let h = Heads {
-            width: 40,
-            height: 30,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let h = planes(40, 30, &sem, &ctr, &off);
         let c = centers(&h, &PostConfig::default());
         assert_eq!(c.iter().map(|c| (c.0, c.1)).collect::<Vec<_>>(), [(10, 10), (30, 10)]);
         let one = centers(&h, &PostConfig { top_k: 1, ..Default::default() });
@@ -442,15 +399,7 @@ mod tests {
     #[test]
     fn offsets_group_pixels_into_instances_and_stuff_merges() {
         let (sem, ctr, off) = heads();
-        let h = Heads {
-            width: 40,
-            height: 30,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let h = planes(40, 30, &sem, &ctr, &off);
         let s = panoptic(&h, &PostConfig::default());
         let at = |x: usize, y: usize| s.labels[y * 40 + x];
         assert_eq!(at(10, 10), 1);
@@ -466,15 +415,7 @@ mod tests {
     fn thing_pixels_without_centres_are_dropped() {
         let (sem, _, off) = heads();
         let ctr = vec![0f32; 1200];
-        let h = Heads {
-            width: 40,
-            height: 30,
-            semantic: &sem,
-            classes: Default::default(),
-            center: &ctr,
-            center_logits: false,
-            offset: &off,
-        };
+        let h = planes(40, 30, &sem, &ctr, &off);
         let s = panoptic(&h, &PostConfig::default());
         assert_eq!(s.segments.len(), 1);
         assert_eq!(s.labels[10 * 40 + 10], 0);
