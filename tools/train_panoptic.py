@@ -8,7 +8,10 @@
 CPU only (PyTorch from PyPI), seeded and reproducible for a given thread count. The network
 sees the left image at half resolution (320x240, 2x2 box-averaged, RGB in [0, 1]) and
 predicts, at the input resolution (bilinear upsampling from 1/4 inside the graph):
-  semantic  [1, 6, 240, 320]  class logits (0 none/sky, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere)
+  semantic  [1, C, 240, 320]  class logits, channel k = class k of docs/classes.md; C is one more
+                              than the training data's largest category id (the plain family: 6,
+                              0 none/sky, 1 ground, 2 wall, 3 box, 4 cylinder, 5 sphere;
+                              `parallax dataset --world`: 16), things = its isthing categories
   center    [1, 1, 240, 320]  instance-centre heatmap in [0, 1]
   offset    [1, 2, 240, 320]  (dy, dx) from each pixel to its instance centre, in input pixels
 The grouping (centre NMS, top-k, offset voting, stuff/thing merge) runs in Rust
@@ -28,19 +31,26 @@ import torch.nn as nn
 import torch.nn.functional as F
 from PIL import Image
 
-NUM_CLASSES = 6
-THINGS = (3, 4, 5)
 NET_W, NET_H = 320, 240
 SIGMA = 4.0  # centre heatmap Gaussian, input pixels
 
 
-def load(dirs, limit=None):
+def classes(dirs):
+    """The class count and the thing classes of the (comma-separated) dataset folders, which
+    must all have the same categories."""
+    tables = {json.dumps(json.load(open(os.path.join(d, "panoptic.json")))["categories"], sort_keys=True) for d in dirs.split(",")}
+    assert len(tables) == 1, f"{dirs}: the folders' categories differ"
+    categories = json.loads(tables.pop())
+    return max(c["id"] for c in categories) + 1, tuple(c["id"] for c in categories if c["isthing"])
+
+
+def load(dirs, things, limit=None):
     """Images, semantic and thing-instance maps of one or more (comma-separated) dataset folders."""
-    parts = [load_one(d, limit) for d in dirs.split(",")]
+    parts = [load_one(d, things, limit) for d in dirs.split(",")]
     return tuple(np.concatenate(p) for p in zip(*parts))
 
 
-def load_one(dir_, limit=None):
+def load_one(dir_, things, limit=None):
     meta = json.load(open(os.path.join(dir_, "panoptic.json")))
     anns = {a["image_id"]: a for a in meta["annotations"]}
     images, sem, inst = [], [], []
@@ -56,7 +66,7 @@ def load_one(dir_, limit=None):
         s = np.zeros(ids.shape, np.uint8)
         for k, c in cat.items():
             s[ids == k] = c
-        i = np.where(np.isin(s, THINGS), ids, 0).astype(np.int32)
+        i = np.where(np.isin(s, things), ids, 0).astype(np.int32)
         sem.append(s)
         inst.append(i)
     return np.stack(images), np.stack(sem), np.stack(inst)
@@ -104,7 +114,7 @@ class Context(nn.Module):
 class PanopticNet(nn.Module):
     """Encoder (strides 2 to 16, dilated context at 1/16) + decoder back to 1/4 + three heads."""
 
-    def __init__(self, context_blocks=0):
+    def __init__(self, num_classes, context_blocks=0):
         super().__init__()
         self.s2 = nn.Sequential(conv(3, 16, 2), conv(16, 16))
         self.s4 = nn.Sequential(conv(16, 32, 2), conv(32, 32))
@@ -113,7 +123,7 @@ class PanopticNet(nn.Module):
         self.s16 = nn.Sequential(conv(64, 96, 2), conv(96, 96, dilation=2), conv(96, 96, dilation=4), *blocks)
         self.up8 = nn.Sequential(nn.Conv2d(96 + 64, 64, 1, bias=False), nn.BatchNorm2d(64), nn.ReLU(inplace=True), conv(64, 64))
         self.up4 = nn.Sequential(nn.Conv2d(64 + 32, 48, 1, bias=False), nn.BatchNorm2d(48), nn.ReLU(inplace=True), conv(48, 48))
-        self.semantic = nn.Sequential(conv(48, 32), nn.Conv2d(32, NUM_CLASSES, 1))
+        self.semantic = nn.Sequential(conv(48, 32), nn.Conv2d(32, num_classes, 1))
         self.center = nn.Sequential(conv(48, 24), nn.Conv2d(24, 1, 1))
         self.offset = nn.Sequential(conv(48, 24), nn.Conv2d(24, 2, 1))
 
@@ -187,7 +197,7 @@ def main():
     ap.add_argument("--limit", type=int, default=None)
     ap.add_argument("--thing-weight", type=float, default=0.0, help="extra mean cross-entropy over thing pixels")
     ap.add_argument("--context-blocks", type=int, default=0, help="wide residual blocks at 1/16 (the shipped model: 2)")
-    ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run; new context blocks start as identity)")
+    ap.add_argument("--init", default=None, help="start from these weights (a .pt written by an earlier run; new context blocks start as identity, new classes unlikely)")
     ap.add_argument("--init-onnx", default=None, help="start from an exported model of this architecture (models/panoptic.onnx)")
     args = ap.parse_args()
 
@@ -197,14 +207,29 @@ def main():
     torch.set_num_threads(args.threads)
 
     t0 = time.time()
-    img, sem, inst = load(args.train, args.limit)
+    num_classes, things = classes(args.train)
+    assert classes(args.val) == (num_classes, things), f"{args.val}: other categories than {args.train}"
+    print(f"{num_classes} classes, things {things}", flush=True)
+    img, sem, inst = load(args.train, things, args.limit)
     heat, off = zip(*(targets(i) for i in inst))
     heat, off = np.stack(heat), np.stack(off)
     print(f"loaded {len(img)} training images in {time.time() - t0:.0f} s", flush=True)
 
-    model = PanopticNet(args.context_blocks)
+    model = PanopticNet(num_classes, args.context_blocks)
     if args.init:
-        missing, unexpected = model.load_state_dict(torch.load(args.init), strict=False)
+        state = torch.load(args.init)
+        # A model of fewer classes: its classes keep their weights; the new ones start with zero
+        # weights and a bias below every old class's, so they begin as unlikely.
+        for key in ("semantic.1.weight", "semantic.1.bias"):
+            have, want = state[key], model.state_dict()[key]
+            if have.shape != want.shape:
+                grown = torch.zeros_like(want)
+                grown[: have.shape[0]] = have
+                if key.endswith("bias"):
+                    grown[have.shape[0] :] = have.min() - 1.0
+                state[key] = grown
+                print(f"{key}: {have.shape[0]} classes grown to {want.shape[0]}", flush=True)
+        missing, unexpected = model.load_state_dict(state, strict=False)
         new = [k for k in missing if k.startswith("s16.") and int(k.split(".")[1]) >= 3]
         assert not unexpected and len(new) == len(missing), f"{args.init} does not fit: {missing} {unexpected}"
         if missing:
