@@ -507,8 +507,8 @@ fn read_obj(path: &Path) -> Result<Triangles, String> {
 fn read_gltf(path: &Path) -> Result<Triangles, String> {
     let cannot = |e: &dyn std::fmt::Display| format!("cannot load {}: {e}", path.display());
     // A buffer file that is not there is named (glTF's importer says only "no such file").
-    let doc = gltf::Gltf::open(path).map_err(|e| cannot(&e))?;
-    for b in doc.buffers() {
+    let gltf::Gltf { document, blob } = gltf::Gltf::open(path).map_err(|e| cannot(&e))?;
+    for b in document.buffers() {
         if let gltf::buffer::Source::Uri(uri) = b.source()
             && !uri.starts_with("data:")
             && !path.with_file_name(uri).is_file()
@@ -516,8 +516,10 @@ fn read_gltf(path: &Path) -> Result<Triangles, String> {
             return Err(format!("{}: buffer {} `{uri}` not found (beside the file)", path.display(), b.index()));
         }
     }
-    let (doc, buffers, _) = gltf::import(path).map_err(|e| cannot(&e))?;
-    gltf_triangles(&doc, &buffers, &path.display().to_string())
+    // The buffers only: the file is parsed once, and no texture image is decoded (the
+    // triangles take base colours, not textures).
+    let buffers = gltf::import_buffers(&document, path.parent(), blob).map_err(|e| cannot(&e))?;
+    gltf_triangles(&document, &buffers, &path.display().to_string())
 }
 
 /// A glTF document's triangles (`name` says which file in errors): every mesh of its default
@@ -579,8 +581,10 @@ fn gltf_triangles(doc: &gltf::Document, buffers: &[gltf::buffer::Data], name: &s
 /// A mesh of the shipped asset library ([`crate::assets`]) from its glTF bytes, centred on
 /// its bounding box as a loaded mesh is.
 pub(crate) fn asset_mesh(name: &str, bytes: &[u8]) -> Result<crate::TriMesh, String> {
-    let (doc, buffers, _) = gltf::import_slice(bytes).map_err(|e| format!("asset {name}: {e}"))?;
-    let Triangles { vertices, triangles, colors } = gltf_triangles(&doc, &buffers, name)?;
+    let fail = |e: gltf::Error| format!("asset {name}: {e}");
+    let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).map_err(fail)?;
+    let buffers = gltf::import_buffers(&document, None, blob).map_err(fail)?;
+    let Triangles { vertices, triangles, colors } = gltf_triangles(&document, &buffers, name)?;
     Ok(centred(vertices, triangles, colors))
 }
 
