@@ -43,8 +43,9 @@ fn suite(segmenter: Option<&str>, xfail: usize) {
 #[test]
 fn every_shipped_scene_meets_its_expectations_with_the_learned_segmenter() {
     // objects_beside_path: the learned segmenter's declared nuisance stop; kerb_across: the
-    // kerb it never segments (trained on primitives only).
-    suite(None, 2);
+    // kerb it never segments (trained on primitives only); ramp_up_to_box, ramp_over_crest:
+    // the ramp and the ground past its crest it takes for a wall (it never saw terrain).
+    suite(None, 4);
 }
 
 #[test]

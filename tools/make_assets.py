@@ -18,10 +18,12 @@ OUT = Path(__file__).resolve().parent.parent / "assets"
 
 
 class Part:
-    """Triangles of one colour: vertices (x, y, z) and index triples."""
+    """Triangles of one colour: vertices (x, y, z) and index triples. A part with a `pivot`
+    is a node placed there, its vertices stored relative to it, so that an animation turns it
+    about that point."""
 
-    def __init__(self, name, color):
-        self.name, self.color, self.v, self.t = name, color, [], []
+    def __init__(self, name, color, pivot=None):
+        self.name, self.color, self.v, self.t, self.pivot = name, color, [], [], pivot
 
     def quad(self, a, b, c, d):
         n = len(self.v)
@@ -119,35 +121,71 @@ def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def write_glb(path, parts, name):
-    """One node and one mesh per part, all children of a root node named `name`."""
+def gltf_frame(p):
+    """World Z-up to glTF Y-up."""
+    x, y, z = p
+    return (x, z, -y)
+
+
+def write_glb(path, parts, name, animation=None):
+    """One node and one mesh per part, all children of a root node named `name`. With
+    `animation` = (stride_m, times, {part name or `name`: [(kind, values)]}), one glTF
+    animation: per listed node, `translation` (x, y, z in the world frame) or `rotation`
+    (angles in degrees about the world's y axis) at each time."""
     binary, views, accessors, meshes, materials, nodes = bytearray(), [], [], [], [], []
+
+    def add(data, kind, count, target=None, **extra):
+        view = {"buffer": 0, "byteOffset": len(binary), "byteLength": len(data)}
+        if target:
+            view["target"] = target
+        views.append(view)
+        binary.extend(data)
+        component = 5125 if kind == "SCALAR" and target == 34963 else 5126
+        accessors.append({"bufferView": len(views) - 1, "componentType": component, "count": count, "type": kind, **extra})
+        return len(accessors) - 1
+
     for part in parts:
-        # World Z-up to glTF Y-up.
-        pos = [(x, z, -y) for x, y, z in part.v]
+        o = part.pivot
+        pos = [gltf_frame((x - o[0], y - o[1], z - o[2]) if o else (x, y, z)) for x, y, z in part.v]
         lo = [min(p[i] for p in pos) for i in range(3)]
         hi = [max(p[i] for p in pos) for i in range(3)]
-        for data, target, kind, count, extra in (
-            (struct.pack(f"<{3 * len(pos)}f", *[c for p in pos for c in p]), 34962, "VEC3", len(pos), {"min": lo, "max": hi}),
-            (struct.pack(f"<{3 * len(part.t)}I", *[i for t in part.t for i in t]), 34963, "SCALAR", 3 * len(part.t), {}),
-        ):
-            views.append({"buffer": 0, "byteOffset": len(binary), "byteLength": len(data), "target": target})
-            binary += data
-            accessors.append({"bufferView": len(views) - 1, "componentType": 5126 if kind == "VEC3" else 5125,
-                              "count": count, "type": kind, **extra})
+        add(struct.pack(f"<{3 * len(pos)}f", *[c for p in pos for c in p]), "VEC3", len(pos), 34962, min=lo, max=hi)
+        add(struct.pack(f"<{3 * len(part.t)}I", *[i for t in part.t for i in t]), "SCALAR", 3 * len(part.t), 34963)
         materials.append({"name": part.name, "pbrMetallicRoughness": {
             "baseColorFactor": [*part.color, 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.9}})
         meshes.append({"name": part.name, "primitives": [{
             "attributes": {"POSITION": len(accessors) - 2}, "indices": len(accessors) - 1,
             "material": len(materials) - 1, "mode": 4}]})
-        nodes.append({"name": part.name, "mesh": len(meshes) - 1})
+        node = {"name": part.name, "mesh": len(meshes) - 1}
+        if part.pivot:
+            node["translation"] = list(gltf_frame(part.pivot))
+        nodes.append(node)
     nodes.append({"name": name, "children": list(range(len(parts)))})
     doc = {
         "asset": {"version": "2.0", "generator": "parallax tools/make_assets.py"},
         "scene": 0, "scenes": [{"name": name, "nodes": [len(nodes) - 1]}],
         "nodes": nodes, "meshes": meshes, "materials": materials,
-        "accessors": accessors, "bufferViews": views, "buffers": [{"byteLength": len(binary)}],
+        "accessors": accessors, "bufferViews": views,
     }
+    if animation:
+        stride, times, channels = animation
+        index = {n["name"]: k for k, n in enumerate(nodes)}
+        t = add(struct.pack(f"<{len(times)}f", *times), "SCALAR", len(times), min=[min(times)], max=[max(times)])
+        samplers, targets = [], []
+        for node_name, tracks in channels.items():
+            for kind, values in tracks:
+                if kind == "translation":
+                    base = nodes[index[node_name]].get("translation", [0.0, 0.0, 0.0])
+                    out = [c for v in values for c in [b + d for b, d in zip(base, gltf_frame(v))]]
+                    data, count, typ = struct.pack(f"<{len(out)}f", *out), len(values), "VEC3"
+                else:
+                    # About the world's y, which is glTF's -z.
+                    out = [c for a in values for c in (0.0, 0.0, -math.sin(math.radians(a) / 2), math.cos(math.radians(a) / 2))]
+                    data, count, typ = struct.pack(f"<{len(out)}f", *out), len(values), "VEC4"
+                samplers.append({"input": t, "output": add(data, typ, count), "interpolation": "LINEAR"})
+                targets.append({"sampler": len(samplers) - 1, "target": {"node": index[node_name], "path": kind}})
+        doc["animations"] = [{"name": "walk", "channels": targets, "samplers": samplers, "extras": {"stride_m": stride}}]
+    doc["buffers"] = [{"byteLength": len(binary)}]
     text = json.dumps(doc, separators=(",", ":"), sort_keys=True).encode()
     text += b" " * (-len(text) % 4)
     binary += b"\0" * (-len(binary) % 4)
@@ -264,25 +302,63 @@ def bicycle():
     return [frame, bars, saddle, wheels, spokes]
 
 
+# The person's walk: one cycle (two steps) a second, covering 1.4 m; each leg swings
+# LEG_SWING degrees either way about its hip, each arm ARM_SWING about its shoulder against the
+# leg on its side, and the body moves down or up as the legs swing so the lower foot stays on
+# the ground.
+WALK_STRIDE_M, LEG_SWING, ARM_SWING, HIP_Z = 1.4, 24.0, 18.0, 0.95
+WALK_TIMES = [k / 16 for k in range(17)]
+
+
 def person():
-    # An adult, 1.75 m, mid-stride (legs and arms apart along x), facing +x; each limb its
-    # own node so that a pose can move them.
+    # An adult, 1.75 m, standing (its rest pose), facing +x; each limb its own node, pivoted at
+    # its hip or shoulder, so that the walk (person_walk) swings them.
     skin, shirt, trousers, shoes = (0.8, 0.6, 0.48), (0.2, 0.45, 0.7), (0.15, 0.15, 0.2), DARK
     head = Part("head", skin).sphere((0, 0, 1.63), 0.11)
     neck = Part("neck", skin).frustum((0, 0, 1.45), (0, 0, 1.53), 0.05, 0.05)
     torso = Part("torso", shirt).frustum((0, 0, 0.95), (0, 0, 1.47), 0.15, 0.19, segments=16)
-    legs, arms, feet = Part("legs", trousers), Part("arms", shirt), Part("shoes", shoes)
-    for side, swing in ((-1, 0.22), (1, -0.22)):
-        hip, foot = (0, side * 0.09, 0.95), (swing, side * 0.1, 0.08)
-        knee = ((hip[0] + foot[0]) / 2 + 0.03, side * 0.095, 0.5)
-        legs.frustum(hip, knee, 0.075, 0.06, segments=10)
-        legs.frustum(knee, foot, 0.055, 0.045, segments=10)
-        feet.box((foot[0] + 0.05, side * 0.1, 0.04), (0.26, 0.1, 0.08))
-        shoulder, hand = (0, side * 0.22, 1.42), (-swing * 0.8, side * 0.25, 0.85)
-        elbow = ((shoulder[0] + hand[0]) / 2, side * 0.24, 1.13)
-        arms.frustum(shoulder, elbow, 0.05, 0.045, segments=8)
-        arms.frustum(elbow, hand, 0.042, 0.035, segments=8)
-    return [head, neck, torso, legs, arms, feet]
+    limbs = []
+    for side, name in ((-1, "right"), (1, "left")):
+        hip, foot = (0, side * 0.09, HIP_Z), (0.0, side * 0.1, 0.08)
+        knee = (0.03, side * 0.095, 0.5)
+        leg = Part(f"leg.{name}", trousers, pivot=hip)
+        leg.frustum(hip, knee, 0.075, 0.06, segments=10)
+        leg.frustum(knee, foot, 0.055, 0.045, segments=10)
+        shoe = Part(f"shoe.{name}", shoes, pivot=hip).box((foot[0] + 0.05, side * 0.1, 0.04), (0.26, 0.1, 0.08))
+        shoulder, hand = (0, side * 0.22, 1.42), (0.0, side * 0.25, 0.85)
+        elbow = (0.0, side * 0.24, 1.13)
+        arm = Part(f"arm.{name}", shirt, pivot=shoulder)
+        arm.frustum(shoulder, elbow, 0.05, 0.045, segments=8)
+        arm.frustum(elbow, hand, 0.042, 0.035, segments=8)
+        limbs += [leg, shoe, arm]
+    return [head, neck, torso] + limbs
+
+
+def person_walk():
+    """The walk as write_glb's `animation`: the legs' and arms' angles, the body's drop."""
+    swing = [math.sin(2 * math.pi * t) for t in WALK_TIMES]
+    channels = {}
+    for side, name in ((1, "right"), (-1, "left")):
+        legs = [side * LEG_SWING * s for s in swing]
+        channels[f"leg.{name}"] = [("rotation", legs)]
+        channels[f"shoe.{name}"] = [("rotation", legs)]
+        channels[f"arm.{name}"] = [("rotation", [-side * ARM_SWING * s for s in swing])]
+    # The body drops (or rises) by what the lowest point of the swung legs rose: a foot stays
+    # on the ground.
+    legs = [p for p in person() if p.name.startswith(("leg.", "shoe."))]
+
+    def lowest(angle):
+        low = math.inf
+        for p in legs:
+            a = math.radians(angle if p.name.endswith("right") else -angle)
+            for x, _, z in p.v:
+                dx, dz = x - p.pivot[0], z - p.pivot[2]
+                low = min(low, p.pivot[2] - dx * math.sin(a) + dz * math.cos(a))
+        return low
+
+    rest = lowest(0.0)
+    channels["person"] = [("translation", [(0.0, 0.0, rest - lowest(LEG_SWING * s)) for s in swing])]
+    return WALK_STRIDE_M, WALK_TIMES, channels
 
 
 ASSETS = {
@@ -293,5 +369,5 @@ ASSETS = {
 if __name__ == "__main__":
     OUT.mkdir(exist_ok=True)
     for name, make in ASSETS.items():
-        write_glb(OUT / f"{name}.glb", make(), name)
+        write_glb(OUT / f"{name}.glb", make(), name, person_walk() if name == "person" else None)
         print(f"assets/{name}.glb", (OUT / f"{name}.glb").stat().st_size, "bytes")

@@ -216,9 +216,27 @@ fn stages(
     // The same frame under a sun that casts shadows, and beneath a gradient sky.
     let shadows = parallax_scene::Light { shadows: true, ..scene.light.clone() };
     let sky = parallax_scene::Light { sky_zenith: [0.3, 0.5, 0.85], ..scene.light.clone() };
-    for (name, light) in [("with shadows", shadows), ("with a sky gradient", sky)] {
+    // And with every procedural-noise material baked instead (asphalt, the same colours): the
+    // noise stays selectable, so the two are timed side by side.
+    let baked: Vec<_> = items
+        .iter()
+        .map(|i| {
+            let mut i = i.clone();
+            if i.material.texture == parallax_scene::Texture::Noise {
+                i.material.texture = parallax_scene::Texture::Asphalt;
+                i.material.scale = 2.0;
+            }
+            i
+        })
+        .collect();
+    for (name, light, items) in [
+        ("with shadows", &shadows, items),
+        ("with a sky gradient", &sky, items),
+        ("with baked materials", &scene.light, &baked),
+        ("with shadows and baked materials", &shadows, &baked),
+    ] {
         let lit = time(frames, || {
-            renderer.render(&RigModel::exact(*rig), &light, robot.position, robot.rotation, items, &mut scratch)
+            renderer.render(&RigModel::exact(*rig), light, robot.position, robot.rotation, items, &mut scratch)
         });
         writeln!(out, "  {name:32} {:8.3} ms   ({:.2}x)", lit * 1e3, lit / render)?;
     }

@@ -9,7 +9,7 @@
 //! Categories are the renderer's semantic classes (`docs/classes.md`): stuff `ground`,
 //! `wall`; things `box`, `cylinder`, `sphere` — and with the richer world ([`Family::world`]:
 //! the asset library, kerbs and thin poles, shadows, sky gradients, real lenses, images
-//! rectified as the detector sees them) every other class too. Sky is void (segment id 0).
+//! rectified as the detector sees them, ramps, crests and bumps) every other class too. Sky is void (segment id 0).
 //!
 //! Must not: train or run a model. Deterministic: sample `i` of seed `s` is always the same.
 
@@ -133,11 +133,12 @@ fn standing(shape: ShapeKind, at: [f64; 2], yaw_deg: f64, material: Material) ->
 }
 
 /// What [`Family::world`] adds to a scene, drawn after everything else (so the primitives
-/// are those of the plain family): 0–4 assets of the library at 1.5 m to `max_distance`,
+/// are those of the plain family): 0–4 assets of the library at 1.5 m to `max_distance` (a
+/// person at a random point of its walk),
 /// one kerb stone or thin pole in two scenes (low ≥ 8 cm and thin ≥ 5 cm obstacles, the
 /// shipped model's blind spots), in half the scenes shadows, in half a sky gradient, in a
 /// quarter a barrel lens (k1 from −0.35 to −0.05, which the export rectifies as the detector
-/// does: the images are what the detector segments).
+/// does: the images are what the detector segments), in two of five terrain ([`terrain`]).
 fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
     use parallax_scene::assets::LIBRARY;
     let place = |rng: &mut ChaCha8Rng| {
@@ -147,10 +148,16 @@ fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
     let mesh = |asset: &parallax_scene::assets::Asset, at: [f64; 2], yaw_deg: f64, rng: &mut ChaCha8Rng| {
         // The asset's own colours, with a noise texture of random contrast over them.
         let material = Material { texture: Texture::Noise, contrast: rng.random_range(0.0..0.8), ..material(rng) };
+        // An animated asset (the walking person) at a random point of its cycle.
+        let rest = asset.mesh();
+        let trimesh = match &rest.animation {
+            Some(a) => std::sync::Arc::new(rest.posed(rng.random_range(0.0..a.duration_s))),
+            None => rest,
+        };
         Obstacle {
             mesh: Some(format!("assets/{}.glb", asset.name)),
             class: Some(asset.class),
-            trimesh: Some(asset.mesh()),
+            trimesh: Some(trimesh),
             ..standing(ShapeKind::Mesh, at, yaw_deg, material)
         }
     };
@@ -180,6 +187,56 @@ fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
     if rng.random_bool(0.25) {
         scene.sensor.distortion = vec![rng.random_range(-0.35..-0.05), 0.0, 0.0, 0.0, 0.0];
     }
+    if rng.random_bool(0.4) {
+        scene.ground.terrain = Some(terrain(rng));
+    }
+}
+
+/// Relief for [`richer_world`] (the camera always stands on level ground): a ramp ahead, the
+/// camera on a ramp's top looking over its crest, or one to three bumps and dips clear of it.
+fn terrain(rng: &mut ChaCha8Rng) -> parallax_scene::terrain::Terrain {
+    use parallax_scene::terrain::{Bump, Ramp, Terrain};
+    let mut t = Terrain::new(vec![], vec![]);
+    let length = rng.random_range(3.0..8.0);
+    let (width_m, edge_m) = (rng.random_range(3.0..12.0), rng.random_range(0.5..4.0));
+    match rng.random_range(0..3) {
+        0 => {
+            let (x, y, yaw) =
+                (rng.random_range(2.0..10.0), rng.random_range(-2.0..2.0), rng.random_range(-0.35f64..0.35));
+            t.ramps.push(Ramp {
+                from: [x, y],
+                to: [x + length * yaw.cos(), y + length * yaw.sin()],
+                rise: rng.random_range(0.1..0.6),
+                top_m: rng.random_range(0.0..10.0),
+                width_m,
+                edge_m,
+            });
+        }
+        1 => {
+            // The crest ahead at 1–8 m; the top reaches back past the camera.
+            let (behind, ahead) = (rng.random_range(2.0..6.0), rng.random_range(1.0..8.0));
+            t.ramps.push(Ramp {
+                from: [-behind - length, 0.0],
+                to: [-behind, 0.0],
+                rise: rng.random_range(0.2..0.6),
+                top_m: behind + ahead,
+                width_m: width_m.max(2.0 * behind),
+                edge_m,
+            });
+        }
+        _ => {
+            for _ in 0..rng.random_range(1..=3) {
+                let radius_m = rng.random_range(1.0..6.0);
+                let x = rng.random_range(radius_m + 1.0..radius_m + 14.0);
+                t.bumps.push(Bump {
+                    at: [x, rng.random_range(-0.5..0.5) * x],
+                    radius_m,
+                    height: rng.random_range(-0.3..0.4),
+                });
+            }
+        }
+    }
+    t
 }
 
 /// A COCO panoptic category.
@@ -508,7 +565,8 @@ mod tests {
     #[test]
     fn the_richer_world_adds_assets_light_and_lenses_to_the_plain_family() {
         let (plain, world) = (Family::default(), Family { world: true, ..Default::default() });
-        let (mut classes, mut shadows, mut lenses, mut thin) = (std::collections::BTreeSet::new(), 0, 0, 0);
+        let (mut classes, mut shadows, mut lenses, mut thin, mut relief) =
+            (std::collections::BTreeSet::new(), 0, 0, 0, 0);
         for i in 0..200 {
             let (p, w) = (random_scene(&plain, 1, i), random_scene(&world, 1, i));
             assert_eq!(
@@ -521,6 +579,15 @@ mod tests {
             shadows += w.light.shadows as usize;
             lenses += !w.sensor.distortion.is_empty() as usize;
             thin += w.obstacles.iter().filter(|o| o.radius.is_some_and(|r| r < 0.06)).count();
+            if let Some(t) = &w.ground.terrain {
+                relief += 1;
+                // The camera stands on level ground (its pose is the robot's at rest, unpitched).
+                let [x, y] = w.robot.start;
+                let h = t.height(x, y);
+                for (dx, dy) in [(0.5, 0.0), (-0.5, 0.0), (0.0, 0.5), (0.0, -0.5)] {
+                    assert!((t.height(x + dx, y + dy) - h).abs() < 1e-6, "scene {i}: level under the robot");
+                }
+            }
         }
         for c in [
             class::PERSON,
@@ -536,6 +603,7 @@ mod tests {
             assert!(classes.contains(&c), "{}", class::name(c));
         }
         assert!((70..130).contains(&shadows) && (30..75).contains(&lenses) && thin > 20, "{shadows} {lenses} {thin}");
+        assert!((55..105).contains(&relief), "{relief} scenes of 200 with terrain");
         assert_eq!(categories(&world).len(), class::COUNT - 1, "every class but none");
         assert_eq!(categories(&plain).len(), 5);
     }

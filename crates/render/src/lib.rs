@@ -27,10 +27,16 @@
 //! pixel looks itself up in it, 2 × 2 texels filtered. A scene without shadows or a coloured
 //! sun is drawn by pipelines compiled without them (the shader's `full_sun` constant).
 //!
+//! Materials: procedural (flat, value noise, checker, a calibration target: computed per
+//! fragment, hashed from each object's seed) or baked ([`materials`]: asphalt, grass, gravel,
+//! lane markings — one mipmapped texture array sampled with trilinear, anisotropic filtering);
+//! pipelines for scenes without baked materials are compiled without their lookup.
+//!
 //! Backends: Vulkan when a Vulkan driver is present, else OpenGL (EGL; Mesa llvmpipe works
 //! with nothing installed). `PARALLAX_BACKEND=gl|vulkan` or [`Backend`] forces one.
 
 pub mod exposure;
+pub mod materials;
 
 use bytemuck::{Pod, Zeroable};
 use glam::{Mat4, Quat, Vec3};
@@ -85,13 +91,19 @@ pub struct DrawItem {
 }
 
 impl DrawItem {
-    /// The ground plane of `scene` (a 2 km square around the origin).
+    /// The ground of `scene`: a 2 km square around the origin, a plane or, with terrain, its
+    /// grid's triangles in a flat surround ([`parallax_scene::terrain::Terrain::mesh`]).
     pub fn ground(scene: &Scene) -> DrawItem {
+        let side = 2.0 * parallax_scene::terrain::GROUND_HALF_SIZE;
+        let (mesh, scale) = match &scene.ground.terrain {
+            None => (Mesh::Unit(Unit::Plane), Vec3::new(side, side, 1.0)),
+            Some(t) => (Mesh::Triangles(t.mesh()), Vec3::ONE),
+        };
         DrawItem {
-            mesh: Mesh::Unit(Unit::Plane),
+            mesh,
             position: Vec3::ZERO,
             rotation: Quat::IDENTITY,
-            scale: Vec3::new(2000.0, 2000.0, 1.0),
+            scale,
             material: scene.ground.material,
             seed: (scene.seed as u32).wrapping_mul(2654435761),
             instance: 0,
@@ -245,12 +257,11 @@ pub struct Renderer {
     device: wgpu::Device,
     queue: wgpu::Queue,
     /// Colour, depth and ids (`fs_main`), and colour alone (`fs_color`) for an eye whose
-    /// truth is not read back.
-    /// `[back faces culled, two-sided][all targets, colour alone]`.
-    pipelines: [[wgpu::RenderPipeline; 2]; 2],
-    /// The same with the sun's colour and shadows (the shader's `full_sun`), built when a
-    /// scene first asks for them.
-    sun_pipelines: Option<[[wgpu::RenderPipeline; 2]; 2]>,
+    /// truth is not read back, `[back faces culled, two-sided][all targets, colour alone]`,
+    /// per set of the shader's constants `[full_sun + 2·baked]`: without either built with the
+    /// renderer, the others when a scene first asks for the sun's colour and shadows or for
+    /// baked materials.
+    pipelines: [Option<[[wgpu::RenderPipeline; 2]; 2]>; 4],
     shader: wgpu::ShaderModule,
     layout: wgpu::PipelineLayout,
     /// The sky gradient where nothing was drawn: `[all targets, colour alone]`.
@@ -276,7 +287,7 @@ pub struct Renderer {
     index_data: Vec<u32>,
     /// Indices of the items drawn with back faces culled (the first ones in `index_data`).
     culled_indices: u32,
-    /// The ground plane's indices (the last culled ones; empty without one): the sun's pass
+    /// The ground's indices (the plane: the last culled ones; terrain: the last of all): the sun's pass
     /// leaves it out, as it shadows nothing.
     ground_indices: Range<u32>,
     readback: wgpu::Buffer,
@@ -408,14 +419,16 @@ fn vertex_layout() -> wgpu::VertexBufferLayout<'static> {
 }
 
 /// The colour passes' pipelines, `[back faces culled, two-sided][all targets, colour alone]`,
-/// with the sun's colour and shadows (`full_sun`) or without.
+/// with the sun's colour and shadows (`full_sun`) or without, with baked materials
+/// ([`materials`]) or without.
 fn colour_pipelines(
     device: &wgpu::Device,
     shader: &wgpu::ShaderModule,
     layout: &wgpu::PipelineLayout,
     full_sun: bool,
+    baked: bool,
 ) -> [[wgpu::RenderPipeline; 2]; 2] {
-    let constants = [("full_sun", full_sun as u32 as f64)];
+    let constants = [("full_sun", full_sun as u32 as f64), ("baked", baked as u32 as f64)];
     let options = wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() };
     let pipeline = |entry_point: &str, targets: &[Option<wgpu::ColorTargetState>], cull_mode| {
         device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
@@ -608,6 +621,22 @@ impl Renderer {
                     ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Comparison),
                     count: None,
                 },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 2,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Texture {
+                        sample_type: wgpu::TextureSampleType::Float { filterable: true },
+                        view_dimension: wgpu::TextureViewDimension::D2Array,
+                        multisampled: false,
+                    },
+                    count: None,
+                },
+                wgpu::BindGroupLayoutEntry {
+                    binding: 3,
+                    visibility: wgpu::ShaderStages::FRAGMENT,
+                    ty: wgpu::BindingType::Sampler(wgpu::SamplerBindingType::Filtering),
+                    count: None,
+                },
             ],
         });
         let layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -620,7 +649,7 @@ impl Renderer {
             bind_group_layouts: &[Some(&bind_layout)],
             immediate_size: 0,
         });
-        let pipelines = colour_pipelines(&device, &shader, &layout, false);
+        let pipelines = [Some(colour_pipelines(&device, &shader, &layout, false, false)), None, None, None];
         let all = ALL_TARGETS;
         let vertex_buffers = [Some(vertex_layout())];
         // Drawn last, at the far plane: only where the depth buffer is still clear.
@@ -696,12 +725,18 @@ impl Renderer {
             compare: Some(wgpu::CompareFunction::LessEqual),
             ..Default::default()
         });
+        // Anisotropic filtering on a GPU; a software rasterizer runs it per sample (measured on
+        // llvmpipe: 4× or 16× took a frame with baked ground from 1.1× to 14× the noise's).
+        let anisotropic = info.device_type != wgpu::DeviceType::Cpu;
+        let (baked, baked_sampler) = materials::upload(&device, &queue, anisotropic);
         let shadow_group = device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some("shadow map"),
+            label: Some("shadow map, baked materials"),
             layout: &shadow_layout,
             entries: &[
                 wgpu::BindGroupEntry { binding: 0, resource: wgpu::BindingResource::TextureView(&shadow_map) },
                 wgpu::BindGroupEntry { binding: 1, resource: wgpu::BindingResource::Sampler(&shadow_sampler) },
+                wgpu::BindGroupEntry { binding: 2, resource: wgpu::BindingResource::TextureView(&baked) },
+                wgpu::BindGroupEntry { binding: 3, resource: wgpu::BindingResource::Sampler(&baked_sampler) },
             ],
         });
 
@@ -714,7 +749,6 @@ impl Renderer {
             device,
             queue,
             pipelines,
-            sun_pipelines: None,
             shader,
             layout,
             sky,
@@ -847,6 +881,7 @@ impl Renderer {
                 Texture::Noise => 1,
                 Texture::Checker => 2,
                 Texture::Target => 3,
+                baked => 4 + materials::layer(baked).expect("every other texture is baked"),
             };
             let color = [mat.color[0] as f32, mat.color[1] as f32, mat.color[2] as f32, mat.contrast as f32];
             // Closed solids are drawn from outside unless the near plane cuts them (shader).
@@ -870,7 +905,7 @@ impl Renderer {
             }));
             let start = self.index_data.len() as u32;
             self.index_data.extend(m.indices.iter().map(|i| i + base));
-            if item.mesh == Mesh::Unit(Unit::Plane) {
+            if item.class == class::GROUND {
                 self.ground_indices = start..self.index_data.len() as u32;
             }
         }
@@ -1010,9 +1045,8 @@ impl Renderer {
         let reach = NEAR * corner.length();
         let mut order: Vec<(bool, &DrawItem)> = items.iter().map(|i| (i.two_sided(&eyes, reach), i)).collect();
         order.sort_by(|(a2, a), (b2, b)| {
-            let key = |two: bool, i: &DrawItem| {
-                (two, i.mesh == Mesh::Unit(Unit::Plane), (i.position - eyes[0]).length_squared())
-            };
+            let key =
+                |two: bool, i: &DrawItem| (two, i.class == class::GROUND, (i.position - eyes[0]).length_squared());
             key(*a2, a).partial_cmp(&key(*b2, b)).expect("finite positions")
         });
         let culled = order.iter().filter(|(two, _)| !two).count();
@@ -1043,8 +1077,10 @@ impl Renderer {
         }
         let gradient = light.sky_horizon != light.sky_zenith;
         let full_sun = light.shadows || light.sun_color != [1.0; 3];
-        if full_sun && self.sun_pipelines.is_none() {
-            self.sun_pipelines = Some(colour_pipelines(&self.device, &self.shader, &self.layout, true));
+        let baked = items.iter().any(|i| materials::layer(i.material.texture).is_some());
+        let variant = full_sun as usize + 2 * baked as usize;
+        if self.pipelines[variant].is_none() {
+            self.pipelines[variant] = Some(colour_pipelines(&self.device, &self.shader, &self.layout, full_sun, baked));
         }
         let plane = self.padded_row as u64 * height as u64;
         let planes = |e: usize| match (drawn[e], e == 0 || self.right_truth) {
@@ -1091,7 +1127,7 @@ impl Renderer {
             pass.set_vertex_buffer(0, self.vertices.slice(..));
             pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
             let targets = (planes(e) == 1) as usize;
-            let pipelines = if full_sun { self.sun_pipelines.as_ref().expect("built above") } else { &self.pipelines };
+            let pipelines = self.pipelines[variant].as_ref().expect("built above");
             for (pipelines, range) in pipelines.iter().zip([0..self.culled_indices, self.culled_indices..index_count]) {
                 if !range.is_empty() {
                     pass.set_pipeline(&pipelines[targets]);

@@ -34,6 +34,11 @@ override full_sun: bool = false;
 // The sun's depth map (what it sees first along each of its rays), for shadows.
 @group(1) @binding(0) var shadow_map: texture_depth_2d;
 @group(1) @binding(1) var shadow_sampler: sampler_comparison;
+// Baked materials (crates/render/src/materials.rs): one layer a texture, every mip level;
+// kind 4 + layer. Pipelines for scenes without them are compiled without the lookup.
+override baked: bool = false;
+@group(1) @binding(2) var materials: texture_2d_array<f32>;
+@group(1) @binding(3) var material_sampler: sampler;
 
 // Vertices arrive already in the world frame (the CPU merges every object into one draw).
 struct VertexIn {
@@ -164,6 +169,18 @@ fn shade(in: VertexOut, front: bool) -> FragOut {
         let c = vec2<i32>(floor(vec2<f32>(q.y, -q.z) + vec2<f32>(5.0, 3.5)));
         let inside = c.x >= 0 && c.x < 10 && c.y >= 0 && c.y < 7;
         albedo = in.color.rgb * select(1.0, f32((c.x + c.y + 1) & 1), inside);
+    }
+    if (baked) {
+        // The object-fixed coordinate on the face's own plane (the axis it does not change
+        // along across the pixel is the face's normal), in tiles of `feature` metres, sampled in
+        // uniform control flow (`baked` is a constant) so that its gradients choose the mip
+        // level; a fragment of a procedural material ignores what it fetched.
+        let d = abs(dpdx(in.tex)) + abs(dpdy(in.tex));
+        let uv = select(select(in.tex.xy, in.tex.xz, d.y < d.z), in.tex.yz, d.x < d.y && d.x < d.z) / in.feature;
+        let t = textureSample(materials, material_sampler, uv, i32(max(in.info.x, 4u) - 4u)).rgb;
+        if (in.info.x >= 4u) {
+            albedo = clamp(t * in.color.rgb * 2.0, vec3<f32>(0.0), vec3<f32>(1.0));
+        }
     }
     // Ambient + sun, less the sun where it is shadowed, in its colour: exactly `in.light.x`
     // for a white sun without shadows.

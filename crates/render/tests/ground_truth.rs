@@ -400,3 +400,28 @@ fn an_obstacle_is_rendered_as_the_class_it_names() {
         assert_eq!(of, [want], "object {instance}");
     }
 }
+
+/// A baked material (`asphalt`, 2 m tiles) on the ground: textured where it is near (block
+/// matching's texture), filtered to the same mean where it is far (the mip chain keeps the
+/// mean instead of aliasing), and the depth is the ground's wherever it is drawn — a
+/// material changes the colour only.
+#[test]
+fn baked_ground_is_textured_near_and_filtered_far() {
+    let text = "[ground.material]\ntexture = \"asphalt\"\ncolor = [0.5, 0.5, 0.5]\nscale = 2.0\n";
+    let (_, _, baked) = render(text);
+    let (_, _, noise) = render("");
+    assert_eq!(baked.left.depth, noise.left.depth);
+    assert_eq!(baked.left.class, noise.left.class);
+    let w = baked.intrinsics.width as usize;
+    let rows = |r: std::ops::Range<usize>| {
+        let v: Vec<f64> = r.flat_map(|y| baked.left.grey[y * w..(y + 1) * w].iter().map(|&g| g as f64)).collect();
+        let mean = v.iter().sum::<f64>() / v.len() as f64;
+        (mean, (v.iter().map(|g| (g - mean).powi(2)).sum::<f64>() / v.len() as f64).sqrt())
+    };
+    let horizon = (0..baked.intrinsics.height as usize).find(|&y| baked.left.class[y * w] == class::GROUND).unwrap();
+    let (near, far) =
+        (rows(baked.intrinsics.height as usize - 40..baked.intrinsics.height as usize), rows(horizon + 1..horizon + 6));
+    assert!(near.1 > 8.0, "textured near: sd {:.1}", near.1);
+    assert!(far.1 < near.1 / 3.0, "filtered far: sd {:.1} against {:.1} near", far.1, near.1);
+    assert!((far.0 / near.0 - 1.0).abs() < 0.05, "the same mean: {:.1} far, {:.1} near", far.0, near.0);
+}

@@ -6,6 +6,9 @@ use crate::{Expect, Material, Motion, Obstacle, Scene, ShapeKind, Trigger};
 /// Fastest a scripted actor may move between waypoints (m/s); faster legs are typos.
 const MAX_ACTOR_SPEED: f64 = 30.0;
 
+/// Most grid points a terrain may have (a 500 m × 500 m patch at 0.25 m).
+const MAX_TERRAIN_POINTS: usize = 4_000_000;
+
 /// One step of a path to a value in the scene file (`obstacle[2].size`).
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) enum Seg {
@@ -173,6 +176,55 @@ impl Scene {
             return bad(vec![Key("controller"), Key("corridor_margin")], "must be a finite number >= 0");
         }
         check_material(&self.ground.material, vec![Key("ground"), Key("material")])?;
+        if let Some(t) = &self.ground.terrain {
+            let at = |k: &'static str| vec![Key("ground"), Key("terrain"), Key(k)];
+            if !(t.cell_m.is_finite() && (0.02..=2.0).contains(&t.cell_m)) {
+                return bad(at("cell_m"), "must be between 0.02 and 2 m");
+            }
+            for (i, r) in t.ramps.iter().enumerate() {
+                let at = |k: &'static str| vec![Key("ground"), Key("terrain"), Key("ramp"), Index(i), Key(k)];
+                for (k, v) in [("from", r.from), ("to", r.to)] {
+                    for (j, c) in v.iter().enumerate() {
+                        let mut path = at(k);
+                        path.push(Index(j));
+                        finite(path, *c)?;
+                    }
+                }
+                if r.from == r.to {
+                    return bad(at("to"), "must differ from `from`: the slope runs from its foot to its crest");
+                }
+                if !(r.rise.is_finite() && r.rise.abs() <= 20.0) {
+                    return bad(at("rise"), "must be a finite height within ±20 m");
+                }
+                for (k, v) in [("top_m", r.top_m), ("width_m", r.width_m), ("edge_m", r.edge_m)] {
+                    if !(v.is_finite() && v >= 0.0) {
+                        return bad(at(k), "must be a finite number >= 0");
+                    }
+                }
+            }
+            for (i, b) in t.bumps.iter().enumerate() {
+                let at = |k: &'static str| vec![Key("ground"), Key("terrain"), Key("bump"), Index(i), Key(k)];
+                for (j, c) in b.at.iter().enumerate() {
+                    let mut path = at("at");
+                    path.push(Index(j));
+                    finite(path, *c)?;
+                }
+                positive(at("radius_m"), b.radius_m)?;
+                if !(b.height.is_finite() && b.height.abs() <= 20.0) {
+                    return bad(at("height"), "must be a finite height within ±20 m");
+                }
+            }
+            let (lo, hi) = t.extent();
+            let (nx, ny) = ((hi[0] - lo[0] + 1) as usize, (hi[1] - lo[1] + 1) as usize);
+            if nx.saturating_mul(ny) > MAX_TERRAIN_POINTS {
+                return bad(
+                    at("cell_m"),
+                    &format!(
+                        "the features span {nx} × {ny} grid points (at most {MAX_TERRAIN_POINTS}): use a coarser cell_m or smaller features"
+                    ),
+                );
+            }
+        }
         let l = &self.light;
         finite(vec![Key("light"), Key("sun_azimuth_deg")], l.sun_azimuth_deg)?;
         if !(-90.0..=90.0).contains(&l.sun_elevation_deg) {

@@ -10,10 +10,12 @@
 //! Must not: simulate, render or detect anything, or depend on any other stage. Every later
 //! stage reads a [`Scene`]; none of them reads TOML.
 //!
-//! Coordinates: world frame is right-handed, Z up, ground plane `z = 0`; the robot starts at
+//! Coordinates: world frame is right-handed, Z up, ground plane `z = 0` (raised where the
+//! scene's [`terrain`] says; [`Ground::height`]); the robot starts at
 //! `robot.start` facing along its route (+X without one). Units are SI (metres, seconds, kilograms) unless a name says
 //! otherwise (`_deg`, `_px`, `_hz`).
 
+pub mod animation;
 pub mod assets;
 mod check;
 pub mod load;
@@ -21,6 +23,7 @@ pub mod map;
 pub mod route;
 pub mod stl;
 pub mod surface;
+pub mod terrain;
 pub mod write;
 
 pub use load::SceneError;
@@ -98,19 +101,30 @@ impl Physics {
     }
 }
 
-/// The drivable ground plane.
+/// The drivable ground: the plane `z = 0`, raised where `terrain` says.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Ground {
     pub material: Material,
     /// Tyre–ground friction coefficient is the robot's; this is the ground's own (obstacles).
     pub friction: f64,
+    /// Ramps and bumps on the ground ([`terrain`]); the robot pitches and rolls over them,
+    /// obstacles stand on them.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub terrain: Option<terrain::Terrain>,
+}
+impl Ground {
+    /// The ground's height at `(x, y)` (m): 0 without terrain.
+    pub fn height(&self, x: f64, y: f64) -> f64 {
+        self.terrain.as_ref().map_or(0.0, |t| t.height(x, y))
+    }
 }
 impl Default for Ground {
     fn default() -> Self {
         Self {
             material: Material { color: [0.45, 0.42, 0.38], texture: Texture::Noise, scale: 0.08, contrast: 0.6 },
             friction: 1.0,
+            terrain: None,
         }
     }
 }
@@ -715,6 +729,16 @@ pub enum Texture {
     /// across the object's own x axis, in a quiet zone of that colour (give the board at least
     /// 12 × 9 squares: `size = [thin, 12·scale, 9·scale]`). `contrast` does not apply.
     Target,
+    /// Baked (a mipmapped, anisotropically filtered image, `scale` metres a tile; the colour
+    /// tints it, `[0.5, 0.5, 0.5]` shows its own; `contrast` does not apply): asphalt.
+    Asphalt,
+    /// Baked: grass.
+    Grass,
+    /// Baked: gravel, pebbles about a twelfth of a tile across.
+    Gravel,
+    /// Baked: asphalt with a dashed white line along x every tile (60 % painted, 6 % of the
+    /// tile wide): lane markings, e.g. `scale = 3.5` for 3.5 m lanes.
+    Lane,
 }
 
 /// The calibration target's squares across and down ([`Texture::Target`]).
@@ -795,8 +819,20 @@ pub struct TriMesh {
     /// Per triangle, the file's own colour (linear RGB: a glTF material's base colour);
     /// empty when the file has none (OBJ), and the obstacle's `material.color` is used.
     pub colors: Vec<[f32; 3]>,
-    /// Half extents of the bounding box (m).
+    /// Half extents of the bounding box (m), at rest.
     pub half_extents: [f64; 3],
+    /// The file's animation, if it has one ([`animation`]): the vertices above are its rest pose.
+    pub animation: Option<animation::Animation>,
+}
+
+impl TriMesh {
+    /// The mesh in the pose of its animation at cycle time `t` (s); itself without one.
+    pub fn posed(&self, t: f32) -> TriMesh {
+        match &self.animation {
+            None => self.clone(),
+            Some(a) => TriMesh { vertices: a.pose(&self.vertices, t), ..self.clone() },
+        }
+    }
 }
 
 /// What a mesh obstacle collides as.
@@ -1055,6 +1091,39 @@ impl Obstacle {
                 [last[1], last[2]]
             }
         }
+    }
+
+    /// How far its ground point has gone along its motion by time `t` under `schedule` (m).
+    pub fn travelled(&self, schedule: Schedule, t: f64) -> f64 {
+        let Some(t0) = schedule.started else { return 0.0 };
+        let tau = schedule.stopped.map_or(t, |t1| t.min(t1)) - t0;
+        match &self.motion {
+            None => 0.0,
+            Some(Motion::Velocity { velocity }) => velocity[0].hypot(velocity[1]) * tau.max(0.0),
+            Some(Motion::Waypoints { waypoints }) => waypoints
+                .windows(2)
+                .map(|w| {
+                    let (a, b) = (w[0], w[1]);
+                    let covered = if b[0] > a[0] {
+                        ((tau - a[0]) / (b[0] - a[0])).clamp(0.0, 1.0)
+                    } else {
+                        (tau >= b[0]) as u8 as f64
+                    };
+                    covered * (b[1] - a[1]).hypot(b[2] - a[2])
+                })
+                .sum(),
+        }
+    }
+
+    /// Its mesh as it is drawn and collides at time `t` under `schedule`, when that is not
+    /// its rest pose: an animated mesh ([`animation`]) of an obstacle that has moved, posed
+    /// where its cycle has got to by the distance travelled (or the time moved).
+    pub fn posed_mesh(&self, schedule: Schedule, t: f64) -> Option<std::sync::Arc<TriMesh>> {
+        let mesh = self.trimesh.as_ref()?;
+        let a = mesh.animation.as_ref()?;
+        let t0 = schedule.started?;
+        let moving = schedule.stopped.map_or(t, |t1| t.min(t1)) - t0;
+        Some(std::sync::Arc::new(mesh.posed(a.cycle_time(self.travelled(schedule, t), moving))))
     }
 
     /// True when the obstacle moves (a kinematic body), false when static.

@@ -488,13 +488,14 @@ struct Triangles {
     vertices: Vec<[f32; 3]>,
     triangles: Vec<[u32; 3]>,
     colors: Vec<[f32; 3]>,
+    animation: Option<crate::animation::Animation>,
 }
 
 /// A Wavefront OBJ file's triangles (its polygons triangulated).
 fn read_obj(path: &Path) -> Result<Triangles, String> {
     let options = tobj::LoadOptions { triangulate: true, ..Default::default() };
     let (models, _) = tobj::load_obj(path, &options).map_err(|e| format!("cannot load {}: {e}", path.display()))?;
-    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![] };
+    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![], animation: None };
     for m in &models {
         let base = t.vertices.len() as u32;
         t.vertices.extend(m.mesh.positions.chunks_exact(3).map(|p| [p[0], p[1], p[2]]));
@@ -524,20 +525,40 @@ fn read_gltf(path: &Path) -> Result<Triangles, String> {
 
 /// A glTF document's triangles (`name` says which file in errors): every mesh of its default
 /// scene's node tree through the nodes' transforms, glTF's +Y up turned to the world's +Z up
-/// (`(x, y, z)` → `(x, −z, y)`), each triangle in its primitive's base colour (linear RGB).
+/// (`(x, y, z)` → `(x, −z, y)`), each triangle in its primitive's base colour (linear RGB);
+/// and its first animation ([`crate::animation`]), if it has one.
 fn gltf_triangles(doc: &gltf::Document, buffers: &[gltf::buffer::Data], name: &str) -> Result<Triangles, String> {
     let scene = doc.default_scene().or_else(|| doc.scenes().next()).ok_or_else(|| format!("{name} has no scene"))?;
-    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![] };
+    let mut t = Triangles { vertices: vec![], triangles: vec![], colors: vec![], animation: None };
+    // The tree as the animation needs it: parents before children, each node's own vertices.
+    let mut nodes: Vec<crate::animation::Node> = vec![];
+    let mut index_of = std::collections::HashMap::new();
     // Column-major 4 × 4 transforms, as glTF stores them.
     type M = [[f32; 4]; 4];
     let mul = |a: &M, b: &M| -> M {
         std::array::from_fn(|c| std::array::from_fn(|r| (0..4).map(|k| a[k][r] * b[c][k]).sum()))
     };
-    let mut stack: Vec<(gltf::Node, M)> =
-        scene.nodes().map(|n| (n, std::array::from_fn(|c| std::array::from_fn(|r| (c == r) as u8 as f32)))).collect();
-    while let Some((node, parent)) = stack.pop() {
+    let mut stack: Vec<(gltf::Node, M, Option<usize>)> = scene
+        .nodes()
+        .map(|n| (n, std::array::from_fn(|c| std::array::from_fn(|r| (c == r) as u8 as f32)), None))
+        .collect();
+    while let Some((node, parent, up)) = stack.pop() {
         let world = mul(&parent, &node.transform().matrix());
-        stack.extend(node.children().map(|c| (c, world)));
+        let (translation, rotation, scale) = node.transform().decomposed();
+        let me = nodes.len();
+        index_of.insert(node.index(), me);
+        let start = t.vertices.len();
+        nodes.push(crate::animation::Node {
+            parent: up,
+            translation: translation.into(),
+            rotation: glam::Quat::from_array(rotation),
+            scale: scale.into(),
+            translations: None,
+            rotations: None,
+            scales: None,
+            vertices: start..start,
+        });
+        stack.extend(node.children().map(|c| (c, world, Some(me))));
         let Some(mesh) = node.mesh() else { continue };
         for p in mesh.primitives() {
             let mesh_name = mesh.name().map_or_else(|| format!("#{}", mesh.index()), |n| format!("`{n}`"));
@@ -571,11 +592,89 @@ fn gltf_triangles(doc: &gltf::Document, buffers: &[gltf::buffer::Data], name: &s
                 t.colors.push([r, g, b]);
             }
         }
+        nodes[me].vertices = start..t.vertices.len();
     }
     if t.triangles.is_empty() {
         return Err(format!("{} has no mesh in its scene", name));
     }
+    if let Some(a) = doc.animations().next() {
+        t.animation = Some(gltf_animation(a, buffers, nodes, &index_of, name)?);
+    }
     Ok(t)
+}
+
+/// A glTF animation's channels on the scene tree's `nodes` (`index_of`: a file node's place
+/// there), with the cycle's length and its `stride_m` (the animation's `extras`).
+fn gltf_animation(
+    a: gltf::Animation,
+    buffers: &[gltf::buffer::Data],
+    mut nodes: Vec<crate::animation::Node>,
+    index_of: &std::collections::HashMap<usize, usize>,
+    name: &str,
+) -> Result<crate::animation::Animation, String> {
+    use crate::animation::Track;
+    use gltf::animation::{Interpolation, Property, util::ReadOutputs};
+    let label = a.name().map_or_else(|| format!("#{}", a.index()), |n| format!("`{n}`"));
+    let mut duration = 0.0f32;
+    for c in a.channels() {
+        let Some(&node) = index_of.get(&c.target().node().index()) else { continue };
+        let step = match c.sampler().interpolation() {
+            Interpolation::Linear => false,
+            Interpolation::Step => true,
+            Interpolation::CubicSpline => {
+                return Err(format!(
+                    "{name}: animation {label} has a CUBICSPLINE channel: only LINEAR and STEP are supported"
+                ));
+            }
+        };
+        let reader = c.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+        let times: Vec<f32> = reader
+            .read_inputs()
+            .ok_or_else(|| format!("{name}: animation {label} has a channel without times"))?
+            .collect();
+        if times.is_empty() || times.iter().any(|t| !t.is_finite()) || times.windows(2).any(|w| w[1] < w[0]) {
+            return Err(format!("{name}: animation {label} has a channel whose times are not finite and increasing"));
+        }
+        duration = duration.max(*times.last().expect("not empty"));
+        let outputs =
+            reader.read_outputs().ok_or_else(|| format!("{name}: animation {label} has a channel without values"))?;
+        let n = &mut nodes[node];
+        let count = times.len();
+        let short = || format!("{name}: animation {label} has a channel with fewer values than times");
+        match (c.target().property(), outputs) {
+            (Property::Translation, ReadOutputs::Translations(v)) => {
+                let values: Vec<glam::Vec3> = v.map(glam::Vec3::from).collect();
+                (values.len() >= count).then_some(()).ok_or_else(short)?;
+                n.translations = Some(Track { times, values, step });
+            }
+            (Property::Rotation, ReadOutputs::Rotations(v)) => {
+                let values: Vec<glam::Quat> = v.into_f32().map(|q| glam::Quat::from_array(q).normalize()).collect();
+                (values.len() >= count).then_some(()).ok_or_else(short)?;
+                n.rotations = Some(Track { times, values, step });
+            }
+            (Property::Scale, ReadOutputs::Scales(v)) => {
+                let values: Vec<glam::Vec3> = v.map(glam::Vec3::from).collect();
+                (values.len() >= count).then_some(()).ok_or_else(short)?;
+                n.scales = Some(Track { times, values, step });
+            }
+            (p, _) => {
+                return Err(format!(
+                    "{name}: animation {label} animates {p:?}: only translation, rotation and scale are supported"
+                ));
+            }
+        }
+    }
+    if duration <= 0.0 {
+        return Err(format!("{name}: animation {label} lasts no time"));
+    }
+    let stride_m = a
+        .extras()
+        .as_ref()
+        .and_then(|x| serde_json::from_str::<serde_json::Value>(x.get()).ok())
+        .and_then(|v| v.get("stride_m").and_then(serde_json::Value::as_f64))
+        .filter(|s| s.is_finite() && *s > 0.0)
+        .map(|s| s as f32);
+    Ok(crate::animation::Animation { duration_s: duration, stride_m, nodes, frame: crate::animation::z_up() })
 }
 
 /// A mesh of the shipped asset library ([`crate::assets`]) from its glTF bytes, centred on
@@ -584,12 +683,14 @@ pub(crate) fn asset_mesh(name: &str, bytes: &[u8]) -> Result<crate::TriMesh, Str
     let fail = |e: gltf::Error| format!("asset {name}: {e}");
     let gltf::Gltf { document, blob } = gltf::Gltf::from_slice(bytes).map_err(fail)?;
     let buffers = gltf::import_buffers(&document, None, blob).map_err(fail)?;
-    let Triangles { vertices, triangles, colors } = gltf_triangles(&document, &buffers, name)?;
-    Ok(centred(vertices, triangles, colors))
+    Ok(centred(gltf_triangles(&document, &buffers, name)?, 1.0))
 }
 
-/// A mesh centred on its bounding box, with its half extents.
-fn centred(mut vertices: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, colors: Vec<[f32; 3]>) -> crate::TriMesh {
+/// A mesh's triangles scaled by `scale` and centred on their bounding box, with its half
+/// extents (its animation's frame scaled and centred with it).
+fn centred(t: Triangles, scale: f32) -> crate::TriMesh {
+    let Triangles { mut vertices, triangles, colors, animation } = t;
+    vertices.iter_mut().flatten().for_each(|v| *v *= scale);
     let (mut lo, mut hi) = ([f32::INFINITY; 3], [f32::NEG_INFINITY; 3]);
     for v in &vertices {
         for k in 0..3 {
@@ -604,7 +705,13 @@ fn centred(mut vertices: Vec<[f32; 3]>, triangles: Vec<[u32; 3]>, colors: Vec<[f
         }
     }
     let half_extents = [0, 1, 2].map(|k| ((hi[k] - lo[k]) / 2.0) as f64);
-    crate::TriMesh { vertices, triangles, colors, half_extents }
+    let animation = animation.map(|a| crate::animation::Animation {
+        frame: glam::Affine3A::from_translation(-glam::Vec3::from(centre))
+            * glam::Affine3A::from_scale(glam::Vec3::splat(scale))
+            * a.frame,
+        ..a
+    });
+    crate::TriMesh { vertices, triangles, colors, half_extents, animation }
 }
 
 /// Loads the mesh file of every mesh obstacle (relative to the file that names it; glTF or
@@ -617,14 +724,23 @@ fn load_meshes(scene: &mut Scene, sources: &[Source]) -> Result<(), SceneError> 
         let path = src.file.parent().unwrap_or(Path::new("")).join(name);
         let fail = |why: String| src.error(at.clone(), format!("obstacle[{i}].mesh: {why}"));
         let gltf = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("gltf") || e.eq_ignore_ascii_case("glb"));
-        let Triangles { mut vertices, triangles, colors } =
-            if gltf { read_gltf(&path) } else { read_obj(&path) }.map_err(fail)?;
+        let t = if gltf { read_gltf(&path) } else { read_obj(&path) }.map_err(fail)?;
         let scale = o.scale.filter(|s| *s > 0.0).unwrap_or(1.0) as f32;
-        vertices.iter_mut().flatten().for_each(|v| *v *= scale);
-        if triangles.is_empty() || vertices.iter().flatten().any(|v| !v.is_finite()) {
+        if t.triangles.is_empty() || t.vertices.iter().flatten().any(|v| !(v * scale).is_finite()) {
             return Err(fail(format!("{} has no triangles (or non-finite coordinates)", path.display())));
         }
-        o.trimesh = Some(std::sync::Arc::new(centred(vertices, triangles, colors)));
+        let mesh = centred(t, scale);
+        // A moving animated mesh's collider is rebuilt every physics step: a decomposition is
+        // far too slow for that.
+        if mesh.animation.is_some() && o.is_moving() && o.collider == Some(crate::MeshCollider::ConvexDecomposition) {
+            let at =
+                span_of(&src.sampled, &[Seg::Key("obstacle"), Seg::Index(local), Seg::Key("collider")]).map(|(s, _)| s);
+            return Err(src.error(
+                at,
+                format!("obstacle[{i}].collider: {} is animated and this obstacle moves: use `trimesh` or `convex-hull` (its collider follows the pose every physics step)", path.display()),
+            ));
+        }
+        o.trimesh = Some(std::sync::Arc::new(mesh));
         o.mesh = Some(path.display().to_string());
     }
     Ok(())

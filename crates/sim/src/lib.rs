@@ -121,13 +121,19 @@ pub fn stopping_need(scene: &Scene, speed: f64) -> parallax_control::StoppingDis
 
 /// Everything to draw for the world as it stands: the ground and every obstacle.
 pub fn draw_items(scene: &Scene, world: &World) -> Vec<DrawItem> {
-    items_at(scene, &world.obstacles())
+    items_at(scene, &world.obstacles(), world.time())
 }
 
-/// The ground and the obstacles at `poses`.
-fn items_at(scene: &Scene, poses: &[parallax_types::ObstaclePose]) -> Vec<DrawItem> {
+/// The ground and the obstacles at `poses` at time `t` (an animated mesh in its pose then).
+fn items_at(scene: &Scene, poses: &[parallax_types::ObstaclePose], t: f64) -> Vec<DrawItem> {
     let mut items = vec![DrawItem::ground(scene)];
-    items.extend(poses.iter().map(|p| DrawItem::obstacle(scene, p.index, p.position, p.rotation)));
+    items.extend(poses.iter().map(|p| {
+        let mut item = DrawItem::obstacle(scene, p.index, p.position, p.rotation);
+        if let Some(m) = scene.obstacles[p.index].posed_mesh(p.schedule, t) {
+            item.mesh = parallax_render::Mesh::Triangles(m);
+        }
+        item
+    }));
     items
 }
 
@@ -141,7 +147,7 @@ pub fn shoot(scene: &Scene, renderer: &mut Renderer, rigs: &RigModel, world: &Wo
         &scene.sensor,
         |dt| {
             let robot = world.robot_at(dt);
-            let items = items_at(scene, &world.obstacles_at(dt));
+            let items = items_at(scene, &world.obstacles_at(dt), world.time() + dt);
             parallax_render::exposure::View { position: robot.position, rotation: robot.rotation, items }
         },
         frame,

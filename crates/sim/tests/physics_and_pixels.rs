@@ -104,8 +104,14 @@ fn scene_items(scene: &Scene, time: f64) -> Vec<DrawItem> {
     let mut items = vec![DrawItem::ground(scene)];
     for (i, o) in scene.obstacles.iter().enumerate() {
         let p = o.position_on(o.initial_schedule(), time);
-        let centre = Vec3::new(p[0] as f32, p[1] as f32, (o.elevation + o.geometry().height() / 2.0) as f32);
-        items.push(DrawItem::obstacle(scene, i, centre, Quat::from_rotation_z((o.yaw_deg as f32).to_radians())));
+        let ground = scene.ground.height(p[0], p[1]);
+        let centre = Vec3::new(p[0] as f32, p[1] as f32, (ground + o.elevation + o.geometry().height() / 2.0) as f32);
+        let mut item = DrawItem::obstacle(scene, i, centre, Quat::from_rotation_z((o.yaw_deg as f32).to_radians()));
+        // An animated mesh in the pose its motion has reached.
+        if let Some(m) = o.posed_mesh(o.initial_schedule(), time) {
+            item.mesh = parallax_render::Mesh::Triangles(m);
+        }
+        items.push(item);
     }
     items
 }
@@ -116,6 +122,10 @@ fn scene_items(scene: &Scene, time: f64) -> Vec<DrawItem> {
 fn world_and_frame(renderer: &mut Renderer, scene: &Scene) -> (World, StereoFrame, Affine3A) {
     let mut world = World::new(scene);
     world.step(BrakeCommand { brake: true });
+    // Where the scene asks, further on (a walker some way into its stride).
+    for _ in 1..steps(scene) {
+        world.step(BrakeCommand { brake: true });
+    }
     let rig = Rig::from_scene(scene);
     let robot = world.robot();
     let mut frame = StereoFrame::new(&rig);
@@ -135,6 +145,12 @@ fn world_and_frame(renderer: &mut Renderer, scene: &Scene) -> (World, StereoFram
     renderer.render(&RigModel::exact(rig), &scene.light, robot.position, robot.rotation, &items, &mut frame);
     let [left, _] = rig.eye_poses(robot.position, robot.rotation);
     (world, frame, left)
+}
+
+/// Physics steps before the picture: the scene's `duration_s` worth of them if its name says
+/// `later`, else one.
+fn steps(scene: &Scene) -> u64 {
+    if scene.name == "later" { (scene.duration_s * scene.physics.rate_hz as f64).round() as u64 } else { 1 }
 }
 
 /// The unit direction (world frame) of the ray through image point `(u, v)` (pixel centres
@@ -252,6 +268,91 @@ fn pixels_agree(renderer: &mut Renderer, text: &str) -> Result<(u32, u32), TestC
         }
     }
     Ok((obstacle_px, edge_px))
+}
+
+/// Terrain ahead ([`parallax_scene::terrain`]): a ramp (up, or down into a trench) at a
+/// random place, length, height, width and bearing, a bump or dip, and an obstacle of any
+/// shape standing on them; the rig as in [`scene`]. The robot stands on level ground.
+fn terrain_scene() -> impl Strategy<Value = String> {
+    let ramp = (2.5..8.0f64, -2.0..2.0f64, -15.0..15.0f64, 2.0..8.0f64, -0.5..0.8f64, 0.0..6.0f64, 1.0..6.0f64, 0.0..2.0f64)
+        .prop_map(|(x, y, yaw, length, rise, top, width, edge)| {
+            let (dx, dy) = (length * yaw.to_radians().cos(), length * yaw.to_radians().sin());
+            format!(
+                "[[ground.terrain.ramp]]\nfrom = [{x}, {y}]\nto = [{}, {}]\nrise = {rise}\ntop_m = {top}\nwidth_m = {width}\nedge_m = {edge}\n",
+                x + dx,
+                y + dy
+            )
+        });
+    let bump = (3.0..14.0f64, -3.0..3.0f64, 0.5..4.0f64, -0.4..0.6f64).prop_map(|(x, y, r, h)| {
+        format!("[[ground.terrain.bump]]\nat = [{}, {y}]\nradius_m = {r}\nheight = {h}\n", x + r)
+    });
+    let rig = (0.0..0.3f64, prop_oneof![Just(0.0), 0.0..30.0f64]);
+    (ramp, bump, any_obstacle(0.5..10.0), rig).prop_map(|(ramp, bump, obstacle, (forward, pitch))| {
+        format!(
+            "[rig]\nwidth = {WIDTH}\nheight = {HEIGHT}\nfocal_px = 80\nmount_forward = {forward}\npitch_deg = {pitch}\n\n[ground.terrain]\ncell_m = 0.2\n{ramp}{bump}\n{obstacle}"
+        )
+    })
+}
+
+/// Ramps, bumps and what stands on them: every pixel is what the heightfield and the
+/// obstacles' colliders say, at their depth.
+#[test]
+fn terrain_in_the_physics_is_where_the_pixels_show_it() {
+    let renderer = RefCell::new(Renderer::new(WIDTH, HEIGHT, Backend::Auto).expect("a renderer"));
+    let mut runner = TestRunner::new(Config { cases: CASES / 4, ..config() });
+    let (cases, relief) = (RefCell::new(0u32), RefCell::new(0u32));
+    let result = runner.run(&terrain_scene(), |text| {
+        let renderer = &mut renderer.borrow_mut();
+        pixels_agree(renderer, &text)?;
+        let scene = load(&text);
+        let t = scene.ground.terrain.as_ref().expect("terrain");
+        // The relief shows: some pixel's ground is off the plane by more than a centimetre,
+        // where the terrain's height function has it.
+        let (world, frame, eye) = world_and_frame(renderer, &scene);
+        let rig = Rig::from_scene(&scene);
+        let raised = (0..WIDTH * HEIGHT).any(|i| {
+            let (u, v) = ((i % WIDTH) as f32, (i / WIDTH) as f32);
+            frame.left.class[i as usize] == class::GROUND
+                && ray(&world, &rig, &eye, u, v).is_some_and(|(h, _)| {
+                    let p = Vec3::from(eye.translation) + direction(&rig, &eye, u, v) * h.distance;
+                    p.z.abs() > 0.01 && (t.height(p.x as f64, p.y as f64) - p.z as f64).abs() < 1e-3
+                })
+        });
+        *cases.borrow_mut() += 1;
+        *relief.borrow_mut() += raised as u32;
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("terrain: {e}");
+    }
+    let (cases, relief) = (cases.into_inner(), relief.into_inner());
+    println!("terrain: {cases} cases, {relief} show ground off the plane");
+    assert!(relief * 4 >= cases * 3, "{relief} of {cases} cases show the relief");
+}
+
+/// The walking person (assets/person.glb, its legs and arms swinging with the distance it has
+/// walked) at random points of its stride, crossing ahead: the pixels show it in the pose its
+/// collider (its triangles) has — the collider is rebuilt every step. (A convex-hull collider
+/// is bigger than what is drawn by design; parallax-world tests that it follows the pose.)
+#[test]
+fn a_walking_person_in_the_physics_is_where_the_pixels_show_it() {
+    let renderer = RefCell::new(Renderer::new(WIDTH, HEIGHT, Backend::Auto).expect("a renderer"));
+    let mut runner = TestRunner::new(Config { cases: CASES / 8, ..config() });
+    // Where it is at the picture (in view), how long it has walked, how fast, which way.
+    let walker = (2.5..8.0f64, -0.3..0.3f64, 0.05..1.2f64, 0.6..2.0f64, 0.0..360.0f64);
+    let result = runner.run(&walker, |(x, side, t, speed, yaw)| {
+        let (vx, vy) = (speed * yaw.to_radians().cos(), speed * yaw.to_radians().sin());
+        let (x, y) = (x - vx * t, side * x - vy * t);
+        let text = format!(
+            "name = \"later\"\nduration_s = {t}\n[robot]\nspeed = 0.0\n[rig]\nwidth = {WIDTH}\nheight = {HEIGHT}\nfocal_px = 80\n\n[[obstacle]]\nshape = \"mesh\"\nmesh = \"../../assets/person.glb\"\nat = [{x}, {y}]\nyaw_deg = {yaw}\nmotion = {{ velocity = [{vx}, {vy}] }}\n"
+        );
+        let (px, _) = pixels_agree(&mut renderer.borrow_mut(), &text)?;
+        prop_assert!(px > 20, "the person is in view: {px} px\n{text}");
+        Ok(())
+    });
+    if let Err(e) = result {
+        panic!("walking person: {e}");
+    }
 }
 
 /// `CASES` cases, the same ones every run unless `PROPTEST_RNG_SEED` asks for others (a

@@ -1,13 +1,15 @@
 //! # parallax-world — the plant: rapier3d physics of the robot and its obstacles
 //!
-//! Owns the rigid-body world built from a [`Scene`]: the ground, static and moving obstacles,
-//! and the robot, a dynamic box driven by forces and stopped by tyre friction. It steps at
+//! Owns the rigid-body world built from a [`Scene`]: the ground (a plane, or with terrain a
+//! heightfield of the triangles the renderer draws), static and moving obstacles (upright,
+//! standing on the ground's surface), and the robot, a dynamic box driven by forces and
+//! stopped by tyre friction; over terrain it pitches and rolls with the ground. It steps at
 //! the scene's fixed physics rate, reports collisions from rapier contact events, and
 //! measures ground-truth clearance robot ↔ nearest obstacle with parry3d distance queries
 //! and what a ray meets ([`World::cast_ray`]). Every obstacle's collider is the surface the
 //! renderer draws ([`parallax_scene::surface`]): a cuboid for a box or wall, the drawn facets
-//! of a cylinder, sphere or capsule, a mesh's own triangles — standing or moving, physics and
-//! pixels see one geometry.
+//! of a cylinder, sphere or capsule, a mesh's own triangles (an animated one's in its pose,
+//! rebuilt every step) — standing or moving, physics and pixels see one geometry.
 //!
 //! Input port: [`BrakeCommand`] (once per physics step). Output ports: [`RobotState`],
 //! [`ObstaclePose`]s, [`Collision`]s, [`Clearance`].
@@ -90,23 +92,24 @@ impl World {
         physics.gravity = Vector::new(0.0, 0.0, -g);
         physics.integration_parameters.dt = scene.physics.step_s() as f32;
 
-        // Ground: a thick slab whose top face is z = 0.
-        physics.insert(
-            RigidBodyBuilder::fixed().translation(Vector::new(0.0, 0.0, -1.0)),
-            ColliderBuilder::cuboid(5000.0, 5000.0, 1.0).friction(scene.ground.friction as f32),
-        );
+        for (body, collider) in ground(scene) {
+            physics.insert(body, collider.friction(scene.ground.friction as f32));
+        }
 
         let r = &scene.robot;
         let half = vec(r.size) / 2.0;
         let route = scene.route();
         let [hx, hy] = route.start_heading();
+        let ground_z = scene.ground.height(r.start[0], r.start[1]) as f32;
+        // On flat ground it turns about Z only: steered, never tipped; over terrain it pitches
+        // and rolls with the ground too.
+        let relief = scene.ground.terrain.is_some();
         let (robot, robot_collider) = physics.insert(
             RigidBodyBuilder::dynamic()
-                .translation(Vector::new(r.start[0] as f32, r.start[1] as f32, half.z))
+                .translation(Vector::new(r.start[0] as f32, r.start[1] as f32, ground_z + half.z))
                 .rotation(Vector::new(0.0, 0.0, hy.atan2(hx) as f32))
                 .linvel(Vector::new((r.speed * hx) as f32, (r.speed * hy) as f32, 0.0))
-                // It turns about Z only: steered, never tipped.
-                .enabled_rotations(false, false, true)
+                .enabled_rotations(relief, relief, true)
                 .ccd_enabled(true)
                 .can_sleep(false),
             ColliderBuilder::cuboid(half.x, half.y, half.z)
@@ -121,9 +124,8 @@ impl World {
             .obstacles
             .iter()
             .map(|o| {
-                let geom = o.geometry();
                 let p = o.start_position();
-                let centre = Vector::new(p[0] as f32, p[1] as f32, (o.elevation + geom.height() / 2.0) as f32);
+                let centre = Vector::new(p[0] as f32, p[1] as f32, centre_z(scene, o, p) as f32);
                 let body = if o.is_moving() {
                     RigidBodyBuilder::kinematic_position_based()
                 } else {
@@ -186,12 +188,17 @@ impl World {
             if ob.moving {
                 ob.schedule = o.advance_schedule(ob.schedule, t, &robot);
                 let p = o.position_on(ob.schedule, t_next);
-                let z = o.elevation + o.geometry().height() / 2.0;
+                let z = centre_z(&self.scene, o, p);
                 self.physics.bodies[ob.body].set_next_kinematic_translation(Vector::new(
                     p[0] as f32,
                     p[1] as f32,
                     z as f32,
                 ));
+                // An animated mesh collides in the pose it is drawn in.
+                if let Some(m) = o.posed_mesh(ob.schedule, t_next) {
+                    let shape = mesh_collider(&m, o.collider.unwrap_or_default()).shape;
+                    self.physics.colliders[ob.collider].set_shape(shape);
+                }
             }
         }
 
@@ -222,10 +229,13 @@ impl World {
                 [heading.x as f64, heading.y as f64],
                 self.scene.robot.lookahead_m,
             );
-            robot.set_angvel(Vector::new(0.0, 0.0, forward * curvature as f32), true);
+            // (Pitch and roll, free over terrain only, are the ground's.)
+            let w = robot.angvel();
+            robot.set_angvel(Vector::new(w.x, w.y, forward * curvature as f32), true);
         } else {
             // Wheels locked: it slides on as it heads, without turning.
-            robot.set_angvel(Vector::ZERO, true);
+            let w = robot.angvel();
+            robot.set_angvel(Vector::new(w.x, w.y, 0.0), true);
         }
         self.physics.colliders[self.robot_collider].set_friction(if cmd.brake { mu } else { 0.0 });
 
@@ -313,7 +323,7 @@ impl World {
         for ((pose, o), body) in poses.iter_mut().zip(&self.scene.obstacles).zip(&self.obstacles) {
             if body.moving {
                 let p = o.position_on(body.schedule, self.time() + dt);
-                pose.position = Vec3::new(p[0] as f32, p[1] as f32, pose.position.z);
+                pose.position = Vec3::new(p[0] as f32, p[1] as f32, centre_z(&self.scene, o, p) as f32);
             }
         }
         poses
@@ -358,6 +368,59 @@ impl World {
         }
         best
     }
+}
+
+/// Where an obstacle's centre is with its ground point at `p`: upright, its bottom
+/// `elevation` above the ground's height there.
+fn centre_z(scene: &Scene, o: &parallax_scene::Obstacle, p: [f64; 2]) -> f64 {
+    scene.ground.height(p[0], p[1]) + o.elevation + o.geometry().height() / 2.0
+}
+
+/// Farthest the terrain's collider reaches beyond the robot's start and route (m).
+const TERRAIN_REACH_M: f64 = 250.0;
+
+/// The ground's colliders: a thick slab whose top face is z = 0; with terrain, a heightfield
+/// of its lattice — the renderer's triangles over the features, flat ground around them out
+/// to where the robot can drive in the run (at most [`TERRAIN_REACH_M`]) — and four slabs
+/// beyond. The robot never drives onto a heightfield's border, where a box meets the edge of
+/// the last triangles as a step (measured: it stopped dead crossing from a slab to the grid).
+fn ground(scene: &Scene) -> Vec<(RigidBodyBuilder, ColliderBuilder)> {
+    let slab = |x0: f32, x1: f32, y0: f32, y1: f32| {
+        (
+            RigidBodyBuilder::fixed().translation(Vector::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, -1.0)),
+            ColliderBuilder::cuboid((x1 - x0) / 2.0, (y1 - y0) / 2.0, 1.0),
+        )
+    };
+    const FAR: f32 = 5000.0;
+    let Some(terrain) = &scene.ground.terrain else { return vec![slab(-FAR, FAR, -FAR, FAR)] };
+    let r = &scene.robot;
+    let reach = (r.speed * scene.duration_s + 20.0).min(TERRAIN_REACH_M);
+    let (lo, hi) = r.route.iter().chain([&r.start]).fold(
+        ([r.start[0] - reach, r.start[1] - reach], [r.start[0] + reach, r.start[1] + reach]),
+        |(lo, hi), p| {
+            ([lo[0].min(p[0] - 20.0), lo[1].min(p[1] - 20.0)], [hi[0].max(p[0] + 20.0), hi[1].max(p[1] + 20.0)])
+        },
+    );
+    let c = terrain.cell_m;
+    let g = terrain.grid_covering(
+        [(lo[0] / c).floor() as i64, (lo[1] / c).floor() as i64],
+        [(hi[0] / c).ceil() as i64, (hi[1] / c).ceil() as i64],
+    );
+    let (x0, y0, x1, y1) = (g.x(0) as f32, g.y(0) as f32, g.x(g.nx - 1) as f32, g.y(g.ny - 1) as f32);
+    // parry's heightfield lies in its XZ plane, Y up, rows along +z: turned +90° about X its
+    // Y is the world's Z and its z the world's −Y, so its row i is the grid's row ny − 1 − i.
+    let heights = parry::utils::Array2::from_fn(g.ny, g.nx, |i, j| g.heights[(g.ny - 1 - i) * g.nx + j]);
+    let field = (
+        RigidBodyBuilder::fixed()
+            .translation(Vector::new((x0 + x1) / 2.0, (y0 + y1) / 2.0, 0.0))
+            .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0)),
+        ColliderBuilder::heightfield_with_flags(
+            heights,
+            Vector::new(x1 - x0, 1.0, y1 - y0),
+            parry::shape::HeightFieldFlags::FIX_INTERNAL_EDGES,
+        ),
+    );
+    vec![field, slab(-FAR, x0, -FAR, FAR), slab(x1, FAR, -FAR, FAR), slab(x0, x1, -FAR, y0), slab(x0, x1, y1, FAR)]
 }
 
 /// A collider of drawn triangles (obstacle frame, m). The robot's box meets them whether
@@ -680,5 +743,90 @@ mod tests {
             w.robot()
         };
         assert_eq!(run(), run());
+    }
+
+    /// Over a ramp (0.4 m up over 6 m, a 6 m top, down again) the robot rides on the surface,
+    /// pitched to its slope, at its cruise speed; braking on the top stops it in `v²/(2μg)`.
+    #[test]
+    fn the_robot_drives_over_a_ramp_pitched_to_its_slope() {
+        let ramp =
+            "[ground.terrain]\n[[ground.terrain.ramp]]\nfrom = [6.0, 0.0]\nto = [12.0, 0.0]\nrise = 0.4\ntop_m = 6.0\n";
+        let s = scene(&format!("duration_s = 10.0\n[robot]\nspeed = 5.0\n{ramp}"));
+        let t = s.ground.terrain.as_ref().unwrap();
+        let half_length = s.robot.size[0] / 2.0;
+        let mut w = World::new(&s);
+        let (mut steepest, mut slowest) = (0.0f64, f32::INFINITY);
+        while w.robot().position.x < 30.0 {
+            w.step(BrakeCommand { brake: false });
+            let r = w.robot();
+            let (x, y) = (r.position.x as f64, r.position.y as f64);
+            // A rigid box on a curved surface: its bottom is pitched within the range of the
+            // slopes under it (a chord on the concave foot, a tangent over the crest)…
+            let grade = |x: f64| (t.exact_height(x + 0.01, y) - t.exact_height(x - 0.01, y)) / 0.02;
+            let under: Vec<f64> = (0..=40).map(|k| grade(x - half_length + k as f64 * half_length / 20.0)).collect();
+            let (lo, hi) = under.iter().fold((f64::MAX, f64::MIN), |(lo, hi), &g| (lo.min(g), hi.max(g)));
+            let forward = r.rotation * Vec3::X;
+            let pitch = forward.z as f64 / (forward.x as f64).hypot(forward.y as f64);
+            assert!(
+                pitch >= lo - 0.003 && pitch <= hi + 0.003,
+                "x = {x:.2}: pitched {pitch:.4}, slopes under it {lo:.4}..{hi:.4}"
+            );
+            // …and it rests on it: one bottom edge on it, none deeper into it than the contact
+            // solver's compliance on a slope (measured: up to 8.0 mm on the slopes, 0 on the
+            // level top and the flat).
+            let gaps: Vec<f64> = [-1.0f32, 1.0]
+                .iter()
+                .map(|&end| {
+                    let p = r.position + r.rotation * Vec3::new(end * half_length as f32, 0.0, -0.15);
+                    p.z as f64 - t.height(p.x as f64, p.y as f64)
+                })
+                .collect();
+            assert!(
+                gaps.iter().all(|&g| g > -0.01) && gaps.iter().any(|&g| g < 0.01),
+                "x = {x:.2}: bottom edges {gaps:?} above the ground"
+            );
+            assert!(r.rotation.to_euler(glam::EulerRot::ZYX).2.abs() < 0.01, "no roll on a straight ramp");
+            let grade = grade(x);
+            steepest = steepest.max(grade.abs());
+            slowest = slowest.min(r.speed);
+        }
+        assert!((steepest - 1.5 * 0.4 / 6.0).abs() < 0.002, "it met the steepest grade: {steepest}");
+        assert!(slowest > 4.7, "the cruise controller holds its speed up the slope: {slowest}");
+
+        // Brake on the top: the flat-ground stopping distance.
+        let s = scene(&format!("[robot]\nspeed = 5.0\nstart = [13.0, 0.0]\n{ramp}"));
+        let mut w = World::new(&s);
+        let x0 = w.robot().position.x;
+        assert!((w.robot().position.z - 0.55).abs() < 1e-4, "it starts on the top");
+        for _ in 0..400 {
+            w.step(BrakeCommand { brake: true });
+        }
+        let expected = 25.0 / (2.0 * World::braking_deceleration(&s));
+        let travelled = (w.robot().position.x - x0) as f64;
+        assert!(w.robot().speed.abs() < 0.01 && (travelled / expected - 1.0).abs() < 0.03, "{travelled} vs {expected}");
+    }
+
+    /// A walking person's convex-hull collider follows its pose: after half a stride's
+    /// quarter (legs apart) it is the hull of the posed triangles, not of the standing ones.
+    #[test]
+    fn an_animated_meshs_collider_follows_its_pose() {
+        let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes/walker.toml");
+        let text = "[robot]\nspeed = 0.0\n[[obstacle]]\nshape = \"mesh\"\nmesh = \"../assets/person.glb\"\ncollider = \"convex-hull\"\nat = [5.0, 0.0]\nmotion = { velocity = [1.4, 0.0] }\n";
+        let s = Scene::from_str_named(text, &file).unwrap();
+        let mut w = World::new(&s);
+        let length = |w: &World| {
+            let c = &w.physics.colliders[w.obstacles[0].collider];
+            let aabb = c.shape().compute_local_aabb();
+            aabb.maxs.x - aabb.mins.x
+        };
+        let standing = length(&w);
+        // A quarter cycle: 0.35 m walked, 0.25 s.
+        for _ in 0..50 {
+            w.step(BrakeCommand { brake: false });
+        }
+        let posed = s.obstacles[0].posed_mesh(w.obstacles[0].schedule, w.time()).unwrap();
+        let (lo, hi) = posed.vertices.iter().fold((f32::MAX, f32::MIN), |(lo, hi), v| (lo.min(v[0]), hi.max(v[0])));
+        assert!((length(&w) - (hi - lo)).abs() < 1e-4, "the hull spans the posed mesh: {} vs {}", length(&w), hi - lo);
+        assert!(length(&w) > standing + 0.5, "legs apart: {} against {standing} standing", length(&w));
     }
 }
