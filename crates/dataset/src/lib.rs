@@ -9,7 +9,8 @@
 //! Categories are the renderer's semantic classes (`docs/classes.md`): stuff `ground`,
 //! `wall`; things `box`, `cylinder`, `sphere` — and with the richer world ([`Family::world`]:
 //! the asset library, kerbs and thin poles, shadows, sky gradients, real lenses, images
-//! rectified as the detector sees them, ramps, crests and bumps) every other class too. Sky is void (segment id 0).
+//! rectified as the detector sees them, ramps, crests and bumps, baked ground materials)
+//! every other class too. Sky is void (segment id 0).
 //!
 //! Must not: train or run a model. Deterministic: sample `i` of seed `s` is always the same.
 
@@ -138,7 +139,8 @@ fn standing(shape: ShapeKind, at: [f64; 2], yaw_deg: f64, material: Material) ->
 /// one kerb stone or thin pole in two scenes (low ≥ 8 cm and thin ≥ 5 cm obstacles, the
 /// shipped model's blind spots), in half the scenes shadows, in half a sky gradient, in a
 /// quarter a barrel lens (k1 from −0.35 to −0.05, which the export rectifies as the detector
-/// does: the images are what the detector segments), in two of five terrain ([`terrain`]).
+/// does: the images are what the detector segments), in two of five terrain ([`terrain`]),
+/// in half a baked ground material.
 fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
     use parallax_scene::assets::LIBRARY;
     let place = |rng: &mut ChaCha8Rng| {
@@ -189,6 +191,19 @@ fn richer_world(scene: &mut Scene, family: &Family, rng: &mut ChaCha8Rng) {
     }
     if rng.random_bool(0.4) {
         scene.ground.terrain = Some(terrain(rng));
+    }
+    // In half the scenes the ground is a baked material instead of the noise: asphalt, grass,
+    // gravel or lane markings, a little lighter or darker, hardly tinted.
+    if rng.random_bool(0.5) {
+        let baked = parallax_render::materials::BAKED;
+        let g = rng.random_range(0.42..0.58);
+        let tint = |rng: &mut ChaCha8Rng| g + rng.random_range(-0.03..0.03);
+        scene.ground.material = Material {
+            texture: baked[rng.random_range(0..baked.len())],
+            color: [tint(rng), tint(rng), tint(rng)],
+            scale: rng.random_range(1.5..4.0),
+            contrast: 1.0,
+        };
     }
 }
 
@@ -604,6 +619,8 @@ mod tests {
         }
         assert!((70..130).contains(&shadows) && (30..75).contains(&lenses) && thin > 20, "{shadows} {lenses} {thin}");
         assert!((55..105).contains(&relief), "{relief} scenes of 200 with terrain");
+        let baked = (0..200).filter(|&i| parallax_render::materials::layer(random_scene(&world, 1, i).ground.material.texture).is_some()).count();
+        assert!((70..130).contains(&baked), "{baked} scenes of 200 on a baked ground");
         assert_eq!(categories(&world).len(), class::COUNT - 1, "every class but none");
         assert_eq!(categories(&plain).len(), 5);
     }
