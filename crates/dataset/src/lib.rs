@@ -619,7 +619,11 @@ mod tests {
         }
         assert!((70..130).contains(&shadows) && (30..75).contains(&lenses) && thin > 20, "{shadows} {lenses} {thin}");
         assert!((55..105).contains(&relief), "{relief} scenes of 200 with terrain");
-        let baked = (0..200).filter(|&i| parallax_render::materials::layer(random_scene(&world, 1, i).ground.material.texture).is_some()).count();
+        let baked = (0..200)
+            .filter(|&i| {
+                parallax_render::materials::layer(random_scene(&world, 1, i).ground.material.texture).is_some()
+            })
+            .count();
         assert!((70..130).contains(&baked), "{baked} scenes of 200 on a baked ground");
         assert_eq!(categories(&world).len(), class::COUNT - 1, "every class but none");
         assert_eq!(categories(&plain).len(), 5);
