@@ -830,7 +830,13 @@ impl TriMesh {
     pub fn posed(&self, t: f32) -> TriMesh {
         match &self.animation {
             None => self.clone(),
-            Some(a) => TriMesh { vertices: a.pose(&self.vertices, t), ..self.clone() },
+            Some(a) => TriMesh {
+                vertices: a.pose(&self.vertices, t),
+                triangles: self.triangles.clone(),
+                colors: self.colors.clone(),
+                half_extents: self.half_extents,
+                animation: self.animation.clone(),
+            },
         }
     }
 }

@@ -639,23 +639,21 @@ fn gltf_animation(
         let outputs =
             reader.read_outputs().ok_or_else(|| format!("{name}: animation {label} has a channel without values"))?;
         let n = &mut nodes[node];
-        let count = times.len();
-        let short = || format!("{name}: animation {label} has a channel with fewer values than times");
+        // A track of the channel's values, as many as its times.
+        fn track<T>(times: Vec<f32>, values: Vec<T>, step: bool, short: String) -> Result<Option<Track<T>>, String> {
+            if values.len() < times.len() { Err(short) } else { Ok(Some(Track { times, values, step })) }
+        }
+        let short = format!("{name}: animation {label} has a channel with fewer values than times");
         match (c.target().property(), outputs) {
             (Property::Translation, ReadOutputs::Translations(v)) => {
-                let values: Vec<glam::Vec3> = v.map(glam::Vec3::from).collect();
-                (values.len() >= count).then_some(()).ok_or_else(short)?;
-                n.translations = Some(Track { times, values, step });
+                n.translations = track(times, v.map(glam::Vec3::from).collect(), step, short)?
             }
             (Property::Rotation, ReadOutputs::Rotations(v)) => {
-                let values: Vec<glam::Quat> = v.into_f32().map(|q| glam::Quat::from_array(q).normalize()).collect();
-                (values.len() >= count).then_some(()).ok_or_else(short)?;
-                n.rotations = Some(Track { times, values, step });
+                let values = v.into_f32().map(|q| glam::Quat::from_array(q).normalize()).collect();
+                n.rotations = track(times, values, step, short)?
             }
             (Property::Scale, ReadOutputs::Scales(v)) => {
-                let values: Vec<glam::Vec3> = v.map(glam::Vec3::from).collect();
-                (values.len() >= count).then_some(()).ok_or_else(short)?;
-                n.scales = Some(Track { times, values, step });
+                n.scales = track(times, v.map(glam::Vec3::from).collect(), step, short)?
             }
             (p, _) => {
                 return Err(format!(
